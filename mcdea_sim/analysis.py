@@ -1,0 +1,168 @@
+"""Analysis of simulated responses: sweep envelopes, resonance peaks and
+their harmonic and mode, spectra, beats, Poincare sections."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+from scipy import signal as sps
+
+#: harmonic name by ratio of response frequency to drive frequency
+HARMONICS = {0.5: "sub", 1.0: "primary", 2.0: "super"}
+
+
+@dataclasses.dataclass(frozen=True)
+class Peak:
+    drive_hz: float       # drive frequency at the peak, Hz
+    amplitude_m: float    # half peak-to-peak of d_I, m
+    response_hz: float    # dominant response frequency, Hz
+    harmonic: str         # super, primary or sub
+    mode: str             # in-phase or antiphase
+
+    def as_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+
+def sweep_envelope(t: np.ndarray, x: np.ndarray, drive_hz: np.ndarray, window_s: float
+                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Amplitude (half peak-to-peak, after removing the window mean) of ``x``
+    in consecutive windows of ``window_s`` seconds.
+
+    Returns (window centre time, drive frequency there, amplitude).
+    """
+    dt = t[1] - t[0]
+    n = max(4, int(round(window_s / dt)))
+    count = len(t) // n
+    shaped = x[:count * n].reshape(count, n)
+    amp = 0.5 * (shaped.max(axis=1) - shaped.min(axis=1))
+    centre = t[:count * n].reshape(count, n).mean(axis=1)
+    freq = drive_hz[:count * n].reshape(count, n).mean(axis=1)
+    return centre, freq, amp
+
+
+def dominant_frequency(t: np.ndarray, x: np.ndarray, fmin: float = 1.0) -> tuple[float, complex]:
+    """Frequency (Hz) of the largest spectral line of ``x`` above ``fmin``
+    (Hann window, parabolic interpolation) and its complex amplitude."""
+    x = x - x.mean()
+    n = len(x)
+    dt = t[1] - t[0]
+    spec = np.fft.rfft(x * np.hanning(n))
+    freqs = np.fft.rfftfreq(n, dt)
+    mag = np.abs(spec)
+    mag[freqs < fmin] = 0.0
+    i = int(np.argmax(mag))
+    if 0 < i < len(mag) - 1:
+        a, b, c = np.log(mag[i - 1] + 1e-300), np.log(mag[i] + 1e-300), np.log(mag[i + 1] + 1e-300)
+        shift = 0.5 * (a - c) / (a - 2 * b + c) if (a - 2 * b + c) != 0 else 0.0
+    else:
+        shift = 0.0
+    return float((i + shift) * (freqs[1] - freqs[0])), complex(spec[i])
+
+
+def spectrum(t: np.ndarray, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """One-sided amplitude spectrum of ``x`` (Hann window, amplitude-corrected)."""
+    x = x - x.mean()
+    n = len(x)
+    window = np.hanning(n)
+    spec = np.fft.rfft(x * window)
+    return np.fft.rfftfreq(n, t[1] - t[0]), 2.0 * np.abs(spec) / window.sum()
+
+
+def classify(t: np.ndarray, d_i: np.ndarray, d_ii: np.ndarray, drive_hz: float) -> tuple[float, str, str]:
+    """(response frequency, harmonic, mode) of a stretch of response.
+
+    The harmonic is the ratio of the dominant response frequency of ``d_I`` to
+    the drive frequency, rounded to 1/2, 1 or 2; the mode compares the phase
+    of both magnets at that frequency: within 90 degrees is in phase.
+    """
+    f_resp, _ = dominant_frequency(t, d_i, fmin=0.25 * drive_hz)
+    ratio = f_resp / drive_hz if drive_hz > 0 else 0.0
+    nearest = min(HARMONICS, key=lambda r: abs(math.log(max(ratio, 1e-9) / r)))
+    harmonic = HARMONICS[nearest]
+    # phase of both signals at the response frequency (single-bin DFT)
+    w = np.hanning(len(t))
+    basis = np.exp(-2j * math.pi * f_resp * t) * w
+    a = np.sum((d_i - d_i.mean()) * basis)
+    b = np.sum((d_ii - d_ii.mean()) * basis)
+    mode = "in-phase" if (a * np.conj(b)).real > 0 else "antiphase"
+    return f_resp, harmonic, mode
+
+
+def find_peaks(t: np.ndarray, d_i: np.ndarray, d_ii: np.ndarray, drive_hz: np.ndarray,
+               window_s: float = 0.5, prominence: float = 0.02,
+               classify_window_s: float = 2.0) -> list[Peak]:
+    """Resonance peaks of a sweep.
+
+    Parameters
+    ----------
+    t, d_i, d_ii:
+        Uniformly sampled response, s and m.
+    drive_hz:
+        Instantaneous drive frequency at each sample, Hz.
+    window_s:
+        Envelope window, s.
+    prominence:
+        Smallest peak prominence as a fraction of the largest amplitude.
+    classify_window_s:
+        Length of the stretch around each peak used to classify it, s.
+    """
+    centre, freq, amp = sweep_envelope(t, d_i, drive_hz, window_s)
+    if len(amp) < 3:
+        return []
+    idx, _ = sps.find_peaks(amp, prominence=prominence * amp.max())
+    peaks = []
+    dt = t[1] - t[0]
+    half = int(round(0.5 * classify_window_s / dt))
+    for i in idx:
+        j = int(np.searchsorted(t, centre[i]))
+        lo, hi = max(0, j - half), min(len(t), j + half)
+        f_resp, harmonic, mode = classify(t[lo:hi], d_i[lo:hi], d_ii[lo:hi], float(freq[i]))
+        drive, height = _refine(freq, amp, i)
+        peaks.append(Peak(drive, height, f_resp, harmonic, mode))
+    return peaks
+
+
+def _refine(x: np.ndarray, y: np.ndarray, i: int) -> tuple[float, float]:
+    """Vertex of the parabola through the envelope points around index ``i``."""
+    if 0 < i < len(y) - 1:
+        denom = y[i - 1] - 2 * y[i] + y[i + 1]
+        if denom < 0:
+            shift = 0.5 * (y[i - 1] - y[i + 1]) / denom
+            step = 0.5 * (x[i + 1] - x[i - 1])
+            height = y[i] - 0.25 * (y[i - 1] - y[i + 1]) * shift
+            return float(x[i] + shift * step), float(height)
+    return float(x[i]), float(y[i])
+
+
+def beat(t: np.ndarray, x: np.ndarray) -> tuple[float, np.ndarray]:
+    """Beat frequency (Hz) and envelope of ``x``: the envelope is the
+    magnitude of the analytic signal; its dominant frequency is the beat."""
+    env = np.abs(sps.hilbert(x - x.mean()))
+    f_beat, _ = dominant_frequency(t, env, fmin=0.05)
+    return f_beat, env
+
+
+def poincare(t: np.ndarray, x: np.ndarray, v: np.ndarray, drive_hz: float,
+             skip_s: float = 0.0) -> np.ndarray:
+    """Samples ``(x, v)`` once per drive period (linear interpolation), after
+    ``skip_s`` seconds of transient. One cluster: periodic; two: period two."""
+    period = 1.0 / drive_hz
+    times = np.arange(math.ceil((t[0] + skip_s) / period) * period, t[-1], period)
+    return np.column_stack([np.interp(times, t, x), np.interp(times, t, v)])
+
+
+def count_clusters(points: np.ndarray, rel_tol: float = 0.05) -> int:
+    """Number of distinct points in a Poincare set (greedy clustering with a
+    tolerance of ``rel_tol`` of the set's extent)."""
+    if len(points) == 0:
+        return 0
+    extent = np.ptp(points, axis=0)
+    scale = np.where(extent > 0, extent, 1.0)
+    scale = np.maximum(scale, np.abs(points).max(axis=0) * 1e-3 + 1e-300)
+    centres: list[np.ndarray] = []
+    for p in points / scale:
+        if not any(np.linalg.norm(p - c) < rel_tol * math.sqrt(len(p)) for c in centres):
+            centres.append(p)
+    return len(centres)

@@ -1,0 +1,197 @@
+"""``mcdea-sim``: the offline command line of the simulator."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from . import experiments, scenes
+from .model import SAMPLE_COLUMNS, mode_kind
+from .params import ConfigError
+
+
+def _overrides(items: list[str] | None) -> dict:
+    return dict(scenes.parse_override(item) for item in (items or []))
+
+
+class Progress:
+    """A one-line progress bar on a terminal (stderr); silent otherwise."""
+
+    def __init__(self, label: str, enabled: bool) -> None:
+        self.label = label
+        self.enabled = enabled and sys.stderr.isatty()
+
+    def __call__(self, fraction: float) -> None:
+        if self.enabled:
+            bar = "#" * int(30 * fraction)
+            sys.stderr.write(f"\r{self.label} [{bar:<30}] {100 * fraction:5.1f}%")
+            if fraction >= 1.0:
+                sys.stderr.write("\n")
+            sys.stderr.flush()
+
+
+def write_samples(path: Path, samples) -> None:
+    """CSV (header line) or NPZ (one array per column) of the sample rows."""
+    if path.suffix == ".npz":
+        np.savez(path, **{name: samples.data[:, i] for i, name in enumerate(SAMPLE_COLUMNS)},
+                 valid=samples.valid)
+    elif path.suffix == ".csv":
+        np.savetxt(path, samples.data, delimiter=",", header=",".join(SAMPLE_COLUMNS),
+                   comments="", fmt="%.17g")
+    else:
+        raise ConfigError(f"--out {path}: allowed suffixes are .csv, .npz")
+
+
+def cmd_scenes(args) -> int:
+    for name, path in scenes.shipped_scenes().items():
+        try:
+            description = scenes.load(path).description.strip().splitlines()[0]
+        except (ConfigError, IndexError):
+            description = ""
+        print(f"{name:32s} {description}")
+    return 0
+
+
+def cmd_equilibrium(args) -> int:
+    scene = scenes.load(args.scene, _overrides(args.set))
+    model = scene.model()
+    rest = model.equilibrium((0.0, 0.0))
+    freqs, shapes = model.linear_modes(rest)
+    result = {
+        "scene": scene.name,
+        "rest": {"d_I_m": rest[0], "d_II_m": rest[1],
+                 "gap_m": scene.device.gap + rest[0] - rest[1]},
+        "modes": [{"frequency_hz": float(f), "mode": mode_kind(shapes[:, i]),
+                   "shape": [float(x) for x in shapes[:, i]]} for i, f in enumerate(freqs)],
+    }
+    if args.json:
+        print(json.dumps(result, indent=2))
+    else:
+        print(f"scene {scene.name}: rest d_I = {rest[0] * 1e3:.6f} mm, d_II = {rest[1] * 1e3:.6f} mm, "
+              f"magnet distance {result['rest']['gap_m'] * 1e3:.6f} mm")
+        for m in result["modes"]:
+            print(f"  {m['mode']:9s} mode {m['frequency_hz']:8.3f} Hz  shape {m['shape']}")
+    return 0
+
+
+def _summary(scene, sim, samples, extra=None) -> dict:
+    finite = bool(np.isfinite(samples.data[:, :5]).all() and np.isfinite(sim.y).all())
+    out = {
+        "scene": scene.name,
+        "effects": list(scene.effect_names()),
+        "integrator": scene.integrator.label(),
+        "t_end_s": sim.t,
+        "samples": len(samples),
+        "invalid_samples": int((~samples.valid).sum()),
+        "finite": finite,
+        "steps": sim.integrator.steps,
+        "rejected_steps": sim.integrator.rejected,
+        "guard_events": [e.as_dict() for e in sim.events],
+        "event_counts": sim.event_counts,
+    }
+    if len(samples):
+        out["max_abs_d_m"] = {"I": float(np.nanmax(np.abs(samples.column("d_I")))),
+                              "II": float(np.nanmax(np.abs(samples.column("d_II"))))}
+    out.update(extra or {})
+    return out
+
+
+def cmd_run(args) -> int:
+    overrides = _overrides(args.set)
+    scene = scenes.load(args.scene, overrides)
+    duration = args.duration if args.duration is not None else scene.run.duration
+    sim = scene.simulator()
+    samples = experiments.run_with_progress(sim, duration, Progress("run", not args.json))
+    if args.out:
+        write_samples(Path(args.out), samples)
+    summary = _summary(scene, sim, samples)
+    if args.json:
+        print(json.dumps(summary, indent=2))
+    else:
+        print(f"{scene.name}: {duration:g} s simulated, {len(samples)} samples, "
+              f"finite={summary['finite']}, {len(sim.events)} guard events")
+    return 0
+
+
+def cmd_sweep(args) -> int:
+    scene = scenes.load(args.scene, _overrides(args.set))
+    result = experiments.sweep(scene, args.f_from, args.f_to, args.rate,
+                               sample_rate=args.sample_rate,
+                               progress=Progress("sweep", not args.json))
+    if args.out:
+        write_samples(Path(args.out), result.samples)
+    peaks = [p.as_dict() for p in result.peaks]
+    if args.json:
+        print(json.dumps({"scene": scene.name, "from_hz": args.f_from, "to_hz": args.f_to,
+                          "rate_hz_per_s": args.rate, "peaks": peaks,
+                          "finite": bool(np.isfinite(result.samples.data[:, :5]).all()),
+                          "guard_events": [e.as_dict() for e in result.simulator.events]},
+                         indent=2))
+    else:
+        direction = "forward" if args.f_to > args.f_from else "backward"
+        print(f"{scene.name}: {direction} sweep {args.f_from:g} -> {args.f_to:g} Hz at {args.rate:g} Hz/s")
+        print(f"{'drive Hz':>9} {'amplitude mm':>13} {'response Hz':>12}  harmonic  mode")
+        for p in result.peaks:
+            print(f"{p.drive_hz:9.2f} {p.amplitude_m * 1e3:13.4f} {p.response_hz:12.2f}  "
+                  f"{p.harmonic:8s}  {p.mode}")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="mcdea-sim",
+        description="Simulator of a magnetically coupled dielectric elastomer actuator (MCDEA).")
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    p = sub.add_parser("scenes", help="list the shipped scenes",
+                       description="List the shipped scenes with their descriptions.")
+    p.set_defaults(func=cmd_scenes)
+
+    p = sub.add_parser("equilibrium", help="rest state and linear mode frequencies",
+                       description="Print the no-voltage rest state and the linear mode frequencies.")
+    p.add_argument("scene", help="shipped scene name or path to a scene YAML file")
+    p.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a scene field")
+    p.add_argument("--json", action="store_true", help="print JSON")
+    p.set_defaults(func=cmd_equilibrium)
+
+    p = sub.add_parser("run", help="offline run of a scene",
+                       description="Run a scene offline and write or summarise the response.")
+    p.add_argument("scene", help="shipped scene name or path to a scene YAML file")
+    p.add_argument("--duration", type=float, help="simulated seconds (default: the scene's run.duration)")
+    p.add_argument("--out", help="write samples t,d_I,d_II,v_I,v_II,phi_I,phi_II (SI) to .csv or .npz")
+    p.add_argument("--set", action="append", metavar="KEY=VALUE",
+                   help="override a scene field, e.g. --set effects.viscosity.eta=100")
+    p.add_argument("--json", action="store_true", help="print a JSON summary")
+    p.set_defaults(func=cmd_run)
+
+    p = sub.add_parser("sweep", help="chirp frequency sweep and resonance peaks",
+                       description="Sweep the drive frequency linearly (backward when --from > --to) "
+                                   "and report the resonance peaks of d_I.")
+    p.add_argument("scene", help="shipped scene name or path to a scene YAML file")
+    p.add_argument("--from", dest="f_from", type=float, required=True, help="start frequency, Hz")
+    p.add_argument("--to", dest="f_to", type=float, required=True, help="end frequency, Hz")
+    p.add_argument("--rate", type=float, default=1.0, help="sweep rate, Hz/s (default 1)")
+    p.add_argument("--sample-rate", type=float, default=2000.0, help="output sample rate, Hz")
+    p.add_argument("--out", help="write the samples to .csv or .npz")
+    p.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a scene field")
+    p.add_argument("--json", action="store_true", help="print JSON with the peaks")
+    p.set_defaults(func=cmd_sweep)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return args.func(args)
+    except ConfigError as exc:
+        print(f"mcdea-sim: error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

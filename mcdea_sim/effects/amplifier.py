@@ -1,0 +1,61 @@
+"""High-voltage amplifier and electrode RC: first-order lag, slew limit, rails."""
+
+from __future__ import annotations
+
+import dataclasses
+
+from numba import njit
+
+from ..params import ConfigError, Params, param
+from .base import Effect, lit
+
+
+@njit(cache=True)
+def amplifier_rate(command: float, output: float, tau: float, slew: float,
+                   v_min: float, v_max: float) -> float:
+    """d(output)/dt, V/s: lag towards the railed command, limited to +-slew."""
+    target = min(max(command, v_min), v_max)
+    rate = (target - output) / tau
+    return min(max(rate, -slew), slew)
+
+
+@dataclasses.dataclass(frozen=True)
+class AmplifierParams(Params):
+    section = "effects.amplifier"
+    time_constant: float = param(1e-4, "s", "first-order lag (amplifier and electrode RC)",
+                                 0.0, 10.0, low_open=True)
+    slew_rate: float = param(1e8, "V/s", "largest rate of change of the output",
+                             0.0, 1e12, low_open=True)
+    v_min: float = param(0.0, "V", "lower rail", -1e6, 1e6)
+    v_max: float = param(5000.0, "V", "upper rail", -1e6, 1e6)
+
+    def __post_init__(self):
+        super().__post_init__()
+        if self.v_max <= self.v_min:
+            raise ConfigError(f"{self.section}.v_max = {self.v_max!r} must be above v_min = {self.v_min!r}")
+
+
+class Amplifier(Effect):
+    """Owns one state per side: the voltage actually across the membrane."""
+
+    name = "amplifier"
+    Params = AmplifierParams
+    summary = "amplifier stage: first-order lag, slew limit, voltage rails (one state per side)"
+    priority = 10
+    extra_states_per_side = 1
+    extra_state_names = ("amp",)
+
+    def kernels(self):
+        return {"amplifier_rate": amplifier_rate}
+
+    def voltage(self, k, side):
+        p = self.params
+        i = self.state_offset + k
+        return [
+            f"phi{k} = y[{i}]",
+            f"dy[{i}] = amplifier_rate(cmd{k}, y[{i}], {lit(p.time_constant)}, "
+            f"{lit(p.slew_rate)}, {lit(p.v_min)}, {lit(p.v_max)})",
+        ]
+
+    def initial_extra_state(self, k, cmd):
+        return [min(max(cmd, self.params.v_min), self.params.v_max)]

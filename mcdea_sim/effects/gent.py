@@ -1,0 +1,70 @@
+"""Gent hyperelastic membrane (neo-Hookean as the ``law: neo_hookean`` option)."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+from numba import njit
+
+from ..params import Params, param
+from .base import Effect, lit
+
+
+@njit(cache=True)
+def gent_stress(l1: float, l2: float, mu: float, locking: float) -> tuple[float, float]:
+    """Radial true stress of a Gent membrane, Pa, and the locking margin
+    ``1 - (I1 - 3)/J`` (<= 0: at or past the locking stretch)."""
+    inv = 1.0 / (l1 * l1 * l2 * l2)
+    i1 = l1 * l1 + l2 * l2 + inv
+    margin = 1.0 - (i1 - 3.0) / locking
+    return mu * (l1 * l1 - inv) / margin, margin
+
+
+@njit(cache=True)
+def neo_hookean_stress(l1: float, l2: float, mu: float) -> float:
+    """Radial true stress of a neo-Hookean membrane, Pa."""
+    return mu * (l1 * l1 - 1.0 / (l1 * l1 * l2 * l2))
+
+
+def gent_energy_density(l1: float, l2: float, mu: float, locking: float) -> float:
+    """Strain energy per reference volume, J/m^3 (for energy checks)."""
+    i1 = l1 * l1 + l2 * l2 + 1.0 / (l1 * l1 * l2 * l2)
+    if math.isinf(locking):
+        return 0.5 * mu * (i1 - 3.0)
+    return -0.5 * mu * locking * math.log(1.0 - (i1 - 3.0) / locking)
+
+
+@dataclasses.dataclass(frozen=True)
+class GentParams(Params):
+    section = "effects.gent"
+    shear_modulus: float = param(431.5e3, "Pa", "shear modulus mu", 0.0, 1e10, low_open=True)
+    locking: float = param(11.35, "-", "Gent limiting-stretch constant J", 0.0, 1e6,
+                           low_open=True)
+    law: str = param("gent", "", "hyperelastic law", choices=("gent", "neo_hookean"))
+
+
+class Gent(Effect):
+    name = "gent"
+    Params = GentParams
+    summary = "membrane elasticity (Gent, or neo-Hookean with law: neo_hookean)"
+    priority = 10
+
+    def kernels(self):
+        return {"gent_stress": gent_stress, "neo_hookean_stress": neo_hookean_stress}
+
+    def stress(self, k, side):
+        p = self.params
+        if p.law == "neo_hookean":
+            return [f"sig{k} += neo_hookean_stress(l1_{k}, l2_{k}, {lit(p.shear_modulus)})"]
+        return [
+            f"el{k}, margin{k} = gent_stress(l1_{k}, l2_{k}, {lit(p.shear_modulus)}, {lit(p.locking)})",
+            f"if margin{k} <= 0.0:",
+            "    return GENT_LOCK",
+            f"sig{k} += el{k}",
+        ]
+
+    def energy_density(self, l1: float, l2: float) -> float:
+        p = self.params
+        locking = math.inf if p.law == "neo_hookean" else p.locking
+        return gent_energy_density(l1, l2, p.shear_modulus, locking)

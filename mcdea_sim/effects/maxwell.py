@@ -1,0 +1,30 @@
+"""Maxwell pressure: the electric field squeezes the membrane."""
+
+from __future__ import annotations
+
+import dataclasses
+
+from ..params import Params, param
+from .base import Effect, lit
+
+#: vacuum permittivity, F/m
+EPS0 = 8.8541878128e-12
+
+
+@dataclasses.dataclass(frozen=True)
+class MaxwellParams(Params):
+    section = "effects.maxwell"
+    permittivity: float = param(2.8, "-", "relative permittivity eps_r", 1.0, 1e4)
+
+
+class Maxwell(Effect):
+    """``sig -= eps0 eps_r E^2`` with ``E = phi / H``."""
+
+    name = "maxwell"
+    Params = MaxwellParams
+    summary = "Maxwell stress of the field: -eps0 eps_r E^2"
+    priority = 20
+
+    def stress(self, k, side):
+        eps = EPS0 * self.params.permittivity
+        return [f"sig{k} -= {lit(eps)} * E{k} * E{k}"]

@@ -1,0 +1,165 @@
+"""The integrator object: owns time, state, step counting and status; the
+method does the step, the controller chooses its size."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+
+from ..model import SAMPLE_COLUMNS, Model
+from ..params import ConfigError, Params, param
+from . import kernels as K
+from .control import Adaptive, FixedStep
+from .methods import METHODS, Method
+
+
+@dataclasses.dataclass(frozen=True)
+class IntegratorSpec(Params):
+    """What a scene says about integration: method and its controller settings.
+
+    ``step`` is used by fixed-step integration (``rk4``, or ``dopri5`` with
+    ``adaptive: false``); the tolerances by adaptive integration.
+    """
+
+    section = "integrator"
+    method: str = param("rk4", "", "integration method", choices=tuple(METHODS))
+    adaptive: bool = param(None, None, "error-controlled steps (default: when the method has an error estimate)")
+    step: float = param(1e-4, "s", "fixed step", 1e-9, 1.0)
+    rtol: float = param(1e-9, "-", "relative tolerance (adaptive)", 1e-15, 1.0)
+    atol: float = param(1e-11, "m", "absolute tolerance on positions (adaptive)", 1e-18, 1.0)
+    max_step: float = param(1e-2, "s", "largest adaptive step", 1e-9, 10.0)
+
+    def __post_init__(self):
+        super().__post_init__()
+        if self.adaptive not in (None, True, False):
+            raise ConfigError(f"{self.section}.adaptive = {self.adaptive!r}: allowed values are true, false")
+        if self.adaptive and not METHODS[self.method].adaptive_capable:
+            raise ConfigError(f"{self.section}.adaptive = true: method {self.method!r} has no error "
+                              f"estimate; adaptive methods: "
+                              f"{', '.join(m for m, v in METHODS.items() if v.adaptive_capable)}")
+
+    @property
+    def is_adaptive(self) -> bool:
+        if self.adaptive is None:
+            return METHODS[self.method].adaptive_capable
+        return bool(self.adaptive)
+
+    def controller(self) -> FixedStep | Adaptive:
+        if self.is_adaptive:
+            return Adaptive(rtol=self.rtol, atol=self.atol, max_step=self.max_step,
+                            first_step=min(1e-5, self.max_step))
+        return FixedStep(step=self.step)
+
+    def label(self) -> str:
+        if self.is_adaptive:
+            return f"{self.method} rtol={self.rtol:g} atol={self.atol:g}"
+        return f"{self.method} h={self.step:g}"
+
+
+@dataclasses.dataclass
+class AdvanceResult:
+    """What one call of the compiled loop did."""
+    status: int          # kernels.DONE, EVENT, FAILED, OUT_FULL, MAX_STEPS
+    rows: int            # sample rows written
+    event: int           # event code when status is EVENT
+    fail_reason: int     # guard code when status is FAILED
+    fail_time: float
+
+
+class Integrator:
+    """Integrates a :class:`Model` with a method and a step controller.
+
+    The public methods own time, state and counters; the compiled kernels do
+    the work. :meth:`step` takes exactly one step; :meth:`advance` runs the
+    compiled loop towards a time, writing samples on the global grid
+    ``k * sample_period``.
+    """
+
+    def __init__(self, model: Model, method: Method | str, controller: FixedStep | Adaptive,
+                 t0: float = 0.0, y0: np.ndarray | None = None) -> None:
+        self.model = model
+        self.method = METHODS[method] if isinstance(method, str) else method
+        if isinstance(controller, Adaptive) and not self.method.adaptive_capable:
+            raise ConfigError(f"integrator.method = {self.method.name!r} has no error estimate; "
+                              "use a fixed step")
+        self.controller = controller
+        n = model.n_states
+        self.y = np.zeros(n) if y0 is None else np.array(y0, dtype=float)
+        self.state = np.zeros(K.N_STATE)
+        self.state[K.S_T] = t0
+        self.state[K.S_H] = controller.to_array()[K.C_H_FIXED]
+        self.state[K.S_HCUR] = self.state[K.S_H]
+        self.ctrl = controller.to_array()
+        self.ctrl[K.C_ERR_ORDER] = max(self.method.error_order, 1)
+        self.ctrl[K.C_HAS_DENSE] = 1.0 if self.method.has_dense else 0.0
+        self._stages = np.zeros((self.method.stage_rows, n))
+        self._work = np.zeros((8, n))
+        self._mat = np.zeros((2, n, n))
+        self._info = np.zeros(5)
+        self.sample_period = 0.0
+
+    @property
+    def t(self) -> float:
+        return float(self.state[K.S_T])
+
+    @property
+    def steps(self) -> int:
+        return int(self.state[K.S_STEPS])
+
+    @property
+    def rejected(self) -> int:
+        return int(self.state[K.S_REJECTED])
+
+    @property
+    def rhs_calls(self) -> int:
+        return int(self.state[K.S_CALLS])
+
+    def reset(self, t: float, y: np.ndarray) -> None:
+        """Restart at ``(t, y)`` (first stage recomputed, step size kept)."""
+        self.state[K.S_T] = t
+        self.y[:] = y
+        self.invalidate()
+        self.set_sample_period(self.sample_period)
+
+    def invalidate(self) -> None:
+        """Inputs changed: the last stage can no longer serve as the next first."""
+        self.state[K.S_FSAL] = 0.0
+
+    def set_sample_period(self, period: float) -> None:
+        """Samples at the times ``k * period`` after the current time."""
+        self.sample_period = float(period)
+        if period > 0:
+            self.state[K.S_SAMPLE_K] = math.floor(self.t / period + 1e-9) + 1.0
+
+    def sample_buffer(self, t_end: float) -> np.ndarray:
+        rows = 2
+        if self.sample_period > 0 and math.isfinite(t_end):
+            rows = max(2, int(math.floor(t_end / self.sample_period) - self.state[K.S_SAMPLE_K]) + 3)
+        return np.zeros((rows, len(SAMPLE_COLUMNS)))
+
+    def run_kernel(self, t_end: float, inputs, exact: bool, out: np.ndarray,
+                   max_steps: int = 0) -> AdvanceResult:
+        """One call of the compiled loop (see :func:`kernels.advance_loop`)."""
+        u = inputs
+        self.ctrl[K.C_MAX_STEPS] = max_steps
+        m = self.method
+        K.advance_loop(self.model.rhs, self.model.post, self.model.voltages, m.step_fn,
+                       m.after_fn, m.dense_fn, m.tableau, self.y, self.state, self.ctrl,
+                       self.model.state_scale, u, float(t_end), exact,
+                       self.sample_period, out, self._stages, self._work, self._mat,
+                       self._info)
+        info = self._info
+        return AdvanceResult(int(info[0]), int(info[1]), int(info[2]), int(info[3]),
+                             float(info[4]))
+
+    def step(self, inputs) -> AdvanceResult:
+        """Take exactly one accepted step (or report why it failed)."""
+        out = np.zeros((0, len(SAMPLE_COLUMNS)))
+        saved = self.sample_period
+        self.sample_period = 0.0
+        try:
+            return self.run_kernel(math.inf, inputs, False, out, max_steps=1)
+        finally:
+            self.sample_period = saved

@@ -1,0 +1,274 @@
+"""Scenes: YAML files that say what is simulated.
+
+A scene names the effects it enables (only those are compiled), their
+parameters, the device, the drive of each membrane, the integrator and the
+run. Files are untrusted input: they are read with ``yaml.safe_load`` and
+every field is validated; an error names the field and what is allowed.
+
+Top-level fields:
+
+``name``, ``description``
+    text
+``device``
+    :class:`mcdea_sim.device.DeviceParams` fields
+``effects``
+    mapping of effect name to its parameters (``{}`` for defaults)
+``drive``
+    ``I`` and ``II``: a signal each, ``{kind: ..., <fields>}``
+``integrator``
+    :class:`mcdea_sim.integrators.IntegratorSpec` fields
+``initial``
+    ``rest`` (no-voltage equilibrium), ``drive_equilibrium`` (equilibrium at
+    the drive's t=0 voltages) or ``{d_I, d_II, v_I, v_II}`` in m and m/s
+``run``
+    ``duration`` (s) and ``sample_rate`` (Hz) of an offline run
+``sensor``
+    laser sensor model, :class:`mcdea_sim.sensor.LaserParams` fields
+"""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+import math
+import sys
+from collections.abc import Mapping
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+
+from . import effects as effect_registry
+from .device import DeviceParams
+from .integrators import IntegratorSpec
+from .model import Model
+from .params import ConfigError, Params, param
+from .sensor import LaserParams
+from .signals import Constant, Signal, signal_from_mapping
+from .simulator import Simulator
+
+TOP_LEVEL = ("name", "description", "device", "effects", "drive", "integrator", "initial",
+             "run", "sensor")
+SIDES = ("I", "II")
+INITIAL_CHOICES = ("rest", "drive_equilibrium")
+
+
+@dataclasses.dataclass(frozen=True)
+class RunParams(Params):
+    section = "run"
+    duration: float = param(1.0, "s", "offline run duration", 0.0, 1e7, low_open=True)
+    sample_rate: float = param(1000.0, "Hz", "output sample rate", 0.0, 1e7, low_open=True)
+
+
+@dataclasses.dataclass(frozen=True)
+class Scene:
+    name: str
+    description: str
+    device: DeviceParams
+    effects: tuple[effect_registry.Effect, ...]
+    drive: tuple[Signal, Signal]
+    integrator: IntegratorSpec
+    initial: str | tuple[float, float, float, float]
+    run: RunParams
+    sensor: LaserParams
+    source: dict
+
+    def model(self) -> Model:
+        """The compiled model of this scene (cached per process by effect set)."""
+        return build_model(self.device, self.effects)
+
+    def simulator(self, sample_period: float | None = None, model: Model | None = None
+                  ) -> Simulator:
+        """A simulator at the scene's initial state."""
+        model = model or self.model()
+        period = 1.0 / self.run.sample_rate if sample_period is None else sample_period
+        sim = Simulator(model, self.integrator, self.drive, sample_period=period,
+                        y0=self.initial_state(model))
+        return sim
+
+    def initial_state(self, model: Model) -> np.ndarray:
+        if self.initial == "rest":
+            return model.equilibrium((0.0, 0.0))
+        if self.initial == "drive_equilibrium":
+            volts = [float(s.at(np.array([0.0]))[0]) for s in self.drive]
+            return model.equilibrium(volts)
+        d_i, d_ii, v_i, v_ii = self.initial
+        volts = [float(s.at(np.array([0.0]))[0]) for s in self.drive]
+        return model.initial_state((d_i, d_ii), (v_i, v_ii), volts)
+
+    def effect_names(self) -> tuple[str, ...]:
+        return tuple(e.name for e in self.effects)
+
+
+_MODEL_CACHE: dict[str, Model] = {}
+
+
+def build_model(device: DeviceParams, effects) -> Model:
+    key = repr((device, [(e.name, e.params) for e in effects]))
+    if key not in _MODEL_CACHE:
+        fresh = [effect_registry.create(e.name, dataclasses.asdict(e.params)) for e in effects]
+        _MODEL_CACHE[key] = Model(device, fresh)
+    return _MODEL_CACHE[key]
+
+
+# ---- files ------------------------------------------------------------------
+def scenes_dir() -> Path:
+    """Directory of the shipped scenes (source tree or installed share dir)."""
+    here = Path(__file__).resolve().parent
+    candidates = [here.parent / "scenes", Path(sys.prefix) / "share" / "mcdea_ros" / "scenes"]
+    try:
+        from ament_index_python.packages import get_package_share_directory  # optional
+        candidates.append(Path(get_package_share_directory("mcdea_ros")) / "scenes")
+    except Exception:  # noqa: BLE001 - no ament index outside ROS installs
+        pass
+    for path in candidates:
+        if path.is_dir():
+            return path
+    return candidates[0]
+
+
+def shipped_scenes() -> dict[str, Path]:
+    """Shipped scene name -> file (names of hard scenes are ``hard/<name>``)."""
+    root = scenes_dir()
+    out = {}
+    for path in sorted(root.rglob("*.yaml")):
+        name = path.relative_to(root).with_suffix("").as_posix()
+        out[name] = path
+    return out
+
+
+def resolve(name_or_path: str | Path) -> Path:
+    """A shipped scene name or a path to a scene file."""
+    path = Path(name_or_path)
+    if path.suffix in (".yaml", ".yml") and path.exists():
+        return path
+    scenes = shipped_scenes()
+    key = str(name_or_path).removesuffix(".yaml")
+    if key in scenes:
+        return scenes[key]
+    raise ConfigError(f"scene {str(name_or_path)!r}: no such file and no shipped scene of that "
+                      f"name; shipped: {', '.join(scenes)}")
+
+
+def load(name_or_path: str | Path, overrides: Mapping[str, Any] | None = None) -> Scene:
+    """Load and validate a scene; ``overrides`` maps dotted keys to values."""
+    path = resolve(name_or_path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ConfigError(f"scene {path}: cannot read: {exc}") from exc
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        raise ConfigError(f"scene {path}: not valid YAML: {exc}") from exc
+    if data is None:
+        data = {}
+    if not isinstance(data, Mapping):
+        raise ConfigError(f"scene {path}: expected a mapping at the top level, got {type(data).__name__}")
+    data = copy.deepcopy(dict(data))
+    data.setdefault("name", path.stem)
+    for key, value in (overrides or {}).items():
+        apply_override(data, key, value)
+    return from_mapping(data)
+
+
+def parse_override(text: str) -> tuple[str, Any]:
+    """``dotted.key=value`` with the value read as YAML (numbers, booleans)."""
+    if "=" not in text:
+        raise ConfigError(f"--set {text!r}: expected dotted.key=value")
+    key, raw = text.split("=", 1)
+    try:
+        value = yaml.safe_load(raw)
+    except yaml.YAMLError:
+        value = raw
+    return key.strip(), value
+
+
+def apply_override(data: dict, dotted: str, value: Any) -> None:
+    parts = dotted.split(".")
+    if not all(parts):
+        raise ConfigError(f"--set {dotted!r}: empty field name")
+    if parts[0] not in TOP_LEVEL:
+        raise ConfigError(f"--set {dotted}: unknown field {parts[0]!r}; allowed: {', '.join(TOP_LEVEL)}")
+    node = data
+    for part in parts[:-1]:
+        child = node.get(part)
+        if child is None:
+            child = {}
+            node[part] = child
+        if not isinstance(child, dict):
+            raise ConfigError(f"--set {dotted}: {part!r} is not a mapping")
+        node = child
+    node[parts[-1]] = value
+
+
+def from_mapping(data: Mapping[str, Any]) -> Scene:
+    """Validate a scene mapping (as read from YAML) and build the scene."""
+    for key in data:
+        if key not in TOP_LEVEL:
+            raise ConfigError(f"{key}: unknown scene field; allowed: {', '.join(TOP_LEVEL)}")
+    name = data.get("name", "scene")
+    description = data.get("description", "")
+    if not isinstance(name, str):
+        raise ConfigError(f"name = {name!r}: expected text")
+    if not isinstance(description, str):
+        raise ConfigError(f"description = {description!r}: expected text")
+    device = DeviceParams.from_mapping(data.get("device"), "device")
+    effects = _effects(data.get("effects"))
+    drive = _drive(data.get("drive"))
+    integrator = IntegratorSpec.from_mapping(data.get("integrator"), "integrator")
+    initial = _initial(data.get("initial", "rest"))
+    run = RunParams.from_mapping(data.get("run"), "run")
+    sensor = LaserParams.from_mapping(data.get("sensor"), "sensor")
+    return Scene(name=name, description=description, device=device, effects=effects,
+                 drive=drive, integrator=integrator, initial=initial, run=run, sensor=sensor,
+                 source=dict(data))
+
+
+def _effects(block: Any) -> tuple[effect_registry.Effect, ...]:
+    if block is None:
+        raise ConfigError("effects: missing; a scene must name the effects it simulates; "
+                          f"allowed: {', '.join(effect_registry.REGISTRY)}")
+    if isinstance(block, list):
+        for item in block:
+            if not isinstance(item, str):
+                raise ConfigError(f"effects: list items must be effect names, got {item!r}")
+        block = {name: {} for name in block}
+    if not isinstance(block, Mapping):
+        raise ConfigError(f"effects: expected a mapping of effect name to parameters, got {block!r}")
+    return tuple(effect_registry.create(str(name), params) for name, params in block.items())
+
+
+def _drive(block: Any) -> tuple[Signal, Signal]:
+    if block is None:
+        return (Constant(), Constant())
+    if not isinstance(block, Mapping):
+        raise ConfigError(f"drive: expected a mapping with keys I and II, got {block!r}")
+    for key in block:
+        if key not in SIDES:
+            raise ConfigError(f"drive.{key}: unknown membrane; allowed: I, II")
+    return tuple(signal_from_mapping(block.get(side), f"drive.{side}") for side in SIDES)
+
+
+def _initial(block: Any):
+    if isinstance(block, str):
+        if block not in INITIAL_CHOICES:
+            raise ConfigError(f"initial = {block!r}: allowed values are {', '.join(INITIAL_CHOICES)} "
+                              "or a mapping d_I, d_II, v_I, v_II")
+        return block
+    if not isinstance(block, Mapping):
+        raise ConfigError(f"initial = {block!r}: allowed values are {', '.join(INITIAL_CHOICES)} "
+                          "or a mapping d_I, d_II, v_I, v_II")
+    allowed = ("d_I", "d_II", "v_I", "v_II")
+    for key in block:
+        if key not in allowed:
+            raise ConfigError(f"initial.{key}: unknown field; allowed: {', '.join(allowed)}")
+    values = []
+    for key in allowed:
+        value = block.get(key, 0.0)
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+            raise ConfigError(f"initial.{key} = {value!r}: expected a finite number (m or m/s)")
+        values.append(float(value))
+    return tuple(values)

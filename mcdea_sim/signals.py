@@ -1,0 +1,365 @@
+"""Drive signals: the voltage commanded on each membrane as a function of time.
+
+Each signal is a small frozen dataclass with ``at(t)`` (numpy) and
+``frequency(t)`` (the drive frequency, Hz, for analysis). For the compiled
+right-hand side a signal is encoded in a fixed slot of the input array
+``u`` (kind code plus up to :data:`N_PARAMS` numbers) and, for sampled
+:func:`signal_value` evaluates it in
+compiled code at the exact stage time, so offline runs see the continuous
+signal. Real-time commands are :class:`Constant` signals replaced at the
+time each command arrives (zero-order hold).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Mapping
+from typing import Any, ClassVar
+
+import numpy as np
+from numba import njit
+
+from .params import ConfigError, Params, param
+
+# Layout of one side's block in the input array u.
+N_PARAMS = 8
+U_KIND = 0
+U_PARAMS = 1
+U_ENABLED = U_PARAMS + N_PARAMS      # 1.0: field applied; 0.0: removed (breakdown)
+U_FLAGS = U_ENABLED + 1              # first latched flag of effects
+N_FLAGS = 4
+U_SIDE = U_FLAGS + N_FLAGS           # size of one side's block
+
+CONSTANT, COSINE, CHIRP, STEP, RAMP, PIECEWISE = range(6)
+TWO_PI = 2.0 * math.pi
+
+
+@njit(cache=True, error_model="numpy")
+def chirp_phase(tau: float, f0: float, f1: float, duration: float) -> float:
+    """Phase (rad) of a linear chirp tau seconds after its start."""
+    if tau <= 0.0:
+        return TWO_PI * f0 * tau
+    if tau <= duration:
+        return TWO_PI * (f0 * tau + 0.5 * (f1 - f0) / duration * tau * tau)
+    return TWO_PI * (0.5 * (f0 + f1) * duration + f1 * (tau - duration))
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def signal_value(t: float, u, side: int) -> float:
+    """Commanded voltage of ``side`` at time ``t`` (compiled).
+
+    The two kinds on the hot path (held commands and DC plus AC) are
+    evaluated inline; the others in :func:`_other_signal_value`.
+    """
+    base = side * U_SIDE
+    kind = u[base + U_KIND]
+    p = base + U_PARAMS
+    if kind == CONSTANT:
+        return u[p]
+    if kind == COSINE:
+        return u[p] + u[p + 1] * math.cos(TWO_PI * u[p + 2] * t + u[p + 3])
+    return _other_signal_value(t, u, side)
+
+
+@njit(cache=True, error_model="numpy")
+def _other_signal_value(t: float, u, side: int) -> float:
+    base = side * U_SIDE
+    kind = int(u[base + U_KIND])
+    p = base + U_PARAMS
+    if kind == CHIRP:
+        phase = chirp_phase(t - u[p + 4], u[p + 2], u[p + 3], u[p + 5])
+        return u[p] + u[p + 1] * math.cos(phase + u[p + 6])
+    if kind == STEP:
+        return u[p + 1] if t >= u[p + 2] else u[p]
+    if kind == RAMP:
+        t0 = u[p + 2]
+        t1 = u[p + 3]
+        if t <= t0:
+            return u[p]
+        if t >= t1:
+            return u[p + 1]
+        return u[p] + (u[p + 1] - u[p]) * (t - t0) / (t1 - t0)
+    # PIECEWISE: n times then n values stored in u from index u[p + 2]
+    n = int(u[p])
+    times = int(u[p + 2])
+    values = times + n
+    if t <= u[times]:
+        return u[values]
+    if t >= u[times + n - 1]:
+        return u[values + n - 1]
+    lo = 0
+    hi = n - 1
+    while hi - lo > 1:
+        mid = (lo + hi) // 2
+        if u[times + mid] <= t:
+            lo = mid
+        else:
+            hi = mid
+    if u[p + 1] == 0.0:
+        return u[values + lo]
+    w = (t - u[times + lo]) / (u[times + hi] - u[times + lo])
+    return u[values + lo] + w * (u[values + hi] - u[values + lo])
+
+
+class Signal(Params):
+    """Base of all drive signals.
+
+    To add a new signal: a frozen dataclass subclass with its fields, a
+    ``kind`` name, ``at``, ``frequency`` and ``encode``; a branch in
+    :func:`signal_value`; an entry in :data:`SIGNALS`.
+    """
+
+    kind: ClassVar[str] = ""
+    code: ClassVar[int] = CONSTANT
+
+    def at(self, t: np.ndarray) -> np.ndarray:
+        """Commanded voltage at times ``t``, V (numpy)."""
+        raise NotImplementedError
+
+    def frequency(self, t: np.ndarray) -> np.ndarray:
+        """Drive frequency, Hz (0 where the signal does not oscillate)."""
+        return np.zeros_like(np.asarray(t, dtype=float))
+
+    def encode(self) -> tuple[list[float], np.ndarray | None, np.ndarray | None]:
+        """(parameters for u, sample times, sample values)."""
+        raise NotImplementedError
+
+
+@dataclasses.dataclass(frozen=True)
+class Constant(Signal):
+    """A constant voltage (also how real-time commands are held)."""
+    kind = "constant"
+    code = CONSTANT
+    section = "drive"
+    value: float = param(0.0, "V", "voltage", -1e6, 1e6)
+
+    def at(self, t):
+        return np.full_like(np.asarray(t, dtype=float), self.value)
+
+    def encode(self):
+        return [self.value], None, None
+
+
+@dataclasses.dataclass(frozen=True)
+class Cosine(Signal):
+    """``dc + ac cos(2 pi freq t + phase)``: the paper's DC plus AC drive."""
+    kind = "cosine"
+    code = COSINE
+    section = "drive"
+    dc: float = param(0.0, "V", "DC voltage", -1e6, 1e6)
+    ac: float = param(0.0, "V", "AC amplitude", 0.0, 1e6)
+    freq: float = param(0.0, "Hz", "drive frequency", 0.0, 1e6)
+    phase: float = param(0.0, "rad", "phase theta", -1e3, 1e3)
+
+    def at(self, t):
+        t = np.asarray(t, dtype=float)
+        return self.dc + self.ac * np.cos(TWO_PI * self.freq * t + self.phase)
+
+    def frequency(self, t):
+        return np.full_like(np.asarray(t, dtype=float), self.freq)
+
+    def encode(self):
+        return [self.dc, self.ac, self.freq, self.phase], None, None
+
+
+@dataclasses.dataclass(frozen=True)
+class FixedPower(Signal):
+    """DC plus AC at a fixed mean square ``Ea = dc^2 + ac^2/2`` and ratio
+    ``ac/dc`` (the paper's case b)."""
+    kind = "fixed_power"
+    code = COSINE
+    section = "drive"
+    rms: float = param(2130.0, "V", "sqrt(Ea), root mean square voltage", 0.0, 1e6)
+    ratio: float = param(1.0, "-", "AC/DC amplitude ratio", 0.0, 1e3)
+    freq: float = param(0.0, "Hz", "drive frequency", 0.0, 1e6)
+    phase: float = param(0.0, "rad", "phase theta", -1e3, 1e3)
+
+    def as_cosine(self) -> Cosine:
+        dc = self.rms / math.sqrt(1.0 + 0.5 * self.ratio**2)
+        return Cosine(dc=dc, ac=self.ratio * dc, freq=self.freq, phase=self.phase)
+
+    def at(self, t):
+        return self.as_cosine().at(t)
+
+    def frequency(self, t):
+        return self.as_cosine().frequency(t)
+
+    def encode(self):
+        return self.as_cosine().encode()
+
+
+@dataclasses.dataclass(frozen=True)
+class Chirp(Signal):
+    """``dc + ac cos(phase(t) + phase0)`` with the frequency going linearly from
+    ``f_start`` to ``f_end`` over ``duration`` from ``start``; backward when
+    ``f_start > f_end``. Holds ``f_end`` afterwards."""
+    kind = "chirp"
+    code = CHIRP
+    section = "drive"
+    dc: float = param(0.0, "V", "DC voltage", -1e6, 1e6)
+    ac: float = param(0.0, "V", "AC amplitude", 0.0, 1e6)
+    f_start: float = param(0.0, "Hz", "frequency at the start", 0.0, 1e6)
+    f_end: float = param(120.0, "Hz", "frequency at the end", 0.0, 1e6)
+    duration: float = param(120.0, "s", "sweep duration", 0.0, 1e7, low_open=True)
+    start: float = param(0.0, "s", "sweep start time", 0.0, 1e7)
+    phase: float = param(0.0, "rad", "phase offset", -1e3, 1e3)
+
+    def _phase(self, t):
+        tau = np.asarray(t, dtype=float) - self.start
+        inside = np.clip(tau, 0.0, self.duration)
+        rate = (self.f_end - self.f_start) / self.duration
+        phase = TWO_PI * (self.f_start * inside + 0.5 * rate * inside**2)
+        phase = phase + TWO_PI * self.f_start * np.minimum(tau, 0.0)
+        return phase + TWO_PI * self.f_end * np.maximum(tau - self.duration, 0.0)
+
+    def at(self, t):
+        return self.dc + self.ac * np.cos(self._phase(t) + self.phase)
+
+    def frequency(self, t):
+        tau = np.clip(np.asarray(t, dtype=float) - self.start, 0.0, self.duration)
+        return self.f_start + (self.f_end - self.f_start) * tau / self.duration
+
+    def encode(self):
+        return [self.dc, self.ac, self.f_start, self.f_end, self.start, self.duration,
+                self.phase], None, None
+
+
+@dataclasses.dataclass(frozen=True)
+class Step(Signal):
+    """``before`` until ``time``, then ``after``."""
+    kind = "step"
+    code = STEP
+    section = "drive"
+    before: float = param(0.0, "V", "voltage before the step", -1e6, 1e6)
+    after: float = param(0.0, "V", "voltage after the step", -1e6, 1e6)
+    time: float = param(0.0, "s", "step time", 0.0, 1e7)
+
+    def at(self, t):
+        return np.where(np.asarray(t, dtype=float) >= self.time, self.after, self.before)
+
+    def encode(self):
+        return [self.before, self.after, self.time], None, None
+
+
+@dataclasses.dataclass(frozen=True)
+class Ramp(Signal):
+    """``start_v`` until ``t_start``, linear to ``end_v`` at ``t_end``, then held."""
+    kind = "ramp"
+    code = RAMP
+    section = "drive"
+    start_v: float = param(0.0, "V", "voltage before the ramp", -1e6, 1e6)
+    end_v: float = param(0.0, "V", "voltage after the ramp", -1e6, 1e6)
+    t_start: float = param(0.0, "s", "ramp start", 0.0, 1e7)
+    t_end: float = param(1.0, "s", "ramp end", 0.0, 1e7)
+
+    def __post_init__(self):
+        super().__post_init__()
+        if self.t_end <= self.t_start:
+            raise ConfigError(f"{self.section}.t_end = {self.t_end!r} must be after t_start = {self.t_start!r}")
+
+    def at(self, t):
+        return np.interp(np.asarray(t, dtype=float), [self.t_start, self.t_end],
+                         [self.start_v, self.end_v])
+
+    def encode(self):
+        return [self.start_v, self.end_v, self.t_start, self.t_end], None, None
+
+
+@dataclasses.dataclass(frozen=True)
+class Piecewise(Signal):
+    """Voltage from samples: linear between them (``hold: false``) or held
+    until the next one (``hold: true``, zero-order hold)."""
+    kind = "piecewise"
+    code = PIECEWISE
+    section = "drive"
+    times: tuple = param((0.0,), None, "sample times, s, increasing")
+    values: tuple = param((0.0,), None, "sample voltages, V")
+    hold: bool = param(False, None, "zero-order hold instead of linear")
+
+    def __post_init__(self):
+        times = _float_tuple(f"{self.section}.times", self.times)
+        values = _float_tuple(f"{self.section}.values", self.values)
+        if len(times) != len(values) or not times:
+            raise ConfigError(f"{self.section}.values: need as many values as times "
+                              f"(got {len(values)} values, {len(times)} times)")
+        if any(b <= a for a, b in zip(times, times[1:])):
+            raise ConfigError(f"{self.section}.times: must be strictly increasing")
+        if not isinstance(self.hold, bool):
+            raise ConfigError(f"{self.section}.hold = {self.hold!r}: allowed values are true, false")
+        object.__setattr__(self, "times", times)
+        object.__setattr__(self, "values", values)
+
+    def at(self, t):
+        t = np.asarray(t, dtype=float)
+        times, values = np.array(self.times), np.array(self.values)
+        if self.hold:
+            idx = np.clip(np.searchsorted(times, t, side="right") - 1, 0, len(times) - 1)
+            return values[idx]
+        return np.interp(t, times, values)
+
+    def encode(self):
+        linear = 0.0 if self.hold else 1.0
+        return [float(len(self.times)), linear], np.array(self.times), np.array(self.values)
+
+
+def _float_tuple(path: str, seq: Any) -> tuple[float, ...]:
+    if not isinstance(seq, (list, tuple)):
+        raise ConfigError(f"{path} = {seq!r}: expected a list of numbers")
+    out = []
+    for i, x in enumerate(seq):
+        if isinstance(x, bool) or not isinstance(x, (int, float)) or not math.isfinite(x):
+            raise ConfigError(f"{path}[{i}] = {x!r}: expected a finite number")
+        out.append(float(x))
+    return tuple(out)
+
+
+SIGNALS: dict[str, type[Signal]] = {
+    cls.kind: cls for cls in (Constant, Cosine, FixedPower, Chirp, Step, Ramp, Piecewise)}
+
+
+def signal_from_mapping(data: Mapping[str, Any] | None, section: str) -> Signal:
+    """Build a signal from a scene block ``{kind: ..., <fields>}``."""
+    if data is None:
+        return Constant()
+    if not isinstance(data, Mapping):
+        raise ConfigError(f"{section}: expected a mapping with a 'kind', got {data!r}")
+    data = dict(data)
+    kind = data.pop("kind", "constant")
+    if kind not in SIGNALS:
+        raise ConfigError(f"{section}.kind = {kind!r}: allowed values are {', '.join(SIGNALS)}")
+    cls = SIGNALS[kind]
+    return cls.from_mapping(data, section)
+
+
+def sample_slots(signal: Signal) -> int:
+    """Room a signal needs in the tail of ``u``."""
+    return 2 * len(getattr(signal, "times", ())) if isinstance(signal, Piecewise) else 0
+
+
+def make_input_array(signals) -> np.ndarray:
+    """The input array ``u`` for two drive signals, fields enabled, no flags."""
+    u = np.zeros(2 * U_SIDE + sum(sample_slots(s) for s in signals))
+    tail = 2 * U_SIDE
+    for side, signal in enumerate(signals):
+        encode_into(u, side, signal, tail)
+        u[side * U_SIDE + U_ENABLED] = 1.0
+        tail += sample_slots(signal)
+    return u
+
+
+def encode_into(u: np.ndarray, side: int, signal: Signal, tail: int) -> None:
+    """Write ``signal`` into side ``side``'s block of ``u``; samples of a
+    piecewise signal go to ``u[tail:]``."""
+    numbers, times, values = signal.encode()
+    base = side * U_SIDE
+    u[base + U_KIND] = signal.code
+    u[base + U_PARAMS:base + U_PARAMS + N_PARAMS] = 0.0
+    u[base + U_PARAMS:base + U_PARAMS + len(numbers)] = numbers
+    if times is not None:
+        n = len(times)
+        if tail + 2 * n > u.shape[0]:
+            raise ValueError("input array has no room for the samples")
+        u[base + U_PARAMS + 2] = tail
+        u[tail:tail + n] = times
+        u[tail + n:tail + 2 * n] = values

@@ -1,0 +1,218 @@
+"""The stepping API: a simulated device that advances to a time.
+
+:class:`Simulator` holds a model, an integrator and the two drive signals.
+``advance(to_time)`` integrates with the inputs as they are and returns the
+samples on the sample grid; ``set_command`` changes a membrane's voltage
+exactly at the time given (zero-order hold), so a command stream replays
+identically. Guard events (faults, limits, failed steps) are recorded with
+their time and reason.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Sequence
+
+import numpy as np
+
+from . import guards
+from .integrators import Integrator, IntegratorSpec
+from .integrators import kernels as K
+from .model import SAMPLE_COLUMNS, Model
+from .signals import CONSTANT, N_FLAGS, U_ENABLED, U_FLAGS, U_KIND, U_PARAMS, U_SIDE, Constant, Signal
+
+#: after a step the integrator cannot complete, the state is held and the
+#: readings marked invalid until the end of the advance call, then the
+#: device restarts from rest (MuJoCo's bad-acceleration reset).
+RESET_AFTER_FAILURE = True
+
+
+@dataclasses.dataclass(frozen=True)
+class GuardEvent:
+    time: float      # s
+    kind: str        # guards.NAMES value
+    side: str | None  # "I", "II" or None
+    detail: str = ""
+
+    def as_dict(self) -> dict:
+        return {"time": self.time, "kind": self.kind, "side": self.side, "detail": self.detail}
+
+
+@dataclasses.dataclass
+class Samples:
+    """Sample rows ``t, d_I, d_II, v_I, v_II, phi_I, phi_II`` (SI) and validity."""
+    data: np.ndarray
+    valid: np.ndarray
+
+    @property
+    def t(self) -> np.ndarray:
+        return self.data[:, 0]
+
+    def column(self, name: str) -> np.ndarray:
+        return self.data[:, SAMPLE_COLUMNS.index(name)]
+
+    def __len__(self) -> int:
+        return self.data.shape[0]
+
+    @staticmethod
+    def concat(parts: Sequence["Samples"]) -> "Samples":
+        if not parts:
+            return Samples(np.zeros((0, len(SAMPLE_COLUMNS))), np.zeros(0, dtype=bool))
+        return Samples(np.concatenate([p.data for p in parts]),
+                       np.concatenate([p.valid for p in parts]))
+
+
+class Simulator:
+    """One simulated device.
+
+    Parameters
+    ----------
+    model:
+        The compiled model.
+    integrator:
+        Method and controller settings.
+    signals:
+        Drive signal of membrane I and II.
+    sample_period:
+        Sample grid spacing, s (samples at ``k * sample_period``); 0: none.
+    y0:
+        Initial state (default: the rest state).
+    """
+
+    def __init__(self, model: Model, integrator: IntegratorSpec,
+                 signals: Sequence[Signal] = (Constant(), Constant()),
+                 sample_period: float = 1e-3, y0: np.ndarray | None = None,
+                 t0: float = 0.0) -> None:
+        self.model = model
+        self.spec = integrator
+        self.signals = list(signals)
+        self.inputs = model.make_inputs(self.signals)
+        self._rest: np.ndarray | None = None
+        if y0 is None:
+            y0 = self.rest_state()
+        self.integrator = Integrator(model, integrator.method, integrator.controller(), t0, y0)
+        self.integrator.set_sample_period(sample_period)
+        self.events: list[GuardEvent] = []
+        self.event_counts: dict[str, int] = {}
+        self.failed_steps = 0
+        self.resets = 0
+
+    # ---- state --------------------------------------------------------------
+    @property
+    def t(self) -> float:
+        return self.integrator.t
+
+    @property
+    def y(self) -> np.ndarray:
+        return self.integrator.y
+
+    @property
+    def sample_period(self) -> float:
+        return self.integrator.sample_period
+
+    def rest_state(self) -> np.ndarray:
+        """Static equilibrium with no voltage (cached)."""
+        if self._rest is None:
+            self._rest = self.model.equilibrium((0.0, 0.0))
+        return self._rest.copy()
+
+    def faults(self) -> tuple[bool, bool]:
+        """Latched breakdown fault of membrane I and II."""
+        u = self.inputs
+        return tuple(u[k * U_SIDE + U_ENABLED] == 0.0 for k in (0, 1))
+
+    def clear_faults(self) -> None:
+        u = self.inputs
+        for k in (0, 1):
+            u[k * U_SIDE + U_ENABLED] = 1.0
+            u[k * U_SIDE + U_FLAGS:k * U_SIDE + U_FLAGS + N_FLAGS] = 0.0
+        self.integrator.invalidate()
+
+    # ---- inputs ---------------------------------------------------------------
+    def set_signal(self, side: int, signal: Signal) -> None:
+        """Replace membrane ``side``'s drive from the current time on
+        (latched faults and flags are kept)."""
+        self.signals[side] = signal
+        latched = self.inputs[:2 * U_SIDE].copy()
+        self.inputs = self.model.make_inputs(self.signals)
+        for k in (0, 1):
+            keep = slice(k * U_SIDE + U_ENABLED, (k + 1) * U_SIDE)
+            self.inputs[keep] = latched[keep]
+        self.integrator.invalidate()
+
+    def set_command(self, side: int, volts: float, at_time: float | None = None) -> Samples:
+        """Hold membrane ``side`` at ``volts`` from ``at_time`` (default: now).
+
+        Integrates exactly to ``at_time`` first and returns the samples that
+        produced; the change then happens at that time.
+        """
+        samples = Samples.concat([])
+        if at_time is not None and at_time > self.t:
+            samples = self.advance(at_time, exact=True)
+        base = side * U_SIDE
+        if self.inputs[base + U_KIND] != CONSTANT:
+            self.set_signal(side, Constant(value=float(volts)))
+        else:
+            # the hot path of real-time commands: only the held value changes
+            self.inputs[base + U_PARAMS] = volts
+            self.signals[side] = Constant(value=float(volts))
+            self.integrator.invalidate()
+        return samples
+
+    # ---- stepping -------------------------------------------------------------
+    def advance(self, to_time: float, exact: bool = False) -> Samples:
+        """Integrate towards ``to_time`` and return the samples passed.
+
+        Without ``exact`` the integrator stops at its last whole step before
+        ``to_time`` (steps do not depend on how a run is split into calls);
+        with ``exact`` it lands on ``to_time``.
+        """
+        parts: list[Samples] = []
+        while True:
+            out = self.integrator.sample_buffer(to_time)
+            result = self.integrator.run_kernel(to_time, self.inputs, exact, out)
+            if result.rows:
+                data = out[:result.rows].copy()
+                parts.append(Samples(data, np.isfinite(data).all(axis=1)))
+            if result.status == K.EVENT:
+                self._record(result.event, self.t)
+                continue
+            if result.status == K.OUT_FULL:
+                continue
+            if result.status == K.FAILED:
+                parts.append(self._handle_failure(result, to_time))
+            break
+        return Samples.concat(parts)
+
+    def run(self, duration: float) -> Samples:
+        """Offline run for ``duration`` seconds from the current time."""
+        return self.advance(self.t + duration, exact=True)
+
+    def _record(self, code: int, time: float, detail: str = "") -> None:
+        kind, side = guards.event_name(code)
+        self.events.append(GuardEvent(time, kind, side, detail))
+        key = kind if side is None else f"{kind}_{side}"
+        self.event_counts[key] = self.event_counts.get(key, 0) + 1
+
+    def _handle_failure(self, result, to_time: float) -> Samples:
+        """Last resort: report, hold the last valid state with invalid readings
+        until ``to_time``, then restart from rest."""
+        self.failed_steps += 1
+        reason = guards.NAMES.get(result.fail_reason, "error_estimate")
+        self._record(guards.STEP_FAILED, result.fail_time,
+                     f"step could not be completed: {reason} at t={result.fail_time:.9g} s")
+        held = self.y.copy()
+        rows = []
+        period = self.sample_period
+        if period > 0:
+            k = self.integrator.state[K.S_SAMPLE_K]
+            while k * period <= to_time + K.TIME_EPS:
+                rows.append([k * period, *held[:4], math.nan, math.nan])
+                k += 1
+            self.integrator.state[K.S_SAMPLE_K] = k
+        data = np.array(rows, dtype=float).reshape(-1, len(SAMPLE_COLUMNS))
+        restart = self.rest_state() if RESET_AFTER_FAILURE else held
+        self.integrator.reset(max(to_time, self.t), restart)
+        self.resets += 1
+        return Samples(data, np.zeros(len(rows), dtype=bool))

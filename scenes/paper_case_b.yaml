@@ -1,0 +1,13 @@
+name: paper_case_b
+description: >-
+  Paper case (b): membrane I at a fixed mean square voltage Ea = dc^2 + ac^2/2
+  (that of case a, sqrt(Ea) = 2131 V) with AC/DC ratio 0.5; vary the ratio from
+  0 to 1 with --set drive.I.ratio=...
+device: {}
+effects: {gent: {}, viscosity: {}, maxwell: {}, magnets: {}}
+drive:
+  I: {kind: fixed_power, rms: 2131.1, ratio: 0.5, freq: 63.0}
+  II: {kind: constant, value: 0.0}
+integrator: {method: rk4, step: 1.0e-4}
+initial: drive_equilibrium
+run: {duration: 5.0, sample_rate: 2000.0}

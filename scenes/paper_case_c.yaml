@@ -1,0 +1,13 @@
+name: paper_case_c
+description: >-
+  Paper case (c): both membranes at 1.74 kV DC + 1.74 kV AC at the same
+  frequency, membrane II shifted by theta (here pi/2); tune theta from 0 to
+  2 pi with --set drive.II.phase=...
+device: {}
+effects: {gent: {}, viscosity: {}, maxwell: {}, magnets: {}}
+drive:
+  I: {kind: cosine, dc: 1740.0, ac: 1740.0, freq: 63.0, phase: 0.0}
+  II: {kind: cosine, dc: 1740.0, ac: 1740.0, freq: 63.0, phase: 1.5707963267948966}
+integrator: {method: rk4, step: 1.0e-4}
+initial: drive_equilibrium
+run: {duration: 5.0, sample_rate: 2000.0}

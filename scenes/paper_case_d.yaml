@@ -1,0 +1,13 @@
+name: paper_case_d
+description: >-
+  Paper case (d): both membranes driven at 1.74 kV DC + 1.74 kV AC at different
+  frequencies (31 and 32 Hz, near the in-phase superharmonic): beats at 2 Hz in
+  the response (the response is at twice the drive).
+device: {}
+effects: {gent: {}, viscosity: {}, maxwell: {}, magnets: {}}
+drive:
+  I: {kind: cosine, dc: 1740.0, ac: 1740.0, freq: 31.0}
+  II: {kind: cosine, dc: 1740.0, ac: 1740.0, freq: 32.0}
+integrator: {method: rk4, step: 1.0e-4}
+initial: drive_equilibrium
+run: {duration: 6.0, sample_rate: 2000.0}

@@ -1,0 +1,68 @@
+"""ament_python package ``mcdea_ros``: the pure-Python core ``mcdea_sim`` and
+the ROS 2 layer ``mcdea_ros``. ``colcon build`` installs the executables
+under ``lib/mcdea_ros`` (where ``ros2 run`` looks) and the scenes and
+config under ``share/mcdea_ros``; ``pip install -e .`` gives the same
+console scripts in a virtual environment."""
+
+from glob import glob
+
+from setuptools import find_packages, setup
+
+PACKAGE = "mcdea_ros"
+
+setup(
+    name=PACKAGE,
+    version="0.1.0",
+    packages=find_packages(include=["mcdea_sim", "mcdea_sim.*", "mcdea_ros", "mcdea_ros.*"]),
+    data_files=[
+        ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
+        (f"share/{PACKAGE}", ["package.xml"]),
+        (f"share/{PACKAGE}/scenes", glob("scenes/*.yaml")),
+        (f"share/{PACKAGE}/scenes/hard", glob("scenes/hard/*.yaml")),
+        (f"share/{PACKAGE}/config", glob("config/*.yaml")),
+    ],
+    python_requires=">=3.10",
+    # The core's requirements. ROS comes from the ROS install (colcon) or the
+    # 'ros' extra (PyPI wheels); it is never a core requirement.
+    install_requires=[
+        "setuptools",
+        "numpy>=1.26",
+        "scipy>=1.11",
+        "numba>=0.60",
+        "pyyaml>=6",
+        "mcap>=1.2,<2",
+        "rerun-sdk[catalog]>=0.41,<0.42",
+    ],
+    extras_require={
+        "ros": [
+            "ros-rclpy[fastrtps]",
+            "ros-std-msgs",
+            "ros-sensor-msgs",
+            "ros-diagnostic-msgs",
+            "ros-rosgraph-msgs",
+        ],
+        "figures": ["matplotlib>=3.7"],
+        "test": [
+            "pytest>=7",
+            "hypothesis>=6",
+            "rosbags>=0.10",
+            "colcon-core",
+            "colcon-ros",
+            "ruff",
+        ],
+    },
+    zip_safe=True,
+    maintainer="MCDEA simulator maintainers",
+    maintainer_email="maintainers@mcdea-sim.invalid",
+    description="MCDEA device simulator for ROS 2",
+    license="Apache-2.0",
+    entry_points={
+        "console_scripts": [
+            "mcdea-sim = mcdea_sim.cli:main",
+            "mcdea_sim_node = mcdea_ros.sim_node:main",
+            "mcdea_drive_node = mcdea_ros.drive_node:main",
+            "mcdea_amplitude_controller = mcdea_ros.amplitude_controller:main",
+            "mcdea_replay_node = mcdea_ros.replay_node:main",
+        ],
+    },
+)
