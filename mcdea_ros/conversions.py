@@ -1,0 +1,93 @@
+"""The one module that converts between ROS messages and core types.
+
+Readings: a :class:`mcdea_sim.simulator.Samples` chunk becomes
+``sensor_msgs/Range`` messages through :mod:`mcdea_sim.sensor`
+(``range_I = standoff - d_I``, ``range_II = standoff + d_II``; REP 117
+-Inf/+Inf/NaN for too close/too far/invalid), and back again for
+controllers. Times: seconds <-> ``builtin_interfaces/Time``. Commands:
+``std_msgs/Float64`` volts -> float.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from builtin_interfaces.msg import Time
+from sensor_msgs.msg import Range
+
+from mcdea_sim.sensor import LaserParams, displacement_to_range, range_to_displacement
+from mcdea_sim.simulator import Samples
+
+SIDE_NAMES = ("I", "II")
+#: sample column of the displacement of magnet I and II (see mcdea_sim.model.SAMPLE_COLUMNS)
+DISPLACEMENT_COLUMN = (1, 2)
+NS_PER_S = 1_000_000_000
+
+
+def seconds_to_ns(seconds: float) -> int:
+    """Seconds to integer nanoseconds, rounded to the nearest ns."""
+    return round(seconds * 1e9)
+
+
+def set_stamp(stamp: Time, ns: int) -> None:
+    """Write integer nanoseconds into a ``builtin_interfaces/Time`` in place."""
+    stamp.sec, stamp.nanosec = divmod(int(ns), NS_PER_S)
+
+
+def stamp_to_seconds(stamp: Time) -> float:
+    """``builtin_interfaces/Time`` to seconds."""
+    return stamp.sec + stamp.nanosec * 1e-9
+
+
+def stamp_to_ns(stamp: Time) -> int:
+    return stamp.sec * NS_PER_S + stamp.nanosec
+
+
+def range_template(sensor: LaserParams, frame_id: str) -> Range:
+    """A ``Range`` message with the constant fields of one laser filled in."""
+    msg = Range()
+    msg.header.frame_id = frame_id
+    msg.radiation_type = Range.INFRARED
+    msg.field_of_view = float(sensor.field_of_view)
+    msg.min_range = float(sensor.min_range)
+    msg.max_range = float(sensor.max_range)
+    return msg
+
+
+def sample_readings(samples: Samples, sensor: LaserParams,
+                    rng: np.random.Generator | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Readings (m, REP 117 values) of laser I and II for every sample row."""
+    readings = []
+    for side in (0, 1):
+        d = samples.data[:, DISPLACEMENT_COLUMN[side]]
+        readings.append(displacement_to_range(d, side, sensor, valid=samples.valid, rng=rng))
+    return readings[0], readings[1]
+
+
+def fill_range(msg: Range, reading: float, stamp_ns: int) -> Range:
+    """Set the reading (m) and stamp (ns) of a template message in place."""
+    set_stamp(msg.header.stamp, stamp_ns)
+    msg.range = float(reading)
+    return msg
+
+
+def range_msg_to_displacement(msg: Range, side: int, sensor: LaserParams) -> float:
+    """Magnet displacement (m) of a reading; NaN when the reading is out of
+    range or invalid (REP 117 -Inf/+Inf/NaN)."""
+    reading = float(msg.range)
+    if not math.isfinite(reading):
+        return math.nan
+    return float(range_to_displacement(reading, side, sensor))
+
+
+def ranges_to_displacement(readings: np.ndarray, side: int, sensor: LaserParams) -> np.ndarray:
+    """Vectorised :func:`range_msg_to_displacement` on readings (m)."""
+    readings = np.asarray(readings, dtype=float)
+    d = range_to_displacement(readings, side, sensor)
+    return np.where(np.isfinite(readings), d, math.nan)
+
+
+def volts_from_command(msg) -> float:
+    """Volts of a ``std_msgs/Float64`` command."""
+    return float(msg.data)

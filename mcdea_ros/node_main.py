@@ -1,0 +1,38 @@
+"""The one ``main`` every executable of the package shares: init, build the
+node, spin, clean shutdown on Ctrl-C / SIGTERM / external shutdown, and a
+clear one-line error with exit code 2 when the configuration is invalid."""
+
+from __future__ import annotations
+
+import sys
+from collections.abc import Callable
+
+import rclpy
+from rclpy.exceptions import ParameterException
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+
+from mcdea_sim.params import ConfigError
+
+#: exit code of a node refused at start because a parameter or scene is invalid
+EXIT_CONFIG = 2
+
+
+def run_node(factory: Callable[[], Node], args: list[str] | None = None) -> int:
+    """Create the node with ``factory`` and spin it until shutdown; returns the exit code."""
+    rclpy.init(args=args)
+    node = None
+    code = 0
+    try:
+        node = factory()
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except (ConfigError, ParameterException, ValueError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        code = EXIT_CONFIG
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return code

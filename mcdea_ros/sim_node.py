@@ -1,0 +1,476 @@
+"""``mcdea_sim_node``: the simulated MCDEA on a ROS 2 network.
+
+Voltage commands in (``membrane_I/voltage``, ``membrane_II/voltage``,
+``std_msgs/Float64``, V), laser readings out (``laser_I/range``,
+``laser_II/range``, ``sensor_msgs/Range``, one per sample, stamped with the
+sample's simulation time), ``/diagnostics`` at about 1 Hz and, in free-run
+mode, ``/clock``. All topic names except ``/diagnostics`` and ``/clock`` are
+relative, so a namespace puts several devices side by side.
+
+The node only wires ROS to the core: the device, the integration, the drive
+signals and the sensor model are :mod:`mcdea_sim`. Each tick it works out
+the simulation time the clock asks for, advances the
+:class:`~mcdea_sim.simulator.Simulator` to it (``exact=False``, so the steps
+do not depend on how the run is split into ticks) and publishes the samples
+produced. A command is applied at the current simulation time with
+``set_command(..., at_time=...)`` (an exact cut), so a command stream at the
+same times replays bit-identically.
+
+Clock modes (parameter ``clock_mode``):
+
+``realtime`` (default)
+    simulation time locked to the wall clock (monotonic). After a stall the
+    node catches up in bounded chunks within a per-tick budget and counts the
+    late ticks; if it falls behind by more than ``max_lag`` it skips ahead
+    (counted as a slip, reported in the diagnostics) rather than drifting.
+``sim_time``
+    follows an external ``/clock`` (``use_sim_time`` is set; setting
+    ``use_sim_time:=true`` also selects this mode). The simulation starts at
+    the first ``/clock`` message.
+``free_run``
+    own simulated time, as fast as possible (``real_time_factor: 0``) or at
+    ``real_time_factor`` times the wall clock; publishes ``/clock``.
+
+Stamps are ``origin + t`` where ``t`` is the sample's simulation time and
+``origin`` is the ROS time when simulation started (wall clock in realtime,
+the first ``/clock`` in sim_time, 0 in free_run).
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+
+import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from rclpy.clock import Clock, ClockType
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rosgraph_msgs.msg import Clock as ClockMsg
+from sensor_msgs.msg import Range
+from std_msgs.msg import Float64
+
+from mcdea_sim import scenes
+from mcdea_sim.integrators import METHODS
+from mcdea_sim.params import ConfigError
+from mcdea_sim.simulator import Samples, Simulator
+
+from . import conversions as conv
+from .commands import CLAMPED, REJECTED_NONFINITE, CommandLimits
+from .node_main import run_node
+
+CLOCK_MODES = ("realtime", "sim_time", "free_run")
+SIDES = conv.SIDE_NAMES
+
+#: sensor-data QoS for the readings (best effort, volatile); the depth holds
+#: a catch-up burst after a stall
+READING_QOS = QoSProfile(reliability=ReliabilityPolicy.BEST_EFFORT,
+                         durability=DurabilityPolicy.VOLATILE,
+                         history=HistoryPolicy.KEEP_LAST, depth=100)
+#: commands must not get lost: reliable
+COMMAND_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.VOLATILE,
+                         history=HistoryPolicy.KEEP_LAST, depth=10)
+CLOCK_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, depth=10)
+
+#: ticks never run faster than this (Python timers above ~2 kHz only burn CPU);
+#: each tick publishes every sample that is due
+MAX_TICK_RATE = 2000.0  # Hz
+#: a tick is late when more than this many publish periods of simulated time
+#: are due when it runs (a sample went out more than half a period late)
+LATE_PERIODS = 1.5
+#: free run as fast as possible: wall time spent advancing per tick, s
+FREE_RUN_BUDGET = 0.005
+#: throttle of repeated warnings, s
+WARN_THROTTLE = 2.0
+
+SampleSink = Callable[[Samples], None]
+CommandSink = Callable[[int, float, float, "float | None", bool], None]
+
+
+class SimNode(Node):
+    """The device node (see the module docstring)."""
+
+    def __init__(self, **kwargs) -> None:
+        super().__init__("mcdea_sim_node", **kwargs)
+        p = self._declare_parameters()
+        self.clock_mode = p["clock_mode"]
+        if self.get_parameter("use_sim_time").value:
+            self.clock_mode = "sim_time"
+        if self.clock_mode == "sim_time" and not self.get_parameter("use_sim_time").value:
+            self.set_parameters([Parameter("use_sim_time", Parameter.Type.BOOL, True)])
+        self.real_time_factor = p["real_time_factor"] if self.clock_mode == "free_run" else 1.0
+
+        # ---- the core ----------------------------------------------------------
+        self.publish_rate = p["sensor_rate"]
+        internal = p["internal_rate"] or self.publish_rate
+        decimation = internal / self.publish_rate
+        if internal < self.publish_rate or abs(decimation - round(decimation)) > 1e-9:
+            raise ConfigError(f"internal_rate = {internal!r}: must be a whole multiple of "
+                              f"sensor_rate = {self.publish_rate!r} Hz (or 0: the sensor rate)")
+        self.internal_rate = float(internal)
+        self.decimation = round(decimation)
+        self.scene = load_scene(p)
+        self.sensor = self.scene.sensor
+        self.rng = np.random.default_rng(p["seed"])
+        self.get_logger().info(
+            f"scene {self.scene.name!r} ({', '.join(self.scene.effect_names())}), "
+            f"{self.scene.integrator.label()}, clock {self.clock_mode}, readings at "
+            f"{self.publish_rate:g} Hz, internal samples at {self.internal_rate:g} Hz; compiling...")
+        model = self.scene.model()
+        warm = self.scene.simulator(sample_period=1.0 / self.internal_rate, model=model)
+        warm.advance(0.002)   # compiles the kernels now, not on the first tick
+        self.sim: Simulator = self.scene.simulator(sample_period=1.0 / self.internal_rate, model=model)
+
+        # ---- extension points -------------------------------------------------
+        # Recording and live views attach here. Every sample the simulator
+        # produces at the internal rate (before decimation to the publish rate)
+        # is passed to each sink as a mcdea_sim.simulator.Samples chunk, in time
+        # order: sink(samples) -> None. Called on the executor thread; keep it fast.
+        self.sample_sinks: list[SampleSink] = []
+        # Every command that arrives, applied or not, and every command-timeout
+        # fallback (reported as volts_received = volts_applied = safe_voltage):
+        # sink(side, sim_time, volts_received, volts_applied | None, accepted) -> None,
+        # side 0 = I, 1 = II, sim_time in s of simulation time (where the
+        # command took effect, or would have).
+        self.command_sinks: list[CommandSink] = []
+
+        # ---- commands ---------------------------------------------------------
+        self.limits = CommandLimits(p["v_min"], p["v_max"], p["reject_margin"])
+        self.command_timeout = p["command_timeout"]
+        self.safe_voltage = min(max(p["safe_voltage"], self.limits.v_min), self.limits.v_max)
+        self.last_command_time = [0.0, 0.0]
+        self.held: list[float | None] = [None, None]   # None: the scene's drive
+        if not p["use_scene_drive"]:
+            self.held = [0.0, 0.0]
+        self.counts = {"commands_received": 0, "commands_accepted": 0, "commands_clamped": 0,
+                           "commands_rejected": 0, "command_timeouts": 0, "ticks": 0, "late_ticks": 0,
+                           "slips": 0, "samples_published": 0}
+        self.slipped_time = 0.0
+        self.max_backlog = 0.0
+        self._events_seen = 0
+
+        # ---- ROS interface ----------------------------------------------------
+        prefix = p["frame_prefix"]
+        self.range_pubs = [self.create_publisher(Range, f"laser_{s}/range", READING_QOS) for s in SIDES]
+        self.range_msgs = [conv.range_template(self.sensor, f"{prefix}laser_{s}") for s in SIDES]
+        self.command_subs = [
+            self.create_subscription(Float64, f"membrane_{s}/voltage",
+                                     lambda msg, side=k: self._on_command(side, msg), COMMAND_QOS)
+            for k, s in enumerate(SIDES)]
+        self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        self.clock_pub = None
+        if self.clock_mode == "free_run":
+            self.clock_pub = self.create_publisher(ClockMsg, "/clock", CLOCK_QOS)
+            self.clock_msg = ClockMsg()
+        self.steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self.catchup_budget = p["catchup_budget"]
+        self.max_lag = p["max_lag"]
+        self.free_run_chunk = p["free_run_chunk"]
+        self.publish_period = 1.0 / self.publish_rate
+
+        self.origin_ns: int | None = None     # ROS time of simulation time 0
+        self.wall0 = 0.0
+        if self.clock_mode != "sim_time":
+            self._start(0 if self.clock_mode == "free_run" else self.get_clock().now().nanoseconds)
+        tick = 1.0 / min(self.publish_rate, MAX_TICK_RATE)
+        if self.clock_mode == "free_run" and self.real_time_factor == 0:
+            tick = 0.0
+        self.tick_timer = self.create_timer(tick, self._tick, clock=self.steady)
+        self._diag_last = (time.monotonic(), self.sim.t)
+        self.diag_timer = self.create_timer(p["diagnostics_period"], self._publish_diagnostics,
+                                            clock=self.steady)
+        self.get_logger().info("ready")
+
+    # ---- parameters -------------------------------------------------------------
+    def _declare(self, name: str, default, description: str, low=None, high=None,
+                 choices: tuple[str, ...] | None = None):
+        desc = ParameterDescriptor(description=description, read_only=True)
+        if low is not None and isinstance(default, float):
+            desc.floating_point_range = [FloatingPointRange(from_value=float(low), to_value=float(high),
+                                                            step=0.0)]
+        elif low is not None and isinstance(default, int) and not isinstance(default, bool):
+            desc.integer_range = [IntegerRange(from_value=int(low), to_value=int(high), step=1)]
+        if choices:
+            desc.additional_constraints = f"one of: {', '.join(choices)}"
+        value = self.declare_parameter(name, default, desc).value
+        if choices and value not in choices:
+            raise ConfigError(f"parameter {name} = {value!r}: allowed values are {', '.join(choices)}")
+        return value
+
+    def _declare_parameters(self) -> dict:
+        d = self._declare
+        methods = ("",) + tuple(METHODS)
+        return {
+            "scene": d("scene", "paper_case_a", "shipped scene name or path to a scene YAML file"),
+            "use_scene_drive": d("use_scene_drive", False,
+                              "keep the scene's drive signals until the first command on a membrane "
+                              "(default: both membranes held at 0 V until commanded)"),
+            "sensor_rate": d("sensor_rate", 1000.0, "rate of the published laser readings, Hz",
+                          1.0, 100000.0),
+            "internal_rate": d("internal_rate", 0.0,
+                            "internal sample rate seen by sample sinks (recording), Hz; a whole "
+                            "multiple of sensor_rate; 0: sensor_rate", 0.0, 1.0e6),
+            "integrator": d("integrator", "", "integration method (empty: the scene's)", choices=methods),
+            "step": d("step", 0.0, "fixed integration step, s (0: the scene's)", 0.0, 0.01),
+            "clock_mode": d("clock_mode", "realtime", "realtime | sim_time | free_run",
+                         choices=CLOCK_MODES),
+            "real_time_factor": d("real_time_factor", 0.0,
+                               "free_run only: simulated seconds per wall second (0: as fast as "
+                               "possible)", 0.0, 10000.0),
+            "command_timeout": d("command_timeout", 1.0,
+                              "no command on a membrane for this long (s of simulation time): its "
+                              "voltage goes to safe_voltage, warned once, counted; 0: never",
+                              0.0, 3600.0),
+            "safe_voltage": d("safe_voltage", 0.0, "voltage applied on a command timeout, V",
+                           -10000.0, 10000.0),
+            "v_min": d("v_min", 0.0, "lowest accepted command, V (lower ones are clamped)",
+                    -10000.0, 10000.0),
+            "v_max": d("v_max", 5000.0, "highest accepted command, V (higher ones are clamped)",
+                    -10000.0, 10000.0),
+            "reject_margin": d("reject_margin", 1000.0,
+                            "commands further than this outside [v_min, v_max] are refused, V",
+                            0.0, 1.0e6),
+            "noise_std": d("noise_std", -1.0,
+                        "laser noise standard deviation, m (negative: the scene's sensor value)",
+                        -1.0, 1.0),
+            "resolution": d("resolution", -1.0,
+                         "laser resolution, m (negative: the scene's sensor value)", -1.0, 1.0),
+            "seed": d("seed", 0, "seed of the sensor noise", 0, 2**31 - 1),
+            "frame_prefix": d("frame_prefix", "", "prefix of the frame ids laser_I and laser_II"),
+            "diagnostics_period": d("diagnostics_period", 1.0, "period of /diagnostics, s (wall)",
+                                 0.05, 60.0),
+            "catchup_budget": d("catchup_budget", 0.02,
+                             "wall time one tick may spend catching up after a stall, s",
+                             0.0001, 1.0),
+            "max_lag": d("max_lag", 0.5,
+                      "behind the clock by more than this (s), the node skips ahead (a slip, "
+                      "counted) instead of drifting", 0.01, 60.0),
+            "free_run_chunk": d("free_run_chunk", 0.01,
+                             "free_run as fast as possible: simulated time per advance call, s",
+                             0.0001, 1.0),
+        }
+
+    # ---- time -------------------------------------------------------------------
+    def _start(self, origin_ns: int) -> None:
+        self.origin_ns = int(origin_ns)
+        self.wall0 = time.monotonic()
+        self._diag_last = (self.wall0, self.sim.t)
+
+    def clock_target(self) -> float | None:
+        """The simulation time the clock asks for now, s (None before the first /clock)."""
+        if self.clock_mode == "sim_time":
+            now = self.get_clock().now().nanoseconds
+            if self.origin_ns is None:
+                if now <= 0:
+                    return None
+                self._start(now)
+            return (now - self.origin_ns) * 1e-9
+        if self.clock_mode == "free_run" and self.real_time_factor == 0:
+            return self.sim.t
+        return (time.monotonic() - self.wall0) * self.real_time_factor - self.slipped_time
+
+    # ---- the loop ---------------------------------------------------------------
+    def _tick(self) -> None:
+        if self.clock_mode == "free_run" and self.real_time_factor == 0:
+            self._free_run_tick()
+            return
+        target = self.clock_target()
+        if target is None:
+            return
+        self.counts["ticks"] += 1
+        self._check_timeouts(target)
+        backlog = target - self.sim.t
+        self.max_backlog = max(self.max_backlog, backlog)
+        if backlog > LATE_PERIODS * self.publish_period + self.scene.integrator.step:
+            self.counts["late_ticks"] += 1
+        if backlog > self.max_lag:
+            skip = backlog - self.publish_period
+            self.counts["slips"] += 1
+            self.get_logger().warning(
+                f"{backlog * 1e3:.0f} ms behind the clock: skipping {skip * 1e3:.0f} ms "
+                f"(slip {self.counts['slips']})", throttle_duration_sec=WARN_THROTTLE)
+            if self.clock_mode == "sim_time":
+                self.origin_ns += conv.seconds_to_ns(skip)
+            else:
+                self.slipped_time += skip
+            target -= skip
+        self._advance_to(target, time.monotonic() + self.catchup_budget)
+        if self.clock_pub is not None:
+            self._publish_clock()
+
+    def _free_run_tick(self) -> None:
+        deadline = time.monotonic() + FREE_RUN_BUDGET
+        self.counts["ticks"] += 1
+        while time.monotonic() < deadline:
+            target = self.sim.t + self.free_run_chunk
+            self._check_timeouts(target)
+            self._emit(self.sim.advance(target))
+            self._publish_clock()
+
+    def _advance_to(self, target: float, deadline: float) -> None:
+        """Advance towards ``target`` in chunks of at most ``max_lag`` / 10,
+        stopping at ``deadline`` (wall, monotonic); the next tick goes on."""
+        chunk = max(self.max_lag / 10.0, self.publish_period)
+        while self.sim.t < target:
+            before = self.sim.t
+            self._emit(self.sim.advance(min(target, before + chunk)))
+            if self.sim.t <= before or time.monotonic() > deadline:
+                break
+
+    def _check_timeouts(self, now: float) -> None:
+        if self.command_timeout <= 0:
+            return
+        for side in (0, 1):
+            held = self.held[side]
+            if held is None or held == self.safe_voltage:
+                continue
+            due = self.last_command_time[side] + self.command_timeout
+            if now >= due:
+                self.counts["command_timeouts"] += 1
+                self.get_logger().warning(
+                    f"membrane_{SIDES[side]}: no command for {self.command_timeout:g} s; "
+                    f"voltage set to {self.safe_voltage:g} V (timeout {self.counts['command_timeouts']})")
+                self._apply(side, self.safe_voltage, self.safe_voltage, max(due, self.sim.t))
+
+    # ---- commands ---------------------------------------------------------------
+    def _command_time(self) -> float:
+        target = self.clock_target()
+        if target is None or self.clock_mode == "free_run":
+            return self.sim.t
+        return min(max(target, self.sim.t), self.sim.t + self.max_lag)
+
+    def _on_command(self, side: int, msg: Float64) -> None:
+        volts = conv.volts_from_command(msg)
+        self.counts["commands_received"] += 1
+        applied, outcome = self.limits.check(volts)
+        at = self._command_time()
+        if applied is None:
+            self.counts["commands_rejected"] += 1
+            why = "not a finite number" if outcome == REJECTED_NONFINITE else (
+                f"more than {self.limits.reject_margin:g} V outside "
+                f"[{self.limits.v_min:g}, {self.limits.v_max:g}] V")
+            self.get_logger().warning(
+                f"membrane_{SIDES[side]}/voltage = {volts!r} refused ({why}); keeping "
+                f"{self.held[side]} V ({self.counts['commands_rejected']} refused so far)",
+                throttle_duration_sec=WARN_THROTTLE)
+            for sink in self.command_sinks:
+                sink(side, at, volts, None, False)
+            return
+        if outcome == CLAMPED:
+            self.counts["commands_clamped"] += 1
+            self.get_logger().warning(
+                f"membrane_{SIDES[side]}/voltage = {volts!r} clamped to {applied:g} V "
+                f"({self.counts['commands_clamped']} clamped so far)",
+                throttle_duration_sec=WARN_THROTTLE)
+        self.counts["commands_accepted"] += 1
+        self._apply(side, volts, applied, at)
+
+    def _apply(self, side: int, received: float, applied: float, at: float) -> None:
+        self._emit(self.sim.set_command(side, applied, at_time=at))
+        self.held[side] = applied
+        self.last_command_time[side] = at
+        for sink in self.command_sinks:
+            sink(side, at, received, applied, True)
+
+    # ---- output -----------------------------------------------------------------
+    def _emit(self, samples: Samples) -> None:
+        if len(samples) == 0:
+            return
+        for sink in self.sample_sinks:
+            sink(samples)
+        if self.decimation > 1:
+            k = np.rint(samples.t * self.internal_rate).astype(np.int64)
+            keep = (k % self.decimation) == 0
+            samples = Samples(samples.data[keep], samples.valid[keep])
+            if len(samples) == 0:
+                return
+        readings = conv.sample_readings(samples, self.sensor, self.rng)
+        stamps = self.origin_ns + np.rint(samples.t * 1e9).astype(np.int64)
+        for row in range(len(samples)):
+            stamp = int(stamps[row])
+            for side in (0, 1):
+                msg = conv.fill_range(self.range_msgs[side], readings[side][row], stamp)
+                self.range_pubs[side].publish(msg)
+        self.counts["samples_published"] += len(samples)
+
+    def _publish_clock(self) -> None:
+        conv.set_stamp(self.clock_msg.clock, self.origin_ns + conv.seconds_to_ns(self.sim.t))
+        self.clock_pub.publish(self.clock_msg)
+
+    def _new_events(self) -> None:
+        events = self.sim.events
+        for event in events[self._events_seen:]:
+            self.get_logger().warning(
+                f"guard event at t={event.time:.6f} s: {event.kind}"
+                f"{'' if event.side is None else ' on membrane ' + event.side}"
+                f"{': ' + event.detail if event.detail else ''}", throttle_duration_sec=WARN_THROTTLE)
+        self._events_seen = len(events)
+
+    def diagnostics(self) -> DiagnosticStatus:
+        """The node's status: counters, real-time factor, guard events, faults."""
+        self._new_events()
+        now = time.monotonic()
+        last_wall, last_sim = self._diag_last
+        rtf = (self.sim.t - last_sim) / (now - last_wall) if now > last_wall else 0.0
+        self._diag_last = (now, self.sim.t)
+        faults = self.sim.faults()
+        status = DiagnosticStatus()
+        status.name = f"{self.get_fully_qualified_name()}: simulator"
+        status.hardware_id = f"mcdea_sim:{self.scene.name}"
+        level, message = DiagnosticStatus.OK, "running"
+        if self.counts["slips"]:
+            level, message = DiagnosticStatus.WARN, (
+                f"cannot keep up with the clock: {self.counts['slips']} slips, "
+                f"{self.slipped_time:.3f} s skipped")
+        if any(faults):
+            level, message = DiagnosticStatus.ERROR, "breakdown fault latched"
+        if self.origin_ns is None:
+            level, message = DiagnosticStatus.WARN, "waiting for /clock"
+        status.level, status.message = level, message
+        values = dict(
+            clock_mode=self.clock_mode, sim_time=f"{self.sim.t:.6f}",
+            real_time_factor=f"{rtf:.4g}", steps=self.sim.integrator.steps,
+            max_backlog_ms=f"{self.max_backlog * 1e3:.3f}",
+            slipped_time=f"{self.slipped_time:.6f}",
+            fault_I=faults[0], fault_II=faults[1],
+            failed_steps=self.sim.failed_steps, resets=self.sim.resets,
+            voltage_I=self.held[0], voltage_II=self.held[1],
+            **self.counts,
+            **{f"event_{k}": v for k, v in sorted(self.sim.event_counts.items())})
+        status.values = [KeyValue(key=k, value=str(v)) for k, v in values.items()]
+        return status
+
+    def _publish_diagnostics(self) -> None:
+        msg = DiagnosticArray()
+        msg.header.stamp = self.get_clock().now().to_msg()
+        msg.status = [self.diagnostics()]
+        self.diag_pub.publish(msg)
+
+
+def load_scene(p: dict) -> scenes.Scene:
+    """The scene with the node's overrides: held 0 V commands instead of the
+    scene's drive (unless ``use_scene_drive``), integrator, sensor noise."""
+    overrides = {}
+    if not p["use_scene_drive"]:
+        overrides["drive.I"] = {"kind": "constant", "value": 0.0}
+        overrides["drive.II"] = {"kind": "constant", "value": 0.0}
+    if p["integrator"]:
+        overrides["integrator.method"] = p["integrator"]
+    if p["step"] > 0:
+        overrides["integrator.step"] = p["step"]
+    if p["noise_std"] >= 0:
+        overrides["sensor.noise_std"] = p["noise_std"]
+    if p["resolution"] >= 0:
+        overrides["sensor.resolution"] = p["resolution"]
+    return scenes.load(p["scene"], overrides=overrides)
+
+
+def main(args: list[str] | None = None) -> None:
+    raise SystemExit(run_node(SimNode, args))
+
+
+if __name__ == "__main__":
+    main()
