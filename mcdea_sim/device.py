@@ -14,7 +14,7 @@ import math
 from .params import ConfigError, Params, param
 
 #: Flat-state magnet centre distance g, m. Calibrated: see docs/calibration.md.
-CALIBRATED_GAP = 1.0e-3
+CALIBRATED_GAP = 1.35e-3
 
 
 @dataclasses.dataclass(frozen=True)

@@ -1,0 +1,137 @@
+"""Every registered effect: it builds, leaves a static equilibrium, and the
+force it adds has the physical sign."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from mcdea_sim import effects, guards
+from mcdea_sim.device import DeviceParams
+from mcdea_sim.model import Model
+from mcdea_sim.signals import Constant
+from reference import PUBLISHED, membrane_force
+
+BASE = ("gent", "magnets")
+
+
+def model_with(*names, **params) -> Model:
+    chosen = dict.fromkeys(BASE + names)
+    return Model(DeviceParams(), [effects.create(n, params.get(n, {})) for n in chosen])
+
+
+def accel(model, y, volts=(0.0, 0.0)):
+    u = model.make_inputs([Constant(value=volts[0]), Constant(value=volts[1])])
+    full = model.initial_state(y[:2], y[2:4], volts)
+    dy, status = model.derivative(0.0, full, u)
+    assert status == guards.OK
+    return dy
+
+
+@pytest.mark.parametrize("name", sorted(effects.REGISTRY))
+def test_every_effect_builds_and_has_a_static_equilibrium(name):
+    """Each effect added to elasticity + magnets: the model compiles, a rest
+    state exists and is static (zero velocity and acceleration there)."""
+    model = model_with(name)
+    rest = model.equilibrium()
+    u = model.make_inputs()
+    dy, status = model.derivative(0.0, rest, u)
+    assert status == guards.OK
+    assert np.all(np.isfinite(dy))
+    np.testing.assert_allclose(dy[:4], 0.0, atol=1e-6)
+    # only enabled effects are compiled: adding one changes the generated code
+    # (asymmetry at its defaults changes no constant)
+    if name not in BASE + ("asymmetry",):
+        assert model.source != model_with().source
+
+
+def test_gent_restores_towards_the_plane():
+    model = Model(DeviceParams(), [effects.create("gent", {})])
+    for d in (1e-4, 1e-3, 3e-3):
+        dy = accel(model, np.array([d, -d, 0.0, 0.0]))
+        assert dy[2] < 0 < dy[3]
+    dy = accel(model, np.zeros(4))
+    assert dy[2] == 0.0 and dy[3] == 0.0
+
+
+def test_neo_hookean_is_gent_without_locking():
+    gent = Model(DeviceParams(), [effects.create("gent", {"locking": 1e6})])
+    neo = Model(DeviceParams(), [effects.create("gent", {"law": "neo_hookean"})])
+    y = np.array([2e-3, -1e-3, 0.0, 0.0])
+    np.testing.assert_allclose(accel(gent, y), accel(neo, y), rtol=1e-5)
+
+
+def test_gent_locking_is_a_guard():
+    model = Model(DeviceParams(), [effects.create("gent", {"locking": 0.5})])
+    u = model.make_inputs()
+    _, status = model.derivative(0.0, np.array([6e-3, 0.0, 0.0, 0.0]), u)
+    assert status == guards.GENT_LOCK
+
+
+def test_viscosity_opposes_motion():
+    model = model_with("viscosity")
+    y = np.array([2e-3, -2e-3, 0.0, 0.0])
+    still = accel(model, y)
+    moving = accel(model, y + np.array([0, 0, 0.3, -0.3]))
+    assert moving[2] < still[2] and moving[3] > still[3]
+
+
+def test_maxwell_relaxes_the_membrane():
+    """Voltage lowers the membrane tension: the repulsion pushes the magnets further."""
+    model = model_with("maxwell")
+    y = np.array([2e-3, -2e-3, 0.0, 0.0])
+    assert accel(model, y, (3000.0, 3000.0))[2] > accel(model, y)[2]
+    rest0 = model.equilibrium()
+    rest_v = model.equilibrium((3000.0, 0.0))
+    assert rest_v[0] > rest0[0]
+
+
+def test_magnets_push_apart_equal_and_opposite():
+    model = Model(DeviceParams(), [effects.create("magnets", {})])
+    dy = accel(model, np.array([1e-3, -1e-3, 0.0, 0.0]))
+    assert dy[2] > 0 and dy[3] == pytest.approx(-dy[2])
+    s = DeviceParams().gap + 2e-3
+    assert dy[2] * PUBLISHED["m"] == pytest.approx(PUBLISHED["k"] * s ** -PUBLISHED["z"], rel=1e-12)
+
+
+def test_gravity_pulls_down():
+    model = model_with("gravity")
+    y = np.array([2e-3, -2e-3, 0.0, 0.0])
+    diff = accel(model, y) - accel(model_with(), y)
+    np.testing.assert_allclose(diff[2:4], [-9.81, -9.81], rtol=1e-12)
+
+
+def test_tension_only_carries_no_compression():
+    """A field whose Maxwell stress exceeds the elastic stress: with tension_only
+    the membrane exerts no force; without it, it would push the magnet away."""
+    volts = (12000.0, 0.0)
+    y = np.array([1e-3, -2e-3, 0.0, 0.0])
+    expected_push = membrane_force(1e-3, 0.0, volts[0], PUBLISHED, viscous=False)
+    assert expected_push > 0  # compressive stress pushes outwards
+    slack = model_with("maxwell", "tension_only")
+    plain = model_with("maxwell")
+    s = DeviceParams().gap + y[0] - y[1]
+    fmag = PUBLISHED["k"] * s ** -PUBLISHED["z"]
+    assert accel(plain, y, volts)[2] * PUBLISHED["m"] == pytest.approx(expected_push + fmag, rel=1e-9)
+    assert accel(slack, y, volts)[2] * PUBLISHED["m"] == pytest.approx(fmag, rel=1e-12)
+
+
+def test_asymmetry_scales_side_two():
+    model = model_with("asymmetry", asymmetry={"mass_factor": 2.0})
+    y = np.array([2e-3, -2e-3, 0.0, 0.0])
+    sym = accel(model_with(), y)
+    dy = accel(model, y)
+    assert dy[2] == pytest.approx(sym[2])
+    assert dy[3] == pytest.approx(sym[3] / 2.0)
+
+
+def test_amplifier_lags_and_rails():
+    model = model_with("amplifier", amplifier={"time_constant": 1e-3, "v_max": 4000.0})
+    u = model.make_inputs([Constant(value=6000.0), Constant(value=1000.0)])
+    y = model.initial_state((2e-3, -2e-3), commands=(0.0, 0.0))
+    dy, status = model.derivative(0.0, y, u)
+    assert status == guards.OK
+    i = model.state_names.index("amp_I")
+    # lag towards the railed command 4000 V from 0 V with tau 1 ms; slew limit 1e8 V/s
+    assert dy[i] == pytest.approx(4000.0 / 1e-3)
+    assert dy[i + 1] == pytest.approx(1000.0 / 1e-3)
