@@ -31,6 +31,7 @@ setup(
         "numba>=0.60",
         "pyyaml>=6",
         "mcap>=1.2,<2",
+        "mcap-ros2-support>=0.5,<1",   # ROS 2 message decoder for rerun-convert
         "rerun-sdk[catalog]>=0.41,<0.42",
     ],
     extras_require={

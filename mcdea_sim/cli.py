@@ -104,10 +104,14 @@ def cmd_run(args) -> int:
     overrides = _overrides(args.set)
     scene = scenes.load(args.scene, overrides)
     duration = args.duration if args.duration is not None else scene.run.duration
+    _check_rrd(args.rerun)
     sim = scene.simulator()
     samples = experiments.run_with_progress(sim, duration, Progress("run", not args.json))
     if args.out:
         write_samples(Path(args.out), samples)
+    if args.rerun:
+        from .viz import rerun_log
+        rerun_log.record_run(args.rerun, scene, samples, sim.events)
     summary = _summary(scene, sim, samples)
     if args.json:
         print(json.dumps(summary, indent=2))
@@ -117,27 +121,56 @@ def cmd_run(args) -> int:
     return 0
 
 
+def _check_rrd(path: str | None) -> None:
+    if path is not None and Path(path).suffix != ".rrd":
+        raise ConfigError(f"--rerun {path}: the file must end in .rrd")
+
+
 def cmd_sweep(args) -> int:
     scene = scenes.load(args.scene, _overrides(args.set))
+    _check_rrd(args.rerun)
     result = experiments.sweep(scene, args.f_from, args.f_to, args.rate,
                                sample_rate=args.sample_rate,
                                progress=Progress("sweep", not args.json))
+    # the return sweep (--both-directions) starts afresh from the scene's initial state
+    sweeps = {"forward" if args.f_to > args.f_from else "backward": result}
+    if args.both_directions:
+        sweeps["backward" if args.f_to > args.f_from else "forward"] = experiments.sweep(
+            scene, args.f_to, args.f_from, args.rate, sample_rate=args.sample_rate,
+            progress=Progress("return sweep", not args.json))
     if args.out:
         write_samples(Path(args.out), result.samples)
+    if args.rerun:
+        from .viz import rerun_log
+        rerun_log.record_sweep(args.rerun, scene, sweeps)
     peaks = [p.as_dict() for p in result.peaks]
     if args.json:
-        print(json.dumps({"scene": scene.name, "from_hz": args.f_from, "to_hz": args.f_to,
-                          "rate_hz_per_s": args.rate, "peaks": peaks,
-                          "finite": bool(np.isfinite(result.samples.data[:, :5]).all()),
-                          "guard_events": [e.as_dict() for e in result.simulator.events]},
-                         indent=2))
+        report = {"scene": scene.name, "from_hz": args.f_from, "to_hz": args.f_to,
+                  "rate_hz_per_s": args.rate, "peaks": peaks,
+                  "finite": bool(np.isfinite(result.samples.data[:, :5]).all()),
+                  "guard_events": [e.as_dict() for e in result.simulator.events]}
+        if args.both_directions:
+            report["return_sweep"] = {"from_hz": args.f_to, "to_hz": args.f_from,
+                                      "peaks": [p.as_dict() for p in list(sweeps.values())[1].peaks]}
+        print(json.dumps(report, indent=2))
     else:
         direction = "forward" if args.f_to > args.f_from else "backward"
         print(f"{scene.name}: {direction} sweep {args.f_from:g} -> {args.f_to:g} Hz at {args.rate:g} Hz/s")
         print(f"{'drive Hz':>9} {'amplitude mm':>13} {'response Hz':>12}  harmonic  mode")
-        for p in result.peaks:
-            print(f"{p.drive_hz:9.2f} {p.amplitude_m * 1e3:13.4f} {p.response_hz:12.2f}  "
-                  f"{p.harmonic:8s}  {p.mode}")
+        for label, swept in sweeps.items():
+            if args.both_directions:
+                print(f"-- {label}")
+            for p in swept.peaks:
+                print(f"{p.drive_hz:9.2f} {p.amplitude_m * 1e3:13.4f} {p.response_hz:12.2f}  "
+                      f"{p.harmonic:8s}  {p.mode}")
+    return 0
+
+
+def cmd_rerun_convert(args) -> int:
+    from .viz import convert
+    summary = convert.convert(args.mcap, args.rrd)
+    print(f"{args.rrd}: {summary['samples']} samples from {len(summary['topics'])} topics "
+          f"(sensor: {summary['sensor']})")
     return 0
 
 
@@ -166,6 +199,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--set", action="append", metavar="KEY=VALUE",
                    help="override a scene field, e.g. --set effects.viscosity.eta=100")
     p.add_argument("--json", action="store_true", help="print a JSON summary")
+    p.add_argument("--rerun", metavar="OUT.rrd", help="write a Rerun recording (open it with `rerun OUT.rrd`)")
     p.set_defaults(func=cmd_run)
 
     p = sub.add_parser("sweep", help="chirp frequency sweep and resonance peaks",
@@ -179,7 +213,18 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", help="write the samples to .csv or .npz")
     p.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a scene field")
     p.add_argument("--json", action="store_true", help="print JSON with the peaks")
+    p.add_argument("--rerun", metavar="OUT.rrd",
+                   help="write a Rerun recording with the frequency response (open it with `rerun OUT.rrd`)")
+    p.add_argument("--both-directions", action="store_true",
+                   help="also sweep back from --to to --from (hysteresis; JSON key return_sweep)")
     p.set_defaults(func=cmd_sweep)
+
+    p = sub.add_parser("rerun-convert", help="convert an MCAP recording to a Rerun .rrd",
+                       description="Convert a ROS 2 MCAP recording of the device (laser_*/range, "
+                                   "membrane_*/voltage) to a Rerun recording; open it with `rerun OUT.rrd`.")
+    p.add_argument("mcap", metavar="IN.mcap", help="the .mcap file or a bag directory holding one")
+    p.add_argument("rrd", metavar="OUT.rrd", help="the Rerun recording to write")
+    p.set_defaults(func=cmd_rerun_convert)
     return parser
 
 

@@ -1,0 +1,101 @@
+"""Quantities derived from sample rows for display (numpy only).
+
+Everything here works on plain arrays so the offline recorder, the live
+sink and the static figures show the same thing.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy import signal as sps
+
+from .. import analysis
+
+#: an AC drive smaller than this (V amplitude) is treated as no drive
+MIN_DRIVE_AC_V = 1.0
+
+
+def modal_coordinates(d_i: np.ndarray, d_ii: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """In-phase ``(d_I + d_II)/2`` and antiphase ``(d_I - d_II)/2`` coordinates
+    (same unit as the inputs)."""
+    d_i = np.asarray(d_i, dtype=float)
+    d_ii = np.asarray(d_ii, dtype=float)
+    return 0.5 * (d_i + d_ii), 0.5 * (d_i - d_ii)
+
+
+def envelope(x: np.ndarray) -> np.ndarray:
+    """Beat envelope: magnitude of the analytic signal of ``x`` about its mean
+    (:func:`mcdea_sim.analysis.beat`); NaN samples give a NaN envelope."""
+    x = np.asarray(x, dtype=float)
+    finite = np.isfinite(x)
+    if finite.sum() < 8:
+        return np.full_like(x, np.nan)
+    filled = np.where(finite, x, np.nanmean(x))
+    env = np.abs(sps.hilbert(filled - filled.mean()))    # as analysis.beat, without its FFT
+    return np.where(finite, env, np.nan)
+
+
+def drive_frequency(t: np.ndarray, phi: np.ndarray) -> float:
+    """Drive frequency (Hz) seen in a stretch of commanded voltage ``phi`` (V):
+    the dominant spectral line, or 0 when the voltage has no AC part."""
+    phi = np.asarray(phi, dtype=float)
+    if len(phi) < 16 or not np.isfinite(phi).all():
+        return 0.0
+    if 0.5 * np.ptp(phi) < MIN_DRIVE_AC_V:
+        return 0.0
+    f, _ = analysis.dominant_frequency(np.asarray(t, dtype=float), phi, fmin=0.2)
+    return f
+
+
+def drive_side(phi_i: np.ndarray, phi_ii: np.ndarray) -> int | None:
+    """The membrane (0 = I, 1 = II) with the larger AC drive, None if neither
+    oscillates."""
+    spans = [0.5 * np.ptp(p) if len(p) and np.isfinite(p).all() else 0.0 for p in (phi_i, phi_ii)]
+    if max(spans) < MIN_DRIVE_AC_V:
+        return None
+    return int(np.argmax(spans))
+
+
+def strobe_times(t: np.ndarray, phi: np.ndarray, level: float) -> np.ndarray:
+    """Times (s) at which ``phi`` crosses ``level`` upwards (linear
+    interpolation between samples): one per drive period, at the same drive
+    phase, so the state sampled there is a Poincare section."""
+    t = np.asarray(t, dtype=float)
+    phi = np.asarray(phi, dtype=float) - level
+    if len(t) < 2:
+        return np.zeros(0)
+    up = np.flatnonzero((phi[:-1] < 0.0) & (phi[1:] >= 0.0))
+    w = -phi[up] / (phi[up + 1] - phi[up])
+    return t[up] + w * (t[up + 1] - t[up])
+
+
+def poincare_points(t: np.ndarray, phi: np.ndarray, d: np.ndarray, v: np.ndarray,
+                    level: float | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Poincare section of ``(d, v)`` strobed by the drive ``phi``.
+
+    Parameters
+    ----------
+    t, phi:
+        Sample times (s) and the commanded voltage of the strobing membrane (V).
+    d, v:
+        Displacement (m) and velocity (m/s) of a magnet at the same times.
+    level:
+        Strobe level, V (default: the mean of ``phi``, i.e. the DC part).
+
+    Returns (strobe times [k], points [k, 2] of (d, v)).
+    """
+    if level is None:
+        level = float(np.mean(phi)) if len(phi) else 0.0
+    times = strobe_times(t, phi, level)
+    points = np.column_stack([np.interp(times, t, d), np.interp(times, t, v)])
+    return times, points
+
+
+def window_spectrum(t: np.ndarray, x: np.ndarray, f_max: float) -> tuple[np.ndarray, np.ndarray]:
+    """Amplitude spectrum of ``x`` up to ``f_max`` Hz (Hann window,
+    amplitude-corrected, :func:`mcdea_sim.analysis.spectrum`).
+
+    Returns (bin frequencies, Hz; amplitudes, unit of ``x``)."""
+    freqs, amp = analysis.spectrum(np.asarray(t, dtype=float), np.asarray(x, dtype=float))
+    keep = freqs <= f_max
+    return freqs[keep], amp[keep]
