@@ -1,0 +1,371 @@
+"""The recorder: a sink for every simulator sample and every voltage command.
+
+What a recording holds (ROS 2 MCAP; topic names relative to the node's
+namespace, default ``/``):
+
+==========================  ===============================  ==========================
+topic                       type                             log time
+==========================  ===============================  ==========================
+``/membrane_I/voltage``     ``std_msgs/msg/Float64``         sim time at receipt
+``/membrane_II/voltage``    ``std_msgs/msg/Float64``         sim time at receipt
+``/laser_I/range``          ``sensor_msgs/msg/Range``        sample sim time (= stamp)
+``/laser_II/range``         ``sensor_msgs/msg/Range``        sample sim time (= stamp)
+``/mcdea/applied_command``  ``std_msgs/msg/Float64MultiArray``  sim time of the change
+==========================  ===============================  ==========================
+
+The voltage topics hold the commands as received, the laser topics a
+reading for *every* sample at the simulator's sample rate (the node's
+internal rate, not its publish rate), computed by
+:func:`mcdea_sim.sensor.displacement_to_range` without noise. Each
+``/mcdea/applied_command`` message is ``[side, sim_time_s, volts_received,
+volts_applied, accepted]`` (side 0 = I, 1 = II; accepted 1/0) with the
+float64 sim time at which the simulator changed the voltage: a time in
+integer ns is not exact enough to re-drive the integrator bit for bit.
+A Metadata record ``mcdea_sim`` holds the resolved scene YAML, the
+integrator, the sensor, the sample period and the initial state, so
+:mod:`mcdea_sim.recording.replay` can re-simulate.
+
+Threading: the sinks only copy the sample columns and put them on a queue;
+a background thread converts, packs and writes, closing a chunk at least
+every ``flush_interval`` seconds of wall time, so a crash loses at most
+about that much. The stepping loop never waits on the disk. If the writer
+falls more than ``max_backlog`` samples behind, new samples are dropped and
+counted (:attr:`Recorder.dropped_samples`), never blocking the caller.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import queue
+import threading
+import time
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from ..sensor import LaserParams, displacement_to_range
+from . import bag, cdr
+from .bag import Qos, RecordingError
+from .mcap_writer import McapWriter
+
+READING_TOPICS = ("/laser_I/range", "/laser_II/range")
+COMMAND_TOPICS = ("/membrane_I/voltage", "/membrane_II/voltage")
+APPLIED_TOPIC = "/mcdea/applied_command"
+APPLIED_FIELDS = ("side", "sim_time_s", "volts_received", "volts_applied", "accepted")
+FRAME_IDS = ("laser_I", "laser_II")
+METADATA_NAME = "mcdea_sim"
+FORMAT = "mcdea_sim.recording/1"
+
+#: wall-clock seconds between chunk writes (the most a crash can lose, plus the queue)
+FLUSH_INTERVAL = 0.5
+#: samples the writer may fall behind before new ones are dropped (10 s at 40 kHz)
+MAX_BACKLOG = 400_000
+#: samples packed in one batch at most (bounds the writer's working memory)
+BATCH_SAMPLES = 50_000
+
+_STOP = object()
+DEFAULT_QOS = Qos()   # reliable, volatile, keep_last 10
+_APPLIED = cdr.MultiArrayPacker(",".join(APPLIED_FIELDS), len(APPLIED_FIELDS))
+
+
+def applied_packer() -> cdr.MultiArrayPacker:
+    """Packer of ``/mcdea/applied_command`` messages."""
+    return _APPLIED
+
+
+def _floats(values) -> str:
+    return yaml.safe_dump([float(v) for v in values], default_flow_style=True).strip()
+
+
+def _params_yaml(params) -> str:
+    data = {k: v for k, v in dataclasses.asdict(params).items() if v is not None}
+    return yaml.safe_dump(data, sort_keys=False)
+
+
+class Recorder:
+    """Record a simulator's samples and commands to a ROS 2 MCAP bag.
+
+    Parameters
+    ----------
+    path:
+        ``NAME.mcap`` (bare MCAP file) or a bag directory to create
+        (``NAME/NAME_0.mcap`` and ``metadata.yaml``); see :mod:`.bag`.
+    scene:
+        The scene being simulated (its resolved YAML is embedded).
+    sim:
+        The simulator, before its first step: sample period, integrator,
+        initial state and time are taken from it.
+    sensor:
+        Laser model of the readings (default: ``scene.sensor``).
+    namespace:
+        Prefix of the topic names (the node's namespace), e.g. ``/mcdea``.
+    frame_ids:
+        Header frame ids of laser I and II.
+    reading_qos, command_qos:
+        Offered QoS stored per channel (what ``ros2 bag play`` publishes with).
+    compression:
+        Chunk compression: ``zstd`` (default), ``lz4`` or ``none``.
+    flush_interval:
+        Wall seconds between chunk writes at most, s.
+    fsync:
+        Also ``fsync`` after each chunk (survives power loss, not only a crash).
+    background:
+        Write from a background thread (default); ``False`` writes inline.
+    source:
+        Free text stored in the metadata (``offline`` or ``node``).
+    stamp_origin:
+        ``None`` (header stamp = log time = sample sim time) or a callable
+        returning the ROS time (int ns) of sim time 0, as the node stamps
+        its readings (``origin + t``); the log time stays the sim time.
+    """
+
+    def __init__(self, path: str | Path, scene, sim, sensor: LaserParams | None = None, *,
+                 namespace: str = "", frame_ids: Sequence[str] = FRAME_IDS,
+                 reading_qos: Qos = DEFAULT_QOS, command_qos: Qos = DEFAULT_QOS,
+                 compression: str = "zstd", flush_interval: float = FLUSH_INTERVAL,
+                 fsync: bool = False, background: bool = True, max_backlog: int = MAX_BACKLOG,
+                 source: str = "offline", stamp_origin=None) -> None:
+        self.mcap_path, self.bag_dir = bag.layout(path)
+        if self.bag_dir is not None:
+            if self.bag_dir.exists() and (not self.bag_dir.is_dir() or any(self.bag_dir.iterdir())):
+                raise RecordingError(f"record path {self.bag_dir}: exists and is not an empty "
+                                     "directory; choose a new bag name (or NAME.mcap for one file)")
+            self.bag_dir.mkdir(parents=True, exist_ok=True)
+        if not (flush_interval > 0):
+            raise RecordingError(f"flush_interval = {flush_interval!r}: must be positive (s)")
+        try:
+            self._file = open(self.mcap_path, "wb")  # noqa: SIM115 - closed in close()
+        except OSError as exc:
+            raise RecordingError(f"record path {self.mcap_path}: cannot create: {exc}") from exc
+        self.sensor = sensor if sensor is not None else scene.sensor
+        self.flush_interval = float(flush_interval)
+        self.fsync = fsync
+        self.max_backlog = int(max_backlog)
+        self.stamp_origin = stamp_origin
+        prefix = "/" + namespace.strip("/") if namespace.strip("/") else ""
+        self.topics = {"reading": [prefix + t for t in READING_TOPICS],
+                       "command": [prefix + t for t in COMMAND_TOPICS],
+                       "applied": prefix + APPLIED_TOPIC}
+        self._qos = {"reading": reading_qos, "command": command_qos, "applied": command_qos}
+        self._writer = McapWriter(self._file, profile="ros2", library="mcdea_sim recorder",
+                                  compression=compression)
+        w = self._writer
+        schemas = {t: w.add_schema(t, "ros2msg", cdr.DEFINITIONS[t].encode())
+                   for t in (cdr.RANGE, cdr.FLOAT64, cdr.FLOAT64_MULTI_ARRAY)}
+        self._topic_list: list[tuple[str, str, Qos, int]] = []
+
+        def channel(topic: str, msgtype: str, qos: Qos) -> int:
+            cid = w.add_channel(topic, "cdr", schemas[msgtype],
+                                {"offered_qos_profiles": qos.yaml_text(),
+                                 "topic_type_hash": cdr.TYPE_HASHES[msgtype]})
+            self._topic_list.append((topic, msgtype, qos, cid))
+            return cid
+
+        self._cmd_ch = [channel(t, cdr.FLOAT64, command_qos) for t in self.topics["command"]]
+        self._read_ch = [channel(t, cdr.RANGE, reading_qos) for t in self.topics["reading"]]
+        self._applied_ch = channel(self.topics["applied"], cdr.FLOAT64_MULTI_ARRAY, command_qos)
+        self._templates = [cdr.range_template(fid, self.sensor.field_of_view,
+                                              self.sensor.min_range, self.sensor.max_range)
+                           for fid in frame_ids]
+        self.info = {
+            "format": FORMAT,
+            "source": source,
+            "scene_name": scene.name,
+            "scene_yaml": yaml.safe_dump(dict(scene.source), sort_keys=False),
+            "integrator_yaml": _params_yaml(sim.spec),
+            "integrator": sim.spec.label(),
+            "sensor_yaml": _params_yaml(self.sensor),
+            "sample_period_s": repr(float(sim.sample_period)),
+            "internal_rate_hz": repr(1.0 / sim.sample_period) if sim.sample_period > 0 else "0",
+            "initial_time_s": repr(float(sim.t)),
+            "initial_state": _floats(sim.y),
+            "frame_ids": ",".join(frame_ids),
+            "readings": "noise-free, every sample (sensor.noise_std is not applied)",
+            "applied_command_fields": ",".join(APPLIED_FIELDS),
+        }
+        w.add_metadata(METADATA_NAME, self.info)
+        self._file.flush()
+        self.samples_written = 0
+        self.commands_written = 0
+        self.dropped_samples = 0
+        self.chunks_written = 0
+        self.max_backlog_seen = 0
+        self.error: BaseException | None = None
+        self._put = 0          # samples queued (caller thread only)
+        self._done = 0         # samples taken off the queue (writer thread only)
+        self._closed = False
+        self._last_flush = time.monotonic()
+        self._queue: queue.SimpleQueue = queue.SimpleQueue()
+        self._thread = None
+        if background:
+            self._thread = threading.Thread(target=self._run, name="mcdea-recorder", daemon=True)
+            self._thread.start()
+
+    # ---- sinks (called from the stepping loop) --------------------------------
+    def on_samples(self, samples) -> None:
+        """Sample sink: record readings of every row of ``samples``."""
+        n = len(samples)
+        if n == 0 or self._closed:
+            return
+        if self.error is not None or self._put - self._done + n > self.max_backlog:
+            self.dropped_samples += n
+            return
+        data = samples.data
+        origin = 0 if self.stamp_origin is None else int(self.stamp_origin() or 0)
+        item = ("s", data[:, 0].copy(), data[:, 1].copy(), data[:, 2].copy(),
+                np.asarray(samples.valid, dtype=bool).copy(), origin)
+        self._put += n
+        self.max_backlog_seen = max(self.max_backlog_seen, self._put - self._done)
+        self._submit(item)
+
+    def on_command(self, side: int, sim_time: float, volts_received: float,
+                   volts_applied: float | None, accepted: bool) -> None:
+        """Command sink: a voltage command for membrane ``side`` received at
+        ``sim_time`` (s); ``volts_applied`` is what the simulator holds from
+        ``sim_time`` on (after clamping) when ``accepted`` (``None``/NaN when
+        refused)."""
+        if self._closed:
+            return
+        applied = math.nan if volts_applied is None else float(volts_applied)
+        self._submit(("c", int(side), float(sim_time), float(volts_received), applied,
+                      bool(accepted)))
+
+    def _submit(self, item) -> None:
+        if self._thread is None:
+            self._handle([item])
+            self._maybe_flush()
+        else:
+            self._queue.put(item)
+
+    # ---- writer side ----------------------------------------------------------
+    def _run(self) -> None:
+        while True:
+            timeout = max(0.0, self._last_flush + self.flush_interval - time.monotonic())
+            try:
+                items = [self._queue.get(timeout=timeout)]
+            except queue.Empty:
+                items = []
+            stop = False
+            count = 0
+            while items and items[-1] is not _STOP and count < BATCH_SAMPLES:
+                try:
+                    item = self._queue.get_nowait()
+                except queue.Empty:
+                    break
+                items.append(item)
+                if item[0] == "s":
+                    count += len(item[1])
+            if items and items[-1] is _STOP:
+                items.pop()
+                stop = True
+            try:
+                self._handle(items)
+                self._maybe_flush()
+            except BaseException as exc:  # noqa: BLE001 - kept for close(); the sim goes on
+                self.error = exc
+                for item in items:
+                    if item[0] == "s":
+                        self.dropped_samples += len(item[1])
+            if stop:
+                return
+
+    def _handle(self, items) -> None:
+        batch = [it for it in items if it[0] == "s"]
+        for it in items:
+            if it[0] == "c":
+                self._write_command(*it[1:])
+        if batch:
+            t = np.concatenate([b[1] for b in batch])
+            d = (np.concatenate([b[2] for b in batch]), np.concatenate([b[3] for b in batch]))
+            valid = np.concatenate([b[4] for b in batch])
+            origins = np.concatenate([np.full(len(b[1]), b[5], dtype=np.int64) for b in batch])
+            if self.error is None:
+                self._write_samples(t, d, valid, origins)
+            self._done += len(t)
+
+    def _write_samples(self, t: np.ndarray, d, valid: np.ndarray, origins: np.ndarray) -> None:
+        ns = cdr.seconds_to_ns(t)
+        sec, nanosec = np.divmod(ns + origins, cdr.NS_PER_S)
+        payloads = []
+        for side in (0, 1):
+            p = np.repeat(self._templates[side], len(t))
+            p["sec"] = sec
+            p["nanosec"] = nanosec
+            p["range"] = displacement_to_range(d[side], side, self.sensor, valid)
+            payloads.append(p)
+        self._writer.add_interleaved(self._read_ch, ns, payloads)
+        self.samples_written += len(t)
+
+    def _write_command(self, side: int, sim_time: float, received: float, applied: float,
+                       accepted: bool) -> None:
+        if side not in (0, 1):
+            return
+        ns = cdr.seconds_to_ns(sim_time) if math.isfinite(sim_time) else 0
+        self._writer.add_message(self._cmd_ch[side], ns, cdr.pack_float64(received))
+        self._writer.add_message(self._applied_ch, ns, _APPLIED.pack(
+            (side, sim_time, received, applied, 1.0 if accepted else 0.0)))
+        self.commands_written += 1
+
+    def _maybe_flush(self, force: bool = False) -> None:
+        now = time.monotonic()
+        if force or now - self._last_flush >= self.flush_interval:
+            if self._writer.pending_bytes:
+                self._writer.flush_chunk()
+                if self.fsync:
+                    import os
+                    os.fsync(self._file.fileno())
+            self.chunks_written = self._writer.chunk_count
+            self._last_flush = now
+
+    @property
+    def backlog(self) -> int:
+        """Samples queued but not yet written."""
+        return self._put - self._done
+
+    # ---- end ------------------------------------------------------------------
+    def close(self) -> None:
+        """Write everything queued, the summary and (for a bag directory)
+        ``metadata.yaml``. Raises :class:`RecordingError` if writing failed."""
+        if self._closed:
+            return
+        self._closed = True
+        if self._thread is not None:
+            self._queue.put(_STOP)
+            self._thread.join()
+        try:
+            if self.error is None:
+                w = self._writer
+                w.flush_chunk()
+                meta = self.bag_metadata()
+                w.add_metadata("rosbag2", {"serialized_metadata": bag.dump_metadata(meta)})
+                w.finish()
+                if self.bag_dir is not None:
+                    (self.bag_dir / "metadata.yaml").write_text(bag.dump_metadata(meta))
+        except OSError as exc:
+            self.error = exc
+        finally:
+            self._file.close()
+        if self.error is not None:
+            raise RecordingError(f"recording {self.mcap_path}: writing failed: {self.error}")
+
+    def bag_metadata(self) -> dict:
+        w = self._writer
+        topics = [{"name": name, "type": msgtype, "qos": qos, "type_hash": cdr.TYPE_HASHES[msgtype],
+                   "count": w.channel_counts[cid]} for name, msgtype, qos, cid in self._topic_list]
+        return bag.bag_metadata(self.mcap_path.name, topics, w.message_start or 0,
+                                w.message_end or 0, w.message_count,
+                                {"generator": "mcdea_sim", "scene": self.info["scene_name"]})
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def stats(self) -> dict:
+        return {"samples_written": self.samples_written, "commands_written": self.commands_written,
+                "dropped_samples": self.dropped_samples, "chunks": self._writer.chunk_count,
+                "max_backlog_samples": self.max_backlog_seen}
