@@ -106,7 +106,11 @@ def cmd_run(args) -> int:
     duration = args.duration if args.duration is not None else scene.run.duration
     _check_rrd(args.rerun)
     sim = scene.simulator()
-    samples = experiments.run_with_progress(sim, duration, Progress("run", not args.json))
+    if args.record:
+        from .recording.commands import run_recorded
+        samples = run_recorded(args.record, scene, sim, duration, Progress("run", not args.json))
+    else:
+        samples = experiments.run_with_progress(sim, duration, Progress("run", not args.json))
     if args.out:
         write_samples(Path(args.out), samples)
     if args.rerun:
@@ -200,6 +204,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="override a scene field, e.g. --set effects.viscosity.eta=100")
     p.add_argument("--json", action="store_true", help="print a JSON summary")
     p.add_argument("--rerun", metavar="OUT.rrd", help="write a Rerun recording (open it with `rerun OUT.rrd`)")
+    p.add_argument("--record", metavar="OUT.mcap",
+                   help="record readings of every sample to a ROS 2 bag: OUT.mcap (one MCAP file) or "
+                        "a new bag directory OUT (OUT/OUT_0.mcap + metadata.yaml)")
     p.set_defaults(func=cmd_run)
 
     p = sub.add_parser("sweep", help="chirp frequency sweep and resonance peaks",
@@ -225,6 +232,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("mcap", metavar="IN.mcap", help="the .mcap file or a bag directory holding one")
     p.add_argument("rrd", metavar="OUT.rrd", help="the Rerun recording to write")
     p.set_defaults(func=cmd_rerun_convert)
+    from .recording.commands import add_parsers as add_recording_parsers
+    add_recording_parsers(sub)
     return parser
 
 

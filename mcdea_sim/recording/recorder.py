@@ -256,7 +256,7 @@ class Recorder:
                 except queue.Empty:
                     break
                 items.append(item)
-                if item[0] == "s":
+                if item is not _STOP and item[0] == "s":
                     count += len(item[1])
             if items and items[-1] is _STOP:
                 items.pop()

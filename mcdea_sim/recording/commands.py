@@ -1,0 +1,120 @@
+"""The recording subcommands of ``mcdea-sim`` (``run --record``, ``replay``, ``recover``).
+
+Errors are :class:`~mcdea_sim.recording.bag.RecordingError` (a
+``ConfigError``): ``mcdea-sim`` prints the message and exits with code 2.
+``replay --compare`` exits with 0 when the replay reproduces the recorded
+readings (within ``--tolerance``, default 0: bit for bit), 1 when not.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+from .. import scenes
+from .reader import read, recover
+from .recorder import Recorder
+from .replay import compare, record_run, resimulate
+
+
+def run_recorded(path: str, scene, sim, duration: float, progress=None):
+    """``mcdea-sim run SCENE --record PATH``: the offline run, recorded."""
+    recorder = Recorder(path, scene, sim, source="offline")
+    try:
+        samples = record_run(sim, duration, recorder, progress=progress)
+    finally:
+        recorder.close()
+    return samples
+
+
+def _overrides(items) -> dict:
+    return dict(scenes.parse_override(item) for item in (items or []))
+
+
+def _describe(recording) -> dict:
+    info = recording.info or {}
+    ends = [int(r[0][-1]) for r in recording.readings if len(r[0])]
+    starts = [int(r[0][0]) for r in recording.readings if len(r[0])]
+    return {"recording": str(recording.mcap_path), "complete": recording.complete,
+            "profile": recording.profile, "scene": info.get("scene_name"),
+            "integrator": info.get("integrator"), "internal_rate_hz": info.get("internal_rate_hz"),
+            "source": info.get("source"),
+            "topics": {t: {"type": ty, "messages": n} for t, (ty, n) in recording.topics.items()},
+            "first_sample_s": min(starts) / 1e9 if starts else None,
+            "last_sample_s": max(ends) / 1e9 if ends else None,
+            "commands_applied": int(recording.applied[:, 4].sum()) if len(recording.applied) else 0}
+
+
+def cmd_replay(args) -> int:
+    recording = read(args.bag)
+    overrides = _overrides(args.set)
+    summary = _describe(recording)
+    code = 0
+    if args.compare:
+        result = compare(recording, overrides)
+        summary["comparison"] = result.as_dict()
+        within = result.identical or (sum(result.missing) == 0 and sum(result.compared) > 0
+                                      and result.max_difference_m <= args.tolerance)
+        code = 0 if within else 1
+    elif args.out:
+        from ..cli import write_samples
+        _, _, samples = resimulate(recording, overrides)
+        write_samples(Path(args.out), samples)
+        summary["replayed_samples"] = len(samples)
+    if args.json:
+        print(json.dumps(summary, indent=2))
+        return code
+    print(f"{summary['recording']}: scene {summary['scene']}, {summary['integrator']}, "
+          f"samples {summary['first_sample_s']} .. {summary['last_sample_s']} s, "
+          f"{summary['commands_applied']} commands applied")
+    for topic, t in summary["topics"].items():
+        print(f"  {topic:32s} {t['type']:34s} {t['messages']:9d} messages")
+    if args.compare:
+        c = summary["comparison"]
+        verdict = "bit-identical" if c["identical"] else "DIFFERENT"
+        print(f"replay with {c['integrator']} (recorded: {c['recorded_integrator']}): {verdict}; "
+              f"largest difference {c['max_difference_m']:.3e} m over {sum(c['compared'])} readings "
+              f"({sum(c['different'])} differ, {sum(c['missing'])} recorded samples not replayed"
+              + (f", first at t = {c['first_difference_s']:.6f} s" if c["first_difference_s"] is not None
+                 else "") + ")")
+    return code
+
+
+def cmd_recover(args) -> int:
+    result = recover(args.input, args.output)
+    if args.json:
+        print(json.dumps(result, indent=2))
+    else:
+        state = "was complete" if result["complete_input"] else f"stopped at: {result['stopped_at']}"
+        print(f"{args.output}: {result['messages']} messages recovered up to "
+              f"t = {result['end_time_ns'] / 1e9:.6f} s (input {state})")
+    return 0
+
+
+def add_parsers(sub) -> None:
+    """Add ``replay`` and ``recover`` to the ``mcdea-sim`` subcommands."""
+    p = sub.add_parser(
+        "replay", help="re-simulate a recording (lockstep) and compare with it",
+        description="Re-simulate a recording (a .mcap file or bag directory written by "
+                    "`run --record` or the node's record_path) from its scene and recorded "
+                    "commands. With --compare, report the largest difference from the recorded "
+                    "readings; exit code 0 when they match within --tolerance, 1 when not.",
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    p.add_argument("bag", help="recording: NAME.mcap or a bag directory with metadata.yaml")
+    p.add_argument("--compare", action="store_true", help="compare the replayed readings with the recorded ones")
+    p.add_argument("--tolerance", type=float, default=0.0, help="largest accepted difference, m")
+    p.add_argument("--set", action="append", metavar="KEY=VALUE",
+                   help="change the recorded scene, e.g. --set integrator.method=dopri5")
+    p.add_argument("--out", help="write the replayed samples to .csv or .npz")
+    p.add_argument("--json", action="store_true", help="print JSON")
+    p.set_defaults(func=cmd_replay)
+
+    p = sub.add_parser(
+        "recover", help="rebuild a truncated recording (after a crash)",
+        description="Copy every complete record of a truncated or damaged recording into a new, "
+                    "indexed one (OUTPUT.mcap or a bag directory with metadata.yaml).")
+    p.add_argument("input", help="the damaged recording (.mcap file or bag directory)")
+    p.add_argument("output", help="the new recording: NAME.mcap or a new bag directory")
+    p.add_argument("--json", action="store_true", help="print JSON")
+    p.set_defaults(func=cmd_recover)
