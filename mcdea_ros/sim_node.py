@@ -255,8 +255,16 @@ class SimNode(Node):
 
     # ---- time -------------------------------------------------------------------
     def _start(self, origin_ns: int) -> None:
-        self.origin_ns = int(origin_ns)
+        """Simulation time 0 is ROS time ``origin_ns``; in realtime the origin
+        is moved up to the next whole sample period so stamps fall on the
+        grid of ROS time."""
         self.wall0 = time.monotonic()
+        if self.clock_mode == "realtime":
+            period_ns = round(1e9 / self.internal_rate)
+            aligned = -(-int(origin_ns) // period_ns) * period_ns
+            self.wall0 += (aligned - origin_ns) * 1e-9
+            origin_ns = aligned
+        self.origin_ns = int(origin_ns)
         self._diag_last = (self.wall0, self.sim.t)
 
     def clock_target(self) -> float | None:

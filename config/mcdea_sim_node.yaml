@@ -1,0 +1,27 @@
+# Parameters of mcdea_sim_node (the defaults). Use with
+#   mcdea_sim_node --ros-args --params-file config/mcdea_sim_node.yaml
+# or, after colcon build, share/mcdea_ros/config/mcdea_sim_node.yaml.
+# The wildcard matches the node under any name or namespace.
+/**:
+  ros__parameters:
+    scene: paper_case_a          # shipped scene name or path to a scene YAML
+    use_scene_drive: false       # false: both membranes held at 0 V until commanded
+    sensor_rate: 1000.0          # Hz, published laser readings
+    internal_rate: 0.0           # Hz, samples seen by recorders; 0: sensor_rate
+    integrator: ""               # rk4 | dopri5 | rosenbrock23; empty: the scene's
+    step: 0.0                    # s, fixed step; 0: the scene's
+    clock_mode: realtime         # realtime | sim_time | free_run
+    real_time_factor: 0.0        # free_run only; 0: as fast as possible
+    command_timeout: 1.0         # s without a command -> safe_voltage; 0: never
+    safe_voltage: 0.0            # V
+    v_min: 0.0                   # V, lower commands are clamped
+    v_max: 5000.0                # V, higher commands are clamped
+    reject_margin: 1000.0        # V, commands further outside the limits are refused
+    noise_std: -1.0              # m; negative: the scene's sensor value
+    resolution: -1.0             # m; negative: the scene's sensor value
+    seed: 0                      # sensor noise seed
+    frame_prefix: ""             # frames are <prefix>laser_I, <prefix>laser_II
+    diagnostics_period: 1.0      # s (wall)
+    catchup_budget: 0.02         # s of wall time a tick may spend catching up
+    max_lag: 0.5                 # s behind the clock before skipping ahead (a slip)
+    free_run_chunk: 0.01         # s of simulated time per advance in free_run
