@@ -172,6 +172,16 @@ class SimNode(Node):
         self.publish_period = 1.0 / self.publish_rate
 
         self.origin_ns: int | None = None     # ROS time of simulation time 0
+        self.recorder = None
+        if p["record_path"]:   # written by a background thread of mcdea_sim.recording, not via DDS
+            from mcdea_sim.recording import Qos, Recorder
+            self.recorder = Recorder(
+                p["record_path"], self.scene, self.sim, self.sensor, namespace=self.get_namespace(),
+                frame_ids=[m.header.frame_id for m in self.range_msgs],
+                reading_qos=Qos.from_profile(READING_QOS), command_qos=Qos.from_profile(COMMAND_QOS),
+                source="node", stamp_origin=lambda: self.origin_ns)
+            self.sample_sinks.append(self.recorder.on_samples)
+            self.command_sinks.append(self.recorder.on_command)
         self.wall0 = 0.0
         if self.clock_mode != "sim_time":
             self._start(0 if self.clock_mode == "free_run" else self.get_clock().now().nanoseconds)
@@ -251,6 +261,9 @@ class SimNode(Node):
             "free_run_chunk": d("free_run_chunk", 0.01,
                              "free_run as fast as possible: simulated time per advance call, s",
                              0.0001, 1.0),
+            "record_path": d("record_path", "",
+                             "record every internal sample and command to a ROS 2 bag (NAME.mcap, "
+                             "or a new bag directory NAME); empty: no recording"),
         }
 
     # ---- time -------------------------------------------------------------------
@@ -447,7 +460,8 @@ class SimNode(Node):
             failed_steps=self.sim.failed_steps, resets=self.sim.resets,
             voltage_I=self.held[0], voltage_II=self.held[1],
             **self.counts,
-            **{f"event_{k}": v for k, v in sorted(self.sim.event_counts.items())})
+            **{f"event_{k}": v for k, v in sorted(self.sim.event_counts.items())},
+            **({f"record_{k}": v for k, v in self.recorder.stats().items()} if self.recorder else {}))
         status.values = [KeyValue(key=k, value=str(v)) for k, v in values.items()]
         return status
 
@@ -456,6 +470,15 @@ class SimNode(Node):
         msg.header.stamp = self.get_clock().now().to_msg()
         msg.status = [self.diagnostics()]
         self.diag_pub.publish(msg)
+
+    def destroy_node(self) -> None:
+        if self.recorder is not None:
+            try:
+                self.recorder.close()   # summary, metadata.yaml
+                self.get_logger().info(f"recording closed: {self.recorder.stats()}")
+            except ConfigError as exc:
+                self.get_logger().error(str(exc))
+        super().destroy_node()
 
 
 def load_scene(p: dict) -> scenes.Scene:
