@@ -123,7 +123,14 @@ class Params:
                 raise ConfigError(
                     f"{section}.{key}: unknown parameter; allowed: {', '.join(sorted(known)) or '(none)'}")
             values[key] = check_field(f"{section}.{key}", value, known[key].metadata)
-        return cls(**values)
+        try:
+            return cls(**values)
+        except ConfigError as exc:
+            # checks across fields name the class's default section: name this block
+            message = str(exc)
+            if section != cls.section and message.startswith(cls.section + "."):
+                message = section + message[len(cls.section):]
+            raise ConfigError(message) from None
 
     @classmethod
     def describe(cls) -> list[tuple[str, Any, str, str]]:

@@ -34,20 +34,19 @@ def test_response_frequency_is_the_harmonic_of_the_drive(sweep):
         assert peak.response_hz == pytest.approx(ratio * peak.drive_hz, rel=0.03)
 
 
-def test_primary_peaks_near_the_linear_modes(sweep):
-    """Small-damping check: the primary resonances sit near the linear mode
-    frequencies of the (time-averaged) driven equilibrium."""
+def test_primary_peaks_against_linear_modes_and_hysteresis(sweep):
+    """The in-phase primary sits near the in-phase linear mode of the driven
+    (time-averaged) equilibrium; the antiphase mode hardens at this amplitude:
+    the forward sweep climbs the upper branch past the linear frequency and a
+    backward sweep falls off the fold at a lower frequency (hysteresis)."""
     scene = scenes.load("paper_case_a")
-    model = scene.model()
     rms = (1740.0**2 + 1740.0**2 / 2) ** 0.5
-    freqs, _ = model.linear_modes(voltages=(rms, 0.0))
-    primary = sorted(p.drive_hz for p in sweep.peaks if p.harmonic == "primary")
-    assert primary[0] == pytest.approx(freqs[0], rel=0.05)
-    assert primary[1] == pytest.approx(freqs[1], rel=0.05)
-
-
-def test_backward_sweep_runs_and_finds_the_primary_peaks():
-    scene = scenes.load("paper_case_a")
-    result = experiments.sweep(scene, 100.0, 50.0, 2.0)
-    kinds = {(p.harmonic, p.mode) for p in result.peaks}
-    assert ("primary", "in-phase") in kinds and ("primary", "antiphase") in kinds
+    freqs, _ = scene.model().linear_modes(voltages=(rms, 0.0))
+    by_kind = {(p.harmonic, p.mode): p.drive_hz for p in sweep.peaks}
+    assert by_kind["primary", "in-phase"] == pytest.approx(freqs[0], rel=0.02)
+    forward_antiphase = by_kind["primary", "antiphase"]
+    assert forward_antiphase > freqs[1]
+    backward = experiments.sweep(scene, 100.0, 50.0, 1.0)
+    back = {(p.harmonic, p.mode): p.drive_hz for p in backward.peaks}
+    assert ("primary", "in-phase") in back and ("primary", "antiphase") in back
+    assert back["primary", "antiphase"] < forward_antiphase - 0.5
