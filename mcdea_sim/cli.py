@@ -232,9 +232,43 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("mcap", metavar="IN.mcap", help="the .mcap file or a bag directory holding one")
     p.add_argument("rrd", metavar="OUT.rrd", help="the Rerun recording to write")
     p.set_defaults(func=cmd_rerun_convert)
+
+    p = sub.add_parser("bench", help="benchmarks (accuracy against cost)",
+                       description="Benchmarks of the simulator.")
+    bench_sub = p.add_subparsers(dest="bench_command", required=True)
+    p = bench_sub.add_parser(
+        "accuracy", help="work-precision table of every integrator, scipy beside it",
+        description="Error against a tight reference (trajectory, m; sweep peak, Hz) and wall "
+                    "time per simulated second of every integrator and setting, and of scipy "
+                    "solve_ivp, in one run; then the cost per simulated second by scene.")
+    p.add_argument("--scene", default="paper_case_a", help="scene to measure (default paper_case_a)")
+    p.add_argument("--json", action="store_true", help="print JSON {\"rows\": [...], ...}")
+    p.add_argument("--plot", metavar="OUT.png", help="write the work-precision diagram")
+    p.add_argument("--quick", action="store_true", help="short run with few settings (CI smoke run)")
+    p.set_defaults(func=cmd_bench_accuracy)
     from .recording.commands import add_parsers as add_recording_parsers
     add_recording_parsers(sub)
     return parser
+
+
+def cmd_bench_accuracy(args) -> int:
+    from . import bench
+
+    def say(text: str) -> None:
+        if not args.json and sys.stderr.isatty():
+            sys.stderr.write(f"\r{text:<60}")
+            sys.stderr.flush()
+
+    result = bench.accuracy(args.scene, quick=args.quick, progress=say)
+    if not args.json and sys.stderr.isatty():
+        sys.stderr.write("\r" + " " * 60 + "\r")
+    if args.plot:
+        bench.plot(result, args.plot)
+    if args.json:
+        print(json.dumps(result, indent=2, default=float))
+    else:
+        print(bench.format_table(result))
+    return 0
 
 
 def main(argv: list[str] | None = None) -> int:

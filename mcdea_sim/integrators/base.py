@@ -94,10 +94,10 @@ class Integrator:
         self.ctrl = controller.to_array()
         self.ctrl[K.C_ERR_ORDER] = max(self.method.error_order, 1)
         self.ctrl[K.C_HAS_DENSE] = 1.0 if self.method.has_dense else 0.0
-        self._stages = np.zeros((self.method.stage_rows, n))
-        self._work = np.zeros((8, n))
-        self._mat = np.zeros((2, n, n))
+        self._stages, self._work, self._mat = K.workspace(self.method, n)
         self._info = np.zeros(5)
+        #: the compiled model and loop for this method (generated, cached on disk)
+        self.kernels = K.build(model, self.method)
         self.sample_period = 0.0
 
     @property
@@ -115,6 +115,18 @@ class Integrator:
     @property
     def rhs_calls(self) -> int:
         return int(self.state[K.S_CALLS])
+
+    @property
+    def last_error_norm(self) -> float:
+        """Scaled error estimate of the last accepted step (1: at tolerance;
+        0 for methods without an estimate)."""
+        return float(self.state[K.S_ERR])
+
+    @property
+    def last_error(self) -> np.ndarray:
+        """Error estimate vector of the last step taken (state units; zeros
+        for methods without an estimate)."""
+        return self._work[4].copy()
 
     def reset(self, t: float, y: np.ndarray) -> None:
         """Restart at ``(t, y)`` (first stage recomputed, step size kept)."""
@@ -141,15 +153,12 @@ class Integrator:
 
     def run_kernel(self, t_end: float, inputs, exact: bool, out: np.ndarray,
                    max_steps: int = 0) -> AdvanceResult:
-        """One call of the compiled loop (see :func:`kernels.advance_loop`)."""
+        """One call of the compiled loop (see :data:`kernels.advance_loop_doc`)."""
         u = inputs
         self.ctrl[K.C_MAX_STEPS] = max_steps
-        m = self.method
-        K.advance_loop(self.model.rhs, self.model.post, self.model.voltages, m.step_fn,
-                       m.after_fn, m.dense_fn, m.tableau, self.y, self.state, self.ctrl,
-                       self.model.state_scale, u, float(t_end), exact,
-                       self.sample_period, out, self._stages, self._work, self._mat,
-                       self._info)
+        self.kernels.advance_loop(self.y, self.state, self.ctrl, self.model.state_scale, u,
+                                  float(t_end), bool(exact), self.sample_period, out,
+                                  self._stages, self._work, self._mat, self._info)
         info = self._info
         return AdvanceResult(int(info[0]), int(info[1]), int(info[2]), int(info[3]),
                              float(info[4]))

@@ -1,28 +1,56 @@
-"""Compiled integration kernels: one step of each method, dense output, and
-the stepping loop shared by all methods.
+"""Compiled integration kernels, generated per scene and method.
 
-Everything here is numba-compiled. The loop takes the model's compiled
-right-hand side and a method's step and dense-output functions as
-arguments, so numba specialises it to each scene's effects and each method.
+The stepping loop is generated as Python source together with the model's
+right-hand side (``Model.source``) and the method's step code (see
+``methods``), then compiled with numba as one module. Every call inside the
+loop is a direct call of a module-level compiled function, so numba and
+LLVM specialise (and inline) the loop to the scene's effects, the number of
+states and the method's coefficients; no function objects or coefficient
+tables are passed at run time.
+
+The generated module is written to a file named by the hash of its text
+(plus the package's source and the numba version) in a cache directory, so
+numba's on-disk cache (``cache=True``) works: a second process that builds
+the same scene and method loads the machine code instead of compiling it.
+Directory: ``$MCDEA_SIM_KERNEL_CACHE``, else ``~/.cache/mcdea_sim/kernels``;
+when neither can be written, or the model refers to something that cannot
+be imported, the module is compiled in memory without the disk cache.
 
 Array conventions
 -----------------
-``state``  ``[t, h, fsal_valid, steps, rejected, rhs_calls, next_sample_k, h_fixed_current]``
+``state``  ``[t, h, fsal_valid, steps, rejected, rhs_calls, next_sample_k,
+           h_fixed_current, last_error_norm]``
 ``ctrl``   ``[adaptive, rtol, atol, safety, fac_min, fac_max, h_min, h_max, h_fixed,
            err_order, has_dense, max_steps]``
 ``info``   ``[status, rows_written, event_code, fail_reason, fail_time]``
+
+Generated function signatures (a method's source defines the first five)
+------------------------------------------------------------------------
+``step(t, y, h, u, y_new, err, K, fsal_valid, work, mat) -> (status, rhs_calls)``
+``after(K) -> fsal_valid`` (after an accepted step)
+``error_norm(err, y, y_new, scale, atol, rtol, K, h) -> float`` (1: at tolerance)
+``dense_prepare(t, y, y_new, h, u, K, work) -> (status, rhs_calls)``
+``dense_eval(y, y_new, h, K, theta, out)``
+``advance_loop(y, state, ctrl, scale, u, t_end, exact, sample_dt, out, K, work, mat, info)``
 """
 
 from __future__ import annotations
 
-import math
+import hashlib
+import importlib.util
+import os
+import sys
+import tempfile
+import threading
+import types
+from pathlib import Path
 
+import numba
 import numpy as np
-from numba import njit
 
 # state indices
-S_T, S_H, S_FSAL, S_STEPS, S_REJECTED, S_CALLS, S_SAMPLE_K, S_HCUR = range(8)
-N_STATE = 8
+S_T, S_H, S_FSAL, S_STEPS, S_REJECTED, S_CALLS, S_SAMPLE_K, S_HCUR, S_ERR = range(9)
+N_STATE = 9
 # ctrl indices
 C_ADAPTIVE, C_RTOL, C_ATOL, C_SAFETY, C_FAC_MIN, C_FAC_MAX, C_H_MIN, C_H_MAX, C_H_FIXED, \
     C_ERR_ORDER, C_HAS_DENSE, C_MAX_STEPS = range(12)
@@ -33,240 +61,22 @@ DONE, EVENT, FAILED, OUT_FULL, MAX_STEPS = range(5)
 MAX_HALVINGS = 10
 #: a step shorter than this fraction of the time is treated as no step (s)
 TIME_EPS = 1e-12
+#: rows of the ``work`` scratch array given to the loop (each of length n)
+WORK_ROWS = 8
+#: environment variable naming the directory of generated kernel modules
+CACHE_ENV = "MCDEA_SIM_KERNEL_CACHE"
 
+_CONSTANTS = {name: value for name, value in globals().items()
+              if name.isupper() and isinstance(value, (int, float)) and not name.startswith("_")
+              and name != "CACHE_ENV"}
 
-# ---- explicit Runge-Kutta ------------------------------------------------
-@njit(cache=True)
-def erk_step(rhs, tab, t, y, h, u, y_new, err, K, fsal_valid, work, mat):
-    """One explicit Runge-Kutta step given by its Butcher table.
-
-    ``tab = (A, B, C, E, P, flags)``; ``flags[0]``: first-same-as-last,
-    ``flags[1]``: has an embedded error estimate. Returns (status, rhs calls).
-    """
-    A, B, C, E, P, flags = tab
-    n = y.shape[0]
-    s = B.shape[0]
-    calls = 0
-    if fsal_valid == 0.0:
-        status = rhs(t, y, u, K[0])
-        calls += 1
-        if status != 0:
-            return status, calls
-    stage = work[0]
-    for i in range(1, s):
-        for m in range(n):
-            acc = 0.0
-            for j in range(i):
-                acc += A[i, j] * K[j, m]
-            stage[m] = y[m] + h * acc
-        status = rhs(t + C[i] * h, stage, u, K[i])
-        calls += 1
-        if status != 0:
-            return status, calls
-    for m in range(n):
-        acc = 0.0
-        for i in range(s):
-            acc += B[i] * K[i, m]
-        y_new[m] = y[m] + h * acc
-    if flags[1] != 0.0:
-        status = rhs(t + h, y_new, u, K[s])
-        calls += 1
-        if status != 0:
-            return status, calls
-        for m in range(n):
-            acc = 0.0
-            for i in range(s + 1):
-                acc += E[i] * K[i, m]
-            err[m] = h * acc
-    return 0, calls
-
-
-@njit(cache=True)
-def erk_after_accept(tab, K):
-    """Carry the last stage over as the next first stage (FSAL methods)."""
-    A, B, C, E, P, flags = tab
-    if flags[0] != 0.0:
-        s = B.shape[0]
-        K[0, :] = K[s, :]
-        return 1.0
-    return 0.0
-
-
-@njit(cache=True)
-def erk_dense(tab, y0, h, K, theta, out):
-    """Continuous extension ``y0 + h sum_i K_i sum_p P[i, p] theta^(p+1)``."""
-    A, B, C, E, P, flags = tab
-    n = y0.shape[0]
-    for m in range(n):
-        acc = 0.0
-        for i in range(P.shape[0]):
-            power = theta
-            coef = 0.0
-            for p in range(P.shape[1]):
-                coef += P[i, p] * power
-                power *= theta
-            acc += K[i, m] * coef
-        out[m] = y0[m] + h * acc
-
-
-# ---- Rosenbrock (Shampine & Reichelt's ode23s) ---------------------------
-@njit(cache=True)
-def _lu_solve_inplace(M, b, n):
-    """Solve M x = b by Gaussian elimination with partial pivoting on copies
-    of small dense arrays; returns x (M and b are destroyed)."""
-    for col in range(n):
-        pivot = col
-        best = abs(M[col, col])
-        for r in range(col + 1, n):
-            if abs(M[r, col]) > best:
-                best = abs(M[r, col])
-                pivot = r
-        if pivot != col:
-            for c in range(n):
-                tmp = M[col, c]
-                M[col, c] = M[pivot, c]
-                M[pivot, c] = tmp
-            tmp = b[col]
-            b[col] = b[pivot]
-            b[pivot] = tmp
-        diag = M[col, col]
-        for r in range(col + 1, n):
-            factor = M[r, col] / diag
-            if factor != 0.0:
-                for c in range(col, n):
-                    M[r, c] -= factor * M[col, c]
-                b[r] -= factor * b[col]
-    for r in range(n - 1, -1, -1):
-        acc = b[r]
-        for c in range(r + 1, n):
-            acc -= M[r, c] * b[c]
-        b[r] = acc / M[r, r]
-    return b
-
-
-@njit(cache=True)
-def _solve_w(W, rhs_vec, out, n, mat_copy):
-    for i in range(n):
-        for j in range(n):
-            mat_copy[i, j] = W[i, j]
-        out[i] = rhs_vec[i]
-    _lu_solve_inplace(mat_copy, out, n)
-
-
-@njit(cache=True)
-def ros23_step(rhs, tab, t, y, h, u, y_new, err, K, fsal_valid, work, mat):
-    """One step of the L-stable Rosenbrock pair of order 2(3) (MATLAB's ode23s).
-
-    The Jacobian and the time derivative come from forward differences.
-    ``K`` rows: F0, k1, F1, k2, F2, k3, T. ``mat`` holds W and a copy.
-    """
-    d = tab[0][0]
-    e32 = tab[0][1]
-    n = y.shape[0]
-    calls = 0
-    F0 = K[0]
-    status = rhs(t, y, u, F0)
-    calls += 1
-    if status != 0:
-        return status, calls
-    ypert = work[0]
-    fpert = work[1]
-    tmp = work[2]
-    W = mat[0]
-    Wc = mat[1]
-    for j in range(n):
-        for m in range(n):
-            ypert[m] = y[m]
-        delta = math.sqrt(2.2e-16) * max(abs(y[j]), 1e-6)
-        ypert[j] = y[j] + delta
-        status = rhs(t, ypert, u, fpert)
-        calls += 1
-        if status != 0:
-            ypert[j] = y[j] - delta
-            status = rhs(t, ypert, u, fpert)
-            calls += 1
-            if status != 0:
-                return status, calls
-            delta = -delta
-        for m in range(n):
-            W[m, j] = -h * d * (fpert[m] - F0[m]) / delta
-        W[j, j] += 1.0
-    dt = math.sqrt(2.2e-16) * max(abs(t), 1e-3)
-    T = K[6]
-    status = rhs(t + dt, y, u, T)
-    calls += 1
-    if status != 0:
-        return status, calls
-    for m in range(n):
-        T[m] = (T[m] - F0[m]) / dt
-    k1 = K[1]
-    for m in range(n):
-        tmp[m] = F0[m] + h * d * T[m]
-    _solve_w(W, tmp, k1, n, Wc)
-    for m in range(n):
-        ypert[m] = y[m] + 0.5 * h * k1[m]
-    F1 = K[2]
-    status = rhs(t + 0.5 * h, ypert, u, F1)
-    calls += 1
-    if status != 0:
-        return status, calls
-    k2 = K[3]
-    for m in range(n):
-        tmp[m] = F1[m] - k1[m]
-    _solve_w(W, tmp, k2, n, Wc)
-    for m in range(n):
-        k2[m] += k1[m]
-        y_new[m] = y[m] + h * k2[m]
-    F2 = K[4]
-    status = rhs(t + h, y_new, u, F2)
-    calls += 1
-    if status != 0:
-        return status, calls
-    k3 = K[5]
-    for m in range(n):
-        tmp[m] = F2[m] - e32 * (k2[m] - F1[m]) - 2.0 * (k1[m] - F0[m]) + h * d * T[m]
-    _solve_w(W, tmp, k3, n, Wc)
-    for m in range(n):
-        err[m] = h / 6.0 * (k1[m] - 2.0 * k2[m] + k3[m])
-    return 0, calls
-
-
-@njit(cache=True)
-def ros23_after_accept(tab, K):
-    return 0.0
-
-
-@njit(cache=True)
-def ros23_dense(tab, y0, h, K, theta, out):
-    d = tab[0][0]
-    a = theta * (1.0 - theta) / (1.0 - 2.0 * d)
-    b = theta * (theta - 2.0 * d) / (1.0 - 2.0 * d)
-    for m in range(y0.shape[0]):
-        out[m] = y0[m] + h * (a * K[1, m] + b * K[3, m])
-
-
-# ---- the stepping loop ---------------------------------------------------
-@njit(cache=True)
-def _error_norm(err, y, y_new, scale, atol, rtol):
-    acc = 0.0
-    n = y.shape[0]
-    for m in range(n):
-        tol = atol * scale[m] + rtol * max(abs(y[m]), abs(y_new[m]))
-        acc += (err[m] / tol) ** 2
-    return math.sqrt(acc / n)
-
-
-@njit(cache=True)
-def _all_finite(x):
-    for m in range(x.shape[0]):
-        if not math.isfinite(x[m]):
-            return False
-    return True
-
-
-@njit(cache=True)
-def _write_row(model_volt, t, y, u, scratch, phi, out, row):
-    model_volt(t, y, u, scratch, phi)
+# The loop shared by all methods. It refers to the generated module's
+# functions (rhs, post, voltages, step, after, error_norm, dense_prepare,
+# dense_eval) and constants by name.
+LOOP_SOURCE = '''
+@jit_loop
+def write_row(t, y, u, scratch, phi, out, row):
+    voltages(t, y, u, scratch, phi)
     out[row, 0] = t
     out[row, 1] = y[0]
     out[row, 2] = y[1]
@@ -276,22 +86,21 @@ def _write_row(model_volt, t, y, u, scratch, phi, out, row):
     out[row, 6] = phi[1]
 
 
-@njit(cache=True)
-def advance_loop(rhs, post, volt, step_fn, after_fn, dense_fn, tab, y, state, ctrl, scale,
-                 u, t_end, exact, sample_dt, out, K, work, mat, info):
-    """Integrate from ``state[S_T]`` towards ``t_end``.
+@jit_loop
+def all_finite(x):
+    for m in range(N_STATES):
+        if not math.isfinite(x[m]):
+            return False
+    return True
 
-    With ``exact`` the last step is cut to land on ``t_end``; without, the loop
-    stops before a step that would pass ``t_end`` (so where a run is split into
-    calls does not change the steps taken). Samples are written to ``out`` at
-    the times ``k * sample_dt`` passed; methods without dense output cut their
-    steps at sample times. Fixed steps end on the global grid ``j * h_fixed``.
-    """
-    n = y.shape[0]
+
+@jit_loop
+def advance_loop(y, state, ctrl, scale, u, t_end, exact, sample_dt, out, K, work, mat, info):
+    """Integrate from state[S_T] towards t_end (see kernels.advance_loop_doc)."""
     adaptive = ctrl[C_ADAPTIVE] != 0.0
-    has_dense = ctrl[C_HAS_DENSE] != 0.0
     h_fixed = ctrl[C_H_FIXED]
     exponent = -1.0 / (ctrl[C_ERR_ORDER] + 1.0)
+    max_steps = ctrl[C_MAX_STEPS]
     y_new = work[3]
     err = work[4]
     scratch = work[5]
@@ -302,11 +111,11 @@ def advance_loop(rhs, post, volt, step_fn, after_fn, dense_fn, tab, y, state, ct
     info[0] = DONE
     info[2] = 0.0
     halvings = 0
+    if sample_dt > 0.0:
+        t_sample = state[S_SAMPLE_K] * sample_dt
+    else:
+        t_sample = math.inf
     while True:
-        if sample_dt > 0.0:
-            t_sample = state[S_SAMPLE_K] * sample_dt
-        else:
-            t_sample = math.inf
         if adaptive:
             h = min(state[S_H], ctrl[C_H_MAX])
             t_new = t + h
@@ -318,7 +127,7 @@ def advance_loop(rhs, post, volt, step_fn, after_fn, dense_fn, tab, y, state, ct
             else:
                 t_new = t_grid
             h = t_new - t
-        if not has_dense and t_sample < t_new - TIME_EPS:
+        if not HAS_DENSE and t_sample < t_new - TIME_EPS:
             t_new = t_sample
         if t_new > t_end - TIME_EPS:
             if exact or t_new <= t_end:
@@ -334,15 +143,19 @@ def advance_loop(rhs, post, volt, step_fn, after_fn, dense_fn, tab, y, state, ct
             if due > 0.0 and rows + due > out.shape[0]:
                 info[0] = OUT_FULL
                 break
-        status, calls = step_fn(rhs, tab, t, y, h, u, y_new, err, K,
-                                state[S_FSAL], work, mat)
+        status, calls = step(t, y, h, u, y_new, err, K, state[S_FSAL], work, mat)
         state[S_CALLS] += calls
-        if status == 0 and not _all_finite(y_new):
+        if status == 0 and not all_finite(y_new):
             status = 3
+        err_norm = 0.0
+        if status == 0 and HAS_ERROR:
+            err_norm = error_norm(err, y, y_new, scale, ctrl[C_ATOL], ctrl[C_RTOL], K, h)
+        if status == 0 and HAS_DENSE and t_sample < t_new - TIME_EPS:
+            if not adaptive or err_norm <= 1.0:
+                status, calls = dense_prepare(t, y, y_new, h, u, K, work)
+                state[S_CALLS] += calls
         if adaptive:
-            if status == 0:
-                err_norm = _error_norm(err, y, y_new, scale, ctrl[C_ATOL], ctrl[C_RTOL])
-            else:
+            if status != 0:
                 err_norm = math.inf
                 state[S_FSAL] = 0.0
             if not err_norm <= 1.0:
@@ -379,23 +192,24 @@ def advance_loop(rhs, post, volt, step_fn, after_fn, dense_fn, tab, y, state, ct
                 state[S_HCUR] = state[S_HCUR] * 0.5
                 state[S_FSAL] = 0.0
                 continue
+        state[S_ERR] = err_norm
         # accepted: samples inside the step, then move on
         while t_sample <= t_new + TIME_EPS:
             if abs(t_sample - t_new) <= TIME_EPS:
-                _write_row(volt, t_sample, y_new, u, scratch, phi, out, rows)
+                write_row(t_sample, y_new, u, scratch, phi, out, rows)
             else:
-                dense_fn(tab, y, h, K, (t_sample - t) / h, scratch)
-                _write_row(volt, t_sample, scratch, u, work[7], phi, out, rows)
+                dense_eval(y, y_new, h, K, (t_sample - t) / h, scratch)
+                write_row(t_sample, scratch, u, work[7], phi, out, rows)
             rows += 1
             state[S_SAMPLE_K] += 1.0
             t_sample = state[S_SAMPLE_K] * sample_dt
-        for m in range(n):
+        for m in range(N_STATES):
             y[m] = y_new[m]
         t = t_new
         state[S_T] = t
         state[S_STEPS] += 1
         taken += 1
-        state[S_FSAL] = after_fn(tab, K)
+        state[S_FSAL] = after(K)
         if not adaptive and halvings > 0:
             if abs(t / h_fixed - math.floor(t / h_fixed + 0.5)) < 1e-6:
                 state[S_HCUR] = h_fixed
@@ -406,9 +220,181 @@ def advance_loop(rhs, post, volt, step_fn, after_fn, dense_fn, tab, y, state, ct
             info[0] = EVENT
             info[2] = event
             break
-        if ctrl[C_MAX_STEPS] > 0 and taken >= ctrl[C_MAX_STEPS]:
+        if max_steps > 0 and taken >= max_steps:
             info[0] = MAX_STEPS
             break
     state[S_T] = t
     info[1] = rows
     return rows
+'''
+
+advance_loop_doc = """Integrate from ``state[S_T]`` towards ``t_end``.
+
+With ``exact`` the last step is cut to land on ``t_end``; without, the loop
+stops before a step that would pass ``t_end`` (so where a run is split into
+calls does not change the steps taken). Samples are written to ``out`` at
+the times ``k * sample_dt`` passed; methods without dense output cut their
+steps at sample times. Fixed steps end on the global grid ``j * h_fixed``.
+A step whose right-hand side reports a guard, or whose result is not
+finite, is rejected (adaptive: shrunk by 4; fixed: halved, at most
+``MAX_HALVINGS`` times, then the grid is resumed). ``post`` runs after each
+accepted step; an event it reports ends the call (status ``EVENT``).
+"""
+
+
+class KernelBuildError(RuntimeError):
+    """The generated kernel module could not be built."""
+
+
+def _literal_source(name: str, value) -> str | None:
+    """One line of module source that defines ``name`` as ``value``, or None
+    when the value cannot be written as source (then no disk cache)."""
+    if isinstance(value, types.ModuleType):
+        return f"import {value.__name__} as {name}" if value.__name__ != name else f"import {name}"
+    if isinstance(value, (bool, int)):
+        return f"{name} = {int(value)!r}"
+    if isinstance(value, float):
+        return f"{name} = {value!r}"
+    func = getattr(value, "py_func", None)
+    module_name = getattr(func, "__module__", None) if func is not None else None
+    qualname = getattr(func, "__qualname__", "")
+    module = sys.modules.get(module_name or "")
+    if module is not None and "." not in qualname and getattr(module, qualname, None) is value:
+        return f"from {module_name} import {qualname} as {name}"
+    return None
+
+
+def _model_globals(model) -> dict:
+    """Names the generated model source refers to (the namespace it was built in)."""
+    namespace = getattr(getattr(model.rhs, "py_func", None), "__globals__", None)
+    if namespace is None:
+        raise KernelBuildError("model.rhs must be a numba dispatcher of generated source")
+    skip = {"rhs", "post", "voltages", "__builtins__"}
+    return {k: v for k, v in namespace.items() if k not in skip and not k.startswith("__")}
+
+
+def _dependency_digest(text: str) -> str:
+    """Hash of the source files of the modules the generated text imports
+    from, and of the numba and Python versions: machine code cached on disk
+    embeds those functions, and numba's cache does not track callees.
+    (A callee's own calls into yet other modules are not tracked.)"""
+    digest = hashlib.sha256()
+    digest.update(numba.__version__.encode())
+    digest.update(sys.version.encode())
+    for line in text.splitlines():
+        if line.startswith("from ") and " import " in line and not line.startswith("from numba"):
+            module = sys.modules.get(line.split()[1])
+            path = getattr(module, "__file__", None)
+            if path:
+                digest.update(path.encode())
+                digest.update(Path(path).read_bytes())
+    return digest.hexdigest()
+
+
+def module_source(model, method, cache: bool) -> tuple[str, bool]:
+    """Source of the kernel module for ``model`` and ``method``.
+
+    Returns ``(source, importable)``; ``importable`` is False when some name
+    the model uses cannot be written as an import (then it must be supplied
+    as globals and the disk cache is not used).
+    """
+    n = int(model.n_states)
+    lines = ["# Generated by mcdea_sim.integrators.kernels (format 2): the compiled model and",
+             f"# stepping loop of one scene ({n} states) with method {method.name!r}.",
+             "import math", "", "from numba import njit", ""]
+    importable = True
+    for name, value in sorted(_model_globals(model).items()):
+        line = _literal_source(name, value)
+        if line is None:
+            importable = False
+        else:
+            lines.append(line)
+    for name, value in sorted(_CONSTANTS.items()):
+        lines.append(f"{name} = {value!r}")
+    lines += [f"N_STATES = {n}",
+              f"HAS_DENSE = {bool(method.has_dense)!r}",
+              f"HAS_ERROR = {bool(method.error_order > 0)!r}",
+              f"CACHE = {bool(cache and importable)!r}",
+              'jit_rhs = njit(cache=CACHE, error_model="numpy"'
+              + (', inline="always")' if method.inline_rhs else ")"),
+              "jit_loop = njit(cache=CACHE)",
+              'jit_kernel = njit(cache=CACHE, error_model="numpy")', ""]
+    lines.append(model.source)
+    lines += ["rhs = jit_rhs(rhs)", "post = jit_loop(post)", "voltages = jit_loop(voltages)", ""]
+    lines.append(method.source(n))
+    lines.append(LOOP_SOURCE)
+    return "\n".join(lines) + "\n", importable
+
+
+def cache_dir() -> Path | None:
+    """Writable directory for generated kernel modules, or None."""
+    candidates = []
+    if os.environ.get(CACHE_ENV):
+        candidates.append(Path(os.environ[CACHE_ENV]))
+    candidates.append(Path.home() / ".cache" / "mcdea_sim" / "kernels")
+    candidates.append(Path(tempfile.gettempdir()) / f"mcdea_sim_kernels_{os.getuid()}")
+    for path in candidates:
+        try:
+            path.mkdir(parents=True, exist_ok=True)
+            if os.access(path, os.W_OK):
+                return path
+        except OSError:
+            continue
+    return None
+
+
+_BUILT: dict[str, types.ModuleType] = {}
+_LOCK = threading.Lock()
+
+
+def build(model, method, use_disk_cache: bool = True) -> types.ModuleType:
+    """The compiled kernel module of ``model`` with ``method`` (memoised).
+
+    ``model`` needs ``source`` (defining ``rhs``, ``post``, ``voltages``),
+    ``n_states`` and ``rhs`` (the numba dispatcher compiled from that source,
+    whose globals name what the source uses); ``method`` needs ``name``,
+    ``has_dense``, ``error_order`` and ``source(n)``.
+    """
+    directory = cache_dir() if use_disk_cache else None
+    text, importable = module_source(model, method, cache=directory is not None)
+    key = hashlib.sha256((text + _dependency_digest(text)).encode()).hexdigest()[:24]
+    with _LOCK:
+        if key in _BUILT:
+            return _BUILT[key]
+        module = None
+        if directory is not None and importable:
+            module = _import_file(directory / f"mcdea_kernel_{key}.py", text, key)
+        if module is None:
+            text, _ = module_source(model, method, cache=False)
+            module = types.ModuleType(f"mcdea_kernel_{key}")
+            module.__dict__.update(_model_globals(model))
+            code = compile(text, f"<mcdea kernel {method.name} {key}>", "exec")
+            exec(code, module.__dict__)  # noqa: S102 -- our own generated source
+        _BUILT[key] = module
+        return module
+
+
+def _import_file(path: Path, text: str, key: str) -> types.ModuleType | None:
+    try:
+        if not path.exists():
+            tmp = path.with_name(f"{path.name}.{os.getpid()}.tmp")
+            tmp.write_text(text)
+            os.replace(tmp, path)    # atomic: concurrent builders write the same text
+        name = f"mcdea_kernel_{key}"
+        spec = importlib.util.spec_from_file_location(name, path)
+        module = importlib.util.module_from_spec(spec)
+        # registered before it runs: numba's cache re-imports it by name
+        sys.modules[name] = module
+        spec.loader.exec_module(module)
+        return module
+    except OSError:
+        return None
+
+
+def workspace(method, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Stage rows ``K``, scratch rows ``work`` and matrices ``mat`` for one integrator."""
+    return (np.zeros((method.stage_rows, n)), np.zeros((WORK_ROWS, n)),
+            np.zeros((2, n, n)) if method.needs_matrix else np.zeros((2, 1, 1)))
+
+
+__all__ = ["build", "cache_dir", "module_source", "workspace"]
