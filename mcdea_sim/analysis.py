@@ -153,16 +153,27 @@ def poincare(t: np.ndarray, x: np.ndarray, v: np.ndarray, drive_hz: float,
     return np.column_stack([np.interp(times, t, x), np.interp(times, t, v)])
 
 
-def count_clusters(points: np.ndarray, rel_tol: float = 0.05) -> int:
-    """Number of distinct points in a Poincare set (greedy clustering with a
-    tolerance of ``rel_tol`` of the set's extent)."""
+def period_multiple(t: np.ndarray, x: np.ndarray, v: np.ndarray, drive_hz: float,
+                    skip_s: float = 0.0, rel_tol: float = 0.02) -> int:
+    """How many drive periods the response takes to repeat (1: periodic, 2:
+    period doubling, large: not periodic), from its Poincare points clustered
+    at ``rel_tol`` of the trajectory's range in x and v."""
+    points = poincare(t, x, v, drive_hz, skip_s)
+    keep = t >= t[0] + skip_s
+    scale = np.array([np.ptp(x[keep]), np.ptp(v[keep])])
+    return count_clusters(points, scale, rel_tol)
+
+
+def count_clusters(points: np.ndarray, scale: np.ndarray, rel_tol: float = 0.02) -> int:
+    """Number of distinct points in a Poincare set: greedy clustering with a
+    radius of ``rel_tol`` times ``scale`` (one value per coordinate, in its
+    unit). One: periodic at the drive period; two: period doubling; many:
+    quasi-periodic or chaotic."""
     if len(points) == 0:
         return 0
-    extent = np.ptp(points, axis=0)
-    scale = np.where(extent > 0, extent, 1.0)
-    scale = np.maximum(scale, np.abs(points).max(axis=0) * 1e-3 + 1e-300)
+    scale = np.where(np.asarray(scale, dtype=float) > 0, scale, 1.0)
     centres: list[np.ndarray] = []
     for p in points / scale:
-        if not any(np.linalg.norm(p - c) < rel_tol * math.sqrt(len(p)) for c in centres):
+        if not any(np.max(np.abs(p - c)) < rel_tol for c in centres):
             centres.append(p)
     return len(centres)

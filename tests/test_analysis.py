@@ -1,0 +1,69 @@
+"""Analysis functions against signals with known answers, and on real runs."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from mcdea_sim import analysis, scenes
+
+T = np.arange(0, 4.0, 1e-4)
+
+
+def test_spectrum_reads_amplitudes_of_lines():
+    x = 3e-3 * np.cos(2 * np.pi * 50 * T) + 1e-3 * np.sin(2 * np.pi * 120 * T) + 0.7
+    f, a = analysis.spectrum(T, x)
+    assert a[np.argmin(abs(f - 50))] == pytest.approx(3e-3, rel=1e-3)
+    assert a[np.argmin(abs(f - 120))] == pytest.approx(1e-3, rel=1e-3)
+    assert analysis.dominant_frequency(T, x)[0] == pytest.approx(50.0, abs=0.01)
+
+
+def test_beat_of_two_close_tones():
+    x = np.cos(2 * np.pi * 62 * T) + np.cos(2 * np.pi * 64.5 * T)
+    f_beat, env = analysis.beat(T, x)
+    assert f_beat == pytest.approx(2.5, rel=1e-3)
+    mid = slice(len(T) // 4, 3 * len(T) // 4)
+    np.testing.assert_allclose(env[mid], np.abs(2 * np.cos(np.pi * 2.5 * T[mid])), atol=0.02)
+
+
+@pytest.mark.parametrize("ratio, name", [(2.0, "super"), (1.0, "primary"), (0.5, "sub")])
+@pytest.mark.parametrize("sign, mode", [(1, "in-phase"), (-1, "antiphase")])
+def test_classify_harmonic_and_mode(ratio, name, sign, mode):
+    drive = 40.0
+    d1 = 1e-3 * np.cos(2 * np.pi * ratio * drive * T + 0.3) + 2e-4 * np.cos(2 * np.pi * drive * T)
+    d2 = sign * 0.5e-3 * np.cos(2 * np.pi * ratio * drive * T + 0.5)
+    f, harmonic, got_mode = analysis.classify(T, d1, d2, drive)
+    assert f == pytest.approx(ratio * drive, rel=1e-3)
+    assert harmonic == name
+    assert got_mode == mode
+
+
+def test_poincare_counts_period_one_and_two():
+    drive = 25.0
+    x1 = np.cos(2 * np.pi * drive * T)
+    v1 = -np.sin(2 * np.pi * drive * T)
+    x2 = x1 + 0.5 * np.cos(np.pi * drive * T)        # period doubled
+    v2 = v1 - 0.5 * np.sin(np.pi * drive * T)
+    assert analysis.period_multiple(T, x1, v1, drive) == 1
+    assert analysis.period_multiple(T, x2, v2, drive) == 2
+
+
+def test_case_d_beats_at_twice_the_frequency_difference():
+    """Case d drives at 31 and 32 Hz; the superharmonic responses at 62 and 64
+    Hz beat at 2 Hz."""
+    scene = scenes.load("paper_case_d")
+    sim = scene.simulator()
+    sim.run(2.0)
+    samples = sim.run(6.0)
+    f_beat, _ = analysis.beat(samples.t, samples.column("d_I"))
+    assert f_beat == pytest.approx(2.0, rel=0.02)
+
+
+def test_case_a_steady_response_is_periodic():
+    scene = scenes.load("paper_case_a")
+    sim = scene.simulator(sample_period=1e-4)
+    sim.run(3.0)
+    s = sim.run(1.0)
+    assert analysis.period_multiple(s.t, s.column("d_I"), s.column("v_I"), 63.0) == 1
