@@ -1,0 +1,12 @@
+# Parameters of mcdea_drive_node (the defaults: paper case a on membrane I).
+#   mcdea_drive_node --ros-args --params-file config/mcdea_drive_node.yaml
+/**:
+  ros__parameters:
+    scene: paper_case_a      # whose drive section is published (paper_case_b/c/d: the other cases)
+    overrides: [""]          # dotted scene overrides, e.g. ["drive.I.freq=40.0"]
+    rate: 1000.0             # Hz, command publish rate (on the ROS clock; use_sim_time works)
+    duration: 0.0            # s; 0: forever
+    end_voltage: 0.0         # V published once after duration
+    sweep_from: 0.0          # Hz
+    sweep_to: 120.0          # Hz
+    sweep_rate: 0.0          # Hz/s; > 0 turns every AC drive into a chirp

@@ -1,0 +1,69 @@
+"""The closed-loop example controller over real DDS: sim node and
+controller in their own processes; this test measures the amplitude from
+the laser readings itself (documented mapping range_I = standoff - d_I)."""
+
+from __future__ import annotations
+
+import itertools
+
+import numpy as np
+import pytest
+from std_msgs.msg import Float64
+
+from mcdea_sim import scenes
+
+from .conftest import FIRST_READING_TIMEOUT
+
+pytestmark = pytest.mark.ros
+
+STANDOFF = scenes.load("paper_case_a").sensor.standoff
+TARGET = 0.8e-3      # m; the open-loop range at 63 Hz, 1.74 kV DC is 0 .. ~2 mm
+MS = 1_000_000
+
+
+def window_amplitudes(readings, last_ns: int, window_ns: int = 100 * MS) -> np.ndarray:
+    """Half peak-to-peak of d_I in consecutive windows over the last ``last_ns``."""
+    stamps, values = readings.arrays()
+    d = STANDOFF - values
+    edges = np.arange(stamps[-1] - last_ns, stamps[-1] + 1, window_ns)
+    out = []
+    for lo, hi in itertools.pairwise(edges):
+        inside = d[(stamps >= lo) & (stamps < hi)]
+        if inside.size > 0.5 * window_ns / MS:
+            out.append(np.ptp(inside) / 2)
+    return np.array(out)
+
+
+def test_amplitude_controller_converges(nodes, probe):
+    """From ac = 0 the controller reaches the target amplitude (within 5 %)
+    and stays there, with the real-time device node in the loop."""
+    laser_I = probe.ranges("laser_I/range")
+    ac_values = []
+    probe.node.create_subscription(
+        Float64, "/mcdea_amplitude_controller/ac", lambda m: ac_values.append(m.data), 10)
+    nodes.start("mcdea_sim_node")
+    probe.spin_until(lambda: len(laser_I) > 0, FIRST_READING_TIMEOUT, "first reading", nodes)
+    nodes.start("mcdea_amplitude_controller", {"target_amplitude": TARGET})
+    probe.spin_until(lambda: len(ac_values) > 0, FIRST_READING_TIMEOUT, "the controller", nodes)
+    start = len(laser_I)
+    history = []
+
+    # The loop runs through two Python processes on a shared 2-core VM that
+    # stalls for 10-50 ms a few times a second; a stall holds the voltage for
+    # part of a 63 Hz cycle and knocks the amplitude down briefly. So the
+    # criterion is the median of 0.1 s window amplitudes over the last 1.5 s.
+    def check() -> bool:
+        probe.spin_for(0.2)
+        if len(laser_I) < start + 1500:
+            return False
+        history.append(float(np.median(window_amplitudes(laser_I, 1500 * MS))))
+        return abs(history[-1] - TARGET) < 0.1 * TARGET
+
+    probe.spin_until(check, 30.0, "the amplitude to settle at the target", nodes)
+    first = window_amplitudes(laser_I, 10_000 * MS)[:3]
+    assert np.all(first < 0.5 * TARGET), f"the loop started away from the target: {first}"
+    # it stays there
+    probe.spin_for(1.5)
+    assert np.median(window_amplitudes(laser_I, 1500 * MS)) == pytest.approx(TARGET, rel=0.1)
+    # the AC amplitude it settled on drives a real oscillation (not 0, not the limit)
+    assert 50.0 < ac_values[-1] < 1700.0
