@@ -157,10 +157,12 @@ def parse_viewer_url(url: str, field: str = "rerun_url") -> rr.GrpcSink | rr.Grp
 
 def open_recording(path: str | Path | None = None, url: str | None = None, *, sweep: bool = False,
                    time_window_s: float | None = None, recording_id: str | None = None,
-                   batcher_config: rr.ChunkBatcherConfig | None = None) -> rr.RecordingStream:
+                   batcher_config: rr.ChunkBatcherConfig | None = None,
+                   sinks_out: list | None = None) -> rr.RecordingStream:
     """A new recording stream (no global state) writing to ``path`` (.rrd)
     and/or streaming per :func:`parse_viewer_url`, with the blueprint as
-    its default layout."""
+    its default layout. The sinks are appended to ``sinks_out`` if given
+    (a server sink has the viewer address in ``.uri``)."""
     if path is None and not url:
         raise ConfigError("rerun: give a .rrd path or a viewer url")
     if path is not None and Path(path).suffix != ".rrd":
@@ -173,6 +175,8 @@ def open_recording(path: str | Path | None = None, url: str | None = None, *, sw
     if url:
         sinks.append(parse_viewer_url(url))
     rec.set_sinks(*sinks, default_blueprint=blueprint(sweep=sweep, time_window_s=time_window_s))
+    if sinks_out is not None:
+        sinks_out.extend(sinks)
     log_styles(rec)
     return rec
 
