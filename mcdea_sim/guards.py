@@ -25,9 +25,15 @@ SLACK = 20          # membrane stress would be compressive: it carries none
 TAUT = 30           # membrane back in tension
 CONTACT = 40        # magnets touched (contact effect)
 SEPARATED = 50      # magnets apart again
+NEAR_LOCK = 60      # Gent locking margin below the scene's lock_warning
 
 #: the integrator could not complete a step (last resort: state held)
 STEP_FAILED = 90
+#: a fixed explicit step is unstable or does not resolve the dynamics here:
+#: it is split into substeps (see ``stability``)
+STEP_REDUCED = 91
+#: too stiff for substeps of an explicit method: switched to rosenbrock23
+STIFF_SWITCH = 92
 
 NAMES = {
     OK: "ok",
@@ -40,7 +46,10 @@ NAMES = {
     TAUT: "taut",
     CONTACT: "contact",
     SEPARATED: "separated",
+    NEAR_LOCK: "near_lock",
     STEP_FAILED: "step_failed",
+    STEP_REDUCED: "step_reduced",
+    STIFF_SWITCH: "stiff_switch",
 }
 
 SIDES = ("I", "II")
@@ -48,6 +57,8 @@ SIDES = ("I", "II")
 
 def event_name(code: int) -> tuple[str, str | None]:
     """(kind, side) of an event code; side is None for non-sided codes."""
+    if code in (CONTACT, SEPARATED):  # the pair of magnets, not one side
+        return NAMES[code], None
     if code >= 10 and code < 90:
         return NAMES[code - code % 10], SIDES[code % 10]
     return NAMES.get(code, f"code_{code}"), None

@@ -138,7 +138,11 @@ class Model:
         checks: list[str] = []
         for k in (0, 1):
             for effect in self.effects:
-                checks += effect.post_step(k, self.sides[k])
+                lines = effect.post_step(k, self.sides[k])
+                if lines:
+                    # one event per call: the simulator calls post again until
+                    # it returns OK, so two events in one step are both reported
+                    checks += lines + ["if event != OK:", "    return event"]
         # No effect checks anything after a step: do not recompute the forces.
         post = mechanics + pair + ["event = OK"] + checks + ["return event"] if checks else ["return OK"]
         volt = self._side_lines(0, "voltage") + self._side_lines(1, "voltage")

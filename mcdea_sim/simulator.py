@@ -16,8 +16,8 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from . import guards
-from .integrators import Integrator, IntegratorSpec
+from . import guards, stability
+from .integrators import METHODS, Adaptive, Integrator, IntegratorSpec
 from .integrators import kernels as K
 from .model import SAMPLE_COLUMNS, Model
 from .signals import CONSTANT, N_FLAGS, U_ENABLED, U_FLAGS, U_KIND, U_PARAMS, U_SIDE, Constant, Signal
@@ -78,12 +78,17 @@ class Simulator:
         Sample grid spacing, s (samples at ``k * sample_period``); 0: none.
     y0:
         Initial state (default: the rest state).
+    stability_guard:
+        Check a fixed explicit step against the dynamics every
+        ``stability.CHECK_INTERVAL`` s and split it into substeps, or switch to
+        ``rosenbrock23`` when the scene is stiff (events ``step_reduced``,
+        ``stiff_switch``); see :mod:`mcdea_sim.stability`.
     """
 
     def __init__(self, model: Model, integrator: IntegratorSpec,
                  signals: Sequence[Signal] = (Constant(), Constant()),
                  sample_period: float = 1e-3, y0: np.ndarray | None = None,
-                 t0: float = 0.0) -> None:
+                 t0: float = 0.0, stability_guard: bool = True) -> None:
         self.model = model
         self.spec = integrator
         self.signals = list(signals)
@@ -97,6 +102,13 @@ class Simulator:
         self.event_counts: dict[str, int] = {}
         self.failed_steps = 0
         self.resets = 0
+        method = METHODS[integrator.method]
+        self._guard_stability = (stability_guard and not integrator.is_adaptive
+                                 and not method.stiff)
+        self.substeps = 1
+        self._next_check = -math.inf
+        if self._guard_stability:
+            self._check_stability()
 
     # ---- state --------------------------------------------------------------
     @property
@@ -168,6 +180,59 @@ class Simulator:
         ``to_time`` (steps do not depend on how a run is split into calls);
         with ``exact`` it lands on ``to_time``.
         """
+        if not self._guard_stability:
+            return self._advance(to_time, exact)
+        parts: list[Samples] = []
+        interval = max(stability.CHECK_INTERVAL, 2.0 * self.spec.step)
+        while self._guard_stability:
+            if self.t >= self._next_check:
+                self._check_stability()
+                self._next_check = self.t + interval
+            if self._next_check >= to_time:
+                break
+            # up to the last whole step before the check time (steps stay on the grid)
+            parts.append(self._advance(self._next_check, exact=False))
+            self._next_check = self.t
+        parts.append(self._advance(to_time, exact))
+        return Samples.concat(parts)
+
+    def _check_stability(self) -> None:
+        """Split the fixed step into more substeps where the dynamics need it
+        (never fewer again), or switch a stiff scene to rosenbrock23."""
+        drive_hz = max(float(np.max(s.frequency(np.array([self.t, self.t + 1.0]))))
+                       for s in self.signals)
+        needed, eigenvalues = stability.check(self.model, self.integrator.method, self.spec.step,
+                                              self.t, self.y, self.inputs, drive_hz)
+        fastest = max(eigenvalues, key=abs) if len(eigenvalues) else 0.0
+        if needed > stability.MAX_SUBSTEPS:
+            self._switch_to_implicit(f"{self.spec.method} step {self.spec.step:g} s would need "
+                                     f"{needed} substeps (fastest eigenvalue {fastest:.4g} 1/s)")
+        elif needed > self.substeps:
+            self.substeps = needed
+            h = self.spec.step / needed
+            ctrl, state = self.integrator.ctrl, self.integrator.state
+            ctrl[K.C_H_FIXED] = h
+            ctrl[K.C_H_MAX] = h
+            ctrl[K.C_H_MIN] = h / 2**K.MAX_HALVINGS
+            state[K.S_HCUR] = h
+            state[K.S_H] = h
+            self._record(guards.STEP_REDUCED, self.t,
+                         f"{self.spec.method} step {self.spec.step:g} s unstable or unresolved "
+                         f"(fastest eigenvalue {fastest:.4g} 1/s, drive {drive_hz:g} Hz): "
+                         f"{needed} substeps of {h:.4g} s")
+
+    def _switch_to_implicit(self, why: str) -> None:
+        old = self.integrator
+        controller = Adaptive(rtol=self.spec.rtol, atol=self.spec.atol,
+                              max_step=self.spec.step, first_step=min(self.spec.step, 1e-6))
+        self.integrator = Integrator(self.model, "rosenbrock23", controller, old.t, old.y)
+        self.integrator.sample_period = old.sample_period
+        self.integrator.state[K.S_SAMPLE_K] = old.state[K.S_SAMPLE_K]
+        self._guard_stability = False
+        self._record(guards.STIFF_SWITCH, old.t, f"{why}: switched to rosenbrock23 "
+                     f"rtol={self.spec.rtol:g} atol={self.spec.atol:g}")
+
+    def _advance(self, to_time: float, exact: bool) -> Samples:
         parts: list[Samples] = []
         while True:
             out = self.integrator.sample_buffer(to_time)
@@ -177,6 +242,7 @@ class Simulator:
                 parts.append(Samples(data, np.isfinite(data).all(axis=1)))
             if result.status == K.EVENT:
                 self._record(result.event, self.t)
+                self._drain_events()
                 continue
             if result.status == K.OUT_FULL:
                 continue
@@ -188,6 +254,17 @@ class Simulator:
     def run(self, duration: float) -> Samples:
         """Offline run for ``duration`` seconds from the current time."""
         return self.advance(self.t + duration, exact=True)
+
+    def _drain_events(self) -> None:
+        """The post-step check reports one event per call: ask again until
+        none is left (two membranes breaking down in one step, say)."""
+        scratch = np.zeros(self.model.n_states)
+        for _ in range(8):
+            code = int(self.model.post(self.t, self.y, self.inputs, scratch))
+            if code == guards.OK:
+                break
+            self._record(code, self.t)
+        self.integrator.invalidate()
 
     def _record(self, code: int, time: float, detail: str = "") -> None:
         kind, side = guards.event_name(code)

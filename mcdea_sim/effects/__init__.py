@@ -7,6 +7,7 @@ from .amplifier import Amplifier
 from .asymmetry import Asymmetry
 from .base import Effect
 from .breakdown import Breakdown
+from .contact import Contact
 from .gent import Gent
 from .gravity import Gravity
 from .magnets import Magnets
@@ -16,7 +17,7 @@ from .viscosity import Viscosity
 
 REGISTRY: dict[str, type[Effect]] = {
     cls.name: cls for cls in (Gent, Viscosity, Maxwell, Magnets, Gravity, TensionOnly,
-                              Breakdown, Amplifier, Asymmetry)}
+                              Breakdown, Amplifier, Asymmetry, Contact)}
 
 
 def create(name: str, params_mapping) -> Effect:

@@ -8,6 +8,7 @@ import math
 from numba import njit
 
 from ..params import Params, param
+from ..signals import U_FLAGS
 from .base import Effect, lit
 
 
@@ -42,6 +43,9 @@ class GentParams(Params):
     locking: float = param(11.35, "-", "Gent limiting-stretch constant J", 0.0, 1e6,
                            low_open=True)
     law: str = param("gent", "", "hyperelastic law", choices=("gent", "neo_hookean"))
+    lock_warning: float = param(0.0, "-", "report a near_lock event when the locking margin "
+                                "1 - (I1 - 3)/J falls below this (0: off; re-armed above twice it)",
+                                0.0, 0.5)
 
 
 class Gent(Effect):
@@ -49,6 +53,7 @@ class Gent(Effect):
     Params = GentParams
     summary = "membrane elasticity (Gent, or neo-Hookean with law: neo_hookean)"
     priority = 10
+    flags_per_side = 1
 
     def kernels(self):
         return {"gent_stress": gent_stress, "neo_hookean_stress": neo_hookean_stress}
@@ -62,6 +67,19 @@ class Gent(Effect):
             f"if margin{k} <= 0.0:",
             "    return GENT_LOCK",
             f"sig{k} += el{k}",
+        ]
+
+    def post_step(self, k, side):
+        warning = self.params.lock_warning
+        if warning <= 0.0 or self.params.law != "gent":
+            return []
+        flag = f"u[{k} * U_SIDE + {U_FLAGS + self.flag_slot}]"
+        return [
+            f"if margin{k} < {lit(warning)} and {flag} == 0.0:",
+            f"    {flag} = 1.0",
+            f"    event = NEAR_LOCK + {k}",
+            f"elif margin{k} > {lit(2.0 * warning)} and {flag} == 1.0:",
+            f"    {flag} = 0.0",
         ]
 
     def energy_density(self, l1: float, l2: float) -> float:

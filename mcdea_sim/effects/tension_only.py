@@ -25,15 +25,16 @@ class TensionOnly(Effect):
     flags_per_side = 1
 
     def stress_limit(self, k, side):
-        return [f"if sig{k} < 0.0:", f"    sig{k} = 0.0"]
+        # the unclamped stress is kept: the post-step check needs its sign
+        return [f"sraw{k} = sig{k}", f"if sig{k} < 0.0:", f"    sig{k} = 0.0"]
 
     def post_step(self, k, side):
         flag = f"u[{k} * U_SIDE + {U_FLAGS + self.flag_slot}]"
         return [
-            f"if sig{k} < 0.0 and {flag} == 0.0:",
+            f"if sraw{k} < 0.0 and {flag} == 0.0:",
             f"    {flag} = 1.0",
             f"    event = SLACK + {k}",
-            f"elif sig{k} >= 0.0 and {flag} == 1.0:",
+            f"elif sraw{k} >= 0.0 and {flag} == 1.0:",
             f"    {flag} = 0.0",
             f"    event = TAUT + {k}",
         ]
