@@ -47,6 +47,8 @@ class Method:
     #: coefficients: explicit RK ``(A, B, C, E, P, flags)`` (``flags``: fsal,
     #: has an error estimate); read by ``stability`` for the stability function
     tableau: tuple = ()
+    #: order of the dense output's global error (0: no dense output)
+    dense_order: int = 0
     summary: str = ""
 
     @property
@@ -194,7 +196,7 @@ def _poly_dense_source(P: np.ndarray) -> str:
     return "\n".join(lines) + "\n"
 
 
-def erk(name: str, order: int, tab: ERKTable, summary: str = "") -> Method:
+def erk(name: str, order: int, tab: ERKTable, summary: str = "", dense_order: int = 0) -> Method:
     """A :class:`Method` from a Butcher table (generated straight-line code)."""
     s = len(tab.B)
     with_last = tab.E is not None or tab.fsal
@@ -209,7 +211,8 @@ def erk(name: str, order: int, tab: ERKTable, summary: str = "") -> Method:
     evaluations = s + (1 if with_last else 0) - (1 if tab.fsal else 0)
     return Method(name=name, order=order, error_order=0 if tab.E is None else order - 1,
                   has_dense=has_dense, stage_rows=s + 1, source=source,
-                  evaluations=evaluations, tableau=_tableau_tuple(tab), summary=summary)
+                  evaluations=evaluations, tableau=_tableau_tuple(tab), summary=summary,
+                  dense_order=dense_order if has_dense else 0)
 
 
 def _tableau_tuple(tab: ERKTable) -> tuple:
@@ -254,7 +257,8 @@ DOPRI5 = erk("dopri5", 5, _table(
        [0, -282668133 / 205662961, 2019193451 / 616988883, -1453857185 / 822651844],
        [0, 40617522 / 29380423, -110615467 / 29380423, 69997945 / 29380423]],
     fsal=True),
-    summary="Dormand-Prince 5(4), embedded error estimate, 4th-order dense output")
+    summary="Dormand-Prince 5(4), embedded error estimate, 4th-order dense output",
+    dense_order=4)
 
 
 # Dormand-Prince 8(5,3) as in Hairer's DOP853 (coefficients from
@@ -314,7 +318,7 @@ def _dop853_source(n: int) -> str:
 
 DOP853 = Method(
     name="dop853", order=8, error_order=7, has_dense=True, stage_rows=_D853_DENSE_ROW + 7,
-    source=_dop853_source, evaluations=_D853_STAGES, tableau=_tableau_tuple(_D853),
+    source=_dop853_source, evaluations=_D853_STAGES, tableau=_tableau_tuple(_D853), dense_order=7,
     summary="Dormand-Prince 8(5,3) (Hairer's DOP853), 7th-order dense output")
 
 
@@ -467,7 +471,7 @@ def _ros23_source(n: int) -> str:
 ROS23 = Method(
     name="rosenbrock23", order=2, error_order=2, has_dense=True, stage_rows=7,
     source=_ros23_source, stiff=True, needs_matrix=True, evaluations=0, inline_rhs=False,
-    tableau=(np.array([_D, _E32]),),
+    tableau=(np.array([_D, _E32]),), dense_order=2,
     summary="L-stable Rosenbrock 2(3) (ode23s), finite-difference Jacobian, for stiff scenes")
 
 METHODS: dict[str, Method] = {m.name: m for m in (RK4, DOPRI5, DOP853, ROS23)}
