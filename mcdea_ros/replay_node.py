@@ -100,7 +100,7 @@ class ReplayNode(Node):
                 return False
             self.hold_until = time.monotonic() + (HOLD if self.clock_pub is not None else 0.0)
         if self.clock_pub is not None:
-            self._clock(0)
+            self._send_clock(0)
         if time.monotonic() >= self.hold_until:
             self.wall0 = time.monotonic()
         return self.wall0 is not None
@@ -112,21 +112,21 @@ class ReplayNode(Node):
         while self.next_command < len(self.schedule) and self.schedule[self.next_command][0] <= now_ns:
             stamp, side, volts = self.schedule[self.next_command]
             if self.clock_pub is not None:   # the clock reaches the command's time first
-                self._clock(stamp)
+                self._send_clock(stamp)
             msg = Float64()
             msg.data = volts
             self.pubs[side].publish(msg)
             self.next_command += 1
             self.published += 1
         if self.clock_pub is not None and now_ns >= self.next_clock_ns:
-            self._clock(min(now_ns, self.end_ns))
+            self._send_clock(min(now_ns, self.end_ns))
             self.next_clock_ns = (now_ns // self.clock_period_ns + 1) * self.clock_period_ns
         if self.exit_when_done and self.next_command >= len(self.schedule) and now_ns > self.end_ns:
             self.get_logger().info(f"done: {self.published} commands published")
             self.timer.cancel()
             self.context.try_shutdown()
 
-    def _clock(self, ns: int) -> None:
+    def _send_clock(self, ns: int) -> None:
         conv.set_stamp(self.clock_msg.clock, self.clock_origin_ns + ns)
         self.clock_pub.publish(self.clock_msg)
 
