@@ -1,7 +1,7 @@
 """Read recordings back, and recover the readable part of a truncated one.
 
-Reading streams the records with ``mcap``'s :class:`StreamReader` (chunk
-CRCs checked), so a truncated file is recognised as such (no footer) rather
+Reading walks the records in file order (:mod:`.mcap_scan`, chunk CRCs
+checked), so a truncated file is recognised as such (no footer) rather
 than failing somewhere in the middle. Every problem is a
 :class:`~mcdea_sim.recording.bag.RecordingError` that says what is wrong
 with which file; the CLI prints it and exits with code 2.
@@ -24,40 +24,11 @@ import yaml
 
 from . import bag, cdr
 from .bag import RecordingError
+from .mcap_scan import Scan, scan
 from .mcap_writer import McapWriter
 from .recorder import APPLIED_FIELDS, METADATA_NAME, applied_packer
 
 RECOVER_HINT = "recover the readable part with: mcdea-sim recover {path} RECOVERED.mcap"
-
-
-def _mcap():
-    from mcap import records
-    from mcap.exceptions import McapError
-    from mcap.stream_reader import StreamReader
-    return records, McapError, StreamReader
-
-
-def iter_records(mcap_path: Path, state: dict):
-    """Records of an MCAP file in file order (chunks expanded). Sets
-    ``state['complete']`` when the footer was reached and ``state['error']``
-    to the reason reading stopped early."""
-    records, McapError, StreamReader = _mcap()
-    state["complete"] = False
-    state["error"] = None
-    try:
-        f = open(mcap_path, "rb")  # noqa: SIM115 - closed by the with below
-    except OSError as exc:
-        raise RecordingError(f"{mcap_path}: cannot open: {exc}") from exc
-    with f:
-        try:
-            for record in StreamReader(f, skip_magic=False, emit_chunks=False,
-                                       validate_crcs=True).records:
-                if isinstance(record, records.Footer):
-                    state["complete"] = True
-                yield record
-        except (McapError, struct.error, ValueError, EOFError, OSError, KeyError,
-                UnicodeDecodeError) as exc:
-            state["error"] = f"{type(exc).__name__}: {exc}" if str(exc) else type(exc).__name__
 
 
 @dataclasses.dataclass
@@ -93,68 +64,57 @@ def read(path: str | Path, allow_truncated: bool = False) -> Recording:
     ROS 2 recording of this simulator's topics, or truncated (unless
     ``allow_truncated``: then the readable part is returned)."""
     from .recorder import COMMAND_TOPICS, READING_TOPICS
-    records, _, _ = _mcap()
     mcap_path, _ = bag.find_mcap(path)
-    state: dict = {}
-    schemas, channels = {}, {}
-    profile = ""
-    info = None
-    per_channel: dict[int, list[tuple[int, bytes]]] = {}
-    ordered = True
-    last_time: dict[int, int] = {}
-    seen_header = False
-    for record in iter_records(mcap_path, state):
-        if isinstance(record, records.Header):
-            seen_header = True
-            profile = record.profile
-        elif isinstance(record, records.Schema):
-            schemas[record.id] = record
-        elif isinstance(record, records.Channel):
-            channels[record.id] = record
-        elif isinstance(record, records.Metadata) and record.name == METADATA_NAME:
-            info = dict(record.metadata)
-        elif isinstance(record, records.Message):
-            per_channel.setdefault(record.channel_id, []).append((record.log_time, record.data))
-            if record.log_time < last_time.get(record.channel_id, -1):
-                ordered = False
-            last_time[record.channel_id] = record.log_time
-    if not seen_header:
-        raise RecordingError(f"{mcap_path}: not an MCAP recording ({state['error'] or 'no header'})")
-    if not state["complete"] and not allow_truncated:
+    found = _scan(mcap_path)
+    if not found.header_seen:
+        raise RecordingError(f"{mcap_path}: not an MCAP recording ({found.error or 'no header'})")
+    if not found.complete and not allow_truncated:
         raise RecordingError(f"{mcap_path}: truncated or corrupt MCAP file (reading stopped: "
-                             f"{state['error'] or 'no footer'}); "
-                             + RECOVER_HINT.format(path=path))
+                             f"{found.error or 'no footer'}); " + RECOVER_HINT.format(path=path))
+    info = None
+    for name, meta in found.metadata:
+        if name == METADATA_NAME:
+            info = dict(meta)
     try:
         topics = {}
         readings = [(np.zeros(0, np.int64), np.zeros(0, np.float32)) for _ in range(2)]
         commands = [(np.zeros(0, np.int64), np.zeros(0)) for _ in range(2)]
         applied = np.zeros((0, len(APPLIED_FIELDS)))
-        for cid, channel in channels.items():
-            schema = schemas.get(channel.schema_id)
-            msgtype = schema.name if schema is not None else ""
-            msgs = per_channel.get(cid, [])
-            topics[channel.topic] = (msgtype, len(msgs))
-            if not msgs:
+        ordered = True
+        for cid, (topic, encoding, sid, _) in found.channels.items():
+            msgtype = found.schemas.get(sid, ("",))[0]
+            msgs = found.messages.get(cid)
+            topics[topic] = (msgtype, 0 if msgs is None else len(msgs.log_time))
+            if msgs is None or not len(msgs.log_time):
                 continue
-            if channel.message_encoding != "cdr":
-                raise RecordingError(f"{mcap_path}: topic {channel.topic}: message encoding "
-                                     f"{channel.message_encoding!r}; expected cdr")
-            times = np.array([m[0] for m in msgs], dtype=np.int64)
-            side = _suffix_index(channel.topic, READING_TOPICS)
+            if encoding != "cdr":
+                raise RecordingError(f"{mcap_path}: topic {topic}: message encoding "
+                                     f"{encoding!r}; expected cdr")
+            times = msgs.log_time
+            ordered &= bool(np.all(np.diff(times) >= 0))
+            side = _suffix_index(topic, READING_TOPICS)
             if side is not None and msgtype == cdr.RANGE:
-                readings[side] = (times, _decode_ranges([m[1] for m in msgs]))
+                readings[side] = (times, _decode_ranges(msgs.data))
                 continue
-            side = _suffix_index(channel.topic, COMMAND_TOPICS)
+            side = _suffix_index(topic, COMMAND_TOPICS)
             if side is not None and msgtype == cdr.FLOAT64:
-                commands[side] = (times, np.array([cdr.unpack_float64(m[1]) for m in msgs]))
+                commands[side] = (times, np.array([cdr.unpack_float64(d) for d in msgs.data]))
                 continue
-            if channel.topic.endswith("/mcdea/applied_command") and msgtype == cdr.FLOAT64_MULTI_ARRAY:
+            if topic.endswith("/mcdea/applied_command") and msgtype == cdr.FLOAT64_MULTI_ARRAY:
                 packer = applied_packer()
-                applied = np.array([packer.unpack(m[1]) for m in msgs]).reshape(-1, len(APPLIED_FIELDS))
+                applied = np.array([packer.unpack(d) for d in msgs.data]).reshape(
+                    -1, len(APPLIED_FIELDS))
     except (struct.error, ValueError, UnicodeDecodeError) as exc:
         raise RecordingError(f"{mcap_path}: a message does not decode as its type ({exc})") from exc
-    return Recording(Path(path), mcap_path, state["complete"], profile, topics, info, readings,
+    return Recording(Path(path), mcap_path, found.complete, found.profile, topics, info, readings,
                      commands, applied, ordered)
+
+
+def _scan(mcap_path: Path) -> Scan:
+    try:
+        return scan(mcap_path)
+    except OSError as exc:
+        raise RecordingError(f"{mcap_path}: cannot read: {exc}") from exc
 
 
 def _decode_ranges(datas: list[bytes]) -> np.ndarray:
@@ -183,7 +143,6 @@ def recover(src: str | Path, dst: str | Path) -> dict:
     """Copy the readable records of ``src`` (possibly truncated) into a
     complete, indexed recording ``dst`` (``.mcap`` file or bag directory);
     returns counts. Raises :class:`RecordingError` when nothing is readable."""
-    records, _, _ = _mcap()
     mcap_path, _ = bag.find_mcap(src)
     out_mcap, out_dir = bag.layout(dst)
     if Path(dst).resolve() == Path(src).resolve() or out_mcap.resolve() == mcap_path.resolve():
@@ -192,40 +151,35 @@ def recover(src: str | Path, dst: str | Path) -> dict:
         if out_dir.exists() and any(out_dir.iterdir()):
             raise RecordingError(f"recover: output {out_dir} exists and is not empty")
         out_dir.mkdir(parents=True, exist_ok=True)
-    state: dict = {}
-    schema_map, channel_map, topics, schema_names = {}, {}, {}, {}
-    writer = None
-    info_name = None
+    found = _scan(mcap_path)
+    if not found.header_seen:
+        raise RecordingError(f"{mcap_path}: not an MCAP recording, nothing to recover "
+                             f"({found.error or 'no header'})")
+    topics = {}
     with open(out_mcap, "wb") as f:
-        for record in iter_records(mcap_path, state):
-            if isinstance(record, records.Header):
-                writer = McapWriter(f, profile=record.profile,
-                                    library=f"{record.library} (recovered by mcdea-sim)")
-            elif writer is None:
+        writer = McapWriter(f, profile=found.profile,
+                            library=f"{found.library} (recovered by mcdea-sim)")
+        schema_map = {sid: writer.add_schema(name, encoding, data)
+                      for sid, (name, encoding, data) in found.schemas.items()}
+        channel_map = {}
+        for cid, (topic, encoding, sid, meta) in found.channels.items():
+            channel_map[cid] = writer.add_channel(topic, encoding, schema_map.get(sid, 0), meta)
+            topics[channel_map[cid]] = (topic, found.schemas.get(sid, ("",))[0], meta)
+        for name, meta in found.metadata:
+            if name != "rosbag2":
+                writer.add_metadata(name, meta)
+        for name, media, data, log, create in found.attachments:
+            writer.add_attachment(name, media, data, log, create)
+        for cid, msgs in found.messages.items():
+            if cid not in channel_map:
                 continue
-            elif isinstance(record, records.Schema) and record.id not in schema_map:
-                schema_map[record.id] = writer.add_schema(record.name, record.encoding, record.data)
-                schema_names[record.id] = record.name
-            elif isinstance(record, records.Channel) and record.id not in channel_map:
-                cid = writer.add_channel(record.topic, record.message_encoding,
-                                         schema_map.get(record.schema_id, 0), record.metadata)
-                channel_map[record.id] = cid
-                topics[cid] = (record, schema_names.get(record.schema_id, ""))
-            elif isinstance(record, records.Message) and record.channel_id in channel_map:
-                writer.add_message(channel_map[record.channel_id], record.log_time, record.data,
-                                   record.publish_time, record.sequence)
-            elif isinstance(record, records.Metadata) and record.name != "rosbag2":
-                writer.add_metadata(record.name, record.metadata)
-                info_name = info_name or record.name
-            elif isinstance(record, records.Attachment):
-                writer.add_attachment(record.name, record.media_type, record.data,
-                                      record.log_time, record.create_time)
-        if writer is None:
-            raise RecordingError(f"{mcap_path}: not an MCAP recording, nothing to recover "
-                                 f"({state['error'] or 'no header'})")
+            out_cid = channel_map[cid]
+            for log, pub, seq, data in zip(msgs.log_time.tolist(), msgs.publish_time.tolist(),
+                                           msgs.sequence.tolist(), msgs.data):
+                writer.add_message(out_cid, log, data, pub, seq)
         writer.flush_chunk()
-        meta = bag.bag_metadata(out_mcap.name, [_topic_entry(r, t, writer.channel_counts[c])
-                                                for c, (r, t) in topics.items()],
+        meta = bag.bag_metadata(out_mcap.name, [_topic_entry(t, ty, m, writer.channel_counts[c])
+                                                for c, (t, ty, m) in topics.items()],
                                 writer.message_start or 0, writer.message_end or 0,
                                 writer.message_count, {"generator": "mcdea_sim recover"})
         text = bag.dump_metadata(meta)
@@ -233,19 +187,19 @@ def recover(src: str | Path, dst: str | Path) -> dict:
         writer.finish()
     if out_dir is not None:
         (out_dir / "metadata.yaml").write_text(text)
-    return {"messages": writer.message_count, "complete_input": state["complete"],
-            "stopped_at": state["error"], "end_time_ns": writer.message_end or 0,
+    return {"messages": writer.message_count, "complete_input": found.complete,
+            "stopped_at": found.error, "end_time_ns": writer.message_end or 0,
             "output": str(out_mcap)}
 
 
-def _topic_entry(channel, msgtype: str, count: int) -> dict:
+def _topic_entry(topic: str, msgtype: str, metadata: dict, count: int) -> dict:
     qos = bag.Qos()
     try:
-        profile = yaml.safe_load(channel.metadata.get("offered_qos_profiles", ""))[0]
+        profile = yaml.safe_load(metadata.get("offered_qos_profiles", ""))[0]
         qos = bag.Qos(profile["reliability"], profile["durability"], profile["history"],
                       int(profile["depth"]))
     except (yaml.YAMLError, TypeError, KeyError, IndexError, ValueError):
         pass
-    return {"name": channel.topic, "type": msgtype, "qos": qos,
-            "type_hash": channel.metadata.get("topic_type_hash", cdr.TYPE_HASHES.get(msgtype, "")),
+    return {"name": topic, "type": msgtype, "qos": qos,
+            "type_hash": metadata.get("topic_type_hash", cdr.TYPE_HASHES.get(msgtype, "")),
             "count": count}
