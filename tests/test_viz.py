@@ -356,3 +356,26 @@ def test_bad_input_is_refused_with_a_clear_message(tmp_path):
     for url in ("http://127.0.0.1:9876", "rerun+http://127.0.0.1:9876/", "serve:0", "serve:x"):
         with pytest.raises(ConfigError, match="rerun_url"):
             rerun_log.parse_viewer_url(url)
+
+
+def test_figures_label_the_peaks_and_save_readable_pngs(tmp_path):
+    pytest.importorskip("matplotlib")
+    from matplotlib import image
+
+    from mcdea_sim.analysis import Peak
+    from mcdea_sim.viz import figures
+    freq = np.linspace(0.0, 120.0, 241)
+    amp = 1e-3 / np.sqrt((1 - (freq / 63.0) ** 2) ** 2 + 0.01)      # a resonance at 63 Hz, m
+    peak = Peak(drive_hz=63.0, amplitude_m=float(amp.max()), response_hz=63.0, harmonic="primary",
+                mode="in-phase")
+    fig = figures.frequency_response_figure({"forward": (freq, amp), "backward": (freq, 0.9 * amp)},
+                                            {"forward": [peak], "backward": [peak]}, title="test")
+    ax = fig.axes[0]
+    texts = [t.get_text() for t in ax.texts]
+    assert texts == ["63.0 Hz\nprimary ($\\Omega$)\nin-phase"]     # the backward twin is not repeated
+    assert "Hz" in ax.get_xlabel() and "mm" in ax.get_ylabel()
+    assert {"forward sweep (up)", "backward sweep (down)"} <= {t.get_text() for t in ax.get_legend().texts}
+    path = tmp_path / "fr.png"
+    fig.savefig(path, dpi=50)
+    pixels = image.imread(path)
+    assert pixels.shape[0] > 100 and pixels.shape[1] > 200
