@@ -65,6 +65,8 @@ FLUSH_INTERVAL = 0.5
 MAX_BACKLOG = 400_000
 #: samples packed in one batch at most (bounds the writer's working memory)
 BATCH_SAMPLES = 50_000
+#: the writer thread looks at its queue this often, s
+POLL_INTERVAL = 0.02
 
 _STOP = object()
 DEFAULT_QOS = Qos()   # reliable, volatile, keep_last 10
@@ -199,6 +201,7 @@ class Recorder:
         self._closed = False
         self._last_flush = time.monotonic()
         self._queue: queue.SimpleQueue = queue.SimpleQueue()
+        self._wake = threading.Event()    # set by close(): no more waiting
         self._thread = None
         if background:
             self._thread = threading.Thread(target=self._run, name="mcdea-recorder", daemon=True)
@@ -242,35 +245,36 @@ class Recorder:
 
     # ---- writer side ----------------------------------------------------------
     def _run(self) -> None:
+        # Poll rather than block on every item: one wake-up per POLL_INTERVAL
+        # instead of one per tick keeps the GIL hand-overs (and the cost to
+        # the stepping loop) small.
         while True:
-            timeout = max(0.0, self._last_flush + self.flush_interval - time.monotonic())
-            try:
-                items = [self._queue.get(timeout=timeout)]
-            except queue.Empty:
-                items = []
-            stop = False
-            count = 0
-            while items and items[-1] is not _STOP and count < BATCH_SAMPLES:
+            items, count, stop = [], 0, False
+            while count < BATCH_SAMPLES:
                 try:
                     item = self._queue.get_nowait()
                 except queue.Empty:
                     break
+                if item is _STOP:
+                    stop = True
+                    break
                 items.append(item)
-                if item is not _STOP and item[0] == "s":
+                if item[0] == "s":
                     count += len(item[1])
-            if items and items[-1] is _STOP:
-                items.pop()
-                stop = True
             try:
-                self._handle(items)
+                if items:
+                    self._handle(items)
                 self._maybe_flush()
             except BaseException as exc:  # noqa: BLE001 - kept for close(); the sim goes on
                 self.error = exc
                 for item in items:
                     if item[0] == "s":
                         self.dropped_samples += len(item[1])
+                        self._done += len(item[1])
             if stop:
                 return
+            if count < BATCH_SAMPLES:
+                self._wake.wait(POLL_INTERVAL)
 
     def _handle(self, items) -> None:
         batch = [it for it in items if it[0] == "s"]
@@ -334,6 +338,7 @@ class Recorder:
         self._closed = True
         if self._thread is not None:
             self._queue.put(_STOP)
+            self._wake.set()
             self._thread.join()
         try:
             if self.error is None:
