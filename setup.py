@@ -47,6 +47,7 @@ setup(
             "pytest>=7",
             "hypothesis>=6",
             "rosbags>=0.10",
+            "mcap-ros2-support>=0.5",
             "colcon-core",
             "colcon-ros",
             "ruff",
