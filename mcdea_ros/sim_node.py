@@ -182,6 +182,13 @@ class SimNode(Node):
                 source="node", stamp_origin=lambda: self.origin_ns)
             self.sample_sinks.append(self.recorder.on_samples)
             self.command_sinks.append(self.recorder.on_command)
+        self.rerun_sink = None
+        if p["rerun_path"] or p["rerun_url"]:   # logged by a background thread of mcdea_sim.viz
+            from mcdea_sim.viz.live import RerunLiveSink
+            self.rerun_sink = RerunLiveSink(p["rerun_path"] or None, url=p["rerun_url"] or None)
+            self.sample_sinks.append(self.rerun_sink)
+            self.get_logger().info(f"Rerun live view: {p['rerun_path'] or ''} "
+                                   f"{self.rerun_sink.viewer_uri or p['rerun_url']}")
         self.wall0 = 0.0
         if self.clock_mode != "sim_time":
             self._start(0 if self.clock_mode == "free_run" else self.get_clock().now().nanoseconds)
@@ -264,6 +271,10 @@ class SimNode(Node):
             "record_path": d("record_path", "",
                              "record every internal sample and command to a ROS 2 bag (NAME.mcap, "
                              "or a new bag directory NAME); empty: no recording"),
+            "rerun_path": d("rerun_path", "", "live Rerun view saved to this .rrd file; empty: off"),
+            "rerun_url": d("rerun_url", "",
+                           "live Rerun view streamed to a viewer: rerun+http://HOST:PORT/proxy, or "
+                           "serve / serve:PORT to host one on 127.0.0.1; empty: off"),
         }
 
     # ---- time -------------------------------------------------------------------
@@ -461,7 +472,8 @@ class SimNode(Node):
             voltage_I=self.held[0], voltage_II=self.held[1],
             **self.counts,
             **{f"event_{k}": v for k, v in sorted(self.sim.event_counts.items())},
-            **({f"record_{k}": v for k, v in self.recorder.stats().items()} if self.recorder else {}))
+            **({f"record_{k}": v for k, v in self.recorder.stats().items()} if self.recorder else {}),
+            **({f"rerun_{k}": v for k, v in self.rerun_sink.stats().items()} if self.rerun_sink else {}))
         status.values = [KeyValue(key=k, value=str(v)) for k, v in values.items()]
         return status
 
@@ -478,6 +490,9 @@ class SimNode(Node):
                 self.get_logger().info(f"recording closed: {self.recorder.stats()}")
             except ConfigError as exc:
                 self.get_logger().error(str(exc))
+        if self.rerun_sink is not None:
+            self.rerun_sink.close()
+            self.get_logger().info(f"Rerun live view closed: {self.rerun_sink.stats()}")
         super().destroy_node()
 
 

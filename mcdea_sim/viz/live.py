@@ -27,8 +27,8 @@ from . import rerun_log
 
 #: queued blocks beyond this are dropped, oldest first (about 4 s of 1 kHz ticks)
 MAX_QUEUE_BLOCKS = 4096
-#: the logging thread wakes this often, s
-POLL_S = 0.05
+#: the logging thread wakes this often, s (fewer, larger blocks cost less per sample)
+POLL_S = 0.1
 #: time series shown in a live viewer: the last this many seconds
 LIVE_WINDOW_S = 10.0
 

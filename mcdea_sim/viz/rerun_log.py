@@ -263,8 +263,11 @@ class RunLogger:
         context = np.concatenate([self._history, data]) if len(self._history) else data
         new = slice(len(context) - len(data), len(context))
         shown = self._display_rows(data[:, 0])
-        self._log_series(context, new, shown)
-        self._log_poincare(context, len(context) - len(data))
+        # the rows of the context on the display grid: the newly shown rows are its tail; the
+        # envelope and the drive statistics use it (1/stride of the work at high rates)
+        grid = context[self._display_rows(context[:, 0])] if self._stride > 1 else context
+        self._log_series(context[new][shown], grid)
+        self._log_poincare(context, len(context) - len(data), grid)
         self._log_spectra(context, data[0, 0], data[-1, 0])
         keep = max(self.spectrum_window_s, self.envelope_window_s)
         self._history = context[context[:, 0] > data[-1, 0] - keep - 1e-12]
@@ -283,8 +286,7 @@ class RunLogger:
         index = np.rint(t / self._period).astype(np.int64)
         return index % self._stride == 0
 
-    def _log_series(self, context: np.ndarray, new: slice, shown: np.ndarray) -> None:
-        rows = context[new][shown]
+    def _log_series(self, rows: np.ndarray, grid: np.ndarray) -> None:
         if len(rows) == 0:
             return
         t = rows[:, 0]
@@ -292,7 +294,7 @@ class RunLogger:
         values = {name: rows[:, COL[name]] for name in ("d_I", "d_II", "phi_I", "phi_II")}
         values["in_phase"], values["antiphase"] = in_phase, antiphase
         for key, side in (("env_I", "d_I"), ("env_II", "d_II")):
-            values[key] = derived.envelope(context[:, COL[side]])[new][shown]
+            values[key] = derived.envelope(grid[:, COL[side]])[len(grid) - len(rows):]
         times = [rr.TimeColumn(TIMELINE, duration=t)]
         for path, (key, scale, _, _) in SERIES.items():
             self.rec.send_columns(path, indexes=times, columns=rr.Scalars.columns(scalars=values[key] * scale))
@@ -301,17 +303,18 @@ class RunLogger:
             self.rec.send_columns(PHASE[side], indexes=times, columns=rr.Points2D.columns(positions=positions))
         self.rows_logged += len(rows)
 
-    def _log_poincare(self, context: np.ndarray, first_new: int) -> None:
+    def _log_poincare(self, context: np.ndarray, first_new: int, grid: np.ndarray) -> None:
         t = context[:, 0]
         phi = (context[:, COL["phi_I"]], context[:, COL["phi_II"]])
-        side = derived.drive_side(*phi)
+        side = derived.drive_side(grid[:, COL["phi_I"]], grid[:, COL["phi_II"]])
         if side is None:
             return
+        level = float(np.mean(grid[:, COL[f"phi_{('I', 'II')[side]}"]]))   # the DC part
         start = max(0, first_new - 1)       # a crossing between the last old row and the first new one
         for name in ("I", "II"):
             times, points = derived.poincare_points(
                 t[start:], phi[side][start:], context[start:, COL[f"d_{name}"]],
-                context[start:, COL[f"v_{name}"]], level=float(np.mean(phi[side])))
+                context[start:, COL[f"v_{name}"]], level=level)
             if len(times) == 0:
                 continue
             positions = np.column_stack([points[:, 0] * MM, points[:, 1]])
