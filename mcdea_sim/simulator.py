@@ -277,8 +277,9 @@ class Simulator:
         until ``to_time``, then restart from rest."""
         self.failed_steps += 1
         reason = guards.NAMES.get(result.fail_reason, "error_estimate")
+        where = ", ".join(f"{k} {v:.3g}" for k, v in stability.limit_margins(self.model, self.y).items())
         self._record(guards.STEP_FAILED, result.fail_time,
-                     f"step could not be completed: {reason} at t={result.fail_time:.9g} s")
+                     f"step could not be completed: {reason} at t={result.fail_time:.9g} s ({where})")
         held = self.y.copy()
         rows = []
         period = self.sample_period
@@ -291,5 +292,10 @@ class Simulator:
         data = np.array(rows, dtype=float).reshape(-1, len(SAMPLE_COLUMNS))
         restart = self.rest_state() if RESET_AFTER_FAILURE else held
         self.integrator.reset(max(to_time, self.t), restart)
+        # the failed step left the step size tiny (adaptive: below h_min, so
+        # no step would be taken again): start over as at the beginning
+        state, ctrl = self.integrator.state, self.integrator.ctrl
+        state[K.S_H] = ctrl[K.C_H_FIXED]
+        state[K.S_HCUR] = ctrl[K.C_H_FIXED]
         self.resets += 1
         return Samples(data, np.zeros(len(rows), dtype=bool))

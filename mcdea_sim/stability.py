@@ -115,3 +115,19 @@ def check(model: Model, method: Method, step: float, t: float, y: np.ndarray,
         return 1, np.zeros(0, dtype=complex)
     eigenvalues = np.linalg.eigvals(jac)
     return substeps_needed(method, step, eigenvalues, 2.0 * math.pi * drive_hz), eigenvalues
+
+
+def limit_margins(model: Model, y: np.ndarray) -> dict[str, float]:
+    """How far a state is from the physical limits the guards watch: magnet
+    centre distance, m, and each membrane's Gent locking margin
+    ``1 - (I1 - 3)/J`` (0 at the locking stretch; absent without ``gent``)."""
+    out = {"magnet_distance_m": float(model.device.gap + y[0] - y[1])}
+    gent = model.effect("gent")
+    if gent is not None and gent.params.law == "gent":
+        for k, name in enumerate(("I", "II")):
+            side = model.sides[k]
+            L, lp = side.annulus_width, side.prestretch
+            l1 = lp * math.sqrt(y[k] ** 2 + L * L) / L
+            i1 = l1 * l1 + lp * lp + 1.0 / (l1 * l1 * lp * lp)
+            out[f"locking_margin_{name}"] = 1.0 - (i1 - 3.0) / gent.params.locking
+    return out

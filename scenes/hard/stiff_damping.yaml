@@ -1,0 +1,19 @@
+name: hard/stiff_damping
+description: >-
+  Very stiff damping: viscosity 10^4 times the published one (5.5 MPa s). The
+  device is overdamped; its fast eigenvalue (about -1e5 1/s) makes the default
+  fixed-step RK4 (h = 0.1 ms) unstable. The stability guard sees it and splits
+  the step into substeps (event step_reduced); with a step too large even for
+  that it switches to rosenbrock23 (event stiff_switch). No integrator block:
+  the default integrator must cope.
+device: {}
+effects:
+  gent: {}
+  viscosity: {eta: 5.5e+6}
+  maxwell: {}
+  magnets: {}
+drive:
+  I: {kind: cosine, dc: 1740.0, ac: 1740.0, freq: 63.0, phase: 0.0}
+  II: {kind: constant, value: 0.0}
+initial: rest
+run: {duration: 0.5, sample_rate: 2000.0}
