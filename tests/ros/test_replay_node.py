@@ -86,3 +86,32 @@ def test_replay_node_publishes_commands_with_their_timing(nodes, probe, tmp_path
         assert -5_000_000 <= clock_ns - origin - round(t * 1e9) < 100_000_000
     probe.spin_until(lambda: replay.poll() is not None, 30.0, "the replay node to finish", nodes)
     assert replay.returncode == 0, nodes.logs()
+
+
+def test_replay_node_redrives_the_sim_node_on_sim_time(nodes, probe, tmp_path):
+    """Recorded commands, replayed with /clock into a node on sim_time that
+    records again: the same commands arrive at nearly the same sim times
+    (DDS jitter, not bit-identical), and the new recording replays bit for bit."""
+    scene = scenes.load("paper_case_a", {"drive.I": {"kind": "constant", "value": 0.0},
+                                         "drive.II": {"kind": "constant", "value": 0.0}})
+    sim = scene.simulator(sample_period=1e-3)
+    commands = [(0.3, 0, 1500.0), (0.6, 1, 800.0), (0.9, 0, 0.0)]
+    with Recorder(tmp_path / "orig.mcap", scene, sim) as rec:
+        record_run(sim, 1.2, rec, commands=commands)
+    again = tmp_path / "again.mcap"
+    device = nodes.start("mcdea_sim_node", {"clock_mode": "sim_time", "record_path": str(again),
+                                            "sensor_rate": 1000.0, "command_timeout": 0.0})
+    laser_I = probe.ranges("laser_I/range")
+    replay = nodes.start("mcdea_replay_node", {"bag": str(tmp_path / "orig.mcap"),
+                                               "publish_clock": True})
+    probe.spin_until(lambda: replay.poll() is not None, FIRST_READING_TIMEOUT + 30,
+                     "the replay to finish", nodes)
+    assert replay.returncode == 0, nodes.logs()
+    assert len(laser_I) > 0
+    assert nodes.stop(device) == 0, nodes.logs()
+    recording = read(again)
+    rows = recording.applied
+    assert [(int(s), v) for s, _, _, v, _ in rows] == [(s, v) for _, s, v in commands]
+    for (t, _, _), at in zip(commands, rows[:, 1]):
+        assert 0.0 <= at - t < 0.1, (at, t)   # arrives a little after its recorded time
+    assert compare(recording).identical
