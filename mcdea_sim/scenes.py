@@ -152,6 +152,29 @@ def resolve(name_or_path: str | Path) -> Path:
                       f"name; shipped: {', '.join(scenes)}")
 
 
+#: largest scene file read, characters (files are untrusted input)
+MAX_SCENE_CHARS = 1_000_000
+
+
+class _SafeUniqueKeyLoader(yaml.SafeLoader):
+    """Safe YAML (no language-specific tags) that refuses duplicate keys:
+    with two values for one field the file does not say what to simulate."""
+
+    def construct_mapping(self, node, deep=False):
+        seen = set()
+        for key_node, _ in node.value:
+            key = self.construct_object(key_node, deep=True)
+            try:
+                duplicate = key in seen
+                seen.add(key)
+            except TypeError:  # an unhashable key: the constructor reports it
+                duplicate = False
+            if duplicate:
+                raise yaml.constructor.ConstructorError(
+                    None, None, f"duplicate key {key!r}", key_node.start_mark)
+        return super().construct_mapping(node, deep)
+
+
 def load(name_or_path: str | Path, overrides: Mapping[str, Any] | None = None) -> Scene:
     """Load and validate a scene; ``overrides`` maps dotted keys to values."""
     path = resolve(name_or_path)
@@ -159,19 +182,24 @@ def load(name_or_path: str | Path, overrides: Mapping[str, Any] | None = None) -
         text = path.read_text(encoding="utf-8")
     except (OSError, UnicodeDecodeError) as exc:
         raise ConfigError(f"scene {path}: cannot read: {exc}") from exc
+    if len(text) > MAX_SCENE_CHARS:
+        raise ConfigError(f"scene {path}: {len(text)} characters; a scene file has at most "
+                          f"{MAX_SCENE_CHARS}")
     try:
-        data = yaml.safe_load(text)
+        data = yaml.load(text, Loader=_SafeUniqueKeyLoader)  # noqa: S506 - a SafeLoader
+        if data is None:
+            data = {}
+        if not isinstance(data, Mapping):
+            raise ConfigError(f"scene {path}: expected a mapping at the top level, got {type(data).__name__}")
+        data = copy.deepcopy(dict(data))
+        data.setdefault("name", path.stem)
+        for key, value in (overrides or {}).items():
+            apply_override(data, key, value)
+        return from_mapping(data)
     except yaml.YAMLError as exc:
         raise ConfigError(f"scene {path}: not valid YAML: {exc}") from exc
-    if data is None:
-        data = {}
-    if not isinstance(data, Mapping):
-        raise ConfigError(f"scene {path}: expected a mapping at the top level, got {type(data).__name__}")
-    data = copy.deepcopy(dict(data))
-    data.setdefault("name", path.stem)
-    for key, value in (overrides or {}).items():
-        apply_override(data, key, value)
-    return from_mapping(data)
+    except RecursionError as exc:
+        raise ConfigError(f"scene {path}: nested too deeply") from exc
 
 
 def parse_override(text: str) -> tuple[str, Any]:
