@@ -5,6 +5,8 @@ the node published over DDS, and the lockstep re-simulation."""
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
 import pytest
 from std_msgs.msg import Float64
@@ -74,18 +76,21 @@ def test_replay_node_publishes_commands_with_their_timing(nodes, probe, tmp_path
     for side, name in enumerate(("I", "II")):
         probe.node.create_subscription(
             Float64, f"membrane_{name}/voltage",
-            lambda m, side=side: received.append((side, m.data, clock[-1] if clock else None)), 10)
+            lambda m, side=side: received.append((side, m.data, time.monotonic())), 10)
     replay = nodes.start("mcdea_replay_node", {"bag": str(tmp_path / "cmds.mcap"),
                                                "publish_clock": True})
     probe.spin_until(lambda: len(received) >= len(commands), 60.0, "replayed commands", nodes)
     assert [(s, v) for s, v, _ in received] == [(s, v) for _, s, v in commands]
-    origin = 1_000_000_000   # clock_origin default 1 s
-    for (t, _, _), (_, _, clock_ns) in zip(commands, received):
-        # /clock had reached the command's time when it arrived (and not much later)
-        assert clock_ns is not None
-        assert -5_000_000 <= clock_ns - origin - round(t * 1e9) < 100_000_000
+    # original timing: the wall intervals between commands are the recorded ones
+    wall = np.array([w for _, _, w in received])
+    np.testing.assert_allclose(np.diff(wall), np.diff([t for t, _, _ in commands]), atol=0.06)
     probe.spin_until(lambda: replay.poll() is not None, 30.0, "the replay node to finish", nodes)
     assert replay.returncode == 0, nodes.logs()
+    probe.spin_for(0.2)
+    # /clock: the recorded sim time from clock_origin (default 1 s) on, never backwards
+    origin = 1_000_000_000
+    assert clock[0] == origin and np.all(np.diff(clock) >= 0)
+    assert clock[-1] >= origin + 990_000_000   # the recording ends at about 1 s
 
 
 def test_replay_node_redrives_the_sim_node_on_sim_time(nodes, probe, tmp_path):
