@@ -8,4 +8,7 @@ if [ ! -x .venv/bin/python ]; then
   "$PYTHON" -m venv .venv
 fi
 .venv/bin/python -m pip install --quiet --disable-pip-version-check 'pip>=23' 'setuptools>=64,<80' wheel
-.venv/bin/python -m pip install --quiet --disable-pip-version-check -e '.[ros,test,figures]'
+# --use-pep517: without it pip falls back to `setup.py develop`, which puts the
+# console scripts where setup.cfg sends them for ros2 run (.venv/lib/mcdea_ros)
+# instead of .venv/bin
+.venv/bin/python -m pip install --quiet --disable-pip-version-check --use-pep517 -e '.[ros,test,figures]'
