@@ -110,7 +110,11 @@ def advance_loop(y, state, ctrl, scale, u, t_end, exact, sample_dt, out, K, work
     taken = 0
     info[0] = DONE
     info[2] = 0.0
+    # a step halved in an earlier call (which ended at an event or t_end)
+    # is still halved: resume the count, so the grid step comes back
     halvings = 0
+    if not adaptive and state[S_HCUR] < h_fixed:
+        halvings = int(round(math.log2(h_fixed / state[S_HCUR])))
     if sample_dt > 0.0:
         t_sample = state[S_SAMPLE_K] * sample_dt
     else:

@@ -230,9 +230,12 @@ def _table(A, B, C, E=None, P=None, fsal=False) -> ERKTable:
                     None if P is None else np.array(P, dtype=float), fsal)
 
 
+# fsal: f(t + h, y_new) is evaluated (and reused as the next first stage, so
+# it costs nothing), so a step that ends past a physical limit is rejected
+# and halved instead of accepted.
 RK4 = erk("rk4", 4, _table(
     A=[[0, 0, 0, 0], [0.5, 0, 0, 0], [0, 0.5, 0, 0], [0, 0, 1, 0]],
-    B=[1 / 6, 1 / 3, 1 / 3, 1 / 6], C=[0, 0.5, 0.5, 1]),
+    B=[1 / 6, 1 / 3, 1 / 3, 1 / 6], C=[0, 0.5, 0.5, 1], fsal=True),
     summary="classic fixed-step Runge-Kutta, order 4")
 
 # Dormand-Prince 5(4) with Shampine's 4th-order dense output (coefficients
