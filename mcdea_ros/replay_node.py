@@ -58,7 +58,8 @@ class ReplayNode(Node):
         self.clock_origin_ns = conv.seconds_to_ns(self._declare(
             "clock_origin", 1.0, "/clock at recorded sim time 0, s", 0.0, 1.0e9))
         self.wait_for_subscriber = self._declare(
-            "wait_for_subscriber", True, "start once membrane_I/voltage has a subscriber")
+            "wait_for_subscriber", True,
+            "start once membrane_I/voltage (and /clock, with publish_clock) has a subscriber")
         self.exit_when_done = self._declare("exit_when_done", True,
                                             "shut down after the last command (and the end of "
                                             "the recorded time)")
@@ -92,11 +93,15 @@ class ReplayNode(Node):
         return self.declare_parameter(name, default, desc).value
 
     def _started(self) -> bool:
-        """Wait for a subscriber, then hold /clock at the origin for HOLD s."""
+        """Wait for a subscriber (of the commands and, with publish_clock, of
+        /clock: a node on sim_time starts at the first /clock it sees), then
+        hold /clock at the origin for HOLD s."""
         if self.wall0 is not None:
             return True
         if self.hold_until is None:
-            if self.wait_for_subscriber and self.pubs[0].get_subscription_count() == 0:
+            if self.wait_for_subscriber and (
+                    self.pubs[0].get_subscription_count() == 0
+                    or (self.clock_pub is not None and self.clock_pub.get_subscription_count() == 0)):
                 return False
             self.hold_until = time.monotonic() + (HOLD if self.clock_pub is not None else 0.0)
         if self.clock_pub is not None:

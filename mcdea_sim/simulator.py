@@ -178,7 +178,10 @@ class Simulator:
 
         Without ``exact`` the integrator stops at its last whole step before
         ``to_time`` (steps do not depend on how a run is split into calls);
-        with ``exact`` it lands on ``to_time``.
+        with ``exact`` it lands on ``to_time``. ``self.t`` is then the end of
+        the last step, which an adaptive step may leave before ``to_time``:
+        a loop of ticks advances to ``k * dt``, not to ``self.t + dt`` (with
+        ``dt`` shorter than a step, that never moves).
         """
         if not self._guard_stability:
             return self._advance(to_time, exact)

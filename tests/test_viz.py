@@ -222,8 +222,10 @@ def test_live_sink_logs_every_block_thinned_to_the_display_rate(tmp_path):
     path = tmp_path / "live.rrd"
     sink = RerunLiveSink(path, display_rate=1000.0)
     parts = []
-    while sim.t < 1.3:          # longer than one spectrum window (1 s)
-        samples = sim.advance(sim.t + 1e-3)
+    target = 0.0
+    while target < 1.3:         # longer than one spectrum window (1 s)
+        target += 1e-3          # 1 kHz ticks (an adaptive step may span several)
+        samples = sim.advance(target)
         parts.append(samples.data)
         sink(samples)
     sink.close()
