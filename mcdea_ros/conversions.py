@@ -10,12 +10,15 @@ controllers. Times: seconds <-> ``builtin_interfaces/Time``. Commands:
 
 from __future__ import annotations
 
+import copy
 import math
 
 import numpy as np
 from builtin_interfaces.msg import Time
+from rclpy.serialization import serialize_message
 from sensor_msgs.msg import Range
 
+from mcdea_sim.recording import cdr
 from mcdea_sim.sensor import LaserParams, displacement_to_range, range_to_displacement
 from mcdea_sim.simulator import Samples
 
@@ -63,6 +66,43 @@ def sample_readings(samples: Samples, sensor: LaserParams,
         d = samples.data[:, DISPLACEMENT_COLUMN[side]]
         readings.append(displacement_to_range(d, side, sensor, valid=samples.valid, rng=rng))
     return readings[0], readings[1]
+
+
+class RangeSerializer:
+    """CDR bytes of many ``Range`` messages of one laser at once.
+
+    Publishing serialized bytes costs about a quarter of publishing a Python
+    message in rclpy, which is what lets free run go far beyond real time.
+    The layout comes from :mod:`mcdea_sim.recording.cdr` (checked there
+    against an independent CDR implementation); :meth:`self_check` verifies
+    at start that this ROS distribution's ``Range`` reads it back (a distro
+    whose ``Range`` has no ``variance`` field would fail, and the node then
+    publishes Python messages instead).
+    """
+
+    def __init__(self, sensor: LaserParams, frame_id: str) -> None:
+        self.template = cdr.range_template(frame_id, sensor.field_of_view, sensor.min_range,
+                                           sensor.max_range)
+        self.size = self.template.dtype.itemsize
+        self.message = range_template(sensor, frame_id)
+
+    def pack(self, stamps_ns: np.ndarray, readings: np.ndarray) -> bytes:
+        """Concatenated messages (``self.size`` bytes each) for stamps (ns) and readings (m)."""
+        rows = np.repeat(self.template, len(readings))
+        sec, nanosec = np.divmod(np.asarray(stamps_ns, dtype=np.int64), NS_PER_S)
+        rows["sec"] = sec
+        rows["nanosec"] = nanosec
+        rows["range"] = readings
+        return rows.tobytes()
+
+    def self_check(self) -> bool:
+        """Whether the packed bytes equal what rclpy serializes for the same message."""
+        stamp, reading = 1_500_000_123, 0.025
+        expected = fill_range(copy.deepcopy(self.message), reading, stamp)
+        try:
+            return serialize_message(expected) == self.pack(np.array([stamp]), np.array([reading]))
+        except Exception:  # noqa: BLE001 - any failure means: do not use the fast path
+            return False
 
 
 def fill_range(msg: Range, reading: float, stamp_ns: int) -> Range:

@@ -38,6 +38,8 @@ the first ``/clock`` in sim_time, 0 in free_run).
 
 from __future__ import annotations
 
+import sys
+import threading
 import time
 from collections.abc import Callable
 
@@ -75,14 +77,23 @@ COMMAND_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE,
                          history=HistoryPolicy.KEEP_LAST, depth=10)
 CLOCK_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, depth=10)
 
-#: ticks never run faster than this (Python timers above ~2 kHz only burn CPU);
-#: each tick publishes every sample that is due
+#: ticks never run faster than this (ticking faster only burns CPU); each
+#: tick publishes every sample that is due
 MAX_TICK_RATE = 2000.0  # Hz
-#: a tick is late when more than this many publish periods of simulated time
-#: are due when it runs (a sample went out more than half a period late)
-LATE_PERIODS = 1.5
-#: free run as fast as possible: wall time spent advancing per tick, s
-FREE_RUN_BUDGET = 0.005
+#: a tick is late (a missed deadline) when it runs more than one publish
+#: period after its scheduled time, i.e. more than two periods of simulated
+#: time are due (one since the last tick plus one missed); smaller jitter is
+#: not counted but shows in max_backlog_ms
+LATE_PERIODS = 2.0
+#: in realtime and sim_time an adaptive step is capped at this many publish
+#: periods (readings wait for the step that passes them)
+MAX_STEP_PERIODS = 0.25
+#: GIL switch interval of the node process, s (see SimNode.__init__)
+GIL_SWITCH_INTERVAL = 0.0002
+#: free run as fast as possible: wall time spent advancing per tick, s, and
+#: the pause between ticks that lets commands in
+FREE_RUN_BUDGET = 0.02
+FREE_RUN_YIELD = 0.0005
 #: throttle of repeated warnings, s
 WARN_THROTTLE = 2.0
 
@@ -113,6 +124,8 @@ class SimNode(Node):
         self.internal_rate = float(internal)
         self.decimation = round(decimation)
         self.scene = load_scene(p)
+        spec = self.scene.integrator
+        self.step_bound = spec.max_step if spec.is_adaptive else spec.step   # s
         self.sensor = self.scene.sensor
         self.rng = np.random.default_rng(p["seed"])
         self.get_logger().info(
@@ -147,7 +160,7 @@ class SimNode(Node):
             self.held = [0.0, 0.0]
         self.counts = {"commands_received": 0, "commands_accepted": 0, "commands_clamped": 0,
                            "commands_rejected": 0, "command_timeouts": 0, "ticks": 0, "late_ticks": 0,
-                           "slips": 0, "samples_published": 0}
+                           "slips": 0, "samples_published": 0, "loop_errors": 0}
         self.slipped_time = 0.0
         self.max_backlog = 0.0
         self._events_seen = 0
@@ -155,7 +168,12 @@ class SimNode(Node):
         # ---- ROS interface ----------------------------------------------------
         prefix = p["frame_prefix"]
         self.range_pubs = [self.create_publisher(Range, f"laser_{s}/range", READING_QOS) for s in SIDES]
-        self.range_msgs = [conv.range_template(self.sensor, f"{prefix}laser_{s}") for s in SIDES]
+        self.frame_ids = [f"{prefix}laser_{s}" for s in SIDES]
+        self.range_serializers = [conv.RangeSerializer(self.sensor, f) for f in self.frame_ids]
+        self.serialized = all(rs.self_check() for rs in self.range_serializers)
+        if not self.serialized:
+            self.get_logger().warning("sensor_msgs/Range layout differs from the CDR packer: "
+                                      "publishing Python messages (slower)")
         self.command_subs = [
             self.create_subscription(Float64, f"membrane_{s}/voltage",
                                      lambda msg, side=k: self._on_command(side, msg), COMMAND_QOS)
@@ -177,7 +195,7 @@ class SimNode(Node):
             from mcdea_sim.recording import Qos, Recorder
             self.recorder = Recorder(
                 p["record_path"], self.scene, self.sim, self.sensor, namespace=self.get_namespace(),
-                frame_ids=[m.header.frame_id for m in self.range_msgs],
+                frame_ids=self.frame_ids,
                 reading_qos=Qos.from_profile(READING_QOS), command_qos=Qos.from_profile(COMMAND_QOS),
                 source="node", stamp_origin=lambda: self.origin_ns)
             self.sample_sinks.append(self.recorder.on_samples)
@@ -192,13 +210,24 @@ class SimNode(Node):
         self.wall0 = 0.0
         if self.clock_mode != "sim_time":
             self._start(0 if self.clock_mode == "free_run" else self.get_clock().now().nanoseconds)
-        tick = 1.0 / min(self.publish_rate, MAX_TICK_RATE)
-        if self.clock_mode == "free_run" and self.real_time_factor == 0:
-            tick = 0.0
-        self.tick_timer = self.create_timer(tick, self._tick, clock=self.steady)
         self._diag_last = (time.monotonic(), self.sim.t)
         self.diag_timer = self.create_timer(p["diagnostics_period"], self._publish_diagnostics,
                                             clock=self.steady)
+        # The loop runs on its own thread, paced by time.sleep: an rclpy timer
+        # at 1 kHz costs several times more CPU in the executor, and its
+        # jitter shows as late ticks. Commands (executor thread) and the loop
+        # share the simulator under this lock.
+        self.lock = threading.RLock()
+        self.tick_period = 1.0 / min(self.publish_rate, MAX_TICK_RATE)
+        if self.clock_mode == "free_run" and self.real_time_factor == 0:
+            self.tick_period = 0.0
+        # A thread waiting for the GIL gets it only when the holder's switch
+        # interval (default 5 ms) ends: with the executor busy on 1 kHz commands
+        # that alone makes ticks late. Shorter intervals bound that wait.
+        sys.setswitchinterval(min(sys.getswitchinterval(), GIL_SWITCH_INTERVAL))
+        self._stop = threading.Event()
+        self._loop_thread = threading.Thread(target=self._loop, name="mcdea_sim_loop", daemon=True)
+        self._loop_thread.start()
         self.get_logger().info("ready")
 
     # ---- parameters -------------------------------------------------------------
@@ -232,6 +261,10 @@ class SimNode(Node):
                             "multiple of sensor_rate; 0: sensor_rate", 0.0, 1.0e6),
             "integrator": d("integrator", "", "integration method (empty: the scene's)", choices=methods),
             "step": d("step", 0.0, "fixed integration step, s (0: the scene's)", 0.0, 0.01),
+            "max_step": d("max_step", 0.0,
+                          "largest adaptive step, s (0: the scene's, capped at a quarter of the "
+                          "sensor period in realtime and sim_time so readings are not delayed)",
+                          0.0, 1.0),
             "clock_mode": d("clock_mode", "realtime", "realtime | sim_time | free_run",
                          choices=CLOCK_MODES),
             "real_time_factor": d("real_time_factor", 0.0,
@@ -265,7 +298,7 @@ class SimNode(Node):
             "max_lag": d("max_lag", 0.5,
                       "behind the clock by more than this (s), the node skips ahead (a slip, "
                       "counted) instead of drifting", 0.01, 60.0),
-            "free_run_chunk": d("free_run_chunk", 0.01,
+            "free_run_chunk": d("free_run_chunk", 0.05,
                              "free_run as fast as possible: simulated time per advance call, s",
                              0.0001, 1.0),
             "record_path": d("record_path", "",
@@ -305,6 +338,35 @@ class SimNode(Node):
         return (time.monotonic() - self.wall0) * self.real_time_factor - self.slipped_time
 
     # ---- the loop ---------------------------------------------------------------
+    def _loop(self) -> None:
+        period = self.tick_period
+        next_wake = time.monotonic()
+        while not self._stop.is_set():
+            if period > 0:
+                next_wake += period
+                delay = next_wake - time.monotonic()
+                if delay > 0:
+                    time.sleep(delay)
+                elif delay < -period:
+                    next_wake = time.monotonic()   # overslept: the tick catches up, no burst of ticks
+            with self.lock:
+                if self._stop.is_set():
+                    break
+                try:
+                    self._tick()
+                except Exception as exc:  # noqa: BLE001 - keep the device alive, report it
+                    self.counts["loop_errors"] += 1
+                    self.get_logger().error(f"simulation loop: {type(exc).__name__}: {exc}",
+                                            throttle_duration_sec=WARN_THROTTLE)
+            if period == 0:
+                time.sleep(FREE_RUN_YIELD)   # lets commands in between bursts
+
+    def stop_loop(self) -> None:
+        """Stop the simulation thread (idempotent)."""
+        self._stop.set()
+        if self._loop_thread.is_alive() and threading.current_thread() is not self._loop_thread:
+            self._loop_thread.join(timeout=5.0)
+
     def _tick(self) -> None:
         if self.clock_mode == "free_run" and self.real_time_factor == 0:
             self._free_run_tick()
@@ -316,7 +378,7 @@ class SimNode(Node):
         self._check_timeouts(target)
         backlog = target - self.sim.t
         self.max_backlog = max(self.max_backlog, backlog)
-        if backlog > LATE_PERIODS * self.publish_period + self.scene.integrator.step:
+        if backlog > LATE_PERIODS * self.publish_period + self.step_bound:
             self.counts["late_ticks"] += 1
         if backlog > self.max_lag:
             skip = backlog - self.publish_period
@@ -375,6 +437,10 @@ class SimNode(Node):
         return min(max(target, self.sim.t), self.sim.t + self.max_lag)
 
     def _on_command(self, side: int, msg: Float64) -> None:
+        with self.lock:
+            self._command(side, msg)
+
+    def _command(self, side: int, msg: Float64) -> None:
         volts = conv.volts_from_command(msg)
         self.counts["commands_received"] += 1
         applied, outcome = self.limits.check(volts)
@@ -421,12 +487,24 @@ class SimNode(Node):
                 return
         readings = conv.sample_readings(samples, self.sensor, self.rng)
         stamps = self.origin_ns + np.rint(samples.t * 1e9).astype(np.int64)
-        for row in range(len(samples)):
-            stamp = int(stamps[row])
-            for side in (0, 1):
-                msg = conv.fill_range(self.range_msgs[side], readings[side][row], stamp)
-                self.range_pubs[side].publish(msg)
-        self.counts["samples_published"] += len(samples)
+        n = len(samples)
+        if self.serialized:
+            packed = [rs.pack(stamps, r) for rs, r in zip(self.range_serializers, readings, strict=True)]
+            size = [rs.size for rs in self.range_serializers]
+            # Publisher.handle.publish_raw is what Publisher.publish(bytes) calls,
+            # without its per-message type checks and handle locking
+            raw_I, raw_II = self.range_pubs[0].handle, self.range_pubs[1].handle
+            with raw_I, raw_II:
+                for row in range(n):
+                    raw_I.publish_raw(packed[0][row * size[0]:(row + 1) * size[0]])
+                    raw_II.publish_raw(packed[1][row * size[1]:(row + 1) * size[1]])
+        else:
+            for row in range(n):
+                stamp = int(stamps[row])
+                for side in (0, 1):
+                    msg = conv.fill_range(self.range_serializers[side].message, readings[side][row], stamp)
+                    self.range_pubs[side].publish(msg)
+        self.counts["samples_published"] += n
 
     def _publish_clock(self) -> None:
         conv.set_stamp(self.clock_msg.clock, self.origin_ns + conv.seconds_to_ns(self.sim.t))
@@ -480,10 +558,12 @@ class SimNode(Node):
     def _publish_diagnostics(self) -> None:
         msg = DiagnosticArray()
         msg.header.stamp = self.get_clock().now().to_msg()
-        msg.status = [self.diagnostics()]
+        with self.lock:
+            msg.status = [self.diagnostics()]
         self.diag_pub.publish(msg)
 
     def destroy_node(self) -> None:
+        self.stop_loop()
         if self.recorder is not None:
             try:
                 self.recorder.close()   # summary, metadata.yaml
@@ -511,7 +591,17 @@ def load_scene(p: dict) -> scenes.Scene:
         overrides["sensor.noise_std"] = p["noise_std"]
     if p["resolution"] >= 0:
         overrides["sensor.resolution"] = p["resolution"]
-    return scenes.load(p["scene"], overrides=overrides)
+    if p["max_step"] > 0:
+        overrides["integrator.max_step"] = p["max_step"]
+    scene = scenes.load(p["scene"], overrides=overrides)
+    if p["max_step"] == 0 and p["clock_mode"] != "free_run" and scene.integrator.is_adaptive:
+        # non-exact advance stops at the last whole step before the clock, so
+        # an adaptive step of up to max_step delays readings by as much
+        bound = MAX_STEP_PERIODS / p["sensor_rate"]
+        if scene.integrator.max_step > bound:
+            overrides["integrator.max_step"] = bound
+            scene = scenes.load(p["scene"], overrides=overrides)
+    return scene
 
 
 def main(args: list[str] | None = None) -> None:

@@ -142,13 +142,16 @@ def test_step_shows_on_next_sample(nodes, probe):
     probe.spin_until(started, FIRST_READING_TIMEOUT, "the node to take the clock", nodes)
     t_step = now[0] + 300 * MS
     run_clock(t_step)
-    probe.spin_until(lambda: laser_I and laser_I[-1][0] >= t_step, 10.0, "the sample at T", nodes)
-    assert laser_I[-1][0] == t_step
+    probe.spin_until(lambda: laser_I and laser_I[-1][0] >= t_step - 5 * MS, 10.0,
+                     "samples up to T", nodes)
+    # (an adaptive integrator publishes the sample at T only once a step passes
+    # T, or when a command cuts the step there)
     cmd.publish(Float64(data=3000.0))
     probe.spin_until(lambda: probe.diag_of("/mcdea_sim_node")["commands_received"] == "1", 10.0,
                      "the command to arrive", nodes)
     run_clock(t_step + 20 * MS)
     probe.spin_until(lambda: laser_I[-1][0] >= t_step + 20 * MS, 10.0, "samples after T", nodes)
+    assert t_step in {r[0] for r in laser_I}, "the sample at T was published"
 
     stamps, values = laser_I.arrays()
     d = d_from_range_I(values)
