@@ -8,8 +8,9 @@
     use_scene_drive: false       # false: both membranes held at 0 V until commanded
     sensor_rate: 1000.0          # Hz, published laser readings
     internal_rate: 0.0           # Hz, samples seen by recorders; 0: sensor_rate
-    integrator: ""               # rk4 | dopri5 | rosenbrock23; empty: the scene's
+    integrator: ""               # rk4 | dopri5 | dop853 | rosenbrock23; empty: the scene's
     step: 0.0                    # s, fixed step; 0: the scene's
+    max_step: 0.0                # s, adaptive methods; 0: the scene's, capped at 1/4 sensor period unless free_run
     clock_mode: realtime         # realtime | sim_time | free_run
     real_time_factor: 0.0        # free_run only; 0: as fast as possible
     command_timeout: 1.0         # s without a command -> safe_voltage; 0: never
@@ -24,4 +25,7 @@
     diagnostics_period: 1.0      # s (wall)
     catchup_budget: 0.02         # s of wall time a tick may spend catching up
     max_lag: 0.5                 # s behind the clock before skipping ahead (a slip)
-    free_run_chunk: 0.01         # s of simulated time per advance in free_run
+    free_run_chunk: 0.05         # s of simulated time per advance in free_run
+    record_path: ""              # record every internal sample and command to a bag (NAME.mcap or a directory); empty: off
+    rerun_path: ""               # live Rerun view saved to this .rrd; empty: off
+    rerun_url: ""                # live Rerun view to a viewer (rerun+http://HOST:PORT/proxy, serve, serve:PORT); empty: off
