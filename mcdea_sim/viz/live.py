@@ -1,20 +1,31 @@
-"""Live Rerun logging of a running simulator, off the stepping thread.
+"""Live Rerun logging of a running simulator, off the stepping thread and
+out of its process.
 
 :class:`RerunLiveSink` is a sample sink (``sink(samples)``, as the device
 node's ``sample_sinks`` call it with every sample at the internal rate).
-The call only appends the block to a bounded queue and returns; a
-background thread takes the queued blocks, logs them in columns with
+The call only appends the block to a bounded queue and returns. A small
+sender thread wakes every :data:`POLL_S` seconds, joins the queued blocks
+and writes their bytes to a worker process (``python -m
+mcdea_sim.viz.live``), which logs them in columns with
 :class:`~mcdea_sim.viz.rerun_log.RunLogger` (time series thinned to
-``display_rate``, spectra, phase portrait, Poincare points) and Rerun's own
-batcher sends them to a ``.rrd`` file and/or a viewer. If the thread cannot
-keep up, the oldest queued blocks are dropped and counted
-(:attr:`RerunLiveSink.dropped_rows`); the caller never waits.
+``display_rate``, spectra, phase portrait, Poincare points) to a ``.rrd``
+file and/or a viewer. The logging work (numpy, Rerun) thus never holds the
+stepping process's GIL: a thread doing it would delay the stepping thread
+by up to the interpreter's switch interval (5 ms) at a time. If the worker
+cannot keep up, the pipe fills, the queue grows to ``max_queue_blocks`` and
+then the oldest blocks are dropped and counted (:attr:`dropped_rows`); the
+caller never waits.
 """
 
 from __future__ import annotations
 
 import atexit
 import collections
+import json
+import os
+import struct
+import subprocess
+import sys
 import threading
 import time
 import weakref
@@ -22,19 +33,24 @@ from pathlib import Path
 
 import numpy as np
 
+from ..model import SAMPLE_COLUMNS
 from ..params import ConfigError
-from . import rerun_log
 
 #: queued blocks beyond this are dropped, oldest first (about 4 s of 1 kHz ticks)
 MAX_QUEUE_BLOCKS = 4096
-#: the logging thread wakes this often, s (fewer, larger blocks cost less per sample)
+#: the sender thread wakes this often, s (fewer, larger blocks cost less per sample)
 POLL_S = 0.1
 #: time series shown in a live viewer: the last this many seconds
 LIVE_WINDOW_S = 10.0
+#: scheduling niceness added to the worker process (lower priority than the device)
+WORKER_NICE = 10
+#: frame header on the pipe: payload length in bytes (0: end of stream)
+_HEADER = struct.Struct("<Q")
+_WIDTH = len(SAMPLE_COLUMNS)
 
 
 class RerunLiveSink:
-    """Sample sink that logs to Rerun from its own thread.
+    """Sample sink that logs to Rerun from a worker process.
 
     Parameters
     ----------
@@ -45,34 +61,47 @@ class RerunLiveSink:
         viewer), ``serve`` or ``serve:PORT`` (host a gRPC server on
         127.0.0.1 for viewers to connect to); None: none.
     display_rate:
-        Largest rate of the logged time series, Hz (spectra use every sample).
+        Largest rate of the logged time series, Hz (spectra use every
+        sample); None logs every sample.
     max_queue_blocks:
         Queue bound in blocks (sink calls).
     start:
-        Start the logging thread now (False: call :meth:`start`).
+        Start the sender thread now (False: call :meth:`start`; until then
+        blocks only queue up).
+    time_window_s:
+        The viewer's time series show this many seconds behind the cursor.
     """
 
     def __init__(self, path: str | Path | None = None, url: str | None = None,
-                 display_rate: float = 1000.0, max_queue_blocks: int = MAX_QUEUE_BLOCKS,
+                 display_rate: float | None = 1000.0, max_queue_blocks: int = MAX_QUEUE_BLOCKS,
                  start: bool = True, time_window_s: float | None = LIVE_WINDOW_S,
                  recording_id: str | None = None, **logger_options) -> None:
+        from . import rerun_log  # checks only; the worker process does the logging
         if max_queue_blocks < 1:
             raise ConfigError(f"max_queue_blocks = {max_queue_blocks!r}: must be at least 1")
-        sinks: list = []
-        self.rec = rerun_log.open_recording(path, url, time_window_s=time_window_s,
-                                            recording_id=recording_id, sinks_out=sinks)
-        #: address a viewer connects to when serving (``rerun URL``), else None
-        self.viewer_uri = next((s.uri for s in sinks if hasattr(s, "uri")), None)
-        self.logger = rerun_log.RunLogger(self.rec, display_rate=display_rate, **logger_options)
+        if path is None and not url:
+            raise ConfigError("rerun live view: give rerun_path (a .rrd file) or rerun_url")
+        if path is not None and Path(path).suffix != ".rrd":
+            raise ConfigError(f"rerun_path = {str(path)!r}: the file must end in .rrd")
+        if display_rate is not None and not display_rate > 0:
+            raise ConfigError(f"display_rate = {display_rate!r}: must be positive (Hz) or None")
+        #: address a viewer opens (``rerun URI``), None without url
+        self.viewer_uri = rerun_log.viewer_uri(url) if url else None
+        self._config = {"path": None if path is None else str(path), "url": url or None,
+                        "display_rate": display_rate, "time_window_s": time_window_s,
+                        "recording_id": recording_id, "logger_options": logger_options}
         self.max_queue_blocks = int(max_queue_blocks)
         self._queue: collections.deque[np.ndarray] = collections.deque()
         self.dropped_rows = 0
         self.dropped_blocks = 0
+        self.rows_sent = 0
         self.errors = 0
         self.last_error: str | None = None
-        self.busy_s = 0.0            # wall time the thread spent logging
+        self._worker_stats: dict = {}
+        self._ready = threading.Event()
+        self._proc: subprocess.Popen | None = None
         self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._run, name="rerun-live-sink", daemon=True)
+        self._thread = threading.Thread(target=self._run, name="rerun-live-sender", daemon=True)
         self._closed = False
         atexit.register(_close_at_exit, weakref.ref(self))
         if start:
@@ -96,9 +125,15 @@ class RerunLiveSink:
                 self.dropped_blocks += 1
         queue.append(data)
 
-    # ---- the logging thread -----------------------------------------------------
+    # ---- sender thread and worker process ---------------------------------------
     def start(self) -> None:
-        if not self._thread.is_alive():
+        """Start the worker process and the sender thread."""
+        if self._proc is None:
+            self._proc = subprocess.Popen(
+                [sys.executable, "-m", "mcdea_sim.viz.live", json.dumps(self._config)],
+                stdin=subprocess.PIPE, stdout=subprocess.PIPE, env=os.environ.copy(), bufsize=0)
+            threading.Thread(target=self._read_stats, name="rerun-live-stats", daemon=True).start()
+        if not self._thread.is_alive() and not self._stop.is_set():
             self._thread.start()
 
     def _drain(self) -> list[np.ndarray]:
@@ -111,50 +146,142 @@ class RerunLiveSink:
                 break
         return blocks
 
+    def _send(self, blocks: list[np.ndarray]) -> bool:
+        data = np.ascontiguousarray(np.concatenate(blocks), dtype="<f8")
+        try:
+            self._proc.stdin.write(_HEADER.pack(data.nbytes))
+            self._proc.stdin.write(memoryview(data).cast("B"))
+        except (BrokenPipeError, OSError, ValueError) as exc:
+            self.errors += 1
+            self.last_error = f"worker process gone: {type(exc).__name__}: {exc}"
+            return False
+        self.rows_sent += len(data)
+        return True
+
     def _run(self) -> None:
         while True:
             stopping = self._stop.is_set()
             blocks = self._drain()
             if blocks:
-                began = time.perf_counter()
-                try:
-                    self.logger.feed(np.concatenate(blocks))
-                except Exception as exc:  # noqa: BLE001 -- a logging failure must not stop the device
-                    self.errors += 1
-                    self.last_error = f"{type(exc).__name__}: {exc}"
-                self.busy_s += time.perf_counter() - began
+                if not self._send(blocks):
+                    return
             elif stopping:
                 return
             else:
                 self._stop.wait(POLL_S)
 
-    def stats(self) -> dict:
-        """Counters: rows queued, logged and dropped, errors, busy time."""
-        return {"queued_blocks": len(self._queue), "rows_seen": self.logger.rows_seen,
-                "rows_logged": self.logger.rows_logged, "dropped_rows": self.dropped_rows,
-                "dropped_blocks": self.dropped_blocks, "errors": self.errors,
-                "last_error": self.last_error, "busy_s": self.busy_s}
+    def _read_stats(self) -> None:
+        for line in self._proc.stdout:
+            try:
+                self._worker_stats = json.loads(line)
+            except ValueError:
+                continue
+            self._ready.set()
 
-    def close(self, timeout_s: float = 30.0) -> None:
-        """Log what is queued, stop the thread, flush and close the sinks."""
+    def wait_ready(self, timeout_s: float = 30.0) -> bool:
+        """Wait until the worker process has opened the recording (its start-up,
+        importing Rerun, takes a second or two of CPU)."""
+        return self._ready.wait(timeout_s)
+
+    def stats(self) -> dict:
+        """Counters: rows queued, sent, logged (by the worker) and dropped,
+        errors, CPU time of the worker's logging."""
+        worker = self._worker_stats
+        return {"queued_blocks": len(self._queue), "rows_sent": self.rows_sent,
+                "rows_seen": worker.get("rows_seen", 0), "rows_logged": worker.get("rows_logged", 0),
+                "dropped_rows": self.dropped_rows, "dropped_blocks": self.dropped_blocks,
+                "errors": self.errors + worker.get("errors", 0),
+                "last_error": worker.get("last_error") or self.last_error,
+                "busy_s": worker.get("busy_s", 0.0)}
+
+    def close(self, timeout_s: float = 60.0) -> None:
+        """Send what is queued, end the stream, wait for the worker to flush
+        and close the recording."""
         if self._closed:
             return
         self._closed = True
+        if self._proc is None:
+            self.start()
         self._stop.set()
         if self._thread.is_alive():
             self._thread.join(timeout_s)
-        else:
-            blocks = self._drain()     # never started: log the queue here
-            if blocks:
-                self.logger.feed(np.concatenate(blocks))
+        blocks = self._drain()          # queued while the thread was not running
+        if blocks:
+            self._send(blocks)
         try:
-            rerun_log.close_recording(self.rec, timeout_s)
-        except RuntimeError as exc:    # e.g. a viewer that never connected
+            self._proc.stdin.write(_HEADER.pack(0))
+            self._proc.stdin.close()
+        except (BrokenPipeError, OSError, ValueError):
+            pass
+        try:
+            code = self._proc.wait(timeout_s)
+        except subprocess.TimeoutExpired:
+            self._proc.kill()
+            code = self._proc.wait()
+        time.sleep(0.01)                # let the stats reader take the last line
+        if code != 0:
             self.errors += 1
-            self.last_error = f"{type(exc).__name__}: {exc}"
+            self.last_error = f"worker process exited with code {code}"
 
 
 def _close_at_exit(ref: weakref.ref) -> None:
     sink = ref()
     if sink is not None:
-        sink.close(timeout_s=5.0)
+        sink.close(timeout_s=10.0)
+
+
+def _read_exact(stream, n: int) -> bytes | None:
+    chunks, got = [], 0
+    while got < n:
+        chunk = stream.read(n - got)
+        if not chunk:
+            return None
+        chunks.append(chunk)
+        got += len(chunk)
+    return b"".join(chunks)
+
+
+def _worker_main(config_json: str) -> int:
+    """The worker process: frames of sample rows on stdin, stats lines on stdout."""
+    from . import rerun_log
+    config = json.loads(config_json)
+    try:
+        os.nice(WORKER_NICE)      # the device loop comes first when the CPU is short
+    except OSError:
+        pass
+    rec = rerun_log.open_recording(config["path"], config["url"], time_window_s=config["time_window_s"],
+                                   recording_id=config["recording_id"])
+    logger = rerun_log.RunLogger(rec, display_rate=config["display_rate"], **config["logger_options"])
+    stdin = sys.stdin.buffer
+    stats = {"rows_seen": 0, "rows_logged": 0, "errors": 0, "last_error": None, "busy_s": 0.0}
+    print(json.dumps(stats), flush=True)     # ready
+    last_report = time.monotonic()
+    while True:
+        header = _read_exact(stdin, _HEADER.size)
+        if header is None:
+            break                        # the parent died: keep what was logged
+        (size,) = _HEADER.unpack(header)
+        if size == 0:
+            break
+        payload = _read_exact(stdin, size)
+        if payload is None:
+            break
+        began = time.process_time()      # CPU of the worker, Rerun's own threads included
+        try:
+            logger.feed(np.frombuffer(payload, dtype="<f8").reshape(-1, _WIDTH))
+        except Exception as exc:  # noqa: BLE001 -- one bad block must not end the live view
+            stats["errors"] += 1
+            stats["last_error"] = f"{type(exc).__name__}: {exc}"
+        stats["busy_s"] += time.process_time() - began
+        stats.update(rows_seen=logger.rows_seen, rows_logged=logger.rows_logged)
+        now = time.monotonic()
+        if now - last_report > 0.2:
+            print(json.dumps(stats), flush=True)
+            last_report = now
+    rerun_log.close_recording(rec)
+    print(json.dumps(stats), flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(_worker_main(sys.argv[1]))

@@ -135,10 +135,11 @@ def blueprint(sweep: bool = False, time_window_s: float | None = None) -> rrb.Bl
         collapse_panels=False)
 
 
-def parse_viewer_url(url: str, field: str = "rerun_url") -> rr.GrpcSink | rr.GrpcServerSink:
-    """A gRPC sink from ``url``: ``rerun+http://HOST:PORT/proxy`` (or
-    ``rerun://``, ``rerun+https://``) pushes to a running viewer; ``serve``
-    or ``serve:PORT`` hosts a server on 127.0.0.1 that viewers connect to."""
+def viewer_target(url: str, field: str = "rerun_url") -> tuple[str, str | int]:
+    """Check a viewer address: ``("connect", url)`` for
+    ``rerun+http://HOST:PORT/proxy`` (or ``rerun://``, ``rerun+https://``),
+    a running viewer to push to; ``("serve", port)`` for ``serve`` or
+    ``serve:PORT``, a server on 127.0.0.1 that viewers connect to."""
     url = url.strip()
     if url == "serve" or url.startswith("serve:"):
         port_text = url.partition(":")[2] or "9876"
@@ -148,11 +149,25 @@ def parse_viewer_url(url: str, field: str = "rerun_url") -> rr.GrpcSink | rr.Grp
             port = -1
         if not 1 <= port <= 65535:
             raise ConfigError(f"{field} = {url!r}: port must be an integer 1..65535 (serve:PORT)")
-        return rr.GrpcServerSink(bind_ip="127.0.0.1", port=port)
+        return "serve", port
     if not url.startswith(("rerun://", "rerun+http://", "rerun+https://")) or not url.endswith("/proxy"):
         raise ConfigError(f"{field} = {url!r}: allowed are rerun+http://HOST:PORT/proxy "
                           f"(also rerun://, rerun+https://), serve or serve:PORT")
-    return rr.GrpcSink(url)
+    return "connect", url
+
+
+def viewer_uri(url: str) -> str:
+    """The address a viewer opens (``rerun URI``) for the ``url`` of :func:`viewer_target`."""
+    kind, where = viewer_target(url)
+    return f"rerun+http://127.0.0.1:{where}/proxy" if kind == "serve" else str(where)
+
+
+def parse_viewer_url(url: str, field: str = "rerun_url") -> rr.GrpcSink | rr.GrpcServerSink:
+    """The gRPC sink for ``url`` (see :func:`viewer_target`)."""
+    kind, where = viewer_target(url, field)
+    if kind == "serve":
+        return rr.GrpcServerSink(bind_ip="127.0.0.1", port=int(where))
+    return rr.GrpcSink(str(where))
 
 
 def open_recording(path: str | Path | None = None, url: str | None = None, *, sweep: bool = False,
