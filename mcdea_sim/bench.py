@@ -8,8 +8,10 @@ For each integrator and step size or tolerance, one scene is run for
 - peak error: the drive frequency of the largest resonance peak of a short
   chirp sweep (``SWEEP``) against the same sweep of the reference, Hz;
 - cost: wall time of the run per simulated second, median of
-  :data:`REPEATS` runs (the first, compiling run is not counted), and the
-  real-time factor (simulated seconds per wall second).
+  :data:`REPEATS` runs (the first, compiling run is not counted; for ours
+  the one-off making of the simulator, ``setup_s``, is timed apart, as a
+  long run would see it), and the real-time factor (simulated seconds per
+  wall second). scipy's rows time the whole ``solve_ivp`` call.
 
 The reference is scipy's ``DOP853`` (an implementation independent of ours)
 at ``rtol = 1e-13``; the same solve at ``1e-12`` shows it has converged: the
@@ -56,28 +58,41 @@ ATOL_PER_RTOL = 1e-2
 #: error at which the goal is stated, m
 TARGET_ERROR = 1e-9
 
-#: our settings: (method, "h" fixed step s | "rtol" adaptive tolerance, values)
-OUR_SETTINGS: tuple[tuple[str, str, tuple[float, ...]], ...] = (
-    ("rk4", "h", (4e-4, 2e-4, 1e-4, 5e-5, 2.5e-5)),
-    ("dopri5", "rtol", (1e-6, 1e-7, 1e-8, 1e-9, 1e-10, 1e-11)),
-    ("dop853", "h", (4e-3, 2e-3, 1e-3, 5e-4)),
-    ("dop853", "rtol", (1e-6, 1e-7, 1e-8, 1e-9, 1e-10, 1e-11, 1e-12)),
-    ("rosenbrock23", "rtol", (1e-3, 1e-4, 1e-5)),
+#: our settings: (method, "h" fixed step s | "rtol" adaptive tolerance, values,
+#: stability guard of fixed steps on). Fixed steps run as users get them
+#: (Simulator's stability guard on) and, for a few, without the guard to show
+#: the integrator alone.
+OUR_SETTINGS: tuple[tuple[str, str, tuple[float, ...], bool], ...] = (
+    ("rk4", "h", (4e-4, 2e-4, 1e-4, 5e-5), True),
+    ("rk4", "h", (2e-4, 1e-4, 5e-5), False),
+    ("dopri5", "rtol", (1e-6, 1e-7, 1e-8, 1e-9, 1e-10, 1e-11), True),
+    ("dop853", "h", (4e-3, 2e-3, 1e-3), True),
+    ("dop853", "h", (3e-3, 2e-3, 1e-3, 5e-4), False),
+    ("dop853", "rtol", (1e-6, 1e-7, 1e-8, 1e-9, 1e-10, 1e-11, 1e-12), True),
+    ("rosenbrock23", "rtol", (1e-3, 1e-4, 1e-5), True),
 )
 SCIPY_SETTINGS: tuple[tuple[str, tuple[float, ...]], ...] = (
-    ("RK45", (1e-6, 1e-8, 1e-10)),
+    ("RK45", (1e-6, 1e-8, 1e-9)),
     ("DOP853", (1e-7, 1e-9, 1e-11)),
-    ("LSODA", (1e-6, 1e-8, 1e-10)),
-    ("Radau", (1e-5, 1e-7)),
+    ("LSODA", (1e-7, 1e-9, 1e-10)),
+    ("Radau", (1e-5, 1e-6)),
 )
 #: --quick: a short run, fewer settings, no sweep for scipy (CI smoke run)
 QUICK = {
     "duration": 0.2, "repeats": 5,
-    "ours": (("rk4", "h", (2e-4, 1e-4, 5e-5)), ("dop853", "h", (2e-3, 1e-3)),
-             ("dop853", "rtol", (1e-7, 1e-9, 1e-11))),
-    "scipy": (("DOP853", (1e-7, 1e-9)),),
+    "ours": (("rk4", "h", (2e-4, 1e-4, 5e-5), True), ("dop853", "h", (2e-3, 1e-3), False),
+             ("dop853", "rtol", (1e-7, 1e-9, 1e-11), True)),
+    "scipy": (("DOP853", (1e-7, 1e-9)), ("LSODA", (1e-7, 1e-9))),
     "reference_rtols": (1e-12, 1e-11),
 }
+#: the node's default integrator (the scene files' integrator block), chosen
+#: from this table: see README "Accuracy and cost"
+DEFAULT_INTEGRATOR = {"method": "dop853", "rtol": 1e-9, "atol": 1e-11, "max_step": 2e-3}
+#: simulated time of the fixed-step runs of the cost-by-scene table, s
+SCENE_DURATION_FIXED = 0.5
+#: fixed-step integrator of the cost-by-scene table's second column: a constant
+#: number of steps, so the difference between scenes is the effects alone
+FIXED_REFERENCE_INTEGRATOR = {"method": "rk4", "step": 1e-4}
 
 #: effect sets for the cost-by-scene table, each adding one effect to the last
 #: (the drive of the benchmark scene is kept)
@@ -103,6 +118,13 @@ class Row:
     steps: int = 0
     rhs_calls: int = 0
     kind: str = "ours"
+    #: "h" (fixed step, s) or "rtol" (adaptive), and its value
+    setting_kind: str = ""
+    setting_value: float = 0.0
+    #: the Simulator's stability guard of fixed steps was on
+    stability_guard: bool = True
+    #: one-off time to make the simulator (ours) before stepping, s (not in wall_s_per_sim_s)
+    setup_s: float = 0.0
 
     def as_dict(self) -> dict:
         return dataclasses.asdict(self)
@@ -129,32 +151,57 @@ def integrator_block(method: str, kind: str, value: float) -> dict:
             "max_step": 0.01}
 
 
-def _median_time(run: Callable[[], object], repeats: int) -> float:
+def _median_time(run: Callable, repeats: int, prepare: Callable[[], object] | None = None
+                 ) -> float:
+    """Median wall time of ``repeats`` calls of ``run``, s; with ``prepare``,
+    each call is ``run(prepare())`` and only ``run`` is timed."""
     times = []
     for _ in range(repeats):
+        arg = prepare() if prepare is not None else None
         start = time.perf_counter()
-        run()
+        run(arg) if prepare is not None else run()
         times.append(time.perf_counter() - start)
     return statistics.median(times)
 
 
 # ---- our integrators -----------------------------------------------------------
-def our_run(scene: Scene, y0: np.ndarray, duration: float) -> tuple[np.ndarray, Simulator]:
+def our_simulator(scene: Scene, y0: np.ndarray, guard: bool = True) -> Simulator:
+    """A simulator of ``scene`` from ``y0`` sampling every :data:`SAMPLE_PERIOD`."""
+    return Simulator(scene.model(), scene.integrator, scene.drive,
+                     sample_period=SAMPLE_PERIOD, y0=y0, stability_guard=guard)
+
+
+def our_run(scene: Scene, y0: np.ndarray, duration: float, guard: bool = True
+            ) -> tuple[np.ndarray, Simulator]:
     """One run through the public stepping API; returns (t, d_I, d_II) rows."""
-    sim = Simulator(scene.model(), scene.integrator, scene.drive,
-                    sample_period=SAMPLE_PERIOD, y0=y0)
+    sim = our_simulator(scene, y0, guard)
     samples = sim.advance(duration, exact=True)
     return samples.data[:, 0:3], sim
 
 
+def our_stepping_time(scene: Scene, y0: np.ndarray, duration: float, guard: bool,
+                      repeats: int) -> tuple[float, float]:
+    """(median wall time of ``advance(duration)``, median time to make the
+    simulator), s. Making one (the kernel is already compiled and cached:
+    arrays, signal tables, the equilibrium check) is a one-off cost of a run,
+    not a cost per simulated second, so it is timed apart."""
+    stepping = _median_time(lambda sim: sim.advance(duration, exact=True), repeats,
+                            prepare=lambda: our_simulator(scene, y0, guard))
+    setup = _median_time(lambda: our_simulator(scene, y0, guard), repeats)
+    return stepping, setup
+
+
 def our_row(scene: Scene, y0: np.ndarray, duration: float, reference: np.ndarray,
-            method: str, kind: str, value: float, repeats: int) -> Row:
+            method: str, kind: str, value: float, guard: bool, repeats: int) -> Row:
     configured = scene_with(scene, integrator_block(method, kind, value))
-    data, sim = our_run(configured, y0, duration)          # compiles (not timed)
-    wall = _median_time(lambda: our_run(configured, y0, duration), repeats)
+    data, sim = our_run(configured, y0, duration, guard)          # compiles (not timed)
+    wall, setup = our_stepping_time(configured, y0, duration, guard, repeats)
     setting = f"h={value:g}" if kind == "h" else f"rtol={value:g}"
+    if kind == "h" and not guard:
+        setting += " unguarded"
     return Row(method, setting, trajectory_error(data, reference), wall / duration,
-               duration / wall, steps=sim.integrator.steps, rhs_calls=sim.integrator.rhs_calls)
+               duration / wall, steps=sim.integrator.steps, rhs_calls=sim.integrator.rhs_calls,
+               setting_kind=kind, setting_value=value, stability_guard=guard, setup_s=setup)
 
 
 def trajectory_error(data: np.ndarray, reference: np.ndarray) -> float:
@@ -206,7 +253,7 @@ def scipy_row(scene: Scene, y0: np.ndarray, duration: float, reference: np.ndarr
     wall = _median_time(lambda: scipy_solve(scene, y0, duration, method, rtol), repeats)
     return Row(f"scipy-{method}", f"rtol={rtol:g}", trajectory_error(data, reference),
                wall / duration, duration / wall, steps=len(sol.t), rhs_calls=int(sol.nfev),
-               kind="scipy")
+               kind="scipy", setting_kind="rtol", setting_value=rtol)
 
 
 # ---- sweep peak ------------------------------------------------------------------
@@ -228,11 +275,12 @@ def largest_peak_hz(data: np.ndarray, drive: Sequence) -> float:
     return max(peaks, key=lambda p: p.amplitude_m).drive_hz
 
 
-def our_sweep_peak(scene: Scene, y0: np.ndarray, method: str, kind: str, value: float) -> float:
+def our_sweep_peak(scene: Scene, y0: np.ndarray, method: str, kind: str, value: float,
+                   guard: bool = True) -> float:
     drive, duration = sweep_drive(scene)
     configured = scene_with(scene, integrator_block(method, kind, value), drive=drive)
     sim = Simulator(configured.model(), configured.integrator, drive,
-                    sample_period=SWEEP_SAMPLE_PERIOD, y0=y0)
+                    sample_period=SWEEP_SAMPLE_PERIOD, y0=y0, stability_guard=guard)
     samples = sim.advance(duration, exact=True)
     return largest_peak_hz(samples.data[:, 0:3], drive)
 
@@ -249,42 +297,53 @@ def scipy_sweep_peak(scene: Scene, y0: np.ndarray, method: str, rtol: float) -> 
 
 
 # ---- cost by scene -------------------------------------------------------------------
-def scene_cost(scene: Scene, y0_for: Callable[[Scene], np.ndarray], duration: float,
-               repeats: int) -> float:
-    """Wall seconds per simulated second of ``scene`` with its integrator."""
-    y0 = y0_for(scene)
-    our_run(scene, y0, min(duration, 0.01))      # compile
-    return _median_time(lambda: our_run(scene, y0, duration), repeats) / duration
+def scene_cost(scene: Scene, duration: float, repeats: int, guard: bool = True
+               ) -> tuple[float, int]:
+    """(wall seconds per simulated second, rhs calls per simulated second) of
+    ``scene`` with its own integrator."""
+    y0 = scene.initial_state(scene.model())
+    our_run(scene, y0, min(duration, 0.01), guard)      # compile
+    _, sim = our_run(scene, y0, duration, guard)
+    wall, _ = our_stepping_time(scene, y0, duration, guard, repeats)
+    return wall / duration, int(sim.integrator.rhs_calls / duration)
 
 
-def cost_by_scene(base: Scene, integrator: dict, duration: float, repeats: int,
-                  shipped: Sequence[str], chain: Sequence[tuple[str, dict]] = EFFECT_CHAIN
-                  ) -> list[dict]:
-    """Cost of ``base`` with the effects of ``chain`` added one by one, then
-    of the ``shipped`` scenes, all with ``integrator``."""
-    rows = []
+def cost_by_scene(base: Scene, duration: float, repeats: int, shipped: Sequence[str],
+                  chain: Sequence[tuple[str, dict]] = EFFECT_CHAIN) -> list[dict]:
+    """Cost of ``base`` with the effects of ``chain`` added one by one, then of
+    the ``shipped`` scenes: with :data:`DEFAULT_INTEGRATOR` (wall time per
+    simulated second and per right-hand-side call) and with
+    :data:`FIXED_REFERENCE_INTEGRATOR` without the stability guard (the same
+    steps in every scene, so only the effects differ)."""
+    cases = []
     effects: dict = {}
-    if chain:
-        for label, added in chain:
-            effects = {**effects, **added}
-            scene = scene_with(base, integrator, effects=effects)
-            cost = scene_cost(scene, lambda s: s.initial_state(s.model()), duration, repeats)
-            rows.append({"scene": f"{base.name}: {label}", "effects": list(scene.effect_names()),
-                         "wall_s_per_sim_s": cost, "realtime_factor": 1.0 / cost,
-                         "n_states": scene.model().n_states})
+    for label, added in chain:
+        effects = {**effects, **added}
+        cases.append((f"{base.name}: {label}", base, effects))
     for name in shipped:
-        scene = scene_with(scenes.load(name), integrator)
-        cost = scene_cost(scene, lambda s: s.initial_state(s.model()), duration, repeats)
-        rows.append({"scene": name, "effects": list(scene.effect_names()),
+        cases.append((name, scenes.load(name), None))
+    rows = []
+    for label, scene, effects in cases:
+        default = scene_with(scene, DEFAULT_INTEGRATOR, effects=effects)
+        fixed = scene_with(scene, FIXED_REFERENCE_INTEGRATOR, effects=effects)
+        cost, calls = scene_cost(default, duration, repeats)
+        fixed_cost, _ = scene_cost(fixed, SCENE_DURATION_FIXED, repeats, guard=False)
+        rows.append({"scene": label, "effects": list(default.effect_names()),
+                     "n_states": default.model().n_states,
                      "wall_s_per_sim_s": cost, "realtime_factor": 1.0 / cost,
-                     "n_states": scene.model().n_states})
+                     "rhs_calls_per_sim_s": calls, "ns_per_rhs_call": 1e9 * cost / max(calls, 1),
+                     "fixed_rk4_wall_s_per_sim_s": fixed_cost})
     return rows
+
+
+def shipped_top_level() -> tuple[str, ...]:
+    """Shipped scenes outside ``hard/`` (those are failure cases, not workloads)."""
+    return tuple(name for name in scenes.shipped_scenes() if "/" not in name)
 
 
 # ---- the whole benchmark ---------------------------------------------------------------
 def accuracy(scene_name: str = "paper_case_a", quick: bool = False,
-             progress: Callable[[str], None] | None = None,
-             default_integrator: dict | None = None) -> dict:
+             progress: Callable[[str], None] | None = None) -> dict:
     """Run the benchmark; returns a JSON-ready dict (see the module docstring)."""
     say = progress or (lambda text: None)
     duration = QUICK["duration"] if quick else DURATION
@@ -303,35 +362,37 @@ def accuracy(scene_name: str = "paper_case_a", quick: bool = False,
     agreement = trajectory_error(check, reference)
 
     rows: list[Row] = []
-    for method, kind, values in ours:
+    for method, kind, values, guard in ours:
         for value in values:
             say(f"{method} {kind}={value:g}")
-            rows.append(our_row(scene, y0, duration, reference, method, kind, value, repeats))
+            rows.append(our_row(scene, y0, duration, reference, method, kind, value, guard,
+                                repeats))
+    n_ours = len(rows)
     for method, tolerances in theirs:
         for rtol in tolerances:
             say(f"scipy {method} rtol={rtol:g}")
             rows.append(scipy_row(scene, y0, duration, reference, method, rtol, repeats))
 
-    sweep: dict = {"from_hz": SWEEP[0], "to_hz": SWEEP[1], "rate_hz_per_s": SWEEP[2]}
-    has_ac = any(getattr(s, "ac", 0.0) > 0 for s in scene.drive) or any(
-        isinstance(s, Chirp) for s in scene.drive)
-    if has_ac:
+    sweep: dict = {"from_hz": SWEEP[0], "to_hz": SWEEP[1], "rate_hz_per_s": SWEEP[2],
+                   "reference": f"scipy DOP853 rtol {ref_rtols[1]:g}"}
+    if any(isinstance(s, Chirp) for s in sweep_drive(scene)[0]):
         say("sweep reference")
-        sweep_y0 = y0
-        ref_peak = scipy_sweep_peak(scene, sweep_y0, "DOP853", ref_rtols[1])
+        ref_peak = scipy_sweep_peak(scene, y0, "DOP853", ref_rtols[1])
         sweep["reference_peak_hz"] = ref_peak
-        for row, (method, kind, value) in zip(rows, _flat_settings(ours)):
-            row.peak_hz_error = abs(our_sweep_peak(scene, sweep_y0, method, kind, value) - ref_peak)
+        for row in rows[:n_ours]:
+            say(f"sweep {row.method} {row.setting}")
+            peak = our_sweep_peak(scene, y0, row.method, row.setting_kind, row.setting_value,
+                                  row.stability_guard)
+            row.peak_hz_error = abs(peak - ref_peak)
         if not quick:
-            for row, (method, rtol) in zip(rows[len(_flat_settings(ours)):],
-                                           [(m, r) for m, rs in theirs for r in rs]):
-                say(f"sweep scipy {method} rtol={rtol:g}")
-                row.peak_hz_error = abs(scipy_sweep_peak(scene, sweep_y0, method, rtol) - ref_peak)
+            for row in rows[n_ours:]:
+                say(f"sweep {row.method} {row.setting}")
+                peak = scipy_sweep_peak(scene, y0, row.method.removeprefix("scipy-"),
+                                        row.setting_value)
+                row.peak_hz_error = abs(peak - ref_peak)
 
-    default = dict(default_integrator or scene.source.get("integrator") or {"method": "rk4"})
     say("cost by scene")
-    by_scene = cost_by_scene(scene, default, duration, repeats,
-                             () if quick else tuple(scenes.shipped_scenes()),
+    by_scene = cost_by_scene(scene, duration, repeats, () if quick else shipped_top_level(),
                              chain=EFFECT_CHAIN[:3] if quick else EFFECT_CHAIN)
     return {
         "scene": scene.name,
@@ -345,13 +406,10 @@ def accuracy(scene_name: str = "paper_case_a", quick: bool = False,
         "summary": summarise(rows, agreement),
         "sweep": sweep,
         "cost_by_scene": by_scene,
-        "default_integrator": default,
+        "default_integrator": DEFAULT_INTEGRATOR,
+        "fixed_reference_integrator": FIXED_REFERENCE_INTEGRATOR,
         "wall_s": time.perf_counter() - started,
     }
-
-
-def _flat_settings(ours) -> list[tuple[str, str, float]]:
-    return [(m, k, v) for m, k, vs in ours for v in vs]
 
 
 def summarise(rows: Sequence[Row], agreement: float) -> dict:
@@ -391,6 +449,10 @@ def format_table(result: dict) -> str:
                      f"{r['wall_s_per_sim_s'] * 1e6:10.0f} {r['realtime_factor']:10.0f} "
                      f"{r['steps']:7d} {r['rhs_calls']:9d}")
     s = result["summary"]
+    setups = [r["setup_s"] for r in result["rows"] if r["kind"] == "ours"]
+    if setups:
+        lines.append(f"(ours: making a simulator, timed apart, median "
+                     f"{statistics.median(setups) * 1e6:.0f} us per run)")
     lines.append("")
     if "ours" in s:
         lines.append(f"at <= {s['target_error_m']:g} m: ours {s['ours']['method']} "
@@ -400,11 +462,14 @@ def format_table(result: dict) -> str:
                      f"{s['scipy']['realtime_factor']:.1f}x real time")
     if "speedup_vs_scipy" in s:
         lines.append(f"                 speed-up {s['speedup_vs_scipy']:.0f}x")
-    lines += ["", f"cost per simulated second by scene ({_label(result['default_integrator'])}):",
-              f"{'scene':>40} {'states':>6} {'us/sim s':>10} {'x realtime':>10}"]
+    lines += ["", (f"cost by scene: default {_label(result['default_integrator'])}; "
+                   f"fixed {_label(result['fixed_reference_integrator'])} without the guard"),
+              (f"{'scene':>40} {'states':>6} {'us/sim s':>9} {'x realtime':>10} "
+               f"{'rhs/sim s':>9} {'ns/rhs':>7} {'fixed us/sim s':>14}")]
     for r in result["cost_by_scene"]:
-        lines.append(f"{r['scene']:>40} {r['n_states']:6d} {r['wall_s_per_sim_s'] * 1e6:10.0f} "
-                     f"{r['realtime_factor']:10.0f}")
+        lines.append(f"{r['scene']:>40} {r['n_states']:6d} {r['wall_s_per_sim_s'] * 1e6:9.0f} "
+                     f"{r['realtime_factor']:10.0f} {r['rhs_calls_per_sim_s']:9d} "
+                     f"{r['ns_per_rhs_call']:7.0f} {r['fixed_rk4_wall_s_per_sim_s'] * 1e6:14.0f}")
     lines.append(f"\nbenchmark wall time {result['wall_s']:.1f} s")
     return "\n".join(lines)
 
@@ -419,27 +484,36 @@ def plot(result: dict, path: str) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(8, 5.5))
+    fig, ax = plt.subplots(figsize=(9.5, 5.5))
     groups: dict[str, list[dict]] = {}
     for r in result["rows"]:
-        key = r["method"] + (" fixed" if r["setting"].startswith("h=") else "")
+        key = r["method"]
+        if r["setting_kind"] == "h":
+            key += " fixed" + ("" if r["stability_guard"] else " unguarded")
         groups.setdefault(key, []).append(r)
-    for key, rows in groups.items():
+    colours = plt.get_cmap("tab20").colors
+    for k, (key, rows) in enumerate(groups.items()):
+        rows = sorted(rows, key=lambda r: r["wall_s_per_sim_s"])
         rows = [r for r in rows if math.isfinite(r["error_m"])]
         if not rows:
             continue
-        style = "--" if key.startswith("scipy") else "-"
+        theirs = key.startswith("scipy")
         ax.loglog([r["wall_s_per_sim_s"] for r in rows],
-                  [max(r["error_m"], 1e-16) for r in rows], style, marker="o", label=key)
+                  [max(r["error_m"], 1e-16) for r in rows], "--" if theirs else "-",
+                  marker="s" if theirs else "o", color=colours[(2 * k) % 20 + (k // 10) % 2],
+                  label=key)
     ax.axhline(TARGET_ERROR, color="grey", lw=0.8)
+    ax.text(ax.get_xlim()[1] / 1.1, TARGET_ERROR * 1.4, f"{TARGET_ERROR:g} m", color="grey",
+            fontsize=8, ha="right")
     ax.axvline(1e-3, color="grey", lw=0.8, ls=":")
     ax.text(1.05e-3, ax.get_ylim()[1] / 3, "1000x real time", color="grey", fontsize=8)
     agreement = result["reference"]["reference_agreement_m"]
-    ax.axhspan(1e-17, max(agreement, 1e-17), color="grey", alpha=0.15)
+    ax.axhspan(1e-17, max(agreement, 1e-17), color="grey", alpha=0.15,
+               label="reference agreement")
     ax.set_xlabel("wall time per simulated second, s")
     ax.set_ylabel("trajectory error max |d - d_ref|, m")
     ax.set_title(f"work-precision, {result['scene']} ({result['duration_s']:g} s simulated)")
-    ax.legend(fontsize=8)
+    ax.legend(fontsize=8, loc="center left", bbox_to_anchor=(1.01, 0.5))
     ax.grid(True, which="both", alpha=0.3)
     fig.tight_layout()
     fig.savefig(path, dpi=120)

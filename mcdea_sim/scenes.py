@@ -186,7 +186,7 @@ def load(name_or_path: str | Path, overrides: Mapping[str, Any] | None = None) -
         raise ConfigError(f"scene {path}: {len(text)} characters; a scene file has at most "
                           f"{MAX_SCENE_CHARS}")
     try:
-        data = yaml.load(text, Loader=_SafeUniqueKeyLoader)  # noqa: S506 - a SafeLoader
+        data = yaml.load(text, Loader=_SafeUniqueKeyLoader)  # a SafeLoader subclass
         if data is None:
             data = {}
         if not isinstance(data, Mapping):

@@ -271,9 +271,9 @@ def test_bench_accuracy_quick_json():
     floor = 10 * result["reference"]["reference_agreement_m"]
     groups: dict = {}
     for row in rows:
-        key, value = row["setting"].split("=")
-        groups.setdefault((row["method"], key), []).append((float(value), row["error_m"]))
-    for (method, key), entries in groups.items():
+        key = (row["method"], row["setting_kind"], row["stability_guard"])
+        groups.setdefault(key, []).append((row["setting_value"], row["error_m"]))
+    for (method, key, _), entries in groups.items():
         entries.sort(reverse=True)             # loosest first
         errors = [e for _, e in entries]
         for loose, tight in itertools.pairwise(errors):
