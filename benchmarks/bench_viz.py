@@ -168,9 +168,9 @@ def main() -> int:
         if args.loop:
             results = {"baseline": [], "rrd": []}
             for k in range(args.runs):
-                for name in results:
-                    results[name].append(loop_run(name == "rrd", args.duration, tmp, k))
-                    print(f"run {k + 1} {name}: {results[name][-1]}", flush=True)
+                for name, rows in results.items():
+                    rows.append(loop_run(name == "rrd", args.duration, tmp, k))
+                    print(f"run {k + 1} {name}: {rows[-1]}", flush=True)
         else:
             configs = {"baseline": {}, "rrd": {"rerun_path": str(tmp / "live.rrd")},
                        "serve": {"rerun_url": f"serve:{random.SystemRandom().randint(20000, 60000)}"}}

@@ -33,7 +33,7 @@ def sweep_envelope(t: np.ndarray, x: np.ndarray, drive_hz: np.ndarray, window_s:
     Returns (window centre time, drive frequency there, amplitude).
     """
     dt = t[1] - t[0]
-    n = max(4, int(round(window_s / dt)))
+    n = max(4, round(window_s / dt))
     count = len(t) // n
     shaped = x[:count * n].reshape(count, n)
     amp = 0.5 * (shaped.max(axis=1) - shaped.min(axis=1))
@@ -114,7 +114,7 @@ def find_peaks(t: np.ndarray, d_i: np.ndarray, d_ii: np.ndarray, drive_hz: np.nd
     idx, _ = sps.find_peaks(amp, prominence=prominence * amp.max())
     peaks = []
     dt = t[1] - t[0]
-    half = int(round(0.5 * classify_window_s / dt))
+    half = round(0.5 * classify_window_s / dt)
     for i in idx:
         j = int(np.searchsorted(t, centre[i]))
         lo, hi = max(0, j - half), min(len(t), j + half)

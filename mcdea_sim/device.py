@@ -53,7 +53,7 @@ class Side:
     mass: float            # m, kg
 
     @classmethod
-    def from_device(cls, device: DeviceParams) -> "Side":
+    def from_device(cls, device: DeviceParams) -> Side:
         return cls(magnet_radius=device.magnet_radius,
                    annulus_width=device.frame_radius - device.magnet_radius,
                    thickness=device.thickness, prestretch=device.prestretch, mass=device.mass)

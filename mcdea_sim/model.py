@@ -79,7 +79,8 @@ class Model:
         namespace.update({name.upper(): code for code, name in guards.NAMES.items()})
         for effect in self.effects:
             namespace.update(effect.kernels())
-        exec(compile(self.source, f"<mcdea model {self.effect_names}>", "exec"), namespace)
+        # our own generated source (effects' templates filled with validated numbers)
+        exec(compile(self.source, f"<mcdea model {self.effect_names}>", "exec"), namespace)  # noqa: S102
         self.rhs = njit(error_model="numpy")(namespace["rhs"])
         self.post = njit(namespace["post"])
         self.voltages = njit(namespace["voltages"])
@@ -245,7 +246,7 @@ class Model:
         base = np.asarray(state[0:2], dtype=float)
         stiffness = np.zeros((2, 2))
         for j in range(2):
-            def central(h):
+            def central(h, j=j):
                 step = np.zeros(2)
                 step[j] = h
                 return (acc(base + step) - acc(base - step)) / (2 * h)

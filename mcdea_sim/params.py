@@ -51,8 +51,8 @@ def param(
     choices:
         For text fields, the allowed values.
     """
-    meta = dict(unit=unit, doc=doc, low=low, high=high, low_open=low_open,
-                high_open=high_open, choices=choices)
+    meta = {"unit": unit, "doc": doc, "low": low, "high": high, "low_open": low_open,
+            "high_open": high_open, "choices": choices}
     return dataclasses.field(default=default, metadata=meta)
 
 

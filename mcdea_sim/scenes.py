@@ -33,7 +33,6 @@ import dataclasses
 import math
 import sys
 from collections.abc import Mapping
-from importlib import resources
 from pathlib import Path
 from typing import Any
 
@@ -121,7 +120,7 @@ def scenes_dir() -> Path:
     try:
         from ament_index_python.packages import get_package_share_directory  # optional
         candidates.append(Path(get_package_share_directory("mcdea_ros")) / "scenes")
-    except Exception:  # noqa: BLE001 - no ament index outside ROS installs
+    except Exception:  # noqa: BLE001, S110 - no ament index outside ROS installs
         pass
     for path in candidates:
         if path.is_dir():

@@ -13,6 +13,7 @@ time each command arrives (zero-order hold).
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import math
 from collections.abc import Mapping
 from typing import Any, ClassVar
@@ -283,7 +284,7 @@ class Piecewise(Signal):
         if len(times) != len(values) or not times:
             raise ConfigError(f"{self.section}.values: need as many values as times "
                               f"(got {len(values)} values, {len(times)} times)")
-        if any(b <= a for a, b in zip(times, times[1:])):
+        if any(b <= a for a, b in itertools.pairwise(times)):
             raise ConfigError(f"{self.section}.times: must be strictly increasing")
         if not isinstance(self.hold, bool):
             raise ConfigError(f"{self.section}.hold = {self.hold!r}: allowed values are true, false")

@@ -20,7 +20,17 @@ from . import guards, stability
 from .integrators import METHODS, Adaptive, Integrator, IntegratorSpec
 from .integrators import kernels as K
 from .model import SAMPLE_COLUMNS, Model
-from .signals import CONSTANT, N_FLAGS, U_ENABLED, U_FLAGS, U_KIND, U_PARAMS, U_SIDE, Constant, Signal
+from .signals import (
+    CONSTANT,
+    N_FLAGS,
+    U_ENABLED,
+    U_FLAGS,
+    U_KIND,
+    U_PARAMS,
+    U_SIDE,
+    Constant,
+    Signal,
+)
 
 #: after a step the integrator cannot complete, the state is held and the
 #: readings marked invalid until the end of the advance call, then the
@@ -56,7 +66,7 @@ class Samples:
         return self.data.shape[0]
 
     @staticmethod
-    def concat(parts: Sequence["Samples"]) -> "Samples":
+    def concat(parts: Sequence[Samples]) -> Samples:
         if not parts:
             return Samples(np.zeros((0, len(SAMPLE_COLUMNS))), np.zeros(0, dtype=bool))
         return Samples(np.concatenate([p.data for p in parts]),

@@ -9,8 +9,8 @@ import math
 import numpy as np
 
 EPS0 = 8.8541878128e-12
-PUBLISHED = dict(a=7.5e-3, b=15e-3, H0=100e-6, lp=1.2, mu=431.5e3, J=11.35, epsr=2.8, eta=550.0,
-                 k=0.0025, z=0.93, m=1.35e-3)
+PUBLISHED = {"a": 7.5e-3, "b": 15e-3, "H0": 100e-6, "lp": 1.2, "mu": 431.5e3, "J": 11.35,
+             "epsr": 2.8, "eta": 550.0, "k": 0.0025, "z": 0.93, "m": 1.35e-3}
 
 
 def membrane_force(d, v, phi, p, gent=True, viscous=True, maxwell=True):

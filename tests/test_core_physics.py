@@ -7,14 +7,20 @@ import math
 
 import numpy as np
 import pytest
+from reference import (
+    PUBLISHED,
+    accelerations,
+    dashpot_power,
+    elastic_energy,
+    magnet_energy,
+    membrane_force,
+)
 from scipy import integrate, optimize
 
 from mcdea_sim import scenes
+from mcdea_sim.integrators import IntegratorSpec
 from mcdea_sim.signals import Constant
 from mcdea_sim.simulator import Simulator
-from mcdea_sim.integrators import IntegratorSpec
-from reference import (PUBLISHED, accelerations, dashpot_power, elastic_energy, magnet_energy,
-                       membrane_force)
 
 
 @pytest.fixture(scope="module")

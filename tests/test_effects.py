@@ -5,12 +5,12 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from reference import PUBLISHED, membrane_force
 
 from mcdea_sim import effects, guards
 from mcdea_sim.device import DeviceParams
 from mcdea_sim.model import Model
 from mcdea_sim.signals import Constant
-from reference import PUBLISHED, membrane_force
 
 BASE = ("gent", "magnets")
 

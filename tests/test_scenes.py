@@ -82,7 +82,7 @@ def test_unsafe_yaml_is_refused(tmp_path):
 
 def test_cli_reports_bad_scene_without_traceback(tmp_path):
     path = _write(tmp_path, {"effects": {"gent": {"shear_modulus": -1}}})
-    proc = subprocess.run(MCDEA_SIM + ["run", str(path), "--duration", "0.01"],
+    proc = subprocess.run(MCDEA_SIM + ["run", str(path), "--duration", "0.01"], check=False,
                           capture_output=True, text=True)
     assert proc.returncode == 2
     assert "effects.gent.shear_modulus" in proc.stderr
@@ -119,5 +119,6 @@ def test_cli_help_on_every_subcommand():
     top = subprocess.run(MCDEA_SIM + ["--help"], capture_output=True, text=True, check=True).stdout
     for command in ("scenes", "equilibrium", "run", "sweep"):
         assert command in top
-        sub = subprocess.run(MCDEA_SIM + [command, "--help"], capture_output=True, text=True)
+        sub = subprocess.run(MCDEA_SIM + [command, "--help"], check=False, capture_output=True,
+                             text=True)
         assert sub.returncode == 0 and "usage" in sub.stdout

@@ -28,4 +28,4 @@ def create(name: str, params_mapping) -> Effect:
     return cls(cls.Params.from_mapping(params_mapping, f"effects.{name}"))
 
 
-__all__ = ["Effect", "REGISTRY", "create"]
+__all__ = ["REGISTRY", "Effect", "create"]

@@ -53,8 +53,8 @@ class Amplifier(Effect):
         i = self.state_offset + k
         return [
             f"phi{k} = y[{i}]",
-            f"dy[{i}] = amplifier_rate(cmd{k}, y[{i}], {lit(p.time_constant)}, "
-            f"{lit(p.slew_rate)}, {lit(p.v_min)}, {lit(p.v_max)})",
+            (f"dy[{i}] = amplifier_rate(cmd{k}, y[{i}], {lit(p.time_constant)}, "
+             f"{lit(p.slew_rate)}, {lit(p.v_min)}, {lit(p.v_max)})"),
         ]
 
     def initial_extra_state(self, k, cmd):

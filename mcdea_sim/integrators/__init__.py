@@ -5,4 +5,4 @@ from .base import Integrator, IntegratorSpec
 from .control import Adaptive, FixedStep
 from .methods import METHODS, Method
 
-__all__ = ["Adaptive", "FixedStep", "Integrator", "IntegratorSpec", "METHODS", "Method"]
+__all__ = ["METHODS", "Adaptive", "FixedStep", "Integrator", "IntegratorSpec", "Method"]
