@@ -308,13 +308,47 @@ def scene_cost(scene: Scene, duration: float, repeats: int, guard: bool = True
     return wall / duration, int(sim.integrator.rhs_calls / duration)
 
 
+#: right-hand side calls per timing of :func:`rhs_cost_ns`
+RHS_CALLS = 200_000
+
+
+def rhs_cost_ns(scene: Scene, repeats: int) -> float:
+    """Median wall time of one call of the scene's compiled right-hand side,
+    ns: a compiled loop of :data:`RHS_CALLS` calls at the scene's initial
+    state (moved a little each call, so nothing is hoisted), no integrator
+    around it. This isolates what the enabled effects cost per evaluation."""
+    import numba
+
+    from .integrators import METHODS, kernels
+    model = scene.model()
+    rhs = kernels.build(model, METHODS["rk4"]).rhs
+    y = np.array(scene.initial_state(model), dtype=float)
+    u = model.make_inputs(scene.drive)
+    dy = np.zeros_like(y)
+
+    @numba.njit
+    def loop(n, y, u, dy):
+        total = 0.0
+        y0 = y[0]
+        for i in range(n):
+            y[0] = y0 + 1e-9 * (i & 7)
+            rhs(1e-6 * i, y, u, dy)
+            total += dy[2]
+        y[0] = y0
+        return total
+
+    loop(10, y, u, dy)                       # compile
+    return 1e9 * _median_time(lambda: loop(RHS_CALLS, y, u, dy), repeats) / RHS_CALLS
+
+
 def cost_by_scene(base: Scene, duration: float, repeats: int, shipped: Sequence[str],
                   chain: Sequence[tuple[str, dict]] = EFFECT_CHAIN) -> list[dict]:
     """Cost of ``base`` with the effects of ``chain`` added one by one, then of
     the ``shipped`` scenes: with :data:`DEFAULT_INTEGRATOR` (wall time per
     simulated second and per right-hand-side call) and with
     :data:`FIXED_REFERENCE_INTEGRATOR` without the stability guard (the same
-    steps in every scene, so only the effects differ)."""
+    steps in every scene, so only the effects differ), and the bare cost of
+    one right-hand side call (:func:`rhs_cost_ns`)."""
     cases = []
     effects: dict = {}
     for label, added in chain:
@@ -328,7 +362,8 @@ def cost_by_scene(base: Scene, duration: float, repeats: int, shipped: Sequence[
         fixed = scene_with(scene, FIXED_REFERENCE_INTEGRATOR, effects=effects)
         cost, calls = scene_cost(default, duration, repeats)
         fixed_cost, _ = scene_cost(fixed, SCENE_DURATION_FIXED, repeats, guard=False)
-        rows.append({"scene": label, "effects": list(default.effect_names()),
+        rhs_ns = rhs_cost_ns(default, repeats)
+        rows.append({"scene": label, "effects": list(default.effect_names()), "rhs_ns": rhs_ns,
                      "n_states": default.model().n_states,
                      "wall_s_per_sim_s": cost, "realtime_factor": 1.0 / cost,
                      "rhs_calls_per_sim_s": calls, "ns_per_rhs_call": 1e9 * cost / max(calls, 1),
@@ -465,11 +500,12 @@ def format_table(result: dict) -> str:
     lines += ["", (f"cost by scene: default {_label(result['default_integrator'])}; "
                    f"fixed {_label(result['fixed_reference_integrator'])} without the guard"),
               (f"{'scene':>40} {'states':>6} {'us/sim s':>9} {'x realtime':>10} "
-               f"{'rhs/sim s':>9} {'ns/rhs':>7} {'fixed us/sim s':>14}")]
+               f"{'rhs/sim s':>9} {'ns/rhs':>7} {'fixed us/sim s':>14} {'bare rhs ns':>11}")]
     for r in result["cost_by_scene"]:
         lines.append(f"{r['scene']:>40} {r['n_states']:6d} {r['wall_s_per_sim_s'] * 1e6:9.0f} "
                      f"{r['realtime_factor']:10.0f} {r['rhs_calls_per_sim_s']:9d} "
-                     f"{r['ns_per_rhs_call']:7.0f} {r['fixed_rk4_wall_s_per_sim_s'] * 1e6:14.0f}")
+                     f"{r['ns_per_rhs_call']:7.0f} {r['fixed_rk4_wall_s_per_sim_s'] * 1e6:14.0f} "
+                     f"{r['rhs_ns']:11.1f}")
     lines.append(f"\nbenchmark wall time {result['wall_s']:.1f} s")
     return "\n".join(lines)
 

@@ -202,6 +202,20 @@ def test_stiff_damping_default_integrator_matches_implicit_reference():
     assert "step_failed" in kinds(raw) or not off < 100 * motion
 
 
+def test_stiff_damping_with_the_shipped_scenes_integrator_matches_implicit_reference():
+    """The node's default scene integrates with its own block (adaptive
+    dop853); with that block the stiff scene stays stable (error control
+    shrinks the step) and matches the implicit reference."""
+    shipped = dict(scenes.load("paper_case_a").source["integrator"])
+    assert shipped["method"] == "dop853"
+    scene = scenes.load("hard/stiff_damping", overrides={"integrator": shipped})
+    sim = scene.simulator()
+    s = sim.run(0.2)
+    assert_finite(sim, s)
+    ref = reference(scene, s.t, method="Radau", rtol=1e-10, atol=1e-15)
+    assert np.max(np.abs(ref[:, :2] - s.data[:, 1:3])) < 1e-6 * np.ptp(ref[:, 0]) + 1e-13
+
+
 def test_stiff_scene_with_a_huge_step_switches_to_implicit():
     scene = scenes.load("hard/stiff_damping", overrides={"integrator.step": 5e-3})
     sim = scene.simulator()
