@@ -355,6 +355,8 @@ class SimNode(Node):
                 try:
                     self._tick()
                 except Exception as exc:  # noqa: BLE001 - keep the device alive, report it
+                    if not self.context.ok():
+                        break   # shutting down (Ctrl-C): the publishers are gone, not an error
                     self.counts["loop_errors"] += 1
                     self.get_logger().error(f"simulation loop: {type(exc).__name__}: {exc}",
                                             throttle_duration_sec=WARN_THROTTLE)
@@ -401,8 +403,10 @@ class SimNode(Node):
         while time.monotonic() < deadline:
             target = self.sim.t + self.free_run_chunk
             self._check_timeouts(target)
-            self._emit(self.sim.advance(target))
+            samples = self.sim.advance(target)
+            # /clock first: a reading is never stamped ahead of the clock published
             self._publish_clock()
+            self._emit(samples)
 
     def _advance_to(self, target: float, deadline: float) -> None:
         """Advance towards ``target`` in chunks of at most ``max_lag`` / 10,

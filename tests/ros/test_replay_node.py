@@ -107,6 +107,9 @@ def test_replay_node_redrives_the_sim_node_on_sim_time(nodes, probe, tmp_path):
     device = nodes.start("mcdea_sim_node", {"clock_mode": "sim_time", "record_path": str(again),
                                             "sensor_rate": 1000.0, "command_timeout": 0.0})
     laser_I = probe.ranges("laser_I/range")
+    # the replay lasts about 2 s: see the device's readings before it starts
+    probe.spin_until(lambda: probe.node.count_publishers("laser_I/range") > 0,
+                     FIRST_READING_TIMEOUT, "the device's laser publisher", nodes)
     replay = nodes.start("mcdea_replay_node", {"bag": str(tmp_path / "orig.mcap"),
                                                "publish_clock": True})
     probe.spin_until(lambda: replay.poll() is not None, FIRST_READING_TIMEOUT + 30,

@@ -212,8 +212,9 @@ def test_free_run_publishes_clock_and_stamps_on_it(nodes, probe):
     assert np.all(np.diff(np.array(clock)) >= 0)
     stamps, values = laser_I.arrays()
     assert np.all(stamps % MS == 0) and np.all(np.diff(stamps) > 0)
-    # every reading lies within the span of /clock seen so far (plus one chunk)
-    assert stamps[-1] <= clock[-1] + 20 * MS
+    # the node publishes /clock before the readings it covers; here on two
+    # topics they may arrive in another order: allow 50 ms of wall time
+    assert stamps[-1] <= clock[-1] + rtf * 50 * MS
     recent = stamps[stamps >= clock0]
     assert len(recent) > 100 and recent[-1] > clock1 - 500 * MS
     assert np.all(np.isfinite(values))
