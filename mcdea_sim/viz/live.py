@@ -43,7 +43,7 @@ POLL_S = 0.1
 #: time series shown in a live viewer: the last this many seconds
 LIVE_WINDOW_S = 10.0
 #: scheduling niceness added to the worker process (lower priority than the device)
-WORKER_NICE = 10
+WORKER_NICE = 19
 #: frame header on the pipe: payload length in bytes (0: end of stream)
 _HEADER = struct.Struct("<Q")
 _WIDTH = len(SAMPLE_COLUMNS)
