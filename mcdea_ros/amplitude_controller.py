@@ -20,7 +20,6 @@ import dataclasses
 import math
 
 import numpy as np
-from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor
 from rclpy.node import Node
 from sensor_msgs.msg import Range
 from std_msgs.msg import Float64
@@ -29,6 +28,7 @@ from mcdea_sim import scenes
 from mcdea_sim.params import ConfigError
 
 from . import conversions as conv
+from .node_main import declare as declare_parameter
 from .node_main import run_node
 from .sim_node import COMMAND_QOS, READING_QOS, SIDES
 
@@ -69,10 +69,7 @@ class AmplitudeController(Node):
         super().__init__("mcdea_amplitude_controller", **kwargs)
 
         def declare(name, default, description, low=None, high=None):
-            desc = ParameterDescriptor(description=description, read_only=True)
-            if low is not None:
-                desc.floating_point_range = [FloatingPointRange(from_value=low, to_value=high, step=0.0)]
-            return self.declare_parameter(name, default, desc).value
+            return declare_parameter(self, name, default, description, low, high)
 
         scene = scenes.load(declare("scene", "paper_case_a", "scene whose sensor model converts readings"))
         self.sensor = scene.sensor

@@ -17,13 +17,13 @@ it publishes ``end_voltage`` once on both and stops publishing.
 
 from __future__ import annotations
 
-from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor
 from rclpy.node import Node
 from std_msgs.msg import Float64
 
 from mcdea_sim import experiments, scenes
 from mcdea_sim.params import ConfigError
 
+from .node_main import declare as declare_parameter
 from .node_main import run_node
 from .sim_node import COMMAND_QOS, SIDES
 
@@ -35,10 +35,7 @@ class DriveNode(Node):
         super().__init__("mcdea_drive_node", **kwargs)
 
         def declare(name, default, description, low=None, high=None):
-            desc = ParameterDescriptor(description=description, read_only=True)
-            if low is not None:
-                desc.floating_point_range = [FloatingPointRange(from_value=low, to_value=high, step=0.0)]
-            return self.declare_parameter(name, default, desc).value
+            return declare_parameter(self, name, default, description, low, high)
 
         scene_name = declare("scene", "paper_case_a", "scene whose drive section is published")
         overrides = declare("overrides", [""], "dotted scene overrides, e.g. drive.I.freq=40")

@@ -24,7 +24,6 @@ from __future__ import annotations
 
 import time
 
-from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock as ClockMsg
@@ -34,6 +33,7 @@ from mcdea_sim.params import ConfigError
 from mcdea_sim.recording import command_schedule, read
 
 from . import conversions as conv
+from .node_main import declare as declare_parameter
 from .node_main import run_node
 from .sim_node import CLOCK_QOS, COMMAND_QOS, SIDES
 
@@ -87,10 +87,7 @@ class ReplayNode(Node):
                                        clock=Clock(clock_type=ClockType.STEADY_TIME))
 
     def _declare(self, name: str, default, description: str, low=None, high=None):
-        desc = ParameterDescriptor(description=description, read_only=True)
-        if low is not None:
-            desc.floating_point_range = [FloatingPointRange(from_value=low, to_value=high, step=0.0)]
-        return self.declare_parameter(name, default, desc).value
+        return declare_parameter(self, name, default, description, low, high)
 
     def _started(self) -> bool:
         """Wait for a subscriber (of the commands and, with publish_clock, of
