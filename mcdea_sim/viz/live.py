@@ -245,8 +245,15 @@ def _worker_main(config_json: str) -> int:
     """The worker process: frames of sample rows on stdin, stats lines on stdout."""
     from . import rerun_log
     config = json.loads(config_json)
+    # the device loop comes first when the CPU is short: SCHED_IDLE (run only
+    # on a core nobody else wants; lowering a policy needs no privilege), and
+    # the lowest niceness where that is not available
     try:
-        os.nice(WORKER_NICE)      # the device loop comes first when the CPU is short
+        os.sched_setscheduler(0, os.SCHED_IDLE, os.sched_param(0))
+    except (AttributeError, OSError):
+        pass
+    try:
+        os.nice(WORKER_NICE)
     except OSError:
         pass
     rec = rerun_log.open_recording(config["path"], config["url"], time_window_s=config["time_window_s"],
