@@ -17,6 +17,7 @@ The estimate and ``ac`` are published on ``~/amplitude`` and ``~/ac``.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 
 import numpy as np
@@ -68,8 +69,7 @@ class AmplitudeController(Node):
     def __init__(self, **kwargs) -> None:
         super().__init__("mcdea_amplitude_controller", **kwargs)
 
-        def declare(name, default, description, low=None, high=None):
-            return declare_parameter(self, name, default, description, low, high)
+        declare = functools.partial(declare_parameter, self)
 
         scene = scenes.load(declare("scene", "paper_case_a", "scene whose sensor model converts readings"))
         self.sensor = scene.sensor

@@ -88,12 +88,7 @@ class RangeSerializer:
 
     def pack(self, stamps_ns: np.ndarray, readings: np.ndarray) -> bytes:
         """Concatenated messages (``self.size`` bytes each) for stamps (ns) and readings (m)."""
-        rows = np.repeat(self.template, len(readings))
-        sec, nanosec = np.divmod(np.asarray(stamps_ns, dtype=np.int64), NS_PER_S)
-        rows["sec"] = sec
-        rows["nanosec"] = nanosec
-        rows["range"] = readings
-        return rows.tobytes()
+        return cdr.range_payloads(self.template, stamps_ns, readings).tobytes()
 
     def self_check(self) -> bool:
         """Whether the packed bytes equal what rclpy serializes for the same message."""

@@ -17,6 +17,8 @@ it publishes ``end_voltage`` once on both and stops publishing.
 
 from __future__ import annotations
 
+import functools
+
 from rclpy.node import Node
 from std_msgs.msg import Float64
 
@@ -34,8 +36,7 @@ class DriveNode(Node):
     def __init__(self, **kwargs) -> None:
         super().__init__("mcdea_drive_node", **kwargs)
 
-        def declare(name, default, description, low=None, high=None):
-            return declare_parameter(self, name, default, description, low, high)
+        declare = functools.partial(declare_parameter, self)
 
         scene_name = declare("scene", "paper_case_a", "scene whose drive section is published")
         overrides = declare("overrides", [""], "dotted scene overrides, e.g. drive.I.freq=40")

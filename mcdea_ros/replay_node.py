@@ -22,6 +22,7 @@ is the bit-identical check.
 
 from __future__ import annotations
 
+import functools
 import time
 
 from rclpy.clock import Clock, ClockType
@@ -48,19 +49,20 @@ class ReplayNode(Node):
 
     def __init__(self, **kwargs) -> None:
         super().__init__("mcdea_replay_node", **kwargs)
-        bag = self._declare("bag", "", "the recording: NAME.mcap or a bag directory")
-        self.rate = self._declare("rate", 1.0, "replay speed: recorded seconds per wall second",
+        declare = functools.partial(declare_parameter, self)
+        bag = declare("bag", "", "the recording: NAME.mcap or a bag directory")
+        self.rate = declare("rate", 1.0, "replay speed: recorded seconds per wall second",
                                   0.001, 1000.0)
-        self.publish_clock = self._declare("publish_clock", False,
+        self.publish_clock = declare("publish_clock", False,
                                            "also publish /clock with the recorded sim time")
-        clock_period = self._declare("clock_period", 0.001,
+        clock_period = declare("clock_period", 0.001,
                                      "recorded sim time between /clock messages, s", 1e-5, 1.0)
-        self.clock_origin_ns = conv.seconds_to_ns(self._declare(
+        self.clock_origin_ns = conv.seconds_to_ns(declare(
             "clock_origin", 1.0, "/clock at recorded sim time 0, s", 0.0, 1.0e9))
-        self.wait_for_subscriber = self._declare(
+        self.wait_for_subscriber = declare(
             "wait_for_subscriber", True,
             "start once membrane_I/voltage (and /clock, with publish_clock) has a subscriber")
-        self.exit_when_done = self._declare("exit_when_done", True,
+        self.exit_when_done = declare("exit_when_done", True,
                                             "shut down after the last command (and the end of "
                                             "the recorded time)")
         if not bag:
@@ -85,9 +87,6 @@ class ReplayNode(Node):
                                f"{' with /clock' if self.publish_clock else ''}")
         self.timer = self.create_timer(TICK, self._tick,
                                        clock=Clock(clock_type=ClockType.STEADY_TIME))
-
-    def _declare(self, name: str, default, description: str, low=None, high=None):
-        return declare_parameter(self, name, default, description, low, high)
 
     def _started(self) -> bool:
         """Wait for a subscriber (of the commands and, with publish_clock, of

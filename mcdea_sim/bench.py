@@ -151,15 +151,12 @@ def integrator_block(method: str, kind: str, value: float) -> dict:
             "max_step": 0.01}
 
 
-def _median_time(run: Callable, repeats: int, prepare: Callable[[], object] | None = None
-                 ) -> float:
-    """Median wall time of ``repeats`` calls of ``run``, s; with ``prepare``,
-    each call is ``run(prepare())`` and only ``run`` is timed."""
+def _median_time(run: Callable[[], object], repeats: int) -> float:
+    """Median wall time of ``repeats`` calls of ``run``, s."""
     times = []
     for _ in range(repeats):
-        arg = prepare() if prepare is not None else None
         start = time.perf_counter()
-        run(arg) if prepare is not None else run()
+        run()
         times.append(time.perf_counter() - start)
     return statistics.median(times)
 
@@ -185,10 +182,15 @@ def our_stepping_time(scene: Scene, y0: np.ndarray, duration: float, guard: bool
     simulator), s. Making one (the kernel is already compiled and cached:
     arrays, signal tables, the equilibrium check) is a one-off cost of a run,
     not a cost per simulated second, so it is timed apart."""
-    stepping = _median_time(lambda sim: sim.advance(duration, exact=True), repeats,
-                            prepare=lambda: our_simulator(scene, y0, guard))
-    setup = _median_time(lambda: our_simulator(scene, y0, guard), repeats)
-    return stepping, setup
+    stepping, setup = [], []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        sim = our_simulator(scene, y0, guard)
+        made = time.perf_counter()
+        sim.advance(duration, exact=True)
+        stepping.append(time.perf_counter() - made)
+        setup.append(made - start)
+    return statistics.median(stepping), statistics.median(setup)
 
 
 def our_row(scene: Scene, y0: np.ndarray, duration: float, reference: np.ndarray,
@@ -321,6 +323,8 @@ def rhs_cost_ns(scene: Scene, repeats: int) -> float:
 
     from .integrators import METHODS, kernels
     model = scene.model()
+    # the right-hand side as the integrators call it: compiled with the
+    # scene's kernel module (signals inlined), not Model.rhs
     rhs = kernels.build(model, METHODS["rk4"]).rhs
     y = np.array(scene.initial_state(model), dtype=float)
     u = model.make_inputs(scene.drive)

@@ -134,6 +134,15 @@ def range_template(frame_id: str, field_of_view: float, min_range: float, max_ra
     return row
 
 
+def range_payloads(template: np.ndarray, stamps_ns: np.ndarray, readings: np.ndarray) -> np.ndarray:
+    """Range payloads of a :func:`range_template`, one per stamp (ns) and
+    reading (m), as a structured array (``.tobytes()``: the messages back to back)."""
+    rows = np.repeat(template, len(readings))
+    rows["sec"], rows["nanosec"] = np.divmod(np.asarray(stamps_ns, dtype=np.int64), NS_PER_S)
+    rows["range"] = readings
+    return rows
+
+
 def unpack_range(data: bytes) -> tuple[int, str, float]:
     """Stamp (ns), frame id and range (m, float32 widened) of a Range message."""
     sec, nanosec, n = struct.unpack_from("<iII", data, 4)

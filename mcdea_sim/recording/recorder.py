@@ -292,14 +292,9 @@ class Recorder:
 
     def _write_samples(self, t: np.ndarray, d, valid: np.ndarray, origins: np.ndarray) -> None:
         ns = cdr.seconds_to_ns(t)
-        sec, nanosec = np.divmod(ns + origins, cdr.NS_PER_S)
-        payloads = []
-        for side in (0, 1):
-            p = np.repeat(self._templates[side], len(t))
-            p["sec"] = sec
-            p["nanosec"] = nanosec
-            p["range"] = displacement_to_range(d[side], side, self.sensor, valid)
-            payloads.append(p)
+        payloads = [cdr.range_payloads(self._templates[side], ns + origins,
+                                       displacement_to_range(d[side], side, self.sensor, valid))
+                    for side in (0, 1)]
         self._writer.add_interleaved(self._read_ch, ns, payloads)
         self.samples_written += len(t)
 

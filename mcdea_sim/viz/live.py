@@ -35,6 +35,7 @@ import numpy as np
 
 from ..model import SAMPLE_COLUMNS
 from ..params import ConfigError
+from .viewer import viewer_uri
 
 #: queued blocks beyond this are dropped, oldest first (about 4 s of 1 kHz ticks)
 MAX_QUEUE_BLOCKS = 4096
@@ -76,7 +77,6 @@ class RerunLiveSink:
                  display_rate: float | None = 1000.0, max_queue_blocks: int = MAX_QUEUE_BLOCKS,
                  start: bool = True, time_window_s: float | None = LIVE_WINDOW_S,
                  recording_id: str | None = None, **logger_options) -> None:
-        from . import rerun_log  # checks only; the worker process does the logging
         if max_queue_blocks < 1:
             raise ConfigError(f"max_queue_blocks = {max_queue_blocks!r}: must be at least 1")
         if path is None and not url:
@@ -86,7 +86,7 @@ class RerunLiveSink:
         if display_rate is not None and not display_rate > 0:
             raise ConfigError(f"display_rate = {display_rate!r}: must be positive (Hz) or None")
         #: address a viewer opens (``rerun URI``), None without url
-        self.viewer_uri = rerun_log.viewer_uri(url) if url else None
+        self.viewer_uri = viewer_uri(url) if url else None
         self._config = {"path": None if path is None else str(path), "url": url or None,
                         "display_rate": display_rate, "time_window_s": time_window_s,
                         "recording_id": recording_id, "logger_options": logger_options}

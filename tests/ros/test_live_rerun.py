@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from rerun.chunk import RrdReader
+from rrd import Rrd
 from std_msgs.msg import Float64
 
 from mcdea_sim import scenes
@@ -22,20 +22,6 @@ SCENE = scenes.load("paper_case_a")
 STANDOFF = SCENE.sensor.standoff
 ENTITY = "/timeseries/displacement/d_I"
 STEP_V = 3000.0
-
-
-def rrd_series(path, entity: str) -> tuple[np.ndarray, np.ndarray]:
-    """(sim time ns, value) of a Scalars entity of the one recording in ``path``."""
-    reader = RrdReader(str(path))
-    recordings = reader.recordings()
-    assert len(recordings) == 1, recordings
-    store = reader.stream(store=recordings[0]).collect()
-    assert entity in set(store.schema().entity_paths())
-    tbl = store.reader(index="sim_time", contents=entity).to_arrow_table()
-    cells = tbl[f"{entity}:Scalars:scalars"].to_pylist()
-    times = tbl["sim_time"].to_numpy().astype("timedelta64[ns]").astype(np.int64)
-    keep = [i for i, c in enumerate(cells) if c is not None]
-    return times[keep], np.array([cells[i][0] for i in keep]), reader
 
 
 def test_node_rerun_path_records_what_it_publishes(nodes, probe, tmp_path):
@@ -53,8 +39,10 @@ def test_node_rerun_path_records_what_it_publishes(nodes, probe, tmp_path):
     assert diag["rerun_errors"] == "0" and diag["rerun_dropped_rows"] == "0", diag
     assert nodes.stop(device) == 0, nodes.logs()        # SIGINT: the sink flushes and closes
 
-    t_ns, d_mm, reader = rrd_series(path, ENTITY)
-    assert len(reader.blueprints()) == 1
+    rrd = Rrd(path)
+    assert ENTITY in rrd.entities
+    t_ns, d_mm = rrd.scalars(ENTITY)
+    assert len(rrd.reader.blueprints()) == 1
     # Rerun stores the float seconds as ns (within 1 ns); every 1 kHz sample, in order, no gap
     t_ms = np.rint(t_ns / 1e6).astype(np.int64)
     assert np.abs(t_ns - t_ms * 1_000_000).max() <= 1
