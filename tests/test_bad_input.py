@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
 from mcdea_sim import effects as effect_registry
@@ -148,21 +148,34 @@ KEY = st.text(alphabet=st.characters(categories=("Ll", "Lu", "Nd"), include_char
               min_size=1, max_size=12)
 
 
+def _names(cls) -> set[str]:
+    return {f.name for f in dataclasses.fields(cls)}
+
+
+#: the keys each block accepts (a drawn key that is one of them is not unknown)
+KNOWN = {
+    ("device",): _names(DeviceParams),
+    ("integrator",): _names(IntegratorSpec),
+    ("run",): _names(RunParams),
+    ("sensor",): _names(LaserParams),
+    ("drive", "I"): _names(SIGNALS["cosine"]) | {"kind"},
+    ("effects", "gent"): _names(effect_registry.REGISTRY["gent"].Params),
+    ("effects", "contact"): _names(effect_registry.REGISTRY["contact"].Params),
+    ("initial",): {"d_I", "d_II", "v_I", "v_II"},
+    (): set(scenes.TOP_LEVEL),
+}
+
+
 @PROFILE
-@given(block=st.sampled_from([("device",), ("integrator",), ("run",), ("sensor",),
-                              ("drive", "I"), ("effects", "gent"), ("effects", "contact"),
-                              ("initial",), ()]),
-       key=KEY)
+@given(block=st.sampled_from(list(KNOWN)), key=KEY)
 def test_unknown_key_is_named(tmp_path, block, key):
+    assume(key not in KNOWN[block])
     data = copy.deepcopy(GOOD)
     if block == ("initial",):
         data["initial"] = {"d_I": 0.002, "d_II": -0.002}
     node = data
     for part in block:
         node = node[part]
-    if key in node or (block == () and key in scenes.TOP_LEVEL) or (block == ("drive", "I")
-                                                                     and key == "kind"):
-        return
     node[key] = 1.0
     with pytest.raises(ConfigError) as info:
         scenes.load(write(tmp_path, data))

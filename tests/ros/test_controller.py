@@ -19,6 +19,7 @@ pytestmark = pytest.mark.ros
 STANDOFF = scenes.load("paper_case_a").sensor.standoff
 TARGET = 0.8e-3      # m; the open-loop range at 63 Hz, 1.74 kV DC is 0 .. ~2 mm
 MS = 1_000_000
+HOLD_MS = 3000       # the window over which the amplitude must sit at the target
 
 
 def window_amplitudes(readings, last_ns: int, window_ns: int = 100 * MS) -> np.ndarray:
@@ -48,22 +49,27 @@ def test_amplitude_controller_converges(nodes, probe):
     start = len(laser_I)
     history = []
 
-    # The loop runs through two Python processes on a shared 2-core VM that
-    # stalls for 10-50 ms a few times a second; a stall holds the voltage for
-    # part of a 63 Hz cycle and knocks the amplitude down briefly. So the
-    # criterion is the median of 0.1 s window amplitudes over the last 1.5 s.
+    # The loop runs through two Python processes on a shared 2-core VM. The
+    # controller's 1 kHz command stream is irregular there: gaps between
+    # commands reach 4-5 ms at the 99th percentile and 7-11 ms at worst under
+    # load, against a 15.9 ms carrier period. Each long gap holds the voltage
+    # for part of a cycle and knocks the amplitude by up to 20 % for a few
+    # tenths of a second, and the integral law answers with a brief
+    # overshoot. So the criterion is the median of the 0.1 s window
+    # amplitudes over the last 3 s: a loop that does not converge, or
+    # oscillates, still fails it; one such disturbance does not.
     def check() -> bool:
         probe.spin_for(0.2)
-        if len(laser_I) < start + 1500:
+        if len(laser_I) < start + HOLD_MS:
             return False
-        history.append(float(np.median(window_amplitudes(laser_I, 1500 * MS))))
+        history.append(float(np.median(window_amplitudes(laser_I, HOLD_MS * MS))))
         return abs(history[-1] - TARGET) < 0.1 * TARGET
 
     probe.spin_until(check, 30.0, "the amplitude to settle at the target", nodes)
     first = window_amplitudes(laser_I, 10_000 * MS)[:3]
     assert np.all(first < 0.5 * TARGET), f"the loop started away from the target: {first}"
     # it stays there
-    probe.spin_for(1.5)
-    assert np.median(window_amplitudes(laser_I, 1500 * MS)) == pytest.approx(TARGET, rel=0.1)
+    probe.spin_for(HOLD_MS / 1000)
+    assert np.median(window_amplitudes(laser_I, HOLD_MS * MS)) == pytest.approx(TARGET, rel=0.1)
     # the AC amplitude it settled on drives a real oscillation (not 0, not the limit)
     assert 50.0 < ac_values[-1] < 1700.0
