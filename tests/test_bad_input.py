@@ -42,7 +42,8 @@ GOOD = {
     "sensor": {},
 }
 
-PROFILE = settings(max_examples=150, deadline=None,
+#: the example count comes from the profile (tests/conftest.py)
+PROFILE = settings(deadline=None,
                    suppress_health_check=[HealthCheck.function_scoped_fixture,
                                           HealthCheck.too_slow])
 
