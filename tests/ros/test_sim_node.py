@@ -36,8 +36,13 @@ def d_from_range_II(r):
 
 
 def dominant_frequency(t: np.ndarray, x: np.ndarray) -> float:
-    x = x - x.mean()
+    """The frequency of the largest spectral peak of samples ``x`` at times
+    ``t`` on a regular grid with gaps (best-effort readings a loaded probe
+    dropped), filled by linear interpolation so the time axis stays true."""
     dt = np.median(np.diff(t))
+    grid = t[0] + dt * np.arange(round((t[-1] - t[0]) / dt) + 1)
+    x = np.interp(grid, t, x)
+    x = x - x.mean()
     spectrum = np.abs(np.fft.rfft(x * np.hanning(len(x))))
     return float(np.fft.rfftfreq(len(x), dt)[np.argmax(spectrum)])
 
