@@ -22,6 +22,7 @@ Adaptive methods control their error themselves and are not checked.
 
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
@@ -73,15 +74,19 @@ def jacobian(model: Model, t: float, y: np.ndarray, inputs: np.ndarray) -> np.nd
     return jac
 
 
-def stability_function(method: Method):
-    """``R(z) = 1 + z b^T (I - z A)^-1 1`` of an explicit Runge-Kutta method."""
-    A, B = method.tableau[0], method.tableau[1]
-    s = B.shape[0]
-    ones = np.ones(s)
-
-    def R(z: complex) -> complex:
-        return complex(1.0 + z * B @ np.linalg.solve(np.eye(s) - z * A, ones))
-    return R
+@functools.cache
+def stability_polynomial(method: Method) -> np.ndarray:
+    """Coefficients (highest power first, for ``np.polyval``) of the
+    stability function of an explicit Runge-Kutta method,
+    ``R(z) = 1 + z b^T (I - z A)^-1 1 = 1 + sum_k z^k b^T A^(k-1) 1``
+    (``A`` strictly lower triangular, so the sum ends at the stage count)."""
+    A, B = np.asarray(method.tableau[0], dtype=float), np.asarray(method.tableau[1], dtype=float)
+    power = np.ones(B.shape[0])          # A^(k-1) 1
+    coefficients = [1.0]                 # lowest power first
+    for _ in range(B.shape[0]):
+        coefficients.append(float(B @ power))
+        power = A @ power
+    return np.array(coefficients[::-1])
 
 
 def substeps_needed(method: Method, step: float, eigenvalues: np.ndarray,
@@ -90,17 +95,15 @@ def substeps_needed(method: Method, step: float, eigenvalues: np.ndarray,
     stable and resolves the oscillatory dynamics (see the module docstring);
     ``eigenvalues`` in 1/s, ``drive_omega`` the drive's angular frequency,
     rad/s. May exceed :data:`MAX_SUBSTEPS` (then the scene is stiff)."""
-    R = stability_function(method)
-    fastest_oscillation = 2.0 * drive_omega
-    for lam in eigenvalues:
-        if abs(lam.imag) >= abs(lam.real):
-            fastest_oscillation = max(fastest_oscillation, abs(lam))
+    eigenvalues = np.asarray(eigenvalues, dtype=complex)
+    oscillatory = eigenvalues[np.abs(eigenvalues.imag) >= np.abs(eigenvalues.real)]
+    fastest_oscillation = max(2.0 * drive_omega, float(np.max(np.abs(oscillatory), initial=0.0)))
+    decaying = STABILITY_MARGIN * eigenvalues[eigenvalues.real <= 0.0]
+    R = stability_polynomial(method)
     n = max(1, math.ceil(step * fastest_oscillation / RESOLVE))
     limit = 64 * MAX_SUBSTEPS
     while n <= limit:
-        h = step / n
-        if all(abs(R(STABILITY_MARGIN * h * lam)) <= 1.0 for lam in eigenvalues
-               if lam.real <= 0.0):
+        if np.all(np.abs(np.polyval(R, decaying * (step / n))) <= 1.0):
             return n
         n = n + 1 if n < 8 else math.ceil(n * 1.25)
     return n

@@ -25,7 +25,7 @@ import numpy as np
 import pytest
 from numba import njit
 
-from mcdea_sim import scenes
+from mcdea_sim import scenes, stability
 from mcdea_sim.integrators import METHODS, Adaptive, FixedStep, Integrator
 from mcdea_sim.integrators import kernels as K
 from mcdea_sim.model import SAMPLE_COLUMNS
@@ -106,6 +106,38 @@ def test_method_reaches_its_order(name):
     observed = math.log2(errors[0] / errors[1])
     assert errors[1] > 1e-13, "step too small to see the order above round-off"
     assert observed == pytest.approx(method.order, abs=0.35), (name, errors)
+
+
+EXPLICIT = sorted(m for m in METHODS if METHODS[m].tableau and not METHODS[m].stiff)
+
+
+@pytest.mark.parametrize("name", EXPLICIT)
+def test_stability_polynomial_matches_exp_to_the_order(name):
+    """A method of order p has R(z) = exp(z) + O(z^(p+1)): the coefficients
+    of z^0 .. z^p are 1/k! (and DOPRI5's z^6 is 1/600, Hairer and Wanner)."""
+    method = METHODS[name]
+    low_first = stability.stability_polynomial(method)[::-1]
+    expected = [1.0 / math.factorial(k) for k in range(method.order + 1)]
+    np.testing.assert_allclose(low_first[:method.order + 1], expected, rtol=1e-12)
+    if name == "dopri5":
+        assert low_first[6] == pytest.approx(1.0 / 600.0, rel=1e-12)
+        assert np.all(low_first[7:] == 0.0)   # the FSAL stage carries no weight
+
+
+def test_substeps_needed_keeps_rk4_inside_its_real_stability_interval():
+    """RK4's stability interval on the negative real axis ends at
+    -2.785293563405282: a decaying eigenvalue needs the first n on the
+    search grid with 1.5 h |lambda| / n inside it, and no resolution limit."""
+    boundary = 2.785293563405282
+    step, lam = 1e-3, -1.0e5
+    n = stability.substeps_needed(METHODS["rk4"], step, np.array([lam + 0j]))
+    assert stability.STABILITY_MARGIN * step * abs(lam) / n <= boundary
+    smaller = n - 1 if n <= 8 else math.floor(n / 1.25)
+    assert stability.STABILITY_MARGIN * step * abs(lam) / smaller > boundary
+    # an undamped oscillation at omega is resolved: h omega <= RESOLVE
+    omega = 2.0e4
+    n = stability.substeps_needed(METHODS["rk4"], step, np.array([1j * omega, -1j * omega]))
+    assert n == math.ceil(step * omega / stability.RESOLVE)
 
 
 @pytest.mark.parametrize("name", sorted(m for m in METHODS if METHODS[m].has_dense))
