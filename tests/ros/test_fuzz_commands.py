@@ -15,8 +15,8 @@ ends: a burst of more than ``depth`` commands on one topic, faster than the
 node's executor takes them, loses the older ones inside DDS before the node
 sees them. The newest always arrives, but when a flood overran the
 transport DDS repairs it only at the writer's next heartbeat, seconds later
-(seen in about one flood in ten here; the command timeout may fire
-meanwhile, which is then expected). So there are two kinds of bursts:
+(the command timeout may fire meanwhile, which is then expected). So there
+are two kinds of bursts:
 
 * counted rounds: up to ``depth`` commands per membrane back to back (tens
   of kHz, far faster than the 1 kHz step rate), then wait until
@@ -26,10 +26,19 @@ meanwhile, which is then expected). So there are two kinds of bursts:
   prediction after every round;
 * floods: thousands of commands as fast as Python publishes, most of them
   dropped by DDS. Each ends with a sentinel (a valid, distinct voltage) on
-  each membrane, which arrives last; once both are applied the counts are
-  final. A flood of one class (all refused, all clamped, all valid) must add
-  exactly what the node received to that class; a mixed flood bounds each
-  class by what was sent of it.
+  each membrane, which arrives last. Like a controller that keeps sending
+  its setpoint, the test sends both sentinels again every
+  ``REPUBLISH`` s until the node has held each of them: a fresh sample goes
+  out at once, where the repair of a lost one waits for the writer's next
+  heartbeat (2-3 s when this machine is loaded). Sending again does not
+  always help at once (once it took 14 sends over 1.8 s), and once, under
+  the full suite and before the test sent again, a sentinel had not
+  arrived after 13 s; so the test waits up to ``SENTINEL_WAIT``. Once both
+  are held and the count has stood still for ``QUIET`` s the counts are
+  final. A flood of one class (all refused, all clamped, all valid) must
+  add exactly what the node received to that class, the sentinels received
+  (2 up to the number sent) apart; a mixed flood bounds each class by what
+  was sent of it.
 
 Then silence: after ``command_timeout`` both membranes fall back to the safe
 voltage (counted, warned once each) and the node keeps running. Throughout:
@@ -91,6 +100,9 @@ LATE_FRACTION = 0.05
 IDLE = 2.0           # s without commands before the fuzz
 MAX_STAMP_GAP = 0.05     # s between consecutive reading stamps
 MAX_ARRIVAL_GAP = 0.5    # s between readings arriving (max_lag: beyond, the node slips)
+REPUBLISH = 0.25     # s between sends of a flood's sentinels until the node holds them
+QUIET = 0.5          # s without a new command counted before a flood's counts are final
+SENTINEL_WAIT = 30.0  # s: a blocked writer has been seen to hold a flood's newest sample 13 s
 
 REFUSED, CLAMPED, APPLIED = "refused", "clamped", "applied"
 
@@ -225,6 +237,43 @@ def held_voltages(diag: dict[str, str]) -> list[float]:
     return [float(diag.get(f"voltage_{s}", "nan")) for s in SIDES]
 
 
+def await_sentinels(probe, nodes, diag, publish, sentinels, what: str) -> tuple[int, float, float]:
+    """Wait until the node has held each membrane's sentinel, sending both
+    again every :data:`REPUBLISH` s until it has, then until the command
+    count has stood still for :data:`QUIET` s. Returns the number of sends
+    after the first, and when (monotonic) the last was sent and both were held."""
+    seen = [False, False]
+    resent = 0
+    last_send = time.monotonic()
+    next_send = last_send + REPUBLISH
+
+    def held_both() -> bool:
+        nonlocal resent, last_send, next_send
+        held = held_voltages(diag())
+        for side in (0, 1):
+            seen[side] = seen[side] or held[side] == sentinels[side]
+        if not all(seen) and time.monotonic() >= next_send:
+            for side in (0, 1):
+                publish(side, sentinels[side])
+            resent += 2
+            last_send = time.monotonic()
+            next_send = last_send + REPUBLISH
+        return all(seen)
+
+    probe.spin_until(held_both, SENTINEL_WAIT, what, nodes)
+    t_held = time.monotonic()
+    last = [diag().get("commands_received"), t_held]
+
+    def quiet() -> bool:
+        now = diag().get("commands_received")
+        if now != last[0]:
+            last[:] = [now, time.monotonic()]
+        return time.monotonic() - last[1] >= QUIET
+
+    probe.spin_until(quiet, 15.0, f"{what}: the command count to stand still", nodes)
+    return resent, last_send, t_held
+
+
 def test_fuzz_thousands_of_commands_over_dds(nodes, probe, readings):
     rng = np.random.default_rng(SEED)
     pubs = [probe.voltage_publisher(f"membrane_{s}/voltage") for s in SIDES]   # COMMAND_QOS
@@ -304,37 +353,50 @@ def test_fuzz_thousands_of_commands_over_dds(nodes, probe, readings):
             sentinel += 111.0
             sentinels.append(sentinel)
             publish(side, sentinel)
-        t_sent = time.monotonic()
-        sent += FLOOD + 2
-        probe.spin_until(lambda s=sentinels: held_voltages(diag()) == s, 15.0,
-                         f"the sentinels of flood {kinds} {WHY}", nodes)
-        t_settle = time.monotonic() - t_sent
+        t_flood_end = time.monotonic()
+        resent, t_sent, t_held = await_sentinels(probe, nodes, diag, publish, sentinels,
+                                                 f"the sentinels of flood {kinds} {WHY}")
+        t_settle = t_held - t_flood_end
+        sent += FLOOD + 2 + resent
         d = minus(counts(diag()), before)
         n = d["commands_received"]
         n_class = {c: classes.count(c) for c in (REFUSED, CLAMPED, APPLIED)}
-        floods.append((kinds, n, round(t_sent - t_flood, 3), round(t_settle, 3)))
-        what = f"flood {kinds} {WHY}: {d}, sent {n_class} + 2 sentinels, settled in {t_settle:.3f} s"
-        # DDS repairs a flood that overran the transport at the writer's next
-        # heartbeat (seconds): the sentinels may come after the command timeout
+        floods.append((kinds, n, round(t_flood_end - t_flood, 3), round(t_settle, 3), resent))
+        what = (f"flood {kinds} {WHY}: {d}, sent {n_class} + 2 sentinels + {resent} again, "
+                f"settled in {t_settle:.3f} s")
+        # the sentinels are sent again until they are held, so normally no
+        # timeout; should the transport stay blocked longer, each membrane
+        # times out at most once before its sentinel arrives
         if t_settle < TIMEOUT - 0.2:
             assert d["command_timeouts"] == 0, what
         assert d["command_timeouts"] <= 2, what
         flood_timeouts += d["command_timeouts"]
-        assert 2 <= n <= FLOOD + 2, what
+        assert 2 <= n <= FLOOD + 2 + resent, what
         assert d["commands_accepted"] + d["commands_rejected"] == n, what
         if len(n_class) - list(n_class.values()).count(0) == 1:   # one class: all received are in it
             only = classes[0]
-            assert d["commands_rejected"] == (n - 2 if only == REFUSED else 0), what
-            assert d["commands_clamped"] == (n - 2 if only == CLAMPED else 0), what
-            assert d["commands_accepted"] == (2 if only == REFUSED else n), what
+            # the sentinels (valid) are the only accepted and unclamped commands
+            # besides the flood's own valid ones
+            if only == REFUSED:
+                sentinels_received = d["commands_accepted"]
+                assert d["commands_clamped"] == 0, what
+                assert d["commands_rejected"] == n - sentinels_received, what
+            elif only == CLAMPED:
+                sentinels_received = n - d["commands_clamped"]
+                assert d["commands_rejected"] == 0 and d["commands_accepted"] == n, what
+            else:
+                sentinels_received = 2   # indistinguishable from the valid flood
+                assert d["commands_rejected"] == 0 and d["commands_clamped"] == 0, what
+                assert d["commands_accepted"] == n, what
+            assert 2 <= sentinels_received <= 2 + resent, what
         else:
             assert d["commands_rejected"] <= n_class[REFUSED], what
             assert d["commands_clamped"] <= n_class[CLAMPED], what
-            assert d["commands_accepted"] - d["commands_clamped"] <= n_class[APPLIED] + 2, what
+            assert d["commands_accepted"] - d["commands_clamped"] <= n_class[APPLIED] + 2 + resent, what
     marks["floods"] = counts(diag())
 
     # ---- silence: after the command timeout both membranes at the safe voltage
-    t_last = t_sent   # the last commands (the sentinels) were sent then, applied later
+    t_last = t_sent   # the last commands (sentinels) were sent then, applied later
     probe.spin_until(lambda: int(diag()["command_timeouts"]) - marks["floods"]["command_timeouts"] >= 2,
                      TIMEOUT + 5.0, f"the command timeout on both membranes {WHY}", nodes)
     t_timeout = time.monotonic() - t_last
@@ -419,7 +481,7 @@ def test_fuzz_thousands_of_commands_over_dds(nodes, probe, readings):
     events = {k: v for k, v in final.items() if k.startswith("event_")}
     print(f"\nfuzz seed {SEED}: {sent} commands sent in {wall:.1f} s: {rounds_sent} in {ROUNDS} counted "
           f"rounds ({rounds_wall:.1f} s), {len(floods)} floods of {FLOOD + 2} (received, publish s, "
-          f"settle s) {[f[1:] for f in floods]}, {flood_timeouts} timeouts in floods; node {d}; late ticks {late} ({late_fraction:.1%}), max_backlog_ms "
+          f"settle s, sentinels sent again) {[f[1:] for f in floods]}, {flood_timeouts} timeouts in floods; node {d}; late ticks {late} ({late_fraction:.1%}), max_backlog_ms "
           f"{final['max_backlog_ms']}; events {events}; "
           f"readings {report}; timeout after {t_timeout:.3f} s; "
           f"{len(warnings)} warning lines ({len(refused)} refused, {len(clamped)} clamped, "
