@@ -85,7 +85,7 @@ QUICK = {
     "scipy": (("DOP853", (1e-7, 1e-9)), ("LSODA", (1e-7, 1e-9))),
     "reference_rtols": (1e-12, 1e-11),
 }
-#: the node's default integrator (the scene files' integrator block), chosen
+#: the default integrator (the scene files' integrator block and IntegratorSpec's defaults), chosen
 #: from this table: see README "Accuracy and cost"
 DEFAULT_INTEGRATOR = {"method": "dop853", "rtol": 1e-9, "atol": 1e-11, "max_step": 2e-3}
 #: simulated time of the fixed-step runs of the cost-by-scene table, s

@@ -42,8 +42,8 @@ def reference(scene, t_eval, y0=None, drive=None, t0=0.0, method="DOP853", rtol=
     return sol.y.T
 
 
-def run(name, duration=None, **kw):
-    scene = scenes.load(name)
+def run(name, duration=None, overrides=None, **kw):
+    scene = scenes.load(name, overrides)
     sim = scene.simulator(**kw)
     samples = sim.run(scene.run.duration if duration is None else duration)
     return scene, sim, samples
@@ -186,9 +186,28 @@ def test_loss_of_tension_goes_slack_and_taut():
 
 # ---- stiff damping: the default integrator must cope --------------------------
 def test_stiff_damping_default_integrator_matches_implicit_reference():
+    """No integrator block: the default (adaptive dop853, the shipped
+    scenes' choice) stays stable by its error control, which shrinks the
+    step, and matches the implicit reference."""
     scene = scenes.load("hard/stiff_damping")
     assert "integrator" not in scene.source       # the default integrator
-    scene, sim, s = run("hard/stiff_damping")
+    assert scene.integrator.method == "dop853" and scene.integrator.is_adaptive
+    assert dict(scenes.load("paper_case_a").source["integrator"]) == {
+        "method": scene.integrator.method, "rtol": scene.integrator.rtol,
+        "atol": scene.integrator.atol, "max_step": scene.integrator.max_step}
+    sim = scene.simulator()
+    s = sim.run(0.2)
+    assert_finite(sim, s)
+    ref = reference(scene, s.t, method="Radau", rtol=1e-10, atol=1e-15)
+    assert np.max(np.abs(ref[:, :2] - s.data[:, 1:3])) < 1e-6 * np.ptp(ref[:, 0]) + 1e-13
+
+
+def test_stiff_damping_fixed_step_rk4_is_split_by_the_guard():
+    """Fixed-step rk4 at h = 0.1 ms: the stability guard sees the fast
+    eigenvalue and splits the step (step_reduced); the result matches the
+    implicit reference, and the same step without the guard does not."""
+    scene, sim, s = run("hard/stiff_damping", overrides={"integrator.method": "rk4"})
+    assert scene.integrator.step == 1e-4 and not scene.integrator.is_adaptive
     assert_finite(sim, s)
     assert "step_reduced" in kinds(sim)
     ref = reference(scene, s.t, method="Radau", rtol=1e-9, atol=1e-14)
@@ -202,22 +221,9 @@ def test_stiff_damping_default_integrator_matches_implicit_reference():
     assert "step_failed" in kinds(raw) or not off < 100 * motion
 
 
-def test_stiff_damping_with_the_shipped_scenes_integrator_matches_implicit_reference():
-    """The node's default scene integrates with its own block (adaptive
-    dop853); with that block the stiff scene stays stable (error control
-    shrinks the step) and matches the implicit reference."""
-    shipped = dict(scenes.load("paper_case_a").source["integrator"])
-    assert shipped["method"] == "dop853"
-    scene = scenes.load("hard/stiff_damping", overrides={"integrator": shipped})
-    sim = scene.simulator()
-    s = sim.run(0.2)
-    assert_finite(sim, s)
-    ref = reference(scene, s.t, method="Radau", rtol=1e-10, atol=1e-15)
-    assert np.max(np.abs(ref[:, :2] - s.data[:, 1:3])) < 1e-6 * np.ptp(ref[:, 0]) + 1e-13
-
-
 def test_stiff_scene_with_a_huge_step_switches_to_implicit():
-    scene = scenes.load("hard/stiff_damping", overrides={"integrator.step": 5e-3})
+    scene = scenes.load("hard/stiff_damping", overrides={"integrator.method": "rk4",
+                                                         "integrator.step": 5e-3})
     sim = scene.simulator()
     s = sim.run(0.2)
     assert "stiff_switch" in kinds(sim)

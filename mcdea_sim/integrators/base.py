@@ -20,16 +20,19 @@ class IntegratorSpec(Params):
     """What a scene says about integration: method and its controller settings.
 
     ``step`` is used by fixed-step integration (``rk4``, or ``dopri5`` with
-    ``adaptive: false``); the tolerances by adaptive integration.
+    ``adaptive: false``); the tolerances by adaptive integration. The
+    defaults are the benchmarked choice of the shipped scenes (adaptive
+    ``dop853``, rtol 1e-9, atol 1e-11 m, max_step 2 ms; README, Accuracy
+    and cost); ``step`` is the default for a fixed-step method.
     """
 
     section = "integrator"
-    method: str = param("rk4", "", "integration method", choices=tuple(METHODS))
+    method: str = param("dop853", "", "integration method", choices=tuple(METHODS))
     adaptive: bool = param(None, None, "error-controlled steps (default: when the method has an error estimate)")
     step: float = param(1e-4, "s", "fixed step", 1e-9, 1.0)
     rtol: float = param(1e-9, "-", "relative tolerance (adaptive)", 1e-15, 1.0)
     atol: float = param(1e-11, "m", "absolute tolerance on positions (adaptive)", 1e-18, 1.0)
-    max_step: float = param(1e-2, "s", "largest adaptive step", 1e-9, 10.0)
+    max_step: float = param(2e-3, "s", "largest adaptive step", 1e-9, 10.0)
 
     def __post_init__(self):
         super().__post_init__()

@@ -1,11 +1,12 @@
 name: hard/stiff_damping
 description: >-
   Very stiff damping: viscosity 10^4 times the published one (5.5 MPa s). The
-  device is overdamped; its fast eigenvalue (about -1e5 1/s) makes the default
-  fixed-step RK4 (h = 0.1 ms) unstable. The stability guard sees it and splits
-  the step into substeps (event step_reduced); with a step too large even for
-  that it switches to rosenbrock23 (event stiff_switch). No integrator block:
-  the default integrator must cope.
+  device is overdamped; its fast eigenvalue (about -1e5 1/s) would make
+  fixed-step RK4 at h = 0.1 ms unstable. No integrator block: the default
+  integrator (adaptive dop853) must cope, and does, by its error control.
+  With --set integrator.method=rk4 the stability guard splits the step into
+  substeps (event step_reduced); with a step too large even for that
+  (integrator.step=5e-3) it switches to rosenbrock23 (event stiff_switch).
 device: {}
 effects:
   gent: {}
