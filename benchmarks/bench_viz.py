@@ -25,17 +25,13 @@ process (1 kHz ticks, 10 kHz samples), with and without the sink.
 from __future__ import annotations
 
 import argparse
-import os
 import random
-import signal
 import statistics
-import subprocess
 import sys
 import tempfile
 import time
 from pathlib import Path
 
-VENV_BIN = Path(sys.executable).parent
 NODE_PARAMS = {"clock_mode": "realtime", "scene": "paper_case_a", "use_scene_drive": "true",
                "sensor_rate": "1000.0", "internal_rate": "10000.0", "command_timeout": "0.0",
                "diagnostics_period": "0.5"}
@@ -43,59 +39,20 @@ START_TIMEOUT = 180.0
 
 
 def node_run(extra: dict, duration: float) -> dict:
-    import rclpy
-    from diagnostic_msgs.msg import DiagnosticArray
-    from rclpy.executors import SingleThreadedExecutor
-
-    domain = random.SystemRandom().randint(1, 100)
-    env = os.environ.copy()
-    env.update(ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
-    env.setdefault("ROS_LOG_DIR", tempfile.gettempdir() + "/mcdea_bench_logs")
-    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
-    cmd = [str(VENV_BIN / "mcdea_sim_node"), "--ros-args"]
-    for key, value in {**NODE_PARAMS, **extra}.items():
-        cmd += ["-p", f"{key}:={value}"]
-    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    context = rclpy.Context()
-    rclpy.init(context=context, domain_id=domain)
-    node = rclpy.create_node("bench_viz_probe", context=context)
-    executor = SingleThreadedExecutor(context=context)
-    executor.add_node(node)
-    diag: dict[str, str] = {}
-
-    def on_diag(msg) -> None:
-        for status in msg.status:
-            if "mcdea_sim_node" in status.name:
-                diag.clear()
-                diag.update({kv.key: kv.value for kv in status.values})
-
-    node.create_subscription(DiagnosticArray, "/diagnostics", on_diag, 10)
-
-    def spin_for(seconds: float) -> None:
-        end = time.monotonic() + seconds
-        while time.monotonic() < end:
-            executor.spin_once(timeout_sec=0.01)
-
+    from node_session import Session
+    session = Session({**NODE_PARAMS, **extra}, subscribe_lasers=False)
     try:
         end = time.monotonic() + START_TIMEOUT
-        while not diag.get("ticks") or int(diag["ticks"]) < 100:
-            if time.monotonic() > end or proc.poll() is not None:
+        while not session.diag.get("ticks") or int(session.diag["ticks"]) < 100:
+            if time.monotonic() > end or session.proc.poll() is not None:
                 raise RuntimeError(f"node did not start ({extra})")
-            executor.spin_once(timeout_sec=0.05)
-        spin_for(1.0)
-        d0 = dict(diag)
-        spin_for(duration)
-        d1 = dict(diag)
+            session.spin_for(0.05)
+        session.spin_for(1.0)
+        d0 = dict(session.diag)
+        session.spin_for(duration)
+        d1 = dict(session.diag)
     finally:
-        proc.send_signal(signal.SIGINT)
-        try:
-            proc.wait(30)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
-        executor.shutdown()
-        node.destroy_node()
-        rclpy.try_shutdown(context=context)
+        session.close(timeout_s=30.0)   # the live sink flushes its recording first
     ticks = int(d1["ticks"]) - int(d0["ticks"])
     out = {"late_fraction": (int(d1["late_ticks"]) - int(d0["late_ticks"])) / max(ticks, 1),
            "slips": int(d1["slips"]) - int(d0["slips"]), "max_backlog_ms": float(d1["max_backlog_ms"]),

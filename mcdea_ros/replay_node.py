@@ -52,19 +52,19 @@ class ReplayNode(Node):
         declare = functools.partial(declare_parameter, self)
         bag = declare("bag", "", "the recording: NAME.mcap or a bag directory")
         self.rate = declare("rate", 1.0, "replay speed: recorded seconds per wall second",
-                                  0.001, 1000.0)
+                            0.001, 1000.0)
         self.publish_clock = declare("publish_clock", False,
-                                           "also publish /clock with the recorded sim time")
+                                     "also publish /clock with the recorded sim time")
         clock_period = declare("clock_period", 0.001,
-                                     "recorded sim time between /clock messages, s", 1e-5, 1.0)
+                               "recorded sim time between /clock messages, s", 1e-5, 1.0)
         self.clock_origin_ns = conv.seconds_to_ns(declare(
             "clock_origin", 1.0, "/clock at recorded sim time 0, s", 0.0, 1.0e9))
         self.wait_for_subscriber = declare(
             "wait_for_subscriber", True,
             "start once membrane_I/voltage (and /clock, with publish_clock) has a subscriber")
         self.exit_when_done = declare("exit_when_done", True,
-                                            "shut down after the last command (and the end of "
-                                            "the recorded time)")
+                                      "shut down after the last command (and the end of "
+                                      "the recorded time)")
         if not bag:
             raise ConfigError("parameter bag: required (a .mcap file or a bag directory)")
         recording = read(bag)

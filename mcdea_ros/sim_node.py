@@ -38,6 +38,7 @@ the first ``/clock`` in sim_time, 0 in free_run).
 
 from __future__ import annotations
 
+import copy
 import sys
 import threading
 import time
@@ -603,8 +604,10 @@ def load_scene(p: dict) -> scenes.Scene:
         # an adaptive step of up to max_step delays readings by as much
         bound = MAX_STEP_PERIODS / p["sensor_rate"]
         if scene.integrator.max_step > bound:
-            overrides["integrator.max_step"] = bound
-            scene = scenes.load(p["scene"], overrides=overrides)
+            # in the scene's source too, which a recording carries for replay
+            data = copy.deepcopy(scene.source)
+            scenes.apply_override(data, "integrator.max_step", bound)
+            scene = scenes.from_mapping(data)
     return scene
 
 

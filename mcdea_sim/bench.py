@@ -304,8 +304,7 @@ def scene_cost(scene: Scene, duration: float, repeats: int, guard: bool = True
     """(wall seconds per simulated second, rhs calls per simulated second) of
     ``scene`` with its own integrator."""
     y0 = scene.initial_state(scene.model())
-    our_run(scene, y0, min(duration, 0.01), guard)      # compile
-    _, sim = our_run(scene, y0, duration, guard)
+    _, sim = our_run(scene, y0, duration, guard)      # compiles (not timed); counts the calls
     wall, _ = our_stepping_time(scene, y0, duration, guard, repeats)
     return wall / duration, int(sim.integrator.rhs_calls / duration)
 

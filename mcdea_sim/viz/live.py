@@ -100,6 +100,7 @@ class RerunLiveSink:
         self._worker_stats: dict = {}
         self._ready = threading.Event()
         self._proc: subprocess.Popen | None = None
+        self._stats_thread: threading.Thread | None = None
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name="rerun-live-sender", daemon=True)
         self._closed = False
@@ -131,8 +132,10 @@ class RerunLiveSink:
         if self._proc is None:
             self._proc = subprocess.Popen(
                 [sys.executable, "-m", "mcdea_sim.viz.live", json.dumps(self._config)],
-                stdin=subprocess.PIPE, stdout=subprocess.PIPE, env=os.environ.copy(), bufsize=0)
-            threading.Thread(target=self._read_stats, name="rerun-live-stats", daemon=True).start()
+                stdin=subprocess.PIPE, stdout=subprocess.PIPE, bufsize=0)
+            self._stats_thread = threading.Thread(target=self._read_stats, name="rerun-live-stats",
+                                                  daemon=True)
+            self._stats_thread.start()
         if not self._thread.is_alive() and not self._stop.is_set():
             self._thread.start()
 
@@ -218,7 +221,7 @@ class RerunLiveSink:
         except subprocess.TimeoutExpired:
             self._proc.kill()
             code = self._proc.wait()
-        time.sleep(0.01)                # let the stats reader take the last line
+        self._stats_thread.join(1.0)    # it ends at the worker's last line (end of its stdout)
         if code != 0:
             self.errors += 1
             self.last_error = f"worker process exited with code {code}"
