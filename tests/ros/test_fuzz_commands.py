@@ -381,14 +381,14 @@ def test_fuzz_thousands_of_commands_over_dds(nodes, probe, readings):
                 sentinels_received = d["commands_accepted"]
                 assert d["commands_clamped"] == 0, what
                 assert d["commands_rejected"] == n - sentinels_received, what
+                assert 2 <= sentinels_received <= 2 + resent, what
             elif only == CLAMPED:
                 sentinels_received = n - d["commands_clamped"]
                 assert d["commands_rejected"] == 0 and d["commands_accepted"] == n, what
-            else:
-                sentinels_received = 2   # indistinguishable from the valid flood
+                assert 2 <= sentinels_received <= 2 + resent, what
+            else:   # the sentinels are indistinguishable from the valid flood
                 assert d["commands_rejected"] == 0 and d["commands_clamped"] == 0, what
                 assert d["commands_accepted"] == n, what
-            assert 2 <= sentinels_received <= 2 + resent, what
         else:
             assert d["commands_rejected"] <= n_class[REFUSED], what
             assert d["commands_clamped"] <= n_class[CLAMPED], what
