@@ -10,17 +10,25 @@ State vector: ``[d_I, d_II, v_I, v_II, <extra states of effects>]``.
 
 from __future__ import annotations
 
+import ast
 import math
 from collections.abc import Sequence
 
 import numpy as np
-from numba import njit
 from scipy import optimize
 
-from . import guards
+from . import guards, kernel_cache
 from .device import DeviceParams, Side
 from .effects import Effect
-from .signals import N_FLAGS, U_SIDE, Constant, Signal, make_input_array, signal_value
+from .signals import (
+    N_FLAGS,
+    U_PARAMETERS,
+    U_SIDE,
+    Constant,
+    Signal,
+    make_input_array,
+    signal_value,
+)
 
 #: Reference angular frequency used to weigh velocities against positions in
 #: error norms: an error of 1 m/s counts as one of 1/OMEGA_REF m. (~100 Hz,
@@ -36,8 +44,69 @@ EQUILIBRIUM_CONTINUATION_STEPS = 8
 SAMPLE_COLUMNS = ("t", "d_I", "d_II", "v_I", "v_II", "phi_I", "phi_II")
 
 
+#: shared names of the generated code (see ``effects.base``), by side
+SHARED_SIDE_NAMES = ("cmd", "phi", "d", "v", "r", "l1_", "l2_", "l1dot", "H", "E", "sig", "f",
+                     "m", "L", "Lsq", "lp", "Href", "fa")
+SHARED_NAMES = frozenset({"t", "y", "u", "dy", "s", "fm", "gap", "event", "math", "abs", "min",
+                          "max", "U_SIDE"}
+                         | {f"{n}{k}" for n in SHARED_SIDE_NAMES for k in (0, 1)}
+                         | {name.upper() for name in guards.NAMES.values()})
+#: what each slot may write (besides the effect's own locals), for side k
+SLOT_OUTPUTS = {"voltage": ("phi{k}",), "stress": ("sig{k}",), "stress_limit": ("sig{k}",),
+                "force": ("f{k}",), "pair": ("f0", "f1", "fm"), "post_step": ("event",)}
+#: arrays a slot may write into
+SLOT_ARRAYS = {"voltage": ("dy",), "post_step": ("u",)}
+
+
+def device_parameters(sides: Sequence[Side], gap: float) -> dict[str, float]:
+    """Generated names and values of the device's own parameters (see
+    ``SHARED_SIDE_NAMES``): per side annulus width ``L``, its square, the
+    prestretch, the thickness ``H0``, the mass and the force factor 2 pi a."""
+    values = {"gap": gap}
+    for k, side in enumerate(sides):
+        values |= {f"L{k}": side.annulus_width, f"Lsq{k}": side.annulus_width ** 2,
+                   f"lp{k}": side.prestretch, f"Href{k}": side.thickness, f"m{k}": side.mass,
+                   f"fa{k}": side.force_area_factor}
+    return values
+
+
+def check_contract(effect: Effect, slot: str, lines: list[str], k: int | None) -> None:
+    """Raise ``ValueError`` if ``lines`` (``effect``'s code for ``slot``) read or
+    write a name the effect has not declared (see ``effects.base``)."""
+    if not lines:
+        return
+    text = "def _slot():\n" + "".join(f"    {line}\n" for line in lines)
+    tree = ast.parse(text)
+    own = (f"{effect.name}_", f"p_{effect.name}_")
+    kernels = set(effect.kernels())
+    sides = (0, 1) if k is None else (k,)
+    outputs = {o.format(k=j) for o in SLOT_OUTPUTS[slot] for j in sides}
+    arrays = SLOT_ARRAYS.get(slot, ())
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Name) and node.id != "_slot":
+            name = node.id
+            if isinstance(node.ctx, ast.Store):
+                ok = name in outputs or (name.startswith(own[0]) and not name.startswith("p_"))
+            else:
+                ok = name in SHARED_NAMES or name in kernels or name.startswith(own)
+            if not ok:
+                what = "writes" if isinstance(node.ctx, ast.Store) else "reads"
+                raise ValueError(f"effect {effect.name!r} {what} {name!r} in its {slot} slot: "
+                                 "not one of the shared names, its own parameters or locals")
+        elif isinstance(node, ast.Subscript) and isinstance(node.ctx, ast.Store):
+            target = node.value.id if isinstance(node.value, ast.Name) else "?"
+            if target not in arrays:
+                raise ValueError(f"effect {effect.name!r} writes into {target!r} in its {slot} slot"
+                                 f" (allowed: {', '.join(arrays) or 'none'})")
+
+
 class Model:
     """Right-hand side of one device with a chosen set of effects.
+
+    The generated code depends only on the enabled effects (and the options
+    that choose code); every number, of the device and of the effects, is
+    read from the parameter block of the input array (``u``), so models of
+    the same effects share one compiled module, whatever their values.
 
     Parameters
     ----------
@@ -57,12 +126,15 @@ class Model:
 
         n_states = 4
         names = ["d_I", "d_II", "v_I", "v_II"]
+        scale = [1.0, 1.0, OMEGA_REF, OMEGA_REF]
         flag = 0
         for effect in self.effects:
             if effect.extra_states_per_side:
                 effect.state_offset = n_states
+                units = effect.extra_state_units or ("V",) * effect.extra_states_per_side
                 for suffix in ("I", "II"):
                     names += [f"{n}_{suffix}" for n in effect.extra_state_names]
+                    scale += [VOLT_SCALE if unit == "V" else 1.0 for unit in units]
                 n_states += 2 * effect.extra_states_per_side
             if effect.flags_per_side:
                 effect.flag_slot = flag
@@ -71,19 +143,28 @@ class Model:
             raise ValueError(f"effects need {flag} flags per side, only {N_FLAGS} available")
         self.n_states = n_states
         self.state_names = tuple(names)
-        self.state_scale = np.ones(n_states)
-        self.state_scale[2:4] = OMEGA_REF
-        self.state_scale[4:] = VOLT_SCALE
-        self.source = self._generate()
-        namespace: dict = {"math": math, "signal_value": signal_value, "U_SIDE": U_SIDE}
-        namespace.update({name.upper(): code for code, name in guards.NAMES.items()})
+        self.state_scale = np.array(scale)
+        values = device_parameters(self.sides, device.gap)
         for effect in self.effects:
-            namespace.update(effect.kernels())
-        # our own generated source (effects' templates filled with validated numbers)
-        exec(compile(self.source, f"<mcdea model {self.effect_names}>", "exec"), namespace)  # noqa: S102
-        self.rhs = njit(error_model="numpy")(namespace["rhs"])
-        self.post = njit(namespace["post"])
-        self.voltages = njit(namespace["voltages"])
+            for name, value in effect.parameters(self.sides).items():
+                if isinstance(value, tuple):
+                    values |= {effect.p(name, k): float(value[k]) for k in (0, 1)}
+                else:
+                    values[effect.p(name)] = float(value)
+        #: generated names of the parameters, in their order in ``u``
+        self.parameter_names: tuple[str, ...] = tuple(values)
+        #: their values (SI units)
+        self.parameter_values = np.array([values[n] for n in self.parameter_names], dtype=float)
+        self.source = self._generate()
+        #: names the generated source refers to besides builtins and ``math``
+        self.namespace: dict = {"math": math, "signal_value": signal_value, "U_SIDE": U_SIDE}
+        self.namespace.update({name.upper(): code for code, name in guards.NAMES.items()})
+        for effect in self.effects:
+            self.namespace.update(effect.kernels())
+        compiled = kernel_cache.build(self._module_source, "model", self.namespace)
+        self.rhs = compiled.rhs
+        self.post = compiled.post
+        self.voltages = compiled.voltages
 
     @property
     def effect_names(self) -> tuple[str, ...]:
@@ -93,45 +174,48 @@ class Model:
         return next((e for e in self.effects if e.name == name), None)
 
     # ---- code generation -------------------------------------------------
+    def _emit(self, effect: Effect, slot: str, k: int | None) -> list[str]:
+        lines = getattr(effect, slot)() if k is None else getattr(effect, slot)(k, self.sides[k])
+        check_contract(effect, slot, lines, k)
+        return lines
+
     def _side_lines(self, k: int, through: str) -> list[str]:
-        side = self.sides[k]
-        L, lp = side.annulus_width, side.prestretch
         lines = [
             f"d{k} = y[{k}]",
             f"v{k} = y[{2 + k}]",
-            f"r{k} = math.sqrt(d{k} * d{k} + {L * L!r})",
-            f"l1_{k} = {lp!r} * r{k} / {L!r}",
-            f"l2_{k} = {lp!r}",
-            f"H{k} = {side.thickness!r} / (l1_{k} * l2_{k})",
-            f"l1dot{k} = {lp!r} * d{k} * v{k} / ({L!r} * r{k})",
+            f"r{k} = math.sqrt(d{k} * d{k} + Lsq{k})",
+            f"l1_{k} = lp{k} * r{k} / L{k}",
+            f"l2_{k} = lp{k}",
+            f"H{k} = Href{k} / (l1_{k} * l2_{k})",
+            f"l1dot{k} = lp{k} * d{k} * v{k} / (L{k} * r{k})",
             f"cmd{k} = signal_value(t, u, {k})",
             f"phi{k} = cmd{k}",
         ]
         for effect in self.effects:
-            lines += effect.voltage(k, side)
+            lines += self._emit(effect, "voltage", k)
         if through == "voltage":
             return lines
         lines += [f"E{k} = phi{k} / H{k}", f"sig{k} = 0.0"]
+        for slot in ("stress", "stress_limit"):
+            for effect in self.effects:
+                lines += self._emit(effect, slot, k)
+        lines.append(f"f{k} = -fa{k} * H{k} * sig{k} * d{k} / r{k}")
         for effect in self.effects:
-            lines += effect.stress(k, side)
-        for effect in self.effects:
-            lines += effect.stress_limit(k, side)
-        lines.append(f"f{k} = -{side.force_area_factor!r} * H{k} * sig{k} * d{k} / r{k}")
-        for effect in self.effects:
-            lines += effect.force(k, side)
+            lines += self._emit(effect, "force", k)
         return lines
 
     def _generate(self) -> str:
         def body(lines: list[str]) -> str:
             return "".join(f"    {line}\n" for line in lines)
 
+        loads = [f"{name} = u[{U_PARAMETERS + i}]" for i, name in enumerate(self.parameter_names)]
         mechanics = self._side_lines(0, "force") + self._side_lines(1, "force")
-        pair = [f"s = {self.device.gap!r} + d0 - d1", "fm = 0.0"]
+        pair = ["s = gap + d0 - d1", "fm = 0.0"]
         for effect in self.effects:
-            pair += effect.pair()
+            pair += self._emit(effect, "pair", None)
         rates = ["dy[0] = v0", "dy[1] = v1",
-                 f"dy[2] = f0 / {self.sides[0].mass!r}",
-                 f"dy[3] = f1 / {self.sides[1].mass!r}",
+                 "dy[2] = f0 / m0",
+                 "dy[3] = f1 / m1",
                  f"for i in range({self.n_states}):",
                  "    if not math.isfinite(dy[i]):",
                  "        return NONFINITE",
@@ -139,24 +223,40 @@ class Model:
         checks: list[str] = []
         for k in (0, 1):
             for effect in self.effects:
-                lines = effect.post_step(k, self.sides[k])
+                lines = self._emit(effect, "post_step", k)
                 if lines:
                     # one event per call: the simulator calls post again until
                     # it returns OK, so two events in one step are both reported
                     checks += lines + ["if event != OK:", "    return event"]
         # No effect checks anything after a step: do not recompute the forces.
-        post = mechanics + pair + ["event = OK"] + checks + ["return event"] if checks else ["return OK"]
-        volt = self._side_lines(0, "voltage") + self._side_lines(1, "voltage")
+        post = (loads + mechanics + pair + ["event = OK"] + checks + ["return event"]
+                if checks else ["return OK"])
+        volt = loads + self._side_lines(0, "voltage") + self._side_lines(1, "voltage")
         volt += ["out[0] = phi0", "out[1] = phi1"]
         return (
-            "def rhs(t, y, u, dy):\n" + body(mechanics + pair + rates) + "\n"
+            "def rhs(t, y, u, dy):\n" + body(loads + mechanics + pair + rates) + "\n"
             "def post(t, y, u, dy):\n" + body(post) + "\n"
             "def voltages(t, y, u, dy, out):\n" + body(volt))
 
+    def _module_source(self, cache: bool) -> str:
+        """Source of the compiled model alone (``rhs``, ``post``, ``voltages``)."""
+        lines = ["# Generated by mcdea_sim.model (format 3): the compiled model of one set",
+                 f"# of effects ({self.n_states} states).", "import math", "",
+                 "from numba import njit", ""]
+        lines += kernel_cache.jit_header(cache, inline_rhs=False)
+        lines += [self.source, "rhs = jit_rhs(rhs)", "post = jit_loop(post)",
+                  "voltages = jit_loop(voltages)", ""]
+        return "\n".join(lines) + "\n"
+
+    def parameter(self, name: str) -> float:
+        """Value of one generated parameter (``gap``, ``p_viscosity_eta``, ...)."""
+        return float(self.parameter_values[self.parameter_names.index(name)])
+
     # ---- inputs and states ------------------------------------------------
     def make_inputs(self, signals: Sequence[Signal] = (Constant(), Constant())) -> np.ndarray:
-        """Input array ``u`` for the two drive signals (see ``signals``)."""
-        return make_input_array(signals)
+        """Input array ``u``: the two drive signals and this model's parameters
+        (see ``signals``)."""
+        return make_input_array(signals, self.parameter_values)
 
     def derivative(self, t: float, y: np.ndarray, inputs) -> tuple[np.ndarray, int]:
         """``(dy/dt, guard status)`` at one state (for analysis and tests)."""
@@ -172,8 +272,8 @@ class Model:
         for effect in self.effects:
             if effect.extra_states_per_side:
                 for k in (0, 1):
-                    extra = effect.initial_extra_state(k, commands[k])
-                    y[effect.state_offset + k] = extra[0]
+                    for index, value in enumerate(effect.initial_extra_state(k, commands[k])):
+                        y[effect.state(k, index)] = value
         return y
 
     def equilibrium(self, voltages: Sequence[float] = (0.0, 0.0),

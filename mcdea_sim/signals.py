@@ -31,6 +31,7 @@ U_ENABLED = U_PARAMS + N_PARAMS      # 1.0: field applied; 0.0: removed (breakdo
 U_FLAGS = U_ENABLED + 1              # first latched flag of effects
 N_FLAGS = 4
 U_SIDE = U_FLAGS + N_FLAGS           # size of one side's block
+U_PARAMETERS = 2 * U_SIDE            # first model parameter (device and effects)
 
 CONSTANT, COSINE, CHIRP, STEP, RAMP, PIECEWISE = range(6)
 TWO_PI = 2.0 * math.pi
@@ -338,10 +339,17 @@ def sample_slots(signal: Signal) -> int:
     return 2 * len(getattr(signal, "times", ())) if isinstance(signal, Piecewise) else 0
 
 
-def make_input_array(signals) -> np.ndarray:
-    """The input array ``u`` for two drive signals, fields enabled, no flags."""
-    u = np.zeros(2 * U_SIDE + sum(sample_slots(s) for s in signals))
-    tail = 2 * U_SIDE
+def make_input_array(signals, parameters: np.ndarray | None = None) -> np.ndarray:
+    """The input array ``u`` for two drive signals, fields enabled, no flags.
+
+    Layout: the two sides' blocks (``U_SIDE`` each), then the model's
+    parameters (from :data:`U_PARAMETERS`, see ``Model.parameter_names``),
+    then the samples of piecewise signals.
+    """
+    parameters = np.zeros(0) if parameters is None else np.asarray(parameters, dtype=float)
+    tail = U_PARAMETERS + parameters.shape[0]
+    u = np.zeros(tail + sum(sample_slots(s) for s in signals))
+    u[U_PARAMETERS:tail] = parameters
     for side, signal in enumerate(signals):
         encode_into(u, side, signal, tail)
         u[side * U_SIDE + U_ENABLED] = 1.0

@@ -7,7 +7,7 @@ import dataclasses
 from numba import njit
 
 from ..params import ConfigError, Params, param
-from .base import Effect, lit
+from .base import Effect
 
 
 @njit(cache=True)
@@ -44,17 +44,21 @@ class Amplifier(Effect):
     priority = 10
     extra_states_per_side = 1
     extra_state_names = ("amp",)
+    extra_state_units = ("V",)
+
+    def parameters(self, sides):
+        p = self.params
+        return {"tau": p.time_constant, "slew": p.slew_rate, "v_min": p.v_min, "v_max": p.v_max}
 
     def kernels(self):
         return {"amplifier_rate": amplifier_rate}
 
     def voltage(self, k, side):
-        p = self.params
-        i = self.state_offset + k
+        i = self.state(k)
         return [
             f"phi{k} = y[{i}]",
-            (f"dy[{i}] = amplifier_rate(cmd{k}, y[{i}], {lit(p.time_constant)}, "
-             f"{lit(p.slew_rate)}, {lit(p.v_min)}, {lit(p.v_max)})"),
+            (f"dy[{i}] = amplifier_rate(cmd{k}, y[{i}], {self.p('tau')}, {self.p('slew')}, "
+             f"{self.p('v_min')}, {self.p('v_max')})"),
         ]
 
     def initial_extra_state(self, k, cmd):

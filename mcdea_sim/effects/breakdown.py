@@ -6,8 +6,8 @@ from __future__ import annotations
 import dataclasses
 
 from ..params import Params, param
-from ..signals import U_ENABLED
-from .base import Effect, lit
+from ..signals import U_ENABLED, U_SIDE
+from .base import Effect
 
 
 @dataclasses.dataclass(frozen=True)
@@ -23,13 +23,16 @@ class Breakdown(Effect):
     summary = "field above the breakdown strength removes the field (latched fault)"
     priority = 80
 
+    def parameters(self, sides):
+        return {"field": self.params.field}
+
     def voltage(self, k, side):
-        return [f"phi{k} = phi{k} * u[{k} * U_SIDE + {U_ENABLED}]"]
+        return [f"phi{k} = phi{k} * u[{k * U_SIDE + U_ENABLED}]"]
 
     def post_step(self, k, side):
-        enabled = f"u[{k} * U_SIDE + {U_ENABLED}]"
+        enabled = f"u[{k * U_SIDE + U_ENABLED}]"
         return [
-            f"if {enabled} != 0.0 and abs(E{k}) > {lit(self.params.field)}:",
+            f"if {enabled} != 0.0 and abs(E{k}) > {self.p('field')}:",
             f"    {enabled} = 0.0",
             f"    event = BREAKDOWN + {k}",
         ]

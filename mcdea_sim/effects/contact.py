@@ -24,8 +24,7 @@ from __future__ import annotations
 import dataclasses
 
 from ..params import Params, param
-from ..signals import U_FLAGS
-from .base import Effect, lit
+from .base import Effect, latched_flag
 
 
 @dataclasses.dataclass(frozen=True)
@@ -49,28 +48,27 @@ class Contact(Effect):
     priority = 20
     flags_per_side = 1
 
-    def pair(self):
+    def parameters(self, sides):
         p = self.params
+        return {"distance": p.contact_distance, "stiffness": p.stiffness,
+                "exponent": p.exponent, "damping": p.damping}
+
+    def pair(self):
+        pen, fc = self.local("penetration"), self.local("force")
         return [
-            f"pen = {lit(p.contact_distance)} - s",
-            "if pen > 0.0:",
+            f"{pen} = {self.p('distance')} - s",
+            f"if {pen} > 0.0:",
             # closing speed of the magnets: ds/dt = v0 - v1
-            (f"    fc = {lit(p.stiffness)} * pen ** {lit(p.exponent)} * "
-             f"(1.0 - {lit(p.damping)} * (v0 - v1))"),
-            "    if fc > 0.0:",
-            "        f0 += fc",
-            "        f1 -= fc",
+            (f"    {fc} = {self.p('stiffness')} * {pen} ** {self.p('exponent')} * "
+             f"(1.0 - {self.p('damping')} * (v0 - v1))"),
+            f"    if {fc} > 0.0:",
+            f"        f0 += {fc}",
+            f"        f1 -= {fc}",
         ]
 
     def post_step(self, k, side):
         if k != 0:
             return []
-        flag = f"u[{U_FLAGS + self.flag_slot}]"
-        return [
-            f"if pen > 0.0 and {flag} == 0.0:",
-            f"    {flag} = 1.0",
-            "    event = CONTACT",
-            f"elif pen <= 0.0 and {flag} == 1.0:",
-            f"    {flag} = 0.0",
-            "    event = SEPARATED",
-        ]
+        pen = self.local("penetration")
+        return latched_flag(self.flag(0), on=f"{pen} > 0.0", off=f"{pen} <= 0.0",
+                            on_event="CONTACT", off_event="SEPARATED")

@@ -8,8 +8,7 @@ import math
 from numba import njit
 
 from ..params import Params, param
-from ..signals import U_FLAGS
-from .base import Effect, lit
+from .base import Effect, latched_flag
 
 
 @njit(cache=True)
@@ -55,32 +54,35 @@ class Gent(Effect):
     priority = 10
     flags_per_side = 1
 
+    def parameters(self, sides):
+        p = self.params
+        return {"mu": p.shear_modulus, "locking": p.locking,
+                "warn": p.lock_warning, "rearm": 2.0 * p.lock_warning}
+
+    def variant(self):
+        # the near-lock check is code after every step: only there when asked for
+        return (self.params.law, self.params.lock_warning > 0.0)
+
     def kernels(self):
         return {"gent_stress": gent_stress, "neo_hookean_stress": neo_hookean_stress}
 
     def stress(self, k, side):
-        p = self.params
-        if p.law == "neo_hookean":
-            return [f"sig{k} += neo_hookean_stress(l1_{k}, l2_{k}, {lit(p.shear_modulus)})"]
+        if self.params.law == "neo_hookean":
+            return [f"sig{k} += neo_hookean_stress(l1_{k}, l2_{k}, {self.p('mu')})"]
+        el, margin = self.local("stress", k), self.local("margin", k)
         return [
-            f"el{k}, margin{k} = gent_stress(l1_{k}, l2_{k}, {lit(p.shear_modulus)}, {lit(p.locking)})",
-            f"if margin{k} <= 0.0:",
+            f"{el}, {margin} = gent_stress(l1_{k}, l2_{k}, {self.p('mu')}, {self.p('locking')})",
+            f"if {margin} <= 0.0:",
             "    return GENT_LOCK",
-            f"sig{k} += el{k}",
+            f"sig{k} += {el}",
         ]
 
     def post_step(self, k, side):
-        warning = self.params.lock_warning
-        if warning <= 0.0 or self.params.law != "gent":
+        if self.params.lock_warning <= 0.0 or self.params.law != "gent":
             return []
-        flag = f"u[{k} * U_SIDE + {U_FLAGS + self.flag_slot}]"
-        return [
-            f"if margin{k} < {lit(warning)} and {flag} == 0.0:",
-            f"    {flag} = 1.0",
-            f"    event = NEAR_LOCK + {k}",
-            f"elif margin{k} > {lit(2.0 * warning)} and {flag} == 1.0:",
-            f"    {flag} = 0.0",
-        ]
+        margin = self.local("margin", k)
+        return latched_flag(self.flag(k), on=f"{margin} < {self.p('warn')}",
+                            off=f"{margin} > {self.p('rearm')}", on_event=f"NEAR_LOCK + {k}")
 
     def energy_density(self, l1: float, l2: float) -> float:
         p = self.params

@@ -5,7 +5,7 @@ from __future__ import annotations
 import dataclasses
 
 from ..params import Params, param
-from .base import Effect, lit
+from .base import Effect
 
 
 @dataclasses.dataclass(frozen=True)
@@ -20,5 +20,9 @@ class Gravity(Effect):
     summary = "weight m g of each magnet assembly, downwards"
     priority = 60
 
+    def parameters(self, sides):
+        # weight of each side's moving mass, N
+        return {"weight": (sides[0].mass * self.params.g, sides[1].mass * self.params.g)}
+
     def force(self, k, side):
-        return [f"f{k} -= {lit(side.mass * self.params.g)}"]
+        return [f"f{k} -= {self.p('weight', k)}"]

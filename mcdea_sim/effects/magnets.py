@@ -5,7 +5,7 @@ from __future__ import annotations
 import dataclasses
 
 from ..params import Params, param
-from .base import Effect, lit
+from .base import Effect
 
 
 @dataclasses.dataclass(frozen=True)
@@ -24,12 +24,14 @@ class Magnets(Effect):
     summary = "magnet repulsion k s^-z between the two magnets"
     priority = 10
 
+    def parameters(self, sides):
+        return {"k": self.params.k, "minus_z": -self.params.z}
+
     def pair(self):
-        p = self.params
         return [
             "if s <= 0.0:",
             "    return MAGNET_CONTACT",
-            f"fm = {lit(p.k)} * s ** {lit(-p.z)}",
+            f"fm = {self.p('k')} * s ** {self.p('minus_z')}",
             "f0 += fm",
             "f1 -= fm",
         ]

@@ -5,7 +5,7 @@ from __future__ import annotations
 import dataclasses
 
 from ..params import Params, param
-from .base import Effect, lit
+from .base import Effect
 
 #: vacuum permittivity, F/m
 EPS0 = 8.8541878128e-12
@@ -25,6 +25,8 @@ class Maxwell(Effect):
     summary = "Maxwell stress of the field: -eps0 eps_r E^2"
     priority = 20
 
+    def parameters(self, sides):
+        return {"eps": EPS0 * self.params.permittivity}   # absolute permittivity, F/m
+
     def stress(self, k, side):
-        eps = EPS0 * self.params.permittivity
-        return [f"sig{k} -= {lit(eps)} * E{k} * E{k}"]
+        return [f"sig{k} -= {self.p('eps')} * E{k} * E{k}"]

@@ -5,8 +5,7 @@ from __future__ import annotations
 import dataclasses
 
 from ..params import Params
-from ..signals import U_FLAGS
-from .base import Effect
+from .base import Effect, latched_flag
 
 
 @dataclasses.dataclass(frozen=True)
@@ -26,15 +25,10 @@ class TensionOnly(Effect):
 
     def stress_limit(self, k, side):
         # the unclamped stress is kept: the post-step check needs its sign
-        return [f"sraw{k} = sig{k}", f"if sig{k} < 0.0:", f"    sig{k} = 0.0"]
+        raw = self.local("raw_stress", k)
+        return [f"{raw} = sig{k}", f"if sig{k} < 0.0:", f"    sig{k} = 0.0"]
 
     def post_step(self, k, side):
-        flag = f"u[{k} * U_SIDE + {U_FLAGS + self.flag_slot}]"
-        return [
-            f"if sraw{k} < 0.0 and {flag} == 0.0:",
-            f"    {flag} = 1.0",
-            f"    event = SLACK + {k}",
-            f"elif sraw{k} >= 0.0 and {flag} == 1.0:",
-            f"    {flag} = 0.0",
-            f"    event = TAUT + {k}",
-        ]
+        raw = self.local("raw_stress", k)
+        return latched_flag(self.flag(k), on=f"{raw} < 0.0", off=f"{raw} >= 0.0",
+                            on_event=f"SLACK + {k}", off_event=f"TAUT + {k}")

@@ -5,7 +5,7 @@ from __future__ import annotations
 import dataclasses
 
 from ..params import Params, param
-from .base import Effect, lit
+from .base import Effect
 
 
 @dataclasses.dataclass(frozen=True)
@@ -22,5 +22,8 @@ class Viscosity(Effect):
     summary = "Kelvin-Voigt dashpot in parallel: sig_v = eta l1dot / l1"
     priority = 30
 
+    def parameters(self, sides):
+        return {"eta": self.params.eta}
+
     def stress(self, k, side):
-        return [f"sig{k} += {lit(self.params.eta)} * l1dot{k} / l1_{k}"]
+        return [f"sig{k} += {self.p('eta')} * l1dot{k} / l1_{k}"]

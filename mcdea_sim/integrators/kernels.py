@@ -36,17 +36,12 @@ Generated function signatures (a method's source defines the first five)
 
 from __future__ import annotations
 
-import hashlib
-import importlib.util
-import os
-import sys
-import tempfile
-import threading
 import types
-from pathlib import Path
 
-import numba
 import numpy as np
+
+from .. import kernel_cache
+from ..kernel_cache import KernelBuildError, cache_dir
 
 # state indices
 S_T, S_H, S_FSAL, S_STEPS, S_REJECTED, S_CALLS, S_SAMPLE_K, S_HCUR, S_ERR = range(9)
@@ -63,12 +58,10 @@ MAX_HALVINGS = 10
 TIME_EPS = 1e-12
 #: rows of the ``work`` scratch array given to the loop (each of length n)
 WORK_ROWS = 8
-#: environment variable naming the directory of generated kernel modules
-CACHE_ENV = "MCDEA_SIM_KERNEL_CACHE"
 
 _CONSTANTS = {name: value for name, value in globals().items()
               if name.isupper() and isinstance(value, (int, float)) and not name.startswith("_")
-              and name != "CACHE_ENV"}
+}
 
 # The loop shared by all methods. It refers to the generated module's
 # functions (rhs, post, voltages, step, after, error_norm, dense_prepare,
@@ -232,6 +225,19 @@ def advance_loop(y, state, ctrl, scale, u, t_end, exact, sample_dt, out, K, work
     return rows
 '''
 
+# The ensemble: the same loop for N trajectories (lanes), each with its own
+# state, step size, controller, inputs (parameters and drive), end time and
+# sample grid, in parallel over numba's threads. Row i of every array is lane i.
+ENSEMBLE_SOURCE = '''
+@jit_parallel
+def advance_ensemble(Y, STATE, CTRL, scale, U, T_END, EXACT, SAMPLE_DT, OUT, KS, WORK, MAT,
+                     INFO, ACTIVE):
+    for i in prange(Y.shape[0]):
+        if ACTIVE[i] != 0:
+            advance_loop(Y[i], STATE[i], CTRL[i], scale, U[i], T_END[i], EXACT[i] != 0,
+                         SAMPLE_DT[i], OUT[i], KS[i], WORK[i], MAT[i], INFO[i])
+'''
+
 advance_loop_doc = """Integrate from ``state[S_T]`` towards ``t_end``.
 
 With ``exact`` the last step is cut to land on ``t_end``; without, the loop
@@ -246,153 +252,49 @@ accepted step; an event it reports ends the call (status ``EVENT``).
 """
 
 
-class KernelBuildError(RuntimeError):
-    """The generated kernel module could not be built."""
-
-
-def _literal_source(name: str, value) -> str | None:
-    """One line of module source that defines ``name`` as ``value``, or None
-    when the value cannot be written as source (then no disk cache)."""
-    if isinstance(value, types.ModuleType):
-        return f"import {value.__name__} as {name}" if value.__name__ != name else f"import {name}"
-    if isinstance(value, (bool, int)):
-        return f"{name} = {int(value)!r}"
-    if isinstance(value, float):
-        return f"{name} = {value!r}"
-    func = getattr(value, "py_func", None)
-    module_name = getattr(func, "__module__", None) if func is not None else None
-    qualname = getattr(func, "__qualname__", "")
-    module = sys.modules.get(module_name or "")
-    if module is not None and "." not in qualname and getattr(module, qualname, None) is value:
-        return f"from {module_name} import {qualname} as {name}"
-    return None
-
-
-def _model_globals(model) -> dict:
-    """Names the generated model source refers to (the namespace it was built in)."""
-    namespace = getattr(getattr(model.rhs, "py_func", None), "__globals__", None)
+def _model_namespace(model) -> dict:
+    """Names the generated model source refers to."""
+    namespace = getattr(model, "namespace", None)
     if namespace is None:
-        raise KernelBuildError("model.rhs must be a numba dispatcher of generated source")
+        # a hand-written model (tests): the globals its rhs was compiled in
+        namespace = getattr(getattr(model.rhs, "py_func", None), "__globals__", None)
+        if namespace is None:
+            raise KernelBuildError("model needs a namespace or a numba rhs of generated source")
     skip = {"rhs", "post", "voltages", "__builtins__"}
     return {k: v for k, v in namespace.items() if k not in skip and not k.startswith("__")}
 
 
-def _dependency_digest(text: str) -> str:
-    """Hash of the source files of the modules the generated text imports
-    from, and of the numba and Python versions: machine code cached on disk
-    embeds those functions, and numba's cache does not track callees.
-    (A callee's own calls into yet other modules are not tracked.)"""
-    digest = hashlib.sha256()
-    digest.update(numba.__version__.encode())
-    digest.update(sys.version.encode())
-    for line in text.splitlines():
-        if line.startswith("from ") and " import " in line and not line.startswith("from numba"):
-            module = sys.modules.get(line.split()[1])
-            path = getattr(module, "__file__", None)
-            if path:
-                digest.update(path.encode())
-                digest.update(Path(path).read_bytes())
-    return digest.hexdigest()
-
-
-def module_source(model, method, cache: bool) -> tuple[str, bool]:
-    """Source of the kernel module for ``model`` and ``method``.
-
-    Returns ``(source, importable)``; ``importable`` is False when some name
-    the model uses cannot be written as an import (then it must be supplied
-    as globals and the disk cache is not used).
-    """
+def module_source(model, method, cache: bool) -> str:
+    """Source of the kernel module for ``model`` and ``method`` (without the
+    lines that import the model's names, see ``kernel_cache.build``)."""
     n = int(model.n_states)
-    lines = ["# Generated by mcdea_sim.integrators.kernels (format 2): the compiled model and",
-             f"# stepping loop of one scene ({n} states) with method {method.name!r}.",
-             "import math", "", "from numba import njit", ""]
-    importable = True
-    for name, value in sorted(_model_globals(model).items()):
-        line = _literal_source(name, value)
-        if line is None:
-            importable = False
-        else:
-            lines.append(line)
+    lines = ["# Generated by mcdea_sim.integrators.kernels (format 3): the compiled model and",
+             f"# stepping loop of one set of effects ({n} states) with method {method.name!r}.",
+             "import math", "", "from numba import njit, prange", ""]
     for name, value in sorted(_CONSTANTS.items()):
         lines.append(f"{name} = {value!r}")
     lines += [f"N_STATES = {n}",
               f"HAS_DENSE = {bool(method.has_dense)!r}",
-              f"HAS_ERROR = {bool(method.error_order > 0)!r}",
-              f"CACHE = {bool(cache and importable)!r}",
-              'jit_rhs = njit(cache=CACHE, error_model="numpy"'
-              + (', inline="always")' if method.inline_rhs else ")"),
-              "jit_loop = njit(cache=CACHE)",
-              'jit_kernel = njit(cache=CACHE, error_model="numpy")', ""]
+              f"HAS_ERROR = {bool(method.error_order > 0)!r}"]
+    lines += kernel_cache.jit_header(cache, method.inline_rhs)
     lines.append(model.source)
     lines += ["rhs = jit_rhs(rhs)", "post = jit_loop(post)", "voltages = jit_loop(voltages)", ""]
     lines.append(method.source(n))
     lines.append(LOOP_SOURCE)
-    return "\n".join(lines) + "\n", importable
-
-
-def cache_dir() -> Path | None:
-    """Writable directory for generated kernel modules, or None."""
-    candidates = []
-    if os.environ.get(CACHE_ENV):
-        candidates.append(Path(os.environ[CACHE_ENV]))
-    candidates.append(Path.home() / ".cache" / "mcdea_sim" / "kernels")
-    candidates.append(Path(tempfile.gettempdir()) / f"mcdea_sim_kernels_{os.getuid()}")
-    for path in candidates:
-        try:
-            path.mkdir(parents=True, exist_ok=True)
-            if os.access(path, os.W_OK):
-                return path
-        except OSError:
-            continue
-    return None
-
-
-_BUILT: dict[str, types.ModuleType] = {}
-_LOCK = threading.Lock()
+    lines.append(ENSEMBLE_SOURCE)
+    return "\n".join(lines) + "\n"
 
 
 def build(model, method, use_disk_cache: bool = True) -> types.ModuleType:
     """The compiled kernel module of ``model`` with ``method`` (memoised).
 
     ``model`` needs ``source`` (defining ``rhs``, ``post``, ``voltages``),
-    ``n_states`` and ``rhs`` (the numba dispatcher compiled from that source,
-    whose globals name what the source uses); ``method`` needs ``name``,
-    ``has_dense``, ``error_order`` and ``source(n)``.
+    ``n_states`` and ``namespace`` (or a numba ``rhs`` whose globals name
+    what the source uses); ``method`` needs ``name``, ``has_dense``,
+    ``error_order`` and ``source(n)``.
     """
-    directory = cache_dir() if use_disk_cache else None
-    text, importable = module_source(model, method, cache=directory is not None)
-    key = hashlib.sha256((text + _dependency_digest(text)).encode()).hexdigest()[:24]
-    with _LOCK:
-        if key in _BUILT:
-            return _BUILT[key]
-        module = None
-        if directory is not None and importable:
-            module = _import_file(directory / f"mcdea_kernel_{key}.py", text, key)
-        if module is None:
-            text, _ = module_source(model, method, cache=False)
-            module = types.ModuleType(f"mcdea_kernel_{key}")
-            module.__dict__.update(_model_globals(model))
-            code = compile(text, f"<mcdea kernel {method.name} {key}>", "exec")
-            exec(code, module.__dict__)  # noqa: S102 -- our own generated source
-        _BUILT[key] = module
-        return module
-
-
-def _import_file(path: Path, text: str, key: str) -> types.ModuleType | None:
-    try:
-        if not path.exists():
-            tmp = path.with_name(f"{path.name}.{os.getpid()}.tmp")
-            tmp.write_text(text)
-            os.replace(tmp, path)    # atomic: concurrent builders write the same text
-        name = f"mcdea_kernel_{key}"
-        spec = importlib.util.spec_from_file_location(name, path)
-        module = importlib.util.module_from_spec(spec)
-        # registered before it runs: numba's cache re-imports it by name
-        sys.modules[name] = module
-        spec.loader.exec_module(module)
-        return module
-    except OSError:
-        return None
+    return kernel_cache.build(lambda cache: module_source(model, method, cache),
+                              f"kernel {method.name}", _model_namespace(model), use_disk_cache)
 
 
 def workspace(method, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -401,4 +303,4 @@ def workspace(method, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
             np.zeros((2, n, n)) if method.needs_matrix else np.zeros((2, 1, 1)))
 
 
-__all__ = ["build", "cache_dir", "module_source", "workspace"]
+__all__ = ["KernelBuildError", "build", "cache_dir", "module_source", "workspace"]

@@ -1,0 +1,178 @@
+"""Compiled modules of generated source, cached in memory and on disk.
+
+The model's right-hand side and the stepping loops are generated as
+Python source and compiled with numba. Each generated module is written to
+a file named by the hash of its text (plus the source of the modules it
+imports from and the numba and Python versions) in a cache directory, so
+numba's on-disk cache (``cache=True``) works: a second process that builds
+the same code loads the machine code instead of compiling it. Because no
+parameter value is written into generated code (see ``model``), one
+module serves every value of the same set of effects.
+
+Safety: the directory is ``$MCDEA_SIM_KERNEL_CACHE``, else
+``~/.cache/mcdea_sim/kernels``; it is used only if it belongs to this user
+and no one else can write to it (numba's cache holds pickles). A module
+file is imported only if its text is exactly what would be generated; any
+other file of that name is replaced. Where no such directory can be had,
+or the source refers to something that cannot be imported by name, the
+module is compiled in memory without the disk cache.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import importlib.util
+import os
+import stat
+import sys
+import threading
+import types
+from pathlib import Path
+
+import numba
+
+#: environment variable naming the directory of generated kernel modules
+CACHE_ENV = "MCDEA_SIM_KERNEL_CACHE"
+#: generated modules compiled in this process (memory cache), by key
+_BUILT: dict[str, types.ModuleType] = {}
+_LOCK = threading.Lock()
+#: modules compiled (not loaded from the memory cache) in this process, by label
+compile_counts: dict[str, int] = {}
+
+
+class KernelBuildError(RuntimeError):
+    """The generated kernel module could not be built."""
+
+
+def literal_source(name: str, value) -> str | None:
+    """One line of module source that defines ``name`` as ``value``, or None
+    when the value cannot be written as source (then no disk cache)."""
+    if isinstance(value, types.ModuleType):
+        return f"import {value.__name__} as {name}" if value.__name__ != name else f"import {name}"
+    if isinstance(value, (bool, int)):
+        return f"{name} = {int(value)!r}"
+    if isinstance(value, float):
+        return f"{name} = {value!r}"
+    func = getattr(value, "py_func", None)
+    module_name = getattr(func, "__module__", None) if func is not None else None
+    qualname = getattr(func, "__qualname__", "")
+    module = sys.modules.get(module_name or "")
+    if module is not None and "." not in qualname and getattr(module, qualname, None) is value:
+        return f"from {module_name} import {qualname} as {name}"
+    return None
+
+
+def import_lines(namespace: dict) -> tuple[list[str], bool]:
+    """Source lines defining the names of ``namespace``; False when one of
+    them cannot be written as source."""
+    lines, importable = [], True
+    for name, value in sorted(namespace.items()):
+        line = literal_source(name, value)
+        if line is None:
+            importable = False
+        else:
+            lines.append(line)
+    return lines, importable
+
+
+def jit_header(cache: bool, inline_rhs: bool) -> list[str]:
+    """The decorators generated modules compile their functions with."""
+    return [f"CACHE = {bool(cache)!r}",
+            'jit_rhs = njit(cache=CACHE, error_model="numpy"'
+            + (', inline="always")' if inline_rhs else ")"),
+            "jit_loop = njit(cache=CACHE)",
+            'jit_kernel = njit(cache=CACHE, error_model="numpy")',
+            "jit_parallel = njit(cache=CACHE, parallel=True)", ""]
+
+
+def dependency_digest(text: str) -> str:
+    """Hash of the source files of the modules the generated text imports
+    from, and of the numba and Python versions: machine code cached on disk
+    embeds those functions, and numba's cache does not track callees.
+    (A callee's own calls into yet other modules are not tracked.)"""
+    digest = hashlib.sha256()
+    digest.update(numba.__version__.encode())
+    digest.update(sys.version.encode())
+    for line in text.splitlines():
+        if line.startswith("from ") and " import " in line and not line.startswith("from numba"):
+            module = sys.modules.get(line.split()[1])
+            path = getattr(module, "__file__", None)
+            if path:
+                digest.update(path.encode())
+                digest.update(Path(path).read_bytes())
+    return digest.hexdigest()
+
+
+def _private(path: Path) -> bool:
+    """Owned by this user and writable by no one else."""
+    info = path.stat()
+    return (info.st_uid == os.getuid() and not info.st_mode & (stat.S_IWGRP | stat.S_IWOTH)
+            and os.access(path, os.W_OK))
+
+
+def cache_dir() -> Path | None:
+    """This user's private directory for generated modules, or None."""
+    if os.environ.get(CACHE_ENV):
+        candidates = [Path(os.environ[CACHE_ENV])]
+    else:
+        candidates = [Path.home() / ".cache" / "mcdea_sim" / "kernels"]
+    for path in candidates:
+        try:
+            path.mkdir(mode=0o700, parents=True, exist_ok=True)
+            if _private(path):
+                return path
+        except OSError:
+            continue
+    return None
+
+
+def build(text_for, label: str, namespace: dict, use_disk_cache: bool = True
+          ) -> types.ModuleType:
+    """The compiled module of generated source (memoised, disk cached).
+
+    ``text_for(cache)`` returns the module's source with numba's ``cache``
+    flag set as given; ``namespace`` holds the names that source uses when
+    they cannot all be imported (then it is compiled in memory).
+    """
+    directory = cache_dir() if use_disk_cache else None
+    head, importable = import_lines(namespace)
+    use_disk = directory is not None and importable
+    text = "\n".join(head) + "\n" + text_for(use_disk)
+    key = hashlib.sha256((text + dependency_digest(text)).encode()).hexdigest()[:24]
+    with _LOCK:
+        if key in _BUILT:
+            return _BUILT[key]
+        compile_counts[label] = compile_counts.get(label, 0) + 1
+        module = _import_file(directory / f"mcdea_kernel_{key}.py", text, key) if use_disk else None
+        if module is None:
+            text = "\n".join(head) + "\n" + text_for(False)
+            module = types.ModuleType(f"mcdea_kernel_{key}")
+            module.__dict__.update(namespace)
+            code = compile(text, f"<mcdea {label} {key}>", "exec")
+            exec(code, module.__dict__)  # noqa: S102 -- our own generated source
+        _BUILT[key] = module
+        return module
+
+
+def _import_file(path: Path, text: str, key: str) -> types.ModuleType | None:
+    try:
+        try:
+            current = path.read_text()
+        except (OSError, UnicodeDecodeError):
+            current = None
+        if current != text:
+            tmp = path.with_name(f"{path.name}.{os.getpid()}.{threading.get_ident()}.tmp")
+            tmp.write_text(text)
+            os.replace(tmp, path)    # atomic: concurrent builders write the same text
+        name = f"mcdea_kernel_{key}"
+        spec = importlib.util.spec_from_file_location(name, path)
+        module = importlib.util.module_from_spec(spec)
+        # registered before it runs: numba's cache re-imports it by name
+        sys.modules[name] = module
+        spec.loader.exec_module(module)
+        return module
+    except OSError:
+        return None
+
+
+__all__ = ["CACHE_ENV", "KernelBuildError", "build", "cache_dir", "compile_counts", "jit_header"]
