@@ -201,6 +201,15 @@ def load(name_or_path: str | Path, overrides: Mapping[str, Any] | None = None) -
         raise ConfigError(f"scene {path}: nested too deeply") from exc
 
 
+def with_overrides(scene: Scene, overrides: Mapping[str, Any]) -> Scene:
+    """``scene`` with dotted keys changed (as ``--set`` changes them), checked
+    as a loaded scene is. A new value of the same effects costs no compile."""
+    data = copy.deepcopy(dict(scene.source))
+    for key, value in overrides.items():
+        apply_override(data, key, value)
+    return from_mapping(data)
+
+
 def parse_override(text: str) -> tuple[str, Any]:
     """``dotted.key=value`` with the value read as YAML (numbers, booleans)."""
     if "=" not in text:
@@ -214,6 +223,18 @@ def parse_override(text: str) -> tuple[str, Any]:
 
 
 def apply_override(data: dict, dotted: str, value: Any) -> None:
+    """Set ``dotted`` in a scene mapping. ``drive.freq`` sets the frequency
+    of every AC-driven membrane (a drive with a ``freq`` and an ``ac`` that is
+    not zero): they move together."""
+    if dotted == "drive.freq":
+        drive = data.get("drive") if isinstance(data.get("drive"), dict) else {}
+        sides = [side for side in SIDES if isinstance(drive.get(side), dict)
+                 and "freq" in drive[side] and drive[side].get("ac", 1.0) != 0.0]
+        if not sides:
+            raise ConfigError("--set drive.freq: no membrane's drive has a freq field")
+        for side in sides:
+            drive[side]["freq"] = value
+        return
     parts = dotted.split(".")
     if not all(parts):
         raise ConfigError(f"--set {dotted!r}: empty field name")

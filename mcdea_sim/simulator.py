@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from collections.abc import Sequence
+from collections.abc import Generator, Sequence
 
 import numpy as np
 
@@ -47,6 +47,15 @@ class GuardEvent:
 
     def as_dict(self) -> dict:
         return {"time": self.time, "kind": self.kind, "side": self.side, "detail": self.detail}
+
+
+@dataclasses.dataclass(frozen=True)
+class KernelRequest:
+    """One call of the compiled loop that an advance needs: integrate towards
+    ``t_end`` (landing on it if ``exact``) with room for ``rows`` samples."""
+    t_end: float
+    exact: bool
+    rows: int
 
 
 @dataclasses.dataclass
@@ -193,8 +202,25 @@ class Simulator:
         a loop of ticks advances to ``k * dt``, not to ``self.t + dt`` (with
         ``dt`` shorter than a step, that never moves).
         """
+        plan = self.advance_plan(to_time, exact)
+        try:
+            request = next(plan)
+            while True:
+                out = np.zeros((request.rows, len(SAMPLE_COLUMNS)))
+                result = self.integrator.run_kernel(request.t_end, self.inputs, request.exact, out)
+                request = plan.send((result, out))
+        except StopIteration as done:
+            return done.value
+
+    def advance_plan(self, to_time: float, exact: bool = False
+                     ) -> Generator[KernelRequest, tuple, Samples]:
+        """:meth:`advance` as a generator: it yields each call of the compiled
+        loop it needs (:class:`KernelRequest`), is sent back ``(result,
+        out)``, and returns the samples. A caller that runs the calls of many
+        simulators at once (:class:`mcdea_sim.ensemble.Ensemble`) gets exactly
+        what each would do alone."""
         if not self._guard_stability:
-            return self._advance(to_time, exact)
+            return (yield from self._advance_part(to_time, exact))
         parts: list[Samples] = []
         interval = max(stability.CHECK_INTERVAL, 2.0 * self.spec.step)
         while self._guard_stability:
@@ -204,9 +230,9 @@ class Simulator:
             if self._next_check >= to_time:
                 break
             # up to the last whole step before the check time (steps stay on the grid)
-            parts.append(self._advance(self._next_check, exact=False))
+            parts.append((yield from self._advance_part(self._next_check, exact=False)))
             self._next_check = self.t
-        parts.append(self._advance(to_time, exact))
+        parts.append((yield from self._advance_part(to_time, exact)))
         return Samples.concat(parts)
 
     def _check_stability(self) -> None:
@@ -245,11 +271,11 @@ class Simulator:
         self._record(guards.STIFF_SWITCH, old.t, f"{why}: switched to rosenbrock23 "
                      f"rtol={self.spec.rtol:g} atol={self.spec.atol:g}")
 
-    def _advance(self, to_time: float, exact: bool) -> Samples:
+    def _advance_part(self, to_time: float, exact: bool
+                      ) -> Generator[KernelRequest, tuple, Samples]:
         parts: list[Samples] = []
         while True:
-            out = self.integrator.sample_buffer(to_time)
-            result = self.integrator.run_kernel(to_time, self.inputs, exact, out)
+            result, out = yield KernelRequest(to_time, exact, self.integrator.sample_rows(to_time))
             if result.rows:
                 data = out[:result.rows].copy()
                 parts.append(Samples(data, np.isfinite(data).all(axis=1)))

@@ -148,11 +148,26 @@ class Integrator:
         if period > 0:
             self.state[K.S_SAMPLE_K] = math.floor(self.t / period + 1e-9) + 1.0
 
-    def sample_buffer(self, t_end: float) -> np.ndarray:
-        rows = 2
+    def sample_rows(self, t_end: float) -> int:
+        """Rows enough for the samples up to ``t_end``."""
         if self.sample_period > 0 and math.isfinite(t_end):
-            rows = max(2, int(math.floor(t_end / self.sample_period) - self.state[K.S_SAMPLE_K]) + 3)
-        return np.zeros((rows, len(SAMPLE_COLUMNS)))
+            return max(2, int(math.floor(t_end / self.sample_period) - self.state[K.S_SAMPLE_K]) + 3)
+        return 2
+
+    def sample_buffer(self, t_end: float) -> np.ndarray:
+        return np.zeros((self.sample_rows(t_end), len(SAMPLE_COLUMNS)))
+
+    @property
+    def workspace(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The compiled loop's stage rows, scratch rows and matrices (kept
+        between calls: the last stage is the next step's first)."""
+        return self._stages, self._work, self._mat
+
+    @staticmethod
+    def result_of(info: np.ndarray) -> AdvanceResult:
+        """What a call of the compiled loop reported in its ``info`` row."""
+        return AdvanceResult(int(info[0]), int(info[1]), int(info[2]), int(info[3]),
+                             float(info[4]))
 
     def run_kernel(self, t_end: float, inputs, exact: bool, out: np.ndarray,
                    max_steps: int = 0) -> AdvanceResult:
@@ -162,9 +177,7 @@ class Integrator:
         self.kernels.advance_loop(self.y, self.state, self.ctrl, self.model.state_scale, u,
                                   float(t_end), bool(exact), self.sample_period, out,
                                   self._stages, self._work, self._mat, self._info)
-        info = self._info
-        return AdvanceResult(int(info[0]), int(info[1]), int(info[2]), int(info[3]),
-                             float(info[4]))
+        return self.result_of(self._info)
 
     def step(self, inputs) -> AdvanceResult:
         """Take exactly one accepted step (or report why it failed)."""
