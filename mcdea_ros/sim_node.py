@@ -252,6 +252,9 @@ class SimNode(Node):
         methods = ("",) + tuple(METHODS)
         return {
             "scene": d("scene", "paper_case_a", "shipped scene name or path to a scene YAML file"),
+            "set": d("set", "", "scene fields to override, 'key=value;key=value' (as mcdea-sim "
+                     "--set; e.g. device.gap=1.3e-3;effects.viscosity.eta=400); a new value "
+                     "costs no compile"),
             "use_scene_drive": d("use_scene_drive", False,
                               "keep the scene's drive signals until the first command on a membrane "
                               "(default: both membranes held at 0 V until commanded)"),
@@ -584,7 +587,7 @@ class SimNode(Node):
 def load_scene(p: dict) -> scenes.Scene:
     """The scene with the node's overrides: held 0 V commands instead of the
     scene's drive (unless ``use_scene_drive``), integrator, sensor noise."""
-    overrides = {}
+    overrides = dict(scenes.parse_override(item) for item in p["set"].split(";") if item.strip())
     if not p["use_scene_drive"]:
         overrides["drive.I"] = {"kind": "constant", "value": 0.0}
         overrides["drive.II"] = {"kind": "constant", "value": 0.0}

@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import argparse
+import itertools
 import json
+import math
 import sys
 from pathlib import Path
 
@@ -100,10 +102,65 @@ def _summary(scene, sim, samples, extra=None) -> dict:
     return out
 
 
+def _lanes(items: list[str]) -> list[dict]:
+    """``--each KEY=v1,v2,...`` (repeatable): one lane per combination."""
+    keys, values = [], []
+    for item in items:
+        key, raw = scenes.parse_override(item)
+        listed = raw if isinstance(raw, list) else [scenes.parse_override(f"{key}={v}")[1]
+                                                    for v in str(raw).split(",")]
+        if not listed:
+            raise ConfigError(f"--each {item}: no values")
+        keys.append(key)
+        values.append(listed)
+    return [dict(zip(keys, combo)) for combo in itertools.product(*values)]
+
+
+def cmd_run_each(args, scene, duration) -> int:
+    """``run --each``: every combination as one lane of an ensemble (one compiled call)."""
+    from .ensemble import Ensemble
+    lanes = _lanes(args.each)
+    ensemble = Ensemble.from_scene(scene, lanes)
+    results = ensemble.run(duration)
+    if args.out:
+        path = Path(args.out)
+        if path.suffix != ".npz":
+            raise ConfigError(f"--out {path}: with --each the output is .npz (a lane axis)")
+        rows = max(len(r) for r in results)
+        stacked = np.full((len(results), rows, len(SAMPLE_COLUMNS)), np.nan)
+        for i, r in enumerate(results):
+            stacked[i, :len(r)] = r.data
+        np.savez(path, **{name: stacked[:, :, i] for i, name in enumerate(SAMPLE_COLUMNS)},
+                 **{f"lane_{k}": np.array([lane[k] for lane in lanes]) for k in lanes[0]})
+    summaries = []
+    for lane, sim, samples in zip(lanes, ensemble.lanes, results):
+        summary = _summary(scene, sim, samples, {"overrides": lane})
+        half = samples.data[len(samples) // 2:, 1:3]
+        if len(half):
+            summary["amplitude_m"] = {"I": float(np.nanmax(half[:, 0]) - np.nanmin(half[:, 0])) / 2,
+                                      "II": float(np.nanmax(half[:, 1]) - np.nanmin(half[:, 1])) / 2}
+        summaries.append(summary)
+    if args.json:
+        print(json.dumps({"scene": scene.name, "lanes": summaries}, indent=2))
+    else:
+        print(f"{scene.name}: {len(lanes)} lanes, {duration:g} s simulated each")
+        keys = list(lanes[0])
+        print("  ".join(f"{k:>22}" for k in keys) + "  amplitude I mm  amplitude II mm  events")
+        for lane, summary in zip(lanes, summaries):
+            amp = summary.get("amplitude_m", {"I": math.nan, "II": math.nan})
+            print("  ".join(f"{lane[k]!s:>22}" for k in keys)
+                  + f"  {amp['I'] * 1e3:14.4f}  {amp['II'] * 1e3:15.4f}  {len(summary['guard_events'])}")
+    return 0
+
+
 def cmd_run(args) -> int:
     overrides = _overrides(args.set)
     scene = scenes.load(args.scene, overrides)
     duration = args.duration if args.duration is not None else scene.run.duration
+    if args.each:
+        if args.record or args.rerun:
+            raise ConfigError("--each runs an ensemble: --record and --rerun take a single run")
+        return cmd_run_each(args, scene, duration)
     _check_rrd(args.rerun)
     sim = scene.simulator()
     if args.record:
@@ -203,6 +260,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--set", action="append", metavar="KEY=VALUE",
                    help="override a scene field, e.g. --set effects.viscosity.eta=100")
     p.add_argument("--json", action="store_true", help="print a JSON summary")
+    p.add_argument("--each", action="append", metavar="KEY=V1,V2,...",
+                   help="run one lane per value (repeat for a grid of every combination) as one "
+                        "ensemble: one compiled call, lanes in parallel; summary per lane "
+                        "(amplitude over the second half), --out .npz with a lane axis")
     p.add_argument("--rerun", metavar="OUT.rrd", help="write a Rerun recording (open it with `rerun OUT.rrd`)")
     p.add_argument("--record", metavar="OUT.mcap",
                    help="record readings of every sample to a ROS 2 bag: OUT.mcap (one MCAP file) or "

@@ -288,3 +288,18 @@ def test_bad_commands_refused_or_clamped_and_timeout(nodes, probe):
     _, vals = laser_I.arrays()
     assert d_from_range_I(vals[-20:]) == pytest.approx(d_rest, abs=2e-6)
     assert not np.any(np.isnan(vals)), "a NaN reading was published"
+
+
+def test_set_parameter_changes_the_device(nodes, probe):
+    """``set:=device.gap=...;effects.viscosity.eta=...``: the node's rest
+    readings are the MODEL.md equilibrium of the changed gap, not the
+    scene's (the value reaches the compiled model as data)."""
+    laser_I = probe.ranges("laser_I/range")
+    nodes.start("mcdea_sim_node", {"set": "device.gap=1.2e-3; effects.viscosity.eta=400"})
+    wait_readings(probe, nodes, laser_I, 50)
+    changed = scenes.with_overrides(SCENE, {"device.gap": 1.2e-3})
+    d_changed = static_equilibrium(changed, 0.0, 0.0)[0]
+    d_scene = static_equilibrium(SCENE, 0.0, 0.0)[0]
+    assert abs(d_changed - d_scene) > 1e-5
+    _, r1 = laser_I.arrays()
+    np.testing.assert_allclose(d_from_range_I(r1), d_changed, atol=2e-8)
