@@ -7,7 +7,10 @@ import dataclasses
 import math
 
 import numpy as np
-from scipy import signal as sps
+
+# scipy.signal is not imported: it costs 0.8 s at start-up, most of the
+# 1 s a sweep command may take (README, start-up); the two functions used
+# from it are written here and tested against it (tests/test_analysis.py).
 
 #: harmonic name by ratio of response frequency to drive frequency
 HARMONICS = {0.5: "sub", 1.0: "primary", 2.0: "super"}
@@ -111,7 +114,7 @@ def find_peaks(t: np.ndarray, d_i: np.ndarray, d_ii: np.ndarray, drive_hz: np.nd
     centre, freq, amp = sweep_envelope(t, d_i, drive_hz, window_s)
     if len(amp) < 3:
         return []
-    idx, _ = sps.find_peaks(amp, prominence=prominence * amp.max())
+    idx = prominent_peaks(amp, prominence * amp.max())
     peaks = []
     dt = t[1] - t[0]
     half = round(0.5 * classify_window_s / dt)
@@ -122,6 +125,58 @@ def find_peaks(t: np.ndarray, d_i: np.ndarray, d_ii: np.ndarray, drive_hz: np.nd
         drive, height = _refine(freq, amp, i)
         peaks.append(Peak(drive, height, f_resp, harmonic, mode))
     return peaks
+
+
+def prominent_peaks(x: np.ndarray, min_prominence: float) -> np.ndarray:
+    """Indices of the local maxima of ``x`` whose prominence is at least
+    ``min_prominence`` (as ``scipy.signal.find_peaks(x, prominence=...)``:
+    a flat top counts once, at its middle; the prominence is the height
+    above the higher of the two lowest points between the peak and the
+    nearest higher sample, or the end, on each side)."""
+    x = np.asarray(x, dtype=float)
+    n = len(x)
+    peaks = []
+    i = 1
+    while i < n - 1:
+        if x[i - 1] < x[i]:
+            ahead = i + 1
+            while ahead < n - 1 and x[ahead] == x[i]:
+                ahead += 1
+            if x[ahead] < x[i]:
+                peaks.append((i + ahead - 1) // 2)
+                i = ahead
+        i += 1
+    keep = []
+    for p in peaks:
+        left_min = x[p]
+        j = p
+        while j >= 0 and x[j] <= x[p]:
+            left_min = min(left_min, x[j])
+            j -= 1
+        right_min = x[p]
+        j = p
+        while j < n and x[j] <= x[p]:
+            right_min = min(right_min, x[j])
+            j += 1
+        if x[p] - max(left_min, right_min) >= min_prominence:
+            keep.append(p)
+    return np.array(keep, dtype=int)
+
+
+def analytic_signal(x: np.ndarray) -> np.ndarray:
+    """The analytic signal of real ``x`` (``scipy.signal.hilbert``): the
+    negative frequencies of its FFT removed, the positive ones doubled."""
+    x = np.asarray(x, dtype=float)
+    n = len(x)
+    spectrum = np.fft.fft(x)
+    weight = np.zeros(n)
+    weight[0] = 1.0
+    if n % 2 == 0:
+        weight[n // 2] = 1.0
+        weight[1:n // 2] = 2.0
+    else:
+        weight[1:(n + 1) // 2] = 2.0
+    return np.fft.ifft(spectrum * weight)
 
 
 def _refine(x: np.ndarray, y: np.ndarray, i: int) -> tuple[float, float]:
@@ -139,7 +194,7 @@ def _refine(x: np.ndarray, y: np.ndarray, i: int) -> tuple[float, float]:
 def beat(t: np.ndarray, x: np.ndarray) -> tuple[float, np.ndarray]:
     """Beat frequency (Hz) and envelope of ``x``: the envelope is the
     magnitude of the analytic signal; its dominant frequency is the beat."""
-    env = np.abs(sps.hilbert(x - x.mean()))
+    env = np.abs(analytic_signal(x - x.mean()))
     f_beat, _ = dominant_frequency(t, env, fmin=0.05)
     return f_beat, env
 

@@ -150,8 +150,45 @@ def build(text_for, label: str, namespace: dict, use_disk_cache: bool = True
             module.__dict__.update(namespace)
             code = compile(text, f"<mcdea {label} {key}>", "exec")
             exec(code, module.__dict__)  # noqa: S102 -- our own generated source
+        module.MCDEA_KEY = key
         _BUILT[key] = module
         return module
+
+
+def _result_path(module_key: str, kind: str, inputs: bytes) -> Path | None:
+    directory = cache_dir()
+    if directory is None:
+        return None
+    digest = hashlib.sha256(module_key.encode() + kind.encode() + inputs).hexdigest()[:32]
+    return directory / "results" / f"{kind}_{digest}.npy"
+
+
+def load_result(module_key: str, kind: str, inputs: bytes):
+    """A result computed earlier by the compiled module ``module_key`` from
+    exactly ``inputs`` (an equilibrium, say), or None."""
+    path = _result_path(module_key, kind, inputs)
+    if path is None or not path.exists():
+        return None
+    try:
+        import numpy as np
+        return np.load(path, allow_pickle=False)
+    except (OSError, ValueError):
+        return None
+
+
+def store_result(module_key: str, kind: str, inputs: bytes, value) -> None:
+    """Keep ``value`` (a numpy array) for :func:`load_result`; best effort."""
+    path = _result_path(module_key, kind, inputs)
+    if path is None:
+        return
+    try:
+        import numpy as np
+        path.parent.mkdir(mode=0o700, exist_ok=True)
+        tmp = path.with_name(f"{path.name}.{os.getpid()}.{threading.get_ident()}.tmp.npy")
+        np.save(tmp, value, allow_pickle=False)
+        os.replace(tmp, path)
+    except OSError:
+        pass
 
 
 def _import_file(path: Path, text: str, key: str) -> types.ModuleType | None:
@@ -175,4 +212,5 @@ def _import_file(path: Path, text: str, key: str) -> types.ModuleType | None:
         return None
 
 
-__all__ = ["CACHE_ENV", "KernelBuildError", "build", "cache_dir", "compile_counts", "jit_header"]
+__all__ = ["CACHE_ENV", "KernelBuildError", "build", "cache_dir", "compile_counts", "jit_header",
+           "load_result", "store_result"]

@@ -15,8 +15,6 @@ import math
 from collections.abc import Sequence
 
 import numpy as np
-from scipy import optimize
-
 from . import guards, kernel_cache
 from .device import DeviceParams, Side
 from .effects import Effect
@@ -165,6 +163,8 @@ class Model:
         self.rhs = compiled.rhs
         self.post = compiled.post
         self.voltages = compiled.voltages
+        #: key of the compiled module (its text and what it imports)
+        self._compiled_key = compiled.MCDEA_KEY
 
     @property
     def effect_names(self) -> tuple[str, ...]:
@@ -288,11 +288,16 @@ class Model:
         voltages = [float(v) for v in voltages]
         if guess is not None:
             return self._solve_static(voltages, np.asarray(guess, dtype=float))
+        key = np.concatenate([self.parameter_values, voltages]).tobytes()
+        cached = kernel_cache.load_result(self._compiled_key, "equilibrium", key)
+        if cached is not None and cached.shape == (2,):
+            return self.initial_state(cached, commands=voltages)
         d = np.asarray(self._symmetric_guess(self.make_inputs()), dtype=float)
         steps = 1 if not any(voltages) else EQUILIBRIUM_CONTINUATION_STEPS
         for i in range(1, steps + 1):
             partial = [v * i / steps for v in voltages] if any(voltages) else voltages
             d = self._solve_static(partial, d)[0:2]
+        kernel_cache.store_result(self._compiled_key, "equilibrium", key, np.asarray(d, dtype=float))
         return self.initial_state(d, commands=voltages)
 
     def _solve_static(self, voltages: list[float], guess: np.ndarray) -> np.ndarray:
@@ -304,6 +309,8 @@ class Model:
             if status != guards.OK:
                 return np.full(2, 1e6)
             return dy[2:4]
+
+        from scipy import optimize   # 0.8 s to import: only when an equilibrium is solved
 
         sol = optimize.root(accelerations, guess, method="hybr", options={"xtol": 1e-13})
         residual = float(np.max(np.abs(accelerations(sol.x))))
@@ -321,6 +328,7 @@ class Model:
         values = [net(d) for d in grid]
         for a, b, fa, fb in zip(grid, grid[1:], values, values[1:]):
             if fa > 0 >= fb:
+                from scipy import optimize
                 d = optimize.brentq(net, a, b, xtol=1e-15)
                 return d, -d
         return grid[0], -grid[0]

@@ -65,3 +65,22 @@ def test_case_a_steady_response_is_periodic():
     sim.run(3.0)
     s = sim.run(1.0)
     assert analysis.period_multiple(s.t, s.column("d_I"), s.column("v_I"), 63.0) == 1
+
+
+def test_peaks_and_analytic_signal_match_scipy():
+    """Our copies of scipy.signal's find_peaks (prominence) and hilbert
+    (written to keep scipy.signal out of start-up) agree with scipy's."""
+    from scipy import signal as sps
+
+    from mcdea_sim.analysis import analytic_signal, prominent_peaks
+    rng = np.random.default_rng(3)
+    for trial in range(200):
+        n = int(rng.integers(3, 400))
+        x = rng.normal(size=n).cumsum()
+        if trial % 3 == 0:
+            x = np.round(x)                       # plateaus
+        for fraction in (0.0, 0.05, 0.3):
+            threshold = fraction * (np.ptp(x) or 1.0)
+            want, _ = sps.find_peaks(x, prominence=threshold)
+            np.testing.assert_array_equal(prominent_peaks(x, threshold), want)
+        np.testing.assert_allclose(analytic_signal(x), sps.hilbert(x), rtol=1e-12, atol=1e-12)

@@ -313,3 +313,14 @@ def test_bench_accuracy_quick_json():
     assert result["cost_by_scene"]
     for row in result["cost_by_scene"]:
         assert row["wall_s_per_sim_s"] > 0
+
+
+def test_dop853_table_is_scipys():
+    """Our copy of the DOP853 coefficients equals scipy's (private) module."""
+    from scipy.integrate._ivp import dop853_coefficients as theirs
+
+    from mcdea_sim.integrators import dop853_table as ours
+    for name in ("N_STAGES", "N_STAGES_EXTENDED", "INTERPOLATOR_POWER"):
+        assert getattr(ours, name) == getattr(theirs, name)
+    for name in ("C", "A", "B", "E3", "E5", "D"):
+        np.testing.assert_array_equal(getattr(ours, name), getattr(theirs, name))

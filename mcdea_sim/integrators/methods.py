@@ -19,7 +19,7 @@ import math
 from collections.abc import Callable, Sequence
 
 import numpy as np
-from scipy.integrate._ivp import dop853_coefficients as _dop853
+from . import dop853_table as _dop853
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
