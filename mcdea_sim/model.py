@@ -15,6 +15,7 @@ import math
 from collections.abc import Sequence
 
 import numpy as np
+
 from . import guards, kernel_cache
 from .device import DeviceParams, Side
 from .effects import Effect
@@ -310,7 +311,9 @@ class Model:
                 return np.full(2, 1e6)
             return dy[2:4]
 
-        from scipy import optimize   # 0.8 s to import: only when an equilibrium is solved
+        from scipy import (
+            optimize,  # 0.8 s to import: only when an equilibrium is solved
+        )
 
         sol = optimize.root(accelerations, guess, method="hybr", options={"xtol": 1e-13})
         residual = float(np.max(np.abs(accelerations(sol.x))))
