@@ -33,7 +33,7 @@ from collections.abc import Callable, Sequence
 import numpy as np
 from scipy.integrate import solve_ivp
 
-from . import analysis, experiments, scenes
+from . import analysis, bench_peers, experiments, scenes
 from .scenes import Scene
 from .signals import Chirp
 from .simulator import Simulator
@@ -84,7 +84,31 @@ QUICK = {
              ("dop853", "rtol", (1e-7, 1e-9, 1e-11), True)),
     "scipy": (("DOP853", (1e-7, 1e-9)), ("LSODA", (1e-7, 1e-9))),
     "reference_rtols": (1e-12, 1e-11),
+    "heyoka": (1e-9,), "heyoka_batch": (1e-9,),
+    "numbalsoda": (("dop853", (1e-9,)),),
+    "ensemble_lanes": (4,), "ensemble_rtols": (1e-9,),
 }
+#: heyoka: tolerances of one trajectory, of its SIMD batch mode, and the batch size
+HEYOKA_TOLS = (1e-6, 1e-7, 1e-8, 1e-9, 1e-11, 1e-13)
+HEYOKA_BATCH_TOLS = (1e-7, 1e-8, 1e-9, 1e-11)
+HEYOKA_BATCH = 4
+#: numbalsoda: (method, relative tolerances)
+NUMBALSODA_SETTINGS: tuple[tuple[str, tuple[float, ...]], ...] = (
+    ("dop853", (1e-7, 1e-8, 1e-9, 1e-10)),
+    ("lsoda", (1e-8, 1e-9, 1e-10)),
+)
+#: our ensembles: trajectories per call, and dop853 relative tolerances
+ENSEMBLE_LANES = (4, 8, 32)
+ENSEMBLE_RTOLS = (1e-8, 1e-9)
+#: set to hide the peers (as if not installed): the benchmark's own test of that case
+NO_PEERS_ENV = "MCDEA_BENCH_NO_PEERS"
+#: the long sweep of the second error measure: case (a) 0 -> 120 Hz at 1 Hz/s
+LONG_SWEEP = (0.0, 120.0, 1.0)
+#: reference of the long sweep (scipy DOP853) and its check (our dop853)
+LONG_SWEEP_REFERENCE_RTOL = 1e-12
+LONG_SWEEP_CHECK_RTOL = 1e-13
+#: scipy methods too slow for the 120 s sweep in a benchmark run (minutes each)
+LONG_SWEEP_SKIP = ("scipy-RK45", "scipy-Radau")
 #: the default integrator (the scene files' integrator block and IntegratorSpec's defaults), chosen
 #: from this table: see README "Accuracy and cost"
 DEFAULT_INTEGRATOR = {"method": "dop853", "rtol": 1e-9, "atol": 1e-11, "max_step": 2e-3}
@@ -123,8 +147,18 @@ class Row:
     setting_value: float = 0.0
     #: the Simulator's stability guard of fixed steps was on
     stability_guard: bool = True
-    #: one-off time to make the simulator (ours) before stepping, s (not in wall_s_per_sim_s)
+    #: one-off time to make the simulator (ours), the integrator (heyoka: JIT
+    #: compile) or nothing (scipy) before stepping, s (not in wall_s_per_sim_s)
     setup_s: float = 0.0
+    #: trajectories per call (1: one trajectory; ensembles and heyoka's batch
+    #: mode: the cost is per trajectory)
+    batch: int = 1
+    #: cores the call may use
+    cores: int = 1
+    #: a row of another library (heyoka, numbalsoda, scipy)
+    peer: bool = False
+    #: error over the case-(a) sweep (0 -> 120 Hz at 1 Hz/s, 120 s), m; None: not run
+    sweep_error_m: float | None = None
 
     def as_dict(self) -> dict:
         return dataclasses.asdict(self)
@@ -249,13 +283,178 @@ def sample_grid(duration: float, period: float) -> np.ndarray:
     return np.arange(1, n + 1) * period
 
 
+def scipy_steps(scene: Scene, y0: np.ndarray, duration: float, method: str, rtol: float) -> int:
+    """Accepted steps of solve_ivp's solver (its ``t`` holds output points
+    when ``t_eval`` is given, so they are counted by stepping the solver)."""
+    from scipy.integrate import DOP853, LSODA, RK45, Radau
+    solver_class = {"RK45": RK45, "DOP853": DOP853, "LSODA": LSODA, "Radau": Radau}[method]
+    model = scene.model()
+    solver = solver_class(scipy_rhs(scene), 0.0, np.array(y0, dtype=float), duration, rtol=rtol,
+                          atol=ATOL_PER_RTOL * rtol * model.state_scale)
+    steps = 0
+    while solver.status == "running":
+        solver.step()
+        steps += 1
+    return steps
+
+
 def scipy_row(scene: Scene, y0: np.ndarray, duration: float, reference: np.ndarray,
               method: str, rtol: float, repeats: int) -> Row:
     data, sol = scipy_solve(scene, y0, duration, method, rtol)
     wall = _median_time(lambda: scipy_solve(scene, y0, duration, method, rtol), repeats)
     return Row(f"scipy-{method}", f"rtol={rtol:g}", trajectory_error(data, reference),
-               wall / duration, duration / wall, steps=len(sol.t), rhs_calls=int(sol.nfev),
-               kind="scipy", setting_kind="rtol", setting_value=rtol)
+               wall / duration, duration / wall,
+               steps=scipy_steps(scene, y0, duration, method, rtol), rhs_calls=int(sol.nfev),
+               kind="scipy", setting_kind="rtol", setting_value=rtol, peer=True)
+
+
+# ---- the compiled peers and our ensembles ------------------------------------------------
+def peer_rows(scene: Scene, y0: np.ndarray, duration: float, reference: np.ndarray,
+              repeats: int, heyoka_tols: Sequence[float], heyoka_batch_tols: Sequence[float],
+              numbalsoda_settings: Sequence[tuple[str, Sequence[float]]],
+              say: Callable[[str], None]) -> tuple[list[Row], list[str]]:
+    """heyoka and numbalsoda rows (see ``bench_peers``) and notes on what ran."""
+    import os
+    rows: list[Row] = []
+    notes: list[str] = []
+    versions = bench_peers.versions()
+    if os.environ.get(NO_PEERS_ENV):
+        versions = dict.fromkeys(versions)
+    model = scene.model()
+    grid = sample_grid(duration, SAMPLE_PERIOD)
+    rng = np.random.default_rng(0)
+    if versions["heyoka"] is None:
+        notes.append("heyoka not installed (bash scripts/setup.sh --bench): no heyoka rows")
+    else:
+        try:
+            worst = bench_peers.check_heyoka(model, scene.drive, rng, y0)
+        except bench_peers.Unsupported as exc:
+            notes.append(f"{exc}: no heyoka rows")
+        else:
+            notes.append(f"heyoka {versions['heyoka']}: its system equals our right-hand side to "
+                         f"{worst:.1g} (relative) at {bench_peers.CHECK_STATES} states")
+            for batch, tols in ((1, heyoka_tols), (HEYOKA_BATCH, heyoka_batch_tols)):
+                for tol in tols:
+                    say(f"heyoka batch {batch} tol={tol:g}")
+                    bench_peers.heyoka_integrator(model, scene.drive, y0, tol, batch)  # JIT cache
+                    start = time.perf_counter()
+                    ta = bench_peers.heyoka_integrator(model, scene.drive, y0, tol, batch)
+                    setup = time.perf_counter() - start
+                    data, steps = bench_peers.heyoka_run(ta, y0, grid, batch)
+                    wall = _median_time(lambda ta=ta, batch=batch:
+                                        bench_peers.heyoka_run(ta, y0, grid, batch),
+                                        repeats) / batch
+                    rows.append(Row("heyoka" + ("-batch" if batch > 1 else ""), f"tol={tol:g}",
+                                    trajectory_error(data, reference), wall / duration,
+                                    duration / wall, steps=steps, kind="peer",
+                                    setting_kind="tol", setting_value=tol, setup_s=setup,
+                                    batch=batch, peer=True))
+    if versions["numbalsoda"] is None:
+        notes.append("numbalsoda not installed (bash scripts/setup.sh --bench): no numbalsoda rows")
+    else:
+        worst = bench_peers.check_numbalsoda(model, scene.drive, rng, y0)
+        notes.append(f"numbalsoda {versions['numbalsoda']}: calls our compiled right-hand side "
+                     f"(equal to {worst:.1g} at {bench_peers.CHECK_STATES} states)")
+        for method, tolerances in numbalsoda_settings:
+            for rtol in tolerances:
+                say(f"numbalsoda {method} rtol={rtol:g}")
+
+                def run(method=method, rtol=rtol):
+                    return bench_peers.numbalsoda_run(model, scene.drive, y0, grid, method, rtol,
+                                                      ATOL_PER_RTOL)
+                data, _ = run()
+                start = time.perf_counter()
+                bench_peers.numbalsoda_function(model)
+                model.make_inputs(list(scene.drive))
+                setup = time.perf_counter() - start
+                wall = _median_time(run, repeats)
+                rows.append(Row(f"numbalsoda-{method}", f"rtol={rtol:g}",
+                                trajectory_error(data, reference), wall / duration,
+                                duration / wall, kind="peer", setting_kind="rtol",
+                                setting_value=rtol, setup_s=setup, peer=True))
+    return rows, notes
+
+
+def ensemble_rows(scene: Scene, y0: np.ndarray, duration: float, reference: np.ndarray,
+                  repeats: int, lanes_list: Sequence[int], rtols: Sequence[float],
+                  say: Callable[[str], None]) -> list[Row]:
+    """Our ensembles: ``lanes`` copies of the benchmark trajectory in one call,
+    on one core and on all; wall time and set-up per trajectory."""
+    import numba
+
+    from .ensemble import Ensemble
+    rows = []
+    all_cores = numba.config.NUMBA_NUM_THREADS
+    for rtol in rtols:
+        configured = scene_with(scene, integrator_block("dop853", "rtol", rtol))
+        for lanes in lanes_list:
+            for cores in sorted({1, all_cores}):
+                say(f"ensemble dop853 rtol={rtol:g} lanes={lanes} cores={cores}")
+
+                def make(cores=cores, lanes=lanes, configured=configured):
+                    return Ensemble([our_simulator(configured, y0) for _ in range(lanes)],
+                                    threads=cores)
+                ensemble = make()
+                results = ensemble.advance(duration, exact=True)       # compiles (not timed)
+                error = max(trajectory_error(r.data[:, 0:3], reference) for r in results)
+                stepping, setup = [], []
+                for _ in range(repeats):
+                    start = time.perf_counter()
+                    ensemble = make()
+                    made = time.perf_counter()
+                    ensemble.advance(duration, exact=True)
+                    stepping.append(time.perf_counter() - made)
+                    setup.append(made - start)
+                wall = statistics.median(stepping) / lanes
+                lane = ensemble.lanes[0].integrator
+                rows.append(Row("dop853-ensemble", f"rtol={rtol:g}", error, wall / duration,
+                                duration / wall, steps=lane.steps, rhs_calls=lane.rhs_calls,
+                                setting_kind="rtol", setting_value=rtol,
+                                setup_s=statistics.median(setup) / lanes, batch=lanes,
+                                cores=cores))
+    return rows
+
+
+# ---- the 120 s sweep ------------------------------------------------------------------
+def long_sweep_errors(scene: Scene, y0: np.ndarray, rows: Sequence[Row],
+                      say: Callable[[str], None]) -> dict:
+    """Each single-trajectory row's error over the case-(a) sweep (LONG_SWEEP),
+    against scipy DOP853 at :data:`LONG_SWEEP_REFERENCE_RTOL`, checked by our
+    dop853 at :data:`LONG_SWEEP_CHECK_RTOL`. Sets ``row.sweep_error_m``."""
+    f_from, f_to, rate = LONG_SWEEP
+    duration = abs(f_to - f_from) / rate
+    drive = tuple(experiments.sweep_signal(s, f_from, f_to, duration) for s in scene.drive)
+    swept = dataclasses.replace(scene, drive=drive)
+    say("long sweep reference")
+    reference, _ = scipy_solve(swept, y0, duration, "DOP853", LONG_SWEEP_REFERENCE_RTOL,
+                               drive=drive)
+    check = scene_with(swept, integrator_block("dop853", "rtol", LONG_SWEEP_CHECK_RTOL), drive=drive)
+    agreement = trajectory_error(our_run(check, y0, duration)[0], reference)
+    grid = sample_grid(duration, SAMPLE_PERIOD)
+    model = scene.model()
+    for row in rows:
+        if row.batch != 1 or row.method in LONG_SWEEP_SKIP:
+            continue
+        say(f"long sweep {row.method} {row.setting}")
+        if row.kind == "ours":
+            configured = scene_with(swept, integrator_block(row.method, row.setting_kind,
+                                                            row.setting_value), drive=drive)
+            data, _ = our_run(configured, y0, duration, row.stability_guard)
+        elif row.method.startswith("scipy-"):
+            data, _ = scipy_solve(swept, y0, duration, row.method.removeprefix("scipy-"),
+                                  row.setting_value, drive=drive)
+        elif row.method == "heyoka":
+            ta = bench_peers.heyoka_integrator(model, drive, y0, row.setting_value)
+            data, _ = bench_peers.heyoka_run(ta, y0, grid)
+        else:
+            data, _ = bench_peers.numbalsoda_run(model, drive, y0, grid,
+                                                 row.method.removeprefix("numbalsoda-"),
+                                                 row.setting_value, ATOL_PER_RTOL)
+        row.sweep_error_m = trajectory_error(data, reference)
+    return {"from_hz": f_from, "to_hz": f_to, "rate_hz_per_s": rate, "duration_s": duration,
+            "reference": f"scipy DOP853 rtol {LONG_SWEEP_REFERENCE_RTOL:g}",
+            "check": f"dop853 rtol {LONG_SWEEP_CHECK_RTOL:g}", "reference_agreement_m": agreement,
+            "skipped": list(LONG_SWEEP_SKIP)}
 
 
 # ---- sweep peak ------------------------------------------------------------------
@@ -406,6 +605,14 @@ def accuracy(scene_name: str = "paper_case_a", quick: bool = False,
             rows.append(our_row(scene, y0, duration, reference, method, kind, value, guard,
                                 repeats))
     n_ours = len(rows)
+    rows += ensemble_rows(scene, y0, duration, reference, repeats,
+                          QUICK["ensemble_lanes"] if quick else ENSEMBLE_LANES,
+                          QUICK["ensemble_rtols"] if quick else ENSEMBLE_RTOLS, say)
+    peers, notes = peer_rows(scene, y0, duration, reference, repeats,
+                             QUICK["heyoka"] if quick else HEYOKA_TOLS,
+                             QUICK["heyoka_batch"] if quick else HEYOKA_BATCH_TOLS,
+                             QUICK["numbalsoda"] if quick else NUMBALSODA_SETTINGS, say)
+    rows += peers
     for method, tolerances in theirs:
         for rtol in tolerances:
             say(f"scipy {method} rtol={rtol:g}")
@@ -429,6 +636,7 @@ def accuracy(scene_name: str = "paper_case_a", quick: bool = False,
                                         row.setting_value)
                 row.peak_hz_error = abs(peak - ref_peak)
 
+    long_sweep = None if quick else long_sweep_errors(scene, y0, rows, say)
     say("cost by scene")
     by_scene = cost_by_scene(scene, duration, repeats, () if quick else shipped_top_level(),
                              chain=EFFECT_CHAIN[:3] if quick else EFFECT_CHAIN)
@@ -443,6 +651,9 @@ def accuracy(scene_name: str = "paper_case_a", quick: bool = False,
         "rows": [r.as_dict() for r in rows],
         "summary": summarise(rows, agreement),
         "sweep": sweep,
+        "long_sweep": long_sweep,
+        "peer_notes": notes,
+        "cores": _cores(),
         "cost_by_scene": by_scene,
         "default_integrator": DEFAULT_INTEGRATOR,
         "fixed_reference_integrator": FIXED_REFERENCE_INTEGRATOR,
@@ -450,23 +661,45 @@ def accuracy(scene_name: str = "paper_case_a", quick: bool = False,
     }
 
 
+def _cores() -> int:
+    import numba
+    return int(numba.config.NUMBA_NUM_THREADS)
+
+
 def summarise(rows: Sequence[Row], agreement: float) -> dict:
-    """Fastest of ours and of scipy at or below :data:`TARGET_ERROR`."""
-    def fastest(kind):
-        ok = [r for r in rows if r.kind == kind and r.error_m <= TARGET_ERROR]
+    """Fastest row of each family at or below :data:`TARGET_ERROR` (per
+    trajectory for batches), and the goals' ratios measured in this run."""
+    def fastest(test):
+        ok = [r for r in rows if test(r) and r.error_m <= TARGET_ERROR]
         return min(ok, key=lambda r: r.wall_s_per_sim_s) if ok else None
-    best, base = fastest("ours"), fastest("scipy")
+
+    families = {
+        "ours": fastest(lambda r: r.kind == "ours" and r.batch == 1),
+        "ours_ensemble": fastest(lambda r: r.kind == "ours" and r.batch > 1),
+        "ours_ensemble_one_core": fastest(lambda r: r.kind == "ours" and r.batch > 1
+                                          and r.cores == 1),
+        "heyoka": fastest(lambda r: r.method == "heyoka"),
+        "heyoka_batch": fastest(lambda r: r.method == "heyoka-batch"),
+        "numbalsoda": fastest(lambda r: r.method.startswith("numbalsoda")),
+        "scipy": fastest(lambda r: r.method.startswith("scipy")),
+    }
     out: dict = {"target_error_m": TARGET_ERROR, "smallest_error_m":
                  min((r.error_m for r in rows), default=math.nan),
                  "reference_agreement_m": agreement}
-    if best:
-        out["ours"] = {"method": best.method, "setting": best.setting, "error_m": best.error_m,
-                       "realtime_factor": best.realtime_factor}
-    if base:
-        out["scipy"] = {"method": base.method, "setting": base.setting, "error_m": base.error_m,
-                        "realtime_factor": base.realtime_factor}
+    for name, row in families.items():
+        if row is not None:
+            out[name] = {"method": row.method, "setting": row.setting, "error_m": row.error_m,
+                         "realtime_factor": row.realtime_factor, "batch": row.batch,
+                         "cores": row.cores, "sweep_error_m": row.sweep_error_m}
+    best, base = families["ours"], families["scipy"]
     if best and base:
         out["speedup_vs_scipy"] = base.wall_s_per_sim_s / best.wall_s_per_sim_s
+    if best and families["heyoka"]:
+        out["ours_vs_heyoka"] = families["heyoka"].wall_s_per_sim_s / best.wall_s_per_sim_s
+    for name in ("ours_ensemble", "ours_ensemble_one_core"):
+        if families[name] and families["heyoka_batch"]:
+            out[f"{name}_vs_heyoka_batch"] = (families["heyoka_batch"].wall_s_per_sim_s
+                                              / families[name].wall_s_per_sim_s)
     return out
 
 
@@ -479,27 +712,43 @@ def format_table(result: dict) -> str:
              (f"reference: {ref['method']} rtol {ref['rtol']:g}; it agrees with rtol "
               f"{ref['check_rtol']:g} to {ref['reference_agreement_m']:.2g} m"),
              "",
-             (f"{'method':>18} {'setting':>11} {'error m':>9} {'peak Hz err':>11} "
-              f"{'us/sim s':>10} {'x realtime':>10} {'steps':>7} {'rhs calls':>9}")]
+             (f"{'method':>18} {'setting':>11} {'batch':>5} {'cores':>5} {'error m':>9} "
+              f"{'sweep err m':>11} {'peak Hz err':>11} {'us/sim s':>10} {'x realtime':>10} "
+              f"{'setup ms':>8} {'steps':>7} {'rhs calls':>9}")]
     for r in result["rows"]:
         peak = "" if r["peak_hz_error"] is None else f"{r['peak_hz_error']:.2g}"
-        lines.append(f"{r['method']:>18} {r['setting']:>11} {r['error_m']:9.2g} {peak:>11} "
+        swept = "" if r["sweep_error_m"] is None else f"{r['sweep_error_m']:.2g}"
+        calls = f"{r['rhs_calls']:9d}" if r["rhs_calls"] > 0 else f"{'':>9}"
+        steps = f"{r['steps']:7d}" if r["steps"] > 0 else f"{'':>7}"
+        lines.append(f"{r['method']:>18} {r['setting']:>11} {r['batch']:5d} {r['cores']:5d} "
+                     f"{r['error_m']:9.2g} {swept:>11} {peak:>11} "
                      f"{r['wall_s_per_sim_s'] * 1e6:10.0f} {r['realtime_factor']:10.0f} "
-                     f"{r['steps']:7d} {r['rhs_calls']:9d}")
+                     f"{r['setup_s'] * 1e3:8.2f} {steps} {calls}")
+    lines.append("(batch rows: wall time and set-up per trajectory; setup: making the "
+                 "simulator or integrator, timed apart)")
+    for note in result.get("peer_notes", []):
+        lines.append(f"note: {note}")
+    if result.get("long_sweep"):
+        ls = result["long_sweep"]
+        lines.append(f"sweep err: {ls['from_hz']:g} -> {ls['to_hz']:g} Hz at "
+                     f"{ls['rate_hz_per_s']:g} Hz/s ({ls['duration_s']:g} s) against "
+                     f"{ls['reference']} (agrees with {ls['check']} to "
+                     f"{ls['reference_agreement_m']:.2g} m); not run: {', '.join(ls['skipped'])}")
     s = result["summary"]
-    setups = [r["setup_s"] for r in result["rows"] if r["kind"] == "ours"]
-    if setups:
-        lines.append(f"(ours: making a simulator, timed apart, median "
-                     f"{statistics.median(setups) * 1e6:.0f} us per run)")
     lines.append("")
-    if "ours" in s:
-        lines.append(f"at <= {s['target_error_m']:g} m: ours {s['ours']['method']} "
-                     f"{s['ours']['setting']} {s['ours']['realtime_factor']:.0f}x real time")
-    if "scipy" in s:
-        lines.append(f"                 scipy {s['scipy']['method']} {s['scipy']['setting']} "
-                     f"{s['scipy']['realtime_factor']:.1f}x real time")
-    if "speedup_vs_scipy" in s:
-        lines.append(f"                 speed-up {s['speedup_vs_scipy']:.0f}x")
+    lines.append(f"fastest at <= {s['target_error_m']:g} m (x real time, per trajectory):")
+    for name in ("ours", "ours_ensemble", "ours_ensemble_one_core", "heyoka", "heyoka_batch",
+                 "numbalsoda", "scipy"):
+        if name in s:
+            best = s[name]
+            lines.append(f"  {name:24s} {best['method']} {best['setting']} batch {best['batch']} "
+                         f"cores {best['cores']}: {best['realtime_factor']:.0f}x")
+    for key, label in (("speedup_vs_scipy", "ours / scipy"), ("ours_vs_heyoka", "ours / heyoka"),
+                       ("ours_ensemble_vs_heyoka_batch", "ours ensemble / heyoka batch"),
+                       ("ours_ensemble_one_core_vs_heyoka_batch",
+                        "ours ensemble on one core / heyoka batch")):
+        if key in s:
+            lines.append(f"  speed ratio {label}: {s[key]:.2f}")
     lines += ["", (f"cost by scene: default {_label(result['default_integrator'])}; "
                    f"fixed {_label(result['fixed_reference_integrator'])} without the guard"),
               (f"{'scene':>40} {'states':>6} {'us/sim s':>9} {'x realtime':>10} "
