@@ -43,6 +43,9 @@ setup(
             "ros-rosgraph-msgs",
         ],
         "figures": ["matplotlib>=3.7"],
+        # the compiled peers of `mcdea-sim bench accuracy` (numbalsoda builds
+        # with a Fortran compiler: scripts/setup.sh --bench installs gfortran)
+        "bench": ["heyoka>=7", "numbalsoda>=0.3"],
         "test": [
             "pytest>=7",
             "hypothesis>=6",

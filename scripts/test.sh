@@ -3,6 +3,6 @@
 # pass -m slow for the long validation runs). CI runs exactly this.
 set -euo pipefail
 cd "$(dirname "$0")/.."
-bash scripts/setup.sh
+bash scripts/setup.sh --bench
 source scripts/env.sh
 .venv/bin/python -m pytest "$@"
