@@ -3,12 +3,15 @@ force it adds has the physical sign."""
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 from reference import PUBLISHED, membrane_force
 
 from mcdea_sim import effects, guards
 from mcdea_sim.device import DeviceParams
+from mcdea_sim.effects.base import Effect
 from mcdea_sim.model import Model
 from mcdea_sim.signals import Constant
 
@@ -135,3 +138,64 @@ def test_amplifier_lags_and_rails():
     # lag towards the railed command 4000 V from 0 V with tau 1 ms; slew limit 1e8 V/s
     assert dy[i] == pytest.approx(4000.0 / 1e-3)
     assert dy[i + 1] == pytest.approx(1000.0 / 1e-3)
+
+
+@pytest.mark.parametrize("name", sorted(effects.REGISTRY))
+def test_every_effect_builds_alone_with_its_values_as_data(name):
+    """An effect on its own (no other effect's locals to lean on) generates,
+    passes the slot contract and evaluates; every value it declares is in
+    the parameter block, not in the code: other values give the same source."""
+    effect = effects.create(name, {})
+    model = Model(DeviceParams(), [effect])
+    dy, status = model.derivative(0.0, model.initial_state((1e-3, -1e-3)), model.make_inputs())
+    assert status == guards.OK and np.all(np.isfinite(dy))
+    declared = effect.parameters(model.sides)
+    for key, value in declared.items():
+        names = [effect.p(key, k) for k in (0, 1)] if isinstance(value, tuple) else [effect.p(key)]
+        for generated in names:
+            assert generated in model.parameter_names
+            assert generated in model.source
+    # every number of the effect's block changed by 10 %: the same code
+    fields = {f: v for f, v in dataclasses.asdict(effect.params).items()
+              if isinstance(v, float) and v != 0.0}
+    changed = effects.create(name, {f: v * 1.1 for f, v in fields.items()})
+    other = Model(DeviceParams(gap=1.2e-3, mass=2e-3), [changed])
+    assert other.source == model.source
+    if fields:
+        assert not np.array_equal(other.parameter_values, model.parameter_values)
+
+
+class _Leaky(Effect):
+    """An effect that breaks the contract in the slot given by ``mode``."""
+    name = "leaky"
+
+    def __init__(self, mode: str):
+        super().__init__(None)
+        self.mode = mode
+
+    def stress(self, k, side):
+        if self.mode == "reads another effect's local":
+            return [f"sig{k} += gent_margin_{k}"]
+        if self.mode == "writes a force in the stress slot":
+            return [f"f{k} = 0.0"]
+        if self.mode == "writes the state derivative outside its slot":
+            return ["dy[0] = 0.0"]
+        if self.mode == "reads an undeclared name":
+            return [f"sig{k} += mystery * 2.0"]
+        return [f"{self.local('x', k)} = {self.p('c')} * l1_{k}", f"sig{k} += {self.local('x', k)}"]
+
+    def parameters(self, sides):
+        return {"c": 1.0}
+
+
+@pytest.mark.parametrize("mode", ["reads another effect's local", "writes a force in the stress slot",
+                                  "writes the state derivative outside its slot",
+                                  "reads an undeclared name"])
+def test_the_slot_contract_refuses_undeclared_names(mode):
+    with pytest.raises(ValueError, match="leaky"):
+        Model(DeviceParams(), [effects.create("gent", {}), _Leaky(mode)])
+
+
+def test_the_slot_contract_admits_own_locals_and_parameters():
+    model = Model(DeviceParams(), [effects.create("gent", {}), _Leaky("well behaved")])
+    assert "p_leaky_c" in model.parameter_names

@@ -1,4 +1,4 @@
-"""Compiled integration kernels, generated per scene and method.
+"""Compiled integration kernels, generated per set of effects and method.
 
 The stepping loop is generated as Python source together with the model's
 right-hand side (``Model.source``) and the method's step code (see
@@ -6,15 +6,11 @@ right-hand side (``Model.source``) and the method's step code (see
 loop is a direct call of a module-level compiled function, so numba and
 LLVM specialise (and inline) the loop to the scene's effects, the number of
 states and the method's coefficients; no function objects or coefficient
-tables are passed at run time.
+tables are passed at run time. No parameter value is in the code (the model
+reads them from ``u``), so one module serves every value of the same
+effects; ``advance_ensemble`` runs the same loop for many trajectories.
 
-The generated module is written to a file named by the hash of its text
-(plus the package's source and the numba version) in a cache directory, so
-numba's on-disk cache (``cache=True``) works: a second process that builds
-the same scene and method loads the machine code instead of compiling it.
-Directory: ``$MCDEA_SIM_KERNEL_CACHE``, else ``~/.cache/mcdea_sim/kernels``;
-when neither can be written, or the model refers to something that cannot
-be imported, the module is compiled in memory without the disk cache.
+Modules are memoised and cached on disk by ``mcdea_sim.kernel_cache``.
 
 Array conventions
 -----------------
@@ -32,6 +28,8 @@ Generated function signatures (a method's source defines the first five)
 ``dense_prepare(t, y, y_new, h, u, K, work) -> (status, rhs_calls)``
 ``dense_eval(y, y_new, h, K, theta, out)``
 ``advance_loop(y, state, ctrl, scale, u, t_end, exact, sample_dt, out, K, work, mat, info)``
+``advance_ensemble(Y, STATE, CTRL, scale, U, T_END, EXACT, SAMPLE_DT, OUT, KS, WORK, MAT,
+INFO, ACTIVE)``: ``advance_loop`` on row i of each for every active lane, in parallel
 """
 
 from __future__ import annotations
