@@ -301,11 +301,13 @@ def scipy_steps(scene: Scene, y0: np.ndarray, duration: float, method: str, rtol
 def scipy_row(scene: Scene, y0: np.ndarray, duration: float, reference: np.ndarray,
               method: str, rtol: float, repeats: int) -> Row:
     data, sol = scipy_solve(scene, y0, duration, method, rtol)
-    wall = _median_time(lambda: scipy_solve(scene, y0, duration, method, rtol), repeats)
+    # what there is to make before solve_ivp steps: the right-hand side function
+    setup = _median_time(lambda: scipy_rhs(scene), repeats)
+    wall = _median_time(lambda: scipy_solve(scene, y0, duration, method, rtol), repeats) - setup
     return Row(f"scipy-{method}", f"rtol={rtol:g}", trajectory_error(data, reference),
                wall / duration, duration / wall,
                steps=scipy_steps(scene, y0, duration, method, rtol), rhs_calls=int(sol.nfev),
-               kind="scipy", setting_kind="rtol", setting_value=rtol, peer=True)
+               kind="scipy", setting_kind="rtol", setting_value=rtol, peer=True, setup_s=setup)
 
 
 # ---- the compiled peers and our ensembles ------------------------------------------------
@@ -630,13 +632,16 @@ def accuracy(scene_name: str = "paper_case_a", quick: bool = False,
                                   row.stability_guard)
             row.peak_hz_error = abs(peak - ref_peak)
         if not quick:
-            for row in rows[n_ours:]:
+            for row in [r for r in rows if r.kind == "scipy"]:
                 say(f"sweep {row.method} {row.setting}")
                 peak = scipy_sweep_peak(scene, y0, row.method.removeprefix("scipy-"),
                                         row.setting_value)
                 row.peak_hz_error = abs(peak - ref_peak)
 
     long_sweep = None if quick else long_sweep_errors(scene, y0, rows, say)
+    say("where the time goes")
+    summary = summarise(rows, agreement)
+    summary["time_budget"] = time_budget(scene, rows, summary, duration, repeats)
     say("cost by scene")
     by_scene = cost_by_scene(scene, duration, repeats, () if quick else shipped_top_level(),
                              chain=EFFECT_CHAIN[:3] if quick else EFFECT_CHAIN)
@@ -649,7 +654,7 @@ def accuracy(scene_name: str = "paper_case_a", quick: bool = False,
                       "atol_per_rtol_m": ATOL_PER_RTOL, "rhs_calls": int(ref_sol.nfev),
                       "reference_agreement_m": agreement},
         "rows": [r.as_dict() for r in rows],
-        "summary": summarise(rows, agreement),
+        "summary": summary,
         "sweep": sweep,
         "long_sweep": long_sweep,
         "peer_notes": notes,
@@ -659,6 +664,31 @@ def accuracy(scene_name: str = "paper_case_a", quick: bool = False,
         "fixed_reference_integrator": FIXED_REFERENCE_INTEGRATOR,
         "wall_s": time.perf_counter() - started,
     }
+
+
+def time_budget(scene: Scene, rows: Sequence[Row], summary: dict, duration: float,
+                repeats: int) -> dict:
+    """Where the fastest single trajectory of ours at the target spends its
+    time: right-hand side calls (counted, times the bare cost of one call in
+    a compiled loop), of which the dense output's (3 per dop853 step with a
+    sample in it: nearly every step at 1 kHz), and the rest (stage sums,
+    error norm, step control, dense evaluation, writing samples)."""
+    best = summary.get("ours")
+    if best is None:
+        return {}
+    row = next(r for r in rows if r.kind == "ours" and r.batch == 1
+               and r.method == best["method"] and r.setting == best["setting"])
+    bare_ns = rhs_cost_ns(scene, repeats)
+    per_sim_s = row.wall_s_per_sim_s
+    calls = row.rhs_calls / duration
+    steps = row.steps / duration
+    rhs_s = calls * bare_ns * 1e-9
+    dense_calls = 3.0 * steps if row.method == "dop853" else 0.0
+    return {"method": row.method, "setting": row.setting, "steps_per_sim_s": steps,
+            "rhs_calls_per_sim_s": calls, "bare_rhs_ns": bare_ns,
+            "rhs_share": rhs_s / per_sim_s,
+            "dense_output_rhs_share": dense_calls * bare_ns * 1e-9 / per_sim_s,
+            "other_share": 1.0 - rhs_s / per_sim_s}
 
 
 def _cores() -> int:
@@ -749,6 +779,14 @@ def format_table(result: dict) -> str:
                         "ours ensemble on one core / heyoka batch")):
         if key in s:
             lines.append(f"  speed ratio {label}: {s[key]:.2f}")
+    budget = s.get("time_budget")
+    if budget:
+        lines.append(f"  where ours ({budget['method']} {budget['setting']}) spends its time: "
+                     f"{budget['steps_per_sim_s']:.0f} steps and {budget['rhs_calls_per_sim_s']:.0f}"
+                     f" rhs calls per simulated s at {budget['bare_rhs_ns']:.0f} ns each: rhs "
+                     f"{100 * budget['rhs_share']:.0f} % (dense output's extra calls "
+                     f"{100 * budget['dense_output_rhs_share']:.0f} %), the rest "
+                     f"{100 * budget['other_share']:.0f} %")
     lines += ["", (f"cost by scene: default {_label(result['default_integrator'])}; "
                    f"fixed {_label(result['fixed_reference_integrator'])} without the guard"),
               (f"{'scene':>40} {'states':>6} {'us/sim s':>9} {'x realtime':>10} "
@@ -774,10 +812,18 @@ def plot(result: dict, path: str) -> None:
 
     fig, ax = plt.subplots(figsize=(9.5, 5.5))
     groups: dict[str, list[dict]] = {}
+    largest = max((r["batch"] for r in result["rows"] if r["method"] == "dop853-ensemble"),
+                  default=0)
     for r in result["rows"]:
         key = r["method"]
         if r["setting_kind"] == "h":
             key += " fixed" + ("" if r["stability_guard"] else " unguarded")
+        if r["method"] == "dop853-ensemble":
+            if r["batch"] != largest:
+                continue            # the plot shows the largest ensemble; the table all
+            key += f" {r['batch']} lanes, {r['cores']} core{'s' if r['cores'] > 1 else ''}"
+        if r["method"] == "heyoka-batch":
+            key += f" of {r['batch']}"
         groups.setdefault(key, []).append(r)
     colours = plt.get_cmap("tab20").colors
     for k, (key, rows) in enumerate(groups.items()):
@@ -785,7 +831,7 @@ def plot(result: dict, path: str) -> None:
         rows = [r for r in rows if math.isfinite(r["error_m"])]
         if not rows:
             continue
-        theirs = key.startswith("scipy")
+        theirs = key.startswith(("scipy", "heyoka", "numbalsoda"))
         ax.loglog([r["wall_s_per_sim_s"] for r in rows],
                   [max(r["error_m"], 1e-16) for r in rows], "--" if theirs else "-",
                   marker="s" if theirs else "o", color=colours[(2 * k) % 20 + (k // 10) % 2],
@@ -798,7 +844,7 @@ def plot(result: dict, path: str) -> None:
     agreement = result["reference"]["reference_agreement_m"]
     ax.axhspan(1e-17, max(agreement, 1e-17), color="grey", alpha=0.15,
                label="reference agreement")
-    ax.set_xlabel("wall time per simulated second, s")
+    ax.set_xlabel("wall time per simulated second (per trajectory for batches), s")
     ax.set_ylabel("trajectory error max |d - d_ref|, m")
     ax.set_title(f"work-precision, {result['scene']} ({result['duration_s']:g} s simulated)")
     ax.legend(fontsize=8, loc="center left", bbox_to_anchor=(1.01, 0.5))
