@@ -16,8 +16,6 @@ GENT_LOCK = 1
 MAGNET_CONTACT = 2
 #: a derivative or state is NaN or infinite
 NONFINITE = 3
-#: magnets closer than the contact distance: the contact effect pushes back
-CONTACT_ACTIVE = 4
 
 # Event codes: base + side index (0 = I, 1 = II).
 BREAKDOWN = 10      # field above the breakdown strength: field removed, latched
@@ -40,7 +38,6 @@ NAMES = {
     GENT_LOCK: "gent_lock",
     MAGNET_CONTACT: "magnet_contact",
     NONFINITE: "nonfinite",
-    CONTACT_ACTIVE: "contact_active",
     BREAKDOWN: "breakdown",
     SLACK: "slack",
     TAUT: "taut",

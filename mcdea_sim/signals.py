@@ -3,10 +3,11 @@
 Each signal is a small frozen dataclass with ``at(t)`` (numpy) and
 ``frequency(t)`` (the drive frequency, Hz, for analysis). For the compiled
 right-hand side a signal is encoded in a fixed slot of the input array
-``u`` (kind code plus up to :data:`N_PARAMS` numbers) and, for sampled
-:func:`signal_value` evaluates it in
+``u`` (kind code plus up to :data:`N_PARAMS` numbers; a piecewise signal's
+samples go to the end of ``u``), and :func:`signal_value` evaluates it in
 compiled code at the exact stage time, so offline runs see the continuous
-signal. Real-time commands are :class:`Constant` signals replaced at the
+signal. The model's parameters follow the two sides' blocks in ``u``
+(:data:`U_PARAMETERS`). Real-time commands are :class:`Constant` signals replaced at the
 time each command arrives (zero-order hold).
 """
 
