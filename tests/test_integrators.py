@@ -303,7 +303,8 @@ def test_bench_accuracy_quick_json():
     floor = 10 * result["reference"]["reference_agreement_m"]
     groups: dict = {}
     for row in rows:
-        key = (row["method"], row["setting_kind"], row["stability_guard"])
+        key = (row["method"], row["setting_kind"], row["stability_guard"], row["batch"],
+               row["cores"])
         groups.setdefault(key, []).append((row["setting_value"], row["error_m"]))
     for (method, key, _), entries in groups.items():
         entries.sort(reverse=True)             # loosest first
