@@ -306,7 +306,7 @@ def test_bench_accuracy_quick_json():
         key = (row["method"], row["setting_kind"], row["stability_guard"], row["batch"],
                row["cores"])
         groups.setdefault(key, []).append((row["setting_value"], row["error_m"]))
-    for (method, key, _), entries in groups.items():
+    for (method, key, *_), entries in groups.items():
         entries.sort(reverse=True)             # loosest first
         errors = [e for _, e in entries]
         for loose, tight in itertools.pairwise(errors):
