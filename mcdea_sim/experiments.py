@@ -53,6 +53,17 @@ def sweep(scene: Scene, f_from: float, f_to: float, rate: float,
     progress:
         Optional callable ``progress(fraction)``.
     """
+    sim, duration, chirp = sweep_setup(scene, f_from, f_to, rate, sample_rate)
+    samples = run_with_progress(sim, duration, progress)
+    drive_hz = chirp.frequency(samples.t)
+    peaks = sweep_peaks(samples, chirp, rate, window_s)
+    return SweepResult(samples, drive_hz, peaks, f_from, f_to, rate, sim)
+
+
+def sweep_setup(scene: Scene, f_from: float, f_to: float, rate: float,
+                sample_rate: float = 2000.0) -> tuple[Simulator, float, Chirp]:
+    """The simulator of a sweep (every AC drive a chirp), its duration (s)
+    and the chirp whose frequency the peaks are read against."""
     if rate <= 0:
         raise ConfigError(f"--rate = {rate!r}: must be positive (Hz/s)")
     if f_from < 0 or f_to < 0 or f_from == f_to:
@@ -62,15 +73,18 @@ def sweep(scene: Scene, f_from: float, f_to: float, rate: float,
     if not any(isinstance(s, Chirp) for s in signals):
         raise ConfigError(f"scene {scene.name!r} has no AC drive to sweep (drive.I/II need ac > 0)")
     swept = dataclasses.replace(scene, drive=tuple(signals))
-    sim = swept.simulator(sample_period=1.0 / sample_rate)
-    samples = run_with_progress(sim, duration, progress)
     chirp = next(s for s in signals if isinstance(s, Chirp))
-    drive_hz = chirp.frequency(samples.t)
+    return swept.simulator(sample_period=1.0 / sample_rate), duration, chirp
+
+
+def sweep_peaks(samples: Samples, chirp: Chirp, rate: float, window_s: float | None = None
+                ) -> list[analysis.Peak]:
+    """Resonance peaks of a sweep's samples (envelope windows of ``window_s``,
+    by default 0.5 Hz of sweep, between 0.1 and 1 s)."""
     if window_s is None:
         window_s = min(1.0, max(0.1, 0.5 / rate))
-    peaks = analysis.find_peaks(samples.t, samples.column("d_I"), samples.column("d_II"),
-                                drive_hz, window_s=window_s)
-    return SweepResult(samples, drive_hz, peaks, f_from, f_to, rate, sim)
+    return analysis.find_peaks(samples.t, samples.column("d_I"), samples.column("d_II"),
+                               chirp.frequency(samples.t), window_s=window_s)
 
 
 def run_with_progress(sim: Simulator, duration: float, progress=None, chunks: int = 50) -> Samples:
