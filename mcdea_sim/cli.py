@@ -309,7 +309,60 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_bench_accuracy)
     from .recording.commands import add_parsers as add_recording_parsers
     add_recording_parsers(sub)
+    add_fit_parser(sub)
     return parser
+
+
+def add_fit_parser(sub) -> None:
+    """``mcdea-sim fit``: identify scene parameters from a recording or from sweep peaks."""
+    p = sub.add_parser(
+        "fit", help="fit scene parameters to a recording (or to sweep peaks)",
+        description="Fit scene parameters by bounded least squares: to the laser readings of a "
+                    "ROS 2 MCAP recording (bag directory or .mcap) with its voltage commands "
+                    "replayed, or with --target-peaks to the case-(a) sweep peaks.")
+    p.add_argument("recording", nargs="?", help="NAME.mcap or a bag directory (not with --target-peaks)")
+    p.add_argument("--params", required=True, metavar="KEY[,KEY...]",
+                   help="scene fields to fit, e.g. device.gap,effects.viscosity.eta")
+    p.add_argument("--scene", help="scene of the device (required for a recording not made by "
+                                   "mcdea-sim; its drive is replaced by the commands)")
+    p.add_argument("--set", action="append", metavar="KEY=VALUE",
+                   help="change a scene field (also the start value of a fitted one)")
+    p.add_argument("--bounds", action="append", metavar="KEY=LO:HI",
+                   help="bounds of a fitted parameter (default: a factor 3 around the start)")
+    p.add_argument("--topics", action="append", metavar="ROLE=TOPIC",
+                   help="topic of laser_I, laser_II, membrane_I or membrane_II (default: ours)")
+    p.add_argument("--window", metavar="T0:T1", help="fit only readings in this time span, s")
+    p.add_argument("--target-peaks", nargs="?", const="", metavar="F1,F2,F3,F4",
+                   help="fit the sweep peaks (super/primary, in-phase/antiphase, Hz) instead; "
+                        "default the paper's model peaks 31,41.8,62.3,87")
+    p.add_argument("--json", action="store_true", help="print JSON")
+    p.add_argument("--plot", metavar="OUT.png", help="measured against simulated, before and after")
+    p.set_defaults(func=cmd_fit)
+
+
+def cmd_fit(args) -> int:
+    from . import fit
+    fit.check_plot_path(args.plot)
+    keys = args.params.split(",")
+    if args.target_peaks is not None:
+        if args.recording or args.plot or args.window or args.topics:
+            raise ConfigError("--target-peaks fits a sweep: no recording, --plot, --window or --topics")
+        targets = fit.parse_peaks(args.target_peaks)
+        scene = scenes.load(args.scene or "paper_case_a", _overrides(args.set))
+        result = fit.fit_peaks(scene, keys, targets, args.bounds)
+    else:
+        if not args.recording:
+            raise ConfigError("fit: give a RECORDING (or --target-peaks)")
+        data = fit.read_measurements(args.recording, args.scene, _overrides(args.set),
+                                     fit.parse_topics(args.topics), fit.parse_window(args.window))
+        result = fit.fit(data, keys, args.bounds)
+        if args.plot:
+            fit.plot_time_series(data, result, args.plot)
+    if args.json:
+        print(json.dumps(result.as_dict(), indent=2, default=float))
+    else:
+        print(fit.format_report(result))
+    return 0
 
 
 def cmd_bench_accuracy(args) -> int:

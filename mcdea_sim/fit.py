@@ -41,11 +41,16 @@ from typing import Any
 
 import numpy as np
 
-from . import analysis, experiments, scenes
+from . import experiments, scenes
 from .ensemble import Ensemble
 from .params import ConfigError
 from .recording import bag
-from .recording.recorder import APPLIED_TOPIC, COMMAND_TOPICS, METADATA_NAME, READING_TOPICS
+from .recording.recorder import (
+    APPLIED_TOPIC,
+    COMMAND_TOPICS,
+    METADATA_NAME,
+    READING_TOPICS,
+)
 from .scenes import Scene
 from .sensor import SIGN, LaserParams
 from .simulator import Samples
@@ -185,7 +190,7 @@ def _mcap_messages(mcap_path: Path):
         raise
     except OSError as exc:
         raise FitError(f"{mcap_path}: cannot read: {exc}") from exc
-    except Exception as exc:  # noqa: BLE001 - the mcap reader's and decoder's errors
+    except Exception as exc:
         raise FitError(f"{mcap_path}: not a readable ROS 2 MCAP recording "
                        f"({type(exc).__name__}: {exc}); if it was cut short, "
                        f"recover it first: mcdea-sim recover {mcap_path} RECOVERED.mcap") from exc

@@ -75,9 +75,9 @@ def write_foreign_bag(path, times, readings, commands, origin_ns: int = 1_700_00
         events = []
         for side, name in enumerate(("I", "II")):
             for t, value in zip(times[side], readings[side]):
-                events.append((int(round(t * 1e9)) + origin_ns, 0, side, float(value)))
+                events.append((round(t * 1e9) + origin_ns, 0, side, float(value)))
         for at, side, volts in commands:
-            events.append((int(round(at * 1e9)) + origin_ns, 1, side, float(volts)))
+            events.append((round(at * 1e9) + origin_ns, 1, side, float(volts)))
         events.sort()
         for stamp, kind, side, value in events:
             name = ("I", "II")[side]

@@ -1,0 +1,206 @@
+"""``mcdea-sim fit``: parameters identified from recordings and sweep peaks.
+
+References: synthetic measurements from our simulator with known parameters
+(noise and quantisation from the sensor model, a seeded generator), bags
+written by the ``mcap`` library's ROS 2 writer (not by our recorder) and read
+back with the ``mcap`` reader, the lockstep replay of ``mcdea_sim.recording``
+for our own recordings, and single simulators for the ensemble lanes."""
+
+from __future__ import annotations
+
+import json
+
+import fit_data as fd
+import numpy as np
+import pytest
+
+from mcdea_sim import cli, experiments, fit, scenes
+from mcdea_sim.recording import Recorder, read, record_run, resimulate
+
+NOISE, RESOLUTION = 3e-6, 2e-6
+GAP_VISC = {"device.gap": 1.2e-3, "effects.viscosity.eta": 450.0}
+GAP_MASS = {"device.gap": 1.25e-3, "device.mass": 1.45e-3}
+
+
+def _noisy_bag(path, truth, seed=1, **kw):
+    samples = fd.simulate(truth)
+    readings = fd.laser(samples, NOISE, RESOLUTION, seed)
+    fd.write_foreign_bag(path, [samples.t, samples.t], readings, fd.STEP_COMMANDS, **kw)
+    return samples, readings
+
+
+def _check_recovered(result, truth, tolerances):
+    for key, value in truth.items():
+        i = result.keys.index(key)
+        fitted, se = result.fitted[i], result.stderr[i]
+        assert abs(fitted / value - 1) < tolerances[key], (key, fitted, value)
+        assert abs(fitted - value) < 2 * se, (key, fitted, value, se)
+        assert se > 0
+    assert result.rms_after < result.rms_before
+
+
+@pytest.mark.parametrize("truth, tolerances", [
+    (GAP_VISC, {"device.gap": 0.01, "effects.viscosity.eta": 0.05}),
+    (GAP_MASS, {"device.gap": 0.01, "device.mass": 0.01}),
+], ids=["gap+viscosity", "gap+mass"])
+def test_synthetic_noisy_recording_recovers_the_parameters(tmp_path, truth, tolerances):
+    path = tmp_path / "synthetic.mcap"
+    _noisy_bag(path, truth)
+    data = fit.read_measurements(path, scene="paper_case_a")
+    assert data.source == "foreign" and data.time_base == "header stamps"
+    assert data.n_readings == 2000 and len(data.commands) == len(fd.STEP_COMMANDS)
+    result = fit.fit(data, list(truth))
+    _check_recovered(result, truth, tolerances)
+    # the residual left is the laser's: noise plus quantisation (uniform, step^2 / 12)
+    expected = np.sqrt(NOISE ** 2 + RESOLUTION ** 2 / 12)
+    assert result.rms_after == pytest.approx(expected, rel=0.1)
+    assert result.runs == result.evaluations * (len(truth) + 1)
+
+
+def test_ensemble_lanes_equal_single_simulators_with_set_command():
+    lanes = [{}, {"device.gap": 1.2e-3}, {"effects.viscosity.eta": 300.0, "device.mass": 1.5e-3}]
+    base = fd.commanded_scene()
+    data = fit.Measurements(fd.__file__, base, 1e-3, 0.0, "rest", [(np.array([0.9]), np.zeros(1))] * 2,
+                            sorted(fd.STEP_COMMANDS), "foreign", "", {}, {})
+    together = fit.simulate_lanes(data, [scenes.with_overrides(base, o) for o in lanes])
+    for overrides, samples in zip(lanes, together):
+        alone = fd.simulate(overrides, duration=0.9)
+        n = len(alone) - 2      # the last step of each is cut at its own end
+        np.testing.assert_array_equal(samples.data[:n], alone.data[:n])
+
+
+def _own_recording(path, truth):
+    scene = fd.commanded_scene("paper_case_a", truth)
+    sim = scene.simulator(1.0 / 2000)
+    recorder = Recorder(path, scene, sim, source="offline")
+    try:
+        record_run(sim, 1.0, recorder, commands=fd.STEP_COMMANDS)
+    finally:
+        recorder.close()
+
+
+def test_own_recording_replays_as_replay_does_and_fits(tmp_path):
+    path = tmp_path / "own.mcap"
+    _own_recording(path, GAP_VISC)
+    # at the recorded values the fit's simulation is the lockstep replay, bit for bit
+    data = fit.read_measurements(path)
+    assert data.source == "mcdea_sim" and data.sample_period == 1.0 / 2000
+    _, _, replayed = resimulate(read(path))
+    ours = fit.simulate_lanes(data, [data.scene])[0]
+    n = min(len(ours), len(replayed)) - 2
+    np.testing.assert_array_equal(ours.data[:n], replayed.data[:n])
+    # started from the shipped values, the fit finds the recorded ones (noise-free float32 readings)
+    start = {"device.gap": 1.35e-3, "effects.viscosity.eta": 550.0}
+    data = fit.read_measurements(path, overrides=start)
+    result = fit.fit(data, list(start))
+    _check_recovered(result, GAP_VISC, {"device.gap": 1e-4, "effects.viscosity.eta": 1e-3})
+    assert result.rms_after < 5e-9     # float32 rounding of a 30 mm reading is 1.9e-9 m
+
+
+def test_foreign_bag_with_drops_nans_and_a_namespace(tmp_path):
+    samples = fd.simulate(GAP_VISC, period=5e-4)
+    readings = fd.laser(samples, NOISE, RESOLUTION)
+    rng = np.random.default_rng(7)
+    times = []
+    kept = []
+    for side in (0, 1):
+        keep = rng.random(len(samples)) > 0.25              # a quarter dropped
+        values = readings[side][keep].copy()
+        bad = rng.choice(len(values), 40, replace=False)    # REP 117 values
+        values[bad[:20]] = np.nan
+        values[bad[20:30]] = np.inf
+        values[bad[30:]] = -np.inf
+        times.append(samples.t[keep])
+        kept.append(values)
+    path = tmp_path / "foreign.mcap"
+    fd.write_foreign_bag(path, times, kept, fd.STEP_COMMANDS, log_delay_ns=300_000,
+                         namespace="/rig7")
+    data = fit.read_measurements(path, scene="paper_case_a")
+    assert data.topics["laser_I"] == "/rig7/laser_I/range"
+    assert data.skipped["nonfinite_readings"] == 80
+    assert data.n_readings == sum(len(v) for v in kept) - 80
+    assert data.time_base == "header stamps"
+    result = fit.fit(data, list(GAP_VISC))
+    _check_recovered(result, GAP_VISC, {"device.gap": 0.01, "effects.viscosity.eta": 0.05})
+
+
+def test_cli_fit_json_and_plot(tmp_path, capsys):
+    path = tmp_path / "rig.mcap"
+    _noisy_bag(path, GAP_VISC)
+    plot = tmp_path / "fit.png"
+    code = cli.main(["fit", str(path), "--scene", "paper_case_a", "--params",
+                     "device.gap,effects.viscosity.eta", "--window", "0.2:", "--json",
+                     "--plot", str(plot), "--bounds", "device.gap=1e-3:2e-3"])
+    assert code == 0
+    report = json.loads(capsys.readouterr().out)
+    gap = report["parameters"]["device.gap"]
+    assert abs(gap["fitted"] / 1.2e-3 - 1) < 0.01 and gap["stderr"] > 0
+    assert report["skipped"]["outside_window"] > 0
+    assert report["rms_after"] < report["rms_before"] and report["runs"] > 0
+    assert plot.stat().st_size > 10_000 and not list(tmp_path.glob(".*tmp*"))
+
+
+def _one_line_error(capsys, argv):
+    code = cli.main(argv)
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and len(err) == 1 and err[0].startswith("mcdea-sim: error:"), err
+    return err[0]
+
+
+def test_bad_input_one_line_exit_2_nothing_written(tmp_path, capsys):
+    good = tmp_path / "rig.mcap"
+    _noisy_bag(good, GAP_VISC)
+    nan = tmp_path / "nan.mcap"
+    fd.write_foreign_bag(nan, [np.arange(1, 50) * 1e-3] * 2, [np.full(49, np.nan)] * 2, [])
+    truncated = tmp_path / "cut.mcap"
+    truncated.write_bytes(good.read_bytes()[:len(good.read_bytes()) // 2])
+    junk = tmp_path / "junk.mcap"
+    junk.write_bytes(b"not an mcap file at all" * 10)
+    plot = tmp_path / "never.png"
+    cases = {
+        "no usable readings": ["fit", str(nan), "--scene", "paper_case_a", "--params", "device.gap"],
+        "no numeric field": ["fit", str(good), "--scene", "paper_case_a", "--params", "device.colour"],
+        "does not enable the effect": ["fit", str(good), "--scene", "paper_case_a", "--params",
+                               "effects.contact.stiffness"],
+        "exclude the start": ["fit", str(good), "--scene", "paper_case_a", "--params", "device.gap",
+                              "--bounds", "device.gap=1e-3:1.3e-3"],
+        "--scene": ["fit", str(good), "--params", "device.gap"],
+        "recover": ["fit", str(truncated), "--scene", "paper_case_a", "--params", "device.gap"],
+        "not a readable": ["fit", str(junk), "--scene", "paper_case_a", "--params", "device.gap"],
+        "no such recording": ["fit", str(tmp_path / "missing.mcap"), "--scene", "paper_case_a",
+                              "--params", "device.gap"],
+        "--window": ["fit", str(good), "--scene", "paper_case_a", "--params", "device.gap",
+                     "--window", "3:1"],
+        "--topics": ["fit", str(good), "--scene", "paper_case_a", "--params", "device.gap",
+                     "--topics", "laser_III=/x"],
+        "--target-peaks": ["fit", "--target-peaks", "31,40", "--params", "device.gap"],
+    }
+    for expected, argv in cases.items():
+        line = _one_line_error(capsys, [*argv, "--plot", str(plot)] if "--target-peaks" not in argv
+                               else argv)
+        assert expected in line, (expected, line)
+    assert not plot.exists() and not list(tmp_path.glob(".*tmp*"))
+
+
+def test_a_fit_that_does_not_converge_is_an_error(tmp_path):
+    path = tmp_path / "rig.mcap"
+    _noisy_bag(path, GAP_VISC)
+    data = fit.read_measurements(path, scene="paper_case_a")
+    with pytest.raises(fit.FitError, match="did not converge"):
+        fit.fit(data, list(GAP_VISC), max_evaluations=1)
+
+
+def test_peaks_mode_recovers_the_gap_of_a_sweep():
+    """Targets: the peaks of an independent sweep (experiments.sweep, one
+    simulator) at a known gap; the fit starts at the shipped gap."""
+    truth = 1.15e-3
+    scene = scenes.load("paper_case_a")
+    swept = experiments.sweep(scenes.load("paper_case_a", {"device.gap": truth}), 0.0, 120.0, 1.0)
+    targets = []
+    for harmonic, mode in fit.PEAK_KINDS:
+        match = [p for p in swept.peaks if p.harmonic == harmonic and p.mode == mode]
+        targets.append(max(match, key=lambda p: p.amplitude_m).drive_hz)
+    result = fit.fit_peaks(scene, ["device.gap"], targets)
+    assert abs(result.fitted[0] / truth - 1) < 0.01, result.as_dict()
+    assert result.extra["max_relative_error_after"] < 0.002
+    assert result.extra["max_relative_error_before"] > result.extra["max_relative_error_after"]
