@@ -29,12 +29,13 @@ def _noisy_bag(path, truth, seed=1, **kw):
     return samples, readings
 
 
-def _check_recovered(result, truth, tolerances):
+def _check_recovered(result, truth, tolerances, within_two_se=True):
     for key, value in truth.items():
         i = result.keys.index(key)
         fitted, se = result.fitted[i], result.stderr[i]
         assert abs(fitted / value - 1) < tolerances[key], (key, fitted, value)
-        assert abs(fitted - value) < 2 * se, (key, fitted, value, se)
+        if within_two_se:
+            assert abs(fitted - value) < 2 * se, (key, fitted, value, se)
         assert se > 0
     assert result.rms_after < result.rms_before
 
@@ -79,7 +80,13 @@ def _own_recording(path, truth):
         recorder.close()
 
 
-def test_own_recording_replays_as_replay_does_and_fits(tmp_path):
+def test_own_recording_fits_to_float32_rounding(tmp_path):
+    """Our recordings are noise-free (float32 readings): the fit's simulation
+    at the recorded values is the lockstep replay, bit for bit, and the fit
+    lands on them to about 1e-6. The standard errors are not checked here:
+    the rounding of a noise-free reading is not independent noise (stretches
+    at rest repeat the same rounding), so they come out too small; with laser
+    noise (the tests above) the truth lies within two of them."""
     path = tmp_path / "own.mcap"
     _own_recording(path, GAP_VISC)
     # at the recorded values the fit's simulation is the lockstep replay, bit for bit
@@ -93,8 +100,9 @@ def test_own_recording_replays_as_replay_does_and_fits(tmp_path):
     start = {"device.gap": 1.35e-3, "effects.viscosity.eta": 550.0}
     data = fit.read_measurements(path, overrides=start)
     result = fit.fit(data, list(start))
-    _check_recovered(result, GAP_VISC, {"device.gap": 1e-4, "effects.viscosity.eta": 1e-3})
-    assert result.rms_after < 5e-9     # float32 rounding of a 30 mm reading is 1.9e-9 m
+    _check_recovered(result, GAP_VISC, {"device.gap": 1e-5, "effects.viscosity.eta": 1e-4},
+                     within_two_se=False)
+    assert result.rms_after < 1e-9     # float32 spacing at 28 mm is 1.9e-9 m: rounding RMS 0.54e-9
 
 
 def test_foreign_bag_with_drops_nans_and_a_namespace(tmp_path):
