@@ -71,6 +71,8 @@ MAX_SAMPLE_PERIOD = 2.5e-4
 STAMP_CLOCK_TOLERANCE = 1.0
 #: evaluations (ensemble calls) allowed before the fit counts as not converged
 MAX_EVALUATIONS = 40
+#: simulate_lanes runs the lanes as one ensemble up to this many command times
+TOGETHER_MAX_ROUNDS = 2
 #: default bounds: this factor below and above the start value
 DEFAULT_BOUND_FACTOR = 3.0
 #: the case-(a) forward sweep of the features mode: 0 -> 120 Hz at 1 Hz/s
@@ -512,31 +514,50 @@ class _Problem:
                          m, self.runs, self.evaluations, str(res.message))
 
 
-def simulate_lanes(data: Measurements, lane_scenes: Sequence[Scene]) -> list[Samples]:
-    """Simulate every scene with the measurements' commands, applied to each
-    lane at the same float64 times (one ensemble call per command time)."""
+def simulate_lanes(data: Measurements, lane_scenes: Sequence[Scene],
+                   together: bool | None = None, threads: int | None = None) -> list[Samples]:
+    """Simulate every scene with the measurements' commands.
+
+    ``together``: one :class:`Ensemble` advanced command by command (every
+    lane to the command's float64 time with ``exact=True``, then each lane's
+    ``set_command``); otherwise each lane alone with ``set_command(...,
+    at_time=t)`` as replay does. Both give each lane the same samples bit
+    for bit (``tests/test_fit.py``). Default (None): together when the
+    commands fall at no more than :data:`TOGETHER_MAX_ROUNDS` times
+    (``benchmarks/bench_fit.py``: each ensemble call costs a parallel
+    region, which on a loaded machine costs more than a short stretch of
+    stepping)."""
+    t_end = data.t_end + data.sample_period
+    commands = [c for c in data.commands if c[0] <= t_end]
+    times = sorted({c[0] for c in commands})
+    if together is None:
+        together = len(times) <= TOGETHER_MAX_ROUNDS
     sims = [s.simulator(data.sample_period) for s in lane_scenes]
     for sim in sims:
         if data.t0 != sim.t:
             sim.integrator.reset(data.t0, sim.y.copy())
-    ensemble = Ensemble(sims)
-    parts: list[list[Samples]] = [[] for _ in sims]
-    i = 0
-    commands = data.commands
-    t_end = data.t_end + data.sample_period
-    while i < len(commands) and commands[i][0] <= t_end:
-        at = commands[i][0]
+    if not together:
+        out = []
+        for sim in sims:
+            parts = [sim.set_command(side, volts, at_time=at) for at, side, volts in commands]
+            parts.append(sim.advance(t_end, exact=True))
+            out.append(Samples.concat(parts))
+        return out
+    ensemble = Ensemble(sims, threads)
+    lanes: list[list[Samples]] = [[] for _ in sims]
+    pending = iter(commands)
+    command = next(pending, None)
+    for at in times:
         if at > min(ensemble.t):
             for lane, samples in enumerate(ensemble.advance(at, exact=True)):
-                parts[lane].append(samples)
-        while i < len(commands) and commands[i][0] == at:
-            _, side, volts = commands[i]
+                lanes[lane].append(samples)
+        while command is not None and command[0] == at:
             for sim in sims:
-                sim.set_command(side, volts)
-            i += 1
+                sim.set_command(command[1], command[2])
+            command = next(pending, None)
     for lane, samples in enumerate(ensemble.advance(t_end, exact=True)):
-        parts[lane].append(samples)
-    return [Samples.concat(p) for p in parts]
+        lanes[lane].append(samples)
+    return [Samples.concat(p) for p in lanes]
 
 
 def predicted_ranges(samples: Samples, times: np.ndarray, side: int, sensor: LaserParams

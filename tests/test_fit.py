@@ -58,13 +58,14 @@ def test_synthetic_noisy_recording_recovers_the_parameters(tmp_path, truth, tole
     assert result.runs == result.evaluations * (len(truth) + 1)
 
 
-def test_ensemble_lanes_equal_single_simulators_with_set_command():
+@pytest.mark.parametrize("together", [True, False], ids=["ensemble", "one-by-one"])
+def test_lanes_equal_single_simulators_with_set_command(together):
     lanes = [{}, {"device.gap": 1.2e-3}, {"effects.viscosity.eta": 300.0, "device.mass": 1.5e-3}]
     base = fd.commanded_scene()
     data = fit.Measurements(fd.__file__, base, 1e-3, 0.0, "rest", [(np.array([0.9]), np.zeros(1))] * 2,
                             sorted(fd.STEP_COMMANDS), "foreign", "", {}, {})
-    together = fit.simulate_lanes(data, [scenes.with_overrides(base, o) for o in lanes])
-    for overrides, samples in zip(lanes, together):
+    lane_scenes = [scenes.with_overrides(base, o) for o in lanes]
+    for overrides, samples in zip(lanes, fit.simulate_lanes(data, lane_scenes, together)):
         alone = fd.simulate(overrides, duration=0.9)
         n = len(alone) - 2      # the last step of each is cut at its own end
         np.testing.assert_array_equal(samples.data[:n], alone.data[:n])
