@@ -25,9 +25,9 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
-import fit_data as fd  # noqa: E402
+import fit_data as fd
 
-from mcdea_sim import fit, scenes  # noqa: E402
+from mcdea_sim import fit, scenes
 
 
 def stream_commands(rate: float = 1000.0, duration: float = 1.0):

@@ -3,7 +3,7 @@
 Default values are the published prototype's (Cao et al., Phys. Rev. Applied
 12, 044033, 2019). The flat-state magnet centre distance ``gap`` is not
 published; its default is calibrated against the paper's case-(a) sweep
-(see ``docs/calibration.md`` and ``scripts/calibrate_gap.py``).
+(see ``docs/calibration.md``: ``mcdea-sim fit --target-peaks``).
 """
 
 from __future__ import annotations

@@ -21,14 +21,18 @@ Two kinds of measurement:
 
 :func:`fit` (time series) and :func:`fit_peaks` run scipy's bounded
 ``least_squares`` (trust region reflective) on parameters scaled by their
-start values. Every evaluation is one :class:`~mcdea_sim.ensemble.Ensemble`
-call: the trial point and one lane per parameter, moved by
-``RELATIVE_STEP``, so the Jacobian (forward differences) comes with each
-residual. The commands are applied to every lane at the same times
-(``advance(t, exact=True)`` then ``set_command``), which is exactly what
-:meth:`Simulator.set_command` with ``at_time`` does for one simulator.
-Standard errors come from the Jacobian at the optimum,
-``cov = s^2 (J^T J)^-1`` with ``s^2`` the residual variance.
+start values. Every evaluation simulates the trial point and one lane per
+parameter, moved by ``RELATIVE_STEP``, so the forward-difference Jacobian
+comes with each residual (``runs`` counts the lanes). Sweeps run their
+lanes as one :class:`~mcdea_sim.ensemble.Ensemble` call; a recording's
+commands are applied to every lane at the same float64 times, either as an
+ensemble advanced command by command (``advance(t, exact=True)``, then each
+lane's ``set_command``) or lane by lane with ``set_command(..., at_time=t)``
+as replay does: the same samples bit for bit; :func:`simulate_lanes` says
+which it takes and why. Standard errors come from the Jacobian at the
+optimum, ``cov = s^2 (J^T J)^-1`` with ``s^2`` the residual variance, so
+they assume independent reading errors (laser noise); for noise-free
+recordings (ours: float32 readings) they come out too small.
 """
 
 from __future__ import annotations
@@ -738,7 +742,7 @@ def format_report(result: FitResult) -> str:
     unit = " m" if x.get("rms_unit") == "m" else " (relative)"
     lines.append(f"residual RMS {result.rms_before:.4g}{unit} before, {result.rms_after:.4g}{unit} "
                  f"after; {result.n_residuals} residuals, {result.runs} runs in "
-                 f"{result.evaluations} ensemble calls")
+                 f"{result.evaluations} evaluations")
     if "peaks_after_hz" in x:
         for label, key, worst in (("before", "peaks_before_hz", "max_relative_error_before"),
                                   ("after", "peaks_after_hz", "max_relative_error_after")):

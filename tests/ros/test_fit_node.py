@@ -66,5 +66,6 @@ def test_realtime_node_recording_fits_as_well_as_an_offline_one(nodes, probe, tm
         for key, value in TRUTH.items():
             i = result.keys.index(key)
             assert abs(result.fitted[i] / value - 1) < (1e-5 if key == "device.gap" else 1e-4), name
-        assert result.rms_after < 1e-9 < 1e-5 < result.rms_before, name
+        assert result.rms_after < 1e-9, name
+        assert result.rms_before > 1e-5, name
     np.testing.assert_allclose(results["node"].fitted, results["offline"].fitted, rtol=1e-6)
