@@ -161,16 +161,30 @@ def _match_topic(wanted: str, available: Sequence[str], explicit: bool) -> str |
     return found[0] if found else None
 
 
-def _mcap_messages(mcap_path: Path):
-    """``(schema name, topic, log ns, decoded message)`` of every message, and
-    the metadata records, read with the mcap library and mcap_ros2's decoder."""
-    from mcap.exceptions import McapError
+def _mcap_metadata(mcap_path: Path) -> dict[str, dict[str, str]]:
+    """The metadata records of an MCAP file (from its summary, by the mcap
+    library); empty when there is none or no summary (a truncated file)."""
+    from mcap.reader import make_reader
+    metadata: dict[str, dict[str, str]] = {}
+    try:
+        with open(mcap_path, "rb") as f:
+            for record in make_reader(f).iter_metadata():
+                metadata[record.name] = dict(record.metadata)
+    except OSError as exc:
+        raise FitError(f"{mcap_path}: cannot read: {exc}") from exc
+    except Exception:  # noqa: BLE001, S110 - unreadable: _mcap_messages says what is wrong
+        pass
+    return metadata
+
+
+def _mcap_messages(mcap_path: Path) -> list[tuple[str, str, int, Any]]:
+    """``(schema name, topic, log ns, decoded message)`` of every Range and
+    Float64 message, read with the mcap library and mcap_ros2's decoder."""
     from mcap.reader import make_reader
     from mcap_ros2.decoder import DecoderFactory
     decoders: dict[int, Any] = {}
     factory = DecoderFactory()
     messages: list[tuple[str, str, int, Any]] = []
-    metadata: dict[str, dict[str, str]] = {}
     try:
         with open(mcap_path, "rb") as f:
             reader = make_reader(f)
@@ -186,12 +200,6 @@ def _mcap_messages(mcap_path: Path):
                                        f"{channel.message_encoding!r} cannot be decoded (ROS 2 cdr expected)")
                     decoders[schema.id] = decoder
                 messages.append((schema.name, channel.topic, message.log_time, decoder(message.data)))
-            f.seek(0)
-            try:
-                for record in make_reader(f).iter_metadata():
-                    metadata[record.name] = dict(record.metadata)
-            except (McapError, ValueError, EOFError):
-                pass    # no summary (a truncated file): no metadata records found
     except FitError:
         raise
     except OSError as exc:
@@ -200,13 +208,65 @@ def _mcap_messages(mcap_path: Path):
         raise FitError(f"{mcap_path}: not a readable ROS 2 MCAP recording "
                        f"({type(exc).__name__}: {exc}); if it was cut short, "
                        f"recover it first: mcdea-sim recover {mcap_path} RECOVERED.mcap") from exc
-    return messages, metadata
+    return messages
+
+
+def _library_read(mcap_path: Path, wanted: Mapping[str, str]):
+    """Readings ``(log ns, stamp ns, range)`` per side, applied-command rows,
+    commands ``(log ns, side, volts)``, the topic of each role and every
+    topic, by the mcap library (any ROS 2 writer's bag)."""
+    messages = _mcap_messages(mcap_path)
+    available = sorted({m[1] for m in messages})
+    found = {role: _match_topic(name, available, name != TOPIC_ROLES[role])
+             for role, name in wanted.items()}
+    by_topic: dict[str, list[tuple[str, int, Any]]] = {}
+    for name, topic, log_ns, msg in messages:
+        by_topic.setdefault(topic, []).append((name, log_ns, msg))
+
+    def decoded(role: str, msgtype: str) -> list[tuple[int, Any]]:
+        topic = found[role]
+        rows = by_topic.get(topic, []) if topic else []
+        if rows and rows[0][0] != msgtype:
+            raise FitError(f"{mcap_path}: topic {topic} has type {rows[0][0]}; {role} needs {msgtype}")
+        return sorted(((log_ns, msg) for _, log_ns, msg in rows), key=lambda r: r[0])
+
+    readings = []
+    for role in ("laser_I", "laser_II"):
+        rows = decoded(role, RANGE_TYPE)
+        log = np.array([r[0] for r in rows], dtype=np.int64)
+        stamp = np.array([r[1].header.stamp.sec * 1_000_000_000 + r[1].header.stamp.nanosec
+                          for r in rows], dtype=np.int64)
+        readings.append((log, stamp, np.array([r[1].range for r in rows], dtype=float)))
+    applied_topic = _match_topic(APPLIED_TOPIC, available, False)
+    applied = np.array([list(msg.data) for _, _, msg in by_topic.get(applied_topic or "", [])],
+                       dtype=float).reshape(-1, 5)
+    commands = [(log_ns, side, float(msg.data))
+                for side, role in enumerate(("membrane_I", "membrane_II"))
+                for log_ns, msg in decoded(role, FLOAT64_TYPE)]
+    return readings, applied, commands, found, available
+
+
+def _own_read(path: str | Path):
+    """The same from :func:`mcdea_sim.recording.read` (a recording of ours:
+    readings at their log time, which is sim time; our scanner decodes the
+    fixed-size Range messages in bulk, 17x faster than decoding each one
+    with mcap_ros2, README)."""
+    from .recording import read
+    recording = read(path)
+    readings = [(log, log, value.astype(float)) for log, value in recording.readings]
+    commands = [(int(log), side, float(v)) for side, (times, volts) in enumerate(recording.commands)
+                for log, v in zip(times, volts)]
+    found = {}
+    for role, name in TOPIC_ROLES.items():
+        found[role] = _match_topic(name, list(recording.topics), False)
+    return readings, recording.applied, commands, found, sorted(recording.topics)
 
 
 def read_measurements(path: str | Path, scene: str | Path | None = None,
                       overrides: Mapping[str, Any] | None = None,
                       topics: Mapping[str, str] | None = None,
-                      window: tuple[float, float] | None = None) -> Measurements:
+                      window: tuple[float, float] | None = None,
+                      library: bool = False) -> Measurements:
     """Readings and commands of a recording, with the scene to simulate them.
 
     Parameters
@@ -223,55 +283,26 @@ def read_measurements(path: str | Path, scene: str | Path | None = None,
         Topic of each role (:data:`TOPIC_ROLES`); explicit names match exactly.
     window:
         Only readings with ``t0 <= t <= t1`` (s on the simulation's time line) are fitted.
+    library:
+        Read a recording of ours with the mcap library too (otherwise with
+        :func:`mcdea_sim.recording.read`, faster; the same values, tested).
     """
     from .recording import replay
     from .recording.reader import Recording
     mcap_path, _ = bag.find_mcap(path)
-    messages, metadata = _mcap_messages(mcap_path)
-    wanted = dict(TOPIC_ROLES) if topics is None else dict(topics)
-    available = sorted({m[1] for m in messages})
-    found = {role: _match_topic(name, available, name != TOPIC_ROLES[role])
-             for role, name in wanted.items()}
-    info = metadata.get(METADATA_NAME)
+    info = _mcap_metadata(mcap_path).get(METADATA_NAME)
     ours = info is not None and "scene_yaml" in info
+    wanted = dict(TOPIC_ROLES) if topics is None else dict(topics)
+    if ours and wanted == TOPIC_ROLES and not library:
+        raw_readings, applied, raw_commands, found, available = _own_read(path)
+    else:
+        raw_readings, applied, raw_commands, found, available = _library_read(mcap_path, wanted)
     skipped = {"nonfinite_readings": 0, "outside_window": 0, "nonfinite_commands": 0}
-
-    by_topic: dict[str, list[tuple[str, int, Any]]] = {}
-    for name, topic, log_ns, msg in messages:
-        by_topic.setdefault(topic, []).append((name, log_ns, msg))
-
-    def decoded(role: str, msgtype: str) -> list[tuple[int, Any]]:
-        topic = found[role]
-        if topic is None:
-            return []
-        rows = by_topic.get(topic, [])
-        if rows and rows[0][0] != msgtype:
-            raise FitError(f"{mcap_path}: topic {topic} has type {rows[0][0]}; {role} needs {msgtype}")
-        return sorted(((log_ns, msg) for _, log_ns, msg in rows), key=lambda r: r[0])
-
-    raw_readings = []
-    for role in ("laser_I", "laser_II"):
-        rows = decoded(role, RANGE_TYPE)
-        log = np.array([r[0] for r in rows], dtype=np.int64)
-        stamp = np.array([r[1].header.stamp.sec * 1_000_000_000 + r[1].header.stamp.nanosec
-                          for r in rows], dtype=np.int64)
-        value = np.array([r[1].range for r in rows], dtype=float)
-        raw_readings.append((log, stamp, value))
     if sum(len(r[2]) for r in raw_readings) == 0:
         wanted_text = ", ".join(wanted[r] for r in ("laser_I", "laser_II"))
         raise FitError(f"{mcap_path}: no sensor_msgs/msg/Range readings on {wanted_text} "
                        f"(topics in the file: {', '.join(available) or 'none'}; choose with "
                        "--topics laser_I=/name)")
-
-    raw_commands: list[tuple[int, int, float]] = []
-    applied = by_topic.get(_match_topic(APPLIED_TOPIC, available, False) or "", [])
-    if ours and applied:
-        timed_commands = None   # the float64 sim times of /mcdea/applied_command
-    else:
-        timed_commands = []
-        for side, role in enumerate(("membrane_I", "membrane_II")):
-            for log_ns, msg in decoded(role, FLOAT64_TYPE):
-                raw_commands.append((log_ns, side, float(msg.data)))
 
     if ours:
         time_base = "log time (sim time)"
@@ -285,9 +316,8 @@ def read_measurements(path: str | Path, scene: str | Path | None = None,
             initial = "the recorded scene's"
         else:
             sim_scene, initial = _commanded_scene(scene, overrides), "rest at 0 V"
-        if timed_commands is None:
-            rows = [msg.data for _, _, msg in applied]
-            commands = [(float(r[1]), int(r[0]), float(r[3])) for r in rows if r[4]]
+        if len(applied):    # the float64 sim times of /mcdea/applied_command, as replay
+            commands = [(float(r[1]), int(r[0]), float(r[3])) for r in applied if r[4]]
         else:
             commands = [(log / 1e9, side, v) for log, side, v in raw_commands]
     else:

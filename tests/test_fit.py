@@ -97,6 +97,12 @@ def test_own_recording_fits_to_float32_rounding(tmp_path):
     ours = fit.simulate_lanes(data, [data.scene])[0]
     n = min(len(ours), len(replayed)) - 2
     np.testing.assert_array_equal(ours.data[:n], replayed.data[:n])
+    # the mcap library's reader and decoder read the same readings and commands
+    other = fit.read_measurements(path, library=True)
+    for (t, v), (t2, v2) in zip(data.readings, other.readings):
+        np.testing.assert_array_equal(t, t2)
+        np.testing.assert_array_equal(v, v2)
+    assert data.commands == other.commands and len(data.commands) == len(fd.STEP_COMMANDS)
     # started from the shipped values, the fit finds the recorded ones (noise-free float32 readings)
     start = {"device.gap": 1.35e-3, "effects.viscosity.eta": 550.0}
     data = fit.read_measurements(path, overrides=start)
