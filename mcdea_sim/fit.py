@@ -731,7 +731,12 @@ def fit_peaks(scene: Scene, keys: Sequence[str], targets: Sequence[float] = PAPE
 
     problem = _Problem(keys, start, residuals, PEAK_RELATIVE_STEP)
     result = problem.solve(lower, upper, max_evaluations)
-    before, after = (sweep_peaks(_lane_scenes(scene, keys, [result.start, result.fitted])))
+    # the start and the optimum were swept as the base lanes of evaluations
+    rows = {tuple(t["values"]): t["peaks_hz"] for t in seen}
+    before, after = (rows.get(tuple(float(v) for v in theta)) for theta in (result.start, result.fitted))
+    if before is None or after is None:
+        before, after = sweep_peaks(_lane_scenes(scene, keys, [result.start, result.fitted]))
+        result.runs += 2
     errors = [[None if p is None else p / t - 1.0 for p, t in zip(row, targets)]
               for row in (before, after)]
     result.extra = {"scene": scene.name, "target_peaks_hz": [float(t) for t in targets],
@@ -740,7 +745,6 @@ def fit_peaks(scene: Scene, keys: Sequence[str], targets: Sequence[float] = PAPE
                     "max_relative_error_before": _worst(errors[0]),
                     "max_relative_error_after": _worst(errors[1]),
                     "rms_unit": "relative", "trials": seen}
-    result.runs += 2
     return result
 
 
