@@ -385,6 +385,23 @@ def parameter_value(scene: Scene, key: str) -> float:
     """The value of a numeric scene field ``key`` (``device.gap``,
     ``effects.viscosity.eta``, ``sensor.standoff``, ``drive.I.dc``); a
     :class:`FitError` naming what exists when the scene has no such field."""
+    return _parameter_field(scene, key)[0]
+
+
+def parameter_range(scene: Scene, key: str) -> tuple[float, float]:
+    """The range a scene allows for ``key`` (``-inf``/``inf`` where open-ended;
+    an open end moved inside by a relative 1e-9)."""
+    _, meta = _parameter_field(scene, key)
+    low = -math.inf if meta.get("low") is None else float(meta["low"])
+    high = math.inf if meta.get("high") is None else float(meta["high"])
+    if meta.get("low_open") and math.isfinite(low):
+        low += 1e-9 * max(abs(low), 1e-300)
+    if meta.get("high_open") and math.isfinite(high):
+        high -= 1e-9 * max(abs(high), 1e-300)
+    return low, high
+
+
+def _parameter_field(scene: Scene, key: str) -> tuple[float, Mapping[str, Any]]:
     parts = key.split(".")
     holder: Any = None
     if parts[0] == "device" and len(parts) == 2:
@@ -410,15 +427,21 @@ def parameter_value(scene: Scene, key: str) -> float:
                    and not isinstance(getattr(holder, n), bool)]
         raise FitError(f"--params {key}: scene {scene.name!r} has no numeric field {field!r} "
                        f"there; it has {', '.join(numeric)}")
-    return float(value)
+    meta = next(f.metadata for f in dataclasses.fields(holder) if f.name == field)
+    return float(value), meta
 
 
-def parse_bounds(items: Sequence[str] | None, keys: Sequence[str], start: Sequence[float]
+def parse_bounds(items: Sequence[str] | None, keys: Sequence[str], start: Sequence[float],
+                 allowed: Sequence[tuple[float, float]] | None = None
                  ) -> tuple[np.ndarray, np.ndarray]:
     """``KEY=LO:HI`` items -> lower and upper bounds (physical units); the
-    default is a factor :data:`DEFAULT_BOUND_FACTOR` either side of the start."""
-    lo = np.array([min(s / DEFAULT_BOUND_FACTOR, s * DEFAULT_BOUND_FACTOR) for s in start])
-    hi = np.array([max(s / DEFAULT_BOUND_FACTOR, s * DEFAULT_BOUND_FACTOR) for s in start])
+    default is a factor :data:`DEFAULT_BOUND_FACTOR` either side of the start,
+    within the range the scene allows (``allowed``, per key)."""
+    allowed = list(allowed or [(-math.inf, math.inf)] * len(keys))
+    lo = np.array([max(min(s / DEFAULT_BOUND_FACTOR, s * DEFAULT_BOUND_FACTOR), a[0])
+                   for s, a in zip(start, allowed)])
+    hi = np.array([min(max(s / DEFAULT_BOUND_FACTOR, s * DEFAULT_BOUND_FACTOR), a[1])
+                   for s, a in zip(start, allowed)])
     for item in items or []:
         key, sep, span = item.partition("=")
         if not sep or key not in keys:
@@ -431,6 +454,9 @@ def parse_bounds(items: Sequence[str] | None, keys: Sequence[str], start: Sequen
         if not low < high:
             raise FitError(f"--bounds {item!r}: LO must be below HI")
         i = list(keys).index(key)
+        if low < allowed[i][0] or high > allowed[i][1]:
+            raise FitError(f"--bounds {item!r}: the scene allows {key} only within "
+                           f"{allowed[i][0]:g}:{allowed[i][1]:g}")
         lo[i], hi[i] = low, high
     for key, s, a, b in zip(keys, start, lo, hi):
         if s == 0.0:
@@ -643,7 +669,7 @@ def fit(data: Measurements, keys: Sequence[str], bounds: Sequence[str] | None = 
     """Fit ``keys`` (scene fields) to the readings of ``data`` by bounded least squares."""
     keys = _unique(keys)
     start = [parameter_value(data.scene, k) for k in keys]
-    lower, upper = parse_bounds(bounds, keys, start)
+    lower, upper = parse_bounds(bounds, keys, start, [parameter_range(data.scene, k) for k in keys])
     problem = _Problem(keys, start, lambda thetas: time_series_residuals(data, keys, thetas),
                        RELATIVE_STEP)
     result = problem.solve(lower, upper, max_evaluations)
@@ -714,7 +740,7 @@ def fit_peaks(scene: Scene, keys: Sequence[str], targets: Sequence[float] = PAPE
     least squares on the relative peak errors."""
     keys = _unique(keys)
     start = [parameter_value(scene, k) for k in keys]
-    lower, upper = parse_bounds(bounds, keys, start)
+    lower, upper = parse_bounds(bounds, keys, start, [parameter_range(scene, k) for k in keys])
     targets = np.asarray(targets, dtype=float)
     seen: list[dict] = []
 
