@@ -1,24 +1,37 @@
-"""Rerun recordings of MCDEA runs: one blueprint and the functions that log
-a run, a sweep or a converted recording into it.
+"""Rerun recordings of MCDEA runs: the blueprints (one for runs, one for
+sweeps) and the functions that log a run, a sweep or a converted recording.
 
-What a recording holds (entity paths are the constants below):
+What a run recording holds (entity paths are the constants below):
 
 - time series on the ``sim_time`` timeline (simulation time, s): ``d_I``,
   ``d_II`` (mm), both commanded voltages (kV), the modal coordinates
   in phase ``(d_I + d_II)/2`` and antiphase ``(d_I - d_II)/2`` (mm), and
-  the beat envelope of ``d_I`` and ``d_II`` (mm, amplitude about the mean);
+  the beat envelope of ``d_I`` and ``d_II`` (mm, :func:`derived.envelope`:
+  the analytic-signal amplitude averaged over one drive period, which
+  removes the ripple at the drive frequency). Every series is drawn with
+  Rerun's min/max aggregation, so a zoomed-out plot shows the swing as a
+  band instead of the mean;
 - the spectrum of ``d_I`` over the last :attr:`RunLogger.spectrum_window_s`
-  seconds, logged every :attr:`RunLogger.spectrum_every_s` seconds, with the
-  drive frequency ``f``, ``2 f`` and ``f/2`` marked as bars;
-- the phase portrait (``d`` in mm against ``v`` in m/s) of both magnets over
-  the last half second and the Poincare points, ``(d, v)`` once per drive
-  period (one point: periodic; two: period doubling);
-- for sweeps, the amplitude of ``d_I`` against the drive frequency (forward
-  and backward on the same axes, on the ``drive_frequency_mHz`` timeline,
-  and as a bar chart visible from any timeline) with the resonance peaks
-  annotated with their harmonic and mode.
+  seconds (the first ones over what there is, from
+  :attr:`RunLogger.spectrum_every_s` on), up to three times the highest
+  drive frequency, with ``f/2``, ``f`` and ``2f`` of each membrane's drive
+  marked and named in its colour;
+- the phase portrait (``d`` in mm against ``v`` in m/s) of both magnets
+  over the last half second and the Poincare points, ``(d, v)`` once per
+  drive period (one point: periodic; two: period doubling).
 
-Values are logged in display units (mm, kV, m/s); times in seconds on a
+The spectrum, phase portrait and Poincare section are plots with axes in
+2D views (:mod:`.plot2d`): the data are in data units under
+``<view>/data``, mapped into the plot box by a transform.
+
+A sweep recording holds the time series of each direction under
+``/<direction>/timeseries/...`` (the return sweep starts afresh at
+``t = 0``) with the drive frequency, and the frequency response: the
+amplitude of ``d_I`` against the drive frequency, forward and backward on
+the same axes, each peak labelled with its frequency, harmonic and mode,
+and a peak table.
+
+Values are logged in display units (mm, kV, m/s, Hz); times in seconds on a
 duration timeline. Open a file with ``rerun OUT.rrd``.
 """
 
@@ -36,104 +49,150 @@ import rerun.blueprint as rrb
 from .. import analysis
 from ..model import SAMPLE_COLUMNS
 from ..params import ConfigError
-from . import derived
+from . import derived, plot2d
 from .viewer import viewer_target
 
 APP_ID = "mcdea_sim"
 #: simulation time, s (duration timeline)
 TIMELINE = "sim_time"
-#: drive frequency of a sweep in integer millihertz (sequence timeline); a
-#: Rerun plot has the timeline as its x axis, so a frequency response needs one
-FREQ_TIMELINE = "drive_frequency_mHz"
 
 COL = {name: i for i, name in enumerate(SAMPLE_COLUMNS)}
 MM = 1e3     # m -> mm
 KV = 1e-3    # V -> kV
 
-SERIES = {
-    # entity path: (sample column or derived name, scale, legend name, colour)
-    "/timeseries/displacement/d_I": ("d_I", MM, "d_I (mm)", (31, 119, 180)),
-    "/timeseries/displacement/d_II": ("d_II", MM, "d_II (mm)", (214, 39, 40)),
-    "/timeseries/voltage/phi_I": ("phi_I", KV, "phi_I (kV)", (31, 119, 180)),
-    "/timeseries/voltage/phi_II": ("phi_II", KV, "phi_II (kV)", (214, 39, 40)),
-    "/timeseries/modes/in_phase": ("in_phase", MM, "in phase (d_I+d_II)/2 (mm)", (44, 160, 44)),
-    "/timeseries/modes/antiphase": ("antiphase", MM, "antiphase (d_I-d_II)/2 (mm)", (148, 103, 189)),
-    "/timeseries/envelope/d_I": ("env_I", MM, "envelope of d_I (mm)", (31, 119, 180)),
-    "/timeseries/envelope/d_II": ("env_II", MM, "envelope of d_II (mm)", (214, 39, 40)),
-}
-SPECTRUM = "/spectrum/d_I"
-SPECTRUM_MARKS = "/spectrum/marks"      # children I_half, I_1x, I_2x (and II_* when it differs)
-MARK_COLOURS = {"half": (31, 119, 180, 200), "1x": (44, 160, 44, 200), "2x": (214, 39, 40, 200)}
-MARK_RATIOS = {"half": 0.5, "1x": 1.0, "2x": 2.0}
-PHASE = {"I": "/phase/I", "II": "/phase/II"}
-POINCARE = {"I": "/poincare/I", "II": "/poincare/II"}
 SIDE_COLOURS = {"I": (31, 119, 180), "II": (214, 39, 40)}
-SWEEP = "/sweep"                        # /sweep/<direction>/amplitude_I, /sweep/<direction>/peaks/p<k>
-FREQ_RESPONSE = "/frequency_response"   # /frequency_response/<direction> (bar chart)
+SERIES = {
+    # entity path below the root: (sample column or derived name, scale, legend name, colour)
+    "timeseries/displacement/d_I": ("d_I", MM, "d_I (mm)", SIDE_COLOURS["I"]),
+    "timeseries/displacement/d_II": ("d_II", MM, "d_II (mm)", SIDE_COLOURS["II"]),
+    "timeseries/voltage/phi_I": ("phi_I", KV, "phi_I (kV)", SIDE_COLOURS["I"]),
+    "timeseries/voltage/phi_II": ("phi_II", KV, "phi_II (kV)", SIDE_COLOURS["II"]),
+    "timeseries/modes/in_phase": ("in_phase", MM, "in phase (d_I+d_II)/2 (mm)", (44, 160, 44)),
+    "timeseries/modes/antiphase": ("antiphase", MM, "antiphase (d_I-d_II)/2 (mm)", (148, 103, 189)),
+    "timeseries/envelope/d_I": ("env_I", MM, "envelope of d_I (mm)", SIDE_COLOURS["I"]),
+    "timeseries/envelope/d_II": ("env_II", MM, "envelope of d_II (mm)", SIDE_COLOURS["II"]),
+}
+#: the series of a sweep direction (no modal coordinates or envelope)
+SWEEP_SERIES = ("timeseries/displacement/d_I", "timeseries/displacement/d_II",
+                "timeseries/voltage/phi_I", "timeseries/voltage/phi_II")
+#: drawn as a band between the min and max of each pixel column when zoomed out
+AGGREGATION = "MinMax"
+SPECTRUM_ROOT = "/spectrum"
+SPECTRUM = "/spectrum/data/d_I"
+SPECTRUM_MARKS = "/spectrum/data/marks"          # children I, II (lines) and I/labels, II/labels
+SPECTRUM_COLOUR = (200, 200, 200)
+MARK_RATIOS = {"f/2": 0.5, "f": 1.0, "2f": 2.0}
+#: the spectrum's x axis: up to this many times the highest drive frequency
+SPECTRUM_SPAN = 3.0
+#: spectrum x range without a drive, Hz
+SPECTRUM_UNDRIVEN_HZ = 250.0
+PHASE_ROOT = "/phase"
+POINCARE_ROOT = "/poincare"
+PHASE = {"I": "/phase/data/I", "II": "/phase/data/II"}
+POINCARE = {"I": "/poincare/data/I", "II": "/poincare/data/II"}
+FREQ_RESPONSE = "/frequency_response"   # data/<direction> (curve), data/peaks/<direction>, data/labels
 DIRECTION_COLOURS = {"forward": (31, 119, 180), "backward": (255, 127, 14)}
-PEAKS_TABLE = "/sweep/peaks"
+PEAKS_TABLE = "/peak_table"
 NOTES = "/notes"
 EVENTS = "/events"
+DRIVE_SERIES = "timeseries/drive/f"      # below /<direction>: drive frequency of a sweep, Hz
+DRIVE_RATE_HZ = 50.0                     # samples per second of the logged drive frequency
 
 #: phase portrait: how much history the view shows behind the time cursor, s
 PHASE_HISTORY_S = 0.5
 
 
-def blueprint(sweep: bool = False, time_window_s: float | None = None) -> rrb.Blueprint:
-    """The layout of a recording.
+def _panels(time_window: bool) -> list:
+    # the side panels closed, the time panel as a slim bar; the cursor follows the
+    # newest data, so a finished recording opens at its end with everything visible
+    return [rrb.BlueprintPanel(state="collapsed"), rrb.SelectionPanel(state="collapsed"),
+            rrb.TimePanel(state="collapsed", timeline=TIMELINE, play_state="following")]
 
-    Parameters
-    ----------
-    sweep:
-        Put the frequency response first in the side panel (sweep recordings).
-    time_window_s:
-        Show only the last ``time_window_s`` seconds of the time series
-        behind the time cursor (live streams); None shows everything.
+
+def _time_axis(span: tuple[float, float] | None) -> rrb.TimeAxis:
+    """All time series on one linked axis; over ``span`` (s) when given (the whole run)."""
+    if span is None:
+        return rrb.TimeAxis(link=rrb.components.LinkAxis.LinkToGlobal)
+    return rrb.TimeAxis(link=rrb.components.LinkAxis.Independent, view_range=rr.TimeRange(
+        start=rrb.TimeRangeBoundary.absolute(seconds=span[0]), end=rrb.TimeRangeBoundary.absolute(seconds=span[1])))
+
+
+def _series_view(name: str, origin: str = "/", contents=None, ranges=None,
+                 span: tuple[float, float] | None = None) -> rrb.TimeSeriesView:
+    return rrb.TimeSeriesView(origin=origin, contents=contents or "$origin/**", name=name,
+                              axis_x=_time_axis(span), time_ranges=ranges,
+                              plot_legend=rrb.PlotLegend(visible=True))
+
+
+def _plot_view(origin: str, name: str, ranges=None) -> rrb.Spatial2DView:
+    return rrb.Spatial2DView(origin=origin, name=name, visual_bounds=plot2d.visual_bounds(),
+                             time_ranges=ranges)
+
+
+def run_blueprint(time_window_s: float | None = None, span: tuple[float, float] | None = None) -> rrb.Blueprint:
+    """The layout of a run (offline, converted or live).
+
+    ``time_window_s``: show only the last ``time_window_s`` seconds of the
+    time series behind the time cursor (live streams); None shows everything.
+    ``span``: the time range (s) the time series open on (the whole run).
     """
     ranges = None
     if time_window_s is not None:
         ranges = rrb.VisibleTimeRange(TIMELINE,
                                       start=rrb.TimeRangeBoundary.cursor_relative(seconds=-time_window_s),
                                       end=rrb.TimeRangeBoundary.cursor_relative())
-    linked = rrb.TimeAxis(link=rrb.components.LinkAxis.LinkToGlobal)
-
-    def series(origin: str, name: str) -> rrb.TimeSeriesView:
-        return rrb.TimeSeriesView(origin=origin, name=name, axis_x=linked, time_ranges=ranges,
-                                  plot_legend=rrb.PlotLegend(visible=True))
-
     time_series = rrb.Vertical(
-        series("/timeseries/displacement", "Displacement d (mm) vs simulation time (s)"),
-        series("/timeseries/modes", "Modal coordinates (mm): in phase, antiphase"),
-        series("/timeseries/envelope", "Beat envelope (mm, amplitude about the mean)"),
-        series("/timeseries/voltage", "Commanded voltage phi (kV)"),
+        _series_view("Displacement d_I, d_II (mm) vs time (s)", "/timeseries/displacement", ranges=ranges, span=span),
+        _series_view("Modal coordinates (mm) vs time (s)", "/timeseries/modes", ranges=ranges, span=span),
+        _series_view("Beat envelope (mm) vs time (s)", "/timeseries/envelope", ranges=ranges, span=span),
+        _series_view("Commanded voltage phi (kV) vs time (s)", "/timeseries/voltage", ranges=ranges, span=span),
         name="Time series")
-    spectrum = rrb.BarChartView(origin="/spectrum",
-                                name="Spectrum of d_I, last window (mm vs Hz); bars: f/2, f, 2f of the drive",
-                                plot_legend=rrb.PlotLegend(visible=True))
+    spectrum = _plot_view(SPECTRUM_ROOT, "Spectrum of d_I (mm vs Hz), last second")
     phase = rrb.Horizontal(
-        rrb.Spatial2DView(origin="/phase", name="Phase portrait: d (mm) right, v (m/s) down",
-                          time_ranges=rrb.VisibleTimeRange(
-                              TIMELINE,
-                              start=rrb.TimeRangeBoundary.cursor_relative(seconds=-PHASE_HISTORY_S),
-                              end=rrb.TimeRangeBoundary.cursor_relative())),
-        rrb.Spatial2DView(origin="/poincare", name="Poincare: (d, v) once per drive period",
-                          time_ranges=rrb.VisibleTimeRange(
-                              TIMELINE, start=rrb.TimeRangeBoundary.infinite(),
-                              end=rrb.TimeRangeBoundary.cursor_relative())))
-    response = rrb.Tabs(
-        rrb.BarChartView(origin=FREQ_RESPONSE, name="Frequency response: amplitude of d_I (mm) vs drive (Hz)",
-                         plot_legend=rrb.PlotLegend(visible=True)),
-        rrb.TimeSeriesView(origin=SWEEP, name="Peaks: select timeline drive_frequency_mHz",
-                           plot_legend=rrb.PlotLegend(visible=True)),
-        rrb.TextDocumentView(origin=PEAKS_TABLE, name="Peak table"),
-        name="Frequency response")
+        _plot_view(PHASE_ROOT, f"Phase portrait (mm, m/s), last {PHASE_HISTORY_S:g} s",
+                   ranges=rrb.VisibleTimeRange(
+                       TIMELINE, start=rrb.TimeRangeBoundary.cursor_relative(seconds=-PHASE_HISTORY_S),
+                       end=rrb.TimeRangeBoundary.cursor_relative())),
+        _plot_view(POINCARE_ROOT, "Poincare section (mm, m/s)",
+                   ranges=rrb.VisibleTimeRange(TIMELINE, start=rrb.TimeRangeBoundary.infinite(),
+                                               end=rrb.TimeRangeBoundary.cursor_relative())))
     notes = rrb.Tabs(rrb.TextDocumentView(origin=NOTES, name="Run"),
                      rrb.TextLogView(origin=EVENTS, name="Guard events"), name="Notes")
-    side = [response, spectrum, phase, notes] if sweep else [spectrum, phase, response, notes]
     return rrb.Blueprint(
-        rrb.Horizontal(time_series, rrb.Vertical(*side, row_shares=[3, 3, 3, 2]), column_shares=[3, 2]),
-        rrb.TimePanel(state="collapsed" if sweep else "expanded"),
-        collapse_panels=False)
+        rrb.Horizontal(time_series, rrb.Vertical(spectrum, phase, notes, row_shares=[4, 4, 2]),
+                       column_shares=[3, 2]),
+        *_panels(time_window_s is not None), collapse_panels=False)
+
+
+def sweep_blueprint(directions: Sequence[str] = ("forward", "backward"),
+                    span: tuple[float, float] | None = None) -> rrb.Blueprint:
+    """The layout of a sweep recording with the given directions; ``span``:
+    the time range (s) the time series open on (the longest sweep)."""
+    views = []
+    for direction in directions:
+        views.append(_series_view(f"{direction.capitalize()} sweep: displacement d_I, d_II (mm) vs time (s)",
+                                  f"/{direction}/timeseries/displacement", span=span))
+    views.append(_series_view("Drive frequency (Hz) vs time (s), " + ", ".join(directions),
+                              contents=[f"/{d}/{DRIVE_SERIES}" for d in directions], span=span))
+    views.append(_series_view("Commanded voltage phi_I (kV) vs time (s), " + ", ".join(directions),
+                              contents=[f"/{d}/timeseries/voltage/phi_I" for d in directions], span=span))
+    notes = rrb.Tabs(rrb.TextDocumentView(origin=NOTES, name="Sweep"),
+                     rrb.TextLogView(origin=EVENTS, name="Guard events"), name="Notes")
+    response = rrb.Vertical(
+        _plot_view(FREQ_RESPONSE, "Frequency response: amplitude of d_I (mm) vs drive frequency (Hz)"),
+        rrb.TextDocumentView(origin=PEAKS_TABLE, name="Peak table (Hz, mm)"), notes,
+        row_shares=[5, 3, 2])
+    return rrb.Blueprint(
+        rrb.Horizontal(rrb.Vertical(*views, name="Time series"), response, column_shares=[1, 1]),
+        *_panels(False), collapse_panels=False)
+
+
+def blueprint(sweep: bool | Sequence[str] = False, time_window_s: float | None = None,
+              span: tuple[float, float] | None = None) -> rrb.Blueprint:
+    """The blueprint of a run, or of a sweep (``sweep``: True or its directions)."""
+    if sweep:
+        return sweep_blueprint(("forward", "backward") if sweep is True else tuple(sweep), span)
+    return run_blueprint(time_window_s, span)
 
 
 def parse_viewer_url(url: str, field: str = "rerun_url") -> rr.GrpcSink | rr.GrpcServerSink:
@@ -144,14 +203,17 @@ def parse_viewer_url(url: str, field: str = "rerun_url") -> rr.GrpcSink | rr.Grp
     return rr.GrpcSink(str(where))
 
 
-def open_recording(path: str | Path | None = None, url: str | None = None, *, sweep: bool = False,
-                   time_window_s: float | None = None, recording_id: str | None = None,
-                   batcher_config: rr.ChunkBatcherConfig | None = None,
-                   sinks_out: list | None = None) -> rr.RecordingStream:
+def open_recording(path: str | Path | None = None, url: str | None = None, *,
+                   sweep: bool | Sequence[str] = False, time_window_s: float | None = None,
+                   recording_id: str | None = None, batcher_config: rr.ChunkBatcherConfig | None = None,
+                   sinks_out: list | None = None, span: tuple[float, float] | None = None
+                   ) -> rr.RecordingStream:
     """A new recording stream (no global state) writing to ``path`` (.rrd)
-    and/or streaming per :func:`parse_viewer_url`, with the blueprint as
-    its default layout. The sinks are appended to ``sinks_out`` if given
-    (a server sink has the viewer address in ``.uri``)."""
+    and/or streaming per :func:`parse_viewer_url`, with the run's (or, with
+    ``sweep``, the sweep's) blueprint as its default layout (time series
+    over ``span``, s, when given). The sinks are
+    appended to ``sinks_out`` if given (a server sink has the viewer address
+    in ``.uri``)."""
     if path is None and not url:
         raise ConfigError("rerun: give a .rrd path or a viewer url")
     if path is not None and Path(path).suffix != ".rrd":
@@ -163,33 +225,31 @@ def open_recording(path: str | Path | None = None, url: str | None = None, *, sw
         sinks.append(rr.FileSink(str(path)))
     if url:
         sinks.append(parse_viewer_url(url))
-    rec.set_sinks(*sinks, default_blueprint=blueprint(sweep=sweep, time_window_s=time_window_s))
+    rec.set_sinks(*sinks, default_blueprint=blueprint(sweep=sweep, time_window_s=time_window_s, span=span))
     if sinks_out is not None:
         sinks_out.extend(sinks)
-    log_styles(rec)
     return rec
 
 
-def log_styles(rec: rr.RecordingStream) -> None:
-    """Static series names and colours (apply on every timeline)."""
-    for path, (_, _, name, colour) in SERIES.items():
-        rec.log(path, rr.SeriesLines(colors=[colour], names=[name], widths=[1.2]), static=True)
-    for side, colour in SIDE_COLOURS.items():
-        # static colour and size: the per-row columns then carry positions only
-        rec.log(PHASE[side], rr.Points2D.from_fields(colors=[colour], radii=[0.01]), static=True)
-        rec.log(POINCARE[side], rr.Points2D.from_fields(colors=[colour], radii=[0.03]), static=True)
+def log_series_styles(rec: rr.RecordingStream, root: str = "", keys: Iterable[str] = SERIES) -> None:
+    """Static series names, colours and the min/max aggregation (apply on every timeline)."""
+    for key in keys:
+        _, _, name, colour = SERIES[key]
+        rec.log(f"{root}/{key}", rr.SeriesLines(colors=[colour], names=[name], widths=[1.2],
+                                                aggregation_policy=AGGREGATION), static=True)
 
 
 def log_notes(rec: rr.RecordingStream, markdown: str) -> None:
     rec.log(NOTES, rr.TextDocument(markdown, media_type=rr.MediaType.MARKDOWN), static=True)
 
 
-def log_events(rec: rr.RecordingStream, events: Iterable) -> None:
+def log_events(rec: rr.RecordingStream, events: Iterable, root: str = "") -> None:
     """Guard events (:class:`mcdea_sim.simulator.GuardEvent`) as text logs at their time."""
     for event in events:
         rec.set_time(TIMELINE, duration=float(event.time))
         side = f" side {event.side}" if event.side else ""
-        rec.log(EVENTS, rr.TextLog(f"{event.kind}{side}: {event.detail}".rstrip(": "),
+        prefix = f"{root.strip('/')} sweep: " if root else ""
+        rec.log(EVENTS, rr.TextLog(f"{prefix}{event.kind}{side}: {event.detail}".rstrip(": "),
                                    level=rr.TextLogLevel.WARN))
     rec.reset_time()
 
@@ -208,16 +268,24 @@ class RunLogger:
         are kept on a stride of the sample grid (exact samples, no
         averaging). None logs every row.
     spectrum_every_s:
-        Simulation time between spectra, s.
+        Simulation time between spectra, s (the first one after this long).
     spectrum_window_s:
-        Length of the window a spectrum is taken over, s.
+        Length of the window a spectrum is taken over, s (shorter for the
+        first spectra, while less has been seen).
     envelope_window_s:
         History used for the envelope of each new block, s.
+    root:
+        Entity path prefix of the time series (a sweep direction: ``/forward``).
+    plots:
+        Log the spectrum, phase portrait and Poincare section (runs; not sweeps).
+    series:
+        The keys of :data:`SERIES` to log.
     """
 
     def __init__(self, rec: rr.RecordingStream, display_rate: float | None = None,
                  spectrum_every_s: float = 0.25, spectrum_window_s: float = 1.0,
-                 envelope_window_s: float = 2.0) -> None:
+                 envelope_window_s: float = 2.0, root: str = "", plots: bool = True,
+                 series: Iterable[str] = tuple(SERIES)) -> None:
         if display_rate is not None and not display_rate > 0:
             raise ConfigError(f"display_rate = {display_rate!r}: must be positive (Hz) or None")
         if not (spectrum_every_s > 0 and spectrum_window_s > 0 and envelope_window_s > 0):
@@ -227,14 +295,29 @@ class RunLogger:
         self.spectrum_every_s = spectrum_every_s
         self.spectrum_window_s = spectrum_window_s
         self.envelope_window_s = envelope_window_s
+        self.root = root.rstrip("/")
+        self.plots = plots
+        self.series = tuple(series)
         self._history = np.zeros((0, len(SAMPLE_COLUMNS)))
         self._period: float | None = None
         self._stride = 1
+        self._t0: float | None = None
         self._next_spectrum: float | None = None
+        self.phase_frame = plot2d.Frame(PHASE_ROOT, "d (mm)", "v (m/s)")
+        self.poincare_frame = plot2d.Frame(POINCARE_ROOT, "d (mm)", "v (m/s)")
+        self.spectrum_frame = plot2d.Frame(SPECTRUM_ROOT, "frequency (Hz)", "amplitude (mm)")
         self.rows_seen = 0
         self.rows_logged = 0
         self.spectra_logged = 0
         self.poincare_logged = 0
+        log_series_styles(rec, self.root, self.series)
+        if plots:
+            for side, colour in SIDE_COLOURS.items():
+                # static colour and size: the per-row columns then carry positions only
+                rec.log(PHASE[side], rr.Points2D.from_fields(colors=[colour], radii=[rr.Radius.ui_points(1.5)]),
+                        static=True)
+                rec.log(POINCARE[side], rr.Points2D.from_fields(colors=[colour],
+                                                                radii=[rr.Radius.ui_points(3.0)]), static=True)
 
     # ---- the pipeline -------------------------------------------------------
     def feed(self, data: np.ndarray) -> None:
@@ -245,6 +328,8 @@ class RunLogger:
         if len(data) == 0:
             return
         self.rows_seen += len(data)
+        if self._t0 is None:
+            self._t0 = float(data[0, 0])
         self._learn_period(data)
         if len(self._history) and self._period is not None \
                 and data[0, 0] - self._history[-1, 0] > 1.5 * self._period:
@@ -255,9 +340,12 @@ class RunLogger:
         # the rows of the context on the display grid: the newly shown rows are its tail; the
         # envelope and the drive statistics use it (1/stride of the work at high rates)
         grid = context[self._display_rows(context[:, 0])] if self._stride > 1 else context
+        if self.plots:
+            self._fit_phase_frames(data)
         self._log_series(context[new][shown], grid)
-        self._log_poincare(context, len(context) - len(data), grid)
-        self._log_spectra(context, data[0, 0], data[-1, 0])
+        if self.plots:
+            self._log_poincare(context, len(context) - len(data), grid)
+            self._log_spectra(context, data[-1, 0])
         keep = max(self.spectrum_window_s, self.envelope_window_s)
         self._history = context[context[:, 0] > data[-1, 0] - keep - 1e-12]
 
@@ -275,21 +363,59 @@ class RunLogger:
         index = np.rint(t / self._period).astype(np.int64)
         return index % self._stride == 0
 
+    def _fit_phase_frames(self, data: np.ndarray) -> None:
+        """Axes of the phase portrait and the Poincare section that hold every
+        state of the block (both magnets), logged again wider when needed."""
+        d = data[:, [COL["d_I"], COL["d_II"]]] * MM
+        v = data[:, [COL["v_I"], COL["v_II"]]]
+        if not (np.isfinite(d).any() and np.isfinite(v).any()):
+            return
+        x_range = (float(np.nanmin(d)), float(np.nanmax(d)))
+        y_range = (float(np.nanmin(v)), float(np.nanmax(v)))
+        self.rec.set_time(TIMELINE, duration=float(data[0, 0]))
+        for frame in (self.phase_frame, self.poincare_frame):
+            frame.fit(self.rec, x_range, y_range, min_span=(0.1, 0.01))
+        self.rec.reset_time()
+
+    def _drive_period(self, grid: np.ndarray) -> float | None:
+        """Period of the slowest drive in ``grid`` (s), or of the response of
+        ``d_I`` without a drive; None when neither oscillates."""
+        t = grid[:, 0]
+        drives = [derived.drive_frequency(t, grid[:, COL[f"phi_{side}"]]) for side in ("I", "II")]
+        drives = [f for f in drives if f > 0]
+        if drives:
+            return 1.0 / min(drives)
+        d = grid[:, COL["d_I"]]
+        if len(d) >= 16 and np.isfinite(d).all() and np.ptp(d) > 0:
+            f, _ = analysis.dominant_frequency(t, d, fmin=0.2)
+            return 1.0 / f if f > 0 else None
+        return None
+
     def _log_series(self, rows: np.ndarray, grid: np.ndarray) -> None:
         if len(rows) == 0:
             return
         t = rows[:, 0]
-        in_phase, antiphase = derived.modal_coordinates(rows[:, COL["d_I"]], rows[:, COL["d_II"]])
         values = {name: rows[:, COL[name]] for name in ("d_I", "d_II", "phi_I", "phi_II")}
-        values["in_phase"], values["antiphase"] = in_phase, antiphase
-        for key, side in (("env_I", "d_I"), ("env_II", "d_II")):
-            values[key] = derived.envelope(grid[:, COL[side]])[len(grid) - len(rows):]
+        keys = {SERIES[key][0] for key in self.series}
+        if keys & {"in_phase", "antiphase"}:
+            values["in_phase"], values["antiphase"] = derived.modal_coordinates(rows[:, COL["d_I"]],
+                                                                                rows[:, COL["d_II"]])
+        if keys & {"env_I", "env_II"}:
+            period = self._drive_period(grid)
+            dt = float(np.median(np.diff(grid[:, 0]))) if len(grid) > 1 else 0.0
+            samples = round(period / dt) if period and dt > 0 else 1
+            for key, side in (("env_I", "d_I"), ("env_II", "d_II")):
+                values[key] = derived.envelope(grid[:, COL[side]], samples)[len(grid) - len(rows):]
         times = [rr.TimeColumn(TIMELINE, duration=t)]
-        for path, (key, scale, _, _) in SERIES.items():
-            self.rec.send_columns(path, indexes=times, columns=rr.Scalars.columns(scalars=values[key] * scale))
-        for side in ("I", "II"):
-            positions = np.column_stack([rows[:, COL[f"d_{side}"]] * MM, rows[:, COL[f"v_{side}"]]])
-            self.rec.send_columns(PHASE[side], indexes=times, columns=rr.Points2D.columns(positions=positions))
+        for key in self.series:
+            name, scale, _, _ = SERIES[key]
+            self.rec.send_columns(f"{self.root}/{key}", indexes=times,
+                                  columns=rr.Scalars.columns(scalars=values[name] * scale))
+        if self.plots:
+            for side in ("I", "II"):
+                positions = np.column_stack([rows[:, COL[f"d_{side}"]] * MM, rows[:, COL[f"v_{side}"]]])
+                self.rec.send_columns(PHASE[side], indexes=times,
+                                      columns=rr.Points2D.columns(positions=positions))
         self.rows_logged += len(rows)
 
     def _log_poincare(self, context: np.ndarray, first_new: int, grid: np.ndarray) -> None:
@@ -312,18 +438,17 @@ class RunLogger:
             if name == "I":
                 self.poincare_logged += len(times)
 
-    def _log_spectra(self, context: np.ndarray, t_first: float, t_last: float) -> None:
+    def _log_spectra(self, context: np.ndarray, t_last: float) -> None:
         if self._next_spectrum is None:
-            self._next_spectrum = t_first + self.spectrum_window_s
+            self._next_spectrum = self._t0 + self.spectrum_every_s
         t = context[:, 0]
         while self._next_spectrum <= t_last + 1e-12:
             at = self._next_spectrum
             self._next_spectrum += self.spectrum_every_s
-            lo, hi = np.searchsorted(t, [at - self.spectrum_window_s, at + 1e-12])
+            lo, hi = np.searchsorted(t, [at - self.spectrum_window_s - 1e-12, at + 1e-12])
             if hi - lo < 32:
                 continue
-            window = context[lo:hi]
-            self.log_spectrum(at, window)
+            self.log_spectrum(at, context[lo:hi])
 
     def log_spectrum(self, at: float, window: np.ndarray) -> None:
         """Spectrum of ``d_I`` over the rows ``window`` logged at time ``at``
@@ -334,24 +459,43 @@ class RunLogger:
             return
         drives = {name: derived.drive_frequency(t, window[:, COL[f"phi_{name}"]]) for name in ("I", "II")}
         nyquist = 0.5 / float(np.median(np.diff(t)))
-        f_max = min(nyquist, max(250.0, 2.5 * max(drives.values())))
+        highest = max(drives.values())
+        f_max = min(nyquist, SPECTRUM_SPAN * highest if highest > 0 else SPECTRUM_UNDRIVEN_HZ)
         freqs, amp = derived.window_spectrum(t, d_i, f_max)
         amp = amp * MM
         width = float(freqs[1] - freqs[0])
         self.rec.set_time(TIMELINE, duration=float(at))
-        self.rec.log(SPECTRUM, rr.BarChart(amp, abscissa=freqs, widths=np.full(len(freqs), width),
-                                           color=(90, 90, 90)))
-        top = float(amp.max()) * 1.1 if amp.max() > 0 else 1.0
+        frame = self.spectrum_frame
+        frame.fit(self.rec, (0.0, f_max), (0.0, float(amp.max()) if amp.max() > 0 else 1e-3),
+                  pad=0.0, min_span=(1.0, 1e-3))
+        self.rec.log(SPECTRUM, rr.LineStrips2D([np.column_stack([freqs, amp])], colors=[SPECTRUM_COLOUR],
+                                               radii=[rr.Radius.ui_points(1.0)]))
         if drives["II"] > 0 and drives["I"] > 0 and abs(drives["II"] - drives["I"]) < width:
             drives["II"] = 0.0           # same frequency: one set of marks
-        for name, f_drive in drives.items():
-            for key, ratio in MARK_RATIOS.items():
-                path = f"{SPECTRUM_MARKS}/{name}_{key}"
-                if f_drive > 0 and ratio * f_drive <= f_max:
-                    self.rec.log(path, rr.BarChart([top], abscissa=[ratio * f_drive], widths=[width],
-                                                   color=MARK_COLOURS[key]))
-                else:
-                    self.rec.log(path, rr.Clear(recursive=False))
+        top = frame.y_range[1]
+        for row, (name, f_drive) in enumerate(drives.items()):
+            marks = [(key, ratio * f_drive) for key, ratio in MARK_RATIOS.items()
+                     if f_drive > 0 and ratio * f_drive <= frame.x_range[1]]
+            path = f"{SPECTRUM_MARKS}/{name}"
+            if not marks:
+                self.rec.log(path, rr.Clear(recursive=True))
+                continue
+            colour = SIDE_COLOURS[name]
+            self.rec.log(path, rr.LineStrips2D([[[f, 0.0], [f, top]] for _, f in marks], colors=[colour],
+                                               radii=[rr.Radius.ui_points(0.8)]))
+            # the names at the top, membrane II's a line lower (31 and 32 Hz overlap)
+            label_y = top * (0.97 - 0.08 * row)
+            self.rec.log(f"{path}/labels", rr.Points2D(
+                [[f, label_y] for _, f in marks], radii=[plot2d.ANCHOR_RADIUS], colors=[colour],
+                labels=[key.replace("f", f"f_{name}") for key, _ in marks], show_labels=True))
+        caption = ", ".join(f"drive {name} f_{name} = {f:.1f} Hz" for name, f in drives.items() if f > 0)
+        self.rec.log(f"{SPECTRUM_MARKS}/caption", rr.Points2D(
+            [[0.72 * frame.x_range[1], top * 0.80]], radii=[plot2d.ANCHOR_RADIUS], colors=[plot2d.LABEL_COLOUR],
+            labels=[caption or "no AC drive"], show_labels=True))
+        peak = int(np.argmax(amp))
+        self.rec.log(f"{SPECTRUM}/peak", rr.Points2D(
+            [[freqs[peak], amp[peak]]], radii=[rr.Radius.ui_points(2.5)], colors=[SPECTRUM_COLOUR],
+            labels=[f"d_I {amp[peak]:.3f} mm at {freqs[peak]:.1f} Hz"], show_labels=True))
         self.rec.reset_time()
         self.spectra_logged += 1
 
@@ -364,38 +508,106 @@ def log_samples(rec: rr.RecordingStream, data: np.ndarray, **options) -> RunLogg
     return logger
 
 
-def log_sweep(rec: rr.RecordingStream, direction: str, t: np.ndarray, d_i: np.ndarray,
-              drive_hz: np.ndarray, peaks: Sequence[analysis.Peak], window_s: float) -> None:
-    """Frequency response of one sweep direction: amplitude of ``d_I``
-    (half peak-to-peak per window of ``window_s`` s, mm) against the drive
-    frequency, and the peaks annotated with their harmonic and mode."""
-    if direction not in DIRECTION_COLOURS:
-        raise ConfigError(f"direction = {direction!r}: allowed are {', '.join(DIRECTION_COLOURS)}")
-    colour = DIRECTION_COLOURS[direction]
-    _, freq, amp = analysis.sweep_envelope(t, d_i, drive_hz, window_s)
-    amp_mm = amp * MM
-    path = f"{SWEEP}/{direction}/amplitude_I"
-    rec.log(path, rr.SeriesLines(colors=[colour], names=[f"{direction} sweep, amplitude of d_I (mm)"],
-                                 widths=[1.5]), static=True)
-    rec.send_columns(path, indexes=[rr.TimeColumn(FREQ_TIMELINE, sequence=np.rint(freq * 1e3).astype(np.int64))],
-                     columns=rr.Scalars.columns(scalars=amp_mm))
-    width = float(np.median(np.abs(np.diff(freq)))) if len(freq) > 1 else 1.0
-    rec.log(f"{FREQ_RESPONSE}/{direction}",
-            rr.BarChart(amp_mm, abscissa=freq, widths=np.full(len(freq), width), color=(*colour, 150)),
-            static=True)
-    for k, peak in enumerate(peaks, start=1):
-        ppath = f"{SWEEP}/{direction}/peaks/p{k}"
-        rec.log(ppath, rr.SeriesPoints(colors=[colour], markers=["diamond"], marker_sizes=[6.0],
-                                       names=[peak_label(direction, k, peak)]), static=True)
-        rec.set_time(FREQ_TIMELINE, sequence=round(peak.drive_hz * 1e3))
-        rec.log(ppath, rr.Scalars(peak.amplitude_m * MM))
-    rec.reset_time()
+def sweep_window_s(rate: float) -> float:
+    """Envelope window of a sweep at ``rate`` Hz/s, s: half a hertz of drive
+    change, within 0.1..1 s (the default of :func:`mcdea_sim.experiments.sweep`)."""
+    return min(1.0, max(0.1, 0.5 / rate))
+
+
+def harmonic_name(harmonic: str) -> str:
+    return {"super": "superharmonic (2f)", "primary": "primary (f)", "sub": "subharmonic (f/2)"}.get(
+        harmonic, harmonic)
 
 
 def peak_label(direction: str, k: int, peak: analysis.Peak) -> str:
     """``forward P1: 32.01 Hz, super in-phase (response 63.89 Hz)``."""
     return (f"{direction} P{k}: {peak.drive_hz:.2f} Hz, {peak.harmonic} {peak.mode} "
             f"(response {peak.response_hz:.2f} Hz)")
+
+
+#: peaks of two directions closer than this (Hz), of the same harmonic and mode, share a label
+PAIR_HZ = 5.0
+
+
+def peak_labels(peaks_by_direction: dict[str, Sequence[analysis.Peak]]) -> list[tuple[float, float, str]]:
+    """(drive Hz, amplitude mm, text) of each label of the frequency response:
+    a peak seen in both directions (same harmonic and mode, within
+    :data:`PAIR_HZ`) gets one label with both frequencies."""
+    directions = list(peaks_by_direction)
+    pending = {d: list(enumerate(peaks_by_direction[d], start=1)) for d in directions}
+    labels = []
+    first = directions[0] if directions else None
+    for k, peak in pending.get(first, []):
+        twin = None
+        for other in directions[1:]:
+            for j, (m, candidate) in enumerate(pending[other]):
+                if (candidate.harmonic, candidate.mode) == (peak.harmonic, peak.mode) \
+                        and abs(candidate.drive_hz - peak.drive_hz) < PAIR_HZ:
+                    twin = (other, m, candidate)
+                    del pending[other][j]
+                    break
+            if twin:
+                break
+        lines = [f"{first} {peak.drive_hz:.2f} Hz"]
+        amplitude = peak.amplitude_m
+        if twin:
+            lines.append(f"{twin[0]} {twin[2].drive_hz:.2f} Hz")
+            amplitude = max(amplitude, twin[2].amplitude_m)
+        lines.append(f"{harmonic_name(peak.harmonic)}, {peak.mode}")
+        labels.append((peak.drive_hz, amplitude * MM, "\n".join(lines)))
+    for other in directions[1:]:
+        for _, peak in pending[other]:
+            labels.append((peak.drive_hz, peak.amplitude_m * MM,
+                           f"{other} {peak.drive_hz:.2f} Hz\n{harmonic_name(peak.harmonic)}, {peak.mode}"))
+    return sorted(labels)
+
+
+def log_frequency_response(rec: rr.RecordingStream, curves: dict[str, tuple[np.ndarray, np.ndarray]],
+                           peaks_by_direction: dict[str, Sequence[analysis.Peak]],
+                           sweeps: dict[str, tuple[float, float]]) -> plot2d.Frame:
+    """The frequency response plot: ``curves`` maps a direction to (drive Hz,
+    amplitude of d_I in mm); ``sweeps`` to its (from, to) Hz. Static."""
+    frame = plot2d.Frame(FREQ_RESPONSE, "drive frequency (Hz)", "amplitude of d_I (mm)")
+    f_all = np.concatenate([c[0] for c in curves.values()])
+    a_all = np.concatenate([c[1] for c in curves.values()])
+    labels = peak_labels(peaks_by_direction)
+    top = float(np.nanmax(a_all)) if len(a_all) else 1.0
+    # room above the highest peak for its label
+    frame.fit(rec, (float(np.nanmin(f_all)), float(np.nanmax(f_all))), (0.0, top * 1.3), pad=0.0,
+              min_span=(1.0, 1e-3))
+    (x0, x1), (y0, y1) = frame.x_range, frame.y_range
+    for row, (direction, (freq, amp)) in enumerate(curves.items()):
+        colour = DIRECTION_COLOURS.get(direction, (200, 200, 200))
+        rec.log(f"{frame.data}/{direction}", rr.LineStrips2D([np.column_stack([freq, amp])], colors=[colour],
+                                                             radii=[rr.Radius.ui_points(1.2)]), static=True)
+        found = peaks_by_direction.get(direction, [])
+        if found:
+            rec.log(f"{frame.data}/peaks/{direction}", rr.Points2D(
+                [[p.drive_hz, p.amplitude_m * MM] for p in found], colors=[colour],
+                radii=[rr.Radius.ui_points(3.5)]), static=True)
+        f_from, f_to = sweeps[direction]
+        # the legend: each direction's name in its colour, top left inside the box
+        rec.log(f"{frame.data}/legend/{direction}", rr.Points2D(
+            [[x0 + 0.2 * (x1 - x0), y1 - (0.04 + 0.07 * row) * (y1 - y0)]], radii=[plot2d.ANCHOR_RADIUS],
+            colors=[colour], labels=[f"{direction} sweep {f_from:g} -> {f_to:g} Hz"], show_labels=True),
+            static=True)
+    # labels above their peak; neighbours closer than a sixth of the axis alternate in height
+    anchors, leaders, texts = [], [], []
+    last_f, lift = -math.inf, 0
+    for f, a, text in labels:
+        lift = (lift + 1) % 2 if f - last_f < (x1 - x0) / 6 else 0
+        last_f = f
+        y = min(a + (0.06 + 0.13 * lift) * (y1 - y0), y1 - 0.12 * (y1 - y0))
+        anchors.append([f, y])
+        leaders.append([[f, a], [f, y]])
+        texts.append(text)
+    if anchors:
+        rec.log(f"{frame.data}/labels", rr.Points2D(anchors, radii=[plot2d.ANCHOR_RADIUS],
+                                                    colors=[(230, 230, 230)], labels=texts, show_labels=True),
+                static=True)
+        rec.log(f"{frame.data}/labels/leaders", rr.LineStrips2D(leaders, colors=[(120, 120, 120)],
+                                                                radii=[rr.Radius.ui_points(0.5)]), static=True)
+    return frame
 
 
 def log_peak_table(rec: rr.RecordingStream, peaks_by_direction: dict[str, Sequence[analysis.Peak]]) -> None:
@@ -405,7 +617,7 @@ def log_peak_table(rec: rr.RecordingStream, peaks_by_direction: dict[str, Sequen
     for direction, peaks in peaks_by_direction.items():
         for k, p in enumerate(peaks, start=1):
             lines.append(f"| {direction} | P{k} | {p.drive_hz:.2f} | {p.amplitude_m * MM:.4f} | "
-                         f"{p.response_hz:.2f} | {p.harmonic} | {p.mode} |")
+                         f"{p.response_hz:.2f} | {harmonic_name(p.harmonic)} | {p.mode} |")
     rec.log(PEAKS_TABLE, rr.TextDocument("\n".join(lines), media_type=rr.MediaType.MARKDOWN), static=True)
 
 
@@ -414,8 +626,13 @@ def run_notes(scene, samples_count: int, extra: str = "") -> str:
     drive = "\n".join(f"- drive {name}: `{signal!r}`" for name, signal in zip(("I", "II"), scene.drive))
     return (f"# {scene.name}\n\n{scene.description.strip()}\n\n{drive}\n"
             f"- integrator: {scene.integrator.label()}\n- samples: {samples_count}\n\n"
-            f"Time series in mm (displacement), kV (voltage); phase portrait d in mm "
-            f"(right) against v in m/s (down, Rerun's 2D convention).\n{extra}")
+            f"Units: displacement mm, voltage kV, velocity m/s, frequency Hz, time s. The beat "
+            f"envelope is the amplitude of the analytic signal averaged over one drive period.\n{extra}")
+
+
+def time_span(t: np.ndarray) -> tuple[float, float] | None:
+    """(first, last) of the sample times ``t`` (s), None when empty."""
+    return (float(np.min(t)), float(np.max(t))) if len(t) else None
 
 
 def close_recording(rec: rr.RecordingStream, timeout_s: float = 60.0) -> None:
@@ -428,7 +645,7 @@ def record_run(path: str | Path, scene, samples, events: Iterable = ()) -> None:
     """Write an offline run of ``scene`` (:class:`mcdea_sim.simulator.Samples`)
     to the .rrd file ``path``: every sample, spectra, phase portrait,
     Poincare points, guard events and notes."""
-    rec = open_recording(path)
+    rec = open_recording(path, span=time_span(samples.t))
     logger = log_samples(rec, samples.data)
     beats = ""
     if len(samples) > 64:
@@ -440,31 +657,51 @@ def record_run(path: str | Path, scene, samples, events: Iterable = ()) -> None:
     close_recording(rec)
 
 
-def sweep_window_s(rate: float) -> float:
-    """Envelope window of a sweep at ``rate`` Hz/s, s: half a hertz of drive
-    change, within 0.1..1 s (the default of :func:`mcdea_sim.experiments.sweep`)."""
-    return min(1.0, max(0.1, 0.5 / rate))
+def log_sweep_direction(rec: rr.RecordingStream, direction: str, result) -> tuple[np.ndarray, np.ndarray]:
+    """The time series of one sweep direction (:class:`mcdea_sim.experiments.SweepResult`)
+    under ``/<direction>``; returns its frequency response (drive Hz, amplitude
+    of d_I in mm: half peak-to-peak per window of :func:`sweep_window_s`)."""
+    if direction not in DIRECTION_COLOURS:
+        raise ConfigError(f"direction = {direction!r}: allowed are {', '.join(DIRECTION_COLOURS)}")
+    root = f"/{direction}"
+    RunLogger(rec, root=root, plots=False, series=SWEEP_SERIES).feed(result.samples.data)
+    t = result.samples.t
+    stride = max(1, round(1.0 / (DRIVE_RATE_HZ * float(np.median(np.diff(t)))))) if len(t) > 1 else 1
+    colour = DIRECTION_COLOURS[direction]
+    path = f"{root}/{DRIVE_SERIES}"
+    rec.log(path, rr.SeriesLines(colors=[colour], names=[f"drive frequency, {direction} (Hz)"], widths=[1.5]),
+            static=True)
+    rec.send_columns(path, indexes=[rr.TimeColumn(TIMELINE, duration=t[::stride])],
+                     columns=rr.Scalars.columns(scalars=result.drive_hz[::stride]))
+    # the two directions on one axis: each phi_I in its direction's colour
+    rec.log(f"{root}/timeseries/voltage/phi_I", rr.SeriesLines(
+        colors=[colour], names=[f"phi_I, {direction} (kV)"], widths=[1.2], aggregation_policy=AGGREGATION),
+        static=True)
+    _, freq, amp = analysis.sweep_envelope(t, result.samples.column("d_I"), result.drive_hz,
+                                           sweep_window_s(result.rate))
+    return freq, amp * MM
 
 
 def record_sweep(path: str | Path, scene, results: dict) -> None:
     """Write sweeps of ``scene`` to the .rrd file ``path``.
 
     ``results`` maps ``"forward"``/``"backward"`` to
-    :class:`mcdea_sim.experiments.SweepResult`; the time series, spectra and
-    phase portrait are those of the first result, the frequency response
-    and peaks those of all."""
-    rec = open_recording(path, sweep=True)
-    first = next(iter(results.values()))
-    log_samples(rec, first.samples.data)
-    for direction, result in results.items():
-        log_sweep(rec, direction, result.samples.t, result.samples.column("d_I"), result.drive_hz,
-                  result.peaks, sweep_window_s(result.rate))
-    log_peak_table(rec, {d: r.peaks for d, r in results.items()})
+    :class:`mcdea_sim.experiments.SweepResult`: the time series of each
+    (under ``/forward``, ``/backward``), the frequency response of all on
+    one plot with every peak labelled, and the peak table."""
+    rec = open_recording(path, sweep=list(results),
+                         span=time_span(np.concatenate([r.samples.t for r in results.values()])))
+    curves = {direction: log_sweep_direction(rec, direction, result) for direction, result in results.items()}
+    peaks = {d: r.peaks for d, r in results.items()}
+    log_frequency_response(rec, curves, peaks, {d: (r.f_from, r.f_to) for d, r in results.items()})
+    log_peak_table(rec, peaks)
     sweeps = "\n".join(f"- {d} sweep {r.f_from:g} -> {r.f_to:g} Hz at {r.rate:g} Hz/s, "
                        f"{len(r.peaks)} peaks" for d, r in results.items())
+    first = next(iter(results.values()))
     log_notes(rec, run_notes(scene, len(first.samples),
-                             f"{sweeps}\n\nThe time series are those of the {next(iter(results))} sweep. "
-                             f"The frequency response is a bar chart (any timeline) and a series on "
-                             f"the `{FREQ_TIMELINE}` timeline with the peaks as labelled points.\n"))
-    log_events(rec, first.simulator.events)
+                             f"{sweeps}\n\nEach sweep starts from the scene's initial state at t = 0. The "
+                             f"frequency response is the half peak-to-peak amplitude of d_I per window of "
+                             f"{sweep_window_s(first.rate):g} s against the drive frequency there.\n"))
+    for direction, result in results.items():
+        log_events(rec, result.simulator.events, root=f"/{direction}")
     close_recording(rec)
