@@ -60,3 +60,49 @@ def _tensor(cell) -> np.ndarray:
     if isinstance(buffer, tuple):       # union as (type name, values)
         buffer = buffer[1]
     return np.asarray(buffer, dtype=float)
+
+
+def _points(cell) -> np.ndarray:
+    return np.array(cell, dtype=float).reshape(-1, 2)
+
+
+class RrdPlots:
+    """The 2D plots (:mod:`mcdea_sim.viz.plot2d`) of an :class:`Rrd`."""
+
+    def __init__(self, rrd: Rrd) -> None:
+        self.rrd = rrd
+
+    def column(self, entity: str, component: str, index: str = "sim_time", static: bool = False):
+        """(times ns or None, cells) of one component; static cells when ``static``."""
+        if static:
+            tbl = self.rrd.store.reader(index=None, contents=entity).to_arrow_table()
+            name = f"{entity}:{component}"
+            return None, tbl[name].to_pylist() if name in tbl.column_names else []
+        tbl = self.rrd.table(entity, index)
+        name = f"{entity}:{component}"
+        if name not in tbl.column_names:
+            return np.zeros(0, dtype=np.int64), []
+        times = tbl[index].to_numpy().astype("timedelta64[ns]").astype(np.int64)
+        cells = tbl[name].to_pylist()
+        keep = [i for i, c in enumerate(cells) if c]
+        return times[keep], [cells[i] for i in keep]
+
+    def strips(self, entity: str, static: bool = False) -> list[tuple[int | None, list[np.ndarray]]]:
+        """(time ns, [strip [k, 2]]) of every LineStrips2D row of ``entity``."""
+        times, cells = self.column(entity, "LineStrips2D:strips", static=static)
+        times = [None] * len(cells) if times is None else times
+        return [(t, [_points(s) for s in cell]) for t, cell in zip(times, cells) if cell]
+
+    def labelled_points(self, entity: str, static: bool = False):
+        """(time ns, positions [k, 2], labels) of every Points2D row with labels."""
+        times, positions = self.column(entity, "Points2D:positions", static=static)
+        _, labels = self.column(entity, "Points2D:labels", static=static)
+        times = [None] * len(positions) if times is None else times
+        return [(t, _points(p), list(lab) if lab else []) for t, p, lab in
+                zip(times, positions, labels + [None] * (len(positions) - len(labels)))]
+
+    def transform(self, root: str) -> tuple[np.ndarray, np.ndarray]:
+        """(translation [3], scale [3]) of the static transform of ``<root>/data``."""
+        _, translation = self.column(f"{root}/data", "Transform3D:translation", static=True)
+        _, scale = self.column(f"{root}/data", "Transform3D:scale", static=True)
+        return np.asarray(translation[-1][0], dtype=float), np.asarray(scale[-1][0], dtype=float)

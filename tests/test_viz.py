@@ -17,7 +17,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from rrd import Rrd
+from rrd import Rrd, RrdPlots
+from scipy import ndimage
 from scipy import signal as sps
 
 from mcdea_sim import scenes
@@ -60,13 +61,16 @@ def test_run_recording_holds_the_samples_of_the_out_file(case_a_run):
     _, antiphase = rrd.scalars("/timeseries/modes/antiphase")
     np.testing.assert_allclose(in_phase, 0.5e3 * (out["d_I"] + out["d_II"]), rtol=1e-14)
     np.testing.assert_allclose(antiphase, 0.5e3 * (out["d_I"] - out["d_II"]), rtol=1e-14)
-    # the beat envelope is the magnitude of the analytic signal (scipy) of d about its mean
+    # the beat envelope is the magnitude of the analytic signal (scipy) of d about its mean,
+    # averaged over one period of the 63 Hz drive (scipy.ndimage)
+    period_samples = round(1.0 / CASE_A_DRIVE_HZ / (out["t"][1] - out["t"][0]))
     for side in ("I", "II"):
         _, env = rrd.scalars(f"/timeseries/envelope/d_{side}")
         d = out[f"d_{side}"]
-        np.testing.assert_allclose(env, 1e3 * np.abs(sps.hilbert(d - d.mean())), rtol=1e-9, atol=1e-12)
+        ref = ndimage.uniform_filter1d(np.abs(sps.hilbert(d - d.mean())), period_samples, mode="nearest")
+        np.testing.assert_allclose(env, 1e3 * ref, rtol=1e-9, atol=1e-12)
     # phase portrait: (d in mm, v in m/s) for every sample (stored as float32)
-    times, pos = rrd.points("/phase/I")
+    times, pos = rrd.points("/phase/data/I")
     assert len(pos) == len(out["t"])
     np.testing.assert_allclose(pos[:, 0], out["d_I"] * 1e3, rtol=2e-7)
     np.testing.assert_allclose(pos[:, 1], out["v_I"], rtol=2e-7, atol=1e-9)
@@ -74,7 +78,7 @@ def test_run_recording_holds_the_samples_of_the_out_file(case_a_run):
 
 def test_poincare_points_are_once_per_drive_period(case_a_run):
     out, rrd = case_a_run
-    times, pos = rrd.points("/poincare/I")
+    times, pos = rrd.points("/poincare/data/I")
     period = 1.0 / CASE_A_DRIVE_HZ
     assert abs(len(times) - RUN_S / period) <= 1.0
     np.testing.assert_allclose(np.diff(times) * 1e-9, period, atol=1e-5)
@@ -88,73 +92,176 @@ def test_poincare_points_are_once_per_drive_period(case_a_run):
 
 def test_spectrum_and_drive_marks(case_a_run):
     out, rrd = case_a_run
-    spectra = rrd.bar_charts("/spectrum/d_I")
-    assert len(spectra) >= 2
-    at_ns, freqs, amp = spectra[-1]
+    plots = RrdPlots(rrd)
+    spectra = plots.strips("/spectrum/data/d_I")
+    # from the first window on: every 0.25 s from the start, the first ones over what there is
+    assert spectra[0][0] * 1e-9 == pytest.approx(out["t"][0] + 0.25, abs=1e-6)
+    assert len(spectra) == math.floor((out["t"][-1] - out["t"][0]) / 0.25 + 1e-9)
+    at_ns, (curve,) = spectra[-1]
     at = at_ns * 1e-9
+    freqs, amp = curve[:, 0], curve[:, 1]
     # independent: numpy FFT of the last second of d_I with a Hann window, amplitude-corrected
     window = (out["t"] > at - 1.0 - 1e-9) & (out["t"] <= at + 1e-9)
     x = out["d_I"][window]
     w = np.hanning(len(x))
     ref = 2e3 * np.abs(np.fft.rfft((x - x.mean()) * w)) / w.sum()
     ref_f = np.fft.rfftfreq(len(x), out["t"][1] - out["t"][0])
-    np.testing.assert_allclose(freqs, ref_f[:len(freqs)], rtol=1e-12)
-    np.testing.assert_allclose(amp, ref[:len(freqs)], rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(freqs, ref_f[:len(freqs)], rtol=1e-6)     # float32 in the strip
+    np.testing.assert_allclose(amp, ref[:len(freqs)], rtol=1e-5, atol=1e-7)
+    # the x range: up to three times the drive frequency
+    assert 3 * CASE_A_DRIVE_HZ - 1.5 <= freqs[-1] <= 3 * CASE_A_DRIVE_HZ
     # the primary response at the drive frequency dominates this spectrum
     assert abs(freqs[np.argmax(amp)] - CASE_A_DRIVE_HZ) <= 1.0
-    for mark, ratio in (("I_half", 0.5), ("I_1x", 1.0), ("I_2x", 2.0)):
-        charts = [c for c in rrd.bar_charts(f"/spectrum/marks/{mark}") if c[0] == at_ns]
-        assert len(charts) == 1, mark
-        assert abs(charts[0][1][0] - ratio * CASE_A_DRIVE_HZ) < 0.05 * ratio, mark
-        assert charts[0][2][0] >= amp.max()       # a bar over the spectrum
+    (_, marks), = [m for m in plots.strips("/spectrum/data/marks/I") if m[0] == at_ns]
+    names = next(lab for t, _, lab in plots.labelled_points("/spectrum/data/marks/I/labels") if t == at_ns)
+    assert names == ["f_I/2", "f_I", "2f_I"]
+    for strip, ratio in zip(marks, (0.5, 1.0, 2.0)):
+        assert abs(strip[0, 0] - ratio * CASE_A_DRIVE_HZ) < 0.05 * ratio
+        assert strip[1, 1] >= 0.8 * amp.max()         # a line up to the top of the spectrum
     # membrane II is not driven: no marks for it
-    columns = rrd.table("/spectrum/marks/II_1x").column_names
-    assert "/spectrum/marks/II_1x:BarChart:values" not in columns
+    assert not [m for m in plots.strips("/spectrum/data/marks/II") if m[0] == at_ns]
 
 
-def test_blueprint_is_stored_and_lays_out_the_views(case_a_run):
+def _to_view(plots: RrdPlots, root: str, xy: np.ndarray) -> np.ndarray:
+    translation, scale = plots.transform(root)
+    return xy * scale[:2] + translation[:2]
+
+
+@pytest.mark.parametrize("root", ["/phase", "/poincare"])
+def test_phase_plots_have_axes_that_fit_the_data(case_a_run, root):
+    """Every state lies inside the plot box and fills most of it; the tick
+    labels sit where the transform puts their values."""
+    from mcdea_sim.viz import plot2d
     _, rrd = case_a_run
+    plots = RrdPlots(rrd)
+    states = np.vstack([rrd.points(f"{root}/data/{side}")[1] for side in ("I", "II")])
+    view = _to_view(plots, root, states)
+    assert (view[:, 0] >= 0).all() and (view[:, 0] <= plot2d.BOX_W).all()
+    assert (view[:, 1] >= 0).all() and (view[:, 1] <= plot2d.BOX_H).all()
+    if root == "/phase":        # the orbit itself spans most of the box on both axes
+        assert np.ptp(view[:, 0]) > 0.6 * plot2d.BOX_W and np.ptp(view[:, 1]) > 0.6 * plot2d.BOX_H
+    (_, xticks, xlabels), = plots.labelled_points(f"{root}/axes/x_ticks", static=True)
+    (_, yticks, ylabels), = plots.labelled_points(f"{root}/axes/y_ticks", static=True)
+    values_x = np.array([float(v) for v in xlabels])
+    values_y = np.array([float(v) for v in ylabels])
+    np.testing.assert_allclose(_to_view(plots, root, np.column_stack([values_x, np.zeros_like(values_x)]))[:, 0],
+                               xticks[:, 0], atol=1e-3)
+    np.testing.assert_allclose(_to_view(plots, root, np.column_stack([np.zeros_like(values_y), values_y]))[:, 1],
+                               yticks[:, 1], atol=1e-3)
+    # y up: the largest velocity tick is the highest on screen (smallest view y)
+    assert yticks[np.argmax(values_y), 1] < yticks[np.argmin(values_y), 1]
+    titles = [plots.labelled_points(f"{root}/axes/{a}_title", static=True)[0][2][0] for a in ("x", "y")]
+    assert titles == ["d (mm)", "v (m/s)"]
+
+
+def test_series_are_drawn_with_min_max_aggregation(case_a_run):
+    _, rrd = case_a_run
+    plots = RrdPlots(rrd)
+    series = [e for e in rrd.entities if e.startswith("/timeseries/")]
+    assert len(series) == 8
+    for entity in series:
+        _, policy = plots.column(entity, "SeriesLines:aggregation_policy", static=True)
+        assert policy == [[5]], entity         # rerun.components.AggregationPolicy.MinMax
+        _, names = plots.column(entity, "SeriesLines:names", static=True)
+        assert "(mm)" in names[0][0] or "(kV)" in names[0][0], entity
+
+
+def test_beat_envelope_is_smooth(tmp_path):
+    """Case (d): the response is at twice the 31/32 Hz drives and its
+    analytic-signal magnitude ripples at the drive frequency; the logged
+    envelope keeps the 2 Hz beat and loses that ripple."""
+    npz, rrd_path = tmp_path / "d.npz", tmp_path / "d.rrd"
+    cli("run", "paper_case_d", "--duration", "3", "--out", str(npz), "--rerun", str(rrd_path))
+    out = np.load(npz)
+    t, env = Rrd(rrd_path).scalars("/timeseries/envelope/d_I")
+    raw = 1e3 * np.abs(sps.hilbert(out["d_I"] - out["d_I"].mean()))
+    steady = t * 1e-9 > 0.5
+
+    def line(x, f):      # amplitude of the spectral line at f (Hz) of x, mm
+        tt = t[steady] * 1e-9
+        return 2 * abs(np.mean((x[steady] - x[steady].mean()) * np.exp(-2j * np.pi * f * tt)))
+
+    assert line(raw, 31.0) > 0.05                    # the ripple is there before the filter
+    assert line(env, 31.0) < 0.1 * line(raw, 31.0)
+    assert line(env, 2.0) > 0.9 * line(raw, 2.0)     # the beat keeps its swing
+
+
+def _blueprint(rrd: Rrd) -> tuple[set[str], dict]:
+    """(view origins, time panel settings) of the stored blueprint."""
     blueprints = rrd.reader.blueprints()
     assert len(blueprints) == 1
     store = rrd.reader.stream(store=blueprints[0]).collect()
-    origins = set()
+    origins, panel = set(), {}
     for entity in store.schema().entity_paths():
+        tbl = store.reader(index="blueprint", contents=entity).to_arrow_table()
         if entity.startswith("/view/") and entity.count("/") == 2:
-            tbl = store.reader(index="blueprint", contents=entity).to_arrow_table()
             for cell in tbl[f"{entity}:ViewBlueprint:space_origin"].to_pylist():
                 if cell:
                     origins.add(cell[0] if isinstance(cell, list) else cell)
-    assert {"/timeseries/displacement", "/timeseries/modes", "/timeseries/envelope",
-            "/timeseries/voltage", "/spectrum", "/phase", "/poincare", "/frequency_response",
-            "/sweep"} <= origins
+        if entity == "/time_panel":
+            for column in tbl.column_names:
+                cells = [c for c in tbl[column].to_pylist() if c]
+                if ":" in column and cells:
+                    panel[column.rsplit(":", 1)[1]] = cells[-1][0] if isinstance(cells[-1], list) else cells[-1]
+    return origins, panel
 
 
-def test_sweep_recording_annotates_the_peaks_of_the_json(tmp_path):
-    rrd_path = tmp_path / "sweep.rrd"
+def test_run_blueprint_lays_out_the_run_views_only(case_a_run):
+    _, rrd = case_a_run
+    origins, panel = _blueprint(rrd)
+    assert origins == {"/timeseries/displacement", "/timeseries/modes", "/timeseries/envelope",
+                       "/timeseries/voltage", "/spectrum", "/phase", "/poincare", "/notes", "/events"}
+    assert panel["timeline"] == "sim_time"
+    assert panel["play_state"] == 3       # Following: a finished recording opens at its end
+    # every view's entities are in the recording (no empty panels)
+    for origin in origins - {"/events"}:
+        assert any(e == origin or e.startswith(origin + "/") for e in rrd.entities), origin
+
+
+def test_sweep_recording_labels_the_peaks_of_the_json(tmp_path):
+    rrd_path, npz = tmp_path / "sweep.rrd", tmp_path / "sweep.npz"
     proc = cli("sweep", "paper_case_a", "--from", "20", "--to", "100", "--rate", "4",
-               "--both-directions", "--json", "--rerun", str(rrd_path))
+               "--both-directions", "--json", "--rerun", str(rrd_path), "--out", str(npz))
     report = json.loads(proc.stdout)
+    out = np.load(npz)       # the forward sweep's samples
     rrd = Rrd(rrd_path)
+    plots = RrdPlots(rrd)
     expected = {"forward": report["peaks"], "backward": report["return_sweep"]["peaks"]}
     assert expected["forward"] and expected["backward"]
+    # time series of both directions, each sweep from t = 0
+    times, d_i = rrd.scalars("/forward/timeseries/displacement/d_I")
+    np.testing.assert_allclose(d_i, out["d_I"] * 1e3, rtol=1e-15)
+    back_t, back = rrd.scalars("/backward/timeseries/displacement/d_I")
+    assert len(back) == len(d_i) and back_t[0] == times[0]
+    assert not np.array_equal(back, d_i)
+    _, f_fwd = rrd.scalars("/forward/timeseries/drive/f")
+    _, f_bwd = rrd.scalars("/backward/timeseries/drive/f")
+    assert f_fwd[0] < 21 and f_fwd[-1] > 99 and f_bwd[0] > 99 and f_bwd[-1] < 21
+    (_, labels, texts), = plots.labelled_points("/frequency_response/data/labels", static=True)
     for direction, peaks in expected.items():
-        found = sorted(e for e in rrd.entities if e.startswith(f"/sweep/{direction}/peaks/"))
-        assert len(found) == len(peaks), (direction, found)
-        freq_mhz, amplitude = rrd.scalars(f"/sweep/{direction}/amplitude_I", index="drive_frequency_mHz")
-        assert len(amplitude) > 50
-        for k, peak in enumerate(peaks, start=1):
-            entity = f"/sweep/{direction}/peaks/p{k}"
-            index, value = rrd.scalars(entity, index="drive_frequency_mHz")
-            assert index.tolist() == [round(peak["drive_hz"] * 1e3)]
-            np.testing.assert_allclose(value, [peak["amplitude_m"] * 1e3], rtol=1e-12)
-            name = rrd.table(entity, "drive_frequency_mHz")[f"{entity}:SeriesPoints:names"].to_pylist()
-            label = next(c for c in name if c)[0]
-            assert f"{peak['drive_hz']:.2f} Hz" in label
-            assert peak["harmonic"] in label and peak["mode"] in label
-            # the annotation sits on the plotted curve: largest amplitude within 2 Hz
-            near = np.abs(freq_mhz * 1e-3 - peak["drive_hz"]) < 2.0
-            assert amplitude[near].max() == pytest.approx(peak["amplitude_m"] * 1e3, rel=0.15)
-    assert {"/frequency_response/forward", "/frequency_response/backward"} <= rrd.entities
+        (_, positions, _), = plots.labelled_points(f"/frequency_response/data/peaks/{direction}", static=True)
+        np.testing.assert_allclose(positions, [[p["drive_hz"], p["amplitude_m"] * 1e3] for p in peaks],
+                                   rtol=1e-6)
+        (_, (curve,)), = plots.strips(f"/frequency_response/data/{direction}", static=True)
+        for peak in peaks:
+            # a label names the peak's frequency, harmonic and mode
+            text = next(x for x in texts if f"{direction} {peak['drive_hz']:.2f} Hz" in x)
+            assert peak["mode"] in text and {"super": "superharmonic", "primary": "primary"}[peak["harmonic"]] in text
+            # the marker sits on the plotted curve: largest amplitude within 2 Hz
+            near = np.abs(curve[:, 0] - peak["drive_hz"]) < 2.0
+            assert curve[near, 1].max() == pytest.approx(peak["amplitude_m"] * 1e3, rel=0.15)
+    # every label above its peak, inside the plot's y range
+    from mcdea_sim.viz import plot2d
+    translation, scale = plots.transform("/frequency_response")
+    view_y = labels[:, 1] * scale[1] + translation[1]
+    assert (view_y >= 0).all() and (view_y <= plot2d.BOX_H).all()
+    _, (table,) = plots.column("/peak_table", "TextDocument:text", static=True)
+    assert table[0].count("| forward |") == len(expected["forward"])
+    assert table[0].count("| backward |") == len(expected["backward"])
+    origins, _ = _blueprint(rrd)
+    assert origins == {"/forward/timeseries/displacement", "/backward/timeseries/displacement", "/",
+                       "/frequency_response", "/peak_table", "/notes", "/events"}
+    assert not {"/spectrum", "/phase", "/poincare"} & {e.split("/data")[0] for e in rrd.entities}
 
 
 def _simulated(duration: float, sample_period: float):
@@ -185,7 +292,7 @@ def test_live_sink_logs_every_block_thinned_to_the_display_rate(tmp_path):
     np.testing.assert_allclose(d_i, data[keep, 1] * 1e3, rtol=1e-15)
     assert np.abs(times - np.rint(data[keep, 0] * 1e9)).max() <= 1
     assert len(rrd.reader.blueprints()) == 1
-    assert len(rrd.bar_charts("/spectrum/d_I")) >= 1
+    assert len(RrdPlots(rrd).strips("/spectrum/data/d_I")) >= 4      # from 0.25 s on, every 0.25 s
 
 
 def test_live_sink_drops_the_oldest_blocks_when_the_queue_is_full(tmp_path):

@@ -200,5 +200,10 @@ def convert(mcap_in: str | Path, rrd_out: str | Path) -> dict:
                              f"(standoff {sensor.standoff} m)\n- voltage: {voltage}, held\n"
                              f"- velocity: numerical derivative of the displacement\n"
                              f"- samples: {len(rows)}, spectra: {logger.spectra_logged}\n")
+    rec.set_time(rerun_log.TIMELINE, duration=float(rows[0, 0]))
+    rec.log(rerun_log.EVENTS, rerun_log.rr.TextLog("guard events are not recorded in MCAP recordings "
+                                                   "(the node counts them in /diagnostics)",
+                                                   level=rerun_log.rr.TextLogLevel.INFO))
+    rec.reset_time()
     rerun_log.close_recording(rec)
     return {"samples": len(rows), "topics": decoded.topics, "sensor": source}

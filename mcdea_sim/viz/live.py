@@ -262,6 +262,9 @@ def _worker_main(config_json: str) -> int:
     rec = rerun_log.open_recording(config["path"], config["url"], time_window_s=config["time_window_s"],
                                    recording_id=config["recording_id"])
     logger = rerun_log.RunLogger(rec, display_rate=config["display_rate"], **config["logger_options"])
+    rerun_log.log_notes(rec, f"# Live view\n\nSamples as the simulator makes them, time series thinned to "
+                             f"{config['display_rate']} Hz, the last {config['time_window_s']} s shown.\n\n"
+                             f"Units: displacement mm, voltage kV, velocity m/s, frequency Hz, time s.\n")
     stdin = sys.stdin.buffer
     stats = {"rows_seen": 0, "rows_logged": 0, "errors": 0, "last_error": None, "busy_s": 0.0}
     print(json.dumps(stats), flush=True)     # ready

@@ -25,7 +25,7 @@ import rerun.blueprint as rrb
 BOX_W = 160.0
 BOX_H = 100.0
 #: room around the box for tick labels and axis titles, view units
-MARGIN_LEFT, MARGIN_RIGHT, MARGIN_BOTTOM, MARGIN_TOP = 24.0, 6.0, 22.0, 8.0
+MARGIN_LEFT, MARGIN_RIGHT, MARGIN_BOTTOM, MARGIN_TOP = 24.0, 6.0, 22.0, 12.0
 AXIS_COLOUR = (170, 170, 170)
 GRID_COLOUR = (60, 60, 60)
 LABEL_COLOUR = (220, 220, 220)
@@ -39,7 +39,7 @@ def nice_step(span: float, target_ticks: int = 5) -> float:
         return 1.0
     raw = span / target_ticks
     power = 10.0 ** math.floor(math.log10(raw))
-    for factor in (1.0, 2.0, 5.0, 10.0):
+    for factor in (1.0, 2.0, 2.5, 5.0, 10.0):
         if factor * power >= raw * 0.999:
             return factor * power
     return 10.0 * power
@@ -66,7 +66,10 @@ def ticks(lo: float, hi: float) -> np.ndarray:
 
 
 def tick_text(value: float, step: float) -> str:
-    decimals = max(0, -math.floor(math.log10(step) + 1e-9)) if step < 1 else 0
+    """``value`` with as many decimals as the tick step needs (2.5 -> one)."""
+    decimals = 0
+    while decimals < 12 and abs(round(step, decimals) - step) > 1e-9 * step:
+        decimals += 1
     text = f"{value:.{decimals}f}"
     return "0" if text.lstrip("-") == f"{0:.{decimals}f}" else text
 
@@ -149,6 +152,6 @@ class Frame:
         rec.log(f"{self.axes}/x_title", rr.Points2D([[0.5 * BOX_W, BOX_H + 11.0]], radii=[ANCHOR_RADIUS],
                                                      labels=[self.x_label], colors=[LABEL_COLOUR],
                                                      show_labels=True), static=True)
-        rec.log(f"{self.axes}/y_title", rr.Points2D([[-9.0, -5.0]], radii=[ANCHOR_RADIUS],
+        rec.log(f"{self.axes}/y_title", rr.Points2D([[-4.0, -8.0]], radii=[ANCHOR_RADIUS],
                                                      labels=[self.y_label], colors=[LABEL_COLOUR],
                                                      show_labels=True), static=True)

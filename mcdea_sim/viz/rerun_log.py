@@ -149,15 +149,17 @@ def run_blueprint(time_window_s: float | None = None, span: tuple[float, float] 
         name="Time series")
     spectrum = _plot_view(SPECTRUM_ROOT, "Spectrum of d_I (mm vs Hz), last second")
     phase = rrb.Horizontal(
-        _plot_view(PHASE_ROOT, f"Phase portrait (mm, m/s), last {PHASE_HISTORY_S:g} s",
+        _plot_view(PHASE_ROOT, f"Phase portrait, last {PHASE_HISTORY_S:g} s",
                    ranges=rrb.VisibleTimeRange(
                        TIMELINE, start=rrb.TimeRangeBoundary.cursor_relative(seconds=-PHASE_HISTORY_S),
                        end=rrb.TimeRangeBoundary.cursor_relative())),
-        _plot_view(POINCARE_ROOT, "Poincare section (mm, m/s)",
+        _plot_view(POINCARE_ROOT, "Poincare section",
                    ranges=rrb.VisibleTimeRange(TIMELINE, start=rrb.TimeRangeBoundary.infinite(),
                                                end=rrb.TimeRangeBoundary.cursor_relative())))
-    notes = rrb.Tabs(rrb.TextDocumentView(origin=NOTES, name="Run"),
-                     rrb.TextLogView(origin=EVENTS, name="Guard events"), name="Notes")
+    # a live stream carries no guard events (the node counts them in /diagnostics)
+    notes = rrb.TextDocumentView(origin=NOTES, name="Run") if time_window_s is not None else rrb.Tabs(
+        rrb.TextDocumentView(origin=NOTES, name="Run"), rrb.TextLogView(origin=EVENTS, name="Guard events"),
+        name="Notes")
     return rrb.Blueprint(
         rrb.Horizontal(time_series, rrb.Vertical(spectrum, phase, notes, row_shares=[4, 4, 2]),
                        column_shares=[3, 2]),
@@ -243,12 +245,18 @@ def log_notes(rec: rr.RecordingStream, markdown: str) -> None:
     rec.log(NOTES, rr.TextDocument(markdown, media_type=rr.MediaType.MARKDOWN), static=True)
 
 
-def log_events(rec: rr.RecordingStream, events: Iterable, root: str = "") -> None:
-    """Guard events (:class:`mcdea_sim.simulator.GuardEvent`) as text logs at their time."""
+def log_events(rec: rr.RecordingStream, events: Iterable, root: str = "", start_s: float = 0.0) -> None:
+    """Guard events (:class:`mcdea_sim.simulator.GuardEvent`) as text logs at
+    their time, after a line at ``start_s`` that counts them (so the panel is
+    never empty)."""
+    events = list(events)
+    prefix = f"{root.strip('/')} sweep: " if root else ""
+    rec.set_time(TIMELINE, duration=float(start_s))
+    rec.log(EVENTS, rr.TextLog(f"{prefix}{len(events)} guard event{'s' * (len(events) != 1)}",
+                               level=rr.TextLogLevel.INFO))
     for event in events:
         rec.set_time(TIMELINE, duration=float(event.time))
         side = f" side {event.side}" if event.side else ""
-        prefix = f"{root.strip('/')} sweep: " if root else ""
         rec.log(EVENTS, rr.TextLog(f"{prefix}{event.kind}{side}: {event.detail}".rstrip(": "),
                                    level=rr.TextLogLevel.WARN))
     rec.reset_time()
@@ -481,16 +489,17 @@ class RunLogger:
                 self.rec.log(path, rr.Clear(recursive=True))
                 continue
             colour = SIDE_COLOURS[name]
-            self.rec.log(path, rr.LineStrips2D([[[f, 0.0], [f, top]] for _, f in marks], colors=[colour],
+            # the lines stop below the names
+            self.rec.log(path, rr.LineStrips2D([[[f, 0.0], [f, 0.82 * top]] for _, f in marks], colors=[colour],
                                                radii=[rr.Radius.ui_points(0.8)]))
             # the names at the top, membrane II's a line lower (31 and 32 Hz overlap)
             label_y = top * (0.97 - 0.08 * row)
             self.rec.log(f"{path}/labels", rr.Points2D(
                 [[f, label_y] for _, f in marks], radii=[plot2d.ANCHOR_RADIUS], colors=[colour],
                 labels=[key.replace("f", f"f_{name}") for key, _ in marks], show_labels=True))
-        caption = ", ".join(f"drive {name} f_{name} = {f:.1f} Hz" for name, f in drives.items() if f > 0)
+        caption = "\n".join(f"f_{name} = {f:.1f} Hz (drive {name})" for name, f in drives.items() if f > 0)
         self.rec.log(f"{SPECTRUM_MARKS}/caption", rr.Points2D(
-            [[0.72 * frame.x_range[1], top * 0.80]], radii=[plot2d.ANCHOR_RADIUS], colors=[plot2d.LABEL_COLOUR],
+            [[0.86 * frame.x_range[1], top * 0.35]], radii=[plot2d.ANCHOR_RADIUS], colors=[plot2d.LABEL_COLOUR],
             labels=[caption or "no AC drive"], show_labels=True))
         peak = int(np.argmax(amp))
         self.rec.log(f"{SPECTRUM}/peak", rr.Points2D(
@@ -572,9 +581,22 @@ def log_frequency_response(rec: rr.RecordingStream, curves: dict[str, tuple[np.n
     a_all = np.concatenate([c[1] for c in curves.values()])
     labels = peak_labels(peaks_by_direction)
     top = float(np.nanmax(a_all)) if len(a_all) else 1.0
-    # room above the highest peak for its label
-    frame.fit(rec, (float(np.nanmin(f_all)), float(np.nanmax(f_all))), (0.0, top * 1.3), pad=0.0,
-              min_span=(1.0, 1e-3))
+    f_lo, f_hi = float(np.nanmin(f_all)), float(np.nanmax(f_all))
+    # each label's anchor above its peak (the text hangs below the anchor, about a fifth
+    # of the height of a panel for three lines); a label closer to the previous one than
+    # a label's width (a quarter of the axis) goes above it
+    anchors, leaders, texts = [], [], []
+    last_f, last_y = -math.inf, -math.inf
+    for f, a, text in labels:
+        y = a + 0.32 * top
+        if f - last_f < (f_hi - f_lo) / 4:
+            y = max(y, last_y + 0.28 * top)
+        last_f, last_y = f, y
+        anchors.append([f, y])
+        leaders.append([[f, a], [f, y]])
+        texts.append(text)
+    highest = max([top] + [y for _, y in anchors])
+    frame.fit(rec, (f_lo, f_hi), (0.0, highest * 1.05), pad=0.0, min_span=(1.0, 1e-3))
     (x0, x1), (y0, y1) = frame.x_range, frame.y_range
     for row, (direction, (freq, amp)) in enumerate(curves.items()):
         colour = DIRECTION_COLOURS.get(direction, (200, 200, 200))
@@ -588,19 +610,9 @@ def log_frequency_response(rec: rr.RecordingStream, curves: dict[str, tuple[np.n
         f_from, f_to = sweeps[direction]
         # the legend: each direction's name in its colour, top left inside the box
         rec.log(f"{frame.data}/legend/{direction}", rr.Points2D(
-            [[x0 + 0.2 * (x1 - x0), y1 - (0.04 + 0.07 * row) * (y1 - y0)]], radii=[plot2d.ANCHOR_RADIUS],
+            [[x0 + 0.17 * (x1 - x0), y1 - (0.02 + 0.07 * row) * (y1 - y0)]], radii=[plot2d.ANCHOR_RADIUS],
             colors=[colour], labels=[f"{direction} sweep {f_from:g} -> {f_to:g} Hz"], show_labels=True),
             static=True)
-    # labels above their peak; neighbours closer than a sixth of the axis alternate in height
-    anchors, leaders, texts = [], [], []
-    last_f, lift = -math.inf, 0
-    for f, a, text in labels:
-        lift = (lift + 1) % 2 if f - last_f < (x1 - x0) / 6 else 0
-        last_f = f
-        y = min(a + (0.06 + 0.13 * lift) * (y1 - y0), y1 - 0.12 * (y1 - y0))
-        anchors.append([f, y])
-        leaders.append([[f, a], [f, y]])
-        texts.append(text)
     if anchors:
         rec.log(f"{frame.data}/labels", rr.Points2D(anchors, radii=[plot2d.ANCHOR_RADIUS],
                                                     colors=[(230, 230, 230)], labels=texts, show_labels=True),
@@ -653,7 +665,7 @@ def record_run(path: str | Path, scene, samples, events: Iterable = ()) -> None:
         beats = f"- dominant frequency of the envelope of d_I (beat): {f_beat:.3f} Hz\n"
     log_notes(rec, run_notes(scene, len(samples), beats + f"- spectra: {logger.spectra_logged}, "
                                                           f"Poincare points: {logger.poincare_logged}\n"))
-    log_events(rec, events)
+    log_events(rec, events, start_s=float(samples.t[0]) if len(samples) else 0.0)
     close_recording(rec)
 
 
@@ -703,5 +715,6 @@ def record_sweep(path: str | Path, scene, results: dict) -> None:
                              f"frequency response is the half peak-to-peak amplitude of d_I per window of "
                              f"{sweep_window_s(first.rate):g} s against the drive frequency there.\n"))
     for direction, result in results.items():
-        log_events(rec, result.simulator.events, root=f"/{direction}")
+        log_events(rec, result.simulator.events, root=f"/{direction}",
+                   start_s=float(result.samples.t[0]) if len(result.samples) else 0.0)
     close_recording(rec)
