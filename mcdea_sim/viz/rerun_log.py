@@ -72,9 +72,9 @@ SERIES = {
     "timeseries/envelope/d_I": ("env_I", MM, "envelope of d_I (mm)", SIDE_COLOURS["I"]),
     "timeseries/envelope/d_II": ("env_II", MM, "envelope of d_II (mm)", SIDE_COLOURS["II"]),
 }
-#: the series of a sweep direction (no modal coordinates or envelope)
-SWEEP_SERIES = ("timeseries/displacement/d_I", "timeseries/displacement/d_II",
-                "timeseries/voltage/phi_I", "timeseries/voltage/phi_II")
+#: the series of a sweep direction (the drive is the drive frequency series; a chirp's
+#: voltage is one band of constant amplitude, the same in both directions)
+SWEEP_SERIES = ("timeseries/displacement/d_I", "timeseries/displacement/d_II")
 #: drawn as a band between the min and max of each pixel column when zoomed out
 AGGREGATION = "MinMax"
 SPECTRUM_ROOT = "/spectrum"
@@ -176,8 +176,6 @@ def sweep_blueprint(directions: Sequence[str] = ("forward", "backward"),
                                   f"/{direction}/timeseries/displacement", span=span))
     views.append(_series_view("Drive frequency (Hz) vs time (s), " + ", ".join(directions),
                               contents=[f"/{d}/{DRIVE_SERIES}" for d in directions], span=span))
-    views.append(_series_view("Commanded voltage phi_I (kV) vs time (s), " + ", ".join(directions),
-                              contents=[f"/{d}/timeseries/voltage/phi_I" for d in directions], span=span))
     notes = rrb.Tabs(rrb.TextDocumentView(origin=NOTES, name="Sweep"),
                      rrb.TextLogView(origin=EVENTS, name="Guard events"), name="Notes")
     response = rrb.Vertical(
@@ -185,7 +183,8 @@ def sweep_blueprint(directions: Sequence[str] = ("forward", "backward"),
         rrb.TextDocumentView(origin=PEAKS_TABLE, name="Peak table (Hz, mm)"), notes,
         row_shares=[5, 3, 2])
     return rrb.Blueprint(
-        rrb.Horizontal(rrb.Vertical(*views, name="Time series"), response, column_shares=[1, 1]),
+        rrb.Horizontal(rrb.Vertical(*views, name="Time series", row_shares=[2] * len(directions) + [1]),
+                       response, column_shares=[1, 1]),
         *_panels(False), collapse_panels=False)
 
 
@@ -685,10 +684,6 @@ def log_sweep_direction(rec: rr.RecordingStream, direction: str, result) -> tupl
             static=True)
     rec.send_columns(path, indexes=[rr.TimeColumn(TIMELINE, duration=t[::stride])],
                      columns=rr.Scalars.columns(scalars=result.drive_hz[::stride]))
-    # the two directions on one axis: each phi_I in its direction's colour
-    rec.log(f"{root}/timeseries/voltage/phi_I", rr.SeriesLines(
-        colors=[colour], names=[f"phi_I, {direction} (kV)"], widths=[1.2], aggregation_policy=AGGREGATION),
-        static=True)
     _, freq, amp = analysis.sweep_envelope(t, result.samples.column("d_I"), result.drive_hz,
                                            sweep_window_s(result.rate))
     return freq, amp * MM

@@ -62,6 +62,19 @@ def _wait(what: str, predicate, timeout_s: float = START_TIMEOUT_S, every_s: flo
     raise TimeoutError(f"viewer: timed out waiting for {what} ({last_error})")
 
 
+def _retry(call, *args, tries: int = 4, **kwargs):
+    """A viewer request, again after a timeout: a software renderer on a busy
+    machine can take longer than the client's 15 s to paint a frame."""
+    for attempt in range(tries):
+        try:
+            return call(*args, **kwargs)
+        except TimeoutError:
+            if attempt == tries - 1:
+                raise
+            time.sleep(SETTLE_S)
+    return None
+
+
 def capture(rrd: str | Path, out_dir: str | Path, *, window: tuple[int, int] = WINDOW,
             executable: str | None = None, log_path: str | Path | None = None) -> dict:
     """Open ``rrd`` in a new native viewer and save its screenshots in
@@ -113,18 +126,18 @@ def capture(rrd: str | Path, out_dir: str | Path, *, window: tuple[int, int] = W
             client.set_time(timeline.name, duration=int(timeline.end) * 1e-9, play_state="paused")
         time.sleep(NOTICES_S)
         state = client.get_state()
-        client.save_screenshot(str(out_dir / "viewer.png"))
+        _retry(client.save_screenshot, str(out_dir / "viewer.png"))
         views = []
         for k, view in enumerate(sorted(state.views, key=lambda v: _view_order(blueprint, v.view_id))):
             # each view maximized (the button at its top right does the same), so it is shown
             # at the window's size, and in front if it sits in a tab container
             shown = json.loads(json.dumps(blueprint))
             shown.setdefault("/viewport", {}).setdefault("ViewportBlueprint", {})["maximized"] = view.view_id
-            client.set_blueprint(shown, store_id=store_id)
+            _retry(client.set_blueprint, shown, store_id=store_id)
             time.sleep(SETTLE_S)
             name = f"{k:02d}_{_slug(view.name)}.png"
-            client.save_screenshot(str(out_dir / name), view_id=view.view_id)
-            report = next((v for v in client.get_state().views if v.view_id == view.view_id), view)
+            _retry(client.save_screenshot, str(out_dir / name), view_id=view.view_id)
+            report = next((v for v in _retry(client.get_state).views if v.view_id == view.view_id), view)
             views.append({"file": name, "name": view.name, "class": view.view_class, "origin": view.origin,
                           "reports": [f"{r.severity}: {r.summary}" for r in report.reports]})
         client.set_blueprint(blueprint, store_id=store_id)
