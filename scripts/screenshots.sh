@@ -14,5 +14,7 @@ ROOT="$(cd "$(dirname "$0")/.." && pwd)"
 bash "$ROOT/scripts/install_viewer_deps.sh"
 PYTHON="$ROOT/.venv/bin/python"
 [ -x "$PYTHON" ] || PYTHON=python3
-# a private X server for this run (-a: the first free display number)
-exec xvfb-run -a -s "-screen 0 2200x1500x24" "$PYTHON" -m mcdea_sim.viz.screenshots "$@"
+# a private X server for this run (-a: the first free display number); the pointer
+# starts at the centre of the screen, so a screen twice the window's size keeps it
+# off the window (no hover tooltip in the pictures) for windows up to 1800x1200
+exec xvfb-run -a -s "-screen 0 3600x2400x24" "$PYTHON" -m mcdea_sim.viz.screenshots "$@"
