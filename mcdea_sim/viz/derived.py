@@ -6,6 +6,8 @@ sink and the static figures show the same thing.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import numpy as np
 from scipy import ndimage
 from scipy import signal as sps
@@ -24,26 +26,29 @@ def modal_coordinates(d_i: np.ndarray, d_ii: np.ndarray) -> tuple[np.ndarray, np
     return 0.5 * (d_i + d_ii), 0.5 * (d_i - d_ii)
 
 
-def envelope(x: np.ndarray, period_samples: int = 1) -> np.ndarray:
+def envelope(x: np.ndarray, period_samples: int | Sequence[int] = 1) -> np.ndarray:
     """Beat envelope of ``x``: the magnitude of its analytic signal about the
     mean (:func:`mcdea_sim.analysis.beat`), then a centred moving mean over
-    ``period_samples`` samples (one drive period).
+    each of ``period_samples`` samples in turn (one period of each drive).
 
     A response with parts at the drive frequency and at twice it (primary
     and superharmonic) has an analytic-signal magnitude that ripples at the
     drive frequency; the mean over one drive period has zeros at the drive
     frequency and all its harmonics, so that ripple goes and the slow beat
-    stays (a 2 Hz beat under a 31 Hz drive keeps 99 % of its swing). At the
-    ends the window is cut short (``mode="nearest"``). NaN samples give a
-    NaN envelope."""
+    stays (a 2 Hz beat under a 31 Hz drive keeps 99 % of its swing). Two
+    drives (case (d), 31 and 32 Hz) get one mean for each. At the ends the
+    window is cut short (``mode="nearest"``). NaN samples give a NaN
+    envelope."""
     x = np.asarray(x, dtype=float)
     finite = np.isfinite(x)
     if finite.sum() < 8:
         return np.full_like(x, np.nan)
     filled = np.where(finite, x, np.nanmean(x))
     env = np.abs(sps.hilbert(filled - filled.mean()))    # as analysis.beat, without its FFT
-    if period_samples > 1:
-        env = ndimage.uniform_filter1d(env, size=int(period_samples), mode="nearest")
+    periods = [period_samples] if np.isscalar(period_samples) else list(period_samples)
+    for size in periods:
+        if size > 1:
+            env = ndimage.uniform_filter1d(env, size=int(size), mode="nearest")
     return np.where(finite, env, np.nan)
 
 

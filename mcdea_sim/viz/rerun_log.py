@@ -7,8 +7,8 @@ What a run recording holds (entity paths are the constants below):
   ``d_II`` (mm), both commanded voltages (kV), the modal coordinates
   in phase ``(d_I + d_II)/2`` and antiphase ``(d_I - d_II)/2`` (mm), and
   the beat envelope of ``d_I`` and ``d_II`` (mm, :func:`derived.envelope`:
-  the analytic-signal amplitude averaged over one drive period, which
-  removes the ripple at the drive frequency). Every series is drawn with
+  the analytic-signal amplitude averaged over one period of each drive,
+  which removes the ripple at the drive frequency). Every series is drawn with
   Rerun's min/max aggregation, so a zoomed-out plot shows the swing as a
   band instead of the mean;
 - the spectrum of ``d_I`` over the last :attr:`RunLogger.spectrum_window_s`
@@ -384,19 +384,22 @@ class RunLogger:
             frame.fit(self.rec, x_range, y_range, min_span=(0.1, 0.01))
         self.rec.reset_time()
 
-    def _drive_period(self, grid: np.ndarray) -> float | None:
-        """Period of the slowest drive in ``grid`` (s), or of the response of
-        ``d_I`` without a drive; None when neither oscillates."""
+    def _drive_periods(self, grid: np.ndarray) -> list[float]:
+        """Periods of the drives in ``grid`` (s; one when both drives share a
+        frequency), or of the response of ``d_I`` without a drive; empty when
+        neither oscillates."""
         t = grid[:, 0]
-        drives = [derived.drive_frequency(t, grid[:, COL[f"phi_{side}"]]) for side in ("I", "II")]
-        drives = [f for f in drives if f > 0]
+        drives = sorted(f for f in (derived.drive_frequency(t, grid[:, COL[f"phi_{side}"]])
+                                    for side in ("I", "II")) if f > 0)
+        if len(drives) == 2 and drives[1] - drives[0] < 0.01 * drives[1]:
+            drives = drives[:1]
         if drives:
-            return 1.0 / min(drives)
+            return [1.0 / f for f in drives]
         d = grid[:, COL["d_I"]]
         if len(d) >= 16 and np.isfinite(d).all() and np.ptp(d) > 0:
             f, _ = analysis.dominant_frequency(t, d, fmin=0.2)
-            return 1.0 / f if f > 0 else None
-        return None
+            return [1.0 / f] if f > 0 else []
+        return []
 
     def _log_series(self, rows: np.ndarray, grid: np.ndarray) -> None:
         if len(rows) == 0:
@@ -408,9 +411,8 @@ class RunLogger:
             values["in_phase"], values["antiphase"] = derived.modal_coordinates(rows[:, COL["d_I"]],
                                                                                 rows[:, COL["d_II"]])
         if keys & {"env_I", "env_II"}:
-            period = self._drive_period(grid)
             dt = float(np.median(np.diff(grid[:, 0]))) if len(grid) > 1 else 0.0
-            samples = round(period / dt) if period and dt > 0 else 1
+            samples = [round(period / dt) for period in self._drive_periods(grid)] if dt > 0 else []
             for key, side in (("env_I", "d_I"), ("env_II", "d_II")):
                 values[key] = derived.envelope(grid[:, COL[side]], samples)[len(grid) - len(rows):]
         times = [rr.TimeColumn(TIMELINE, duration=t)]
@@ -638,7 +640,7 @@ def run_notes(scene, samples_count: int, extra: str = "") -> str:
     return (f"# {scene.name}\n\n{scene.description.strip()}\n\n{drive}\n"
             f"- integrator: {scene.integrator.label()}\n- samples: {samples_count}\n\n"
             f"Units: displacement mm, voltage kV, velocity m/s, frequency Hz, time s. The beat "
-            f"envelope is the amplitude of the analytic signal averaged over one drive period.\n{extra}")
+            f"envelope is the amplitude of the analytic signal averaged over one period of each drive.\n{extra}")
 
 
 def time_span(t: np.ndarray) -> tuple[float, float] | None:
