@@ -583,7 +583,7 @@ class Options:
     ds: float = DS_START
     ds_min: float = DS_MIN
     ds_max: float = DS_MAX
-    max_points: int = 400
+    max_points: int = 1000
     locate: bool = True
     switch: bool = True            # onto the period-two branch at a period doubling
     settle_s: float = 4.0          # brute-force run before shooting, s
@@ -898,3 +898,153 @@ def _steps_per_period(space: ParameterSpace, key: str, p_range, fixed: dict) -> 
         periods += [1.0 / p for p in p_range if p > 0]
     longest = max(periods)
     return max(MIN_STEPS_PER_PERIOD, math.ceil(longest / MAX_STEP))
+
+
+# ---- two-parameter continuation ---------------------------------------------------------
+#: central-difference step (scaled) of the Jacobian of a bifurcation curve's
+#: system: larger than FD_STATE, because that system holds the monodromy,
+#: itself a difference quotient
+FD_CURVE = 1e-4
+#: bifurcation kind -> the multiplier that sits on the unit circle
+CURVE_MULTIPLIER = {"fold": 1.0, "period_doubling": -1.0}
+
+
+@dataclasses.dataclass
+class CurveSystem:
+    """Periodic orbit plus the condition that ``M - sigma I`` is singular
+    (``sigma = 1``: fold, ``-1``: period doubling), in two parameters, by a
+    bordered test function (minimally augmented system)."""
+    problem: Problem
+    key2: str
+    p2_scale: float
+    sigma: float
+    b: np.ndarray = None
+    c: np.ndarray = None
+
+    def _split(self, z):
+        n = len(z) - 2
+        return z[:n], z[n] * self.problem.p_scale, z[n + 1] * self.p2_scale
+
+    def evaluate(self, z: np.ndarray):
+        """``(G, scaled monodromy, mats, setup)`` at ``z = (x, p1, p2)`` scaled."""
+        X, p1, p2 = self._split(z)
+        R, J, mats, setup = self.problem.residual(X, p1, True, {self.key2: p2})
+        scale = self.problem.x_scale(setup.model)
+        M = monodromy_of(mats) * scale[None, :] / scale[:, None]
+        A = M - self.sigma * np.eye(len(X))
+        if self.b is None:
+            self.border(A)
+        n = len(X)
+        B = np.zeros((n + 1, n + 1))
+        B[:n, :n] = A
+        B[:n, n] = self.b
+        B[n, :n] = self.c
+        rhs = np.zeros(n + 1)
+        rhs[n] = 1.0
+        g = _solve(B, rhs)[n]
+        return np.append(R, g), M, mats, setup
+
+    def border(self, A: np.ndarray) -> None:
+        """Border vectors: the left and right singular vectors of the smallest
+        singular value of ``A`` (updated along the curve)."""
+        U, _, Vt = np.linalg.svd(A)
+        self.b, self.c = U[:, -1], Vt[-1]
+
+    def jacobian(self, z: np.ndarray) -> np.ndarray:
+        cols = []
+        for j in range(len(z)):
+            up, down = z.copy(), z.copy()
+            up[j] += FD_CURVE
+            down[j] -= FD_CURVE
+            cols.append((self.evaluate(up)[0] - self.evaluate(down)[0]) / (2 * FD_CURVE))
+        return np.column_stack(cols)
+
+
+def follow_curve(problem: Problem, bif: Bifurcation, key2: str, to2: float,
+                 options: Options, progress: Callable[[str], None] | None = None) -> dict:
+    """Follow the fold or period doubling ``bif`` in ``(problem.key, key2)``
+    towards ``key2 = to2`` by pseudo-arclength continuation of the
+    minimally augmented system; stops when ``key2`` leaves the interval
+    between its start and ``to2``, after ``options.max_points`` points, or
+    at a failure (kept)."""
+    if bif.kind not in CURVE_MULTIPLIER:
+        raise ConfigError(f"--follow {bif.kind}: allowed are {', '.join(CURVE_MULTIPLIER)}")
+    space = problem.space
+    p2_0 = float(problem.fixed.get(key2, space.value(key2)))
+    if to2 == p2_0:
+        raise ConfigError(f"--to2 = {to2!r}: equals the start value of {key2}")
+    single = dataclasses.replace(problem, segments=1, fixed={**problem.fixed})
+    single.fixed.pop(key2, None)
+    system = CurveSystem(single, key2, abs(to2 - p2_0), CURVE_MULTIPLIER[bif.kind])
+    n = len(bif.state)
+    scale0 = single.x_scale(single.setup(bif.param, {key2: p2_0}).model)
+    z = np.concatenate([bif.state / scale0, [bif.param / single.p_scale, p2_0 / system.p2_scale]])
+    curve = {"kind": bif.kind, "params": [problem.key, key2], "points": [], "stopped": ""}
+    lo, hi = min(p2_0, to2), max(p2_0, to2)
+
+    def record(z, M, setup):
+        X, p1, p2 = system._split(z)
+        point = _finish_point(single, X, p1, [M * scale0[:, None] / scale0[None, :]], setup)
+        curve["points"].append({"param": p1, "param2": p2, "amplitude_m": list(point.amplitude_m),
+                                "multipliers": [[float(m.real), float(m.imag)]
+                                                for m in point.multipliers]})
+
+    def correct(z_pred, tangent):
+        z = z_pred.copy()
+        for it in range(NEWTON_MAX_ITER):
+            G, M, mats, setup = system.evaluate(z)
+            D = system.jacobian(z)
+            A = np.vstack([D, tangent])
+            dz = _solve(A, -np.append(G, tangent @ (z - z_pred)))
+            z = z + dz
+            if np.max(np.abs(dz)) < 1e3 * NEWTON_STEP_TOL:
+                G, M, mats, setup = system.evaluate(z)
+                return z, np.vstack([system.jacobian(z), tangent]), M, setup, it + 1
+        raise OrbitFailure("bifurcation-curve corrector did not converge",
+                           z[-1] * system.p2_scale)
+
+    try:
+        # first refine the start on the curve at the fixed second parameter
+        guess = np.zeros(len(z))
+        guess[-1] = 1.0
+        z, A, M, setup, _ = correct(z, guess)
+        system.border(M - system.sigma * np.eye(n))
+        guess = np.zeros(len(z))
+        guess[-1] = 1.0 if to2 > p2_0 else -1.0
+        tangent = tangent_of(A, guess)
+    except OrbitFailure as exc:
+        curve["stopped"] = f"failed at the start: {exc.reason}"
+        return curve
+    record(z, M, setup)
+    ds = options.ds
+    while len(curve["points"]) < options.max_points:
+        try:
+            z_new, A, M, setup, iters = correct(z + ds * tangent, tangent)
+            new_tangent = tangent_of(A, tangent)
+            if new_tangent @ tangent < 0.5:
+                raise OrbitFailure("tangent turned by more than 60 degrees in one step")
+        except OrbitFailure as exc:
+            ds *= 0.5
+            if ds < options.ds_min:
+                curve["stopped"] = f"failed: {exc.reason} near {key2} = {z[-1] * system.p2_scale:.6g}"
+                break
+            continue
+        z, tangent = z_new, new_tangent
+        system.border(M - system.sigma * np.eye(n))
+        record(z, M, setup)
+        if progress and len(curve["points"]) % 10 == 0:
+            last = curve["points"][-1]
+            progress(f"{bif.kind} curve: {problem.key} = {last['param']:.6g}, "
+                     f"{key2} = {last['param2']:.6g}")
+        p2 = z[-1] * system.p2_scale
+        if not lo - 1e-9 * system.p2_scale <= p2 <= hi + 1e-9 * system.p2_scale:
+            curve["stopped"] = f"{key2} left the range at {p2:.6g}"
+            break
+        ds = min(options.ds_max, ds * 1.5) if iters <= 3 else (ds * 0.7 if iters > 5 else ds)
+    else:
+        curve["stopped"] = f"reached {options.max_points} points"
+    values = [pt["param2"] for pt in curve["points"]]
+    if values:
+        curve["param2_min"] = min(values)
+        curve["param2_max"] = max(values)
+    return curve
