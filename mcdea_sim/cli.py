@@ -235,6 +235,81 @@ def cmd_rerun_convert(args) -> int:
     return 0
 
 
+def cmd_orbits(args) -> int:
+    from . import orbits
+
+    quiet = args.json
+
+    def say(text: str) -> None:
+        if not quiet:
+            print(text, file=sys.stderr)
+
+    if args.follow and not (args.param2 and args.to2 is not None):
+        raise ConfigError("--follow needs --param2 KEY and --to2 VALUE")
+    if args.plot and Path(args.plot).suffix != ".png":
+        raise ConfigError(f"--plot {args.plot}: the file must end in .png")
+    _check_rrd(args.rerun)
+    space = orbits.ParameterSpace(args.scene, _overrides(args.set))
+    options = orbits.Options(ds=args.step, ds_max=max(args.step, args.max_step),
+                             max_points=args.max_points, switch=not args.no_switch,
+                             settle_s=args.settle, segments=args.segments)
+    result = orbits.compute(space, args.param, args.p_from, args.p_to, options, progress=say)
+    if args.follow:
+        problem = orbits.Problem(space, args.param, abs(args.p_to - args.p_from))
+        problem.steps_per_period = orbits._steps_per_period(space, args.param,
+                                                            (args.p_from, args.p_to), {})
+        for bif in [b for b in result.bifurcations if b.kind == args.follow]:
+            say(f"following the {bif.kind} at {bif.param:.6g} in {args.param2} towards {args.to2:g}")
+            curve = orbits.follow_curve(problem, bif, args.param2, args.to2,
+                                        orbits.Options(ds=args.step, ds_max=max(args.step, args.max_step),
+                                                       max_points=args.max_points), progress=say)
+            curve["start"] = {"param": bif.param, "branch": bif.branch}
+            result.curves.append(curve)
+    sweeps = {}
+    if args.sweep_rate > 0 and args.param == "drive.freq" and (args.plot or args.rerun):
+        for direction, (a, b) in {"forward": (min(args.p_from, args.p_to), max(args.p_from, args.p_to)),
+                                  "backward": (max(args.p_from, args.p_to),
+                                               min(args.p_from, args.p_to))}.items():
+            say(f"{direction} brute-force sweep {a:g} -> {b:g} Hz at {args.sweep_rate:g} Hz/s")
+            swept = experiments.sweep(space.scene, a, b, args.sweep_rate)
+            from .analysis import sweep_envelope
+            window = min(1.0, max(0.1, 0.5 / args.sweep_rate))
+            _, freq, amp = sweep_envelope(swept.samples.t, swept.samples.column("d_I"),
+                                          swept.drive_hz, window)
+            sweeps[direction] = (freq, amp)
+    title = f"{space.scene.name}: periodic orbits in {args.param}"
+    if args.plot:
+        from . import orbits_view
+        orbits_view.save_figure(orbits_view.response_figure(result, title, sweeps), args.plot)
+    if args.rerun:
+        from . import orbits_view
+        orbits_view.record(args.rerun, result, title, sweeps)
+    report = {"scene": space.scene.name, **result.as_dict()}
+    if args.json:
+        print(json.dumps(report, indent=2))
+    else:
+        for branch in result.branches:
+            pts = branch.points
+            if not pts:
+                continue
+            stable = sum(p.stable for p in pts)
+            print(f"branch {branch.id}: period x{branch.period_multiple}, {len(pts)} points "
+                  f"({stable} stable), {args.param} {pts[0].param:.6g} .. {pts[-1].param:.6g}; "
+                  f"from {branch.origin}; {branch.stopped}")
+        for bif in result.bifurcations:
+            print(f"  {bif.kind:16s} {args.param} = {bif.param:10.5f}  branch {bif.branch}  "
+                  f"amplitude d_I {bif.amplitude_m[0] * 1e3:.4f} mm, d_II {bif.amplitude_m[1] * 1e3:.4f} mm")
+        for curve in result.curves:
+            print(f"  {curve['kind']} curve from {curve['start']['param']:.6g}: {len(curve['points'])} "
+                  f"points, {args.param2} {curve.get('param2_min', float('nan')):.6g} .. "
+                  f"{curve.get('param2_max', float('nan')):.6g}; {curve['stopped']}")
+    for failure in result.failures:
+        where = "" if failure.where is None else f" at {args.param} = {failure.where:.6g}"
+        print(f"mcdea-sim orbits: branch {failure.branch} stopped{where}: {failure.reason}",
+              file=sys.stderr)
+    return 0 if any(b.points for b in result.branches) else 1
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="mcdea-sim",
@@ -286,6 +361,40 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--both-directions", action="store_true",
                    help="also sweep back from --to to --from (hysteresis; JSON key return_sweep)")
     p.set_defaults(func=cmd_sweep)
+
+    p = sub.add_parser("orbits", help="periodic orbits, their stability and bifurcations",
+                       description="Find the periodic orbit a brute-force run settles to at --from by "
+                                   "shooting, continue it to --to by pseudo-arclength continuation "
+                                   "(through folds), with Floquet multipliers and stability; locate "
+                                   "folds, period doublings and Neimark-Sacker points and follow the "
+                                   "period-two branches. Exit 1 when no orbit was found.")
+    p.add_argument("scene", help="shipped scene name or path to a scene YAML file")
+    p.add_argument("--param", default="drive.freq",
+                   help="parameter: drive.freq (every AC-driven membrane), drive.I.<field> / "
+                        "drive.II.<field> (ratio, phase, dc, ac), device.<field>, "
+                        "effects.<effect>.<field> (these rebuild the model: slow)")
+    p.add_argument("--from", dest="p_from", type=float, required=True, help="start value")
+    p.add_argument("--to", dest="p_to", type=float, required=True, help="end value")
+    p.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a scene field")
+    p.add_argument("--json", action="store_true", help="print JSON: branches, bifurcations, failures")
+    p.add_argument("--plot", metavar="OUT.png", help="write the response diagram")
+    p.add_argument("--rerun", metavar="OUT.rrd", help="write the response diagram as a Rerun recording")
+    p.add_argument("--step", type=float, default=0.01,
+                   help="first continuation step (scaled: 1 is the whole parameter range; default 0.01)")
+    p.add_argument("--max-step", type=float, default=0.05, help="largest continuation step (default 0.05)")
+    p.add_argument("--max-points", type=int, default=1000, help="points per branch (default 1000)")
+    p.add_argument("--settle", type=float, default=4.0,
+                   help="brute-force run before shooting, s (default 4)")
+    p.add_argument("--segments", type=int, default=0,
+                   help="multiple-shooting segments (default 0: from the multipliers)")
+    p.add_argument("--no-switch", action="store_true", help="do not follow period-two branches")
+    p.add_argument("--sweep-rate", type=float, default=1.0,
+                   help="brute-force sweeps drawn under the branches, Hz/s (0: none; drive.freq only)")
+    p.add_argument("--follow", choices=("fold", "period_doubling"),
+                   help="follow each bifurcation of this kind in a second parameter")
+    p.add_argument("--param2", help="second parameter of --follow")
+    p.add_argument("--to2", type=float, help="where --follow takes the second parameter")
+    p.set_defaults(func=cmd_orbits)
 
     p = sub.add_parser("rerun-convert", help="convert an MCAP recording to a Rerun .rrd",
                        description="Convert a ROS 2 MCAP recording of the device (laser_*/range, "
