@@ -235,6 +235,10 @@ def cmd_rerun_convert(args) -> int:
     return 0
 
 
+#: seconds of a brute-force sweep left out of the orbits plot (start transient)
+SWEEP_START_TRANSIENT_S = 2.0
+
+
 def cmd_orbits(args) -> int:
     from . import orbits
 
@@ -274,9 +278,10 @@ def cmd_orbits(args) -> int:
             swept = experiments.sweep(space.scene, a, b, args.sweep_rate)
             from .analysis import sweep_envelope
             window = min(1.0, max(0.1, 0.5 / args.sweep_rate))
-            _, freq, amp = sweep_envelope(swept.samples.t, swept.samples.column("d_I"),
-                                          swept.drive_hz, window)
-            sweeps[direction] = (freq, amp)
+            centre, freq, amp = sweep_envelope(swept.samples.t, swept.samples.column("d_I"),
+                                               swept.drive_hz, window)
+            settled = centre > SWEEP_START_TRANSIENT_S     # the start transient is no response
+            sweeps[direction] = (freq[settled], amp[settled])
     title = f"{space.scene.name}: periodic orbits in {args.param}"
     if args.plot:
         from . import orbits_view
