@@ -15,6 +15,7 @@ import pytest
 from scipy import integrate, linalg
 
 from mcdea_sim import analysis, cli, experiments, orbits, stability
+from mcdea_sim.simulator import Simulator
 
 FREQ = "drive.freq"
 
@@ -179,3 +180,142 @@ def test_the_two_folds_of_peak_4_bracket_the_sweep_jumps(case_a):
         print(f"rate {rate}: folds {lower:.3f} {upper:.3f}, jumps backward {backward:.3f} "
               f"forward {forward:.3f} Hz")
 
+
+
+def _poincare_spread(space, freq, y0, periods):
+    """Largest distance between successive Poincare points (scaled), over
+    the first and the last 8 periods of a run of the scene's own adaptive
+    integrator from ``y0`` at drive frequency ``freq``."""
+    scene = space.scene_at({FREQ: freq})
+    model = scene.model()
+    sim = Simulator(model, scene.integrator, scene.drive, sample_period=0.0, y0=y0)
+    period = 1.0 / freq
+    scale = orbits.X_SCALE * model.state_scale
+    pts = []
+    for k in range(1, periods + 1):
+        sim.advance(k * period, exact=True)
+        pts.append(sim.y / scale)
+    pts = np.array(pts)
+    step = np.max(np.abs(np.diff(pts, axis=0)), axis=1)
+    return float(step[:8].max()), float(step[-8:].max()), pts
+
+
+def test_period_doubling_agrees_with_a_seeded_brute_force_run(case_c):
+    """Case (c), theta = 0: past the first period doubling the period-one
+    orbit, seeded with a small kick along the eigenvector of the multiplier
+    -1, grows a subharmonic (alternating Poincare points, period two); just
+    before it the same kick dies out."""
+    space, result = case_c
+    pds = sorted(b.param for b in result.bifurcations if b.kind == "period_doubling")
+    assert len(pds) == 2
+    f_pd = pds[0]
+    problem = _problem(space, (118.0, 130.0))
+    for offset, grows in ((-0.3, False), (0.3, True)):
+        f = f_pd + offset
+        start = orbits.start_orbit(problem, f, 4.0)
+        assert problem.multiple == 1
+        M = orbits.monodromy_of(problem.residual(start.X, f, True)[2])
+        mu, vecs = np.linalg.eig(M)
+        i = int(np.argmin(np.abs(mu + 1.0)))
+        assert mu[i].real < 0 and abs(mu[i].imag) < 1e-12
+        assert (abs(mu[i]) > 1.0) == grows
+        kick = vecs[:, i].real / np.max(np.abs(vecs[:2, i].real)) * 1e-6   # 1 um
+        early, late, pts = _poincare_spread(space, f, start.state + kick, 600)
+        if grows:
+            assert late > 30 * early
+            # period two: every second point repeats, successive ones do not
+            assert np.max(np.abs(pts[-1] - pts[-3])) < 0.05 * np.max(np.abs(pts[-1] - pts[-2]))
+        else:
+            assert late < early / 30
+
+
+def test_multiple_shooting_finds_the_same_orbit(case_a):
+    space, result = case_a
+    point = max(result.branches[0].points, key=lambda p: p.amplitude_m[0])
+    problem = _problem(space)
+    R, J, mats, _ = problem.residual(point.X, point.param, True)
+    assert np.max(np.abs(R)) < 1e-8
+    for segments in (2, 3):
+        problem.segments = segments
+        X = orbits._resegment(problem, point.X, segments, point.param)
+        X2, _, mats, setup = orbits.newton(problem, X + 1e-4, point.param)
+        assert np.max(np.abs(X2[:4] - point.X[:4])) < 1e-7
+        mu = orbits.multipliers_of(orbits.monodromy_of(mats))
+        np.testing.assert_allclose(np.sort_complex(mu), np.sort_complex(point.multipliers), atol=1e-7)
+
+
+def test_cli_json_plot_and_rerun(tmp_path, capsys):
+    from PIL import Image
+
+    from rrd import Rrd
+
+    png, rrd = tmp_path / "o.png", tmp_path / "o.rrd"
+    code = cli.main(["orbits", "paper_case_a", "--param", FREQ, "--from", "80", "--to", "90",
+                     "--json", "--plot", str(png), "--rerun", str(rrd), "--sweep-rate", "2"])
+    assert code == 0
+    report = json.loads(capsys.readouterr().out)
+    branch = report["branches"][0]
+    assert branch["period_multiple"] == 1 and branch["id"] == 0
+    for point in branch["points"]:
+        assert set(point) >= {"param", "amplitude_m", "stable", "multipliers"}
+        assert len(point["amplitude_m"]) == 2 and len(point["multipliers"]) == 4
+        assert point["stable"] == (max(math.hypot(*m) for m in point["multipliers"]) < 1.0)
+    kinds = [b["kind"] for b in report["bifurcations"]]
+    assert kinds.count("fold") == 2
+    for bif in report["bifurcations"]:
+        assert set(bif) >= {"kind", "param", "branch", "amplitude_m"}
+    assert report["failures"] == []
+    with Image.open(png) as image:
+        assert image.size[0] > 500
+    rec = Rrd(rrd)
+    assert "/orbits/branch0/stable/d_I" in rec.entities
+    steps, values = rec.scalars("/orbits/branch0/stable/d_I", index="param_step")
+    amps = sorted(p["amplitude_m"][0] * 1e3 for p in branch["points"] if p["stable"])
+    np.testing.assert_allclose(np.sort(values), amps, rtol=1e-12)
+    assert any(e.startswith("/orbits/bifurcations/") for e in rec.entities)
+    assert any(e.startswith("/orbits/sweep/forward") for e in rec.entities)
+
+
+def test_failure_to_converge_is_reported_and_the_branch_kept(monkeypatch, capsys):
+    """A corrector that cannot converge (one Newton iteration allowed):
+    the command reports the reason and where on one line, no traceback,
+    and keeps what it found (the start orbit)."""
+    original = orbits.corrector
+
+    def stubborn(problem, z_pred, tangent):
+        if z_pred[-1] * problem.p_scale > 82.0:
+            raise orbits.OrbitFailure("corrector did not converge (test)", z_pred[-1] * problem.p_scale)
+        return original(problem, z_pred, tangent)
+
+    monkeypatch.setattr(orbits, "corrector", stubborn)
+    code = cli.main(["orbits", "paper_case_a", "--from", "80", "--to", "90", "--json"])
+    captured = capsys.readouterr()
+    assert code == 0
+    report = json.loads(captured.out)
+    assert report["branches"][0]["points"]
+    assert max(p["param"] for p in report["branches"][0]["points"]) <= 82.0
+    (failure,) = report["failures"]
+    assert "corrector did not converge (test)" in failure["reason"]
+    assert 81.0 < failure["param"] <= 82.5
+    assert "Traceback" not in captured.err
+    assert "stopped at drive.freq = " in captured.err
+
+
+@pytest.mark.parametrize("argv, needle", [
+    (["--param", "drive.II.phase"], "drive.II is a constant signal"),
+    (["--param", "device.nonsense"], "no such device field"),
+    (["--param", "effects.amplifier.tau"], "no effect 'amplifier'"),
+    (["--follow", "fold"], "--follow needs --param2"),
+    (["--plot", "x.jpg"], "must end in .png"),
+])
+def test_bad_options_are_one_line_errors(argv, needle, capsys):
+    code = cli.main(["orbits", "paper_case_a", "--from", "80", "--to", "90", *argv])
+    err = capsys.readouterr().err
+    assert code == 2
+    assert needle in err and len(err.strip().splitlines()) == 1
+
+
+def test_a_scene_without_ac_drive_is_refused(capsys):
+    code = cli.main(["orbits", "free_oscillation", "--from", "80", "--to", "90"])
+    assert code == 2
+    assert "no AC drive" in capsys.readouterr().err
