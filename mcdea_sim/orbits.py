@@ -75,9 +75,10 @@ LOCATE_TOL = 1e-7
 #: single shooting while the largest multiplier is below this; above it
 #: the orbit is split into segments (one per factor of it)
 MAX_SEGMENT_GROWTH = 1e3
-#: a period-two orbit whose two halves differ by less than this (scaled)
-#: has fallen back onto the period-one branch
-COLLAPSE_TOL = 1e-5
+#: a fold of a period-two branch where its two halves differ by less than
+#: this (scaled: 1 um) is where it rejoins the period-one branch
+REJOIN_TOL = 1e-3
+
 
 KINDS = ("fold", "period_doubling", "neimark_sacker")
 
@@ -230,6 +231,8 @@ class Flow:
 
 
 _INTEGRATORS: dict[int, Integrator] = {}
+#: trajectories integrated by :func:`period_map` in this process (benchmarks)
+TRAJECTORIES = [0]
 
 
 def _integrator(model: Model) -> Integrator:
@@ -287,6 +290,7 @@ def period_map(setup: Setup, y0: np.ndarray, t0: float, duration: float, steps: 
     integ = _integrator(model)
     ctrl, state = integ.ctrl, integ.state
     ends = np.zeros((len(starts), n))
+    TRAJECTORIES[0] += len(starts)
     sampled = None
     for i, start in enumerate(starts):
         u = setup.inputs.copy()
@@ -544,6 +548,7 @@ class Branch:
     points: list[Point]
     origin: str = "brute-force start"
     stopped: str = ""
+    end_param: float | None = None     # where a period-two branch rejoined period one
 
     def as_dict(self) -> dict:
         return {"id": self.id, "period_multiple": self.period_multiple, "origin": self.origin,
@@ -612,12 +617,14 @@ def _resegment(problem: Problem, X: np.ndarray, k_new: int, p: float) -> np.ndar
 
 def continue_branch(problem: Problem, start: Point, direction: float, p_range: tuple[float, float],
                     options: Options, branch_id: int, first_tangent: np.ndarray | None = None,
-                    progress: Callable[[str], None] | None = None, origin: str = ""
+                    progress: Callable[[str], None] | None = None, origin: str = "",
+                    rejoin_at: Sequence[float] = ()
                     ) -> tuple[Branch, list[Bifurcation], list[Failure]]:
     """Pseudo-arclength continuation from ``start`` (tangent towards
     increasing parameter when ``direction > 0``) until the parameter leaves
     ``p_range``, ``options.max_points`` points, or a failure (kept, with the
-    reason and where)."""
+    reason and where). A period-two branch stops where it rejoins its
+    period-one branch (at one of the period doublings ``rejoin_at``)."""
     lo, hi = min(p_range), max(p_range)
     branch = Branch(branch_id, problem.multiple, [start], origin or "brute-force start")
     bifs: list[Bifurcation] = []
@@ -635,7 +642,6 @@ def continue_branch(problem: Problem, start: Point, direction: float, p_range: t
     tangent = first_tangent
     start.tangent = tangent
     current = start
-    collapsed_seen = False
     while len(branch.points) < options.max_points:
         try:
             z_new, A, mats, setup, iters = corrector(problem, z + ds * tangent, tangent)
@@ -657,7 +663,17 @@ def continue_branch(problem: Problem, start: Point, direction: float, p_range: t
                 branch.stopped = f"failed: {exc.reason}"
                 break
             continue
-        for kind in crossed(current, point) if options.locate else []:
+        rejoined = None
+        kinds = crossed(current, point) if options.locate else []
+        if problem.multiple > 1 and "fold" in kinds and \
+                min(_halves_apart(problem, current), _halves_apart(problem, point)) < 4 * ds + REJOIN_TOL:
+            # the period-two orbit shrinks onto a period-one orbit and comes
+            # out as its copy shifted by one period: the branch point is a
+            # period doubling of the period-one branch, not a fold
+            near = [q for q in rejoin_at if abs(q - point.param) < 10 * ds * problem.p_scale]
+            rejoined = min(near, key=lambda q: abs(q - point.param)) if near else point.param
+            kinds = []
+        for kind in kinds:
             located = locate(problem, current, point, z, tangent, ds, kind)
             if located is not None:
                 located.special = kind
@@ -666,6 +682,11 @@ def continue_branch(problem: Problem, start: Point, direction: float, p_range: t
                 branch.points.append(located)
                 if progress:
                     progress(f"branch {branch_id}: {kind} at {located.param:.6g}")
+        if rejoined is not None:
+            branch.stopped = (f"rejoined the period-{problem.multiple // 2} branch at its period "
+                              f"doubling at {rejoined:.6g}")
+            branch.end_param = rejoined
+            break
         branch.points.append(point)
         z, tangent, current = z_new, new_tangent, point
         # keep the segment count matched to the multipliers' growth
@@ -683,14 +704,6 @@ def continue_branch(problem: Problem, start: Point, direction: float, p_range: t
                 guess[:n] = tangent[:n]
                 guess[-1] = tangent[-1]
                 tangent = tangent_of(A, guess)
-        if problem.multiple > 1:
-            n = len(point.state)
-            halves = np.max(np.abs(point.X[:n] - _after_one_period(problem, point)))
-            if halves > 100 * COLLAPSE_TOL:
-                collapsed_seen = True
-            elif collapsed_seen and halves < COLLAPSE_TOL:
-                branch.stopped = f"fell back onto the period-one branch at {point.param:.6g}"
-                break
         if not lo <= point.param <= hi:
             branch.stopped = f"left the range at {point.param:.6g}"
             break
@@ -700,12 +713,13 @@ def continue_branch(problem: Problem, start: Point, direction: float, p_range: t
     return branch, bifs, fails
 
 
-def _after_one_period(problem: Problem, point: Point) -> np.ndarray:
-    """Scaled state one drive period after ``point.state`` (period-two orbits)."""
+def _halves_apart(problem: Problem, point: Point) -> float:
+    """Scaled distance between the state of a period-two orbit at t = 0 and
+    one drive period later (0 on a period-one orbit)."""
     setup = problem.setup(point.param)
     scale = problem.x_scale(setup.model)
     flow = period_map(setup, point.state, 0.0, setup.period, problem.steps_per_period, False)
-    return flow.y_end / scale
+    return float(np.max(np.abs(flow.y_end - point.state) / scale))
 
 
 def locate(problem: Problem, a: Point, b: Point, z_a: np.ndarray, tangent_a: np.ndarray,
@@ -792,7 +806,7 @@ def start_orbit(problem: Problem, p: float, settle_s: float) -> Point:
 
 
 def switch_to_period_two(problem: Problem, bif: Bifurcation, p_range, options: Options,
-                         branch_id: int, progress=None):
+                         branch_id: int, progress=None, rejoin_at: Sequence[float] = ()):
     """Continue the period-two branch born at a period doubling: start along
     the eigenvector of the multiplier -1 in the doubled (two-segment) system."""
     point = bif.point
@@ -827,7 +841,8 @@ def switch_to_period_two(problem: Problem, bif: Bifurcation, p_range, options: O
         return None, [], [Failure(f"branch switch at the period doubling failed: {exc.reason}",
                                   point.param, branch_id)]
     return continue_branch(doubled, first, 0.0, p_range, options, branch_id, t, progress,
-                           origin=f"period doubling at {point.param:.6g} on branch {bif.branch}")
+                           origin=f"period doubling at {point.param:.6g} on branch {bif.branch}",
+                           rejoin_at=rejoin_at)
 
 
 @dataclasses.dataclass
@@ -878,13 +893,19 @@ def compute(space: ParameterSpace, key: str, p_from: float, p_to: float,
     result.bifurcations += bifs
     result.failures += fails
     if options.switch:
+        reached: list[float] = []
         for bif in list(bifs):
             if bif.kind != "period_doubling" or problem.multiple > 1:
                 continue
+            if any(abs(bif.param - r) < 1e-6 * scale for r in reached):
+                continue       # the other end of a period-two branch already followed
+            doublings = [b.param for b in bifs if b.kind == "period_doubling"]
             got, bifs2, fails2 = switch_to_period_two(problem, bif, (p_from, p_to), options,
-                                                      len(result.branches), progress)
+                                                      len(result.branches), progress, doublings)
             if got is not None:
                 result.branches.append(got)
+                if got.end_param is not None:
+                    reached.append(got.end_param)
             result.bifurcations += bifs2
             result.failures += fails2
     return result
