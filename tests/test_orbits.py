@@ -319,3 +319,72 @@ def test_a_scene_without_ac_drive_is_refused(capsys):
     code = cli.main(["orbits", "free_oscillation", "--from", "80", "--to", "90"])
     assert code == 2
     assert "no AC drive" in capsys.readouterr().err
+
+
+def _fold_curve(to2: float):
+    space = orbits.ParameterSpace("paper_case_b", {"drive.I.ratio": 1.0})
+    result = orbits.compute(space, FREQ, 80.0, 92.0, orbits.Options(switch=False))
+    upper = max((b for b in result.bifurcations if b.kind == "fold"), key=lambda b: b.param)
+    problem = _problem(space, (80.0, 92.0))
+    return orbits.follow_curve(problem, upper, "drive.I.ratio", to2, orbits.Options())
+
+
+def _folds_at_ratio(ratio: float) -> list[float]:
+    space = orbits.ParameterSpace("paper_case_b", {"drive.I.ratio": ratio})
+    result = orbits.compute(space, FREQ, 78.0, 92.0, orbits.Options(switch=False))
+    return sorted(b.param for b in result.bifurcations if b.kind == "fold")
+
+
+def test_fold_curve_passes_through_the_folds_of_a_one_parameter_continuation():
+    """Fold A of peak 4 (case b, ratio 1) followed in (frequency, ratio) to
+    ratio 0.6 lands on fold A of a frequency continuation at ratio 0.6."""
+    curve = _fold_curve(0.6)
+    assert curve["stopped"].startswith("drive.I.ratio left the range")
+    p1 = np.array([pt["param"] for pt in curve["points"]])
+    p2 = np.array([pt["param2"] for pt in curve["points"]])
+    assert np.all(np.diff(p2) < 0)          # straight down in ratio, no cusp above 0.6
+    on_curve = float(np.interp(0.6, p2[::-1], p1[::-1]))
+    lower, upper = _folds_at_ratio(0.6)
+    assert on_curve == pytest.approx(upper, abs=0.02)
+    # on the curve one multiplier stays at +1
+    for pt in curve["points"]:
+        mu = np.array([complex(*m) for m in pt["multipliers"]])
+        assert np.min(np.abs(mu - 1.0)) < 1e-5
+
+
+@pytest.mark.slow
+def test_fold_curve_turns_at_the_cusp_below_which_peak_4_has_no_fold():
+    """Followed to ratio 0, the fold curve turns back at a cusp (the two
+    folds meet there, fold B is the curve's other half): below the cusp's
+    ratio the frequency continuation has no fold, above it two."""
+    curve = _fold_curve(0.0)
+    cusp = curve["param2_min"]
+    assert 0.2 < cusp < 0.45
+    assert curve["points"][-1]["param2"] > cusp + 0.2      # came back up as fold B
+    assert _folds_at_ratio(cusp - 0.03) == []
+    assert len(_folds_at_ratio(cusp + 0.03)) == 2
+
+
+@pytest.mark.slow
+def test_period_doubling_curve_in_frequency_and_phase_closes(case_c):
+    """Case (c): the period doubling at the root of peak 5 followed in theta
+    reaches a largest theta and comes back to theta = 0 at the other
+    period doubling; beyond that theta the period-one branch has none."""
+    space, result = case_c
+    pds = sorted((b for b in result.bifurcations if b.kind == "period_doubling"),
+                 key=lambda b: b.param)
+    problem = _problem(space, (118.0, 130.0))
+    curve = orbits.follow_curve(problem, pds[0], "drive.II.phase", math.pi, orbits.Options())
+    theta_max = curve["param2_max"]
+    assert 0.5 < theta_max < math.pi
+    end, before_end = curve["points"][-1], curve["points"][-2]
+    assert end["param2"] <= 0.0 < before_end["param2"]     # back through theta = 0 ...
+    w = before_end["param2"] / (before_end["param2"] - end["param2"])
+    crossing = before_end["param"] + w * (end["param"] - before_end["param"])
+    assert crossing == pytest.approx(pds[1].param, abs=0.02)   # ... at the other one
+    beyond = orbits.ParameterSpace("paper_case_c", {"drive.II.phase": theta_max + 0.05})
+    after = orbits.compute(beyond, FREQ, 118.0, 130.0, orbits.Options(switch=False))
+    assert not [b for b in after.bifurcations if b.kind == "period_doubling"]
+    within = orbits.ParameterSpace("paper_case_c", {"drive.II.phase": theta_max - 0.05})
+    before = orbits.compute(within, FREQ, 118.0, 130.0, orbits.Options(switch=False))
+    assert len([b for b in before.bifurcations if b.kind == "period_doubling"]) == 2
