@@ -632,7 +632,7 @@ def continue_branch(problem: Problem, start: Point, direction: float, p_range: t
     ds = options.ds
     z = np.append(start.X, start.param / problem.p_scale)
     if first_tangent is None:
-        R, J, mats, setup = problem.residual(start.X, start.param, True)
+        _R, J, mats, setup = problem.residual(start.X, start.param, True)
         A = np.zeros((len(z), len(z)))
         A[:-1, :-1] = J
         A[:-1, -1] = problem.param_derivative(start.X, start.param)
@@ -793,7 +793,7 @@ def start_orbit(problem: Problem, p: float, settle_s: float) -> Point:
     X = y / scale
     problem.segments = 1
     try:
-        X, J, mats, setup = newton(problem, X, p)
+        X, _J, mats, setup = newton(problem, X, p)
     except OrbitFailure as exc:
         raise OrbitFailure(f"{exc.reason}; the brute-force run after {settle_s:g} s had "
                            f"Poincare points {spread:.3g} mm apart", p) from exc
@@ -801,7 +801,7 @@ def start_orbit(problem: Problem, p: float, settle_s: float) -> Point:
     want = _segments_for(mu, problem.multiple)
     if want > 1:
         problem.segments = want
-        X, J, mats, setup = newton(problem, _resegment(problem, X[:n], want, p), p)
+        X, _J, mats, setup = newton(problem, _resegment(problem, X[:n], want, p), p)
     return _finish_point(problem, X, p, mats, setup)
 
 
@@ -949,7 +949,7 @@ class CurveSystem:
     def evaluate(self, z: np.ndarray):
         """``(G, scaled monodromy, mats, setup)`` at ``z = (x, p1, p2)`` scaled."""
         X, p1, p2 = self._split(z)
-        R, J, mats, setup = self.problem.residual(X, p1, True, {self.key2: p2})
+        R, _J, mats, setup = self.problem.residual(X, p1, True, {self.key2: p2})
         scale = self.problem.x_scale(setup.model)
         M = monodromy_of(mats) * scale[None, :] / scale[:, None]
         A = M - self.sigma * np.eye(len(X))
@@ -1013,13 +1013,13 @@ def follow_curve(problem: Problem, bif: Bifurcation, key2: str, to2: float,
     def correct(z_pred, tangent):
         z = z_pred.copy()
         for it in range(NEWTON_MAX_ITER):
-            G, M, mats, setup = system.evaluate(z)
+            G, _M, _mats, _setup = system.evaluate(z)
             D = system.jacobian(z)
             A = np.vstack([D, tangent])
             dz = _solve(A, -np.append(G, tangent @ (z - z_pred)))
             z = z + dz
             if np.max(np.abs(dz)) < 1e3 * NEWTON_STEP_TOL:
-                G, M, mats, setup = system.evaluate(z)
+                G, M, _mats, setup = system.evaluate(z)
                 return z, np.vstack([system.jacobian(z), tangent]), M, setup, it + 1
         raise OrbitFailure("bifurcation-curve corrector did not converge",
                            z[-1] * system.p2_scale)

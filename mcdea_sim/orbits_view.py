@@ -137,8 +137,8 @@ def record(path: str | Path, result: Result, title: str,
                     continue
                 kind = "stable" if is_stable else "unstable"
                 entity = f"/orbits/branch{branch.id}/{kind}/{name}"
-                rec.log(entity, rr.SeriesPoints(names=[f"branch {branch.id} (period "
-                                                       f"{branch.period_multiple}), {kind}, {name} (mm)"],
+                rec.log(entity, rr.SeriesPoints(names=[(f"branch {branch.id} (period "
+                                                       f"{branch.period_multiple}), {kind}, {name} (mm)")],
                                                 marker_sizes=[2.0 if is_stable else 1.0]), static=True)
                 rec.send_columns(entity, indexes=[rr.TimeColumn(timeline, sequence=index(
                     [pt.param for pt in pts]))], columns=rr.Scalars.columns(
@@ -147,8 +147,8 @@ def record(path: str | Path, result: Result, title: str,
         rec.send_columns(entity, indexes=[rr.TimeColumn(timeline, sequence=index(
             [pt.param for pt in branch.points]))], columns=rr.Scalars.columns(
                 scalars=[float(np.max(np.abs(pt.multipliers))) for pt in branch.points]))
-    lines = [f"# {title}", "", f"Timeline `{timeline}`: {result.key} = {lo:.6g} + step / "
-             f"{resolution:.6g}", "", "| kind | parameter | branch | amplitude d_I (mm) |",
+    lines = [f"# {title}", "", (f"Timeline `{timeline}`: {result.key} = {lo:.6g} + step / "
+             f"{resolution:.6g}"), "", "| kind | parameter | branch | amplitude d_I (mm) |",
              "|---|---|---|---|"]
     for k, bif in enumerate(result.bifurcations):
         entity = f"/orbits/bifurcations/b{k}"

@@ -73,8 +73,8 @@ def test_multipliers_at_rest_are_the_eigenvalues_of_exp_JT():
         jac = stability.jacobian(model, 0.0, rest, setup.inputs)
         expected = linalg.expm(jac * duration)
         scale = orbits.X_SCALE * model.state_scale
-        scaled = lambda m: m * scale[None, :] / scale[:, None]   # noqa: E731
-        assert np.max(np.abs(scaled(flow.monodromy) - scaled(expected))) < 1e-8
+        error = (flow.monodromy - expected) * scale[None, :] / scale[:, None]
+        assert np.max(np.abs(error)) < 1e-8
         mu = orbits.multipliers_of(flow.monodromy)
         ref = orbits.multipliers_of(expected)
         assert np.max(np.abs(np.sort_complex(mu) - np.sort_complex(ref))) < 1e-8
@@ -233,12 +233,12 @@ def test_multiple_shooting_finds_the_same_orbit(case_a):
     space, result = case_a
     point = max(result.branches[0].points, key=lambda p: p.amplitude_m[0])
     problem = _problem(space)
-    R, J, mats, _ = problem.residual(point.X, point.param, True)
+    R, _J, mats, _ = problem.residual(point.X, point.param, True)
     assert np.max(np.abs(R)) < 1e-8
     for segments in (2, 3):
         problem.segments = segments
         X = orbits._resegment(problem, point.X, segments, point.param)
-        X2, _, mats, setup = orbits.newton(problem, X + 1e-4, point.param)
+        X2, _, mats, _setup = orbits.newton(problem, X + 1e-4, point.param)
         assert np.max(np.abs(X2[:4] - point.X[:4])) < 1e-7
         mu = orbits.multipliers_of(orbits.monodromy_of(mats))
         np.testing.assert_allclose(np.sort_complex(mu), np.sort_complex(point.multipliers), atol=1e-7)
@@ -246,7 +246,6 @@ def test_multiple_shooting_finds_the_same_orbit(case_a):
 
 def test_cli_json_plot_and_rerun(tmp_path, capsys):
     from PIL import Image
-
     from rrd import Rrd
 
     png, rrd = tmp_path / "o.png", tmp_path / "o.rrd"
@@ -269,7 +268,7 @@ def test_cli_json_plot_and_rerun(tmp_path, capsys):
         assert image.size[0] > 500
     rec = Rrd(rrd)
     assert "/orbits/branch0/stable/d_I" in rec.entities
-    steps, values = rec.scalars("/orbits/branch0/stable/d_I", index="param_step")
+    _steps, values = rec.scalars("/orbits/branch0/stable/d_I", index="param_step")
     amps = sorted(p["amplitude_m"][0] * 1e3 for p in branch["points"] if p["stable"])
     np.testing.assert_allclose(np.sort(values), amps, rtol=1e-12)
     assert any(e.startswith("/orbits/bifurcations/") for e in rec.entities)
@@ -344,7 +343,7 @@ def test_fold_curve_passes_through_the_folds_of_a_one_parameter_continuation():
     p2 = np.array([pt["param2"] for pt in curve["points"]])
     assert np.all(np.diff(p2) < 0)          # straight down in ratio, no cusp above 0.6
     on_curve = float(np.interp(0.6, p2[::-1], p1[::-1]))
-    lower, upper = _folds_at_ratio(0.6)
+    _lower, upper = _folds_at_ratio(0.6)
     assert on_curve == pytest.approx(upper, abs=0.02)
     # on the curve one multiplier stays at +1
     for pt in curve["points"]:
