@@ -4,9 +4,9 @@ with Floquet multipliers at every point (goal: under 10 s).
 Measured in one run, medians of ``--runs``:
 
 1. ``orbits.compute`` on paper_case_a from 70 Hz upwards, 200 points
-   (steps of 0.02 of the 70-110 Hz range, through both folds), each with
-   its multipliers, bifurcations located; the compile of the kernel is
-   done before timing (one warm-up run).
+   (fixed steps of 0.04 of the 70-100 Hz range, scaled; through both
+   folds of peak 4 to about 100 Hz), each with its multipliers, the folds
+   located; the kernel is compiled before timing (one warm-up run).
 2. Baseline, the same process: what brute force gives for the same 200
    frequencies: a 4 s fixed-frequency run of the scene's own integrator
    at each (the settle time the continuation uses once, at its start),
@@ -25,13 +25,17 @@ from mcdea_sim import orbits
 
 POINTS = 200
 SETTLE_S = 4.0
+#: the range and the fixed step (scaled: 1 is the range) that take 200 points
+#: through peak 4 and both its folds
+RANGE_HZ = (70.0, 100.0)
+STEP = 0.037
 
 
 def continuation(space) -> tuple[float, orbits.Result, int]:
-    options = orbits.Options(ds=0.02, ds_max=0.02, max_points=POINTS, switch=False)
+    options = orbits.Options(ds=STEP, ds_max=STEP, max_points=POINTS, switch=False)
     before = orbits.TRAJECTORIES[0]
     t0 = time.perf_counter()
-    result = orbits.compute(space, "drive.freq", 70.0, 110.0, options)
+    result = orbits.compute(space, "drive.freq", *RANGE_HZ, options)
     return time.perf_counter() - t0, result, orbits.TRAJECTORIES[0] - before
 
 

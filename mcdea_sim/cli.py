@@ -254,7 +254,8 @@ def cmd_orbits(args) -> int:
         raise ConfigError(f"--plot {args.plot}: the file must end in .png")
     _check_rrd(args.rerun)
     space = orbits.ParameterSpace(args.scene, _overrides(args.set))
-    options = orbits.Options(ds=args.step, ds_max=max(args.step, args.max_step),
+    step = args.step if args.step is not None else (0.01 if space.is_fast(args.param) else 0.25)
+    options = orbits.Options(ds=step, ds_max=max(step, args.max_step),
                              max_points=args.max_points, switch=not args.no_switch,
                              settle_s=args.settle, segments=args.segments)
     result = orbits.compute(space, args.param, args.p_from, args.p_to, options, progress=say)
@@ -265,7 +266,7 @@ def cmd_orbits(args) -> int:
         for bif in [b for b in result.bifurcations if b.kind == args.follow]:
             say(f"following the {bif.kind} at {bif.param:.6g} in {args.param2} towards {args.to2:g}")
             curve = orbits.follow_curve(problem, bif, args.param2, args.to2,
-                                        orbits.Options(ds=args.step, ds_max=max(args.step, args.max_step),
+                                        orbits.Options(ds=step, ds_max=max(step, args.max_step),
                                                        max_points=args.max_points), progress=say)
             curve["start"] = {"param": bif.param, "branch": bif.branch}
             result.curves.append(curve)
@@ -384,8 +385,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true", help="print JSON: branches, bifurcations, failures")
     p.add_argument("--plot", metavar="OUT.png", help="write the response diagram")
     p.add_argument("--rerun", metavar="OUT.rrd", help="write the response diagram as a Rerun recording")
-    p.add_argument("--step", type=float, default=0.01,
-                   help="first continuation step (scaled: 1 is the whole parameter range; default 0.01)")
+    p.add_argument("--step", type=float,
+                   help="first continuation step (scaled: 1 is the whole parameter range; default "
+                        "0.01; 0.25 for device and effect parameters, which compile a model per value)")
     p.add_argument("--max-step", type=float, default=0.05, help="largest continuation step (default 0.05)")
     p.add_argument("--max-points", type=int, default=1000, help="points per branch (default 1000)")
     p.add_argument("--settle", type=float, default=4.0,

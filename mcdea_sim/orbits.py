@@ -887,12 +887,16 @@ def compute(space: ParameterSpace, key: str, p_from: float, p_to: float,
         progress(f"start orbit at {p_from:.6g}: period x{problem.multiple}, "
                  f"amplitude {start.amplitude_m[0] * 1e3:.4f} mm")
     direction = 1.0 if p_to > p_from else -1.0
-    branch, bifs, fails = continue_branch(problem, start, direction, (p_from, p_to), options, 0,
-                                          progress=progress)
+    fast = space.is_fast(key)
+    if fast:
+        branch, bifs, fails = continue_branch(problem, start, direction, (p_from, p_to), options,
+                                              0, progress=progress)
+    else:
+        branch, bifs, fails = continue_natural(problem, start, p_to, options, progress)
     result.branches.append(branch)
     result.bifurcations += bifs
     result.failures += fails
-    if options.switch:
+    if options.switch and fast:
         reached: list[float] = []
         for bif in list(bifs):
             if bif.kind != "period_doubling" or problem.multiple > 1:
@@ -909,6 +913,68 @@ def compute(space: ParameterSpace, key: str, p_from: float, p_to: float,
             result.bifurcations += bifs2
             result.failures += fails2
     return result
+
+
+def continue_natural(problem: Problem, start: Point, p_to: float, options: Options,
+                     progress: Callable[[str], None] | None = None
+                     ) -> tuple[Branch, list[Bifurcation], list[Failure]]:
+    """Natural-parameter continuation for parameters that rebuild the model
+    (device and effect fields: one compile per value today): steps of
+    ``options.ds`` of the range with a secant predictor, shooting at each
+    value. It cannot pass a fold (it stops there, with the reason); a
+    bifurcation between two points is placed where the test function,
+    interpolated linearly, is zero (no extra compile)."""
+    branch = Branch(0, problem.multiple, [start])
+    bifs: list[Bifurcation] = []
+    fails: list[Failure] = []
+    span = p_to - start.param
+    dp = options.ds * span
+    previous, current = None, start
+
+    def fold_test(point: Point) -> float:
+        return float(np.prod(point.multipliers - 1.0).real)
+
+    while len(branch.points) < options.max_points and (p_to - current.param) * span > 0:
+        p_new = current.param + dp
+        if (p_new - p_to) * span > 0:
+            p_new = p_to
+        X = current.X
+        if previous is not None:
+            X = X + (current.X - previous.X) * (p_new - current.param) / (current.param - previous.param)
+        try:
+            X_new, _J, mats, setup = newton(problem, X, p_new)
+            point = _finish_point(problem, X_new, p_new, mats, setup)
+        except OrbitFailure as exc:
+            dp *= 0.5
+            if abs(dp) < options.ds_min * abs(span):
+                fails.append(Failure(f"{exc.reason} (natural-parameter continuation: a fold of "
+                                     f"{problem.key} cannot be passed until it is runtime data)",
+                                     p_new, 0))
+                branch.stopped = f"failed: {exc.reason}"
+                break
+            continue
+        if progress:
+            progress(f"{problem.key} = {p_new:.6g}: amplitude {point.amplitude_m[0] * 1e3:.4f} mm")
+        tests = {"fold": (fold_test(current), fold_test(point))}
+        fa, fb = test_functions(current), test_functions(point)
+        for kind in ("period_doubling", "neimark_sacker"):
+            if kind != "neimark_sacker" or _complex_outside(current.multipliers) != \
+                    _complex_outside(point.multipliers):
+                tests[kind] = (fa[kind], fb[kind])
+        for kind, (a, b) in tests.items():
+            if a * b < 0:
+                w = a / (a - b)
+                p_bif = current.param + w * (point.param - current.param)
+                amp = tuple((1 - w) * x + w * y for x, y in zip(current.amplitude_m, point.amplitude_m))
+                state = (1 - w) * current.state + w * point.state
+                mu = point.multipliers if w > 0.5 else current.multipliers
+                bifs.append(Bifurcation(kind, p_bif, 0, amp, mu, state, point))
+        branch.points.append(point)
+        previous, current = current, point
+    else:
+        branch.stopped = (f"reached {p_to:.6g}" if (p_to - current.param) * span <= 0
+                          else f"reached {options.max_points} points")
+    return branch, bifs, fails
 
 
 def _steps_per_period(space: ParameterSpace, key: str, p_range, fixed: dict) -> int:

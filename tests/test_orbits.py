@@ -387,3 +387,25 @@ def test_period_doubling_curve_in_frequency_and_phase_closes(case_c):
     within = orbits.ParameterSpace("paper_case_c", {"drive.II.phase": theta_max - 0.05})
     before = orbits.compute(within, FREQ, 118.0, 130.0, orbits.Options(switch=False))
     assert len([b for b in before.bifurcations if b.kind == "period_doubling"]) == 2
+
+
+@pytest.mark.slow
+def test_device_parameter_continuation_matches_a_long_run():
+    """Natural-parameter continuation in device.gap (a model per value):
+    at the end value the orbit equals a long run of the scene's own
+    integrator at that gap within 0.5 %."""
+    space = orbits.ParameterSpace("paper_case_a", {"drive.I.freq": 90.0})
+    result = orbits.compute(space, "device.gap", 1.35e-3, 1.45e-3, orbits.Options(ds=0.5))
+    branch = result.branches[0]
+    assert [round(p.param, 9) for p in branch.points] == [1.35e-3, 1.4e-3, 1.45e-3]
+    end = branch.points[-1]
+    scene = space.scene_at({"device.gap": 1.45e-3})
+    period = 1.0 / 90.0
+    sim = scene.simulator(sample_period=0.0)
+    sim.advance(round(6.0 / period) * period, exact=True)
+    sim.integrator.set_sample_period(period / 400)
+    rows = sim.advance(sim.t + 20 * period, exact=True)
+    assert 0.5 * np.ptp(rows.column("d_I")) == pytest.approx(end.amplitude_m[0], rel=5e-3)
+    # a larger gap: weaker magnets, a lower antiphase mode, so the 90 Hz
+    # response (above the resonance) is smaller
+    assert end.amplitude_m[0] < branch.points[0].amplitude_m[0]
