@@ -35,7 +35,7 @@ from collections.abc import Callable, Sequence
 
 import numpy as np
 
-from . import scenes
+from . import scenes, stability
 from .integrators import FixedStep, Integrator
 from .integrators import kernels as K
 from .model import Model
@@ -46,6 +46,9 @@ from .signals import U_SIDE, Signal
 #: error over 1 s of case (a) (README, Accuracy and cost); 0.25 ms keeps
 #: large orbits with many harmonics as accurate
 MAX_STEP = 2.5e-4
+#: largest step times the fastest eigenvalue's modulus at rest (well inside
+#: dop853's stability region, about 6 on the negative real axis)
+FAST_STATE_STEP = 0.5
 #: fewest steps per drive period of the period map
 MIN_STEPS_PER_PERIOD = 32
 #: typical size of a position state, m: states are scaled by it (velocities
@@ -979,12 +982,20 @@ def continue_natural(problem: Problem, start: Point, p_to: float, options: Optio
 
 def _steps_per_period(space: ParameterSpace, key: str, p_range, fixed: dict) -> int:
     """Fixed steps per drive period, held over the whole continuation (so the
-    map stays smooth in the parameter): the longest period's need."""
-    periods = [1.0 / space.base_frequency(space.scene)]
+    map stays smooth in the parameter): the longest period's need, with a
+    step of at most :data:`MAX_STEP` and at most ``FAST_STATE_STEP /
+    |lambda|`` for the fastest eigenvalue of the device at rest (a fast
+    state, such as the amplifier's lag, needs short steps)."""
     if key == "drive.freq":
-        periods += [1.0 / p for p in p_range if p > 0]
-    longest = max(periods)
-    return max(MIN_STEPS_PER_PERIOD, math.ceil(longest / MAX_STEP))
+        longest = 1.0 / max(min(p_range), 1e-3)
+    else:
+        longest = 1.0 / space.base_frequency(space.scene)
+    setup = space.setup(fixed)
+    rest = setup.model.equilibrium((0.0, 0.0))
+    jac = stability.jacobian(setup.model, 0.0, rest, setup.inputs)
+    fastest = float(np.max(np.abs(np.linalg.eigvals(jac)))) if jac is not None else 0.0
+    step = MAX_STEP if fastest == 0.0 else min(MAX_STEP, FAST_STATE_STEP / fastest)
+    return max(MIN_STEPS_PER_PERIOD, math.ceil(longest / step))
 
 
 # ---- two-parameter continuation ---------------------------------------------------------

@@ -409,3 +409,21 @@ def test_device_parameter_continuation_matches_a_long_run():
     # a larger gap: weaker magnets, a lower antiphase mode, so the 90 Hz
     # response (above the resonance) is smaller
     assert end.amplitude_m[0] < branch.points[0].amplitude_m[0]
+
+
+def _point(multipliers, tangent_p=1.0):
+    return orbits.Point(param=0.0, X=np.zeros(4), state=np.zeros(4),
+                        multipliers=np.array(multipliers, dtype=complex), amplitude_m=(0.0, 0.0),
+                        period_s=0.01, tangent=np.array([0.0, 0.0, 0.0, 0.0, tangent_p]))
+
+
+@pytest.mark.parametrize("before, after, tangent_after, kinds", [
+    ([0.9, 0.5, 0.3j, -0.3j], [1.1, 0.5, 0.3j, -0.3j], -1.0, ["fold"]),
+    ([-0.9, 0.5, 0.3j, -0.3j], [-1.1, 0.5, 0.3j, -0.3j], 1.0, ["period_doubling"]),
+    ([0.6 + 0.7j, 0.6 - 0.7j, 0.5, 0.2], [0.7 + 0.8j, 0.7 - 0.8j, 0.5, 0.2], 1.0, ["neimark_sacker"]),
+    # a real pair whose product passes 1 (a neutral saddle) is no Neimark-Sacker point
+    ([2.0, 0.45, 0.1, 0.2], [2.0, 0.55, 0.1, 0.2], 1.0, []),
+    ([0.9, 0.5, 0.3j, -0.3j], [0.95, 0.4, 0.3j, -0.3j], 1.0, []),
+])
+def test_test_functions_tell_the_kinds_apart(before, after, tangent_after, kinds):
+    assert orbits.crossed(_point(before), _point(after, tangent_after)) == kinds
