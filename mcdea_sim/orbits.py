@@ -62,6 +62,12 @@ FD_PARAM = 1e-6
 NEWTON_STEP_TOL = 1e-9
 NEWTON_RESIDUAL_TOL = 1e-9
 NEWTON_MAX_ITER = 10
+#: corrector iterations (chord iterations converge linearly: more of them)
+CORRECTOR_MAX_ITER = 25
+#: the step grows after a corrector that needed at most this many
+#: iterations and shrinks after one that needed more than the second
+FAST_CONVERGENCE = 5
+SLOW_CONVERGENCE = 10
 #: pseudo-arclength step (scaled units: a parameter range counts 1, 1 mm counts 1)
 DS_START = 0.01
 DS_MIN = 1e-6
@@ -467,33 +473,53 @@ def _solve(A: np.ndarray, b: np.ndarray) -> np.ndarray:
     return x
 
 
-def corrector(problem: Problem, z_pred: np.ndarray, tangent: np.ndarray):
+def _extended_jacobian(problem: Problem, X: np.ndarray, p: float, tangent: np.ndarray):
+    """``(R, [[dR/dX, dR/dp], [tangent]], mats, setup)`` at ``(X, p)``."""
+    R, J, mats, setup = problem.residual(X, p, True)
+    A = np.zeros((len(X) + 1, len(X) + 1))
+    A[:-1, :-1] = J
+    A[:-1, -1] = problem.param_derivative(X, p)
+    A[-1] = tangent
+    return R, A, mats, setup
+
+
+def corrector(problem: Problem, z_pred: np.ndarray, tangent: np.ndarray,
+              chord: np.ndarray | None = None):
     """Pseudo-arclength corrector: Newton on ``[R(X, p); t . (z - z_pred)] = 0``.
 
-    ``z = (X, p / p_scale)``. Returns ``(z, extended Jacobian, mats, setup)``.
+    ``z = (X, p / p_scale)``. With ``chord`` (the extended Jacobian of the
+    previous point) the iterations reuse it and only integrate the orbit
+    itself (a chord method: 1 trajectory per iteration instead of
+    ``2 n + 3``); where that stops contracting the Jacobian is recomputed
+    (Newton). The Jacobian at the converged point is always computed
+    afresh (for the multipliers and the tangent). Returns ``(z, extended
+    Jacobian, mats, setup, iterations)``.
     """
     z = z_pred.copy()
-    last = math.inf
-    for it in range(NEWTON_MAX_ITER):
-        X, p = z[:-1], z[-1] * problem.p_scale
-        R, J, mats, setup = problem.residual(X, p, True)
-        Rp = problem.param_derivative(X, p)
-        A = np.zeros((len(z), len(z)))
-        A[:-1, :-1] = J
-        A[:-1, -1] = Rp
+    A = None
+    if chord is not None:
+        A = chord.copy()
         A[-1] = tangent
-        G = np.append(R, tangent @ (z - z_pred))
-        dz = _solve(A, -G)
+    last = math.inf
+    refreshed = 0
+    for it in range(CORRECTOR_MAX_ITER):
+        X, p = z[:-1], z[-1] * problem.p_scale
+        if A is None:
+            R, A, mats, setup = _extended_jacobian(problem, X, p, tangent)
+            refreshed += 1
+        else:
+            R = problem.residual(X, p, False)[0]
+        dz = _solve(A, -np.append(R, tangent @ (z - z_pred)))
         z = z + dz
         size = float(np.max(np.abs(dz)))
         if size < NEWTON_STEP_TOL and float(np.max(np.abs(R))) < 1e3 * NEWTON_RESIDUAL_TOL:
             X, p = z[:-1], z[-1] * problem.p_scale
-            R, J, mats, setup = problem.residual(X, p, True)
-            A[:-1, :-1] = J
-            A[:-1, -1] = problem.param_derivative(X, p)
+            R, A, mats, setup = _extended_jacobian(problem, X, p, tangent)
             return z, A, mats, setup, it + 1
-        if it >= 3 and size > 0.5 * last:
-            break      # not contracting: a smaller step will do better
+        if it >= 1 and size > 0.5 * last:
+            if refreshed >= 3 or (refreshed and it >= NEWTON_MAX_ITER):
+                break      # not contracting even with fresh Jacobians: a smaller step will do better
+            A = None       # the chord is too far off: recompute
         last = size
     raise OrbitFailure(f"pseudo-arclength corrector did not converge "
                        f"(last correction {size:.3g}, scaled)", z[-1] * problem.p_scale)
@@ -634,24 +660,22 @@ def continue_branch(problem: Problem, start: Point, direction: float, p_range: t
     fails: list[Failure] = []
     ds = options.ds
     z = np.append(start.X, start.param / problem.p_scale)
+    guess = np.zeros(len(z))
+    guess[-1] = direction
+    _R, A, mats, setup = _extended_jacobian(problem, start.X, start.param, guess)
     if first_tangent is None:
-        _R, J, mats, setup = problem.residual(start.X, start.param, True)
-        A = np.zeros((len(z), len(z)))
-        A[:-1, :-1] = J
-        A[:-1, -1] = problem.param_derivative(start.X, start.param)
-        guess = np.zeros(len(z))
-        guess[-1] = direction
         first_tangent = tangent_of(A, guess)
     tangent = first_tangent
     start.tangent = tangent
     current = start
     while len(branch.points) < options.max_points:
         try:
-            z_new, A, mats, setup, iters = corrector(problem, z + ds * tangent, tangent)
+            z_new, A_new, mats, setup, iters = corrector(problem, z + ds * tangent, tangent,
+                                                         chord=A)
             if np.linalg.norm(z_new - z) > MAX_CORRECTION * 2 * ds + 1e-12:
                 raise OrbitFailure("corrected point jumped away from the prediction",
                                    z_new[-1] * problem.p_scale)
-            new_tangent = tangent_of(A, tangent)
+            new_tangent = tangent_of(A_new, tangent)
             if new_tangent @ tangent < 0.5:
                 raise OrbitFailure("tangent turned by more than 60 degrees in one step",
                                    z_new[-1] * problem.p_scale)
@@ -691,7 +715,7 @@ def continue_branch(problem: Problem, start: Point, direction: float, p_range: t
             branch.end_param = rejoined
             break
         branch.points.append(point)
-        z, tangent, current = z_new, new_tangent, point
+        z, tangent, current, A = z_new, new_tangent, point, A_new
         # keep the segment count matched to the multipliers' growth
         if options.segments == 0:
             want = _segments_for(point.multipliers, problem.multiple)
@@ -699,18 +723,19 @@ def continue_branch(problem: Problem, start: Point, direction: float, p_range: t
                 X = _resegment(problem, point.X, want, point.param)
                 problem.segments = want
                 z = np.append(X, point.param / problem.p_scale)
-                A = np.zeros((len(z), len(z)))
-                A[:-1, :-1] = problem.residual(X, point.param, True)[1]
-                A[:-1, -1] = problem.param_derivative(X, point.param)
                 n = len(point.state)
                 guess = np.zeros(len(z))
                 guess[:n] = tangent[:n]
                 guess[-1] = tangent[-1]
+                _R, A, _mats, _setup = _extended_jacobian(problem, X, point.param, guess)
                 tangent = tangent_of(A, guess)
         if not lo <= point.param <= hi:
             branch.stopped = f"left the range at {point.param:.6g}"
             break
-        ds = min(options.ds_max, ds * 1.5) if iters <= 3 else (ds * 0.7 if iters > 5 else ds)
+        if iters <= FAST_CONVERGENCE:
+            ds = min(options.ds_max, ds * 1.5)
+        elif iters > SLOW_CONVERGENCE:
+            ds *= 0.7
     else:
         branch.stopped = f"reached {options.max_points} points"
     return branch, bifs, fails

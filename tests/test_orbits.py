@@ -281,10 +281,10 @@ def test_failure_to_converge_is_reported_and_the_branch_kept(monkeypatch, capsys
     and keeps what it found (the start orbit)."""
     original = orbits.corrector
 
-    def stubborn(problem, z_pred, tangent):
+    def stubborn(problem, z_pred, tangent, chord=None):
         if z_pred[-1] * problem.p_scale > 82.0:
             raise orbits.OrbitFailure("corrector did not converge (test)", z_pred[-1] * problem.p_scale)
-        return original(problem, z_pred, tangent)
+        return original(problem, z_pred, tangent, chord)
 
     monkeypatch.setattr(orbits, "corrector", stubborn)
     code = cli.main(["orbits", "paper_case_a", "--from", "80", "--to", "90", "--json"])
