@@ -254,7 +254,7 @@ def cmd_orbits(args) -> int:
         raise ConfigError(f"--plot {args.plot}: the file must end in .png")
     _check_rrd(args.rerun)
     space = orbits.ParameterSpace(args.scene, _overrides(args.set))
-    step = args.step if args.step is not None else (0.01 if space.is_fast(args.param) else 0.25)
+    step = args.step
     options = orbits.Options(ds=step, ds_max=max(step, args.max_step),
                              max_points=args.max_points, switch=not args.no_switch,
                              settle_s=args.settle, segments=args.segments)
@@ -378,16 +378,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--param", default="drive.freq",
                    help="parameter: drive.freq (every AC-driven membrane), drive.I.<field> / "
                         "drive.II.<field> (ratio, phase, dc, ac), device.<field>, "
-                        "effects.<effect>.<field> (these rebuild the model: slow)")
+                        "effects.<effect>.<field> (all runtime data: no compile)")
     p.add_argument("--from", dest="p_from", type=float, required=True, help="start value")
     p.add_argument("--to", dest="p_to", type=float, required=True, help="end value")
     p.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a scene field")
     p.add_argument("--json", action="store_true", help="print JSON: branches, bifurcations, failures")
     p.add_argument("--plot", metavar="OUT.png", help="write the response diagram")
     p.add_argument("--rerun", metavar="OUT.rrd", help="write the response diagram as a Rerun recording")
-    p.add_argument("--step", type=float,
-                   help="first continuation step (scaled: 1 is the whole parameter range; default "
-                        "0.01; 0.25 for device and effect parameters, which compile a model per value)")
+    p.add_argument("--step", type=float, default=0.01,
+                   help="first continuation step (scaled: 1 is the whole parameter range; default 0.01)")
     p.add_argument("--max-step", type=float, default=0.05, help="largest continuation step (default 0.05)")
     p.add_argument("--max-points", type=int, default=1000, help="points per branch (default 1000)")
     p.add_argument("--settle", type=float, default=4.0,

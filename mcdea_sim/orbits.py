@@ -12,14 +12,13 @@ matrix ``dx(m T)/dx0``), detects and locates folds, period doublings and
 Neimark-Sacker points, switches onto the period-two branch at a period
 doubling, and follows a fold or period-doubling point in two parameters.
 
-Parameters (``--param``): the drive is runtime data (the input array
-``u``), so ``drive.freq`` (every AC-driven membrane together),
-``drive.I.<field>`` and ``drive.II.<field>`` (``ratio``, ``phase``,
-``dc``, ``ac``, ``rms``) change without a compile. Any other scene key
-(``device.gap``, ``effects.viscosity.eta``) rebuilds the scene, which
-today compiles a new model for each value (seconds); those parameters are
-continued in the natural parameter (no fold is passed) until parameters
-become runtime data.
+Parameters (``--param``): every drive, device and effect parameter is
+runtime data (the input array ``u``), so ``drive.freq`` (every AC-driven
+membrane together), ``drive.I.<field>`` / ``drive.II.<field>``
+(``ratio``, ``phase``, ``dc``, ``ac``, ``rms``), ``device.<field>``
+(``gap``, ``mass``, ...) and ``effects.<effect>.<field>``
+(``effects.viscosity.eta``) all change without a compile and are
+continued the same way.
 
 Everything integrates through :func:`period_map`, the one function that
 steps the compiled model: the monodromy comes from central differences of
@@ -35,6 +34,7 @@ from collections.abc import Callable, Sequence
 
 import numpy as np
 
+from . import effects as effect_registry
 from . import scenes, stability
 from .integrators import FixedStep, Integrator
 from .integrators import kernels as K
@@ -90,6 +90,8 @@ REJOIN_TOL = 1e-3
 
 
 KINDS = ("fold", "period_doubling", "neimark_sacker")
+#: models (parameter values) a ParameterSpace keeps
+MODELS_KEPT = 16
 
 
 class OrbitFailure(Exception):
@@ -125,13 +127,14 @@ class ParameterSpace:
         self.scene_name = scene_name
         self.overrides = dict(overrides or {})
         self.scene = scenes.load(scene_name, self.overrides)
-        self._scenes: dict[tuple, scenes.Scene] = {}
+        self._scenes: dict[tuple, tuple[scenes.Scene, Model]] = {}
         self.base_frequency()   # refuses a scene without one common drive frequency
 
     # -- keys
     @staticmethod
-    def is_fast(key: str) -> bool:
-        """Drive parameters are runtime data (no compile)."""
+    def is_drive(key: str) -> bool:
+        """Drive parameters change the signals; the others rebuild the scene
+        (its parameter values; the compiled model is shared)."""
         return key.startswith("drive.")
 
     def _drive_target(self, key: str) -> tuple[list[int], str]:
@@ -152,7 +155,7 @@ class ParameterSpace:
 
     def value(self, key: str) -> float:
         """The scene's value of ``key``."""
-        if self.is_fast(key):
+        if self.is_drive(key):
             sides, name = self._drive_target(key)
             return float(getattr(self.scene.drive[sides[0]], name))
         parts = key.split(".")
@@ -190,33 +193,49 @@ class ParameterSpace:
         return freqs.pop()
 
     # -- points
+    def _scene_with(self, values: dict[str, float]) -> tuple[scenes.Scene, Model]:
+        """The scene and model with the device and effect ``values`` set (a
+        few recent ones kept: a corrector comes back to the same values)."""
+        key = tuple(sorted((k, float(v)) for k, v in values.items() if not self.is_drive(k)))
+        if key not in self._scenes:
+            if not key:
+                scene = self.scene
+                model = scene.model()
+            else:
+                try:
+                    scene = scenes.with_overrides(self.scene, dict(key))
+                except ConfigError as exc:
+                    raise OrbitFailure(f"parameter outside its allowed range ({exc})") from exc
+                # a model of its own, not scenes.build_model: that cache keeps
+                # every value a continuation passes through
+                effects = [effect_registry.create(e.name, dataclasses.asdict(e.params))
+                           for e in scene.effects]
+                model = Model(scene.device, effects)
+            if len(self._scenes) >= MODELS_KEPT:
+                self._scenes.pop(next(iter(self._scenes)))
+            self._scenes[key] = (scene, model)
+        return self._scenes[key]
+
     def setup(self, values: dict[str, float]) -> Setup:
         """Model, inputs and drive period with ``values`` (key -> value) set."""
-        slow = tuple(sorted((k, float(v)) for k, v in values.items() if not self.is_fast(k)))
-        scene = self.scene
-        if slow:
-            if slow not in self._scenes:
-                self._scenes[slow] = scenes.load(self.scene_name, {**self.overrides, **dict(slow)})
-            scene = self._scenes[slow]
+        scene, model = self._scene_with(values)
         signals = list(scene.drive)
         for key, value in values.items():
-            if self.is_fast(key):
+            if self.is_drive(key):
                 sides, name = self._drive_target(key)
                 for k in sides:
                     signals[k] = _replace_signal(signals[k], name, float(value), key)
         freq = {float(signals[k].freq) for k in self.ac_sides(scene) if signals[k].freq > 0}
         if len(freq) != 1:
             raise OrbitFailure(f"the drive has no single frequency ({sorted(freq)} Hz)")
-        model = scene.model()
         return Setup(model, model.make_inputs(signals), 1.0 / freq.pop())
 
     def scene_at(self, values: dict[str, float]) -> scenes.Scene:
         """The scene with ``values`` set (for brute-force runs)."""
-        slow = {k: v for k, v in values.items() if not self.is_fast(k)}
-        scene = scenes.load(self.scene_name, {**self.overrides, **slow}) if slow else self.scene
+        scene = self._scene_with(values)[0]
         signals = list(scene.drive)
         for key, value in values.items():
-            if self.is_fast(key):
+            if self.is_drive(key):
                 sides, name = self._drive_target(key)
                 for k in sides:
                     signals[k] = _replace_signal(signals[k], name, float(value), key)
@@ -239,16 +258,18 @@ class Flow:
     samples: np.ndarray | None         # rows t, d_I, d_II, v_I, v_II, phi_I, phi_II
 
 
-_INTEGRATORS: dict[int, Integrator] = {}
+_INTEGRATORS: dict[int, Integrator] = {}      # id(model.rhs) -> integrator
 #: trajectories integrated by :func:`period_map` in this process (benchmarks)
 TRAJECTORIES = [0]
 
 
 def _integrator(model: Model) -> Integrator:
-    integ = _INTEGRATORS.get(id(model))
-    if integ is None or integ.model is not model:
+    """One fixed-step dop853 integrator per compiled model (set of effects):
+    the parameter values come with each call's input array."""
+    integ = _INTEGRATORS.get(id(model.rhs))
+    if integ is None or integ.model.rhs is not model.rhs:
         integ = Integrator(model, "dop853", FixedStep(step=MAX_STEP), 0.0, None)
-        _INTEGRATORS[id(model)] = integ
+        _INTEGRATORS[id(model.rhs)] = integ
     return integ
 
 
@@ -915,16 +936,12 @@ def compute(space: ParameterSpace, key: str, p_from: float, p_to: float,
         progress(f"start orbit at {p_from:.6g}: period x{problem.multiple}, "
                  f"amplitude {start.amplitude_m[0] * 1e3:.4f} mm")
     direction = 1.0 if p_to > p_from else -1.0
-    fast = space.is_fast(key)
-    if fast:
-        branch, bifs, fails = continue_branch(problem, start, direction, (p_from, p_to), options,
-                                              0, progress=progress)
-    else:
-        branch, bifs, fails = continue_natural(problem, start, p_to, options, progress)
+    branch, bifs, fails = continue_branch(problem, start, direction, (p_from, p_to), options, 0,
+                                          progress=progress)
     result.branches.append(branch)
     result.bifurcations += bifs
     result.failures += fails
-    if options.switch and fast:
+    if options.switch:
         reached: list[float] = []
         for bif in list(bifs):
             if bif.kind != "period_doubling" or problem.multiple > 1:
@@ -941,68 +958,6 @@ def compute(space: ParameterSpace, key: str, p_from: float, p_to: float,
             result.bifurcations += bifs2
             result.failures += fails2
     return result
-
-
-def continue_natural(problem: Problem, start: Point, p_to: float, options: Options,
-                     progress: Callable[[str], None] | None = None
-                     ) -> tuple[Branch, list[Bifurcation], list[Failure]]:
-    """Natural-parameter continuation for parameters that rebuild the model
-    (device and effect fields: one compile per value today): steps of
-    ``options.ds`` of the range with a secant predictor, shooting at each
-    value. It cannot pass a fold (it stops there, with the reason); a
-    bifurcation between two points is placed where the test function,
-    interpolated linearly, is zero (no extra compile)."""
-    branch = Branch(0, problem.multiple, [start])
-    bifs: list[Bifurcation] = []
-    fails: list[Failure] = []
-    span = p_to - start.param
-    dp = options.ds * span
-    previous, current = None, start
-
-    def fold_test(point: Point) -> float:
-        return float(np.prod(point.multipliers - 1.0).real)
-
-    while len(branch.points) < options.max_points and (p_to - current.param) * span > 0:
-        p_new = current.param + dp
-        if (p_new - p_to) * span > 0:
-            p_new = p_to
-        X = current.X
-        if previous is not None:
-            X = X + (current.X - previous.X) * (p_new - current.param) / (current.param - previous.param)
-        try:
-            X_new, _J, mats, setup = newton(problem, X, p_new)
-            point = _finish_point(problem, X_new, p_new, mats, setup)
-        except OrbitFailure as exc:
-            dp *= 0.5
-            if abs(dp) < options.ds_min * abs(span):
-                fails.append(Failure(f"{exc.reason} (natural-parameter continuation: a fold of "
-                                     f"{problem.key} cannot be passed until it is runtime data)",
-                                     p_new, 0))
-                branch.stopped = f"failed: {exc.reason}"
-                break
-            continue
-        if progress:
-            progress(f"{problem.key} = {p_new:.6g}: amplitude {point.amplitude_m[0] * 1e3:.4f} mm")
-        tests = {"fold": (fold_test(current), fold_test(point))}
-        fa, fb = test_functions(current), test_functions(point)
-        for kind in ("period_doubling", "neimark_sacker"):
-            if kind != "neimark_sacker" or _complex_outside(current.multipliers) != \
-                    _complex_outside(point.multipliers):
-                tests[kind] = (fa[kind], fb[kind])
-        for kind, (a, b) in tests.items():
-            if a * b < 0:
-                w = a / (a - b)
-                p_bif = current.param + w * (point.param - current.param)
-                amp = tuple((1 - w) * x + w * y for x, y in zip(current.amplitude_m, point.amplitude_m))
-                state = (1 - w) * current.state + w * point.state
-                mu = point.multipliers if w > 0.5 else current.multipliers
-                bifs.append(Bifurcation(kind, p_bif, 0, amp, mu, state, point))
-        branch.points.append(point)
-        previous, current = current, point
-    else:
-        branch.stopped = (f"reached {p_to:.6g}" if (p_to - current.param) * span <= 0
-                          else f"reached {options.max_points} points")
-    return branch, bifs, fails
 
 
 def _steps_per_period(space: ParameterSpace, key: str, p_range, fixed: dict) -> int:

@@ -389,26 +389,26 @@ def test_period_doubling_curve_in_frequency_and_phase_closes(case_c):
     assert len([b for b in before.bifurcations if b.kind == "period_doubling"]) == 2
 
 
-@pytest.mark.slow
-def test_device_parameter_continuation_matches_a_long_run():
-    """Natural-parameter continuation in device.gap (a model per value):
-    at the end value the orbit equals a long run of the scene's own
-    integrator at that gap within 0.5 %."""
+@pytest.mark.parametrize("key, start, end", [("device.gap", 1.35e-3, 1.45e-3),
+                                               ("effects.viscosity.eta", 550.0, 450.0)])
+def test_device_and_effect_parameters_are_continued_too(key, start, end):
+    """Continuation in a device or an effect parameter (runtime data: no
+    compile): at the end the orbit equals a long run of the scene's own
+    integrator at that value within 0.5 %."""
     space = orbits.ParameterSpace("paper_case_a", {"drive.I.freq": 90.0})
-    result = orbits.compute(space, "device.gap", 1.35e-3, 1.45e-3, orbits.Options(ds=0.5))
+    result = orbits.compute(space, key, start, end, orbits.Options(switch=False))
     branch = result.branches[0]
-    assert [round(p.param, 9) for p in branch.points] == [1.35e-3, 1.4e-3, 1.45e-3]
-    end = branch.points[-1]
-    scene = space.scene_at({"device.gap": 1.45e-3})
+    assert result.failures == [] and len(branch.points) > 5
+    last = min(branch.points, key=lambda p: abs(p.param - end))
+    assert last.param == pytest.approx(end, rel=0.02)
+    scene = space.scene_at({key: last.param})
     period = 1.0 / 90.0
     sim = scene.simulator(sample_period=0.0)
     sim.advance(round(6.0 / period) * period, exact=True)
     sim.integrator.set_sample_period(period / 400)
     rows = sim.advance(sim.t + 20 * period, exact=True)
-    assert 0.5 * np.ptp(rows.column("d_I")) == pytest.approx(end.amplitude_m[0], rel=5e-3)
-    # a larger gap: weaker magnets, a lower antiphase mode, so the 90 Hz
-    # response (above the resonance) is smaller
-    assert end.amplitude_m[0] < branch.points[0].amplitude_m[0]
+    assert 0.5 * np.ptp(rows.column("d_I")) == pytest.approx(last.amplitude_m[0], rel=5e-3)
+    assert 0.5 * np.ptp(rows.column("d_I")) == pytest.approx(last.amplitude_m[0], rel=1e-4)
 
 
 def _point(multipliers, tangent_p=1.0):
