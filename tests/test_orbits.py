@@ -276,7 +276,7 @@ def test_cli_json_plot_and_rerun(tmp_path, capsys):
 
 
 def test_failure_to_converge_is_reported_and_the_branch_kept(monkeypatch, capsys):
-    """A corrector that cannot converge (one Newton iteration allowed):
+    """A corrector that cannot converge past 82 Hz (stubbed):
     the command reports the reason and where on one line, no traceback,
     and keeps what it found (the start orbit)."""
     original = orbits.corrector
