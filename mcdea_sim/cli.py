@@ -254,22 +254,16 @@ def cmd_orbits(args) -> int:
         raise ConfigError(f"--plot {args.plot}: the file must end in .png")
     _check_rrd(args.rerun)
     space = orbits.ParameterSpace(args.scene, _overrides(args.set))
+    space.value(args.param)
+    if args.follow:
+        space.value(args.param2)
     step = args.step
     options = orbits.Options(ds=step, ds_max=max(step, args.max_step),
                              max_points=args.max_points, switch=not args.no_switch,
                              settle_s=args.settle, segments=args.segments)
     result = orbits.compute(space, args.param, args.p_from, args.p_to, options, progress=say)
     if args.follow:
-        problem = orbits.Problem(space, args.param, abs(args.p_to - args.p_from))
-        problem.steps_per_period = orbits._steps_per_period(space, args.param,
-                                                            (args.p_from, args.p_to), {})
-        for bif in [b for b in result.bifurcations if b.kind == args.follow]:
-            say(f"following the {bif.kind} at {bif.param:.6g} in {args.param2} towards {args.to2:g}")
-            curve = orbits.follow_curve(problem, bif, args.param2, args.to2,
-                                        orbits.Options(ds=step, ds_max=max(step, args.max_step),
-                                                       max_points=args.max_points), progress=say)
-            curve["start"] = {"param": bif.param, "branch": bif.branch}
-            result.curves.append(curve)
+        orbits.follow_bifurcations(result, args.follow, args.param2, args.to2, options, progress=say)
     sweeps = {}
     if args.sweep_rate > 0 and args.param == "drive.freq" and (args.plot or args.rerun):
         for direction, (a, b) in {"forward": (min(args.p_from, args.p_to), max(args.p_from, args.p_to)),

@@ -599,6 +599,7 @@ class Branch:
     origin: str = "brute-force start"
     stopped: str = ""
     end_param: float | None = None     # where a period-two branch rejoined period one
+    problem: Problem | None = dataclasses.field(default=None, repr=False)
 
     def as_dict(self) -> dict:
         return {"id": self.id, "period_multiple": self.period_multiple, "origin": self.origin,
@@ -676,7 +677,8 @@ def continue_branch(problem: Problem, start: Point, direction: float, p_range: t
     reason and where). A period-two branch stops where it rejoins its
     period-one branch (at one of the period doublings ``rejoin_at``)."""
     lo, hi = min(p_range), max(p_range)
-    branch = Branch(branch_id, problem.multiple, [start], origin or "brute-force start")
+    branch = Branch(branch_id, problem.multiple, [start], origin or "brute-force start",
+                    problem=problem)
     bifs: list[Bifurcation] = []
     fails: list[Failure] = []
     ds = options.ds
@@ -832,8 +834,9 @@ def settle(space: ParameterSpace, values: dict[str, float], settle_s: float
     return sim.y.copy(), multiple, (two if multiple == 2 else one)
 
 
-def start_orbit(problem: Problem, p: float, settle_s: float) -> Point:
-    """Shoot from a settled brute-force state at parameter ``p``."""
+def start_orbit(problem: Problem, p: float, settle_s: float, segments: int = 0) -> Point:
+    """Shoot from a settled brute-force state at parameter ``p`` (with
+    ``segments`` shooting segments; 0: as many as its multipliers need)."""
     y, multiple, spread = settle(problem.space, {**problem.fixed, problem.key: p}, settle_s)
     problem.multiple = multiple
     setup = problem.setup(p)
@@ -847,7 +850,7 @@ def start_orbit(problem: Problem, p: float, settle_s: float) -> Point:
         raise OrbitFailure(f"{exc.reason}; the brute-force run after {settle_s:g} s had "
                            f"Poincare points {spread:.3g} mm apart", p) from exc
     mu = multipliers_of(monodromy_of(mats))
-    want = _segments_for(mu, problem.multiple)
+    want = segments or _segments_for(mu, problem.multiple)
     if want > 1:
         problem.segments = want
         X, _J, mats, setup = newton(problem, _resegment(problem, X[:n], want, p), p)
@@ -924,11 +927,9 @@ def compute(space: ParameterSpace, key: str, p_from: float, p_to: float,
     scale = abs(p_to - p_from)
     problem = Problem(space, key, scale, fixed=dict(fixed or {}))
     problem.steps_per_period = _steps_per_period(space, key, (p_from, p_to), problem.fixed)
-    if options.segments:
-        problem.segments = options.segments
     result = Result(key, [], [], [])
     try:
-        start = start_orbit(problem, p_from, options.settle_s)
+        start = start_orbit(problem, p_from, options.settle_s, options.segments)
     except OrbitFailure as exc:
         result.failures.append(Failure(f"no start orbit: {exc.reason}", p_from, 0))
         return result
@@ -979,6 +980,23 @@ def _steps_per_period(space: ParameterSpace, key: str, p_range, fixed: dict) -> 
 
 
 # ---- two-parameter continuation ---------------------------------------------------------
+def follow_bifurcations(result: Result, kind: str, key2: str, to2: float, options: Options,
+                        progress: Callable[[str], None] | None = None) -> list[dict]:
+    """Follow every bifurcation of ``kind`` in ``result`` in ``key2``
+    towards ``to2`` (see :func:`follow_curve`); the curves are added to
+    ``result.curves`` and returned."""
+    curves = []
+    for bif in [b for b in result.bifurcations if b.kind == kind]:
+        problem = result.branches[bif.branch].problem
+        if progress:
+            progress(f"following the {bif.kind} at {bif.param:.6g} in {key2} towards {to2:g}")
+        curve = follow_curve(problem, bif, key2, to2, options, progress)
+        curve["start"] = {"param": bif.param, "branch": bif.branch}
+        curves.append(curve)
+    result.curves += curves
+    return curves
+
+
 #: central-difference step (scaled) of the Jacobian of a bifurcation curve's
 #: system: larger than FD_STATE, because that system holds the monodromy,
 #: itself a difference quotient

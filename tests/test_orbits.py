@@ -427,3 +427,23 @@ def _point(multipliers, tangent_p=1.0):
 ])
 def test_test_functions_tell_the_kinds_apart(before, after, tangent_after, kinds):
     assert orbits.crossed(_point(before), _point(after, tangent_after)) == kinds
+
+
+def test_follow_in_the_command_line_and_a_bad_second_parameter(capsys):
+    code = cli.main(["orbits", "paper_case_b", "--set", "drive.I.ratio=1", "--from", "80", "--to", "87",
+                     "--no-switch", "--follow", "fold", "--param2", "drive.I.ratio", "--to2", "0.9",
+                     "--json"])
+    assert code == 0
+    report = json.loads(capsys.readouterr().out)
+    folds = sorted(b["param"] for b in report["bifurcations"] if b["kind"] == "fold")
+    assert len(report["curves"]) == 2
+    for curve in report["curves"]:
+        assert curve["kind"] == "fold" and curve["params"] == [FREQ, "drive.I.ratio"]
+        assert curve["start"]["branch"] == 0 and curve["stopped"].startswith("drive.I.ratio left")
+        first = curve["points"][0]
+        assert first["param2"] == pytest.approx(1.0, abs=1e-9)
+        assert min(abs(first["param"] - f) for f in folds) < 1e-4
+    code = cli.main(["orbits", "paper_case_b", "--from", "84", "--to", "87", "--follow", "fold",
+                     "--param2", "drive.I.nonsense", "--to2", "0"])
+    assert code == 2
+    assert "numeric fields are" in capsys.readouterr().err
