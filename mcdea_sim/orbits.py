@@ -375,8 +375,10 @@ def is_stable(mu: np.ndarray) -> bool:
 # ---- shooting ------------------------------------------------------------------------
 @dataclasses.dataclass
 class Problem:
-    """Periodic orbits of period ``multiple`` drive periods in the parameters
-    ``keys`` (the first is continued; others held at ``fixed``)."""
+    """Periodic orbits of ``multiple`` drive periods, shot with ``segments``
+    segments of ``steps_per_period`` fixed steps per drive period, as
+    functions of the parameter ``key`` (scaled by ``p_scale``, its range);
+    the parameters in ``fixed`` are held at their values."""
     space: ParameterSpace
     key: str
     p_scale: float                    # parameter range, its unit (scaled parameter = p / p_scale)
