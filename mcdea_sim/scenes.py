@@ -28,6 +28,7 @@ Top-level fields:
 
 from __future__ import annotations
 
+import collections
 import copy
 import dataclasses
 import math
@@ -101,14 +102,22 @@ class Scene:
         return tuple(e.name for e in self.effects)
 
 
-_MODEL_CACHE: dict[str, Model] = {}
+#: models of recent (device, effects) values; the compiled code is shared by
+#: all values of one effect set (kernel_cache), so a model is cheap to make
+#: again and a campaign or fit over many values must not keep them all
+_MODEL_CACHE: collections.OrderedDict[str, Model] = collections.OrderedDict()
+MODEL_CACHE_SIZE = 64
 
 
 def build_model(device: DeviceParams, effects) -> Model:
     key = repr((device, [(e.name, e.params) for e in effects]))
-    if key not in _MODEL_CACHE:
+    if key in _MODEL_CACHE:
+        _MODEL_CACHE.move_to_end(key)
+    else:
         fresh = [effect_registry.create(e.name, dataclasses.asdict(e.params)) for e in effects]
         _MODEL_CACHE[key] = Model(device, fresh)
+        while len(_MODEL_CACHE) > MODEL_CACHE_SIZE:
+            _MODEL_CACHE.popitem(last=False)
     return _MODEL_CACHE[key]
 
 

@@ -111,3 +111,11 @@ def test_fixed_step_lanes_with_the_stability_guard():
 def test_lanes_must_share_effects():
     with pytest.raises(ValueError, match="same effects"):
         Ensemble([scenes.load("paper_case_a").simulator(), scenes.load("minimal").simulator()])
+
+
+def test_models_of_many_values_are_not_all_kept():
+    """A campaign over many values keeps a bounded number of models alive."""
+    base = scenes.load("paper_case_a")
+    for i in range(scenes.MODEL_CACHE_SIZE + 20):
+        scenes.with_overrides(base, {"device.gap": 1.2e-3 + 1e-7 * i}).model()
+    assert len(scenes._MODEL_CACHE) <= scenes.MODEL_CACHE_SIZE
