@@ -43,6 +43,10 @@ setup(
             "ros-rosgraph-msgs",
         ],
         "figures": ["matplotlib>=3.7"],
+        # `mcdea-sim campaign`: Dask distributed runs the points, results are
+        # an xarray Dataset in zarr (format 2: its fixed-width strings are
+        # specified, format 3 has none yet)
+        "campaign": ["dask[distributed]>=2024.8", "xarray>=2024.7", "zarr>=3,<4"],
         # the compiled peers of `mcdea-sim bench accuracy` (numbalsoda builds
         # with a Fortran compiler: scripts/setup.sh --bench installs gfortran)
         "bench": ["heyoka>=7", "numbalsoda>=0.3"],

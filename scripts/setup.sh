@@ -13,7 +13,7 @@ fi
 # --use-pep517: without it pip falls back to `setup.py develop`, which puts the
 # console scripts where setup.cfg sends them for ros2 run (.venv/lib/mcdea_ros)
 # instead of .venv/bin
-.venv/bin/python -m pip install --quiet --disable-pip-version-check --use-pep517 -e '.[ros,test,figures]'
+.venv/bin/python -m pip install --quiet --disable-pip-version-check --use-pep517 -e '.[ros,test,figures,campaign]'
 if [ "${1:-}" = "--bench" ]; then
   .venv/bin/python -m pip install --quiet --disable-pip-version-check 'heyoka>=7'
   if ! command -v gfortran >/dev/null 2>&1 && [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null; then
