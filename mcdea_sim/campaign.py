@@ -293,7 +293,12 @@ def axis_from_value(key: str, raw: Any, where: str) -> Axis:
 
 
 def _yaml_value(text: str) -> Any:
+    """A number (``1e-3`` too, which YAML 1.1 reads as text), else YAML."""
     import yaml
+    try:
+        return float(text) if text.strip().lower() not in ("nan", "inf", "-inf", "+inf") else text
+    except ValueError:
+        pass
     try:
         return yaml.safe_load(text.strip())
     except yaml.YAMLError:
@@ -306,6 +311,7 @@ def _linspace(key: str, low: Any, high: Any, n: Any, where: str) -> Axis:
             raise ConfigError(f"{where}: {name} = {value!r}: expected a finite number")
     if isinstance(n, bool) or not isinstance(n, int) and not (isinstance(n, float) and n.is_integer()):
         raise ConfigError(f"{where}: N = {n!r}: expected a whole number of points")
+    n = int(n) if isinstance(n, float) else n
     if n < 1:
         raise ConfigError(f"{where}: N = {n!r}: a grid axis needs at least 1 point")
     if n > 1 and low == high:
@@ -377,7 +383,8 @@ def build(scene_ref: str | Path, fixed: Mapping[str, Any] | None, axes: Sequence
             try:
                 scenes.with_overrides(scene, {axis.key: value})
             except ConfigError as exc:
-                raise ConfigError(f"--grid {axis.key}={value!r}: {exc}") from None
+                reason = str(exc).removeprefix(f"--set {axis.key}: ")
+                raise ConfigError(f"--grid {axis.key}={value!r}: {reason}") from None
     if experiment == "sweep":
         experiments.sweep_setup(scene, checked_options.f_from, checked_options.f_to,
                                 checked_options.rate)
@@ -439,6 +446,13 @@ def is_spec(path: str | Path) -> bool:
     return isinstance(data, Mapping) and "grid" in data
 
 
+def check_installed() -> None:
+    """Raise ImportError when Dask, xarray or zarr is missing."""
+    import distributed  # noqa: F401
+    import xarray  # noqa: F401
+    import zarr  # noqa: F401
+
+
 # ---- the store --------------------------------------------------------------
 def _versions() -> dict:
     from importlib import metadata
@@ -471,8 +485,9 @@ def check_output(campaign: Campaign, out: str | Path) -> bool:
         stored = json.loads(attrs.get("campaign", "{}"))
         mine = json.loads(json.dumps(campaign.identity(), sort_keys=True, default=repr))
         differs = [k for k in mine if stored.get(k) != mine[k]] or ["fingerprint"]
+        verb = "differs" if len(differs) == 1 else "differ"
         raise ConfigError(f"--out {out}: holds a different campaign (its {', '.join(differs)} "
-                          "differ); choose another --out or delete it")
+                          f"{verb}); choose another --out or delete it")
     return True
 
 
@@ -593,7 +608,10 @@ def connect(scheduler: str | None, workers: int | None):
     if scheduler:
         try:
             client = Client(scheduler, timeout=CONNECT_TIMEOUT_S)
-        except (OSError, TimeoutError, ValueError) as exc:
+        except ValueError:
+            raise ConfigError(f"--scheduler {scheduler}: not a scheduler address "
+                              "(tcp://HOST:PORT)") from None
+        except (OSError, TimeoutError) as exc:
             raise ConfigError(f"--scheduler {scheduler}: no scheduler answered within "
                               f"{CONNECT_TIMEOUT_S:g} s ({type(exc).__name__})") from None
         try:
@@ -739,3 +757,41 @@ __all__ = [
     "parse_grid",
     "run",
 ]
+
+
+def from_command(target: str, grid: Sequence[str] | None = None, fixed: Sequence[str] | None = None,
+                 experiment: str | None = None, options: Mapping[str, Any] | None = None,
+                 out: str | None = None, chunk: int | None = None, workers: int | None = None,
+                 scheduler: str | None = None) -> tuple[Campaign, dict]:
+    """The campaign of a command line: ``target`` a scene or a spec file
+    (``is_spec``); flags add grid axes and fixed overrides to the spec's and
+    replace its other values. Returns (campaign, {out, workers, scheduler})."""
+    spec = load_spec(target) if is_spec(target) else {
+        "scene": target, "set": {}, "axes": [], "experiment": "steady", "options": {},
+        "out": None, "chunk": None, "workers": None, "scheduler": None}
+    for item in fixed or []:
+        key, value = scenes.parse_override(item)
+        spec["set"][key] = value
+    axes = list(spec["axes"]) + [parse_grid(item) for item in grid or []]
+    name = experiment or spec["experiment"]
+    given = {k: v for k, v in (options or {}).items() if v is not None}
+    known = {OPTION_ALIASES.get(k, k) for k in given}
+    if name in EXPERIMENTS:
+        fields = {f.name for f in dataclasses.fields(EXPERIMENTS[name])}
+        wrong = sorted(k for k in known if k not in fields)
+        if wrong:
+            raise ConfigError(f"--{wrong[0].replace('_', '-').removeprefix('f-')}: not an option "
+                              f"of --experiment {name}")
+    merged = {**(spec["options"] if name == spec["experiment"] else {}), **given}
+    campaign = build(spec["scene"], spec["set"], axes, name, merged,
+                     chunk if chunk is not None else spec["chunk"])
+    where = {"out": out or spec["out"], "workers": workers if workers is not None else spec["workers"],
+             "scheduler": scheduler or spec["scheduler"]}
+    if not where["out"]:
+        raise ConfigError("campaign: --out RESULT.zarr is required (or out: in the spec)")
+    if where["workers"] is not None and (isinstance(where["workers"], bool)
+                                         or not isinstance(where["workers"], int) or where["workers"] < 0):
+        raise ConfigError(f"--workers {where['workers']!r}: a whole number, 0 for this process without Dask")
+    if where["scheduler"] and where["workers"]:
+        raise ConfigError("--workers starts a LocalCluster: it does not go with --scheduler")
+    return campaign, where

@@ -416,6 +416,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--plot", metavar="OUT.png", help="write the work-precision diagram")
     p.add_argument("--quick", action="store_true", help="short run with few settings (CI smoke run)")
     p.set_defaults(func=cmd_bench_accuracy)
+    _add_campaign_parser(sub)
     from .recording.commands import add_parsers as add_recording_parsers
     add_recording_parsers(sub)
     add_fit_parser(sub)
@@ -471,6 +472,59 @@ def cmd_fit(args) -> int:
         print(json.dumps(result.as_dict(), indent=2, default=float))
     else:
         print(fit.format_report(result))
+    return 0
+
+
+def _add_campaign_parser(sub) -> None:
+    p = sub.add_parser(
+        "campaign", help="a grid of parameter values, one experiment per point, on Dask",
+        description="Run an experiment at every point of a grid of scene values (an ensemble "
+                    "call per chunk of points, on a LocalCluster, an existing Dask scheduler "
+                    "or in this process) into an xarray Dataset in zarr; the same command "
+                    "again computes only the points not yet stored.")
+    p.add_argument("scene", help="shipped scene name, scene YAML, or a campaign spec YAML (with grid:)")
+    p.add_argument("--grid", action="append", metavar="KEY=FROM:TO:N",
+                   help="a grid axis: N values from FROM to TO, or KEY=V1,V2,... (repeat for more axes)")
+    p.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a scene field everywhere")
+    p.add_argument("--experiment", help="steady (default) or sweep")
+    p.add_argument("--out", metavar="RESULT.zarr", help="the zarr store to write (or resume)")
+    p.add_argument("--scheduler", metavar="ADDRESS", help="an existing Dask scheduler, tcp://HOST:PORT")
+    p.add_argument("--workers", type=int, help="LocalCluster worker processes (default one per core; "
+                                               "0: this process, no Dask)")
+    p.add_argument("--chunk", type=int, help="points per chunk (one ensemble call; default 32)")
+    p.add_argument("--settle", type=float, help="steady: settling time, s (default 1)")
+    p.add_argument("--window", type=float, help="steady: analysis window, s (default 1)")
+    p.add_argument("--sample-rate", type=float, help="samples per s analysed (default 2000)")
+    p.add_argument("--from", dest="f_from", type=float, help="sweep: start frequency, Hz (default 0)")
+    p.add_argument("--to", dest="f_to", type=float, help="sweep: end frequency, Hz (default 120)")
+    p.add_argument("--rate", type=float, help="sweep: rate, Hz/s (default 1)")
+    p.add_argument("--json", action="store_true", help="print a JSON summary (no progress bar)")
+    p.set_defaults(func=cmd_campaign)
+
+
+def cmd_campaign(args) -> int:
+    try:
+        from . import campaign
+        campaign.check_installed()
+    except ImportError as exc:
+        raise ConfigError(f"campaign needs the 'campaign' extra ({exc.name} is missing): "
+                          "pip install -e '.[campaign]'") from None
+    options = {"settle": args.settle, "window": args.window, "sample_rate": args.sample_rate,
+               "f_from": args.f_from, "f_to": args.f_to, "rate": args.rate}
+    spec, where = campaign.from_command(args.scene, args.grid, args.set, args.experiment, options,
+                                        args.out, args.chunk, args.workers, args.scheduler)
+    report = campaign.run(spec, where["out"], scheduler=where["scheduler"], workers=where["workers"],
+                          progress=Progress("campaign", not args.json))
+    if args.json:
+        print(json.dumps({"scene": spec.scene.name, "experiment": spec.experiment,
+                          "grid": {a.key: len(a.values) for a in spec.axes}, **report.as_dict()}, indent=2))
+    else:
+        rate = report.points_computed / report.wall_s if report.wall_s > 0 else 0.0
+        print(f"{spec.scene.name} {spec.experiment}: {report.points} points "
+              f"({report.points_stored_before} stored before), {report.points_computed} computed "
+              f"in {report.blocks_computed} chunks on {report.engine} ({report.workers} workers), "
+              f"{report.retries} retries, {report.points_failed} failed, {report.wall_s:.1f} s "
+              f"({rate:.1f} points/s) -> {report.out}")
     return 0
 
 
