@@ -204,7 +204,6 @@ def test_dask_scheduler_and_workers_equal_serial(tmp_path, dask_cluster):
     assert_same_dataset(campaign.open_result(out), _serial(_small(), tmp_path))
 
 
-@pytest.mark.slow
 def test_sigkilled_worker_result_complete_and_equal(tmp_path):
     """SIGKILL the worker process running a block once the first block is in:
     Dask runs that block again elsewhere, the result is whole and equal, the
@@ -234,7 +233,6 @@ def test_sigkilled_worker_result_complete_and_equal(tmp_path):
     assert_same_dataset(result, _serial(spec, tmp_path))
 
 
-@pytest.mark.slow
 def test_killed_command_runs_the_rest_when_run_again(tmp_path):
     args = [str(BIN / "mcdea-sim"), "campaign", "paper_case_b", "--grid", "drive.I.ratio=0.1:1.0:6",
             "--grid", "drive.freq=40:70:4", "--settle", "2", "--window", "1", "--chunk", "2",
