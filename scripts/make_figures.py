@@ -7,7 +7,16 @@
   peaks of the paper's model ticked;
 - case_d_beat.png: case (d), drives at 31 and 32 Hz, the beats;
 - case_c_phase_tuning.png: case (c) swept 0 -> 120 Hz at 1 Hz/s for several
-  relative phases theta, in-phase and antiphase modal amplitudes.
+  relative phases theta, in-phase and antiphase modal amplitudes;
+- case_b_ratio_map.png: case (b), a campaign of sweeps over the AC/DC ratio
+  (fixed mean-square voltage): the amplitude of peaks 1-6 against the ratio;
+- case_c_theta_map.png: case (c), a campaign of steady points over drive
+  frequency x theta (amplitude of d_I as a map) and a campaign of sweeps
+  over theta (peaks 1-6 against theta).
+
+``--only case_b_map`` (any of the names above without .png's suffix, or
+the function names) makes just those; the campaigns run on a LocalCluster
+of one worker per core.
 """
 
 from __future__ import annotations
@@ -21,7 +30,9 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from mcdea_sim import experiments, scenes
+import numpy as np
+
+from mcdea_sim import campaign, experiments, scenes
 from mcdea_sim.viz import derived, figures, rerun_log
 
 #: the resonances of the paper's model for case (a) (Cao et al. 2019, MODEL.md), Hz
@@ -78,15 +89,110 @@ def case_c(out: Path) -> None:
     fig.savefig(out / "case_c_phase_tuning.png", dpi=130)
 
 
+#: peak number of each kind of resonance peak (the paper's numbering, MODEL.md)
+PEAK_NUMBER = {("super", "in-phase"): 1, ("super", "antiphase"): 2, ("primary", "in-phase"): 3,
+               ("primary", "antiphase"): 4, ("sub", "in-phase"): 5, ("sub", "antiphase"): 6}
+#: grids of the campaign figures (small enough for a few minutes on 2 cores)
+CASE_B_RATIOS = "drive.I.ratio=0.1:1.0:10"
+CASE_B_SWEEP = {"from": 0.0, "to": 140.0, "rate": 1.0}
+CASE_C_MAP = ("drive.freq=20:140:61", "drive.II.phase=0:6.283185307179586:13")
+CASE_C_THETAS = "drive.II.phase=0:6.283185307179586:13"
+CASE_C_SWEEP = {"from": 0.0, "to": 180.0, "rate": 1.0}
+
+
+def _campaign(scene: str, grid, experiment: str, options: dict, work: Path):
+    spec = campaign.build(scene, {}, [campaign.parse_grid(g) for g in grid], experiment, options, 1)
+    out = work / f"{scene}_{experiment}_{spec.fingerprint()[:12]}.zarr"
+    report = campaign.run(spec, out)
+    print(f"  {scene} {experiment}: {report.points} points, {report.points_computed} computed "
+          f"in {report.wall_s:.1f} s")
+    return campaign.open_result(out)
+
+
+def _peaks_by_number(ds, axis: str) -> dict[int, np.ndarray]:
+    """Largest amplitude of each numbered peak at each value of ``axis`` (NaN: absent)."""
+    out = {n: np.full(ds.sizes[axis], np.nan) for n in PEAK_NUMBER.values()}
+    for i in range(ds.sizes[axis]):
+        point = ds.isel({axis: i})
+        for k in range(int(min(point.n_peaks, ds.sizes["peak"]))):
+            n = PEAK_NUMBER.get((str(point.peak_harmonic.values[k]), str(point.peak_mode.values[k])))
+            amplitude = float(point.peak_amplitude.values[k])
+            if n is not None and not amplitude <= out[n][i]:
+                out[n][i] = amplitude
+    return out
+
+
+def _plot_peaks(ax, x, peaks: dict[int, np.ndarray], xlabel: str) -> None:
+    for n, amplitude in peaks.items():
+        if np.isfinite(amplitude).any():
+            kind = next(k for k, v in PEAK_NUMBER.items() if v == n)
+            ax.plot(x, amplitude * 1e3, "o-", label=f"peak {n} ({kind[0]}, {kind[1]})")
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel("peak amplitude of $d_I$, mm")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+
+
+def case_b_map(out: Path, work: Path) -> None:
+    import matplotlib.pyplot as plt
+    ds = _campaign("paper_case_b", [CASE_B_RATIOS], "sweep", CASE_B_SWEEP, work)
+    axis = "drive.I.ratio"
+    fig, ax = plt.subplots(figsize=(7.5, 4.5), layout="constrained")
+    _plot_peaks(ax, ds[axis].values, _peaks_by_number(ds, axis), "AC/DC ratio")
+    ax.set_title("Case (b): fixed mean-square voltage ($\\sqrt{E_a}$ = 2131 V), chirp "
+                 f"{CASE_B_SWEEP['from']:g} $\\to$ {CASE_B_SWEEP['to']:g} Hz at {CASE_B_SWEEP['rate']:g} Hz/s",
+                 fontsize=9)
+    fig.savefig(out / "case_b_ratio_map.png", dpi=130)
+
+
+def case_c_map(out: Path, work: Path) -> None:
+    import matplotlib.pyplot as plt
+    steady = _campaign("paper_case_c", CASE_C_MAP, "steady", {"settle": 2.0, "window": 1.0}, work)
+    swept = _campaign("paper_case_c", [CASE_C_THETAS], "sweep", CASE_C_SWEEP, work)
+    theta = "drive.II.phase"
+    fig, (left, right) = plt.subplots(1, 2, figsize=(12, 4.8), layout="constrained")
+    amplitude = steady.amplitude.sel(membrane="I").transpose(theta, "drive.freq").values * 1e3
+    mesh = left.pcolormesh(steady["drive.freq"].values, steady[theta].values / np.pi, amplitude,
+                           shading="nearest", cmap="viridis")
+    fig.colorbar(mesh, ax=left, label="steady amplitude of $d_I$, mm")
+    left.set_xlabel("drive frequency, Hz")
+    left.set_ylabel("$\\theta / \\pi$")
+    left.set_title("steady state (2 s settling, 1 s window)", fontsize=9)
+    _plot_peaks(right, swept[theta].values / np.pi, _peaks_by_number(swept, theta), "$\\theta / \\pi$")
+    right.set_title(f"sweep peaks, chirp {CASE_C_SWEEP['from']:g} $\\to$ {CASE_C_SWEEP['to']:g} Hz "
+                    f"at {CASE_C_SWEEP['rate']:g} Hz/s", fontsize=9)
+    fig.suptitle("Case (c): both membranes 1.74 kV + 1.74 kV cos, II shifted by $\\theta$", fontsize=10)
+    fig.savefig(out / "case_c_theta_map.png", dpi=130)
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", type=Path, default=ROOT / "docs" / "figures", help="output directory")
+    parser.add_argument("--only", action="append", help="make only this figure (repeatable)")
+    parser.add_argument("--work", type=Path, help="folder of the campaigns' zarr stores "
+                                                  "(kept: a second run reuses them; default: temporary)")
     args = parser.parse_args(argv)
     args.out.mkdir(parents=True, exist_ok=True)
     began = time.perf_counter()
-    for make in (case_a, case_d, case_c):
+    makers = {"case_a": case_a, "case_d": case_d, "case_c": case_c,
+              "case_b_map": case_b_map, "case_c_map": case_c_map}
+    names = {"case_a_frequency_response": "case_a", "case_d_beat": "case_d",
+             "case_c_phase_tuning": "case_c", "case_b_ratio_map": "case_b_map",
+             "case_c_theta_map": "case_c_map"}
+    chosen = [names.get(n, n) for n in (args.only or makers)]
+    unknown = [n for n in chosen if n not in makers]
+    if unknown:
+        parser.error(f"--only {unknown[0]}: allowed: {', '.join(makers)}")
+    import tempfile
+    work = args.work or Path(tempfile.mkdtemp(prefix="mcdea_figures_"))
+    work.mkdir(parents=True, exist_ok=True)
+    for name in chosen:
+        make = makers[name]
         start = time.perf_counter()
-        make(args.out)
+        if name.endswith("_map"):
+            make(args.out, work)
+        else:
+            make(args.out)
         print(f"{make.__name__}: {time.perf_counter() - start:.1f} s")
     print(f"figures in {args.out} ({time.perf_counter() - began:.1f} s)")
     return 0
