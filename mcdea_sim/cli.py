@@ -498,6 +498,8 @@ def _add_campaign_parser(sub) -> None:
     p.add_argument("--from", dest="f_from", type=float, help="sweep: start frequency, Hz (default 0)")
     p.add_argument("--to", dest="f_to", type=float, help="sweep: end frequency, Hz (default 120)")
     p.add_argument("--rate", type=float, help="sweep: rate, Hz/s (default 1)")
+    p.add_argument("--rerun", metavar="OUT.rrd", help="write a Rerun map of the amplitude over the "
+                                                      "first two grid keys (hover: the point's values)")
     p.add_argument("--json", action="store_true", help="print a JSON summary (no progress bar)")
     p.set_defaults(func=cmd_campaign)
 
@@ -513,8 +515,12 @@ def cmd_campaign(args) -> int:
                "f_from": args.f_from, "f_to": args.f_to, "rate": args.rate}
     spec, where = campaign.from_command(args.scene, args.grid, args.set, args.experiment, options,
                                         args.out, args.chunk, args.workers, args.scheduler)
+    _check_rrd(args.rerun)
     report = campaign.run(spec, where["out"], scheduler=where["scheduler"], workers=where["workers"],
                           progress=Progress("campaign", not args.json))
+    if args.rerun:
+        from .viz import campaign_view
+        campaign_view.record_campaign(args.rerun, campaign.open_result(where["out"]))
     if args.json:
         print(json.dumps({"scene": spec.scene.name, "experiment": spec.experiment,
                           "grid": {a.key: len(a.values) for a in spec.axes}, **report.as_dict()}, indent=2))

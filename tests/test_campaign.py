@@ -302,3 +302,24 @@ def test_existing_output_of_another_campaign_is_refused_untouched(tmp_path, caps
     code = cli.main(["campaign", "paper_case_b", "--grid", "drive.I.ratio=0.5",
                      "--out", str(tmp_path / "plain.zarr")])
     assert code == 2 and "not made by mcdea-sim campaign" in capsys.readouterr().err
+
+
+def test_rerun_map_read_back_with_rerun(tmp_path):
+    """The command's --rerun map, read with Rerun's reader: one point per
+    grid point at its grid position, labelled with its values."""
+    from rrd import Rrd
+    out, rrd = tmp_path / "m.zarr", tmp_path / "m.rrd"
+    code = cli.main(["campaign", "paper_case_b", "--grid", "drive.I.ratio=0.2:1.0:3", "--grid",
+                     "drive.freq=40,63", "--settle", "0.3", "--window", "0.5", "--workers", "0",
+                     "--out", str(out), "--rerun", str(rrd), "--json"])
+    assert code == 0
+    ds = campaign.open_result(out)
+    table = Rrd(rrd).table("/campaign/map/points", index="campaign")
+    positions = table["/campaign/map/points:Points2D:positions"].to_pylist()[0]
+    labels = table["/campaign/map/points:Points2D:labels"].to_pylist()[0]
+    assert len(positions) == len(labels) == 6
+    for (x, y), label in zip(positions, labels):
+        i, j = int(x), int(y)
+        ratio, freq = ds["drive.I.ratio"].values[i], ds["drive.freq"].values[j]
+        amplitude = ds.amplitude.values[i, j, 0]
+        assert label == f"drive.I.ratio = {ratio:g}, drive.freq = {freq:g}: amplitude = {amplitude:.6g}"
