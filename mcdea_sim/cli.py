@@ -516,8 +516,13 @@ def cmd_campaign(args) -> int:
     spec, where = campaign.from_command(args.scene, args.grid, args.set, args.experiment, options,
                                         args.out, args.chunk, args.workers, args.scheduler)
     _check_rrd(args.rerun)
-    report = campaign.run(spec, where["out"], scheduler=where["scheduler"], workers=where["workers"],
-                          progress=Progress("campaign", not args.json))
+    try:
+        report = campaign.run(spec, where["out"], scheduler=where["scheduler"],
+                              workers=where["workers"], progress=Progress("campaign", not args.json))
+    except KeyboardInterrupt:
+        print(f"\nmcdea-sim: interrupted; the chunks finished are in {where['out']}: "
+              "the same command again computes the rest", file=sys.stderr)
+        return 130
     if args.rerun:
         from .viz import campaign_view
         campaign_view.record_campaign(args.rerun, campaign.open_result(where["out"]))
