@@ -792,6 +792,6 @@ def from_command(target: str, grid: Sequence[str] | None = None, fixed: Sequence
     if where["workers"] is not None and (isinstance(where["workers"], bool)
                                          or not isinstance(where["workers"], int) or where["workers"] < 0):
         raise ConfigError(f"--workers {where['workers']!r}: a whole number, 0 for this process without Dask")
-    if where["scheduler"] and where["workers"]:
-        raise ConfigError("--workers starts a LocalCluster: it does not go with --scheduler")
+    if where["scheduler"] and where["workers"] is not None:
+        raise ConfigError("--workers is for a LocalCluster or this process: it does not go with --scheduler")
     return campaign, where

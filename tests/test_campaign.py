@@ -273,6 +273,9 @@ BAD = [
     (["--grid", "drive.I.ratio=0.5", "--from", "3"], "--from: not an option of --experiment steady"),
     (["--grid", "drive.I.ratio=0.5", "--scheduler", "tcp://127.0.0.1:9"], "no scheduler answered within"),
     (["--set", "device.gap=2"], "device.gap = 2 is out of range"),
+    (["--grid", "drive.I.ratio=0.5", "--workers", "0", "--scheduler", "tcp://127.0.0.1:9"],
+     "does not go with --scheduler"),
+    (["--grid", "drive.I.ratio=0.5,0.5"], "a value is listed twice"),
 ]
 
 
