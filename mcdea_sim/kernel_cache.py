@@ -126,14 +126,30 @@ def cache_dir() -> Path | None:
     return None
 
 
-def build(text_for, label: str, namespace: dict, use_disk_cache: bool = True
-          ) -> types.ModuleType:
+#: modules by the caller's own key (its generated source and choices), so a
+#: second simulator of the same code skips generating and hashing the text
+_BY_CALLER_KEY: dict[tuple, types.ModuleType] = {}
+
+
+def build(text_for, label: str, namespace: dict, use_disk_cache: bool = True,
+          memo_key: tuple | None = None) -> types.ModuleType:
     """The compiled module of generated source (memoised, disk cached).
 
     ``text_for(cache)`` returns the module's source with numba's ``cache``
     flag set as given; ``namespace`` holds the names that source uses when
     they cannot all be imported (then it is compiled in memory).
+    ``memo_key``: a key that determines the text (with the namespace's
+    objects), for a lookup that does not generate it again.
     """
+    if memo_key is not None:
+        full_key = (label, use_disk_cache, memo_key,
+                    tuple(sorted((k, id(v)) for k, v in namespace.items())))
+        module = _BY_CALLER_KEY.get(full_key)
+        if module is not None:
+            return module
+        module = build(text_for, label, namespace, use_disk_cache)
+        _BY_CALLER_KEY[full_key] = module
+        return module
     directory = cache_dir() if use_disk_cache else None
     head, importable = import_lines(namespace)
     use_disk = directory is not None and importable

@@ -11,6 +11,7 @@ State vector: ``[d_I, d_II, v_I, v_II, <extra states of effects>]``.
 from __future__ import annotations
 
 import ast
+import functools
 import math
 from collections.abc import Sequence
 
@@ -72,30 +73,33 @@ def device_parameters(sides: Sequence[Side], gap: float) -> dict[str, float]:
 def check_contract(effect: Effect, slot: str, lines: list[str], k: int | None) -> None:
     """Raise ``ValueError`` if ``lines`` (``effect``'s code for ``slot``) read or
     write a name the effect has not declared (see ``effects.base``)."""
-    if not lines:
-        return
+    if lines:
+        _check_lines(effect.name, frozenset(effect.kernels()), slot, tuple(lines), k)
+
+
+@functools.lru_cache(maxsize=4096)
+def _check_lines(name: str, kernels: frozenset, slot: str, lines: tuple, k: int | None) -> None:
     text = "def _slot():\n" + "".join(f"    {line}\n" for line in lines)
     tree = ast.parse(text)
-    own = (f"{effect.name}_", f"p_{effect.name}_")
-    kernels = set(effect.kernels())
+    own = (f"{name}_", f"p_{name}_")
     sides = (0, 1) if k is None else (k,)
     outputs = {o.format(k=j) for o in SLOT_OUTPUTS[slot] for j in sides}
     arrays = SLOT_ARRAYS.get(slot, ())
     for node in ast.walk(tree):
         if isinstance(node, ast.Name) and node.id != "_slot":
-            name = node.id
+            ident = node.id
             if isinstance(node.ctx, ast.Store):
-                ok = name in outputs or (name.startswith(own[0]) and not name.startswith("p_"))
+                ok = ident in outputs or (ident.startswith(own[0]) and not ident.startswith("p_"))
             else:
-                ok = name in SHARED_NAMES or name in kernels or name.startswith(own)
+                ok = ident in SHARED_NAMES or ident in kernels or ident.startswith(own)
             if not ok:
                 what = "writes" if isinstance(node.ctx, ast.Store) else "reads"
-                raise ValueError(f"effect {effect.name!r} {what} {name!r} in its {slot} slot: "
+                raise ValueError(f"effect {name!r} {what} {ident!r} in its {slot} slot: "
                                  "not one of the shared names, its own parameters or locals")
         elif isinstance(node, ast.Subscript) and isinstance(node.ctx, ast.Store):
             target = node.value.id if isinstance(node.value, ast.Name) else "?"
             if target not in arrays:
-                raise ValueError(f"effect {effect.name!r} writes into {target!r} in its {slot} slot"
+                raise ValueError(f"effect {name!r} writes into {target!r} in its {slot} slot"
                                  f" (allowed: {', '.join(arrays) or 'none'})")
 
 
@@ -160,7 +164,8 @@ class Model:
         self.namespace.update({name.upper(): code for code, name in guards.NAMES.items()})
         for effect in self.effects:
             self.namespace.update(effect.kernels())
-        compiled = kernel_cache.build(self._module_source, "model", self.namespace)
+        compiled = kernel_cache.build(self._module_source, "model", self.namespace,
+                                      memo_key=(self.source, self.n_states))
         self.rhs = compiled.rhs
         self.post = compiled.post
         self.voltages = compiled.voltages

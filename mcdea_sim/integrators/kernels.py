@@ -291,8 +291,10 @@ def build(model, method, use_disk_cache: bool = True) -> types.ModuleType:
     what the source uses); ``method`` needs ``name``, ``has_dense``,
     ``error_order`` and ``source(n)``.
     """
+    namespace = _model_namespace(model)
+    memo = (model.source, int(model.n_states), id(method)) if hasattr(model, "namespace") else None
     return kernel_cache.build(lambda cache: module_source(model, method, cache),
-                              f"kernel {method.name}", _model_namespace(model), use_disk_cache)
+                              f"kernel {method.name}", namespace, use_disk_cache, memo_key=memo)
 
 
 def workspace(method, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
