@@ -34,6 +34,7 @@ import numpy as np
 from scipy.integrate import solve_ivp
 
 from . import analysis, bench_peers, experiments, scenes
+from .params import ConfigError
 from .scenes import Scene
 from .signals import Chirp
 from .simulator import Simulator
@@ -597,6 +598,14 @@ def accuracy(scene_name: str = "paper_case_a", quick: bool = False,
 
     say(f"reference: scipy DOP853 rtol {ref_rtols[0]:g} and {ref_rtols[1]:g}")
     reference, ref_sol = scipy_solve(scene, y0, duration, "DOP853", ref_rtols[0])
+    if not np.isfinite(reference).all():
+        # every error would be inf: a table that measures nothing
+        stopped = (f"stopped at t = {ref_sol.t[-1]:.6g} s" if len(ref_sol.t)
+                   else "stopped before its first sample")
+        raise ConfigError(f"--scene {scene_name}: the reference solve (scipy DOP853 rtol "
+                          f"{ref_rtols[0]:g}) {stopped} in a run of {duration:g} s ({ref_sol.message}); "
+                          "the benchmark needs a scene whose solution runs to the end (a hard "
+                          "scene that trips a guard has none to compare with)")
     check, _ = scipy_solve(scene, y0, duration, "DOP853", ref_rtols[1])
     agreement = trajectory_error(check, reference)
 

@@ -3,9 +3,11 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import itertools
 import json
 import math
+import os
 import sys
 from pathlib import Path
 
@@ -13,7 +15,7 @@ import numpy as np
 
 from . import experiments, scenes
 from .model import SAMPLE_COLUMNS, mode_kind
-from .params import ConfigError
+from .params import ConfigError, check_field
 
 
 def _overrides(items: list[str] | None) -> dict:
@@ -27,6 +29,10 @@ class Progress:
         self.label = label
         self.enabled = enabled and sys.stderr.isatty()
 
+    def callback(self):
+        """``self`` when it shows anything, else None (no progress chunks)."""
+        return self if self.enabled else None
+
     def __call__(self, fraction: float) -> None:
         if self.enabled:
             bar = "#" * int(30 * fraction)
@@ -34,6 +40,10 @@ class Progress:
             if fraction >= 1.0:
                 sys.stderr.write("\n")
             sys.stderr.flush()
+
+
+#: the suffixes --out accepts
+SAMPLE_SUFFIXES = (".csv", ".npz")
 
 
 def write_samples(path: Path, samples) -> None:
@@ -46,6 +56,65 @@ def write_samples(path: Path, samples) -> None:
                    comments="", fmt="%.17g")
     else:
         raise ConfigError(f"--out {path}: allowed suffixes are .csv, .npz")
+
+
+def check_output_path(option: str, path: str | Path, suffixes: tuple[str, ...] = ()) -> Path:
+    """An output path checked before any work starts: the suffix, an existing
+    writable directory to put it in, and not a directory itself."""
+    out = Path(path)
+    if suffixes and out.suffix not in suffixes:
+        raise ConfigError(f"{option} {path}: allowed suffixes are {', '.join(suffixes)}")
+    if out.is_dir():
+        raise ConfigError(f"{option} {path}: is a directory; give a file name")
+    parent = out.parent
+    if not parent.is_dir():
+        raise ConfigError(f"{option} {path}: directory {parent} does not exist")
+    if not os.access(parent, os.W_OK | os.X_OK):
+        raise ConfigError(f"{option} {path}: directory {parent} is not writable")
+    return out
+
+
+class SampleStats:
+    """What the run summary says about the samples, gathered chunk by chunk."""
+
+    def __init__(self) -> None:
+        self.count = 0
+        self.invalid = 0
+        self.finite = True
+        self.max_abs = {"I": 0.0, "II": 0.0}
+
+    def add(self, samples) -> None:
+        if len(samples) == 0:
+            return
+        self.count += len(samples)
+        self.invalid += int((~samples.valid).sum())
+        self.finite = self.finite and bool(np.isfinite(samples.data[:, :5]).all())
+        with np.errstate(all="ignore"):
+            for side in ("I", "II"):
+                column = np.abs(samples.column(f"d_{side}"))
+                if np.isfinite(column).any():
+                    self.max_abs[side] = max(self.max_abs[side], float(np.nanmax(column)))
+
+
+class CsvStream:
+    """The CSV of :func:`write_samples`, written chunk by chunk."""
+
+    def __init__(self, path: Path) -> None:
+        self.file = open(path, "w", encoding="utf-8")  # noqa: SIM115 - closed in close()
+        self.file.write(",".join(SAMPLE_COLUMNS) + "\n")
+
+    def add(self, samples) -> None:
+        if len(samples):
+            np.savetxt(self.file, samples.data, delimiter=",", fmt="%.17g")
+
+    def close(self) -> None:
+        self.file.close()
+
+
+def _run_option(name: str, value) -> float:
+    """A ``run`` option checked with the declaration of the scene's ``run.<name>``."""
+    field = next(f for f in dataclasses.fields(scenes.RunParams) if f.name == name)
+    return check_field(f"--{name}", value, field.metadata)
 
 
 def cmd_scenes(args) -> int:
@@ -61,7 +130,7 @@ def cmd_scenes(args) -> int:
 def cmd_equilibrium(args) -> int:
     scene = scenes.load(args.scene, _overrides(args.set))
     model = scene.model()
-    rest = model.equilibrium((0.0, 0.0))
+    rest = scene.equilibrium((0.0, 0.0), model)
     freqs, shapes = model.linear_modes(rest)
     result = {
         "scene": scene.name,
@@ -80,24 +149,22 @@ def cmd_equilibrium(args) -> int:
     return 0
 
 
-def _summary(scene, sim, samples, extra=None) -> dict:
-    finite = bool(np.isfinite(samples.data[:, :5]).all() and np.isfinite(sim.y).all())
+def _summary(scene, sim, stats: SampleStats, extra=None) -> dict:
     out = {
         "scene": scene.name,
         "effects": list(scene.effect_names()),
         "integrator": scene.integrator.label(),
         "t_end_s": sim.t,
-        "samples": len(samples),
-        "invalid_samples": int((~samples.valid).sum()),
-        "finite": finite,
+        "samples": stats.count,
+        "invalid_samples": stats.invalid,
+        "finite": stats.finite and bool(np.isfinite(sim.y).all()),
         "steps": sim.integrator.steps,
         "rejected_steps": sim.integrator.rejected,
         "guard_events": [e.as_dict() for e in sim.events],
         "event_counts": sim.event_counts,
     }
-    if len(samples):
-        out["max_abs_d_m"] = {"I": float(np.nanmax(np.abs(samples.column("d_I")))),
-                              "II": float(np.nanmax(np.abs(samples.column("d_II"))))}
+    if stats.count:
+        out["max_abs_d_m"] = dict(stats.max_abs)
     out.update(extra or {})
     return out
 
@@ -120,12 +187,16 @@ def cmd_run_each(args, scene, duration) -> int:
     """``run --each``: every combination as one lane of an ensemble (one compiled call)."""
     from .ensemble import Ensemble
     lanes = _lanes(args.each)
+    if args.out:
+        if Path(args.out).suffix != ".npz":
+            raise ConfigError(f"--out {args.out}: with --each the output is .npz (a lane axis)")
+        check_output_path("--out", args.out, (".npz",))
+    experiments.check_sample_budget(duration * len(lanes), scene.run.sample_rate,
+                                    f"an ensemble of {len(lanes)} lanes")
     ensemble = Ensemble.from_scene(scene, lanes)
     results = ensemble.run(duration)
     if args.out:
         path = Path(args.out)
-        if path.suffix != ".npz":
-            raise ConfigError(f"--out {path}: with --each the output is .npz (a lane axis)")
         rows = max(len(r) for r in results)
         stacked = np.full((len(results), rows, len(SAMPLE_COLUMNS)), np.nan)
         for i, r in enumerate(results):
@@ -134,7 +205,9 @@ def cmd_run_each(args, scene, duration) -> int:
                  **{f"lane_{k}": np.array([lane[k] for lane in lanes]) for k in lanes[0]})
     summaries = []
     for lane, sim, samples in zip(lanes, ensemble.lanes, results):
-        summary = _summary(scene, sim, samples, {"overrides": lane})
+        stats = SampleStats()
+        stats.add(samples)
+        summary = _summary(scene, sim, stats, {"overrides": lane})
         half = samples.data[len(samples) // 2:, 1:3]
         if len(half):
             summary["amplitude_m"] = {"I": float(np.nanmax(half[:, 0]) - np.nanmin(half[:, 0])) / 2,
@@ -156,28 +229,51 @@ def cmd_run_each(args, scene, duration) -> int:
 def cmd_run(args) -> int:
     overrides = _overrides(args.set)
     scene = scenes.load(args.scene, overrides)
-    duration = args.duration if args.duration is not None else scene.run.duration
+    duration = _run_option("duration", args.duration if args.duration is not None
+                           else scene.run.duration)
     if args.each:
         if args.record or args.rerun:
             raise ConfigError("--each runs an ensemble: --record and --rerun take a single run")
         return cmd_run_each(args, scene, duration)
-    _check_rrd(args.rerun)
-    sim = scene.simulator()
-    if args.record:
-        from .recording.commands import run_recorded
-        samples = run_recorded(args.record, scene, sim, duration, Progress("run", not args.json))
-    else:
-        samples = experiments.run_with_progress(sim, duration, Progress("run", not args.json))
-    if args.out:
-        write_samples(Path(args.out), samples)
+    out = check_output_path("--out", args.out, SAMPLE_SUFFIXES) if args.out else None
     if args.rerun:
-        from .viz import rerun_log
-        rerun_log.record_run(args.rerun, scene, samples, sim.events)
-    summary = _summary(scene, sim, samples)
+        check_output_path("--rerun", args.rerun, (".rrd",))
+    holding = [what for what, used in (("--out .npz", out is not None and out.suffix == ".npz"),
+                                       ("--rerun", args.rerun), ("--record", args.record)) if used]
+    if holding:
+        experiments.check_sample_budget(duration, scene.run.sample_rate,
+                                        f"a run with {', '.join(holding)}",
+                                        "--duration/run.sample_rate")
+    sim = scene.simulator()
+    progress = Progress("run", not args.json)
+    stats = SampleStats()
+    if holding:
+        if args.record:
+            from .recording.commands import run_recorded
+            samples = run_recorded(args.record, scene, sim, duration, progress)
+        else:
+            samples = experiments.run_with_progress(sim, duration, progress)
+        stats.add(samples)
+        if out is not None:
+            write_samples(out, samples)
+        if args.rerun:
+            from .viz import rerun_log
+            rerun_log.record_run(args.rerun, scene, samples, sim.events)
+    else:   # streamed: one chunk in memory at a time
+        stream = CsvStream(out) if out is not None else None
+        try:
+            for chunk in experiments.run_chunks(sim, duration, progress=progress.callback()):
+                stats.add(chunk)
+                if stream is not None:
+                    stream.add(chunk)
+        finally:
+            if stream is not None:
+                stream.close()
+    summary = _summary(scene, sim, stats)
     if args.json:
         print(json.dumps(summary, indent=2))
     else:
-        print(f"{scene.name}: {duration:g} s simulated, {len(samples)} samples, "
+        print(f"{scene.name}: {duration:g} s simulated, {stats.count} samples, "
               f"finite={summary['finite']}, {len(sim.events)} guard events")
     return 0
 
@@ -190,6 +286,10 @@ def _check_rrd(path: str | None) -> None:
 def cmd_sweep(args) -> int:
     scene = scenes.load(args.scene, _overrides(args.set))
     _check_rrd(args.rerun)
+    if args.rerun:
+        check_output_path("--rerun", args.rerun, (".rrd",))
+    if args.out:
+        check_output_path("--out", args.out, SAMPLE_SUFFIXES)
     result = experiments.sweep(scene, args.f_from, args.f_to, args.rate,
                                sample_rate=args.sample_rate,
                                progress=Progress("sweep", not args.json))

@@ -3,14 +3,56 @@
 from __future__ import annotations
 
 import dataclasses
+import math
+from collections.abc import Iterator
 
 import numpy as np
 
 from . import analysis
-from .params import ConfigError
+from .params import ConfigError, check_number
 from .scenes import Scene
 from .signals import Chirp, Cosine, FixedPower, Signal
 from .simulator import Samples, Simulator
+
+#: most samples an experiment holds in memory at once: 7 float64 columns and
+#: a validity flag, 57 B a sample, so about 0.6 GB. A run whose output needs
+#: them all (a sweep, .npz, .rrd, a recording's returned samples) is refused
+#: past it before anything is allocated; a run that streams (CSV, summary)
+#: holds one chunk
+MAX_HELD_SAMPLES = 10_000_000
+#: bytes per held sample (for the message)
+SAMPLE_BYTES = 57
+#: samples per chunk of a streamed run
+STREAM_CHUNK = 100_000
+#: sweep limits: frequencies (Hz) and rates (Hz/s) a sweep accepts
+MAX_SWEEP_HZ = 1.0e5
+MAX_SWEEP_RATE = 1.0e5
+#: the sweep's sample rate must exceed this multiple of the highest drive
+#: frequency (the superharmonic response is at twice the drive; Nyquist twice that)
+SWEEP_OVERSAMPLING = 4.0
+
+
+def check_option(option: str, value, unit: str, doc: str, low: float | None = None,
+                 high: float | None = None, low_open: bool = False) -> float:
+    """A command-line number checked like a scene field: finite and in range,
+    or a :class:`ConfigError` naming ``option`` and what is allowed."""
+    meta = {"unit": unit, "doc": doc, "low": low, "high": high, "low_open": low_open,
+            "high_open": False, "choices": None}
+    return check_number(option, value, meta)
+
+
+def check_sample_budget(duration: float, sample_rate: float, what: str) -> int:
+    """The number of samples ``duration`` s at ``sample_rate`` Hz makes; a
+    :class:`ConfigError` when ``what`` would hold more than
+    :data:`MAX_HELD_SAMPLES` (checked before allocating anything)."""
+    count = duration * sample_rate
+    if not count <= MAX_HELD_SAMPLES:
+        raise ConfigError(
+            f"{duration:g} s at {sample_rate:g} Hz is {count:.3g} samples; {what} holds them all "
+            f"in memory and at most {MAX_HELD_SAMPLES:.3g} are allowed (about "
+            f"{MAX_HELD_SAMPLES * SAMPLE_BYTES / 1e9:.1f} GB): shorten the run or lower the "
+            "sample rate")
+    return int(count)
 
 
 @dataclasses.dataclass
@@ -64,11 +106,20 @@ def sweep_setup(scene: Scene, f_from: float, f_to: float, rate: float,
                 sample_rate: float = 2000.0) -> tuple[Simulator, float, Chirp]:
     """The simulator of a sweep (every AC drive a chirp), its duration (s)
     and the chirp whose frequency the peaks are read against."""
-    if rate <= 0:
-        raise ConfigError(f"--rate = {rate!r}: must be positive (Hz/s)")
-    if f_from < 0 or f_to < 0 or f_from == f_to:
-        raise ConfigError(f"--from/--to = {f_from!r}/{f_to!r}: need two different non-negative frequencies")
+    rate = check_option("--rate", rate, "Hz/s", "sweep rate", 0.0, MAX_SWEEP_RATE, low_open=True)
+    f_from = check_option("--from", f_from, "Hz", "start frequency", 0.0, MAX_SWEEP_HZ)
+    f_to = check_option("--to", f_to, "Hz", "end frequency", 0.0, MAX_SWEEP_HZ)
+    if f_from == f_to:
+        raise ConfigError(f"--from/--to = {f_from!r}/{f_to!r}: need two different frequencies")
+    sample_rate = check_option("--sample-rate", sample_rate, "Hz", "output sample rate", 0.0,
+                               1.0e7, low_open=True)
+    highest = max(f_from, f_to)
+    if sample_rate <= SWEEP_OVERSAMPLING * highest:
+        raise ConfigError(f"--sample-rate = {sample_rate!r}: must exceed {SWEEP_OVERSAMPLING:g} x "
+                          f"the highest drive frequency ({highest:g} Hz), as the response at "
+                          "twice the drive must be resolved")
     duration = abs(f_to - f_from) / rate
+    check_sample_budget(duration, sample_rate, "a sweep")
     signals = [sweep_signal(s, f_from, f_to, duration) for s in scene.drive]
     if not any(isinstance(s, Chirp) for s in signals):
         raise ConfigError(f"scene {scene.name!r} has no AC drive to sweep (drive.I/II need ac > 0)")
@@ -87,13 +138,28 @@ def sweep_peaks(samples: Samples, chirp: Chirp, rate: float, window_s: float | N
                                chirp.frequency(samples.t), window_s=window_s)
 
 
-def run_with_progress(sim: Simulator, duration: float, progress=None, chunks: int = 50) -> Samples:
-    """Run for ``duration`` s in chunks, calling ``progress(fraction)``."""
-    if progress is None:
-        return sim.run(duration)
-    parts = []
+def run_chunks(sim: Simulator, duration: float, chunk_samples: int = STREAM_CHUNK,
+               progress=None, min_chunks: int = 50) -> Iterator[Samples]:
+    """Run for ``duration`` s from the current time, yielding the samples in
+    pieces of at most about ``chunk_samples`` (``min_chunks`` pieces at least
+    when there is a ``progress(fraction)`` to call). The pieces are cut
+    without ``exact`` and only the end is exact, so the steps, and the
+    samples, are those of one ``sim.run(duration)``."""
+    if not (math.isfinite(duration) and duration > 0):
+        raise ConfigError(f"duration = {duration!r}: must be a finite positive time (s)")
     start = sim.t
+    period = sim.sample_period if sim.sample_period > 0 else duration
+    chunks = max(1, math.ceil(duration / (chunk_samples * period)))
+    if progress is not None:
+        chunks = max(chunks, min_chunks)
     for i in range(1, chunks + 1):
-        parts.append(sim.advance(start + duration * i / chunks, exact=True))
-        progress(i / chunks)
-    return Samples.concat(parts)
+        target = start + duration * i / chunks if i < chunks else start + duration
+        yield sim.advance(target, exact=i == chunks)
+        if progress is not None:
+            progress(i / chunks)
+
+
+def run_with_progress(sim: Simulator, duration: float, progress=None, chunks: int = 50) -> Samples:
+    """Run for ``duration`` s in pieces, calling ``progress(fraction)``; the
+    samples are those of one ``sim.run(duration)``."""
+    return Samples.concat(list(run_chunks(sim, duration, progress=progress, min_chunks=chunks)))

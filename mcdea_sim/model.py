@@ -319,7 +319,8 @@ class Model:
         residual = float(np.max(np.abs(accelerations(sol.x))))
         if residual > EQUILIBRIUM_TOLERANCE:
             raise RuntimeError(f"no static equilibrium found for voltages {tuple(voltages)} "
-                               f"(residual acceleration {residual:.3g} m/s^2): {sol.message}")
+                               f"(residual acceleration {residual:.3g} m/s^2): "
+                               f"{' '.join(str(sol.message).split())}")
         return self.initial_state(sol.x, commands=voltages)
 
     def _symmetric_guess(self, inputs) -> tuple[float, float]:

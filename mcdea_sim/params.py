@@ -11,6 +11,8 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import re
+import reprlib
 from collections.abc import Mapping
 from typing import Any, ClassVar
 
@@ -21,6 +23,50 @@ class ConfigError(ValueError):
     The message always names the offending field (as a dotted path) and says
     what is allowed.
     """
+
+
+#: longest quote of a value in an error message, characters: a value from a
+#: file can be huge (an alias bomb), its full repr would not end
+MAX_QUOTE = 80
+
+_QUOTE = reprlib.Repr()
+_QUOTE.maxlevel = 3
+_QUOTE.maxlist = _QUOTE.maxtuple = _QUOTE.maxdict = _QUOTE.maxset = 4
+_QUOTE.maxstring = _QUOTE.maxother = _QUOTE.maxlong = MAX_QUOTE
+
+
+def quote(value: Any) -> str:
+    """``repr(value)`` for an error message, bounded to about
+    :data:`MAX_QUOTE` characters without building the whole repr (nested
+    values are cut with ``...``)."""
+    if isinstance(value, float):
+        return repr(value)
+    text = _QUOTE.repr(value)
+    if len(text) > MAX_QUOTE:
+        text = text[:MAX_QUOTE - 3] + "..."
+    return text
+
+
+def name_of(key: Any) -> str:
+    """A mapping key for a dotted path in a message: as written when it is
+    short text, else quoted and bounded like a value."""
+    return key if isinstance(key, str) and len(key) <= MAX_QUOTE else quote(key)
+
+
+#: numbers YAML 1.2 reads as floats and YAML 1.1 (PyYAML) as text: an
+#: exponent without a dot or without a sign (4e4, 1.0e6, 1e-3)
+YAML12_FLOAT = re.compile(r"[-+]?(?:[0-9]+(?:\.[0-9]*)?|\.[0-9]+)[eE][-+]?[0-9]+")
+
+
+def is_finite_number(value: Any) -> bool:
+    """Whether ``value`` is a number (not a bool) that is a finite float (an
+    integer too large for a float is not)."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        return False
+    try:
+        return math.isfinite(value)
+    except OverflowError:
+        return False
 
 
 def param(
@@ -67,17 +113,25 @@ def _range_text(meta: Mapping[str, Any]) -> str:
 
 
 def check_number(path: str, value: Any, meta: Mapping[str, Any]) -> float:
-    """Return ``value`` as a float, or raise :class:`ConfigError` naming ``path``."""
+    """Return ``value`` as a float, or raise :class:`ConfigError` naming ``path``.
+
+    Text that YAML 1.2 reads as a number (``4e4``, ``1.0e6``) counts as one:
+    PyYAML follows YAML 1.1, which needs ``4.0e+4``."""
+    if isinstance(value, str) and YAML12_FLOAT.fullmatch(value.strip()):
+        value = float(value)
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         raise ConfigError(
-            f"{path} = {value!r}: expected a number in {_range_text(meta)} ({meta['doc']})")
-    number = float(value)
+            f"{path} = {quote(value)}: expected a number in {_range_text(meta)} ({meta['doc']})")
+    try:
+        number = float(value)
+    except OverflowError:   # an integer with hundreds of digits
+        number = math.inf if value > 0 else -math.inf
     low, high = meta["low"], meta["high"]
     too_low = low is not None and (number < low or (meta["low_open"] and number == low))
     too_high = high is not None and (number > high or (meta["high_open"] and number == high))
     if not math.isfinite(number) or too_low or too_high:
         raise ConfigError(
-            f"{path} = {value!r} is out of range: allowed {_range_text(meta)} ({meta['doc']})")
+            f"{path} = {quote(value)} is out of range: allowed {_range_text(meta)} ({meta['doc']})")
     return number
 
 
@@ -85,7 +139,8 @@ def check_field(path: str, value: Any, meta: Mapping[str, Any]) -> Any:
     """Check one field against its declaration; return the normalised value."""
     if meta.get("choices"):
         if value not in meta["choices"]:
-            raise ConfigError(f"{path} = {value!r}: allowed values are {', '.join(meta['choices'])}")
+            raise ConfigError(f"{path} = {quote(value)}: allowed values are "
+                              f"{', '.join(meta['choices'])}")
         return value
     if meta.get("unit") is None:
         return value
@@ -115,13 +170,13 @@ class Params:
         section = section or cls.section
         data = {} if data is None else data
         if not isinstance(data, Mapping):
-            raise ConfigError(f"{section}: expected a mapping of parameters, got {data!r}")
+            raise ConfigError(f"{section}: expected a mapping of parameters, got {quote(data)}")
         known = {f.name: f for f in dataclasses.fields(cls)}
         values = {}
         for key, value in data.items():
             if key not in known:
                 raise ConfigError(
-                    f"{section}.{key}: unknown parameter; allowed: {', '.join(sorted(known)) or '(none)'}")
+                    f"{section}.{name_of(key)}: unknown parameter; allowed: {', '.join(sorted(known)) or '(none)'}")
             values[key] = check_field(f"{section}.{key}", value, known[key].metadata)
         try:
             return cls(**values)

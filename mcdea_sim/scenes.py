@@ -30,7 +30,6 @@ from __future__ import annotations
 
 import copy
 import dataclasses
-import math
 import sys
 from collections.abc import Mapping
 from pathlib import Path
@@ -43,7 +42,7 @@ from . import effects as effect_registry
 from .device import DeviceParams
 from .integrators import IntegratorSpec
 from .model import Model
-from .params import ConfigError, Params, param
+from .params import ConfigError, Params, is_finite_number, name_of, param, quote
 from .sensor import LaserParams
 from .signals import Constant, Signal, signal_from_mapping
 from .simulator import Simulator
@@ -89,13 +88,43 @@ class Scene:
 
     def initial_state(self, model: Model) -> np.ndarray:
         if self.initial == "rest":
-            return model.equilibrium((0.0, 0.0))
+            return self.equilibrium((0.0, 0.0), model)
         if self.initial == "drive_equilibrium":
             volts = [float(s.at(np.array([0.0]))[0]) for s in self.drive]
-            return model.equilibrium(volts)
+            return self.equilibrium(volts, model)
         d_i, d_ii, v_i, v_ii = self.initial
         volts = [float(s.at(np.array([0.0]))[0]) for s in self.drive]
         return model.initial_state((d_i, d_ii), (v_i, v_ii), volts)
+
+    def equilibrium(self, voltages=(0.0, 0.0), model: Model | None = None) -> np.ndarray:
+        """Static rest state under constant ``voltages`` (V); a device that
+        has none is a :class:`ConfigError` naming the parameters set away
+        from their defaults (in-range values can still admit no equilibrium:
+        a prestretch of 10, a mass of 1e-300 kg)."""
+        model = model or self.model()
+        try:
+            with np.errstate(all="ignore"):
+                return model.equilibrium(voltages)
+        except (RuntimeError, ArithmeticError, ValueError) as exc:
+            changed = self.changed_parameters()
+            where = (f"parameters set away from their defaults: {', '.join(changed)}" if changed
+                     else "all parameters at their defaults")
+            detail = " ".join(str(exc).split())   # one line
+            raise ConfigError(f"scene {self.name}: no static equilibrium at "
+                              f"{voltages[0]:g} V / {voltages[1]:g} V ({where}); {detail}") from None
+
+    def changed_parameters(self) -> list[str]:
+        """``section.field = value`` of every device and effect parameter that
+        differs from its declared default."""
+        out = []
+        blocks = [("device", self.device)] + [(f"effects.{e.name}", e.params) for e in self.effects]
+        for section, params in blocks:
+            defaults = type(params)()
+            for f in dataclasses.fields(params):
+                value = getattr(params, f.name)
+                if value != getattr(defaults, f.name):
+                    out.append(f"{section}.{f.name} = {quote(value)}")
+        return out
 
     def effect_names(self) -> tuple[str, ...]:
         return tuple(e.name for e in self.effects)
@@ -153,6 +182,10 @@ def resolve(name_or_path: str | Path) -> Path:
 
 #: largest scene file read, characters (files are untrusted input)
 MAX_SCENE_CHARS = 1_000_000
+#: most YAML nodes a scene may hold with every alias expanded: a file of
+#: MAX_SCENE_CHARS without aliases holds fewer, while a few hundred bytes of
+#: nested aliases (a "billion laughs") expand to 10^9 and more
+MAX_SCENE_NODES = 500_000
 
 
 class _SafeUniqueKeyLoader(yaml.SafeLoader):
@@ -170,8 +203,61 @@ class _SafeUniqueKeyLoader(yaml.SafeLoader):
                 duplicate = False
             if duplicate:
                 raise yaml.constructor.ConstructorError(
-                    None, None, f"duplicate key {key!r}", key_node.start_mark)
+                    None, None, f"duplicate key {quote(key)}", key_node.start_mark)
         return super().construct_mapping(node, deep)
+
+
+def expanded_size(root: yaml.Node, limit: int) -> int:
+    """Number of nodes of ``root`` with every alias expanded, counted on the
+    composed graph without expanding it (each node once, by identity); stops
+    with a :class:`ConfigError` past ``limit`` or at a node that contains
+    itself."""
+    sizes: dict[int, int] = {}
+    stack: list[tuple[yaml.Node, bool]] = [(root, False)]
+    open_nodes: set[int] = set()
+    while stack:
+        node, children_done = stack.pop()
+        key = id(node)
+        if key in sizes:
+            continue
+        if isinstance(node, yaml.ScalarNode):
+            sizes[key] = 1
+            continue
+        children = ([n for pair in node.value for n in pair] if isinstance(node, yaml.MappingNode)
+                    else list(node.value))
+        if children_done:
+            open_nodes.discard(key)
+            sizes[key] = 1 + sum(sizes[id(c)] for c in children)
+            if sizes[key] > limit:
+                raise ConfigError(f"more than {limit} values with its aliases expanded (line "
+                                  f"{node.start_mark.line + 1}); a scene has at most {limit}")
+            continue
+        if key in open_nodes:
+            raise ConfigError(f"line {node.start_mark.line + 1}: an alias refers to a "
+                              "node that contains it (a recursive structure)")
+        open_nodes.add(key)
+        stack.append((node, True))
+        for child in children:
+            if id(child) in open_nodes:
+                raise ConfigError(f"line {child.start_mark.line + 1}: an alias refers to a "
+                                  "node that contains it (a recursive structure)")
+            if id(child) not in sizes:
+                stack.append((child, False))
+    return sizes[id(root)]
+
+
+def safe_yaml(text: str, limit: int = MAX_SCENE_NODES):
+    """Parse untrusted YAML: safe tags only, no duplicate keys, at most ``limit`` nodes with aliases expanded (checked on the
+    composed graph before any value is built)."""
+    loader = _SafeUniqueKeyLoader(text)
+    try:
+        root = loader.get_single_node()
+        if root is None:
+            return None
+        expanded_size(root, limit)
+        return loader.construct_document(root)
+    finally:
+        loader.dispose()
 
 
 def load(name_or_path: str | Path, overrides: Mapping[str, Any] | None = None) -> Scene:
@@ -185,7 +271,10 @@ def load(name_or_path: str | Path, overrides: Mapping[str, Any] | None = None) -
         raise ConfigError(f"scene {path}: {len(text)} characters; a scene file has at most "
                           f"{MAX_SCENE_CHARS}")
     try:
-        data = yaml.load(text, Loader=_SafeUniqueKeyLoader)  # a SafeLoader subclass
+        try:
+            data = safe_yaml(text)
+        except ConfigError as exc:
+            raise ConfigError(f"scene {path}: {exc}") from None
         if data is None:
             data = {}
         if not isinstance(data, Mapping):
@@ -216,9 +305,11 @@ def parse_override(text: str) -> tuple[str, Any]:
         raise ConfigError(f"--set {text!r}: expected dotted.key=value")
     key, raw = text.split("=", 1)
     try:
-        value = yaml.safe_load(raw)
-    except yaml.YAMLError:
+        value = safe_yaml(raw)
+    except (yaml.YAMLError, RecursionError):
         value = raw
+    except ConfigError as exc:
+        raise ConfigError(f"--set {key.strip()}: {exc}") from None
     return key.strip(), value
 
 
@@ -256,13 +347,13 @@ def from_mapping(data: Mapping[str, Any]) -> Scene:
     """Validate a scene mapping (as read from YAML) and build the scene."""
     for key in data:
         if key not in TOP_LEVEL:
-            raise ConfigError(f"{key}: unknown scene field; allowed: {', '.join(TOP_LEVEL)}")
+            raise ConfigError(f"{name_of(key)}: unknown scene field; allowed: {', '.join(TOP_LEVEL)}")
     name = data.get("name", "scene")
     description = data.get("description", "")
     if not isinstance(name, str):
-        raise ConfigError(f"name = {name!r}: expected text")
+        raise ConfigError(f"name = {quote(name)}: expected text")
     if not isinstance(description, str):
-        raise ConfigError(f"description = {description!r}: expected text")
+        raise ConfigError(f"description = {quote(description)}: expected text")
     device = DeviceParams.from_mapping(data.get("device"), "device")
     effects = _effects(data.get("effects"))
     drive = _drive(data.get("drive"))
@@ -282,41 +373,41 @@ def _effects(block: Any) -> tuple[effect_registry.Effect, ...]:
     if isinstance(block, list):
         for item in block:
             if not isinstance(item, str):
-                raise ConfigError(f"effects: list items must be effect names, got {item!r}")
+                raise ConfigError(f"effects: list items must be effect names, got {quote(item)}")
         block = {name: {} for name in block}
     if not isinstance(block, Mapping):
-        raise ConfigError(f"effects: expected a mapping of effect name to parameters, got {block!r}")
-    return tuple(effect_registry.create(str(name), params) for name, params in block.items())
+        raise ConfigError(f"effects: expected a mapping of effect name to parameters, got {quote(block)}")
+    return tuple(effect_registry.create(name_of(name), params) for name, params in block.items())
 
 
 def _drive(block: Any) -> tuple[Signal, Signal]:
     if block is None:
         return (Constant(), Constant())
     if not isinstance(block, Mapping):
-        raise ConfigError(f"drive: expected a mapping with keys I and II, got {block!r}")
+        raise ConfigError(f"drive: expected a mapping with keys I and II, got {quote(block)}")
     for key in block:
         if key not in SIDES:
-            raise ConfigError(f"drive.{key}: unknown membrane; allowed: I, II")
+            raise ConfigError(f"drive.{name_of(key)}: unknown membrane; allowed: I, II")
     return tuple(signal_from_mapping(block.get(side), f"drive.{side}") for side in SIDES)
 
 
 def _initial(block: Any):
     if isinstance(block, str):
         if block not in INITIAL_CHOICES:
-            raise ConfigError(f"initial = {block!r}: allowed values are {', '.join(INITIAL_CHOICES)} "
-                              "or a mapping d_I, d_II, v_I, v_II")
+            raise ConfigError(f"initial = {quote(block)}: allowed values are "
+                              f"{', '.join(INITIAL_CHOICES)} or a mapping d_I, d_II, v_I, v_II")
         return block
     if not isinstance(block, Mapping):
-        raise ConfigError(f"initial = {block!r}: allowed values are {', '.join(INITIAL_CHOICES)} "
-                          "or a mapping d_I, d_II, v_I, v_II")
+        raise ConfigError(f"initial = {quote(block)}: allowed values are "
+                          f"{', '.join(INITIAL_CHOICES)} or a mapping d_I, d_II, v_I, v_II")
     allowed = ("d_I", "d_II", "v_I", "v_II")
     for key in block:
         if key not in allowed:
-            raise ConfigError(f"initial.{key}: unknown field; allowed: {', '.join(allowed)}")
+            raise ConfigError(f"initial.{name_of(key)}: unknown field; allowed: {', '.join(allowed)}")
     values = []
     for key in allowed:
         value = block.get(key, 0.0)
-        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-            raise ConfigError(f"initial.{key} = {value!r}: expected a finite number (m or m/s)")
+        if not is_finite_number(value):
+            raise ConfigError(f"initial.{key} = {quote(value)}: expected a finite number (m or m/s)")
         values.append(float(value))
     return tuple(values)

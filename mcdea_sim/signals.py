@@ -22,7 +22,7 @@ from typing import Any, ClassVar
 import numpy as np
 from numba import njit
 
-from .params import ConfigError, Params, param
+from .params import ConfigError, Params, is_finite_number, param, quote
 
 # Layout of one side's block in the input array u.
 N_PARAMS = 8
@@ -308,11 +308,11 @@ class Piecewise(Signal):
 
 def _float_tuple(path: str, seq: Any) -> tuple[float, ...]:
     if not isinstance(seq, (list, tuple)):
-        raise ConfigError(f"{path} = {seq!r}: expected a list of numbers")
+        raise ConfigError(f"{path} = {quote(seq)}: expected a list of numbers")
     out = []
     for i, x in enumerate(seq):
-        if isinstance(x, bool) or not isinstance(x, (int, float)) or not math.isfinite(x):
-            raise ConfigError(f"{path}[{i}] = {x!r}: expected a finite number")
+        if not is_finite_number(x):
+            raise ConfigError(f"{path}[{i}] = {quote(x)}: expected a finite number")
         out.append(float(x))
     return tuple(out)
 
@@ -326,11 +326,11 @@ def signal_from_mapping(data: Mapping[str, Any] | None, section: str) -> Signal:
     if data is None:
         return Constant()
     if not isinstance(data, Mapping):
-        raise ConfigError(f"{section}: expected a mapping with a 'kind', got {data!r}")
+        raise ConfigError(f"{section}: expected a mapping with a 'kind', got {quote(data)}")
     data = dict(data)
     kind = data.pop("kind", "constant")
     if kind not in SIGNALS:
-        raise ConfigError(f"{section}.kind = {kind!r}: allowed values are {', '.join(SIGNALS)}")
+        raise ConfigError(f"{section}.kind = {quote(kind)}: allowed values are {', '.join(SIGNALS)}")
     cls = SIGNALS[kind]
     return cls.from_mapping(data, section)
 

@@ -20,6 +20,7 @@ from . import guards, stability
 from .integrators import METHODS, Adaptive, Integrator, IntegratorSpec
 from .integrators import kernels as K
 from .model import SAMPLE_COLUMNS, Model
+from .params import ConfigError
 from .signals import (
     CONSTANT,
     N_FLAGS,
@@ -219,6 +220,9 @@ class Simulator:
         out)``, and returns the samples. A caller that runs the calls of many
         simulators at once (:class:`mcdea_sim.ensemble.Ensemble`) gets exactly
         what each would do alone."""
+        if not math.isfinite(to_time):
+            # NaN compares false with every time: the stepping loop would never end
+            raise ConfigError(f"advance to t = {to_time!r}: the time must be a finite number (s)")
         if not self._guard_stability:
             return (yield from self._advance_part(to_time, exact))
         parts: list[Samples] = []

@@ -24,7 +24,7 @@ from mcdea_sim import effects as effect_registry
 from mcdea_sim import scenes
 from mcdea_sim.device import DeviceParams
 from mcdea_sim.integrators import IntegratorSpec
-from mcdea_sim.params import ConfigError
+from mcdea_sim.params import YAML12_FLOAT, ConfigError
 from mcdea_sim.scenes import RunParams
 from mcdea_sim.sensor import LaserParams
 from mcdea_sim.signals import SIGNALS
@@ -116,8 +116,10 @@ def bad_value_for(meta):
 
 
 def _yaml_number(text: str) -> bool:
-    """Whether YAML would read the text back as something other than text."""
-    return not isinstance(yaml.safe_load(yaml.safe_dump(text)), str)
+    """Whether the text would be read back as something other than text (by
+    YAML, or by the field checks: YAML 1.2 numbers such as 4e4)."""
+    value = yaml.safe_load(yaml.safe_dump(text))
+    return not isinstance(value, str) or YAML12_FLOAT.fullmatch(value.strip()) is not None
 
 
 def value_in_message(value, message: str) -> bool:

@@ -47,6 +47,9 @@ def _describe(recording) -> dict:
 
 
 def cmd_replay(args) -> int:
+    if args.out and not args.compare:   # checked before the re-simulation, not after it
+        from ..cli import SAMPLE_SUFFIXES, check_output_path
+        check_output_path("--out", args.out, SAMPLE_SUFFIXES)
     recording = read(args.bag)
     overrides = _overrides(args.set)
     summary = _describe(recording)
@@ -82,6 +85,11 @@ def cmd_replay(args) -> int:
 
 
 def cmd_recover(args) -> int:
+    from ..cli import check_output_path
+    out = Path(args.output)
+    if out.suffix == ".mcap" or not out.exists():
+        # checked before the input is read; recover checks an existing bag directory itself
+        check_output_path("OUTPUT", out)
     result = recover(args.input, args.output)
     if args.json:
         print(json.dumps(result, indent=2))
