@@ -41,14 +41,15 @@ def check_option(option: str, value, unit: str, doc: str, low: float | None = No
     return check_number(option, value, meta)
 
 
-def check_sample_budget(duration: float, sample_rate: float, what: str) -> int:
+def check_sample_budget(duration: float, sample_rate: float, what: str, options: str) -> int:
     """The number of samples ``duration`` s at ``sample_rate`` Hz makes; a
-    :class:`ConfigError` when ``what`` would hold more than
-    :data:`MAX_HELD_SAMPLES` (checked before allocating anything)."""
+    :class:`ConfigError` naming ``options`` (what set them) when ``what``
+    would hold more than :data:`MAX_HELD_SAMPLES` (checked before allocating
+    anything)."""
     count = duration * sample_rate
     if not count <= MAX_HELD_SAMPLES:
         raise ConfigError(
-            f"{duration:g} s at {sample_rate:g} Hz is {count:.3g} samples; {what} holds them all "
+            f"{options}: {duration:g} s at {sample_rate:g} Hz is {count:.3g} samples; {what} holds them all "
             f"in memory and at most {MAX_HELD_SAMPLES:.3g} are allowed (about "
             f"{MAX_HELD_SAMPLES * SAMPLE_BYTES / 1e9:.1f} GB): shorten the run or lower the "
             "sample rate")
@@ -119,7 +120,7 @@ def sweep_setup(scene: Scene, f_from: float, f_to: float, rate: float,
                           f"the highest drive frequency ({highest:g} Hz), as the response at "
                           "twice the drive must be resolved")
     duration = abs(f_to - f_from) / rate
-    check_sample_budget(duration, sample_rate, "a sweep")
+    check_sample_budget(duration, sample_rate, "a sweep", "--from/--to/--rate/--sample-rate")
     signals = [sweep_signal(s, f_from, f_to, duration) for s in scene.drive]
     if not any(isinstance(s, Chirp) for s in signals):
         raise ConfigError(f"scene {scene.name!r} has no AC drive to sweep (drive.I/II need ac > 0)")

@@ -312,3 +312,256 @@ def test_piecewise_samples_are_checked(tmp_path, times, values):
     with pytest.raises(ConfigError) as info:
         scenes.load(write(tmp_path, data))
     assert "drive.I" in str(info.value)
+
+
+# ---- bounded: alias bombs, huge values --------------------------------------------
+def alias_bomb(levels: int = 9, fanout: int = 10) -> str:
+    """A few hundred bytes whose ``device.mass`` expands to ``fanout ** levels``
+    leaves (the anchors sit in ``description``'s place: the file is refused
+    before any field is looked at)."""
+    lines = [f"a0: &a0 [{', '.join(['1'] * fanout)}]"]
+    for k in range(1, levels):
+        lines.append(f"a{k}: &a{k} [{', '.join([f'*a{k - 1}'] * fanout)}]")
+    anchors = "".join(f"  {line}\n" for line in lines)
+    return f"effects: {{gent: {{}}}}\nanchors:\n{anchors}device: {{mass: *a{levels - 1}}}\n"
+
+
+def test_alias_bomb_is_refused_before_it_is_expanded(tmp_path):
+    import tracemalloc
+    path = tmp_path / "bomb.yaml"
+    path.write_text(alias_bomb(), encoding="utf-8")
+    assert path.stat().st_size < 700          # 10^9 leaves
+    tracemalloc.start()
+    try:
+        with pytest.raises(ConfigError) as info:
+            scenes.load(path)
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    message = str(info.value)
+    assert "aliases expanded" in message and str(scenes.MAX_SCENE_NODES) in message, message
+    assert len(message) < 300 and "\n" not in message
+    assert peak < 20e6, peak
+
+
+def test_a_recursive_alias_is_refused(tmp_path):
+    path = tmp_path / "recursive.yaml"
+    path.write_text("effects: &a [gent, *a]\n", encoding="utf-8")
+    with pytest.raises(ConfigError, match="recursive"):
+        scenes.load(path)
+
+
+def test_a_big_value_is_quoted_bounded(tmp_path):
+    """A value below the node limit but huge when printed: the message quotes
+    a prefix of it."""
+    data = set_path(GOOD, ("device",), "mass", [[1.5] * 1000] * 300)   # 300 000 numbers
+    path = tmp_path / "big.yaml"
+    path.write_text(yaml.safe_dump(data), encoding="utf-8")
+    with pytest.raises(ConfigError) as info:
+        scenes.load(path)
+    message = str(info.value)
+    assert message.startswith("device.mass = [[1.5, 1.5") and "..." in message
+    assert len(message) < 300
+
+
+@pytest.mark.parametrize("where", [("device", "mass"), ("initial", "d_I"),
+                                   ("drive.I", "values")])
+def test_an_integer_of_400_digits_is_out_of_range(tmp_path, where):
+    huge = int("9" * 400)   # float() of it overflows
+    path, name = where
+    data = copy.deepcopy(GOOD)
+    if path == "initial":
+        data["initial"] = {"d_I": huge}
+    elif path == "drive.I":
+        data["drive"]["I"] = {"kind": "piecewise", "times": [0.0, 1.0], "values": [0.0, huge]}
+    else:
+        data[path][name] = huge
+    with pytest.raises(ConfigError) as info:
+        scenes.load(write(tmp_path, data))
+    message = str(info.value)
+    assert f"{path}.{name}" in message and len(message) < 400
+
+
+@pytest.mark.parametrize("text,value", [("4e4", 4e4), ("1.0e6", 1.0e6), ("-2E-3", -2e-3),
+                                        (".5e1", 5.0), ("40000", 40000)])
+def test_yaml_1_2_numbers_are_numbers(text, value):
+    """YAML 1.1 (PyYAML) reads 4e4 and 1.0e6 as text; a numeric field takes them."""
+    key, parsed = scenes.parse_override(f"run.sample_rate={text}")
+    meta = next(f.metadata for f in dataclasses.fields(RunParams) if f.name == "sample_rate")
+    from mcdea_sim.params import check_number
+    if value > 0:
+        assert check_number(key, parsed, meta) == value
+    scene = scenes.load("paper_case_a", dict([scenes.parse_override(f"drive.I.freq={text.lstrip('-')}")]))
+    assert scene.drive[0].freq == abs(value)
+
+
+# ---- the command line: one line, exit code 2, nothing run -------------------------
+def run_cli(argv, capsys, monkeypatch, forbid_simulation: bool = True):
+    """``mcdea-sim`` in this process: (exit code, stderr lines, peak traced bytes).
+    With ``forbid_simulation`` a simulator being built fails the test (a bad
+    input must be refused before the work starts)."""
+    import tracemalloc
+
+    from mcdea_sim import cli
+    if forbid_simulation:
+        def refuse(*args, **kwargs):
+            raise AssertionError("a simulator was built for a bad input")
+        monkeypatch.setattr(scenes.Scene, "simulator", refuse)
+    capsys.readouterr()
+    tracemalloc.start()
+    try:
+        code = cli.main([str(a) for a in argv])
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    err = capsys.readouterr().err
+    return code, err.splitlines(), peak
+
+
+BAD_TIMES = st.one_of(st.sampled_from([math.nan, math.inf, -math.inf, 0.0, -0.0, 1e7 * 1.0001,
+                                       1e300]),
+                      st.floats(max_value=0.0, allow_nan=False, allow_infinity=False))
+
+
+@st.composite
+def bad_command(draw, tmp_path: Path):
+    """A command line with one bad duration, rate, frequency or output path."""
+    missing = tmp_path / "no_such_dir"
+    kind = draw(st.sampled_from(["duration", "budget", "rate", "sample_rate", "freq", "path",
+                                 "suffix", "is_dir"]))
+    if kind == "duration":
+        return ["run", "paper_case_a", f"--duration={draw(BAD_TIMES)!r}"], "--duration"
+    if kind == "budget":   # valid alone, too many samples held together
+        rate = draw(st.floats(min_value=2e4, max_value=1e7))
+        out = draw(st.sampled_from([["--out", tmp_path / "a.npz"], ["--rerun", tmp_path / "a.rrd"],
+                                    ["--record", tmp_path / "a.mcap"]]))
+        return (["run", "paper_case_a", "--duration", "1e6", "--set", f"run.sample_rate={rate!r}",
+                 *out], "samples")
+    sweep = ["sweep", "paper_case_a", "--from", "60", "--to", "66"]
+    if kind == "rate":
+        return [*sweep, f"--rate={draw(BAD_TIMES | st.floats(1e-9, 5e-6))!r}"], "--rate"
+    if kind == "sample_rate":
+        return ([*sweep, f"--sample-rate={draw(BAD_TIMES | st.floats(1e-6, 264.0))!r}"],
+                "--sample-rate")
+    if kind == "freq":
+        which = draw(st.sampled_from(["--from", "--to"]))
+        bad = draw(st.sampled_from([math.nan, math.inf, -1.0, -1e-9, 1e5 * 1.01]))
+        argv = ["sweep", "paper_case_a", "--from=60", "--to=66"]
+        argv[argv.index(f"{which}={60 if which == '--from' else 66}")] = f"{which}={bad!r}"
+        return argv, which
+    option = draw(st.sampled_from(["--out", "--rerun"]))
+    command = draw(st.sampled_from(["run", "sweep"]))
+    suffix = ".rrd" if option == "--rerun" else draw(st.sampled_from([".csv", ".npz"]))
+    base = ([command, "paper_case_a", "--duration", "0.01"] if command == "run"
+            else [*sweep, "--rate", "10"])
+    if kind == "path":
+        target = missing / draw(st.sampled_from(["x", "deeper/x"]))
+        return [*base, option, f"{target}{suffix}"], option
+    if kind == "suffix":
+        return [*base, option, tmp_path / f"x{draw(st.sampled_from(['.txt', '', '.csv.gz']))}"], option
+    directory = tmp_path / f"dir{suffix}"
+    directory.mkdir(exist_ok=True)
+    return [*base, option, directory], option
+
+
+@PROFILE
+@given(data=st.data())
+def test_cli_bad_durations_rates_and_paths(tmp_path, capsys, monkeypatch, data):
+    """Every bad duration, rate, frequency, sample budget or output path: one
+    line on stderr naming what is wrong, exit code 2, no simulator built and
+    bounded memory (nothing allocated for the samples that were asked for)."""
+    argv, named = data.draw(bad_command(tmp_path))
+    code, lines, peak = run_cli(argv, capsys, monkeypatch)
+    assert code == 2, (argv, lines)
+    assert len(lines) == 1 and lines[0].startswith("mcdea-sim: error: "), (argv, lines)
+    assert named in lines[0], (argv, lines)
+    assert peak < 50e6, (argv, peak)
+    assert not (tmp_path / "no_such_dir").exists()
+
+
+@pytest.mark.parametrize("override,named", [
+    ("device.prestretch=10.0", "device.prestretch = 10.0"),
+    ("device.mass=1.0e-300", "device.mass = 1e-300"),
+    ("effects.gent.shear_modulus=1.0e-300", "effects.gent.shear_modulus = 1e-300"),
+])
+@pytest.mark.parametrize("command", ["run", "equilibrium"])
+def test_no_static_equilibrium_is_one_line_naming_the_parameters(capsys, monkeypatch, override,
+                                                                 named, command):
+    """In range, yet no rest state (the issue's three): one line, code 2. (With
+    a mass of 1e-300 kg the no-voltage rest exists, gravity being nothing:
+    `equilibrium` reports it; the run starts at the drive's 3.48 kV and has none.)"""
+    argv = [command, "paper_case_a", "--set", override] + (["--duration", "0.01"]
+                                                          if command == "run" else [])
+    code, lines, _ = run_cli(argv, capsys, monkeypatch, forbid_simulation=False)
+    if command == "equilibrium" and override.startswith("device.mass"):
+        assert code == 0
+        return
+    assert code == 2, lines
+    assert len(lines) == 1 and "no static equilibrium" in lines[0] and named in lines[0], lines
+
+
+def test_run_streams_long_runs(tmp_path):
+    """A valid 10^7 s run (the largest) starts streaming, not allocating:
+    its peak memory after 15 s is that of a short run."""
+    import subprocess
+    import sys
+    import time
+    proc = subprocess.Popen([sys.executable, "-m", "mcdea_sim.cli", "run", "paper_case_a",
+                             "--duration", "1e7", "--out", str(tmp_path / "long.csv")],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    try:
+        written = 0
+        deadline = time.monotonic() + 120
+        while time.monotonic() < deadline and written < 2_000_000:
+            time.sleep(0.5)
+            assert proc.poll() is None, proc.stderr.read()
+            written = (tmp_path / "long.csv").stat().st_size if (tmp_path / "long.csv").exists() else 0
+        status = Path(f"/proc/{proc.pid}/status").read_text()
+    finally:
+        proc.kill()
+        proc.wait()
+    peak_kb = int(next(line for line in status.splitlines() if line.startswith("VmHWM")).split()[1])
+    assert written >= 2_000_000          # the CSV grows while it runs
+    assert peak_kb < 600_000, peak_kb    # 1e10 samples held would be 570 GB
+
+
+def test_chunked_run_is_one_run():
+    """The streamed run's pieces are the samples of one run, bit for bit."""
+    from mcdea_sim import experiments
+    scene = scenes.load("paper_case_a")
+    whole = scene.simulator().run(0.3)
+    pieces = experiments.Samples.concat(list(experiments.run_chunks(
+        scene.simulator(), 0.3, chunk_samples=37, progress=lambda f: None)))
+    assert len(pieces) == len(whole) > 0
+    assert np.array_equal(pieces.data, whole.data)
+
+
+def test_advance_refuses_a_time_that_is_not_finite():
+    sim = scenes.load("paper_case_a").simulator()
+    for bad in (math.nan, math.inf):
+        with pytest.raises(ConfigError, match="finite"):
+            sim.advance(bad)
+
+
+def test_replay_and_recover_check_their_outputs_first(tmp_path, capsys, monkeypatch):
+    from mcdea_sim.recording import commands
+    recording = tmp_path / "r.mcap"
+    assert run_cli(["run", "paper_case_a", "--duration", "0.05", "--record", recording], capsys,
+                   monkeypatch, forbid_simulation=False)[0] == 0
+
+    def refuse(*args, **kwargs):
+        raise AssertionError("the recording was read before the output was checked")
+    monkeypatch.setattr(commands, "read", refuse)
+    monkeypatch.setattr(commands, "recover", refuse)
+    for argv in (["replay", recording, "--out", tmp_path / "none" / "x.csv"],
+                 ["replay", recording, "--out", tmp_path / "x.txt"],
+                 ["recover", recording, tmp_path / "none" / "x.mcap"],
+                 ["recover", recording, tmp_path / "none" / "bag"]):
+        code, lines, _ = run_cli(argv, capsys, monkeypatch, forbid_simulation=False)
+        assert code == 2 and len(lines) == 1 and str(argv[-1]) in lines[0], (argv, lines)
+
+
+def test_bench_refuses_a_scene_without_a_reference(capsys, monkeypatch):
+    code, lines, _ = run_cli(["bench", "accuracy", "--scene", "hard/magnets_collide", "--quick"],
+                             capsys, monkeypatch, forbid_simulation=False)
+    assert code == 2 and len(lines) == 1 and "reference solve" in lines[0], lines
