@@ -1,22 +1,35 @@
 """The one ``main`` every executable of the package shares: init, build the
 node, spin, clean shutdown on Ctrl-C / SIGTERM / external shutdown, and a
-clear one-line error with exit code 2 when the configuration is invalid."""
+clear one-line error with exit code 2 when the configuration is invalid.
+
+Ctrl-C and SIGTERM are Python's ``KeyboardInterrupt`` here, not rclpy's
+signal handler: rclpy's shuts the context down at once, so a node
+interrupted while it starts (compiling its kernels) failed on its next
+publisher with a traceback, and a node stopped while running logged its
+closing lines to a dead rosout ("Failed to publish log message to rosout").
+With the interrupt raised in the main thread, the node closes what it
+opened while the context is still valid, then the context is shut down.
+"""
 
 from __future__ import annotations
 
+import signal
 import sys
 from collections.abc import Callable
 
 import rclpy
 from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor
 from rclpy.exceptions import ParameterException
-from rclpy.executors import ExternalShutdownException
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
+from rclpy.signals import SignalHandlerOptions
 
 from mcdea_sim.params import ConfigError
 
 #: exit code of a node refused at start because a parameter or scene is invalid
 EXIT_CONFIG = 2
+#: the executor waits at most this long (s) before it looks for Ctrl-C again
+SPIN_WAKE = 0.1
 
 
 def declare(node: Node, name: str, default, description: str, low: float | None = None,
@@ -29,21 +42,45 @@ def declare(node: Node, name: str, default, description: str, low: float | None 
     return node.declare_parameter(name, default, desc).value
 
 
+def _interrupt(signum, frame) -> None:
+    raise KeyboardInterrupt(signal.Signals(signum).name)
+
+
 def run_node(factory: Callable[[], Node], args: list[str] | None = None) -> int:
-    """Create the node with ``factory`` and spin it until shutdown; returns the exit code."""
-    rclpy.init(args=args)
+    """Create the node with ``factory`` and spin it until shutdown; returns the exit code.
+
+    A node that fails while it is built cleans up after itself (its
+    ``__init__`` closes what it opened); the error is one line on stderr.
+    """
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    # also where SIGINT was inherited ignored (a background job of a script),
+    # as rclpy's own handler did
+    previous = (signal.signal(signal.SIGINT, _interrupt), signal.signal(signal.SIGTERM, _interrupt))
     node = None
     code = 0
     try:
         node = factory()
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        while rclpy.ok():
+            executor.spin_once(timeout_sec=SPIN_WAKE)
+    except KeyboardInterrupt:
+        if node is None:
+            print("interrupted while starting; nothing was left running", file=sys.stderr)
+    except ExternalShutdownException:
         pass
     except (ConfigError, ParameterException, ValueError) as exc:
-        print(f"error: {exc}", file=sys.stderr)
+        print(f"error: {' '.join(str(exc).split())}", file=sys.stderr)
         code = EXIT_CONFIG
     finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
+        # a second Ctrl-C while closing does not cut the closing short
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+        signal.signal(signal.SIGTERM, signal.SIG_IGN)
+        try:
+            if node is not None:
+                node.destroy_node()
+            rclpy.try_shutdown()
+        finally:
+            signal.signal(signal.SIGINT, previous[0])
+            signal.signal(signal.SIGTERM, previous[1])
     return code

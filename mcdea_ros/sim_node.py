@@ -43,6 +43,7 @@ import sys
 import threading
 import time
 from collections.abc import Callable
+from pathlib import Path
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
@@ -97,6 +98,9 @@ FREE_RUN_BUDGET = 0.02
 FREE_RUN_YIELD = 0.0005
 #: throttle of repeated warnings, s
 WARN_THROTTLE = 2.0
+#: sim_time before the first /clock: the loop looks again after this long, s
+#: (ticking at the sensor rate while waiting cost a quarter of a core)
+CLOCK_WAIT_POLL = 0.05
 
 SampleSink = Callable[[Samples], None]
 CommandSink = Callable[[int, float, float, "float | None", bool], None]
@@ -107,6 +111,19 @@ class SimNode(Node):
 
     def __init__(self, **kwargs) -> None:
         super().__init__("mcdea_sim_node", **kwargs)
+        # what destroy_node closes, set first: a failure (or Ctrl-C) anywhere
+        # in the start-up closes what was opened so far and nothing else
+        self._stop = threading.Event()
+        self._loop_thread: threading.Thread | None = None
+        self.recorder = None
+        self.rerun_sink = None
+        try:
+            self._setup()
+        except BaseException:
+            self.destroy_node()
+            raise
+
+    def _setup(self) -> None:
         p = self._declare_parameters()
         self.clock_mode = p["clock_mode"]
         if self.get_parameter("use_sim_time").value:
@@ -125,6 +142,8 @@ class SimNode(Node):
         self.internal_rate = float(internal)
         self.decimation = round(decimation)
         self.scene = load_scene(p)
+        if p["record_path"]:   # before the compile, not after it
+            check_record_path(p["record_path"])
         spec = self.scene.integrator
         self.step_bound = spec.max_step if spec.is_adaptive else spec.step   # s
         self.sensor = self.scene.sensor
@@ -164,6 +183,9 @@ class SimNode(Node):
                            "slips": 0, "samples_published": 0, "loop_errors": 0}
         self.slipped_time = 0.0
         self.max_backlog = 0.0
+        self._waiting_for_clock = False
+        #: other publishers on our laser topics (another device in this namespace)
+        self.other_publishers: dict[str, list[str]] = {}
         self._events_seen = 0
 
         # ---- ROS interface ----------------------------------------------------
@@ -191,7 +213,6 @@ class SimNode(Node):
         self.publish_period = 1.0 / self.publish_rate
 
         self.origin_ns: int | None = None     # ROS time of simulation time 0
-        self.recorder = None
         if p["record_path"]:   # written by a background thread of mcdea_sim.recording, not via DDS
             from mcdea_sim.recording import Qos, Recorder
             self.recorder = Recorder(
@@ -201,7 +222,6 @@ class SimNode(Node):
                 source="node", stamp_origin=lambda: self.origin_ns)
             self.sample_sinks.append(self.recorder.on_samples)
             self.command_sinks.append(self.recorder.on_command)
-        self.rerun_sink = None
         if p["rerun_path"] or p["rerun_url"]:   # logged by a background thread of mcdea_sim.viz
             from mcdea_sim.viz.live import RerunLiveSink
             self.rerun_sink = RerunLiveSink(p["rerun_path"] or None, url=p["rerun_url"] or None)
@@ -226,7 +246,6 @@ class SimNode(Node):
         # interval (default 5 ms) ends: with the executor busy on 1 kHz commands
         # that alone makes ticks late. Shorter intervals bound that wait.
         sys.setswitchinterval(min(sys.getswitchinterval(), GIL_SWITCH_INTERVAL))
-        self._stop = threading.Event()
         self._loop_thread = threading.Thread(target=self._loop, name="mcdea_sim_loop", daemon=True)
         self._loop_thread.start()
         self.get_logger().info("ready")
@@ -339,6 +358,7 @@ class SimNode(Node):
             return (now - self.origin_ns) * 1e-9
         if self.clock_mode == "free_run" and self.real_time_factor == 0:
             return self.sim.t
+        # realtime and free run at a factor: the wall clock less what slips skipped
         return (time.monotonic() - self.wall0) * self.real_time_factor - self.slipped_time
 
     # ---- the loop ---------------------------------------------------------------
@@ -366,11 +386,15 @@ class SimNode(Node):
                                             throttle_duration_sec=WARN_THROTTLE)
             if period == 0:
                 time.sleep(FREE_RUN_YIELD)   # lets commands in between bursts
+            elif self._waiting_for_clock:
+                time.sleep(CLOCK_WAIT_POLL)   # no /clock yet: nothing to do at the tick rate
+                next_wake = time.monotonic()
 
     def stop_loop(self) -> None:
         """Stop the simulation thread (idempotent)."""
         self._stop.set()
-        if self._loop_thread.is_alive() and threading.current_thread() is not self._loop_thread:
+        if (self._loop_thread is not None and self._loop_thread.is_alive()
+                and threading.current_thread() is not self._loop_thread):
             self._loop_thread.join(timeout=5.0)
 
     def _tick(self) -> None:
@@ -379,7 +403,9 @@ class SimNode(Node):
             return
         target = self.clock_target()
         if target is None:
+            self._waiting_for_clock = True
             return
+        self._waiting_for_clock = False
         self.counts["ticks"] += 1
         self._check_timeouts(target)
         backlog = target - self.sim.t
@@ -387,15 +413,20 @@ class SimNode(Node):
         if backlog > LATE_PERIODS * self.publish_period + self.step_bound:
             self.counts["late_ticks"] += 1
         if backlog > self.max_lag:
-            skip = backlog - self.publish_period
+            # skip a whole number of internal sample periods: stamps stay on the grid
+            period_ns = round(1e9 / self.internal_rate)
+            skip_ns = int((backlog - self.publish_period) * 1e9) // period_ns * period_ns
+            skip = skip_ns * 1e-9
             self.counts["slips"] += 1
             self.get_logger().warning(
                 f"{backlog * 1e3:.0f} ms behind the clock: skipping {skip * 1e3:.0f} ms "
                 f"(slip {self.counts['slips']})", throttle_duration_sec=WARN_THROTTLE)
-            if self.clock_mode == "sim_time":
-                self.origin_ns += conv.seconds_to_ns(skip)
-            else:
-                self.slipped_time += skip
+            self.slipped_time += skip
+            if self.origin_ns is not None and self.clock_mode != "free_run":
+                # re-lock: simulation time t is stamped origin + t, so moving the
+                # origin by the skip puts the stamps on ROS time again (the
+                # skipped span is a gap in the stamps, also in a recording's)
+                self.origin_ns += skip_ns
             target -= skip
         self._advance_to(target, time.monotonic() + self.catchup_budget)
         if self.clock_pub is not None:
@@ -543,6 +574,10 @@ class SimNode(Node):
             level, message = DiagnosticStatus.WARN, (
                 f"cannot keep up with the clock: {self.counts['slips']} slips, "
                 f"{self.slipped_time:.3f} s skipped")
+        if self.other_publishers:
+            level, message = DiagnosticStatus.WARN, (
+                "another publisher on our topics: " + ", ".join(
+                    f"{topic} ({len(names)} publishers)" for topic, names in self.other_publishers.items()))
         if any(faults):
             level, message = DiagnosticStatus.ERROR, "breakdown fault latched"
         if self.origin_ns is None:
@@ -556,6 +591,7 @@ class SimNode(Node):
             fault_I=faults[0], fault_II=faults[1],
             failed_steps=self.sim.failed_steps, resets=self.sim.resets,
             voltage_I=self.held[0], voltage_II=self.held[1],
+            other_publishers=max((len(v) - 1 for v in self.other_publishers.values()), default=0),
             **self.counts,
             **{f"event_{k}": v for k, v in sorted(self.sim.event_counts.items())},
             **({f"record_{k}": v for k, v in self.recorder.stats().items()} if self.recorder else {}),
@@ -563,7 +599,28 @@ class SimNode(Node):
         status.values = [KeyValue(key=k, value=str(v)) for k, v in values.items()]
         return status
 
+    def _check_other_devices(self) -> None:
+        """Another publisher on our laser topics is another device (or a
+        replay) in this namespace: its readings would interleave with ours.
+        Warned when the set changes; shown in the diagnostics while it lasts."""
+        found = {}
+        for pub in self.range_pubs:
+            infos = self.get_publishers_info_by_topic(pub.topic_name)
+            if len(infos) > 1:   # ours and others (which may carry our node name)
+                found[pub.topic_name] = sorted(
+                    f"{i.node_namespace.rstrip('/')}/{i.node_name}" for i in infos)
+        if found != self.other_publishers:
+            for topic, names in found.items():
+                self.get_logger().warning(
+                    f"{len(names)} publishers on {topic} (nodes {', '.join(names)}): another device "
+                    "on the same topics? Their readings interleave; give each device its own "
+                    "namespace (-r __ns:=/left)")
+            if self.other_publishers and not found:
+                self.get_logger().info("no other publisher on the laser topics any more")
+            self.other_publishers = found
+
     def _publish_diagnostics(self) -> None:
+        self._check_other_devices()
         msg = DiagnosticArray()
         msg.header.stamp = self.get_clock().now().to_msg()
         with self.lock:
@@ -571,17 +628,33 @@ class SimNode(Node):
         self.diag_pub.publish(msg)
 
     def destroy_node(self) -> None:
+        """Stop the loop, close the recording and the live view (idempotent)."""
         self.stop_loop()
-        if self.recorder is not None:
+        recorder, self.recorder = self.recorder, None
+        if recorder is not None:
             try:
-                self.recorder.close()   # summary, metadata.yaml
-                self.get_logger().info(f"recording closed: {self.recorder.stats()}")
+                recorder.close()   # summary, metadata.yaml
+                self.get_logger().info(f"recording closed: {recorder.stats()}")
             except ConfigError as exc:
                 self.get_logger().error(str(exc))
-        if self.rerun_sink is not None:
-            self.rerun_sink.close()
-            self.get_logger().info(f"Rerun live view closed: {self.rerun_sink.stats()}")
+        sink, self.rerun_sink = self.rerun_sink, None
+        if sink is not None:
+            sink.close()
+            self.get_logger().info(f"Rerun live view closed: {sink.stats()}")
         super().destroy_node()
+
+
+def check_record_path(path: str) -> None:
+    """Refuse a ``record_path`` the recorder could not create, before the
+    node compiles and starts: NAME.mcap needs an existing writable
+    directory; a bag directory must be new or empty (the recorder makes it)."""
+    from mcdea_sim.cli import check_output_path
+    target = Path(path)
+    if target.suffix == ".mcap":
+        check_output_path("parameter record_path =", target)
+    elif target.exists() and (not target.is_dir() or any(target.iterdir())):
+        raise ConfigError(f"parameter record_path = {path}: exists and is not an empty directory; "
+                          "choose a new bag name (or NAME.mcap for one file)")
 
 
 def load_scene(p: dict) -> scenes.Scene:

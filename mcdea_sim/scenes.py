@@ -110,6 +110,7 @@ class Scene:
             where = (f"parameters set away from their defaults: {', '.join(changed)}" if changed
                      else "all parameters at their defaults")
             detail = " ".join(str(exc).split())   # one line
+            detail = detail[detail.find("(residual"):] if "(residual" in detail else detail
             raise ConfigError(f"scene {self.name}: no static equilibrium at "
                               f"{voltages[0]:g} V / {voltages[1]:g} V ({where}); {detail}") from None
 
