@@ -16,6 +16,8 @@
     real_time_factor: 0.0        # free_run only; 0: as fast as possible
     command_timeout: 1.0         # s without a command -> safe_voltage; 0: never
     safe_voltage: 0.0            # V
+    command_reliability: reliable  # reliable | best_effort (see README: command QoS)
+    command_depth: 10            # keep-last depth of the command subscriptions
     v_min: 0.0                   # V, lower commands are clamped
     v_max: 5000.0                # V, higher commands are clamped
     reject_margin: 1000.0        # V, commands further outside the limits are refused
@@ -24,6 +26,7 @@
     seed: 0                      # sensor noise seed
     frame_prefix: ""             # frames are <prefix>laser_I, <prefix>laser_II
     diagnostics_period: 1.0      # s (wall)
+    status_period: 0.0           # s (wall): log a status line this often; 0: off (scripts/run.sh: 2)
     catchup_budget: 0.02         # s of wall time a tick may spend catching up
     max_lag: 0.5                 # s behind the clock before skipping ahead (a slip)
     free_run_chunk: 0.05         # s of simulated time per advance in free_run

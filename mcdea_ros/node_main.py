@@ -2,13 +2,15 @@
 node, spin, clean shutdown on Ctrl-C / SIGTERM / external shutdown, and a
 clear one-line error with exit code 2 when the configuration is invalid.
 
-Ctrl-C and SIGTERM are Python's ``KeyboardInterrupt`` here, not rclpy's
-signal handler: rclpy's shuts the context down at once, so a node
-interrupted while it starts (compiling its kernels) failed on its next
-publisher with a traceback, and a node stopped while running logged its
-closing lines to a dead rosout ("Failed to publish log message to rosout").
-With the interrupt raised in the main thread, the node closes what it
-opened while the context is still valid, then the context is shut down.
+Ctrl-C and SIGTERM are handled here, not by rclpy's signal handler:
+rclpy's shuts the context down at once, so a node interrupted while it
+starts (compiling its kernels) failed on its next publisher with a
+traceback, and a node stopped while running logged its closing lines to a
+dead rosout ("Failed to publish log message to rosout"). Here an interrupt
+while the node is built is a ``KeyboardInterrupt`` (the build stops, the
+node closes what it opened); once it spins, the spin loop stops within
+``SPIN_WAKE``; either way the node is destroyed while the context is
+still valid, then the context is shut down.
 """
 
 from __future__ import annotations
@@ -42,8 +44,20 @@ def declare(node: Node, name: str, default, description: str, low: float | None 
     return node.declare_parameter(name, default, desc).value
 
 
-def _interrupt(signum, frame) -> None:
-    raise KeyboardInterrupt(signal.Signals(signum).name)
+class _Interrupts:
+    """SIGINT/SIGTERM: while the node is being built, a KeyboardInterrupt
+    (to stop a compile); once it spins, a request the spin loop sees within
+    SPIN_WAKE (raising inside the executor would leave a callback half-made:
+    "coroutine ... was never awaited")."""
+
+    def __init__(self) -> None:
+        self.building = True
+        self.requested = False
+
+    def __call__(self, signum, frame) -> None:
+        if self.building:
+            raise KeyboardInterrupt(signal.Signals(signum).name)
+        self.requested = True
 
 
 def run_node(factory: Callable[[], Node], args: list[str] | None = None) -> int:
@@ -55,14 +69,16 @@ def run_node(factory: Callable[[], Node], args: list[str] | None = None) -> int:
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     # also where SIGINT was inherited ignored (a background job of a script),
     # as rclpy's own handler did
-    previous = (signal.signal(signal.SIGINT, _interrupt), signal.signal(signal.SIGTERM, _interrupt))
+    interrupts = _Interrupts()
+    previous = (signal.signal(signal.SIGINT, interrupts), signal.signal(signal.SIGTERM, interrupts))
     node = None
     code = 0
     try:
         node = factory()
         executor = SingleThreadedExecutor()
         executor.add_node(node)
-        while rclpy.ok():
+        interrupts.building = False
+        while rclpy.ok() and not interrupts.requested:
             executor.spin_once(timeout_sec=SPIN_WAKE)
     except KeyboardInterrupt:
         if node is None:

@@ -73,10 +73,22 @@ SIDES = conv.SIDE_NAMES
 READING_QOS = QoSProfile(reliability=ReliabilityPolicy.BEST_EFFORT,
                          durability=DurabilityPolicy.VOLATILE,
                          history=HistoryPolicy.KEEP_LAST, depth=100)
-#: commands must not get lost: reliable
+#: commands must not get lost: reliable (the default of the node's
+#: ``command_reliability`` / ``command_depth`` parameters, and what the
+#: package's publishers use; a best-effort subscription matches them too)
 COMMAND_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.VOLATILE,
                          history=HistoryPolicy.KEEP_LAST, depth=10)
+COMMAND_RELIABILITY = {"reliable": ReliabilityPolicy.RELIABLE,
+                       "best_effort": ReliabilityPolicy.BEST_EFFORT}
+
+
+def command_qos(reliability: str, depth: int) -> QoSProfile:
+    """The command subscriptions' QoS: ``reliability`` (``reliable`` or
+    ``best_effort``) and keep-last ``depth``, volatile."""
+    return QoSProfile(reliability=COMMAND_RELIABILITY[reliability],
+                      durability=DurabilityPolicy.VOLATILE,
+                      history=HistoryPolicy.KEEP_LAST, depth=int(depth))
 CLOCK_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, depth=10)
 
 #: ticks never run faster than this (ticking faster only burns CPU); each
@@ -197,9 +209,11 @@ class SimNode(Node):
         if not self.serialized:
             self.get_logger().warning("sensor_msgs/Range layout differs from the CDR packer: "
                                       "publishing Python messages (slower)")
+        self.command_qos = command_qos(p["command_reliability"], p["command_depth"])
         self.command_subs = [
             self.create_subscription(Float64, f"membrane_{s}/voltage",
-                                     lambda msg, side=k: self._on_command(side, msg), COMMAND_QOS)
+                                     lambda msg, side=k: self._on_command(side, msg),
+                                     self.command_qos)
             for k, s in enumerate(SIDES)]
         self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self.clock_pub = None
@@ -218,7 +232,7 @@ class SimNode(Node):
             self.recorder = Recorder(
                 p["record_path"], self.scene, self.sim, self.sensor, namespace=self.get_namespace(),
                 frame_ids=self.frame_ids,
-                reading_qos=Qos.from_profile(READING_QOS), command_qos=Qos.from_profile(COMMAND_QOS),
+                reading_qos=Qos.from_profile(READING_QOS), command_qos=Qos.from_profile(self.command_qos),
                 source="node", stamp_origin=lambda: self.origin_ns)
             self.sample_sinks.append(self.recorder.on_samples)
             self.command_sinks.append(self.recorder.on_command)
@@ -234,6 +248,13 @@ class SimNode(Node):
         self._diag_last = (time.monotonic(), self.sim.t)
         self.diag_timer = self.create_timer(p["diagnostics_period"], self._publish_diagnostics,
                                             clock=self.steady)
+        self._status_last = (time.monotonic(), self.sim.t)
+        #: smallest and largest d_I, d_II since the last status line, m
+        self._status_span: list[float] | None = None
+        if p["status_period"] > 0:
+            self._status_span = [np.inf, -np.inf, np.inf, -np.inf]
+            self.status_timer = self.create_timer(p["status_period"], self._log_status,
+                                                  clock=self.steady)
         # The loop runs on its own thread, paced by time.sleep: an rclpy timer
         # at 1 kHz costs several times more CPU in the executor, and its
         # jitter shows as late ticks. Commands (executor thread) and the loop
@@ -297,6 +318,14 @@ class SimNode(Node):
                               "no command on a membrane for this long (s of simulation time): its "
                               "voltage goes to safe_voltage, warned once, counted; 0: never",
                               0.0, 3600.0),
+            "command_reliability": d("command_reliability", "reliable",
+                                     "QoS reliability of the command subscriptions: reliable (a "
+                                     "lost sample is repaired, after a flood as late as the "
+                                     "publisher's next heartbeat) or best_effort (never waits, "
+                                     "a lost sample stays lost)",
+                                     choices=tuple(COMMAND_RELIABILITY)),
+            "command_depth": d("command_depth", 10,
+                               "QoS keep-last depth of the command subscriptions", 1, 10000),
             "safe_voltage": d("safe_voltage", 0.0, "voltage applied on a command timeout, V",
                            -10000.0, 10000.0),
             "v_min": d("v_min", 0.0, "lowest accepted command, V (lower ones are clamped)",
@@ -315,6 +344,10 @@ class SimNode(Node):
             "frame_prefix": d("frame_prefix", "", "prefix of the frame ids laser_I and laser_II"),
             "diagnostics_period": d("diagnostics_period", 1.0, "period of /diagnostics, s (wall)",
                                  0.05, 60.0),
+            "status_period": d("status_period", 0.0,
+                               "log a status line this often, s (wall): simulation time, "
+                               "real-time factor, readings, commands, displacements; 0: off",
+                               0.0, 3600.0),
             "catchup_budget": d("catchup_budget", 0.02,
                              "wall time one tick may spend catching up after a stall, s",
                              0.0001, 1.0),
@@ -516,6 +549,11 @@ class SimNode(Node):
     def _emit(self, samples: Samples) -> None:
         if len(samples) == 0:
             return
+        span = self._status_span
+        if span is not None and samples.valid.any():
+            d = samples.data[samples.valid, 1:3]
+            span[0], span[1] = min(span[0], d[:, 0].min()), max(span[1], d[:, 0].max())
+            span[2], span[3] = min(span[2], d[:, 1].min()), max(span[3], d[:, 1].max())
         for sink in self.sample_sinks:
             sink(samples)
         if self.decimation > 1:
@@ -598,6 +636,35 @@ class SimNode(Node):
             **({f"rerun_{k}": v for k, v in self.rerun_sink.stats().items()} if self.rerun_sink else {}))
         status.values = [KeyValue(key=k, value=str(v)) for k, v in values.items()]
         return status
+
+    def status_line(self) -> str:
+        """One line for a person watching: simulation time, real-time factor
+        since the last line, readings published, commands, displacements."""
+        now = time.monotonic()
+        last_wall, last_sim = self._status_last
+        rtf = (self.sim.t - last_sim) / (now - last_wall) if now > last_wall else 0.0
+        self._status_last = (now, self.sim.t)
+        c = self.counts
+        held = ", ".join("scene drive" if v is None else f"{v:.0f} V" for v in self.held)
+        return (f"t = {self.sim.t:.3f} s, {rtf:.2f}x real time, {c['samples_published']} readings "
+                f"per laser, commands {c['commands_received']} received / {c['commands_accepted']} "
+                f"accepted (holding {held}), d_I = {self.sim.y[0] * 1e3:+.3f} mm"
+                f"{self._span_text(0)}, d_II = {self.sim.y[1] * 1e3:+.3f} mm{self._span_text(2)}"
+                + (f", {c['slips']} slips" if c["slips"] else ""))
+
+    def _span_text(self, k: int) -> str:
+        """`` (a .. b since the last line)`` in mm, then start a new span."""
+        span = self._status_span
+        if span is None or not np.isfinite(span[k]):
+            return ""
+        text = f" ({span[k] * 1e3:+.3f} .. {span[k + 1] * 1e3:+.3f})"
+        span[k], span[k + 1] = np.inf, -np.inf
+        return text
+
+    def _log_status(self) -> None:
+        with self.lock:
+            line = self.status_line()
+        self.get_logger().info(line)
 
     def _check_other_devices(self) -> None:
         """Another publisher on our laser topics is another device (or a

@@ -205,3 +205,47 @@ def test_sim_time_without_clock_waits_without_spinning(nodes, probe):
     probe.spin_for(4.0)
     share = (_cpu_seconds(proc.pid) - cpu0) / (time.monotonic() - wall0)
     assert share < 0.08, f"{share:.1%} of a core while waiting for /clock"
+
+
+def test_run_script_shows_the_device_working(ros_domain, tmp_path):
+    """``scripts/run.sh`` (the README's first command): the device driven by
+    the drive node on case (a), a status line every STATUS_PERIOD s with the
+    simulation time, the real-time factor, readings, commands and the
+    displacements, until Ctrl-C (SIGINT to the whole process group, as a
+    terminal sends it): exit 0, no traceback, no process left behind."""
+    import re
+    root = Path(__file__).resolve().parents[2]
+    log = tmp_path / "run.log"
+    with open(log, "w") as out:
+        proc = subprocess.Popen(["bash", str(root / "scripts" / "run.sh")], stdout=out,
+                                stderr=subprocess.STDOUT, start_new_session=True,
+                                env={**os.environ, "RUN_SKIP_SETUP": "1", "STATUS_PERIOD": "1.0"})
+    pattern = re.compile(r"t = ([\d.]+) s, ([\d.]+)x real time, (\d+) readings per laser, "
+                         r"commands (\d+) received / (\d+) accepted .* d_I = ([+-][\d.]+) mm "
+                         r"\(([+-][\d.]+) \.\. ([+-][\d.]+)\)")
+    try:
+        end = time.monotonic() + FIRST_READING_TIMEOUT + 30
+        while time.monotonic() < end:
+            lines = [m for m in map(pattern.search, log.read_text().splitlines()) if m]
+            if len(lines) >= 5:
+                break
+            assert proc.poll() is None, log.read_text()
+            time.sleep(0.2)
+        else:
+            raise AssertionError(log.read_text())
+    finally:
+        os.killpg(proc.pid, signal.SIGINT)
+        code = proc.wait(30)
+    text = log.read_text()
+    assert code == 0, text
+    assert "Traceback" not in text and ROSOUT_NOISE not in text, text
+    with pytest.raises(ProcessLookupError):
+        os.killpg(proc.pid, 0)          # nothing of the script's group is left
+    times = [float(m.group(1)) for m in lines]
+    assert np.all(np.diff(times) > 0)
+    last = lines[-1]
+    assert 0.8 < float(last.group(2)) < 1.2                      # realtime
+    assert int(last.group(3)) >= 900 * float(last.group(1))      # 1 kHz readings
+    assert int(last.group(4)) > 500 and last.group(4) == last.group(5)   # the drive's commands
+    # case (a) at 63 Hz: magnet I swings by more than half a millimetre within a second
+    assert float(last.group(8)) - float(last.group(7)) > 0.5, last.group(0)
