@@ -17,7 +17,21 @@ from .conftest import FIRST_READING_TIMEOUT
 pytestmark = pytest.mark.ros
 
 STANDOFF = scenes.load("paper_case_a").sensor.standoff
-TARGET = 0.8e-3      # m; the open-loop range at 63 Hz, 1.74 kV DC is 0 .. ~2 mm
+#: the operating point: 60 Hz, 1.74 kV DC, below the in-phase primary peak
+#: (63.9 Hz forward) and off its fold. At 63 Hz (the controller's default)
+#: the drive sat on the fold of this hardening peak: the amplitude grows
+#: 0.27 mm per 200 V of AC there and the test failed 1-2 times in 5. At
+#: 60 Hz the response is single-valued and nearly linear in the AC
+#: amplitude (offline runs, 2.5 s from rest, half peak-to-peak of d_I:
+#: 0.074, 0.148, 0.224, 0.302, 0.382, 0.510 mm at ac = 200, 400, 600, 800,
+#: 1000, 1300 V), so the target needs about ac = 1050 V.
+FREQ = 60.0          # Hz
+TARGET = 0.4e-3      # m
+#: integral gain, V per (m s): with the slope here (0.38 mm/kV) a loop rate
+#: of about 1.5 /s (the controller's default 2e6 gave 2.6 /s on the steep
+#: slope at 63 Hz); slower than that leaves more margin for the delays of
+#: a loaded machine, and still settles within a few seconds
+GAIN = 4.0e6
 MS = 1_000_000
 HOLD_MS = 3000       # the window over which the amplitude must sit at the target
 
@@ -44,7 +58,8 @@ def test_amplitude_controller_converges(nodes, probe):
         Float64, "/mcdea_amplitude_controller/ac", lambda m: ac_values.append(m.data), 10)
     nodes.start("mcdea_sim_node")
     probe.spin_until(lambda: len(laser_I) > 0, FIRST_READING_TIMEOUT, "first reading", nodes)
-    nodes.start("mcdea_amplitude_controller", {"target_amplitude": TARGET})
+    nodes.start("mcdea_amplitude_controller", {"target_amplitude": TARGET, "freq": FREQ,
+                                               "gain": GAIN})
     probe.spin_until(lambda: len(ac_values) > 0, FIRST_READING_TIMEOUT, "the controller", nodes)
     start = len(laser_I)
     history = []
