@@ -192,7 +192,8 @@ def cmd_run_each(args, scene, duration) -> int:
             raise ConfigError(f"--out {args.out}: with --each the output is .npz (a lane axis)")
         check_output_path("--out", args.out, (".npz",))
     experiments.check_sample_budget(duration * len(lanes), scene.run.sample_rate,
-                                    f"an ensemble of {len(lanes)} lanes")
+                                    f"an ensemble of {len(lanes)} lanes",
+                                    "--each/--duration/run.sample_rate")
     ensemble = Ensemble.from_scene(scene, lanes)
     results = ensemble.run(duration)
     if args.out:
