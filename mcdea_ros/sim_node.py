@@ -626,6 +626,7 @@ class SimNode(Node):
             real_time_factor=f"{rtf:.4g}", steps=self.sim.integrator.steps,
             max_backlog_ms=f"{self.max_backlog * 1e3:.3f}",
             slipped_time=f"{self.slipped_time:.6f}",
+            stamp_lag_ms=f"{self._stamp_lag() * 1e3:.3f}",
             fault_I=faults[0], fault_II=faults[1],
             failed_steps=self.sim.failed_steps, resets=self.sim.resets,
             voltage_I=self.held[0], voltage_II=self.held[1],
@@ -685,6 +686,13 @@ class SimNode(Node):
             if self.other_publishers and not found:
                 self.get_logger().info("no other publisher on the laser topics any more")
             self.other_publishers = found
+
+    def _stamp_lag(self) -> float:
+        """How far the newest sample's stamp is behind ROS time now, s (about a
+        tick in realtime and sim_time; 0 in free run and before the start)."""
+        if self.origin_ns is None or self.clock_mode == "free_run":
+            return 0.0
+        return (self.get_clock().now().nanoseconds - self.origin_ns) * 1e-9 - self.sim.t
 
     def _publish_diagnostics(self) -> None:
         self._check_other_devices()

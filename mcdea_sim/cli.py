@@ -237,6 +237,7 @@ def cmd_run(args) -> int:
             raise ConfigError("--each runs an ensemble: --record and --rerun take a single run")
         return cmd_run_each(args, scene, duration)
     out = check_output_path("--out", args.out, SAMPLE_SUFFIXES) if args.out else None
+    _check_rrd(args.rerun)
     if args.rerun:
         check_output_path("--rerun", args.rerun, (".rrd",))
     holding = [what for what, used in (("--out .npz", out is not None and out.suffix == ".npz"),

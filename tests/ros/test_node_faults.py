@@ -113,11 +113,12 @@ def test_ctrl_c_when_running_closes_the_recording_quietly(nodes, probe, tmp_path
     assert summary is not None and summary.statistics.message_count > 1000
 
 
-def test_realtime_relocks_to_the_clock_after_a_stall(nodes, probe):
+def test_realtime_relocks_to_the_clock_after_a_stall(nodes, probe, tmp_path):
     """SIGSTOP for 3 s, then SIGCONT: one slip counted in the diagnostics
     (with the time skipped), and the stamps are on ROS time again, within a
     tick, instead of 3 s behind for good; the stamps stay on the 1 ms grid
-    and never go backwards."""
+    and never go backwards. In the recording (read with mcap_ros2), header
+    stamp minus log time (simulation time) steps up by the slip, once."""
     received: list[tuple[int, int]] = []   # (receive ROS time, stamp), ns
     clock = probe.node.get_clock()
 
@@ -126,7 +127,8 @@ def test_realtime_relocks_to_the_clock_after_a_stall(nodes, probe):
                          msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec))
     from mcdea_ros.sim_node import READING_QOS
     probe.node.create_subscription(Range, "laser_I/range", on_range, READING_QOS)
-    proc = nodes.start("mcdea_sim_node", {"diagnostics_period": 0.2})
+    record = tmp_path / "stall.mcap"
+    proc = nodes.start("mcdea_sim_node", {"diagnostics_period": 0.2, "record_path": str(record)})
     probe.spin_until(lambda: len(received) > 0, FIRST_READING_TIMEOUT, "readings", nodes)
     probe.spin_for(1.0)
     received.clear()
@@ -139,12 +141,21 @@ def test_realtime_relocks_to_the_clock_after_a_stall(nodes, probe):
         os.kill(proc.pid, signal.SIGCONT)
     probe.spin_for(2.0)          # the node notices and skips ahead
     mark = len(received)
-    probe.spin_for(2.0)
+    node_lags = []               # the node's own: ROS time now minus the newest stamp
+    end = time.monotonic() + 2.0
+    while time.monotonic() < end:
+        probe.spin_for(0.2)
+        node_lags.append(float(probe.diag_of("/mcdea_sim_node")["stamp_lag_ms"]))
     after = np.array(received[mark:])
     lag_before = np.median(before[:, 0] - before[:, 1]) / 1e9
     lag_after = np.median(after[:, 0] - after[:, 1]) / 1e9
     assert len(after) > 1000, len(after)
-    assert lag_after < 0.02 and lag_after < lag_before + 0.005, (lag_before, lag_after)
+    # without the re-lock both stay at the stall, 3 s; a quiet machine gives
+    # a few ms; the bounds leave room for a loaded one (load 10: 18 -> 53 ms
+    # at the probe, which is itself late)
+    print(f"stamp lag: node {np.median(node_lags):.2f} ms after; probe {lag_before * 1e3:.1f} -> {lag_after * 1e3:.1f} ms")
+    assert np.median(node_lags) < 50.0, node_lags
+    assert lag_after < lag_before + 0.1, (lag_before, lag_after)
     stamps = np.array([s for _, s in received])
     assert np.all(stamps % MS == 0) and np.all(np.diff(stamps) > 0)
     gap = np.diff(stamps).max() / 1e9
@@ -154,6 +165,17 @@ def test_realtime_relocks_to_the_clock_after_a_stall(nodes, probe):
     diag = probe.diag_of("/mcdea_sim_node")
     assert int(diag["slips"]) >= 1 and 2.5 < float(diag["slipped_time"]) < 3.6, diag
     assert "cannot keep up" in diag["_message"]
+    assert nodes.stop(proc) == 0
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+    with open(record, "rb") as f:
+        reader = make_reader(f, decoder_factories=[DecoderFactory()])
+        offsets = np.array([msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+                            - message.log_time for _, _, message, msg
+                            in reader.iter_decoded_messages(topics=["/laser_I/range"])])
+    steps = np.flatnonzero(np.diff(offsets))
+    assert len(steps) == int(diag["slips"]), steps
+    assert 2.5 < (offsets[-1] - offsets[0]) / 1e9 < 3.6
 
 
 def test_a_second_device_on_the_same_topics_is_reported(nodes, probe):
