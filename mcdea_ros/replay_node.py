@@ -69,7 +69,7 @@ class ReplayNode(Node):
             raise ConfigError("parameter bag: required (a .mcap file or a bag directory)")
         recording = read(bag)
         self.schedule = command_schedule(recording)
-        ends = [int(r[0][-1]) for r in recording.readings if len(r[0])]
+        ends = [span[1] for span in recording.reading_span if span[2]]
         self.end_ns = max(ends + [c[0] for c in self.schedule] + [0])
         self.clock_period_ns = max(1, conv.seconds_to_ns(clock_period))
         self.pubs = [self.create_publisher(Float64, f"membrane_{s}/voltage", COMMAND_QOS)

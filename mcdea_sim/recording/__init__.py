@@ -11,7 +11,8 @@
 """
 
 from .bag import Qos, RecordingError
-from .reader import Recording, read, recover
+from .reader import Recording, read
+from .recover import recover
 from .recorder import (
                        APPLIED_FIELDS,
                        APPLIED_TOPIC,

@@ -34,8 +34,8 @@ def _overrides(items) -> dict:
 
 def _describe(recording) -> dict:
     info = recording.info or {}
-    ends = [int(r[0][-1]) for r in recording.readings if len(r[0])]
-    starts = [int(r[0][0]) for r in recording.readings if len(r[0])]
+    ends = [span[1] for span in recording.reading_span if span[2]]
+    starts = [span[0] for span in recording.reading_span if span[2]]
     return {"recording": str(recording.mcap_path), "complete": recording.complete,
             "profile": recording.profile, "scene": info.get("scene_name"),
             "integrator": info.get("integrator"), "internal_rate_hz": info.get("internal_rate_hz"),
@@ -93,10 +93,19 @@ def cmd_recover(args) -> int:
     result = recover(args.input, args.output)
     if args.json:
         print(json.dumps(result, indent=2))
-    else:
-        state = "was complete" if result["complete_input"] else f"stopped at: {result['stopped_at']}"
-        print(f"{args.output}: {result['messages']} messages recovered up to "
-              f"t = {result['end_time_ns'] / 1e9:.6f} s (input {state})")
+        return 0
+    state = "was complete" if result["complete_input"] else f"stopped at: {result['stopped_at']}"
+    print(f"{args.output}: {result['messages']} messages recovered, log time "
+          f"{result['start_time_ns'] / 1e9:.6f} .. {result['end_time_ns'] / 1e9:.6f} s "
+          f"(input {state})")
+    if result["skipped_regions"] or result["dropped_messages_undefined_channel"]:
+        print(f"skipped {result['skipped_bytes']} damaged bytes in {result['skipped_regions']} "
+              f"region(s): {result['skipped_chunks']} chunks with "
+              f"{result['skipped_messages_indexed']} messages (per their indexes); "
+              f"{result['dropped_messages_undefined_channel']} messages on channels defined "
+              "nowhere intact")
+        for line in result["damage"]:
+            print(f"  {line}")
     return 0
 
 

@@ -145,9 +145,11 @@ class McapWriter:
         self._single: dict[int, list[tuple[int, int]]] = {}   # add_message entries
 
     # ---- definitions ----------------------------------------------------------
-    def add_schema(self, name: str, encoding: str, data: bytes) -> int:
-        """Register a schema (written to the data section and the summary); its id."""
-        schema_id = len(self._schemas) + 1
+    def add_schema(self, name: str, encoding: str, data: bytes, schema_id: int | None = None) -> int:
+        """Register a schema (written to the data section and the summary); its
+        id (``schema_id``, or the next free one)."""
+        if schema_id is None:
+            schema_id = len(self._schemas) + 1
         record = _record(OP_SCHEMA, struct.pack("<H", schema_id) + _str(name) + _str(encoding)
                          + _bytes32(data))
         self._schemas.append(record)
@@ -155,9 +157,10 @@ class McapWriter:
         return schema_id
 
     def add_channel(self, topic: str, message_encoding: str, schema_id: int,
-                    metadata: Mapping[str, str] | None = None) -> int:
-        """Register a channel; its id."""
-        channel_id = len(self._channels) + 1
+                    metadata: Mapping[str, str] | None = None, channel_id: int | None = None) -> int:
+        """Register a channel; its id (``channel_id``, or the next free one)."""
+        if channel_id is None:
+            channel_id = len(self._channels) + 1
         record = _record(OP_CHANNEL, struct.pack("<HH", channel_id, schema_id) + _str(topic)
                          + _str(message_encoding) + _map_str(metadata or {}))
         self._channels.append(record)
@@ -250,6 +253,26 @@ class McapWriter:
         data = row.tobytes()
         self._parts.append(data)
         self._chunk_bytes += len(data)
+        if self._chunk_bytes >= self.chunk_size:
+            self.flush_chunk()
+
+    def add_records(self, records: bytes, channel_ids: np.ndarray, log_times: np.ndarray,
+                    offsets: np.ndarray) -> None:
+        """Whole Message records, back to back (as copied from another file):
+        message ``k`` is on ``channel_ids[k]`` at ``log_times[k]`` (int ns) and
+        starts at byte ``offsets[k]`` of ``records``. Their sequence numbers
+        are kept."""
+        if not len(channel_ids):
+            return
+        base = np.uint64(self._chunk_bytes)
+        channel_ids = np.asarray(channel_ids)
+        log_times = np.asarray(log_times, dtype=np.uint64)
+        offsets = np.asarray(offsets, dtype=np.uint64) + base
+        for cid in np.unique(channel_ids).tolist():
+            rows = channel_ids == cid
+            self._note_times(cid, log_times[rows], offsets[rows])
+        self._parts.append(records)
+        self._chunk_bytes += len(records)
         if self._chunk_bytes >= self.chunk_size:
             self.flush_chunk()
 

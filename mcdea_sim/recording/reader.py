@@ -1,53 +1,110 @@
-"""Read recordings back, and recover the readable part of a truncated one.
+"""Read recordings back, streaming: one pass for what a recording holds, more for its readings.
 
-Reading walks the records in file order (:mod:`.mcap_scan`, chunk CRCs
-checked), so a truncated file is recognised as such (no footer) rather
-than failing somewhere in the middle. Every problem is a
-:class:`~mcdea_sim.recording.bag.RecordingError` that says what is wrong
-with which file; the CLI prints it and exits with code 2.
+:func:`read` walks the file once (:mod:`.mcap_scan`: records in file order,
+chunk CRCs checked) and keeps what is small: the definitions, the
+``mcdea_sim`` metadata, per-topic counts and time ranges, and the
+commands. The readings are not kept: :meth:`Recording.iter_readings`
+walks the file again and yields them a chunk at a time, so memory does
+not grow with the length of the recording (:attr:`Recording.readings`
+concatenates them, for short recordings and tests).
 
-Recovery after a crash (SIGKILL, power loss): :func:`recover` copies every
-complete record up to the first incomplete one (the chunk being written
-when the process died) into a new, indexed file with a summary, and writes
-a fresh ``metadata.yaml`` for a bag directory. What is lost is the chunk
-that was open, at most ``flush_interval`` (0.5 s) plus the writer's queue.
+Every problem is a :class:`~mcdea_sim.recording.bag.RecordingError` that
+says what is wrong with which file and where; the CLI prints it and exits
+with code 2. A truncated or damaged file is refused with the way to fix
+it (``mcdea-sim recover``, :mod:`.recover`).
+
+Times: log times are sim time plus ``log_time_offset_ns`` from the
+``mcdea_sim`` metadata (0 offline; the ROS time of sim time 0 for a
+node's recording), so everything here is in ns of sim time.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import struct
+import zlib
+from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
-import yaml
 
 from . import bag, cdr
 from .bag import RecordingError
-from .mcap_scan import Scan, scan
-from .mcap_writer import McapWriter
+from .mcap_scan import (
+    Attachment,
+    Channel,
+    Chunk,
+    Damage,
+    End,
+    Header,
+    Metadata,
+    Schema,
+    walk,
+)
 from .recorder import APPLIED_FIELDS, METADATA_NAME, applied_packer
 
 RECOVER_HINT = "recover the readable part with: mcdea-sim recover {path} RECOVERED.mcap"
+#: the metadata key holding the CRC-32 of the other entries
+CRC_KEY = "metadata_crc32"
+
+
+def metadata_crc(info: dict[str, str]) -> str:
+    """CRC-32 (hex) of a metadata map without its :data:`CRC_KEY` entry
+    (Metadata records carry no CRC of their own)."""
+    crc = 0
+    for key in sorted(info):
+        if key != CRC_KEY:
+            crc = zlib.crc32(key.encode() + b"\0" + info[key].encode() + b"\0", crc)
+    return f"{crc:08x}"
 
 
 @dataclasses.dataclass
 class Recording:
-    """What a recording holds, decoded. Times are int ns of sim time."""
+    """What a recording holds. Times are int ns of sim time."""
     path: Path
     mcap_path: Path
     complete: bool
     profile: str
     topics: dict[str, tuple[str, int]]        # topic -> (type, messages)
     info: dict[str, str] | None               # the mcdea_sim metadata (None: foreign bag)
-    readings: list[tuple[np.ndarray, np.ndarray]]   # per side: (log ns, range float32)
-    commands: list[tuple[np.ndarray, np.ndarray]]   # per side: (log ns, volts received)
+    commands: list[tuple[np.ndarray, np.ndarray]]   # per side: (sim ns, volts received)
     applied: np.ndarray                       # rows side, sim_time_s, received, applied, accepted
     log_times_ordered: bool
+    reading_span: list[tuple[int, int, int]]  # per side: (first sim ns, last sim ns, count)
+    log_offset_ns: int = 0
+    damage: list = dataclasses.field(default_factory=list)
+    reading_channels: dict = dataclasses.field(default_factory=dict)   # channel id -> side
+    _readings: list | None = None
 
     @property
     def scene_yaml(self) -> str:
         return self.info["scene_yaml"]
+
+    def iter_readings(self) -> Iterator[tuple[int, np.ndarray, np.ndarray]]:
+        """``(side, sim ns, range float32)`` blocks in file order (one per
+        chunk and side). Raises :class:`RecordingError` if a message does
+        not decode as a Range."""
+        for event in walk(self.mcap_path):
+            if not isinstance(event, Chunk) or not len(event):
+                continue
+            for cid, side in self.reading_channels.items():
+                rows = np.flatnonzero(event.channel == cid)
+                if len(rows):
+                    values = _decode_ranges(self.mcap_path, event, rows)
+                    yield side, event.log_time[rows] - self.log_offset_ns, values
+
+    @property
+    def readings(self) -> list[tuple[np.ndarray, np.ndarray]]:
+        """Per side: ``(sim ns, range float32)`` of every reading (in memory)."""
+        if self._readings is None:
+            parts: list[list] = [[], []]
+            for side, ns, values in self.iter_readings():
+                parts[side].append((ns, values))
+            self._readings = [
+                (np.concatenate([p[0] for p in ps]) if ps else np.zeros(0, np.int64),
+                 np.concatenate([p[1] for p in ps]) if ps else np.zeros(0, np.float32))
+                for ps in parts]
+        return self._readings
 
 
 def _suffix_index(topic: str, names) -> int | None:
@@ -57,75 +114,201 @@ def _suffix_index(topic: str, names) -> int | None:
     return None
 
 
-def read(path: str | Path, allow_truncated: bool = False) -> Recording:
-    """Decode a recording (a ``.mcap`` file or a bag directory).
+@dataclasses.dataclass
+class Contents:
+    """One pass over a file: definitions, metadata, counts, damage."""
+    header: Header | None = None
+    schemas: dict = dataclasses.field(default_factory=dict)
+    channels: dict = dataclasses.field(default_factory=dict)
+    metadata: list = dataclasses.field(default_factory=list)
+    attachments: list = dataclasses.field(default_factory=list)
+    counts: dict = dataclasses.field(default_factory=dict)          # channel id -> messages
+    first: dict = dataclasses.field(default_factory=dict)           # channel id -> first log ns
+    last: dict = dataclasses.field(default_factory=dict)            # channel id -> last log ns
+    unordered: set = dataclasses.field(default_factory=set)         # channel ids out of order
+    damage: list = dataclasses.field(default_factory=list)
+    end: End | None = None
 
-    Raises :class:`RecordingError` for a file that is not MCAP, corrupt, not a
-    ROS 2 recording of this simulator's topics, or truncated (unless
-    ``allow_truncated``: then the readable part is returned)."""
-    from .recorder import COMMAND_TOPICS, READING_TOPICS
-    mcap_path, _ = bag.find_mcap(path)
-    found = _scan(mcap_path)
-    if not found.header_seen:
-        raise RecordingError(f"{mcap_path}: not an MCAP recording ({found.error or 'no header'})")
-    if not found.complete and not allow_truncated:
-        raise RecordingError(f"{mcap_path}: truncated or corrupt MCAP file (reading stopped: "
-                             f"{found.error or 'no footer'}); " + RECOVER_HINT.format(path=path))
-    info = None
-    for name, meta in found.metadata:
-        if name == METADATA_NAME:
-            info = dict(meta)
+    @property
+    def damage_text(self) -> str:
+        if not self.damage:
+            return ""
+        skipped = sum(d.length for d in self.damage)
+        return f"{len(self.damage)} damaged region(s), {skipped} bytes, first {self.damage[0].reason}"
+
+
+def contents(mcap_path: Path, on_chunk=None) -> Contents:
+    """Walk ``mcap_path`` once; ``on_chunk(contents, chunk)`` sees every chunk."""
+    out = Contents()
     try:
-        topics = {}
-        readings = [(np.zeros(0, np.int64), np.zeros(0, np.float32)) for _ in range(2)]
-        commands = [(np.zeros(0, np.int64), np.zeros(0)) for _ in range(2)]
-        applied = np.zeros((0, len(APPLIED_FIELDS)))
-        ordered = True
-        for cid, (topic, encoding, sid, _) in found.channels.items():
-            msgtype = found.schemas.get(sid, ("",))[0]
-            msgs = found.messages.get(cid)
-            topics[topic] = (msgtype, 0 if msgs is None else len(msgs.log_time))
-            if msgs is None or not len(msgs.log_time):
-                continue
-            if encoding != "cdr":
-                raise RecordingError(f"{mcap_path}: topic {topic}: message encoding "
-                                     f"{encoding!r}; expected cdr")
-            times = msgs.log_time
-            ordered &= bool(np.all(np.diff(times) >= 0))
-            side = _suffix_index(topic, READING_TOPICS)
-            if side is not None and msgtype == cdr.RANGE:
-                readings[side] = (times, _decode_ranges(msgs.data))
-                continue
-            side = _suffix_index(topic, COMMAND_TOPICS)
-            if side is not None and msgtype == cdr.FLOAT64:
-                commands[side] = (times, np.array([cdr.unpack_float64(d) for d in msgs.data]))
-                continue
-            if topic.endswith("/mcdea/applied_command") and msgtype == cdr.FLOAT64_MULTI_ARRAY:
-                packer = applied_packer()
-                applied = np.array([packer.unpack(d) for d in msgs.data]).reshape(
-                    -1, len(APPLIED_FIELDS))
-    except (struct.error, ValueError, UnicodeDecodeError) as exc:
-        raise RecordingError(f"{mcap_path}: a message does not decode as its type ({exc})") from exc
-    return Recording(Path(path), mcap_path, found.complete, found.profile, topics, info, readings,
-                     commands, applied, ordered)
-
-
-def _scan(mcap_path: Path) -> Scan:
-    try:
-        return scan(mcap_path)
+        for event in walk(mcap_path):
+            if isinstance(event, Chunk):
+                _count(out, event)
+                if on_chunk is not None:
+                    on_chunk(out, event)
+            elif isinstance(event, Schema):
+                out.schemas.setdefault(event.id, event)
+            elif isinstance(event, Channel):
+                out.channels.setdefault(event.id, event)
+            elif isinstance(event, Metadata):
+                out.metadata.append(event)
+            elif isinstance(event, Damage):
+                out.damage.append(event)
+            elif isinstance(event, Attachment):
+                out.attachments.append(event)
+            elif isinstance(event, Header):
+                out.header = out.header or event
+            elif isinstance(event, End):
+                out.end = event
     except OSError as exc:
         raise RecordingError(f"{mcap_path}: cannot read: {exc}") from exc
+    return out
 
 
-def _decode_ranges(datas: list[bytes]) -> np.ndarray:
-    """Range values (float32) of CDR ``sensor_msgs/msg/Range`` messages."""
-    first = datas[0]
-    _, frame_id, _ = cdr.unpack_range(first)
-    dtype = cdr.range_payload_dtype(frame_id)
-    if all(len(d) == dtype.itemsize for d in datas):
-        rows = np.frombuffer(b"".join(datas), dtype=dtype)
-        return rows["range"].copy()
-    return np.array([cdr.unpack_range(d)[2] for d in datas], dtype=np.float32)
+def _count(out: Contents, chunk: Chunk) -> None:
+    if not len(chunk):
+        return
+    ids, counts = np.unique(chunk.channel, return_counts=True)
+    for cid, n in zip(ids.tolist(), counts.tolist()):
+        times = chunk.log_time[chunk.channel == cid]
+        out.counts[cid] = out.counts.get(cid, 0) + n
+        if cid in out.last and times[0] < out.last[cid] or np.any(np.diff(times) < 0):
+            out.unordered.add(cid)
+        out.first.setdefault(cid, int(times[0]))
+        out.last[cid] = int(times[-1])
+
+
+def _info(mcap_path: Path, found: Contents) -> dict[str, str] | None:
+    info = None
+    for meta in found.metadata:
+        if meta.name == METADATA_NAME:
+            info = dict(meta.metadata)
+            break
+    if info is None:
+        return None
+    if CRC_KEY in info and metadata_crc(info) != info[CRC_KEY]:
+        raise RecordingError(f"{mcap_path}: metadata '{METADATA_NAME}' is unreadable (its CRC does "
+                             "not match: the record is damaged)")
+    return info
+
+
+def read(path: str | Path, allow_truncated: bool = False) -> Recording:
+    """What a recording (a ``.mcap`` file or a bag directory) holds.
+
+    Raises :class:`RecordingError` for a file that is not MCAP, damaged,
+    truncated (unless ``allow_truncated``: then the readable part), or
+    whose commands do not decode."""
+    from .recorder import COMMAND_TOPICS, READING_TOPICS
+    mcap_path, _ = bag.find_mcap(path)
+    decoders: dict[int, tuple] = {}     # channel id -> (kind, side)
+    collected: dict[int, list] = {}
+    late: set[int] = set()              # channels whose messages came before their definition
+
+    def kind_of(found: Contents, cid: int):
+        channel = found.channels.get(cid)
+        if channel is None:
+            return None
+        msgtype = found.schemas[channel.schema_id].name if channel.schema_id in found.schemas else ""
+        side = _suffix_index(channel.topic, COMMAND_TOPICS)
+        if side is not None and msgtype == cdr.FLOAT64:
+            return ("command", side)
+        if channel.topic.endswith("/mcdea/applied_command") and msgtype == cdr.FLOAT64_MULTI_ARRAY:
+            return ("applied", 0)
+        side = _suffix_index(channel.topic, READING_TOPICS)
+        if side is not None and msgtype == cdr.RANGE:
+            return ("reading", side)
+        return ("other", 0)
+
+    def on_chunk(found: Contents, chunk: Chunk) -> None:
+        for cid in np.unique(chunk.channel).tolist():
+            if cid not in decoders:
+                kind = kind_of(found, cid)
+                if kind is None:
+                    late.add(cid)
+                    continue
+                decoders[cid] = kind
+            kind = decoders[cid][0]
+            if kind in ("command", "applied"):
+                rows = np.flatnonzero(chunk.channel == cid)
+                collected.setdefault(cid, []).extend(
+                    (int(chunk.log_time[r]), chunk.data(r)) for r in rows.tolist())
+
+    found = contents(mcap_path, on_chunk)
+    if found.header is None:
+        reason = found.end.reason if found.end else "no header"
+        raise RecordingError(f"{mcap_path}: not an MCAP recording ({reason})")
+    if found.damage and not allow_truncated:
+        raise RecordingError(f"{mcap_path}: damaged MCAP file ({found.damage_text}); "
+                             + RECOVER_HINT.format(path=path))
+    if not found.end.complete and not allow_truncated:
+        raise RecordingError(f"{mcap_path}: truncated or corrupt MCAP file (reading stopped: "
+                             f"{found.end.reason or 'no footer'}); " + RECOVER_HINT.format(path=path))
+    if late & {cid for cid in found.channels if kind_of(found, cid)[0] in ("command", "applied")}:
+        # commands recorded before their channel's definition (a foreign or repaired file)
+        wanted = {cid for cid in found.channels if kind_of(found, cid)[0] in ("command", "applied")}
+        collected.clear()
+        for event in walk(mcap_path):
+            if isinstance(event, Chunk):
+                for cid in wanted:
+                    rows = np.flatnonzero(event.channel == cid)
+                    collected.setdefault(cid, []).extend(
+                        (int(event.log_time[r]), event.data(r)) for r in rows.tolist())
+    for cid in found.channels:
+        decoders.setdefault(cid, kind_of(found, cid))
+    info = _info(mcap_path, found)
+    offset = 0
+    if info is not None:
+        try:
+            offset = int(info.get("log_time_offset_ns", "0"))
+        except ValueError as exc:
+            raise RecordingError(f"{mcap_path}: metadata '{METADATA_NAME}' is unreadable "
+                                 f"(log_time_offset_ns = {info['log_time_offset_ns']!r})") from exc
+    topics = {}
+    for cid, channel in found.channels.items():
+        schema = found.schemas.get(channel.schema_id)
+        topics[channel.topic] = (schema.name if schema else "", found.counts.get(cid, 0))
+        if found.counts.get(cid) and channel.message_encoding != "cdr":
+            raise RecordingError(f"{mcap_path}: topic {channel.topic}: message encoding "
+                                 f"{channel.message_encoding!r}; expected cdr")
+    commands = [(np.zeros(0, np.int64), np.zeros(0)) for _ in range(2)]
+    applied = np.zeros((0, len(APPLIED_FIELDS)))
+    reading_channels = {}
+    span = [(0, 0, 0), (0, 0, 0)]
+    try:
+        for cid, (kind, side) in decoders.items():
+            if kind == "reading" and found.counts.get(cid):
+                reading_channels[cid] = side
+                span[side] = (found.first[cid] - offset, found.last[cid] - offset, found.counts[cid])
+            items = collected.get(cid, [])
+            if kind == "command" and items:
+                commands[side] = (np.array([t for t, _ in items], np.int64) - offset,
+                                  np.array([cdr.unpack_float64(d) for _, d in items]))
+            elif kind == "applied" and items:
+                packer = applied_packer()
+                applied = np.array([packer.unpack(d) for _, d in items]).reshape(
+                    -1, len(APPLIED_FIELDS))
+    except (struct.error, ValueError) as exc:
+        raise RecordingError(f"{mcap_path}: a command message does not decode as its type "
+                             f"({exc})") from exc
+    return Recording(Path(path), mcap_path, found.end.complete, found.header.profile, topics,
+                     info, commands, applied, not found.unordered, span, offset,
+                     found.damage, reading_channels)
+
+
+def _decode_ranges(mcap_path: Path, chunk: Chunk, rows: np.ndarray) -> np.ndarray:
+    """Range values (float32) of the CDR ``sensor_msgs/msg/Range`` messages ``rows``."""
+    try:
+        payloads = chunk.fixed_payloads(rows)
+        if payloads is not None and payloads.shape[1] >= 16:
+            _, frame_id, _ = cdr.unpack_range(chunk.data(int(rows[0])))
+            dtype = cdr.range_payload_dtype(frame_id)
+            if payloads.shape[1] == dtype.itemsize:
+                return np.ascontiguousarray(payloads).view(dtype).ravel()["range"].copy()
+        return np.array([cdr.unpack_range(chunk.data(r))[2] for r in rows.tolist()],
+                        dtype=np.float32)
+    except (struct.error, ValueError, UnicodeDecodeError) as exc:
+        raise RecordingError(f"{mcap_path}: chunk at byte {chunk.offset}: a reading does not "
+                             f"decode as a sensor_msgs/msg/Range ({exc})") from exc
 
 
 def scene_info(recording: Recording) -> dict[str, str]:
@@ -135,71 +318,12 @@ def scene_info(recording: Recording) -> dict[str, str]:
                              "recording of mcdea-sim, so there is no scene to replay")
     for key in ("scene_yaml", "integrator_yaml", "sample_period_s", "initial_state"):
         if key not in recording.info:
-            raise RecordingError(f"{recording.mcap_path}: metadata '{METADATA_NAME}' lacks {key!r}")
+            raise RecordingError(f"{recording.mcap_path}: metadata '{METADATA_NAME}' is unreadable "
+                                 f"(it lacks {key!r})")
     return recording.info
 
 
 def recover(src: str | Path, dst: str | Path) -> dict:
-    """Copy the readable records of ``src`` (possibly truncated) into a
-    complete, indexed recording ``dst`` (``.mcap`` file or bag directory);
-    returns counts. Raises :class:`RecordingError` when nothing is readable."""
-    mcap_path, _ = bag.find_mcap(src)
-    out_mcap, out_dir = bag.layout(dst)
-    if Path(dst).resolve() == Path(src).resolve() or out_mcap.resolve() == mcap_path.resolve():
-        raise RecordingError(f"recover: output {dst} must differ from the input {src}")
-    if out_dir is not None:
-        if out_dir.exists() and any(out_dir.iterdir()):
-            raise RecordingError(f"recover: output {out_dir} exists and is not empty")
-        out_dir.mkdir(parents=True, exist_ok=True)
-    found = _scan(mcap_path)
-    if not found.header_seen:
-        raise RecordingError(f"{mcap_path}: not an MCAP recording, nothing to recover "
-                             f"({found.error or 'no header'})")
-    topics = {}
-    with open(out_mcap, "wb") as f:
-        writer = McapWriter(f, profile=found.profile,
-                            library=f"{found.library} (recovered by mcdea-sim)")
-        schema_map = {sid: writer.add_schema(name, encoding, data)
-                      for sid, (name, encoding, data) in found.schemas.items()}
-        channel_map = {}
-        for cid, (topic, encoding, sid, meta) in found.channels.items():
-            channel_map[cid] = writer.add_channel(topic, encoding, schema_map.get(sid, 0), meta)
-            topics[channel_map[cid]] = (topic, found.schemas.get(sid, ("",))[0], meta)
-        for name, meta in found.metadata:
-            if name != "rosbag2":
-                writer.add_metadata(name, meta)
-        for name, media, data, log, create in found.attachments:
-            writer.add_attachment(name, media, data, log, create)
-        for cid, msgs in found.messages.items():
-            if cid not in channel_map:
-                continue
-            out_cid = channel_map[cid]
-            for log, pub, seq, data in zip(msgs.log_time.tolist(), msgs.publish_time.tolist(),
-                                           msgs.sequence.tolist(), msgs.data):
-                writer.add_message(out_cid, log, data, pub, seq)
-        writer.flush_chunk()
-        meta = bag.bag_metadata(out_mcap.name, [_topic_entry(t, ty, m, writer.channel_counts[c])
-                                                for c, (t, ty, m) in topics.items()],
-                                writer.message_start or 0, writer.message_end or 0,
-                                writer.message_count, {"generator": "mcdea_sim recover"})
-        text = bag.dump_metadata(meta)
-        writer.add_metadata("rosbag2", {"serialized_metadata": text})
-        writer.finish()
-    if out_dir is not None:
-        (out_dir / "metadata.yaml").write_text(text)
-    return {"messages": writer.message_count, "complete_input": found.complete,
-            "stopped_at": found.error, "end_time_ns": writer.message_end or 0,
-            "output": str(out_mcap)}
-
-
-def _topic_entry(topic: str, msgtype: str, metadata: dict, count: int) -> dict:
-    qos = bag.Qos()
-    try:
-        profile = yaml.safe_load(metadata.get("offered_qos_profiles", ""))[0]
-        qos = bag.Qos(profile["reliability"], profile["durability"], profile["history"],
-                      int(profile["depth"]))
-    except (yaml.YAMLError, TypeError, KeyError, IndexError, ValueError):
-        pass
-    return {"name": topic, "type": msgtype, "qos": qos,
-            "type_hash": metadata.get("topic_type_hash", cdr.TYPE_HASHES.get(msgtype, "")),
-            "count": count}
+    """See :func:`mcdea_sim.recording.recover.recover`."""
+    from .recover import recover as _recover
+    return _recover(src, dst)

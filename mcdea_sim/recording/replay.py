@@ -28,6 +28,7 @@ command times cut steps, and those are stored exactly. What breaks it:
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import math
 
@@ -35,6 +36,7 @@ import numpy as np
 import yaml
 
 from .. import scenes
+from ..params import ConfigError
 from ..sensor import displacement_to_range
 from ..simulator import Samples, Simulator
 from . import cdr
@@ -44,6 +46,9 @@ from .reader import Recording, scene_info
 #: the replay extends its end this far past the last recorded sample at a time, s
 EXTEND_STEP = 0.01
 MAX_EXTENSIONS = 10_000
+#: replayed samples kept behind the recorded readings being compared, s of sim time
+#: (readings out of time order by more than this count as not replayed)
+KEEP_S = 1.0
 
 
 def record_run(sim: Simulator, duration: float, recorder, commands=(), progress=None,
@@ -84,39 +89,92 @@ def replay_scene(recording: Recording, overrides: dict | None = None):
         if "sensor_yaml" in info:
             data["sensor"] = yaml.safe_load(info["sensor_yaml"])
     except (yaml.YAMLError, TypeError) as exc:
-        raise RecordingError(f"{recording.mcap_path}: scene metadata is not valid YAML ({exc})") from exc
-    for key, value in (overrides or {}).items():
+        raise _unreadable(recording, "its scene is not valid YAML", exc) from exc
+    try:
+        recorded = scenes.from_mapping(copy.deepcopy(data))
+    except ConfigError as exc:
+        raise _unreadable(recording, "its scene does not load", exc) from exc
+    if not overrides:
+        return recorded
+    for key, value in overrides.items():
         scenes.apply_override(data, key, value)
     return scenes.from_mapping(data)
 
 
-def resimulate(recording: Recording, overrides: dict | None = None):
-    """Re-simulate a recording; ``(scene, simulator, samples)``. The samples
-    cover every recorded sample time."""
+def _unreadable(recording: Recording, what: str, exc: BaseException) -> RecordingError:
+    first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+    return RecordingError(f"{recording.mcap_path}: metadata 'mcdea_sim' is unreadable ({what}: "
+                          f"{first})")
+
+
+def replay_simulator(recording: Recording, overrides: dict | None = None):
+    """``(scene, simulator, commands)``: the simulator rebuilt from the
+    recording at its initial state, and the accepted commands to apply
+    (rows of ``recording.applied`` sorted by sim time)."""
     info = scene_info(recording)
     scene = replay_scene(recording, overrides)
-    model = scene.model()
-    period = float(info["sample_period_s"])
-    t0 = float(info.get("initial_time_s", "0.0"))
+    try:
+        model = scene.model()
+        period = float(info["sample_period_s"])
+        t0 = float(info.get("initial_time_s", "0.0"))
+        y0 = np.array(yaml.safe_load(info["initial_state"]), dtype=float)
+        if not (math.isfinite(period) and period >= 0 and math.isfinite(t0)):
+            raise ValueError(f"sample period {period!r} s, initial time {t0!r} s")
+    except (yaml.YAMLError, ValueError, TypeError) as exc:
+        raise _unreadable(recording, "bad sample period, time or state", exc) from exc
     only_integrator = all(k.startswith("integrator.") for k in (overrides or {}))
-    y0 = np.array(yaml.safe_load(info["initial_state"]), dtype=float)
-    if not only_integrator or y0.shape != (model.n_states,):
+    if not only_integrator or y0.shape != (model.n_states,) or not np.all(np.isfinite(y0)):
         y0 = scene.initial_state(model)
     sim = Simulator(model, scene.integrator, scene.drive, sample_period=period, y0=y0, t0=t0)
-    parts = []
     rows = recording.applied
-    for row in rows[np.argsort(rows[:, 1], kind="stable")] if len(rows) else []:
-        side, at, _, applied, accepted = row
-        if accepted:
+    if len(rows):
+        rows = rows[np.argsort(rows[:, 1], kind="stable")]
+        rows = rows[(rows[:, 4] != 0) & np.isfinite(rows[:, 1]) & np.isin(rows[:, 0], (0, 1))]
+    return scene, sim, rows
+
+
+class _Replay:
+    """The replayed samples, produced on demand up to a sim time."""
+
+    def __init__(self, sim: Simulator, commands: np.ndarray) -> None:
+        self.sim = sim
+        self.commands = commands
+        self.next_command = 0
+        self.last_t = -math.inf
+
+    def until(self, t_last: float) -> list[Samples]:
+        """Samples from where the last call stopped until one at or past
+        ``t_last`` - half a period (commands applied on the way)."""
+        sim, parts = self.sim, []
+        period = sim.sample_period
+        while (self.next_command < len(self.commands)
+               and self.commands[self.next_command, 1] <= t_last + period):
+            side, at, _, applied, _ = self.commands[self.next_command]
             parts.append(sim.set_command(int(side), float(applied), at_time=float(at)))
-    ends = [r[0][-1] for r in recording.readings if len(r[0])]
+            self.next_command += 1
+        if max(self.last_t, _last_time(parts)) < t_last - 0.5 * period:
+            target = max(sim.t, t_last) + period
+            for _ in range(MAX_EXTENSIONS):
+                parts.append(sim.advance(target, exact=False))
+                if period <= 0 or _last_time(parts) >= t_last - 0.5 * period:
+                    break
+                target += max(EXTEND_STEP, period)
+        last = _last_time(parts)
+        if last > self.last_t:
+            self.last_t = last
+        return parts
+
+
+def resimulate(recording: Recording, overrides: dict | None = None):
+    """Re-simulate a recording; ``(scene, simulator, samples)``. The samples
+    cover every recorded sample time (all in memory: :func:`compare` streams)."""
+    scene, sim, commands = replay_simulator(recording, overrides)
+    ends = [span[1] for span in recording.reading_span if span[2]]
     t_last = max(ends) / 1e9 if ends else sim.t
-    target = max(sim.t, t_last) + period
-    for _ in range(MAX_EXTENSIONS):
-        parts.append(sim.advance(target, exact=False))
-        if period <= 0 or _last_time(parts) >= t_last - 0.5 * period:
-            break
-        target += max(EXTEND_STEP, period)
+    replay = _Replay(sim, commands)
+    parts = replay.until(t_last)
+    while replay.next_command < len(commands):
+        parts += replay.until(float(commands[replay.next_command, 1]))
     return scene, sim, Samples.concat(parts)
 
 
@@ -158,45 +216,61 @@ class Comparison:
 
 
 def compare(recording: Recording, overrides: dict | None = None) -> Comparison:
-    """Re-simulate ``recording`` and compare the readings sample by sample."""
-    scene, _, samples = resimulate(recording, overrides)
-    ns = cdr.seconds_to_ns(samples.t)
+    """Re-simulate ``recording`` and compare the readings sample by sample.
+
+    Streams: the recorded readings a chunk at a time, the replay advanced
+    as far as they reach and kept for :data:`KEEP_S` behind them, so memory
+    does not grow with the recording's length."""
+    scene, sim, commands = replay_simulator(recording, overrides)
     result = Comparison(scene.integrator.label(), recording.info.get("integrator", ""),
-                        int(recording.applied[:, 4].sum()) if len(recording.applied) else 0,
-                        [0, 0], [0, 0], [0, 0], [0.0, 0.0], [0, 0], None)
+                        len(commands), [0, 0], [0, 0], [0, 0], [0.0, 0.0], [0, 0], None)
+    replay = _Replay(sim, commands)
+    window_ns = np.zeros(0, np.int64)
+    window = [np.zeros(0, np.float32), np.zeros(0, np.float32)]
     first = math.inf
-    for side in (0, 1):
-        rec_ns, rec_val = recording.readings[side]
-        if not len(rec_ns):
-            continue
-        d = samples.data[:, 1 + side]
-        replayed = displacement_to_range(d, side, scene.sensor, samples.valid).astype(np.float32)
-        order = np.argsort(ns, kind="stable")
-        pos = np.searchsorted(ns[order], rec_ns)
-        pos = np.minimum(pos, len(ns) - 1) if len(ns) else pos
-        found = (ns[order][pos] == rec_ns) if len(ns) else np.zeros(len(rec_ns), bool)
-        result.missing[side] = int((~found).sum())
-        rec = rec_val[found].astype(np.float32)
-        rep = replayed[order][pos[found]]
-        result.compared[side] = int(found.sum())
-        differ = rec.view(np.uint32) != rep.view(np.uint32)
-        both_nan = np.isnan(rec) & np.isnan(rep)
-        differ &= ~both_nan
-        result.different[side] = int(differ.sum())
-        finite = np.isfinite(rec) & np.isfinite(rep)
-        mismatch = differ & ~finite
-        result.finiteness_mismatch[side] = int(mismatch.sum())
-        if finite.any():
-            result.max_abs_diff_m[side] = float(np.max(np.abs(rec[finite].astype(float)
-                                                              - rep[finite].astype(float))))
-        if differ.any():
-            first = min(first, rec_ns[found][differ][0] / 1e9)
+    for side, rec_ns, rec_val in recording.iter_readings():
+        parts = [p for p in replay.until(float(rec_ns.max()) / 1e9) if len(p)]
+        if parts:
+            new = Samples.concat(parts)
+            window_ns = np.concatenate([window_ns, cdr.seconds_to_ns(new.t)])
+            for k in (0, 1):
+                r = displacement_to_range(new.data[:, 1 + k], k, scene.sensor, new.valid)
+                window[k] = np.concatenate([window[k], r.astype(np.float32)])
+            order = np.argsort(window_ns, kind="stable")
+            window_ns, window = window_ns[order], [w[order] for w in window]
+        keep = window_ns >= int(rec_ns.min()) - int(KEEP_S * 1e9)
+        if not keep.all():
+            window_ns, window = window_ns[keep], [w[keep] for w in window]
+        first = min(first, _compare_block(result, side, rec_ns, rec_val, window_ns, window[side]))
     result.first_difference_s = None if first == math.inf else float(first)
     return result
 
 
+def _compare_block(result: Comparison, side: int, rec_ns, rec_val, ns, replayed) -> float:
+    """Add one block of recorded readings to ``result``; the time of its
+    first difference, s (inf: none)."""
+    pos = np.searchsorted(ns, rec_ns)
+    pos = np.minimum(pos, len(ns) - 1) if len(ns) else pos
+    found = (ns[pos] == rec_ns) if len(ns) else np.zeros(len(rec_ns), bool)
+    result.missing[side] += int((~found).sum())
+    rec = rec_val[found].astype(np.float32)
+    rep = replayed[pos[found]]
+    result.compared[side] += int(found.sum())
+    differ = rec.view(np.uint32) != rep.view(np.uint32)
+    differ &= ~(np.isnan(rec) & np.isnan(rep))
+    result.different[side] += int(differ.sum())
+    finite = np.isfinite(rec) & np.isfinite(rep)
+    result.finiteness_mismatch[side] += int((differ & ~finite).sum())
+    if finite.any():
+        result.max_abs_diff_m[side] = max(result.max_abs_diff_m[side], float(np.max(np.abs(
+            rec[finite].astype(float) - rep[finite].astype(float)))))
+    if differ.any():
+        return float(rec_ns[found][differ].min()) / 1e9
+    return math.inf
+
+
 def command_schedule(recording: Recording) -> list[tuple[int, int, float]]:
-    """Commands as received, in time order: ``(log_time_ns, side, volts)``
+    """Commands as received, in time order: ``(sim_time_ns, side, volts)``
     (what ``mcdea_replay_node`` publishes)."""
     out = []
     for side in (0, 1):
