@@ -227,13 +227,16 @@ class SimNode(Node):
         self.publish_period = 1.0 / self.publish_rate
 
         self.origin_ns: int | None = None     # ROS time of simulation time 0
+        # free run: /clock starts at 0, so a recording is logged from the wall-clock date
+        self.start_date_ns = time.time_ns()
         if p["record_path"]:   # written by a background thread of mcdea_sim.recording, not via DDS
             from mcdea_sim.recording import Qos, Recorder
             self.recorder = Recorder(
                 p["record_path"], self.scene, self.sim, self.sensor, namespace=self.get_namespace(),
                 frame_ids=self.frame_ids,
                 reading_qos=Qos.from_profile(READING_QOS), command_qos=Qos.from_profile(self.command_qos),
-                source="node", stamp_origin=lambda: self.origin_ns)
+                source="node", stamp_origin=lambda: self.origin_ns,
+                log_time_origin=self._log_time_origin, on_error=self.get_logger().error)
             self.sample_sinks.append(self.recorder.on_samples)
             self.command_sinks.append(self.recorder.on_command)
         if p["rerun_path"] or p["rerun_url"]:   # logged by a background thread of mcdea_sim.viz
@@ -379,6 +382,11 @@ class SimNode(Node):
             origin_ns = aligned
         self.origin_ns = int(origin_ns)
         self._diag_last = (self.wall0, self.sim.t)
+
+    def _log_time_origin(self) -> int | None:
+        """Log time of simulation time 0 in a recording: the ROS time of sim
+        time 0 (as stamped), in free run the wall-clock date of the start."""
+        return self.start_date_ns if self.clock_mode == "free_run" else self.origin_ns
 
     def clock_target(self) -> float | None:
         """The simulation time the clock asks for now, s (None before the first /clock)."""
@@ -620,6 +628,10 @@ class SimNode(Node):
             level, message = DiagnosticStatus.ERROR, "breakdown fault latched"
         if self.origin_ns is None:
             level, message = DiagnosticStatus.WARN, "waiting for /clock"
+        if self.recorder is not None and self.recorder.error is not None:
+            level, message = DiagnosticStatus.ERROR, (
+                f"recording failed ({self.recorder.stats()['write_error']}): "
+                f"{self.recorder.dropped_samples} samples not recorded")
         status.level, status.message = level, message
         values = dict(
             clock_mode=self.clock_mode, sim_time=f"{self.sim.t:.6f}",
@@ -710,8 +722,8 @@ class SimNode(Node):
             try:
                 recorder.close()   # summary, metadata.yaml
                 self.get_logger().info(f"recording closed: {recorder.stats()}")
-            except ConfigError as exc:
-                self.get_logger().error(str(exc))
+            except ConfigError as exc:   # a write error, already logged at ERROR when it happened
+                self.get_logger().warning(f"recording closed after a write error: {exc}")
         sink, self.rerun_sink = self.rerun_sink, None
         if sink is not None:
             sink.close()

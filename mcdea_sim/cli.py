@@ -249,10 +249,11 @@ def cmd_run(args) -> int:
     sim = scene.simulator()
     progress = Progress("run", not args.json)
     stats = SampleStats()
+    record_error = None
     if holding:
         if args.record:
             from .recording.commands import run_recorded
-            samples = run_recorded(args.record, scene, sim, duration, progress)
+            samples, record_error = run_recorded(args.record, scene, sim, duration, progress)
         else:
             samples = experiments.run_with_progress(sim, duration, progress)
         stats.add(samples)
@@ -277,6 +278,8 @@ def cmd_run(args) -> int:
     else:
         print(f"{scene.name}: {duration:g} s simulated, {stats.count} samples, "
               f"finite={summary['finite']}, {len(sim.events)} guard events")
+    if record_error is not None:   # the run's other outputs are written: report it last
+        raise record_error
     return 0
 
 

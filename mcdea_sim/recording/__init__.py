@@ -12,7 +12,6 @@
 
 from .bag import Qos, RecordingError
 from .reader import Recording, read
-from .recover import recover
 from .recorder import (
                        APPLIED_FIELDS,
                        APPLIED_TOPIC,
@@ -21,6 +20,7 @@ from .recorder import (
                        READING_TOPICS,
                        Recorder,
 )
+from .recover import recover
 from .replay import Comparison, command_schedule, compare, record_run, resimulate
 
 __all__ = [

@@ -18,6 +18,7 @@ after a crash).
 from __future__ import annotations
 
 import dataclasses
+import zlib
 from pathlib import Path
 
 import yaml
@@ -75,9 +76,11 @@ def find_mcap(path: str | Path) -> tuple[Path, Path | None]:
         if meta.is_file():
             try:
                 info = yaml.safe_load(meta.read_text())["rosbag2_bagfile_information"]
-                files = [path / f for f in info["relative_file_paths"]]
-            except (yaml.YAMLError, KeyError, TypeError, OSError) as exc:
-                raise RecordingError(f"{meta}: not a rosbag2 metadata file ({exc})") from exc
+                files = [path / str(f) for f in info["relative_file_paths"]]
+            except (yaml.YAMLError, KeyError, TypeError, OSError, UnicodeDecodeError,
+                    ValueError) as exc:
+                first = (str(exc).strip().splitlines() or [type(exc).__name__])[0]
+                raise RecordingError(f"{meta}: not a rosbag2 metadata file ({first})") from exc
             if len(files) != 1:
                 raise RecordingError(f"{meta}: {len(files)} storage files; only single-file bags "
                                      "are supported")
@@ -119,6 +122,20 @@ def bag_metadata(mcap_name: str, topics: list[dict], start_ns: int, end_ns: int,
         "custom_data": dict(custom or {}),
         "ros_distro": ROS_DISTRO,
     }}
+
+
+#: the key of a Metadata record map holding the CRC-32 of its other entries
+CRC_KEY = "metadata_crc32"
+
+
+def metadata_crc(entries: dict[str, str]) -> str:
+    """CRC-32 (hex) of a Metadata record map without its :data:`CRC_KEY`
+    entry (MCAP Metadata records carry no CRC of their own)."""
+    crc = 0
+    for key in sorted(entries):
+        if key != CRC_KEY:
+            crc = zlib.crc32(key.encode() + b"\0" + entries[key].encode() + b"\0", crc)
+    return f"{crc:08x}"
 
 
 def dump_metadata(meta: dict) -> str:

@@ -13,19 +13,28 @@ import json
 from pathlib import Path
 
 from .. import scenes
-from .reader import read, recover
+from .bag import RecordingError
+from .reader import read
 from .recorder import Recorder
+from .recover import recover
 from .replay import compare, record_run, resimulate
 
 
 def run_recorded(path: str, scene, sim, duration: float, progress=None):
-    """``mcdea-sim run SCENE --record PATH``: the offline run, recorded."""
+    """``mcdea-sim run SCENE --record PATH``: the offline run, recorded;
+    ``(samples, error)``: a write error (disk full) does not stop the run,
+    it is returned (a :class:`RecordingError`, None if none) once the
+    recording is closed."""
     recorder = Recorder(path, scene, sim, source="offline")
+    error = None
     try:
         samples = record_run(sim, duration, recorder, progress=progress)
     finally:
-        recorder.close()
-    return samples
+        try:
+            recorder.close()
+        except RecordingError as exc:
+            error = exc
+    return samples, error
 
 
 def _overrides(items) -> dict:

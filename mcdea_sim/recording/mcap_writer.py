@@ -128,6 +128,7 @@ class McapWriter:
         self.chunk_count = 0
         self._open_chunk()
         self._write(MAGIC + _record(OP_HEADER, _str(profile) + _str(library)))
+        self._mark_good()
 
     # ---- low level ------------------------------------------------------------
     def _write(self, data: bytes) -> None:
@@ -143,6 +144,32 @@ class McapWriter:
         # per channel: lists of (log_time array, offset array) in the uncompressed chunk
         self._index: dict[int, list[tuple[np.ndarray, np.ndarray]]] = {}
         self._single: dict[int, list[tuple[int, int]]] = {}   # add_message entries
+
+    def _mark_good(self) -> None:
+        """Remember the state after the last record known to be written (for
+        :meth:`rollback`)."""
+        self._good = (self._pos, self._data_crc, len(self._chunk_indexes),
+                      len(self._attachment_indexes), len(self._metadata_indexes),
+                      self.message_count, dict(self.channel_counts), self.message_start,
+                      self.message_end, self.chunk_count)
+
+    @property
+    def good_end(self) -> int:
+        """File offset after the last record written and flushed, B."""
+        return self._good[0]
+
+    def rollback(self, stream: BinaryIO) -> None:
+        """Continue on ``stream`` (the same file, truncated at :attr:`good_end`)
+        as if nothing after :attr:`good_end` had been written: after a write
+        error, :meth:`finish` can then still close the file properly."""
+        (self._pos, self._data_crc, chunks, attachments, metadata, self.message_count,
+         counts, self.message_start, self.message_end, self.chunk_count) = self._good
+        del self._chunk_indexes[chunks:]
+        del self._attachment_indexes[attachments:]
+        del self._metadata_indexes[metadata:]
+        self.channel_counts = dict(counts)
+        self._stream = stream
+        self._open_chunk()
 
     # ---- definitions ----------------------------------------------------------
     def add_schema(self, name: str, encoding: str, data: bytes, schema_id: int | None = None) -> int:
@@ -177,6 +204,8 @@ class McapWriter:
         self._metadata_indexes.append(_record(
             OP_METADATA_INDEX, struct.pack("<QQ", self._pos, len(record)) + _str(name)))
         self._write(record)
+        self._stream.flush()
+        self._mark_good()
 
     def add_attachment(self, name: str, media_type: str, data: bytes, log_time: int = 0,
                        create_time: int = 0) -> None:
@@ -190,6 +219,8 @@ class McapWriter:
                                              create_time, len(data))
             + _str(name) + _str(media_type)))
         self._write(record)
+        self._stream.flush()
+        self._mark_good()
 
     # ---- messages -------------------------------------------------------------
     def _note_times(self, channel_id: int, log_times: np.ndarray, offsets: np.ndarray) -> None:
@@ -326,6 +357,7 @@ class McapWriter:
         self.chunk_count += 1
         self._open_chunk()
         self._stream.flush()
+        self._mark_good()
 
     # ---- end ------------------------------------------------------------------
     def finish(self) -> None:

@@ -22,14 +22,13 @@ from __future__ import annotations
 
 import dataclasses
 import struct
-import zlib
 from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
 
 from . import bag, cdr
-from .bag import RecordingError
+from .bag import CRC_KEY, RecordingError, metadata_crc
 from .mcap_scan import (
     Attachment,
     Channel,
@@ -44,20 +43,6 @@ from .mcap_scan import (
 from .recorder import APPLIED_FIELDS, METADATA_NAME, applied_packer
 
 RECOVER_HINT = "recover the readable part with: mcdea-sim recover {path} RECOVERED.mcap"
-#: the metadata key holding the CRC-32 of the other entries
-CRC_KEY = "metadata_crc32"
-
-
-def metadata_crc(info: dict[str, str]) -> str:
-    """CRC-32 (hex) of a metadata map without its :data:`CRC_KEY` entry
-    (Metadata records carry no CRC of their own)."""
-    crc = 0
-    for key in sorted(info):
-        if key != CRC_KEY:
-            crc = zlib.crc32(key.encode() + b"\0" + info[key].encode() + b"\0", crc)
-    return f"{crc:08x}"
-
-
 @dataclasses.dataclass
 class Recording:
     """What a recording holds. Times are int ns of sim time."""

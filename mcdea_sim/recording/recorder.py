@@ -73,6 +73,12 @@ DEFAULT_QOS = Qos()   # reliable, volatile, keep_last 10
 _APPLIED = cdr.MultiArrayPacker(",".join(APPLIED_FIELDS), len(APPLIED_FIELDS))
 
 
+def _describe(exc: BaseException) -> str:
+    if isinstance(exc, OSError) and exc.strerror:
+        return f"{exc.strerror} ({type(exc).__name__} {exc.errno})"
+    return f"{type(exc).__name__}: {exc}"
+
+
 def applied_packer() -> cdr.MultiArrayPacker:
     """Packer of ``/mcdea/applied_command`` messages."""
     return _APPLIED
@@ -119,9 +125,19 @@ class Recorder:
     source:
         Free text stored in the metadata (``offline`` or ``node``).
     stamp_origin:
-        ``None`` (header stamp = log time = sample sim time) or a callable
-        returning the ROS time (int ns) of sim time 0, as the node stamps
-        its readings (``origin + t``); the log time stays the sim time.
+        ``None`` (header stamp = sample sim time) or a callable returning
+        the ROS time (int ns) of sim time 0, as the node stamps its readings
+        (``origin + t``).
+    log_time_origin:
+        ``None`` (log time = sim time, offline) or a callable returning the
+        ROS time (int ns) to log sim time 0 at, or ``None`` while it is not
+        known yet (a node waiting for ``/clock``): its first value is the
+        recording's ``log_time_offset_ns``, every log time is that plus the
+        sim time (so ``ros2 bag info`` shows the real date), and the
+        ``mcdea_sim`` metadata record is written then.
+    on_error:
+        Called once, from the writer thread, with a one-line message when
+        writing fails (disk full): the recording stops, the caller goes on.
     """
 
     def __init__(self, path: str | Path, scene, sim, sensor: LaserParams | None = None, *,
@@ -129,7 +145,8 @@ class Recorder:
                  reading_qos: Qos = DEFAULT_QOS, command_qos: Qos = DEFAULT_QOS,
                  compression: str = "zstd", flush_interval: float = FLUSH_INTERVAL,
                  fsync: bool = False, background: bool = True, max_backlog: int = MAX_BACKLOG,
-                 source: str = "offline", stamp_origin=None) -> None:
+                 source: str = "offline", stamp_origin=None, log_time_origin=None,
+                 on_error=None) -> None:
         self.mcap_path, self.bag_dir = bag.layout(path)
         if self.bag_dir is not None:
             if self.bag_dir.exists() and (not self.bag_dir.is_dir() or any(self.bag_dir.iterdir())):
@@ -188,14 +205,20 @@ class Recorder:
             "readings": "noise-free, every sample (sensor.noise_std is not applied)",
             "applied_command_fields": ",".join(APPLIED_FIELDS),
         }
-        w.add_metadata(METADATA_NAME, self.info)
+        self._log_origin = log_time_origin
+        self.on_error = on_error
+        self.log_offset: int | None = None
+        if log_time_origin is None:
+            self._start_log(0)
         self._file.flush()
         self.samples_written = 0
         self.commands_written = 0
         self.dropped_samples = 0
+        self.dropped_commands = 0
         self.chunks_written = 0
         self.max_backlog_seen = 0
         self.error: BaseException | None = None
+        self.error_reported = False   # for the owner: log the error once
         self._put = 0          # samples queued (caller thread only)
         self._done = 0         # samples taken off the queue (writer thread only)
         self._closed = False
@@ -238,17 +261,46 @@ class Recorder:
 
     def _submit(self, item) -> None:
         if self._thread is None:
-            self._handle([item])
-            self._maybe_flush()
+            try:
+                self._resolve_log_offset(final=True)
+                self._handle([item])
+                self._maybe_flush()
+            except OSError as exc:
+                self._failed(exc)
         else:
             self._queue.put(item)
 
     # ---- writer side ----------------------------------------------------------
+    def _start_log(self, offset: int) -> None:
+        """Fix the log-time offset and write the ``mcdea_sim`` metadata record."""
+        self.log_offset = int(offset)
+        self.info["log_time_offset_ns"] = str(self.log_offset)
+        self.info["log_time"] = ("sim time" if self._log_origin is None else
+                                 "sim time + log_time_offset_ns (ROS time of sim time 0)")
+        self.info[bag.CRC_KEY] = bag.metadata_crc(self.info)
+        self._writer.add_metadata(METADATA_NAME, self.info)
+
+    def _resolve_log_offset(self, final: bool) -> bool:
+        """Whether the log-time offset is known (``final``: use 0 if it never was)."""
+        if self.log_offset is None:
+            origin = self._log_origin()
+            if origin is None and not final:
+                return False
+            self._start_log(0 if origin is None else origin)
+        return True
+
     def _run(self) -> None:
         # Poll rather than block on every item: one wake-up per POLL_INTERVAL
         # instead of one per tick keeps the GIL hand-overs (and the cost to
         # the stepping loop) small.
         while True:
+            if self.log_offset is None and self.error is None:
+                try:
+                    if not self._resolve_log_offset(final=self._closed):
+                        self._wake.wait(POLL_INTERVAL)
+                        continue
+                except BaseException as exc:  # noqa: BLE001 - a write error, kept for close()
+                    self._failed(exc)
             items, count, stop = [], 0, False
             while count < BATCH_SAMPLES:
                 try:
@@ -266,7 +318,7 @@ class Recorder:
                     self._handle(items)
                 self._maybe_flush()
             except BaseException as exc:  # noqa: BLE001 - kept for close(); the sim goes on
-                self.error = exc
+                self._failed(exc)
                 for item in items:
                     if item[0] == "s":
                         self.dropped_samples += len(item[1])
@@ -276,11 +328,22 @@ class Recorder:
             if count < BATCH_SAMPLES:
                 self._wake.wait(POLL_INTERVAL)
 
+    def _failed(self, exc: BaseException) -> None:
+        """The first write error: recording stops (the caller goes on)."""
+        if self.error is None:
+            self.error = exc
+            if self.on_error is not None:
+                self.on_error(f"recording {self.mcap_path}: writing failed ({_describe(exc)}); "
+                              "recording stopped, samples from now on are dropped and counted")
+
     def _handle(self, items) -> None:
         batch = [it for it in items if it[0] == "s"]
         for it in items:
             if it[0] == "c":
-                self._write_command(*it[1:])
+                if self.error is None:
+                    self._write_command(*it[1:])
+                else:
+                    self.dropped_commands += 1
         if batch:
             t = np.concatenate([b[1] for b in batch])
             d = (np.concatenate([b[2] for b in batch]), np.concatenate([b[3] for b in batch]))
@@ -288,6 +351,8 @@ class Recorder:
             origins = np.concatenate([np.full(len(b[1]), b[5], dtype=np.int64) for b in batch])
             if self.error is None:
                 self._write_samples(t, d, valid, origins)
+            else:
+                self.dropped_samples += len(t)
             self._done += len(t)
 
     def _write_samples(self, t: np.ndarray, d, valid: np.ndarray, origins: np.ndarray) -> None:
@@ -295,14 +360,14 @@ class Recorder:
         payloads = [cdr.range_payloads(self._templates[side], ns + origins,
                                        displacement_to_range(d[side], side, self.sensor, valid))
                     for side in (0, 1)]
-        self._writer.add_interleaved(self._read_ch, ns, payloads)
+        self._writer.add_interleaved(self._read_ch, ns + self.log_offset, payloads)
         self.samples_written += len(t)
 
     def _write_command(self, side: int, sim_time: float, received: float, applied: float,
                        accepted: bool) -> None:
         if side not in (0, 1):
             return
-        ns = cdr.seconds_to_ns(sim_time) if math.isfinite(sim_time) else 0
+        ns = (cdr.seconds_to_ns(sim_time) if math.isfinite(sim_time) else 0) + self.log_offset
         self._writer.add_message(self._cmd_ch[side], ns, cdr.pack_float64(received))
         self._writer.add_message(self._applied_ch, ns, _APPLIED.pack(
             (side, sim_time, received, applied, 1.0 if accepted else 0.0)))
@@ -327,7 +392,10 @@ class Recorder:
     # ---- end ------------------------------------------------------------------
     def close(self) -> None:
         """Write everything queued, the summary and (for a bag directory)
-        ``metadata.yaml``. Raises :class:`RecordingError` if writing failed."""
+        ``metadata.yaml``. After a write error (disk full), the file is cut
+        back to its last complete chunk and closed properly if there is room
+        for the summary, else left for ``mcdea-sim recover``; either way a
+        :class:`RecordingError` says which."""
         if self._closed:
             return
         self._closed = True
@@ -337,19 +405,52 @@ class Recorder:
             self._thread.join()
         try:
             if self.error is None:
-                w = self._writer
-                w.flush_chunk()
-                meta = self.bag_metadata()
-                w.add_metadata("rosbag2", {"serialized_metadata": bag.dump_metadata(meta)})
-                w.finish()
-                if self.bag_dir is not None:
-                    (self.bag_dir / "metadata.yaml").write_text(bag.dump_metadata(meta))
+                self._finish(self._writer)
         except OSError as exc:
-            self.error = exc
+            self._failed(exc)
         finally:
-            self._file.close()
-        if self.error is not None:
-            raise RecordingError(f"recording {self.mcap_path}: writing failed: {self.error}")
+            try:
+                self._file.close()
+            except OSError as exc:   # buffered bytes that no longer fit
+                self._failed(exc)
+        if self.error is None:
+            return
+        closed = self._salvage()
+        kept = self._writer.channel_counts.get(self._read_ch[0], 0)
+        state = ("closed with what was written" if closed else
+                 "left truncated; recover the readable part with: mcdea-sim recover "
+                 f"{self.bag_dir or self.mcap_path} RECOVERED.mcap")
+        raise RecordingError(f"recording {self.mcap_path}: writing failed ({_describe(self.error)}); "
+                             f"{kept} samples kept, {self.dropped_samples} dropped; the file is "
+                             + state)
+
+    def _finish(self, w: McapWriter) -> None:
+        w.flush_chunk()
+        meta = self.bag_metadata()
+        w.add_metadata("rosbag2", {"serialized_metadata": bag.dump_metadata(meta)})
+        w.finish()
+        if self.bag_dir is not None:
+            (self.bag_dir / "metadata.yaml").write_text(bag.dump_metadata(meta))
+
+    def _salvage(self) -> bool:
+        """Cut the file back to its last complete record and finish it there;
+        whether that worked."""
+        try:
+            with open(self.mcap_path, "r+b") as f:
+                f.truncate(self._writer.good_end)
+                f.seek(self._writer.good_end)
+                self._writer.rollback(f)
+                if self.log_offset is None:
+                    self._start_log(0)
+                self._finish(self._writer)
+            return True
+        except OSError:
+            try:   # leave the complete records only, for recover
+                with open(self.mcap_path, "r+b") as f:
+                    f.truncate(self._writer.good_end)
+            except OSError:
+                pass
+            return False
 
     def bag_metadata(self) -> dict:
         w = self._writer
@@ -367,5 +468,6 @@ class Recorder:
 
     def stats(self) -> dict:
         return {"samples_written": self.samples_written, "commands_written": self.commands_written,
-                "dropped_samples": self.dropped_samples, "chunks": self._writer.chunk_count,
+                "dropped_samples": self.dropped_samples, "dropped_commands": self.dropped_commands,
+                "write_error": "" if self.error is None else _describe(self.error), "chunks": self._writer.chunk_count,
                 "max_backlog_samples": self.max_backlog_seen}

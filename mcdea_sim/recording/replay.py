@@ -160,8 +160,7 @@ class _Replay:
                     break
                 target += max(EXTEND_STEP, period)
         last = _last_time(parts)
-        if last > self.last_t:
-            self.last_t = last
+        self.last_t = max(self.last_t, last)
         return parts
 
 

@@ -1,28 +1,39 @@
 """Convert a ROS 2 MCAP recording of the device to a Rerun ``.rrd``.
 
-The recording is read with the ``mcap`` reader and the ``mcap_ros2``
-decoder (not with this project's recorder code), topics matched by their
-ending so any namespace works:
+The recording is streamed with :func:`mcdea_sim.recording.mcap_scan.walk`
+(a chunk at a time, CRCs checked; a damaged or truncated file is refused
+with one line naming the damage and the ``recover`` command), topics
+matched by their ending so any namespace works:
 
 - ``laser_I/range``, ``laser_II/range`` (``sensor_msgs/msg/Range``): the
   readings, turned back into displacements with
   :func:`mcdea_sim.sensor.range_to_displacement` and the sensor of the
   recording (the ``mcdea_sim`` metadata record) or the default
   :class:`~mcdea_sim.sensor.LaserParams`; out-of-range readings (REP 117
-  infinities, NaN) become gaps. Time: the header stamp.
-- ``membrane_I/voltage``, ``membrane_II/voltage`` (``std_msgs/msg/Float64``):
-  the commands, held until the next one (zero-order hold). Before the first
-  command the scene's own drive applies when the recording embeds the
-  scene. When the ``mcdea/applied_command`` topic is present, the voltages
-  actually applied (after limits) are used instead. Time: the log time.
+  infinities, NaN) become gaps. Messages whose schema is this project's
+  Range definition are decoded in bulk with numpy; any other definition
+  (another ROS distribution, another writer) with the ``mcap_ros2``
+  decoder. Topics with these names but another type are left out (noted).
+- ``membrane_I/voltage``, ``membrane_II/voltage`` (``std_msgs/msg/Float64``,
+  ``mcap_ros2`` decoder): the commands, held until the next one
+  (zero-order hold). Before the first command the scene's own drive
+  applies when the recording embeds the scene. When the
+  ``mcdea/applied_command`` topic is present, the voltages actually
+  applied (after limits) are used instead.
+
+Time: in a recording of this simulator (``mcdea_sim`` metadata) sim time
+(log time - ``log_time_offset_ns``) throughout; otherwise the readings'
+header stamps and the commands' log times.
 
 Velocities are not recorded: the phase portrait uses the numerical
-derivative of the displacement (``numpy.gradient``).
+derivative of the displacement (``numpy.gradient``). Memory: the input is
+streamed, the samples logged are held (7 float64 per reading).
 """
 
 from __future__ import annotations
 
 import dataclasses
+import struct
 from pathlib import Path
 
 import numpy as np
@@ -58,76 +69,188 @@ def _side(topic: str, suffixes: tuple[str, ...]) -> int | None:
 
 def find_mcap(path: str | Path) -> Path:
     """The .mcap file itself, or the single .mcap inside a bag directory."""
+    from ..recording import bag
     path = Path(path)
-    if path.is_dir():
-        found = sorted(path.glob("*.mcap"))
-        if len(found) != 1:
-            raise ConfigError(f"{path}: a bag directory must hold exactly one .mcap file, found {len(found)}")
-        return found[0]
     if not path.exists():
         raise ConfigError(f"{path}: no such file")
-    return path
+    return bag.find_mcap(path)[0]
+
+
+class _Topic:
+    """Decoding of one channel of interest."""
+
+    def __init__(self, kind: str, side: int, channel, schema) -> None:
+        self.kind, self.side, self.channel = kind, side, channel
+        self.schema = schema
+        self.fast = kind == "reading" and schema is not None and schema.data == _own_range()
+        self._decode = None
+
+    def decoder(self):
+        if self._decode is None:
+            from mcap.records import Schema
+            from mcap_ros2.decoder import DecoderFactory
+            s = self.schema
+            self._decode = DecoderFactory().decoder_for(
+                self.channel.message_encoding,
+                Schema(id=s.id, name=s.name, encoding=s.encoding, data=s.data))
+            if self._decode is None:
+                raise ConfigError(f"topic {self.channel.topic}: no decoder for encoding "
+                                  f"{self.channel.message_encoding!r} / {s.encoding!r}")
+        return self._decode
+
+
+def _own_range() -> bytes:
+    from ..recording import cdr
+    return cdr.DEFINITIONS[cdr.RANGE].encode()
+
+
+_TYPES = {"reading": "sensor_msgs/msg/Range", "command": "std_msgs/msg/Float64",
+          "applied": "std_msgs/msg/Float64MultiArray"}
+
+
+def _kind(topic: str) -> tuple[str, int] | None:
+    side = _side(topic, READING_SUFFIXES)
+    if side is not None:
+        return "reading", side
+    side = _side(topic, COMMAND_SUFFIXES)
+    if side is not None:
+        return "command", side
+    if topic.rstrip("/").endswith(APPLIED_SUFFIX):
+        return "applied", 0
+    return None
 
 
 def decode(path: str | Path) -> Decoded:
-    """Read the device topics of an MCAP recording."""
-    from mcap.exceptions import McapError
-    from mcap.reader import make_reader
-    from mcap_ros2.decoder import DecoderFactory
+    """Read the device topics of an MCAP recording (streaming)."""
+    from ..recording import bag
+    from ..recording.mcap_scan import walk
+    from ..recording.reader import RECOVER_HINT, contents
 
     mcap_path = find_mcap(path)
-    readings: list[list] = [[], []]
-    commands: list[list] = [[], []]
-    applied: list[list] = [[], []]
-    seen_applied = False
-    topics: dict[str, int] = {}
-    info = None
-    try:
-        with open(mcap_path, "rb") as f:
-            reader = make_reader(f, decoder_factories=[DecoderFactory()])
-            for meta in reader.iter_metadata():
-                if meta.name == METADATA_NAME:
-                    info = dict(meta.metadata)
-            for _, channel, message, msg in reader.iter_decoded_messages(log_time_order=True):
-                topic = channel.topic
-                topics[topic] = topics.get(topic, 0) + 1
-                side = _side(topic, READING_SUFFIXES)
-                if side is not None:
-                    stamp = msg.header.stamp
-                    readings[side].append((stamp.sec + stamp.nanosec * NS, msg.range))
-                    continue
-                side = _side(topic, COMMAND_SUFFIXES)
-                if side is not None:
-                    commands[side].append((message.log_time * NS, msg.data))
-                    continue
-                if topic.rstrip("/").endswith(APPLIED_SUFFIX):
-                    seen_applied = True
-                    side_code, sim_time, _, volts, accepted = list(msg.data)[:5]
-                    if accepted:
-                        applied[int(side_code)].append((sim_time, volts))
-    except (McapError, OSError, ValueError, KeyError) as exc:
+    found = contents(mcap_path)
+    if found.header is None:
         raise ConfigError(f"{mcap_path}: cannot read as a ROS 2 MCAP recording: "
-                          f"{type(exc).__name__}: {exc}") from exc
-    if not any(readings):
+                          f"{found.end.reason if found.end else 'no header'}")
+    if found.damage or not found.end.complete:
+        why = found.damage_text or found.end.reason or "no footer"
+        raise ConfigError(f"{mcap_path}: cannot read as a ROS 2 MCAP recording: damaged or "
+                          f"truncated ({why}); " + RECOVER_HINT.format(path=path))
+    info = None
+    for meta in found.metadata:
+        if meta.name == METADATA_NAME:
+            info = dict(meta.metadata)
+            break
+    if info is not None and bag.CRC_KEY in info and bag.metadata_crc(info) != info[bag.CRC_KEY]:
+        raise ConfigError(f"{mcap_path}: metadata '{METADATA_NAME}' is unreadable (its CRC does "
+                          "not match: the record is damaged)")
+    offset = None
+    if info is not None:
+        try:
+            offset = int(info.get("log_time_offset_ns", "0"))
+        except ValueError as exc:
+            raise ConfigError(f"{mcap_path}: metadata '{METADATA_NAME}' is unreadable "
+                              "(log_time_offset_ns)") from exc
+    wanted: dict[int, _Topic] = {}
+    skipped = []
+    for cid, ch in found.channels.items():
+        kind = _kind(ch.topic)
+        if kind is None:
+            continue
+        schema = found.schemas.get(ch.schema_id)
+        if schema is None or schema.name != _TYPES[kind[0]] or ch.message_encoding != "cdr":
+            skipped.append(f"{ch.topic} ({schema.name if schema else 'no schema'})")
+            continue
+        wanted[cid] = _Topic(kind[0], kind[1], ch, schema)
+    parts: dict[str, list[list]] = {"reading": [[], []], "command": [[], []], "applied": [[], []]}
+    topics = {ch.topic: found.counts.get(cid, 0) for cid, ch in found.channels.items()}
+    try:
+        for event in walk(mcap_path):
+            if not hasattr(event, "channel") or not len(getattr(event, "log_time", ())):
+                continue
+            for cid, topic in wanted.items():
+                rows = np.flatnonzero(event.channel == cid)
+                if len(rows):
+                    _decode_rows(topic, event, rows, offset, parts)
+    except (struct.error, ValueError, AttributeError, TypeError, IndexError,
+            UnicodeDecodeError, KeyError) as exc:
+        raise ConfigError(f"{mcap_path}: a message does not decode as its type "
+                          f"({type(exc).__name__}: {exc})") from exc
+    readings = [_arrays(p) for p in parts["reading"]]
+    if not any(len(r[0]) for r in readings):
         raise ConfigError(f"{mcap_path}: no laser readings (topics ending in "
-                          f"{', '.join(READING_SUFFIXES)}); topics: {', '.join(topics) or 'none'}")
+                          f"{', '.join(READING_SUFFIXES)} of type sensor_msgs/msg/Range); topics: "
+                          f"{', '.join(topics) or 'none'}"
+                          + (f"; of another type: {', '.join(skipped)}" if skipped else ""))
+    seen_applied = any(t.kind == "applied" for t in wanted.values())
+    return Decoded(readings, [_arrays(p) for p in parts["command"]],
+                   [_arrays(p) for p in parts["applied"]] if seen_applied else None, info, topics)
 
-    def arrays(rows):
-        a = np.asarray(rows, dtype=float).reshape(-1, 2)
-        order = np.argsort(a[:, 0], kind="stable")
-        return a[order, 0], a[order, 1]
 
-    return Decoded([arrays(r) for r in readings], [arrays(c) for c in commands],
-                   [arrays(a) for a in applied] if seen_applied else None, info, topics)
+def _arrays(blocks: list) -> tuple[np.ndarray, np.ndarray]:
+    if not blocks:
+        return np.zeros(0), np.zeros(0)
+    t = np.concatenate([b[0] for b in blocks]).astype(float)
+    v = np.concatenate([b[1] for b in blocks]).astype(float)
+    order = np.argsort(t, kind="stable")
+    return t[order], v[order]
+
+
+def _decode_rows(topic: _Topic, chunk, rows: np.ndarray, offset: int | None, parts) -> None:
+    """Times (s) and values of messages ``rows`` of ``chunk`` into ``parts``."""
+    from ..recording import cdr
+    log_s = (chunk.log_time[rows] - (offset or 0)) * NS
+    if topic.kind == "reading":
+        if topic.fast:
+            payloads = chunk.fixed_payloads(rows)
+            _, frame_id, _ = cdr.unpack_range(chunk.data(int(rows[0])))
+            dtype = cdr.range_payload_dtype(frame_id)
+            if payloads is not None and payloads.shape[1] == dtype.itemsize:
+                view = np.ascontiguousarray(payloads).view(dtype).ravel()
+                stamps = view["sec"].astype(np.int64) * 1_000_000_000 + view["nanosec"]
+                ranges = view["range"]
+            else:
+                unpacked = [cdr.unpack_range(chunk.data(r)) for r in rows.tolist()]
+                stamps = np.array([u[0] for u in unpacked], np.int64)
+                ranges = np.array([u[2] for u in unpacked], np.float32)
+            times = log_s if offset is not None else stamps * NS
+        else:
+            decode = topic.decoder()
+            msgs = [decode(chunk.data(r)) for r in rows.tolist()]
+            try:
+                stamps = np.array([m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec
+                                   for m in msgs], np.int64)
+                ranges = np.array([float(m.range) for m in msgs])
+            except AttributeError as exc:
+                raise ConfigError(f"topic {topic.channel.topic}: its sensor_msgs/msg/Range "
+                                  f"definition lacks a field ({exc})") from exc
+            times = log_s if offset is not None else stamps * NS
+        parts["reading"][topic.side].append((times, ranges))
+        return
+    decode = topic.decoder()
+    msgs = [decode(chunk.data(r)) for r in rows.tolist()]
+    if topic.kind == "command":
+        parts["command"][topic.side].append((log_s, np.array([float(m.data) for m in msgs])))
+        return
+    for m in msgs:
+        values = list(m.data)[:5]
+        if len(values) < 5:
+            raise ConfigError(f"topic {topic.channel.topic}: {len(values)} values, expected 5")
+        side_code, sim_time, _, volts, accepted = values
+        if accepted and int(side_code) in (0, 1):
+            parts["applied"][int(side_code)].append((np.array([sim_time]), np.array([volts])))
 
 
 def sensor_of(info: dict[str, str] | None) -> tuple[LaserParams, str]:
     """The recording's sensor (and where it came from)."""
-    if info and info.get("sensor_yaml"):
-        return LaserParams.from_mapping(yaml.safe_load(info["sensor_yaml"]), "sensor"), "recording"
-    if info and info.get("scene_yaml"):
-        data = yaml.safe_load(info["scene_yaml"]) or {}
-        return LaserParams.from_mapping(data.get("sensor"), "sensor"), "recording scene"
+    try:
+        if info and info.get("sensor_yaml"):
+            return LaserParams.from_mapping(yaml.safe_load(info["sensor_yaml"]), "sensor"), "recording"
+        if info and info.get("scene_yaml"):
+            data = yaml.safe_load(info["scene_yaml"]) or {}
+            return LaserParams.from_mapping(data.get("sensor"), "sensor"), "recording scene"
+    except (yaml.YAMLError, AttributeError, TypeError, ValueError) as exc:
+        first = (str(exc).strip().splitlines() or [type(exc).__name__])[0]
+        raise ConfigError(f"metadata '{METADATA_NAME}' is unreadable (its sensor: {first})") from exc
     return LaserParams(), "default LaserParams"
 
 
@@ -137,7 +260,7 @@ def _scene_drive(info: dict[str, str] | None):
     from .. import scenes
     try:
         return scenes.from_mapping(yaml.safe_load(info["scene_yaml"])).drive
-    except ConfigError:
+    except (ConfigError, yaml.YAMLError, AttributeError, TypeError, ValueError):
         return None
 
 
