@@ -9,6 +9,7 @@ import time
 
 import numpy as np
 import pytest
+import yaml
 from std_msgs.msg import Float64
 
 from mcdea_sim import scenes
@@ -29,6 +30,7 @@ def test_node_records_every_internal_sample_and_replays_bit_for_bit(nodes, probe
     bag = tmp_path / "nodebag"
     laser_I = probe.ranges("laser_I/range")
     cmd = probe.voltage_publisher("membrane_I/voltage")
+    started = time.time_ns()
     sim = nodes.start("mcdea_sim_node", {"record_path": str(bag), "internal_rate": INTERNAL,
                                          "sensor_rate": 1000.0})
     probe.spin_until(lambda: len(laser_I) >= 200, FIRST_READING_TIMEOUT, "readings", nodes)
@@ -43,12 +45,19 @@ def test_node_records_every_internal_sample_and_replays_bit_for_bit(nodes, probe
         conns = {c.topic: c for c in reader.connections}
         commands = [reader.deserialize(raw, c.msgtype).data
                     for c, _, raw in reader.messages(connections=[conns["/membrane_I/voltage"]])]
-        stamps, values = [], []
+        stamps, values, log_times = [], [], []
         for c, t_ns, raw in reader.messages(connections=[conns["/laser_I/range"]]):
             m = reader.deserialize(raw, c.msgtype)
             stamps.append(m.header.stamp.sec * 10**9 + m.header.stamp.nanosec)
             values.append(m.range)
+            log_times.append(t_ns)
     assert commands == sent
+    # ROS time as log time, as `ros2 bag record` does: the bag is dated when it was made
+    assert log_times == stamps
+    info = yaml.safe_load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    start = info["starting_time"]["nanoseconds_since_epoch"]
+    assert abs(start - started) < 60e9, (start, started)
+    assert abs(info["duration"]["nanoseconds"] - (stamps[-1] - stamps[0])) < 0.01e9
     recording = read(bag)
     ns = recording.readings[0][0]
     k = np.rint(ns * INTERNAL / 1e9).astype(np.int64)

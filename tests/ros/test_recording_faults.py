@@ -1,0 +1,124 @@
+"""The node's recording when the disk fills up: logged once at ERROR,
+``/diagnostics`` at ERROR with the count, the node keeps publishing, Ctrl-C
+closes cleanly and what was written is readable (by the ``mcap`` library).
+
+The disk is a 5 MB tmpfs mounted in a private mount namespace
+(``unshare -r -m``) that only the node's process sees; where that cannot be
+done the test is skipped with the reason."""
+
+from __future__ import annotations
+
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from mcdea_sim.recording import compare, read
+
+from .conftest import FIRST_READING_TIMEOUT, VENV_BIN
+
+pytestmark = pytest.mark.ros
+
+TMPFS_SIZE = "5m"
+#: the node runs in the namespace; SIGINT is passed on, and the tmpfs's files are
+#: copied out before the namespace (and the tmpfs) go away
+WRAPPER = r"""
+mount -t tmpfs -o size={size} tmpfs "$1" || exit 97
+shift
+out="$1"; shift
+"$@" &
+pid=$!
+trap 'kill -INT $pid' INT TERM
+wait $pid
+wait $pid
+rc=$?
+cp -a "$MNT"/. "$out"/
+exit $rc
+"""
+
+
+def _can_mount(where: Path) -> str | None:
+    if shutil.which("unshare") is None:
+        return "no unshare command"
+    proc = subprocess.run(["unshare", "-r", "-m", "sh", "-c", f"mount -t tmpfs -o size=1m tmpfs {where}"],
+                          capture_output=True, text=True, check=False)
+    if proc.returncode != 0:
+        return f"cannot mount a tmpfs in a private namespace: {proc.stderr.strip()[:200]}"
+    return None
+
+
+def test_disk_full_while_recording_is_logged_and_survived(nodes, probe, tmp_path, monkeypatch):
+    mnt, out = tmp_path / "small", tmp_path / "copied"
+    mnt.mkdir()
+    out.mkdir()
+    reason = _can_mount(mnt)
+    if reason:
+        pytest.skip(reason)
+    monkeypatch.setenv("MNT", str(mnt))
+    laser_I = probe.ranges("laser_I/range")
+    wrapper = ["unshare", "-r", "-m", "sh", "-c", WRAPPER.format(size=TMPFS_SIZE), "sh",
+               str(mnt), str(out)]
+    cmd = wrapper + [str(VENV_BIN / "mcdea_sim_node"), "--ros-args",
+                     "-p", f"record_path:={mnt / 'full.mcap'}", "-p", "internal_rate:=40000.0",
+                     "-p", "sensor_rate:=1000.0", "-p", "diagnostics_period:=0.5"]
+    log = tmp_path / "node.log"
+    with open(log, "w") as handle:
+        proc = subprocess.Popen(cmd, stdout=handle, stderr=subprocess.STDOUT, env=os.environ.copy())
+        nodes.procs.append(("mcdea_sim_node (5 MB disk)", proc, log))
+        probe.spin_until(lambda: len(laser_I) >= 100, FIRST_READING_TIMEOUT, "readings", nodes)
+
+        def failed():
+            d = probe.diag_of("/mcdea_sim_node")
+            return d is not None and d.get("record_write_error", "") != ""
+        # 40 kHz is about 1.7 MB/s compressed: 5 MB fill within a few seconds
+        probe.spin_until(failed, 60.0, "the recording to fail on the full disk", nodes)
+        diag = probe.diag_of("/mcdea_sim_node")
+        assert diag["_level"] == 2, diag            # ERROR
+        assert "recording failed" in diag["_message"] and "No space left" in diag["_message"], diag
+        n_before = len(laser_I)
+        probe.spin_for(1.5)
+        assert len(laser_I) > n_before + 500         # still publishing at 1 kHz
+        dropped = int(probe.diag_of("/mcdea_sim_node")["record_dropped_samples"])
+        assert dropped > 0
+        assert nodes.stop(proc) == 0, nodes.logs()
+    text = log.read_text()
+    assert "Traceback" not in text, text[-3000:]
+    errors = [line for line in text.splitlines() if "[ERROR]" in line]
+    assert len(errors) == 1 and "No space left on device" in errors[0], text[-3000:]
+    assert "recording closed" in text
+    copied = out / "full.mcap"
+    # what was written is a complete MCAP file (cut back to its last whole chunk), or
+    # the complete part of one: read by someone else's reader, replayed bit for bit
+    from mcap.reader import make_reader
+    with open(copied, "rb") as f:
+        reader = make_reader(f)
+        n = sum(1 for _ in reader.iter_messages())
+    assert n > 40_000
+    recording = read(copied)
+    assert compare(recording).identical
+
+
+def test_run_record_on_a_full_disk_exits_2_with_one_line(tmp_path):
+    mnt, out = tmp_path / "small", tmp_path / "copied"
+    mnt.mkdir()
+    out.mkdir()
+    reason = _can_mount(mnt)
+    if reason:
+        pytest.skip(reason)
+    env = os.environ.copy() | {"MNT": str(mnt)}
+    script = (f"mount -t tmpfs -o size=5m tmpfs {mnt} || exit 97; "
+              f"{sys.executable} -m mcdea_sim.cli run paper_case_a --duration 8 "
+              f"--set run.sample_rate=40000 --record {mnt / 'run.mcap'} --out {out / 'run.npz'}; "
+              f"rc=$?; cp -a {mnt}/. {out}/; exit $rc")
+    proc = subprocess.run(["unshare", "-r", "-m", "sh", "-c", script], capture_output=True,
+                          text=True, env=env, check=False, timeout=600)
+    assert proc.returncode == 2, proc.stderr
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and "No space left on device" in lines[0], proc.stderr
+    assert (out / "run.npz").is_file()           # the run's other output is written
+    recording = read(out / "run.mcap")           # closed with what fitted
+    assert recording.complete and recording.reading_span[0][2] > 10_000
+    assert compare(recording).identical
