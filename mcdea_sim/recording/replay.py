@@ -241,6 +241,9 @@ def compare(recording: Recording, overrides: dict | None = None) -> Comparison:
         if not keep.all():
             window_ns, window = window_ns[keep], [w[keep] for w in window]
         first = min(first, _compare_block(result, side, rec_ns, rec_val, window_ns, window[side]))
+    if not sum(result.compared) + sum(result.missing):
+        raise RecordingError(f"{recording.mcap_path}: no laser readings to compare (topics: "
+                             f"{', '.join(recording.topics) or 'none'})")
     result.first_difference_s = None if first == math.inf else float(first)
     return result
 

@@ -32,7 +32,9 @@ streamed, the samples logged are held (7 float64 per reading).
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
+import io
 import struct
 from pathlib import Path
 
@@ -90,9 +92,14 @@ class _Topic:
             from mcap.records import Schema
             from mcap_ros2.decoder import DecoderFactory
             s = self.schema
-            self._decode = DecoderFactory().decoder_for(
-                self.channel.message_encoding,
-                Schema(id=s.id, name=s.name, encoding=s.encoding, data=s.data))
+            try:   # the library prints its own complaint about a bad definition: not on our stderr
+                with contextlib.redirect_stderr(io.StringIO()):
+                    self._decode = DecoderFactory().decoder_for(
+                        self.channel.message_encoding,
+                        Schema(id=s.id, name=s.name, encoding=s.encoding, data=s.data))
+            except Exception as exc:  # noqa: BLE001 - the parser's own exception types
+                raise ConfigError(f"topic {self.channel.topic}: its {s.name} definition does not "
+                                  f"parse ({type(exc).__name__})") from exc
             if self._decode is None:
                 raise ConfigError(f"topic {self.channel.topic}: no decoder for encoding "
                                   f"{self.channel.message_encoding!r} / {s.encoding!r}")

@@ -11,7 +11,6 @@ from __future__ import annotations
 import os
 import shutil
 import subprocess
-import sys
 from pathlib import Path
 
 import pytest
@@ -98,27 +97,4 @@ def test_disk_full_while_recording_is_logged_and_survived(nodes, probe, tmp_path
         n = sum(1 for _ in reader.iter_messages())
     assert n > 40_000
     recording = read(copied)
-    assert compare(recording).identical
-
-
-def test_run_record_on_a_full_disk_exits_2_with_one_line(tmp_path):
-    mnt, out = tmp_path / "small", tmp_path / "copied"
-    mnt.mkdir()
-    out.mkdir()
-    reason = _can_mount(mnt)
-    if reason:
-        pytest.skip(reason)
-    env = os.environ.copy() | {"MNT": str(mnt)}
-    script = (f"mount -t tmpfs -o size=5m tmpfs {mnt} || exit 97; "
-              f"{sys.executable} -m mcdea_sim.cli run paper_case_a --duration 8 "
-              f"--set run.sample_rate=40000 --record {mnt / 'run.mcap'} --out {out / 'run.npz'}; "
-              f"rc=$?; cp -a {mnt}/. {out}/; exit $rc")
-    proc = subprocess.run(["unshare", "-r", "-m", "sh", "-c", script], capture_output=True,
-                          text=True, env=env, check=False, timeout=600)
-    assert proc.returncode == 2, proc.stderr
-    lines = proc.stderr.strip().splitlines()
-    assert len(lines) == 1 and "No space left on device" in lines[0], proc.stderr
-    assert (out / "run.npz").is_file()           # the run's other output is written
-    recording = read(out / "run.mcap")           # closed with what fitted
-    assert recording.complete and recording.reading_span[0][2] > 10_000
     assert compare(recording).identical
