@@ -25,7 +25,7 @@ def run_recorded(path: str, scene, sim, duration: float, progress=None):
     ``(samples, error)``: a write error (disk full) does not stop the run,
     it is returned (a :class:`RecordingError`, None if none) once the
     recording is closed."""
-    recorder = Recorder(path, scene, sim, source="offline")
+    recorder = Recorder(path, scene, sim, source="offline", wait_when_behind=True)
     error = None
     try:
         samples = record_run(sim, duration, recorder, progress=progress)

@@ -67,6 +67,8 @@ MAX_BACKLOG = 400_000
 BATCH_SAMPLES = 50_000
 #: the writer thread looks at its queue this often, s
 POLL_INTERVAL = 0.02
+#: a caller waiting for the writer (wait_when_behind) looks again this often, s
+WAIT_STEP = 0.002
 
 _STOP = object()
 DEFAULT_QOS = Qos()   # reliable, volatile, keep_last 10
@@ -135,6 +137,10 @@ class Recorder:
         recording's ``log_time_offset_ns``, every log time is that plus the
         sim time (so ``ros2 bag info`` shows the real date), and the
         ``mcdea_sim`` metadata record is written then.
+    wait_when_behind:
+        When the writer is ``max_backlog`` samples behind, wait for it
+        instead of dropping samples (an offline run: nothing is lost; a
+        real-time caller must not wait).
     on_error:
         Called once, from the writer thread, with a one-line message when
         writing fails (disk full): the recording stops, the caller goes on.
@@ -146,7 +152,7 @@ class Recorder:
                  compression: str = "zstd", flush_interval: float = FLUSH_INTERVAL,
                  fsync: bool = False, background: bool = True, max_backlog: int = MAX_BACKLOG,
                  source: str = "offline", stamp_origin=None, log_time_origin=None,
-                 on_error=None) -> None:
+                 on_error=None, wait_when_behind: bool = False) -> None:
         self.mcap_path, self.bag_dir = bag.layout(path)
         if self.bag_dir is not None:
             if self.bag_dir.exists() and (not self.bag_dir.is_dir() or any(self.bag_dir.iterdir())):
@@ -163,6 +169,7 @@ class Recorder:
         self.flush_interval = float(flush_interval)
         self.fsync = fsync
         self.max_backlog = int(max_backlog)
+        self.wait_when_behind = bool(wait_when_behind)
         self.stamp_origin = stamp_origin
         prefix = "/" + namespace.strip("/") if namespace.strip("/") else ""
         self.topics = {"reading": [prefix + t for t in READING_TOPICS],
@@ -233,16 +240,22 @@ class Recorder:
     # ---- sinks (called from the stepping loop) --------------------------------
     def on_samples(self, samples) -> None:
         """Sample sink: record readings of every row of ``samples``."""
-        n = len(samples)
+        data, valid = samples.data, np.asarray(samples.valid, dtype=bool)
+        for lo in range(0, len(data), BATCH_SAMPLES):   # bounds the writer's working memory
+            self._on_rows(data[lo:lo + BATCH_SAMPLES], valid[lo:lo + BATCH_SAMPLES])
+
+    def _on_rows(self, data: np.ndarray, valid: np.ndarray) -> None:
+        n = len(data)
         if n == 0 or self._closed:
             return
+        while (self.wait_when_behind and self.error is None and self._thread is not None
+               and self._thread.is_alive() and self._put - self._done + n > self.max_backlog):
+            time.sleep(WAIT_STEP)
         if self.error is not None or self._put - self._done + n > self.max_backlog:
             self.dropped_samples += n
             return
-        data = samples.data
         origin = 0 if self.stamp_origin is None else int(self.stamp_origin() or 0)
-        item = ("s", data[:, 0].copy(), data[:, 1].copy(), data[:, 2].copy(),
-                np.asarray(samples.valid, dtype=bool).copy(), origin)
+        item = ("s", data[:, 0].copy(), data[:, 1].copy(), data[:, 2].copy(), valid.copy(), origin)
         self._put += n
         self.max_backlog_seen = max(self.max_backlog_seen, self._put - self._done)
         self._submit(item)
