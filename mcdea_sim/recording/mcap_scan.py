@@ -158,17 +158,9 @@ class Chunk:
         s = int(self.start[k])
         return self.records[s:s + int(self.size[k])]
 
-    def fixed_payloads(self, rows: np.ndarray) -> np.ndarray | None:
-        """``(len(rows), size)`` uint8 array of the payloads of messages
-        ``rows`` when they all have one size (else None)."""
-        if not len(rows):
-            return np.zeros((0, 0), np.uint8)
-        sizes = self.size[rows]
-        size = int(sizes[0])
-        if not np.all(sizes == size):
-            return None
-        buf = np.frombuffer(self.records, np.uint8)
-        return buf[self.start[rows][:, None] + np.arange(size)]
+    def field(self, rows: np.ndarray, offset: int, dtype: str) -> np.ndarray:
+        """The ``dtype`` value at byte ``offset`` of the data of messages ``rows``."""
+        return _gather(np.frombuffer(self.records, np.uint8), self.start[rows] + offset, dtype)
 
 
 # ---- record parsing -----------------------------------------------------------------------
@@ -293,9 +285,32 @@ def chunk_records(body: bytes) -> bytes:
     return records
 
 
+def _strided(raw, dt: np.dtype, first: int, stride: int, n: int) -> np.ndarray:
+    return np.ndarray((n,), dt, buffer=raw, offset=first, strides=(stride,)).copy()
+
+
 def _gather(buf: np.ndarray, pos: np.ndarray, dtype: str) -> np.ndarray:
-    width = np.dtype(dtype).itemsize
-    return np.ascontiguousarray(buf[pos[:, None] + np.arange(width)]).view(dtype).ravel()
+    """Little-endian values of ``dtype`` at byte offsets ``pos`` of ``buf``.
+
+    Offsets in a constant stride, or alternating between two (two channels
+    interleaved, as this project's recorder writes), are read as strided
+    views (memory speed); others with a 2-D fancy index (several times slower)."""
+    dt = np.dtype(dtype)
+    raw = buf.data if isinstance(buf, np.ndarray) else memoryview(buf)
+    n = len(pos)
+    if n == 0:
+        return np.zeros(0, dt)
+    for period in (1, 2):
+        if n >= 2 * period:
+            steps = pos[period:] - pos[:-period]
+            stride = int(steps[0])
+            if stride > 0 and np.all(steps == stride):
+                out = np.empty(n, dt)
+                for k in range(period):
+                    count = len(range(k, n, period))
+                    out[k::period] = _strided(raw, dt, int(pos[k]), stride, count)
+                return out
+    return np.ascontiguousarray(np.asarray(buf)[pos[:, None] + np.arange(dt.itemsize)]).view(dt).ravel()
 
 
 def _walk_records(records: bytes, lo: int, hi: int, messages: list, others: list) -> None:
@@ -357,7 +372,9 @@ def _indexed_offsets(records: bytes, buf: np.ndarray, index: dict, others: list)
     parts = [pairs[1::2].astype(np.int64) for pairs in index.values()]
     if not parts:
         return None
-    offsets = np.unique(np.concatenate(parts))
+    offsets = np.sort(np.concatenate(parts))     # (np.unique hashes: 20 times slower here)
+    if len(offsets) > 1 and np.any(offsets[1:] == offsets[:-1]):
+        offsets = offsets[np.concatenate([[True], offsets[1:] != offsets[:-1]])]
     if not len(offsets) or offsets[0] < 0 or offsets[-1] + _MSG_HEAD > n:
         return None
     if not np.all(buf[offsets] == OP_MESSAGE):

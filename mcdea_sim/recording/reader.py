@@ -280,15 +280,23 @@ def read(path: str | Path, allow_truncated: bool = False) -> Recording:
                      found.damage, reading_channels)
 
 
+def range_layout(chunk: Chunk, rows: np.ndarray) -> np.dtype | None:
+    """The packed layout of the Range messages ``rows`` when they all share
+    the first one's (this project's CDR layout, one frame id length), else None."""
+    sizes = chunk.size[rows]
+    _, frame_id, _ = cdr.unpack_range(chunk.data(int(rows[0])))
+    dtype = cdr.range_payload_dtype(frame_id)
+    if np.all(sizes == dtype.itemsize) and chunk.data(int(rows[0]))[:4] == cdr.ENCAPSULATION:
+        return dtype
+    return None
+
+
 def _decode_ranges(mcap_path: Path, chunk: Chunk, rows: np.ndarray) -> np.ndarray:
     """Range values (float32) of the CDR ``sensor_msgs/msg/Range`` messages ``rows``."""
     try:
-        payloads = chunk.fixed_payloads(rows)
-        if payloads is not None and payloads.shape[1] >= 16:
-            _, frame_id, _ = cdr.unpack_range(chunk.data(int(rows[0])))
-            dtype = cdr.range_payload_dtype(frame_id)
-            if payloads.shape[1] == dtype.itemsize:
-                return np.ascontiguousarray(payloads).view(dtype).ravel()["range"].copy()
+        dtype = range_layout(chunk, rows)
+        if dtype is not None:
+            return chunk.field(rows, dtype.fields["range"][1], "<f4")
         return np.array([cdr.unpack_range(chunk.data(r))[2] for r in rows.tolist()],
                         dtype=np.float32)
     except (struct.error, ValueError, UnicodeDecodeError) as exc:

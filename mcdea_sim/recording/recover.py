@@ -55,12 +55,18 @@ class _Pool:
         self.length = np.concatenate([self.length, chunk.size[keep] + _HEAD])
 
     def take(self, rows: np.ndarray) -> tuple[bytes, np.ndarray, np.ndarray, np.ndarray]:
-        """Records ``rows`` back to back: ``(bytes, channels, log times, offsets)``."""
-        lengths = self.length[rows]
+        """Records ``rows`` back to back: ``(bytes, channels, log times, offsets)``.
+        Runs of records that lie back to back in the pool are copied as one slice."""
+        starts, lengths = self.start[rows], self.length[rows]
         out_start = (np.cumsum(lengths) - lengths).astype(np.int64)
-        total = int(lengths.sum())
-        src = np.repeat(self.start[rows] - out_start, lengths) + np.arange(total, dtype=np.int64)
-        return self.data[src].tobytes(), self.channel[rows], self.log[rows], out_start
+        if not len(rows):
+            return b"", self.channel[rows], self.log[rows], out_start
+        breaks = np.flatnonzero(starts[1:] != starts[:-1] + lengths[:-1]) + 1
+        firsts = np.concatenate([[0], breaks]).tolist()
+        lasts = (np.concatenate([breaks, [len(rows)]]) - 1).tolist()
+        view = memoryview(self.data)
+        data = b"".join(view[int(starts[a]):int(starts[b] + lengths[b])] for a, b in zip(firsts, lasts))
+        return data, self.channel[rows], self.log[rows], out_start
 
     def keep_only(self, rows: np.ndarray) -> None:
         data, channel, log, start = self.take(rows)

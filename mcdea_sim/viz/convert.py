@@ -97,7 +97,7 @@ class _Topic:
                     self._decode = DecoderFactory().decoder_for(
                         self.channel.message_encoding,
                         Schema(id=s.id, name=s.name, encoding=s.encoding, data=s.data))
-            except Exception as exc:  # noqa: BLE001 - the parser's own exception types
+            except Exception as exc:
                 raise ConfigError(f"topic {self.channel.topic}: its {s.name} definition does not "
                                   f"parse ({type(exc).__name__})") from exc
             if self._decode is None:
@@ -208,13 +208,12 @@ def _decode_rows(topic: _Topic, chunk, rows: np.ndarray, offset: int | None, par
     log_s = (chunk.log_time[rows] - (offset or 0)) * NS
     if topic.kind == "reading":
         if topic.fast:
-            payloads = chunk.fixed_payloads(rows)
-            _, frame_id, _ = cdr.unpack_range(chunk.data(int(rows[0])))
-            dtype = cdr.range_payload_dtype(frame_id)
-            if payloads is not None and payloads.shape[1] == dtype.itemsize:
-                view = np.ascontiguousarray(payloads).view(dtype).ravel()
-                stamps = view["sec"].astype(np.int64) * 1_000_000_000 + view["nanosec"]
-                ranges = view["range"]
+            from ..recording.reader import range_layout
+            dtype = range_layout(chunk, rows)
+            if dtype is not None:
+                sec = chunk.field(rows, dtype.fields["sec"][1], "<i4").astype(np.int64)
+                stamps = sec * 1_000_000_000 + chunk.field(rows, dtype.fields["nanosec"][1], "<u4")
+                ranges = chunk.field(rows, dtype.fields["range"][1], "<f4")
             else:
                 unpacked = [cdr.unpack_range(chunk.data(r)) for r in rows.tolist()]
                 stamps = np.array([u[0] for u in unpacked], np.int64)
