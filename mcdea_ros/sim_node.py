@@ -236,7 +236,9 @@ class SimNode(Node):
                 frame_ids=self.frame_ids,
                 reading_qos=Qos.from_profile(READING_QOS), command_qos=Qos.from_profile(self.command_qos),
                 source="node", stamp_origin=lambda: self.origin_ns,
-                log_time_origin=self._log_time_origin, on_error=self.get_logger().error)
+                log_time_origin=self._log_time_origin, on_error=self.get_logger().error,
+                # free run owes nothing to the wall clock: wait for the writer, lose nothing
+                wait_when_behind=self.clock_mode == "free_run")
             self.sample_sinks.append(self.recorder.on_samples)
             self.command_sinks.append(self.recorder.on_command)
         if p["rerun_path"] or p["rerun_url"]:   # logged by a background thread of mcdea_sim.viz

@@ -49,6 +49,8 @@ MAX_EXTENSIONS = 10_000
 #: replayed samples kept behind the recorded readings being compared, s of sim time
 #: (readings out of time order by more than this count as not replayed)
 KEEP_S = 1.0
+#: the replay is advanced this far at a time, s of sim time (bounds its memory across gaps)
+STEP_S = 0.5
 
 
 def record_run(sim: Simulator, duration: float, recorder, commands=(), progress=None,
@@ -218,8 +220,10 @@ def compare(recording: Recording, overrides: dict | None = None) -> Comparison:
     """Re-simulate ``recording`` and compare the readings sample by sample.
 
     Streams: the recorded readings a chunk at a time, the replay advanced
-    as far as they reach and kept for :data:`KEEP_S` behind them, so memory
-    does not grow with the recording's length."""
+    as far as they reach (:data:`STEP_S` at a time) and kept for
+    :data:`KEEP_S` behind them, so memory does not grow with the
+    recording's length: about (``KEEP_S`` + ``STEP_S`` + one chunk's time
+    span) x sample rate x 16 B, plus the chunk being read."""
     scene, sim, commands = replay_simulator(recording, overrides)
     result = Comparison(scene.integrator.label(), recording.info.get("integrator", ""),
                         len(commands), [0, 0], [0, 0], [0, 0], [0.0, 0.0], [0, 0], None)
@@ -228,16 +232,27 @@ def compare(recording: Recording, overrides: dict | None = None) -> Comparison:
     window = [np.zeros(0, np.float32), np.zeros(0, np.float32)]
     first = math.inf
     for side, rec_ns, rec_val in recording.iter_readings():
-        parts = [p for p in replay.until(float(rec_ns.max()) / 1e9) if len(p)]
-        if parts:
-            new = Samples.concat(parts)
-            window_ns = np.concatenate([window_ns, cdr.seconds_to_ns(new.t)])
-            for k in (0, 1):
-                r = displacement_to_range(new.data[:, 1 + k], k, scene.sensor, new.valid)
-                window[k] = np.concatenate([window[k], r.astype(np.float32)])
-            order = np.argsort(window_ns, kind="stable")
-            window_ns, window = window_ns[order], [w[order] for w in window]
-        keep = window_ns >= int(rec_ns.min()) - int(KEEP_S * 1e9)
+        horizon = int(rec_ns.min()) - int(KEEP_S * 1e9)     # replayed samples kept from here
+        t_end = float(rec_ns.max()) / 1e9
+        reached = max(replay.last_t, horizon / 1e9)
+        while True:   # in steps, so a gap in the recording is replayed in bounded memory
+            target = min(t_end, reached + STEP_S)
+            reached = max(target, replay.last_t)
+            parts = [p for p in replay.until(target) if len(p)]
+            if parts:
+                new = Samples.concat(parts)
+                new_ns = cdr.seconds_to_ns(new.t)
+                fresh = new_ns >= horizon
+                window_ns = np.concatenate([window_ns, new_ns[fresh]])
+                for k in (0, 1):
+                    r = displacement_to_range(new.data[fresh, 1 + k], k, scene.sensor,
+                                              new.valid[fresh])
+                    window[k] = np.concatenate([window[k], r.astype(np.float32)])
+            if target >= t_end:
+                break
+        order = np.argsort(window_ns, kind="stable")
+        window_ns, window = window_ns[order], [w[order] for w in window]
+        keep = window_ns >= horizon
         if not keep.all():
             window_ns, window = window_ns[keep], [w[keep] for w in window]
         first = min(first, _compare_block(result, side, rec_ns, rec_val, window_ns, window[side]))
