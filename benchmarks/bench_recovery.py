@@ -11,8 +11,9 @@ reader command runs ``--runs`` times as its own process under GNU ``time``:
 * ``mcdea-sim rerun-convert BAG OUT.rrd`` (only up to ``--convert-max``
   minutes: it holds and logs every sample, see the README),
 
-and prints the median wall time, the median peak resident memory, and the
-real-time factor (recorded seconds per wall second). Baselines measured in
+and prints the median wall time, CPU time (user + system: on a shared
+machine the wall time includes waiting for a core), peak resident memory,
+and the real-time factors (recorded seconds per wall / CPU second). Baselines measured in
 the same run: the peak memory of a process that only imports the reader and
 loads the scene's kernel (what every command costs before it reads a byte),
 and the ``mcap`` library's ``StreamReader`` iterating the shortest
@@ -38,15 +39,16 @@ VENV_BIN = Path(sys.executable).parent
 RATE = 40_000.0
 
 
-def timed(cmd: list[str]) -> tuple[float, int, str]:
-    """Wall s, peak RSS kB and stdout of ``cmd`` run under GNU time."""
+def timed(cmd: list[str]) -> tuple[float, int, str, float]:
+    """Wall s, peak RSS kB, stdout and CPU s (user + system) of ``cmd``
+    run under GNU time."""
     with tempfile.NamedTemporaryFile("r", suffix=".time") as out:
-        proc = subprocess.run(["/usr/bin/time", "-o", out.name, "-f", "%e %M"] + cmd,
+        proc = subprocess.run(["/usr/bin/time", "-o", out.name, "-f", "%e %M %U %S"] + cmd,
                               capture_output=True, text=True, check=False)
-        wall, rss = out.read().split()[-2:]
+        wall, rss, user, system = out.read().split()[-4:]
     if proc.returncode not in (0,):
         raise RuntimeError(f"{' '.join(cmd)}: exit {proc.returncode}: {proc.stderr[-500:]}")
-    return float(wall), int(rss), proc.stdout
+    return float(wall), int(rss), proc.stdout, float(user) + float(system)
 
 
 def make_offline(path: Path, minutes: float) -> float:
@@ -109,10 +111,12 @@ def main() -> None:
             "s.simulator(sample_period=1 / 40000).advance(0.001)")]
     baseline = [timed(base) for _ in range(args.runs)]
     out = {"baseline_import_and_kernel": {"wall_s": statistics.median(b[0] for b in baseline),
+                                          "cpu_s": statistics.median(b[3] for b in baseline),
                                           "peak_rss_mb": statistics.median(b[1] for b in baseline) / 1024},
            "source": args.source, "rows": []}
-    print(f"baseline (imports + kernel): {out['baseline_import_and_kernel']['wall_s']:.2f} s, "
-          f"{out['baseline_import_and_kernel']['peak_rss_mb']:.0f} MB", flush=True)
+    b = out["baseline_import_and_kernel"]
+    print(f"baseline (imports + kernel): {b['wall_s']:.2f} s wall, {b['cpu_s']:.2f} s CPU, "
+          f"{b['peak_rss_mb']:.0f} MB", flush=True)
     for minutes in args.minutes:
         bag = work / f"rec_{minutes:g}min.mcap"
         if not bag.exists():
@@ -141,17 +145,16 @@ def main() -> None:
                 assert "bit-identical" in runs[-1][2], runs[-1][2]
             wall = statistics.median(r[0] for r in runs)
             rss = statistics.median(r[1] for r in runs) / 1024
-            start_cost = out["baseline_import_and_kernel"]["wall_s"]
+            cpu = statistics.median(r[3] for r in runs)
             row = {"minutes": minutes, "recorded_s": recorded_s, "file_mb": size_mb,
-                   "command": name, "wall_s": wall, "peak_rss_mb": rss,
-                   "times_real_time": recorded_s / wall,
-                   "times_real_time_after_start": recorded_s / max(wall - start_cost, 1e-9),
+                   "command": name, "wall_s": wall, "cpu_s": cpu, "peak_rss_mb": rss,
+                   "times_real_time_wall": recorded_s / wall,
+                   "times_real_time_cpu": recorded_s / cpu,
                    "walls": [r[0] for r in runs]}
             out["rows"].append(row)
-            print(f"{recorded_s:7.0f} s {size_mb:7.0f} MB  {name:18s} {wall:8.1f} s "
-                  f"({row['times_real_time']:5.1f}x real time, "
-                  f"{row['times_real_time_after_start']:5.1f}x after the start-up)  "
-                  f"peak {rss:6.0f} MB", flush=True)
+            print(f"{recorded_s:7.0f} s {size_mb:7.0f} MB  {name:18s} {wall:7.1f} s wall "
+                  f"({row['times_real_time_wall']:5.1f}x real time), {cpu:7.1f} s CPU "
+                  f"({row['times_real_time_cpu']:5.1f}x)  peak {rss:6.0f} MB", flush=True)
         for leftover in (work / "recovered.mcap", work / "out.rrd"):
             if leftover.exists():
                 leftover.unlink()

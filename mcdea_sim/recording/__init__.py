@@ -4,8 +4,11 @@
   voltage command, written by a background thread to a ROS 2 MCAP file or
   bag directory (``bag.py``), with our own fast MCAP writer
   (``mcap_writer.py``) and CDR packers (``cdr.py``).
-* :func:`read`, :func:`recover` (``reader.py``): decode a recording, clear
-  errors for corrupt or truncated files, rebuild a truncated file.
+* :func:`read` (``reader.py``, streaming scan in ``mcap_scan.py``): what a
+  recording holds, its readings a chunk at a time, one clear error for a
+  damaged, truncated or foreign file;
+* :func:`recover` (``recover.py``): every intact record of any MCAP
+  writer's damaged or truncated file, in log-time order, into a new one.
 * :func:`record_run`, :func:`resimulate`, :func:`compare` (``replay.py``):
   offline recording and bit-identical lockstep replay.
 """

@@ -103,7 +103,7 @@ def cmd_recover(args) -> int:
     if args.json:
         print(json.dumps(result, indent=2))
         return 0
-    state = "was complete" if result["complete_input"] else f"stopped at: {result['stopped_at']}"
+    state = "was complete" if result["complete_input"] else f"not complete: {result['stopped_at']}"
     print(f"{args.output}: {result['messages']} messages recovered, log time "
           f"{result['start_time_ns'] / 1e9:.6f} .. {result['end_time_ns'] / 1e9:.6f} s "
           f"(input {state})")

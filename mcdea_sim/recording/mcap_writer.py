@@ -12,7 +12,9 @@ the files with ``mcap``'s reader (CRCs checked) and with ``rosbags``.
 
 Crash safety: :meth:`McapWriter.flush_chunk` closes the open chunk and
 writes it to the file; everything before the last written chunk survives a
-SIGKILL and can be recovered (:func:`mcdea_sim.recording.bag.recover`).
+SIGKILL and can be recovered (:func:`mcdea_sim.recording.recover.recover`);
+after a write error :meth:`McapWriter.rollback` continues from the last
+complete record, so :meth:`McapWriter.finish` can still close the file.
 """
 
 from __future__ import annotations

@@ -1,17 +1,18 @@
 """The recorder: a sink for every simulator sample and every voltage command.
 
 What a recording holds (ROS 2 MCAP; topic names relative to the node's
-namespace, default ``/``):
+namespace, default ``/``); log time = sim time + ``log_time_offset_ns``
+(0 offline; a node's: the ROS time of sim time 0, see ``log_time_origin``):
 
-==========================  ===============================  ==========================
-topic                       type                             log time
-==========================  ===============================  ==========================
-``/membrane_I/voltage``     ``std_msgs/msg/Float64``         sim time at receipt
-``/membrane_II/voltage``    ``std_msgs/msg/Float64``         sim time at receipt
-``/laser_I/range``          ``sensor_msgs/msg/Range``        sample sim time (= stamp)
-``/laser_II/range``         ``sensor_msgs/msg/Range``        sample sim time (= stamp)
-``/mcdea/applied_command``  ``std_msgs/msg/Float64MultiArray``  sim time of the change
-==========================  ===============================  ==========================
+==========================  ==================================  =====================
+topic                       type                                log time (sim time of)
+==========================  ==================================  =====================
+``/membrane_I/voltage``     ``std_msgs/msg/Float64``            receipt
+``/membrane_II/voltage``    ``std_msgs/msg/Float64``            receipt
+``/laser_I/range``          ``sensor_msgs/msg/Range``           the sample
+``/laser_II/range``         ``sensor_msgs/msg/Range``           the sample
+``/mcdea/applied_command``  ``std_msgs/msg/Float64MultiArray``  the change
+==========================  ==================================  =====================
 
 The voltage topics hold the commands as received, the laser topics a
 reading for *every* sample at the simulator's sample rate (the node's
@@ -30,7 +31,10 @@ a background thread converts, packs and writes, closing a chunk at least
 every ``flush_interval`` seconds of wall time, so a crash loses at most
 about that much. The stepping loop never waits on the disk. If the writer
 falls more than ``max_backlog`` samples behind, new samples are dropped and
-counted (:attr:`Recorder.dropped_samples`), never blocking the caller.
+counted (:attr:`Recorder.dropped_samples`), never blocking the caller
+(unless ``wait_when_behind``: an offline run). A write error (disk full)
+stops the recording, never the caller; :meth:`Recorder.close` then cuts
+the file back to its last complete chunk and finishes it there.
 """
 
 from __future__ import annotations
