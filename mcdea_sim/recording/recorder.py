@@ -391,6 +391,8 @@ class Recorder:
         self.commands_written += 1
 
     def _maybe_flush(self, force: bool = False) -> None:
+        if self.error is not None:   # nothing more is written after a write error
+            return
         now = time.monotonic()
         if force or now - self._last_flush >= self.flush_interval:
             if self._writer.pending_bytes:
