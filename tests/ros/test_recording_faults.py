@@ -98,3 +98,22 @@ def test_disk_full_while_recording_is_logged_and_survived(nodes, probe, tmp_path
     assert n > 40_000
     recording = read(copied)
     assert compare(recording).identical
+
+
+def test_replay_node_refuses_a_damaged_recording_in_one_line(ros_domain, tmp_path):
+    from mcdea_sim import scenes
+    from mcdea_sim.recording import Recorder, record_run
+    scene = scenes.load("minimal")
+    sim = scene.simulator(sample_period=1e-3)
+    with Recorder(tmp_path / "good.mcap", scene, sim) as rec:
+        record_run(sim, 0.5, rec, commands=[(0.2, 0, 100.0)])
+    data = (tmp_path / "good.mcap").read_bytes()
+    (tmp_path / "cut.mcap").write_bytes(data[:len(data) // 2])
+    (tmp_path / "junk.mcap").write_bytes(b"\x89MCAP0\r\n" + bytes(range(256)) * 4)
+    for name, needle in (("cut.mcap", "truncated"), ("junk.mcap", "not an MCAP recording")):
+        proc = subprocess.run([str(VENV_BIN / "mcdea_replay_node"), "--ros-args", "-p",
+                               f"bag:={tmp_path / name}"], capture_output=True, text=True,
+                              env=os.environ.copy(), timeout=120, check=False)
+        lines = [line for line in proc.stderr.strip().splitlines() if line.strip()]
+        assert proc.returncode == 2, proc.stderr
+        assert len(lines) == 1 and needle in lines[0] and "Traceback" not in proc.stderr, proc.stderr
