@@ -430,7 +430,9 @@ def test_fuzzed_recordings_never_crash_a_reader(small, tmp_path, capsys, flips, 
 
 # ---- run --record on a full disk -------------------------------------------------------------------
 def test_run_record_on_a_full_disk_exits_2_with_one_line(tmp_path):
-    """A 5 MB tmpfs in a private mount namespace (skipped where that cannot be mounted)."""
+    """A 12 MB tmpfs in a private mount namespace (skipped where that cannot be mounted):
+    room for the first chunk and its Message Index (up to 16 MB of records, about 8 MB
+    on disk), not for the 8 s run."""
     mnt, out = tmp_path / "small", tmp_path / "copied"
     mnt.mkdir()
     out.mkdir()
@@ -440,7 +442,7 @@ def test_run_record_on_a_full_disk_exits_2_with_one_line(tmp_path):
                            capture_output=True, text=True, check=False)
     if probe.returncode != 0:
         pytest.skip(f"cannot mount a tmpfs in a private namespace: {probe.stderr.strip()[:200]}")
-    script = (f"mount -t tmpfs -o size=5m tmpfs {mnt} || exit 97; "
+    script = (f"mount -t tmpfs -o size=12m tmpfs {mnt} || exit 97; "
               f"{sys.executable} -m mcdea_sim.cli run paper_case_a --duration 8 "
               f"--set run.sample_rate=40000 --record {mnt / 'run.mcap'} --out {out / 'run.npz'}; "
               f"rc=$?; cp -a {mnt}/. {out}/; exit $rc")
