@@ -37,7 +37,9 @@ recordings (ours: float32 readings) they come out too small.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
+import io
 import math
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -215,7 +217,10 @@ def _library_read(mcap_path: Path, wanted: Mapping[str, str]):
     """Readings ``(log ns, stamp ns, range)`` per side, applied-command rows,
     commands ``(log ns, side, volts)``, the topic of each role and every
     topic, by the mcap library (any ROS 2 writer's bag)."""
-    messages = _mcap_messages(mcap_path)
+    # mcap_ros2's message-definition parser prints its own complaint about a
+    # damaged definition before raising: the one-line error below is enough
+    with contextlib.redirect_stderr(io.StringIO()):
+        messages = _mcap_messages(mcap_path)
     available = sorted({m[1] for m in messages})
     found = {role: _match_topic(name, available, name != TOPIC_ROLES[role])
              for role, name in wanted.items()}
@@ -253,9 +258,10 @@ def _own_read(path: str | Path):
     with mcap_ros2, README)."""
     from .recording import read
     recording = read(path)
-    readings = [(log, log, value.astype(float)) for log, value in recording.readings]
-    commands = [(int(log), side, float(v)) for side, (times, volts) in enumerate(recording.commands)
-                for log, v in zip(times, volts)]
+    offset = recording.log_offset_ns    # read() gives sim time: back to log times, as the library
+    readings = [(ns + offset, ns + offset, value.astype(float)) for ns, value in recording.readings]
+    commands = [(int(ns) + offset, side, float(v))
+                for side, (times, volts) in enumerate(recording.commands) for ns, v in zip(times, volts)]
     found = {}
     for role, name in TOPIC_ROLES.items():
         found[role] = _match_topic(name, list(recording.topics), False)
@@ -305,13 +311,15 @@ def read_measurements(path: str | Path, scene: str | Path | None = None,
                        "--topics laser_I=/name)")
 
     if ours:
-        time_base = "log time (sim time)"
+        time_base = "log time - log_time_offset_ns (sim time)"
         t0 = float(info.get("initial_time_s", "0.0"))
         period = float(info["sample_period_s"])
-        readings_t = [log / 1e9 for log, _, _ in raw_readings]
+        offset = int(info.get("log_time_offset_ns", "0"))   # a node's recording logs ROS time
+        readings_t = [(log - offset) / 1e9 for log, _, _ in raw_readings]
         if scene is None:
-            recording = Recording(Path(path), mcap_path, True, "ros2", {}, info, [], [],
-                                  np.zeros((0, 5)), True)
+            recording = Recording(Path(path), mcap_path, True, "ros2", {}, info,
+                                  commands=[], applied=np.zeros((0, 5)), log_times_ordered=True,
+                                  reading_span=[(0, 0, 0), (0, 0, 0)])
             sim_scene = replay.replay_scene(recording, dict(overrides or {}))
             initial = "the recorded scene's"
         else:
@@ -319,7 +327,7 @@ def read_measurements(path: str | Path, scene: str | Path | None = None,
         if len(applied):    # the float64 sim times of /mcdea/applied_command, as replay
             commands = [(float(r[1]), int(r[0]), float(r[3])) for r in applied if r[4]]
         else:
-            commands = [(log / 1e9, side, v) for log, side, v in raw_commands]
+            commands = [((log - offset) / 1e9, side, v) for log, side, v in raw_commands]
     else:
         if scene is None:
             raise FitError(f"{mcap_path}: not a recording of mcdea-sim (no '{METADATA_NAME}' "

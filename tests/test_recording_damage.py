@@ -37,7 +37,7 @@ from mcap.records import Channel, Message
 
 RATE = 40_000.0
 COMMANDS = [(0.0213, 0, 1200.0), (0.05, 1, 800.0), (0.0871, 0, 0.0)]
-READER_COMMANDS = ("replay", "recover", "rerun-convert")
+READER_COMMANDS = ("replay", "recover", "rerun-convert", "fit")
 
 
 # ---- the corpus ---------------------------------------------------------------------------
@@ -408,7 +408,8 @@ def test_fuzzed_recordings_never_crash_a_reader(small, tmp_path, capsys, flips, 
         if out.exists():
             out.unlink()
         argv = {"replay": ["replay", path, "--compare"], "recover": ["recover", path, out],
-                "rerun-convert": ["rerun-convert", path, out]}[command]
+                "rerun-convert": ["rerun-convert", path, out],
+                "fit": ["fit", path, "--params", "effects.viscosity.eta"]}[command]
         tracemalloc.start()
         try:
             code, _, err = run_cli(capsys, *argv)
