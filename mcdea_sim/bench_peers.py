@@ -23,8 +23,11 @@ scaled, so the error measure is the same as ours.
 
 from __future__ import annotations
 
+import contextlib
 import importlib.metadata
 import math
+import os
+import sys
 import time
 
 import numpy as np
@@ -251,10 +254,31 @@ def numbalsoda_run(model: Model, signals, y0: np.ndarray, grid: np.ndarray, meth
     t_eval = np.concatenate([[0.0], grid])
     atol = atol_per_rtol * rtol
     solver = numbalsoda.dop853 if method == "dop853" else numbalsoda.lsoda
-    out, ok = solver(function.address, to_heyoka_state(y0), t_eval, data=u, rtol=rtol, atol=atol)
+    # mxstep: steps between two output times (its default, 10 000, is too few
+    # for the 120 s sweep's first interval at tight tolerances)
+    with _stdout_to_stderr():       # its Fortran-style messages would mix into --json
+        out, ok = solver(function.address, to_heyoka_state(y0), t_eval, data=u, rtol=rtol,
+                         atol=atol, mxstep=MXSTEP)
     if not ok:
         return np.full((len(grid), 3), np.nan), -1
     return np.column_stack([grid, out[1:, 0], out[1:, 1]]), -1
+
+
+#: numbalsoda's step limit between output times
+MXSTEP = 10**8
+
+
+@contextlib.contextmanager
+def _stdout_to_stderr():
+    """File descriptor 1 sent to 2 for the duration (C code printing)."""
+    sys.stdout.flush()
+    saved = os.dup(1)
+    try:
+        os.dup2(2, 1)
+        yield
+    finally:
+        os.dup2(saved, 1)
+        os.close(saved)
 
 
 def timed(run, repeats: int) -> float:
