@@ -180,7 +180,8 @@ def heyoka_run(ta, y0: np.ndarray, grid: np.ndarray, batch: int = 1) -> tuple[np
 
 
 # ---- numbalsoda ----------------------------------------------------------------------
-_CFUNCS: dict[int, object] = {}
+#: cfuncs by the model's generated source (one per set of effects)
+_CFUNCS: dict[str, object] = {}
 
 
 def numbalsoda_function(model: Model):
@@ -190,7 +191,7 @@ def numbalsoda_function(model: Model):
     from numbalsoda import lsoda_sig
 
     from .integrators import METHODS, kernels
-    key = id(model.source)
+    key = model.source
     if key in _CFUNCS:
         return _CFUNCS[key]
     rhs = kernels.build(model, METHODS["dop853"]).rhs

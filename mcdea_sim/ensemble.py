@@ -128,10 +128,10 @@ class Ensemble:
         exact = np.array([1 if r.exact else 0 for r in requests], dtype=np.int64)
         sample_dt = np.array([g.sample_period for g in integrators])
         rows = max(r.rows for r in requests)
-        out = _blocks([np.zeros((rows, len(SAMPLE_COLUMNS)))] * n)
-        stages = _blocks([g.workspace[0] for g in integrators])
-        work = _blocks([g.workspace[1] for g in integrators])
-        mat = _blocks([g.workspace[2] for g in integrators])
+        out = np.zeros((n, rows, len(SAMPLE_COLUMNS)))
+        stages = np.stack([g.workspace[0] for g in integrators])
+        work = np.stack([g.workspace[1] for g in integrators])
+        mat = np.stack([g.workspace[2] for g in integrators])
         info = _rows([np.zeros(5)] * n)
         active = np.ones(n, dtype=np.int64)
         first.kernels.advance_ensemble(y, state, ctrl, first.model.state_scale, u, t_end, exact,
@@ -142,40 +142,21 @@ class Ensemble:
             g.state[:] = state[row, :g.state.shape[0]]
             sim.inputs[:] = u[row, :sim.inputs.shape[0]]   # latched flags the loop changed
             own_stages, own_work, own_mat = g.workspace
-            own_stages[:] = stages[row, :own_stages.shape[0]]
-            own_work[:] = work[row, :own_work.shape[0]]
-            own_mat[:] = mat[row, :own_mat.shape[0]]
+            own_stages[:] = stages[row]
+            own_work[:] = work[row]
+            own_mat[:] = mat[row]
             # a lane may fill more rows than it asked for (room is the largest
             # request): the samples are the same ones a single call writes later
             replies.append((Integrator.result_of(info[row]), out[row]))
         return replies
 
 
-#: bytes kept free between two lanes' data: one cache line, so that lanes on
-#: different threads never write into the same line (false sharing made
-#: two threads four times slower than one)
-_GAP_BYTES = 64
-
-
 def _rows(vectors: list[np.ndarray]) -> np.ndarray:
-    """One row per lane, each padded by a cache line (the loop only reads the
-    first entries of its row)."""
-    width = max(v.shape[0] for v in vectors) + _GAP_BYTES // 8
-    out = np.zeros((len(vectors), width))
+    """One row per lane, zero-padded to the longest (the loop reads only the
+    first entries of its row: inputs differ in length with piecewise drives)."""
+    out = np.zeros((len(vectors), max(v.shape[0] for v in vectors)))
     for i, v in enumerate(vectors):
         out[i, :v.shape[0]] = v
-    return out
-
-
-def _blocks(blocks: list[np.ndarray]) -> np.ndarray:
-    """Lane blocks stacked along a new first axis, each padded along its
-    first axis by at least a cache line."""
-    first = blocks[0]
-    row_bytes = max(1, int(np.prod(first.shape[1:]))) * 8
-    pad = -(-_GAP_BYTES // row_bytes)
-    out = np.zeros((len(blocks), first.shape[0] + pad, *first.shape[1:]))
-    for i, block in enumerate(blocks):
-        out[i, :block.shape[0]] = block
     return out
 
 

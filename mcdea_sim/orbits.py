@@ -318,18 +318,13 @@ def period_map(setup: Setup, y0: np.ndarray, t0: float, duration: float, steps: 
                 y[j] += sign * delta[j]
                 starts.append(y)
     integ = _integrator(model)
-    ctrl, state = integ.ctrl, integ.state
     ends = np.zeros((len(starts), n))
     TRAJECTORIES[0] += len(starts)
     sampled = None
     for i, start in enumerate(starts):
         u = setup.inputs.copy()
         # the step is set per call (the fixed grid j * h from t = 0)
-        ctrl[K.C_H_FIXED] = h
-        ctrl[K.C_H_MAX] = h
-        ctrl[K.C_H_MIN] = h / 2**K.MAX_HALVINGS
-        state[K.S_H] = h
-        state[K.S_HCUR] = h
+        integ.set_fixed_step(h)
         integ.sample_period = 0.0
         integ.reset(t0, start)
         if i == 0 and samples_per_period > 0:

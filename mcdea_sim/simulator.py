@@ -253,12 +253,7 @@ class Simulator:
         elif needed > self.substeps:
             self.substeps = needed
             h = self.spec.step / needed
-            ctrl, state = self.integrator.ctrl, self.integrator.state
-            ctrl[K.C_H_FIXED] = h
-            ctrl[K.C_H_MAX] = h
-            ctrl[K.C_H_MIN] = h / 2**K.MAX_HALVINGS
-            state[K.S_HCUR] = h
-            state[K.S_H] = h
+            self.integrator.set_fixed_step(h)
             self._record(guards.STEP_REDUCED, self.t,
                          f"{self.spec.method} step {self.spec.step:g} s unstable or unresolved "
                          f"(fastest eigenvalue {fastest:.4g} 1/s, drive {drive_hz:g} Hz): "

@@ -138,6 +138,15 @@ class Integrator:
         self.invalidate()
         self.set_sample_period(self.sample_period)
 
+    def set_fixed_step(self, h: float) -> None:
+        """Fixed steps of ``h`` from now on (the grid ``j * h``; halving of a
+        step that hits a guard still allowed ``MAX_HALVINGS`` times)."""
+        self.ctrl[K.C_H_FIXED] = h
+        self.ctrl[K.C_H_MAX] = h
+        self.ctrl[K.C_H_MIN] = h / 2**K.MAX_HALVINGS
+        self.state[K.S_H] = h
+        self.state[K.S_HCUR] = h
+
     def invalidate(self) -> None:
         """Inputs changed: the last stage can no longer serve as the next first."""
         self.state[K.S_FSAL] = 0.0
