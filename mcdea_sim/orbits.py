@@ -34,7 +34,6 @@ from collections.abc import Callable, Sequence
 
 import numpy as np
 
-from . import effects as effect_registry
 from . import scenes, stability
 from .integrators import FixedStep, Integrator
 from .integrators import kernels as K
@@ -198,33 +197,20 @@ class ParameterSpace:
         few recent ones kept: a corrector comes back to the same values)."""
         key = tuple(sorted((k, float(v)) for k, v in values.items() if not self.is_drive(k)))
         if key not in self._scenes:
-            if not key:
-                scene = self.scene
-                model = scene.model()
-            else:
-                try:
-                    scene = scenes.with_overrides(self.scene, dict(key))
-                except ConfigError as exc:
-                    raise OrbitFailure(f"parameter outside its allowed range ({exc})") from exc
-                # a model of its own, not scenes.build_model: that cache keeps
-                # every value a continuation passes through
-                effects = [effect_registry.create(e.name, dataclasses.asdict(e.params))
-                           for e in scene.effects]
-                model = Model(scene.device, effects)
+            try:
+                scene = scenes.with_overrides(self.scene, dict(key)) if key else self.scene
+            except ConfigError as exc:
+                raise OrbitFailure(f"parameter outside its allowed range ({exc})") from exc
             if len(self._scenes) >= MODELS_KEPT:
                 self._scenes.pop(next(iter(self._scenes)))
-            self._scenes[key] = (scene, model)
+            self._scenes[key] = (scene, scene.model())
         return self._scenes[key]
 
     def setup(self, values: dict[str, float]) -> Setup:
         """Model, inputs and drive period with ``values`` (key -> value) set."""
-        scene, model = self._scene_with(values)
+        model = self._scene_with(values)[1]
+        scene = self.scene_at(values)
         signals = list(scene.drive)
-        for key, value in values.items():
-            if self.is_drive(key):
-                sides, name = self._drive_target(key)
-                for k in sides:
-                    signals[k] = _replace_signal(signals[k], name, float(value), key)
         freq = {float(signals[k].freq) for k in self.ac_sides(scene) if signals[k].freq > 0}
         if len(freq) != 1:
             raise OrbitFailure(f"the drive has no single frequency ({sorted(freq)} Hz)")
