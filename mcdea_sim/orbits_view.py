@@ -87,6 +87,10 @@ def save_figure(fig: Figure, path: str | Path) -> None:
     fig.savefig(path, dpi=110)
 
 
+#: timeline steps over the parameter range of an orbits recording
+STEPS = 10_000
+
+
 def record(path: str | Path, result: Result, title: str,
            sweeps: Mapping[str, tuple] | None = None) -> None:
     """Write the response diagram to the .rrd file ``path``: each branch's
@@ -105,25 +109,31 @@ def record(path: str | Path, result: Result, title: str,
     if Path(path).suffix != ".rrd":
         raise ConfigError(f"--rerun {path}: the file must end in .rrd")
     rec = rr.RecordingStream(rerun_log.APP_ID, recording_id=f"mcdea-orbits-{uuid.uuid4().hex[:12]}")
+    timeline = "param_step"
+    # the series open on the whole parameter range (0 .. STEPS on the timeline),
+    # the side panels closed, as the run and sweep layouts do
+    whole = rrb.TimeAxis(link=rrb.components.LinkAxis.Independent, view_range=rr.TimeRange(
+        start=rrb.TimeRangeBoundary.absolute(seq=0), end=rrb.TimeRangeBoundary.absolute(seq=STEPS)))
     layout = rrb.Blueprint(rrb.Horizontal(
         rrb.Vertical(
             rrb.TimeSeriesView(origin="/orbits", name=f"Periodic orbits: amplitude (mm) vs {result.key}",
-                               plot_legend=rrb.PlotLegend(visible=True)),
-            rrb.TimeSeriesView(origin="/multipliers", name="Largest Floquet multiplier modulus"),
+                               plot_legend=rrb.PlotLegend(visible=True), axis_x=whole),
+            rrb.TimeSeriesView(origin="/multipliers", name="Largest Floquet multiplier modulus",
+                               axis_x=whole),
             row_shares=[3, 1]),
         rrb.TextDocumentView(origin=NOTES, name="Bifurcations"), column_shares=[3, 1]),
-        rrb.TimePanel(state="collapsed"), collapse_panels=False)
+        rrb.BlueprintPanel(state="collapsed"), rrb.SelectionPanel(state="collapsed"),
+        rrb.TimePanel(state="collapsed", timeline=timeline), collapse_panels=False)
     rec.set_sinks(rr.FileSink(str(path)), default_blueprint=layout)
     values = sorted({pt.param for b in result.branches for pt in b.points} | {
         x for _, (xs, _) in (sweeps or {}).items() for x in xs})
     lo = values[0] if values else 0.0
     span = (values[-1] - lo) if len(values) > 1 else 1.0
-    resolution = 1e4 / span if span > 0 else 1.0     # 10 000 timeline steps over the range
+    resolution = STEPS / span if span > 0 else 1.0
 
     def index(x):
         return np.rint((np.asarray(x) - lo) * resolution).astype(np.int64)
 
-    timeline = "param_step"
     for direction, (xs, amp) in (sweeps or {}).items():
         entity = f"/orbits/sweep/{direction}"
         rec.log(entity, rr.SeriesLines(names=[f"{direction} sweep, d_I (mm)"]), static=True)
