@@ -47,7 +47,8 @@ setup(
         # an xarray Dataset in zarr (format 2: its fixed-width strings are
         # specified, format 3 has none yet)
         "campaign": ["dask[distributed]>=2024.8", "xarray>=2024.7", "zarr>=3,<4"],
-        # the compiled peers of `mcdea-sim bench accuracy` (numbalsoda builds
+        # the compiled peers of the accuracy benchmark, benchmarks/bench_accuracy.py
+        # (not shipped; `mcdea-sim bench accuracy` runs it from the checkout; numbalsoda builds
         # with a Fortran compiler: scripts/setup.sh --bench installs gfortran)
         "bench": ["heyoka>=7", "numbalsoda>=0.3"],
         "test": [

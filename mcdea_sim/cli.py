@@ -509,17 +509,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_rerun_convert)
 
     p = sub.add_parser("bench", help="benchmarks (accuracy against cost)",
-                       description="Benchmarks of the simulator.")
+                       description="Benchmarks of the simulator (from the source checkout).")
     bench_sub = p.add_subparsers(dest="bench_command", required=True)
+    # every argument, --help too, goes to benchmarks/bench_accuracy.py: its parser is the one
     p = bench_sub.add_parser(
-        "accuracy", help="work-precision table of every integrator, scipy beside it",
-        description="Error against a tight reference (trajectory, m; sweep peak, Hz) and wall "
-                    "time per simulated second of every integrator and setting, and of scipy "
-                    "solve_ivp, in one run; then the cost per simulated second by scene.")
-    p.add_argument("--scene", default="paper_case_a", help="scene to measure (default paper_case_a)")
-    p.add_argument("--json", action="store_true", help="print JSON {\"rows\": [...], ...}")
-    p.add_argument("--plot", metavar="OUT.png", help="write the work-precision diagram")
-    p.add_argument("--quick", action="store_true", help="short run with few settings (CI smoke run)")
+        "accuracy", help="work-precision table of every integrator, scipy beside it "
+                         "(benchmarks/bench_accuracy.py)",
+        add_help=False, prefix_chars="\0")
+    p.add_argument("args", nargs=argparse.REMAINDER)
     p.set_defaults(func=cmd_bench_accuracy)
     _add_campaign_parser(sub)
     from .recording.commands import add_parsers as add_recording_parsers
@@ -644,24 +641,22 @@ def cmd_campaign(args) -> int:
     return 0
 
 
+#: the benchmarks of the source checkout: beside the package in an editable
+#: install, absent from an installed wheel
+BENCHMARKS_DIR = Path(__file__).resolve().parents[1] / "benchmarks"
+
+
 def cmd_bench_accuracy(args) -> int:
-    from . import bench
-
-    def say(text: str) -> None:
-        if not args.json and sys.stderr.isatty():
-            sys.stderr.write(f"\r{text:<60}")
-            sys.stderr.flush()
-
-    result = bench.accuracy(args.scene, quick=args.quick, progress=say)
-    if not args.json and sys.stderr.isatty():
-        sys.stderr.write("\r" + " " * 60 + "\r")
-    if args.plot:
-        bench.plot(result, args.plot)
-    if args.json:
-        print(json.dumps(result, indent=2, default=float))
-    else:
-        print(bench.format_table(result))
-    return 0
+    script = BENCHMARKS_DIR / "bench_accuracy.py"
+    if not script.is_file():
+        print(f"mcdea-sim: error: bench accuracy runs the source checkout's "
+              f"benchmarks/bench_accuracy.py, and this install has none ({script} is missing)",
+              file=sys.stderr)
+        return 2
+    if str(BENCHMARKS_DIR) not in sys.path:
+        sys.path.insert(0, str(BENCHMARKS_DIR))
+    import bench_accuracy
+    return bench_accuracy.main(args.args, prog="mcdea-sim bench accuracy")
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -5,7 +5,10 @@ parameter values, independently of our generated code: at random states
 its derivative equals our right-hand side, and its trajectory equals a
 tight-tolerance solve of ours. numbalsoda calls our compiled right-hand
 side; its dop853 (Hairer's) agrees with ours. Without the peers (or with
-them hidden) the benchmark's rows are absent and its notes say so.
+them hidden) the benchmark's rows are absent and its notes say so. The
+benchmark lives in ``benchmarks/`` (not in the package); these runs go
+through the CLI's hook ``mcdea-sim bench accuracy``, which refuses in one
+line when the benchmarks are not beside the package.
 """
 
 from __future__ import annotations
@@ -14,13 +17,18 @@ import json
 import os
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
 
-from mcdea_sim import bench, bench_peers, scenes
+from mcdea_sim import cli, scenes
 
-VERSIONS = bench_peers.versions()
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+import accuracy_peers
+import bench_accuracy as bench
+
+VERSIONS = accuracy_peers.versions()
 SCENE = scenes.load("paper_case_a")
 MODEL = SCENE.model()
 Y0 = SCENE.initial_state(MODEL)
@@ -37,29 +45,29 @@ def reference():
 
 @pytest.mark.skipif(VERSIONS["heyoka"] is None, reason="heyoka not installed (setup.sh --bench)")
 def test_heyoka_system_and_trajectory_match_ours(reference):
-    worst = bench_peers.check_heyoka(MODEL, SCENE.drive, np.random.default_rng(5), Y0)
+    worst = accuracy_peers.check_heyoka(MODEL, SCENE.drive, np.random.default_rng(5), Y0)
     assert worst < 1e-11
-    ta = bench_peers.heyoka_integrator(MODEL, SCENE.drive, Y0, 1e-14)
-    data, steps = bench_peers.heyoka_run(ta, Y0, GRID)
+    ta = accuracy_peers.heyoka_integrator(MODEL, SCENE.drive, Y0, 1e-14)
+    data, steps = accuracy_peers.heyoka_run(ta, Y0, GRID)
     assert steps > 10
     np.testing.assert_allclose(data[:, 0], reference[:, 0])
     assert np.max(np.abs(data[:, 1:3] - reference[:, 1:3])) < 1e-11
-    batch = bench_peers.heyoka_integrator(MODEL, SCENE.drive, Y0, 1e-14, batch=4)
-    data4, _ = bench_peers.heyoka_run(batch, Y0, GRID, batch=4)
+    batch = accuracy_peers.heyoka_integrator(MODEL, SCENE.drive, Y0, 1e-14, batch=4)
+    data4, _ = accuracy_peers.heyoka_run(batch, Y0, GRID, batch=4)
     assert np.max(np.abs(data4[:, 1:3] - reference[:, 1:3])) < 1e-11
 
 
 @pytest.mark.skipif(VERSIONS["heyoka"] is None, reason="heyoka not installed (setup.sh --bench)")
 def test_heyoka_refuses_what_it_does_not_model():
     scene = scenes.load("hard/loss_of_tension")       # tension_only: not written out
-    with pytest.raises(bench_peers.Unsupported):
-        bench_peers.heyoka_system(scene.model(), scene.drive)
+    with pytest.raises(accuracy_peers.Unsupported):
+        accuracy_peers.heyoka_system(scene.model(), scene.drive)
 
 
 @pytest.mark.skipif(VERSIONS["numbalsoda"] is None, reason="numbalsoda not installed (setup.sh --bench)")
 def test_numbalsoda_dop853_matches_ours(reference):
-    assert bench_peers.check_numbalsoda(MODEL, SCENE.drive, np.random.default_rng(6), Y0) < 1e-14
-    data, _ = bench_peers.numbalsoda_run(MODEL, SCENE.drive, Y0, GRID, "dop853", 1e-12,
+    assert accuracy_peers.check_numbalsoda(MODEL, SCENE.drive, np.random.default_rng(6), Y0) < 1e-14
+    data, _ = accuracy_peers.numbalsoda_run(MODEL, SCENE.drive, Y0, GRID, "dop853", 1e-12,
                                          bench.ATOL_PER_RTOL)
     assert np.max(np.abs(data[:, 1:3] - reference[:, 1:3])) < 1e-10
 
@@ -97,3 +105,11 @@ def test_bench_without_peers_says_so():
     assert not any(r["method"].startswith(("heyoka", "numbalsoda")) for r in result["rows"])
     notes = " ".join(result["peer_notes"])
     assert "heyoka not installed" in notes and "numbalsoda not installed" in notes
+
+
+def test_bench_hook_without_the_benchmarks_says_so(tmp_path, monkeypatch, capsys):
+    """An installed wheel has no benchmarks/ beside the package: one line, exit code 2."""
+    monkeypatch.setattr(cli, "BENCHMARKS_DIR", tmp_path / "benchmarks")
+    code = cli.main(["bench", "accuracy", "--quick"])
+    lines = capsys.readouterr().err.splitlines()
+    assert code == 2 and len(lines) == 1 and "source checkout" in lines[0], lines

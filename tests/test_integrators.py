@@ -8,7 +8,7 @@
   reported estimate;
 - advance() without ``exact`` does not depend on how the run is split,
   with ``exact`` lands on the time asked, and samples lie on the global grid;
-- ``mcdea-sim bench accuracy --quick --json`` runs and its errors fall as
+- ``benchmarks/bench_accuracy.py --quick --json`` runs and its errors fall as
   tolerances tighten.
 """
 
@@ -20,6 +20,7 @@ import math
 import os
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -288,9 +289,9 @@ def test_step_takes_exactly_one_step(case_a):
 # ---- the benchmark's smoke run ----------------------------------------------------
 def test_bench_accuracy_quick_json():
     env = os.environ.copy()
-    proc = subprocess.run([sys.executable, "-m", "mcdea_sim.cli", "bench", "accuracy", "--quick",
-                           "--json"], check=False, capture_output=True, text=True, env=env,
-                          timeout=600)
+    script = Path(__file__).resolve().parents[1] / "benchmarks" / "bench_accuracy.py"
+    proc = subprocess.run([sys.executable, str(script), "--quick", "--json"], check=False,
+                          capture_output=True, text=True, env=env, timeout=600)
     assert proc.returncode == 0, proc.stderr
     result = json.loads(proc.stdout)
     rows = result["rows"]

@@ -32,8 +32,8 @@ import time
 
 import numpy as np
 
-from .model import OMEGA_REF, Model
-from .signals import TWO_PI, Chirp, Constant, Cosine, Signal
+from mcdea_sim.model import OMEGA_REF, Model
+from mcdea_sim.signals import TWO_PI, Chirp, Constant, Cosine, Signal
 
 #: effects whose terms the heyoka system has (others: no heyoka rows)
 HEYOKA_EFFECTS = frozenset({"gent", "viscosity", "maxwell", "magnets", "gravity"})
@@ -190,7 +190,7 @@ def numbalsoda_function(model: Model):
     from numba import carray, cfunc
     from numbalsoda import lsoda_sig
 
-    from .integrators import METHODS, kernels
+    from mcdea_sim.integrators import METHODS, kernels
     key = model.source
     if key in _CFUNCS:
         return _CFUNCS[key]

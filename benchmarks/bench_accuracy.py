@@ -20,24 +20,36 @@ table. The scipy rows call the scene's compiled right-hand side from a
 Python function (returning NaN where a guard trips, so scipy rejects the
 step): the baseline a user would otherwise write, with our fast right-hand
 side. Everything runs in one process, on the same machine, in the same run.
+
+Run: ``.venv/bin/python benchmarks/bench_accuracy.py [--scene S] [--json]
+[--plot OUT.png] [--quick]``, or ``mcdea-sim bench accuracy ...`` from the
+source checkout (the CLI's hook runs this file). The compiled peers are in
+``accuracy_peers.py`` beside it.
 """
 
 from __future__ import annotations
 
+import argparse
 import dataclasses
+import json
 import math
 import statistics
+import sys
 import time
 from collections.abc import Callable, Sequence
+from pathlib import Path
 
 import numpy as np
 from scipy.integrate import solve_ivp
 
-from . import analysis, bench_peers, experiments, scenes
-from .params import ConfigError
-from .scenes import Scene
-from .signals import Chirp
-from .simulator import Simulator
+from mcdea_sim import analysis, experiments, scenes
+from mcdea_sim.params import ConfigError
+from mcdea_sim.scenes import Scene
+from mcdea_sim.signals import Chirp
+from mcdea_sim.simulator import Simulator
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import accuracy_peers  # beside this file, not in the package
 
 #: simulated time of each trajectory run, s (the transient after switching on
 #: the drive plus several drive periods)
@@ -316,11 +328,11 @@ def peer_rows(scene: Scene, y0: np.ndarray, duration: float, reference: np.ndarr
               repeats: int, heyoka_tols: Sequence[float], heyoka_batch_tols: Sequence[float],
               numbalsoda_settings: Sequence[tuple[str, Sequence[float]]],
               say: Callable[[str], None]) -> tuple[list[Row], list[str]]:
-    """heyoka and numbalsoda rows (see ``bench_peers``) and notes on what ran."""
+    """heyoka and numbalsoda rows (see ``accuracy_peers``) and notes on what ran."""
     import os
     rows: list[Row] = []
     notes: list[str] = []
-    versions = bench_peers.versions()
+    versions = accuracy_peers.versions()
     if os.environ.get(NO_PEERS_ENV):
         versions = dict.fromkeys(versions)
     model = scene.model()
@@ -330,22 +342,22 @@ def peer_rows(scene: Scene, y0: np.ndarray, duration: float, reference: np.ndarr
         notes.append("heyoka not installed (bash scripts/setup.sh --bench): no heyoka rows")
     else:
         try:
-            worst = bench_peers.check_heyoka(model, scene.drive, rng, y0)
-        except bench_peers.Unsupported as exc:
+            worst = accuracy_peers.check_heyoka(model, scene.drive, rng, y0)
+        except accuracy_peers.Unsupported as exc:
             notes.append(f"{exc}: no heyoka rows")
         else:
             notes.append(f"heyoka {versions['heyoka']}: its system equals our right-hand side to "
-                         f"{worst:.1g} (relative) at {bench_peers.CHECK_STATES} states")
+                         f"{worst:.1g} (relative) at {accuracy_peers.CHECK_STATES} states")
             for batch, tols in ((1, heyoka_tols), (HEYOKA_BATCH, heyoka_batch_tols)):
                 for tol in tols:
                     say(f"heyoka batch {batch} tol={tol:g}")
-                    bench_peers.heyoka_integrator(model, scene.drive, y0, tol, batch)  # JIT cache
+                    accuracy_peers.heyoka_integrator(model, scene.drive, y0, tol, batch)  # JIT cache
                     start = time.perf_counter()
-                    ta = bench_peers.heyoka_integrator(model, scene.drive, y0, tol, batch)
+                    ta = accuracy_peers.heyoka_integrator(model, scene.drive, y0, tol, batch)
                     setup = time.perf_counter() - start
-                    data, steps = bench_peers.heyoka_run(ta, y0, grid, batch)
+                    data, steps = accuracy_peers.heyoka_run(ta, y0, grid, batch)
                     wall = _median_time(lambda ta=ta, batch=batch:
-                                        bench_peers.heyoka_run(ta, y0, grid, batch),
+                                        accuracy_peers.heyoka_run(ta, y0, grid, batch),
                                         repeats) / batch
                     rows.append(Row("heyoka" + ("-batch" if batch > 1 else ""), f"tol={tol:g}",
                                     trajectory_error(data, reference), wall / duration,
@@ -355,19 +367,19 @@ def peer_rows(scene: Scene, y0: np.ndarray, duration: float, reference: np.ndarr
     if versions["numbalsoda"] is None:
         notes.append("numbalsoda not installed (bash scripts/setup.sh --bench): no numbalsoda rows")
     else:
-        worst = bench_peers.check_numbalsoda(model, scene.drive, rng, y0)
+        worst = accuracy_peers.check_numbalsoda(model, scene.drive, rng, y0)
         notes.append(f"numbalsoda {versions['numbalsoda']}: calls our compiled right-hand side "
-                     f"(equal to {worst:.1g} at {bench_peers.CHECK_STATES} states)")
+                     f"(equal to {worst:.1g} at {accuracy_peers.CHECK_STATES} states)")
         for method, tolerances in numbalsoda_settings:
             for rtol in tolerances:
                 say(f"numbalsoda {method} rtol={rtol:g}")
 
                 def run(method=method, rtol=rtol):
-                    return bench_peers.numbalsoda_run(model, scene.drive, y0, grid, method, rtol,
+                    return accuracy_peers.numbalsoda_run(model, scene.drive, y0, grid, method, rtol,
                                                       ATOL_PER_RTOL)
                 data, _ = run()
                 start = time.perf_counter()
-                bench_peers.numbalsoda_function(model)
+                accuracy_peers.numbalsoda_function(model)
                 model.make_inputs(list(scene.drive))
                 setup = time.perf_counter() - start
                 wall = _median_time(run, repeats)
@@ -385,7 +397,7 @@ def ensemble_rows(scene: Scene, y0: np.ndarray, duration: float, reference: np.n
     on one core and on all; wall time and set-up per trajectory."""
     import numba
 
-    from .ensemble import Ensemble
+    from mcdea_sim.ensemble import Ensemble
     rows = []
     all_cores = numba.config.NUMBA_NUM_THREADS
     for rtol in rtols:
@@ -447,10 +459,10 @@ def long_sweep_errors(scene: Scene, y0: np.ndarray, rows: Sequence[Row],
             data, _ = scipy_solve(swept, y0, duration, row.method.removeprefix("scipy-"),
                                   row.setting_value, drive=drive)
         elif row.method == "heyoka":
-            ta = bench_peers.heyoka_integrator(model, drive, y0, row.setting_value)
-            data, _ = bench_peers.heyoka_run(ta, y0, grid)
+            ta = accuracy_peers.heyoka_integrator(model, drive, y0, row.setting_value)
+            data, _ = accuracy_peers.heyoka_run(ta, y0, grid)
         else:
-            data, _ = bench_peers.numbalsoda_run(model, drive, y0, grid,
+            data, _ = accuracy_peers.numbalsoda_run(model, drive, y0, grid,
                                                  row.method.removeprefix("numbalsoda-"),
                                                  row.setting_value, ATOL_PER_RTOL)
         row.sweep_error_m = trajectory_error(data, reference)
@@ -522,7 +534,7 @@ def rhs_cost_ns(scene: Scene, repeats: int) -> float:
     around it. This isolates what the enabled effects cost per evaluation."""
     import numba
 
-    from .integrators import METHODS, kernels
+    from mcdea_sim.integrators import METHODS, kernels
     model = scene.model()
     # the right-hand side as the integrators call it: compiled with the
     # scene's kernel module (signals inlined), not Model.rhs
@@ -861,3 +873,47 @@ def plot(result: dict, path: str) -> None:
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
+
+
+def build_parser(prog: str | None = None) -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog=prog, description="Error against a tight reference (trajectory, m; sweep peak, Hz) and "
+                               "wall time per simulated second of every integrator and setting, "
+                               "of our ensembles, the compiled peers and scipy solve_ivp, in one "
+                               "run; then the cost per simulated second by scene.")
+    parser.add_argument("--scene", default="paper_case_a",
+                        help="scene to measure (default paper_case_a)")
+    parser.add_argument("--json", action="store_true", help="print JSON {\"rows\": [...], ...}")
+    parser.add_argument("--plot", metavar="OUT.png", help="write the work-precision diagram")
+    parser.add_argument("--quick", action="store_true",
+                        help="short run with few settings (CI smoke run)")
+    return parser
+
+
+def main(argv: Sequence[str] | None = None, prog: str | None = None) -> int:
+    """Run the benchmark from the command line (``mcdea-sim bench accuracy`` calls this)."""
+    args = build_parser(prog).parse_args(argv)
+
+    def say(text: str) -> None:
+        if not args.json and sys.stderr.isatty():
+            sys.stderr.write(f"\r{text:<60}")
+            sys.stderr.flush()
+
+    try:
+        result = accuracy(args.scene, quick=args.quick, progress=say)
+    except ConfigError as exc:
+        print(f"{prog or Path(sys.argv[0]).name}: error: {exc}", file=sys.stderr)
+        return 2
+    if not args.json and sys.stderr.isatty():
+        sys.stderr.write("\r" + " " * 60 + "\r")
+    if args.plot:
+        plot(result, args.plot)
+    if args.json:
+        print(json.dumps(result, indent=2, default=float))
+    else:
+        print(format_table(result))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
