@@ -20,7 +20,6 @@ from .orbits import Result
 from .params import ConfigError
 
 MM = 1e3
-NOTES = "/notes"
 BRANCH_COLOURS = {1: "#1f77b4", 2: "#d62728", 4: "#9467bd"}
 SWEEP_STYLE = {"forward": {"color": "0.55", "lw": 0.9, "label": "forward sweep"},
                "backward": {"color": "#ff9f4a", "lw": 0.9, "label": "backward sweep"}}
@@ -102,29 +101,14 @@ def record(path: str | Path, result: Result, title: str,
     import uuid
 
     import rerun as rr
-    import rerun.blueprint as rrb
 
-    from .viz import rerun_log
+    from .viz import layout, rerun_log
 
     if Path(path).suffix != ".rrd":
         raise ConfigError(f"--rerun {path}: the file must end in .rrd")
     rec = rr.RecordingStream(rerun_log.APP_ID, recording_id=f"mcdea-orbits-{uuid.uuid4().hex[:12]}")
-    timeline = "param_step"
-    # the series open on the whole parameter range (0 .. STEPS on the timeline),
-    # the side panels closed, as the run and sweep layouts do
-    whole = rrb.TimeAxis(link=rrb.components.LinkAxis.Independent, view_range=rr.TimeRange(
-        start=rrb.TimeRangeBoundary.absolute(seq=0), end=rrb.TimeRangeBoundary.absolute(seq=STEPS)))
-    layout = rrb.Blueprint(rrb.Horizontal(
-        rrb.Vertical(
-            rrb.TimeSeriesView(origin="/orbits", name=f"Periodic orbits: amplitude (mm) vs {result.key}",
-                               plot_legend=rrb.PlotLegend(visible=True), axis_x=whole),
-            rrb.TimeSeriesView(origin="/multipliers", name="Largest Floquet multiplier modulus",
-                               axis_x=whole),
-            row_shares=[3, 1]),
-        rrb.TextDocumentView(origin=NOTES, name="Bifurcations"), column_shares=[3, 1]),
-        rrb.BlueprintPanel(state="collapsed"), rrb.SelectionPanel(state="collapsed"),
-        rrb.TimePanel(state="collapsed", timeline=timeline), collapse_panels=False)
-    rec.set_sinks(rr.FileSink(str(path)), default_blueprint=layout)
+    rec.set_sinks(rr.FileSink(str(path)), default_blueprint=layout.orbits_blueprint(result.key, STEPS))
+    timeline = layout.ORBITS_TIMELINE
     values = sorted({pt.param for b in result.branches for pt in b.points} | {
         x for _, (xs, _) in (sweeps or {}).items() for x in xs})
     lo = values[0] if values else 0.0
@@ -135,7 +119,7 @@ def record(path: str | Path, result: Result, title: str,
         return np.rint((np.asarray(x) - lo) * resolution).astype(np.int64)
 
     for direction, (xs, amp) in (sweeps or {}).items():
-        entity = f"/orbits/sweep/{direction}"
+        entity = f"{layout.ORBITS}/sweep/{direction}"
         rec.log(entity, rr.SeriesLines(names=[f"{direction} sweep, d_I (mm)"]), static=True)
         rec.send_columns(entity, indexes=[rr.TimeColumn(timeline, sequence=index(xs))],
                          columns=rr.Scalars.columns(scalars=np.asarray(amp) * MM))
@@ -146,14 +130,14 @@ def record(path: str | Path, result: Result, title: str,
                 if not pts:
                     continue
                 kind = "stable" if is_stable else "unstable"
-                entity = f"/orbits/branch{branch.id}/{kind}/{name}"
+                entity = f"{layout.ORBITS}/branch{branch.id}/{kind}/{name}"
                 rec.log(entity, rr.SeriesPoints(names=[(f"branch {branch.id} (period "
                                                        f"{branch.period_multiple}), {kind}, {name} (mm)")],
                                                 marker_sizes=[2.0 if is_stable else 1.0]), static=True)
                 rec.send_columns(entity, indexes=[rr.TimeColumn(timeline, sequence=index(
                     [pt.param for pt in pts]))], columns=rr.Scalars.columns(
                         scalars=[pt.amplitude_m[side] * MM for pt in pts]))
-        entity = f"/multipliers/branch{branch.id}"
+        entity = f"{layout.MULTIPLIERS}/branch{branch.id}"
         rec.send_columns(entity, indexes=[rr.TimeColumn(timeline, sequence=index(
             [pt.param for pt in branch.points]))], columns=rr.Scalars.columns(
                 scalars=[float(np.max(np.abs(pt.multipliers))) for pt in branch.points]))
@@ -161,7 +145,7 @@ def record(path: str | Path, result: Result, title: str,
              f"{resolution:.6g}"), "", "| kind | parameter | branch | amplitude d_I (mm) |",
              "|---|---|---|---|"]
     for k, bif in enumerate(result.bifurcations):
-        entity = f"/orbits/bifurcations/b{k}"
+        entity = f"{layout.ORBITS}/bifurcations/b{k}"
         rec.log(entity, rr.SeriesPoints(markers=["diamond"], marker_sizes=[6.0],
                                         names=[f"{bif.kind} at {bif.param:.4f}"]), static=True)
         rec.set_time(timeline, sequence=int(index(bif.param)))
@@ -170,5 +154,5 @@ def record(path: str | Path, result: Result, title: str,
     rec.reset_time()
     for f in result.failures:
         lines.append(f"\nFailure on branch {f.branch} at {f.where}: {f.reason}")
-    rec.log(NOTES, rr.TextDocument("\n".join(lines), media_type=rr.MediaType.MARKDOWN), static=True)
+    rec.log(layout.NOTES, rr.TextDocument("\n".join(lines), media_type=rr.MediaType.MARKDOWN), static=True)
     rerun_log.close_recording(rec)

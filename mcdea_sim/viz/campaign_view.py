@@ -13,14 +13,14 @@ from pathlib import Path
 
 import numpy as np
 import rerun as rr
-import rerun.blueprint as rrb
 
 from ..params import ConfigError
+from .layout import CAMPAIGN_MAP as MAP
+from .layout import CAMPAIGN_NOTES as NOTES
+from .layout import campaign_blueprint
 from .rerun_log import APP_ID, close_recording
 
-MAP = "campaign/map"
-POINTS = "campaign/map/points"
-NOTES = "campaign/notes"
+POINTS = f"{MAP}/points"
 #: sequence timeline of the recording (one step: the stored result)
 TIMELINE = "campaign"
 #: colour of a point without a value (not computed, or not finite)
@@ -78,10 +78,7 @@ def record_campaign(path: str | Path, ds, variable: str | None = None) -> int:
             labels.append(f"{where}: {variable} = {values[i, j]:.6g}")
             positions.append((i + 0.5, j + 0.5))
     rec = rr.RecordingStream(APP_ID, recording_id=f"campaign-{ds.attrs.get('mcdea_campaign', '')[:12]}")
-    layout = rrb.Blueprint(rrb.Horizontal(rrb.Spatial2DView(origin=MAP, name="map"),
-                                          rrb.TextDocumentView(origin=NOTES, name="campaign"),
-                                          column_shares=[3, 1]))
-    rec.set_sinks(rr.FileSink(str(path)), default_blueprint=layout)
+    rec.set_sinks(rr.FileSink(str(path)), default_blueprint=campaign_blueprint())
     rec.set_time(TIMELINE, sequence=0)
     # image rows are the second key (top to bottom), columns the first
     rec.log(MAP, rr.Image(np.ascontiguousarray(rgb.transpose(1, 0, 2)), color_model="RGB"))

@@ -1,7 +1,8 @@
-"""Rerun recordings of MCDEA runs: the blueprints (one for runs, one for
-sweeps) and the functions that log a run, a sweep or a converted recording.
+"""Rerun recordings of MCDEA runs: the functions that log a run, a sweep or
+a converted recording (their layouts, the blueprints, are in :mod:`.layout`).
 
-What a run recording holds (entity paths are the constants below):
+What a run recording holds (entity paths are the constants below and the
+roots in :mod:`.layout`):
 
 - time series on the ``sim_time`` timeline (simulation time, s): ``d_I``,
   ``d_II`` (mm), both commanded voltages (kV), the modal coordinates
@@ -44,17 +45,26 @@ from pathlib import Path
 
 import numpy as np
 import rerun as rr
-import rerun.blueprint as rrb
 
 from .. import analysis
 from ..model import SAMPLE_COLUMNS
 from ..params import ConfigError
 from . import derived, plot2d
+from .layout import (
+    DRIVE_SERIES,
+    EVENTS,
+    FREQ_RESPONSE,
+    NOTES,
+    PEAKS_TABLE,
+    PHASE_ROOT,
+    POINCARE_ROOT,
+    SPECTRUM_ROOT,
+    TIMELINE,
+    blueprint,
+)
 from .viewer import viewer_target
 
 APP_ID = "mcdea_sim"
-#: simulation time, s (duration timeline)
-TIMELINE = "sim_time"
 
 COL = {name: i for i, name in enumerate(SAMPLE_COLUMNS)}
 MM = 1e3     # m -> mm
@@ -77,123 +87,18 @@ SERIES = {
 SWEEP_SERIES = ("timeseries/displacement/d_I", "timeseries/displacement/d_II")
 #: drawn as a band between the min and max of each pixel column when zoomed out
 AGGREGATION = "MinMax"
-SPECTRUM_ROOT = "/spectrum"
-SPECTRUM = "/spectrum/data/d_I"
-SPECTRUM_MARKS = "/spectrum/data/marks"          # children I, II (lines) and I/labels, II/labels
+SPECTRUM = f"{SPECTRUM_ROOT}/data/d_I"
+SPECTRUM_MARKS = f"{SPECTRUM_ROOT}/data/marks"   # children I, II (lines) and I/labels, II/labels
 SPECTRUM_COLOUR = (200, 200, 200)
 MARK_RATIOS = {"f/2": 0.5, "f": 1.0, "2f": 2.0}
 #: the spectrum's x axis: up to this many times the highest drive frequency
 SPECTRUM_SPAN = 3.0
 #: spectrum x range without a drive, Hz
 SPECTRUM_UNDRIVEN_HZ = 250.0
-PHASE_ROOT = "/phase"
-POINCARE_ROOT = "/poincare"
-PHASE = {"I": "/phase/data/I", "II": "/phase/data/II"}
-POINCARE = {"I": "/poincare/data/I", "II": "/poincare/data/II"}
-FREQ_RESPONSE = "/frequency_response"   # data/<direction> (curve), data/peaks/<direction>, data/labels
+PHASE = {side: f"{PHASE_ROOT}/data/{side}" for side in ("I", "II")}
+POINCARE = {side: f"{POINCARE_ROOT}/data/{side}" for side in ("I", "II")}
 DIRECTION_COLOURS = {"forward": (31, 119, 180), "backward": (255, 127, 14)}
-PEAKS_TABLE = "/peak_table"
-NOTES = "/notes"
-EVENTS = "/events"
-DRIVE_SERIES = "timeseries/drive/f"      # below /<direction>: drive frequency of a sweep, Hz
 DRIVE_RATE_HZ = 50.0                     # samples per second of the logged drive frequency
-
-#: phase portrait: how much history the view shows behind the time cursor, s
-PHASE_HISTORY_S = 0.5
-
-
-def _panels(time_window: bool) -> list:
-    # the side panels closed, the time panel as a slim bar; the cursor follows the
-    # newest data, so a finished recording opens at its end with everything visible
-    return [rrb.BlueprintPanel(state="collapsed"), rrb.SelectionPanel(state="collapsed"),
-            rrb.TimePanel(state="collapsed", timeline=TIMELINE, play_state="following")]
-
-
-def _time_axis(span: tuple[float, float] | None) -> rrb.TimeAxis:
-    """All time series on one linked axis; over ``span`` (s) when given (the whole run)."""
-    if span is None:
-        return rrb.TimeAxis(link=rrb.components.LinkAxis.LinkToGlobal)
-    return rrb.TimeAxis(link=rrb.components.LinkAxis.Independent, view_range=rr.TimeRange(
-        start=rrb.TimeRangeBoundary.absolute(seconds=span[0]), end=rrb.TimeRangeBoundary.absolute(seconds=span[1])))
-
-
-def _series_view(name: str, origin: str = "/", contents=None, ranges=None,
-                 span: tuple[float, float] | None = None) -> rrb.TimeSeriesView:
-    return rrb.TimeSeriesView(origin=origin, contents=contents or "$origin/**", name=name,
-                              axis_x=_time_axis(span), time_ranges=ranges,
-                              plot_legend=rrb.PlotLegend(visible=True))
-
-
-def _plot_view(origin: str, name: str, ranges=None) -> rrb.Spatial2DView:
-    return rrb.Spatial2DView(origin=origin, name=name, visual_bounds=plot2d.visual_bounds(),
-                             time_ranges=ranges)
-
-
-def run_blueprint(time_window_s: float | None = None, span: tuple[float, float] | None = None) -> rrb.Blueprint:
-    """The layout of a run (offline, converted or live).
-
-    ``time_window_s``: show only the last ``time_window_s`` seconds of the
-    time series behind the time cursor (live streams); None shows everything.
-    ``span``: the time range (s) the time series open on (the whole run).
-    """
-    ranges = None
-    if time_window_s is not None:
-        ranges = rrb.VisibleTimeRange(TIMELINE,
-                                      start=rrb.TimeRangeBoundary.cursor_relative(seconds=-time_window_s),
-                                      end=rrb.TimeRangeBoundary.cursor_relative())
-    time_series = rrb.Vertical(
-        _series_view("Displacement d_I, d_II (mm) vs time (s)", "/timeseries/displacement", ranges=ranges, span=span),
-        _series_view("Modal coordinates (mm) vs time (s)", "/timeseries/modes", ranges=ranges, span=span),
-        _series_view("Beat envelope (mm) vs time (s)", "/timeseries/envelope", ranges=ranges, span=span),
-        _series_view("Commanded voltage phi (kV) vs time (s)", "/timeseries/voltage", ranges=ranges, span=span),
-        name="Time series")
-    spectrum = _plot_view(SPECTRUM_ROOT, "Spectrum of d_I (mm vs Hz), last second")
-    phase = rrb.Horizontal(
-        _plot_view(PHASE_ROOT, f"Phase portrait, last {PHASE_HISTORY_S:g} s",
-                   ranges=rrb.VisibleTimeRange(
-                       TIMELINE, start=rrb.TimeRangeBoundary.cursor_relative(seconds=-PHASE_HISTORY_S),
-                       end=rrb.TimeRangeBoundary.cursor_relative())),
-        _plot_view(POINCARE_ROOT, "Poincare section",
-                   ranges=rrb.VisibleTimeRange(TIMELINE, start=rrb.TimeRangeBoundary.infinite(),
-                                               end=rrb.TimeRangeBoundary.cursor_relative())))
-    # a live stream carries no guard events (the node counts them in /diagnostics)
-    notes = rrb.TextDocumentView(origin=NOTES, name="Run") if time_window_s is not None else rrb.Tabs(
-        rrb.TextDocumentView(origin=NOTES, name="Run"), rrb.TextLogView(origin=EVENTS, name="Guard events"),
-        name="Notes")
-    return rrb.Blueprint(
-        rrb.Horizontal(time_series, rrb.Vertical(spectrum, phase, notes, row_shares=[4, 4, 2]),
-                       column_shares=[3, 2]),
-        *_panels(time_window_s is not None), collapse_panels=False)
-
-
-def sweep_blueprint(directions: Sequence[str] = ("forward", "backward"),
-                    span: tuple[float, float] | None = None) -> rrb.Blueprint:
-    """The layout of a sweep recording with the given directions; ``span``:
-    the time range (s) the time series open on (the longest sweep)."""
-    views = []
-    for direction in directions:
-        views.append(_series_view(f"{direction.capitalize()} sweep: displacement d_I, d_II (mm) vs time (s)",
-                                  f"/{direction}/timeseries/displacement", span=span))
-    views.append(_series_view("Drive frequency (Hz) vs time (s), " + ", ".join(directions),
-                              contents=[f"/{d}/{DRIVE_SERIES}" for d in directions], span=span))
-    notes = rrb.Tabs(rrb.TextDocumentView(origin=NOTES, name="Sweep"),
-                     rrb.TextLogView(origin=EVENTS, name="Guard events"), name="Notes")
-    response = rrb.Vertical(
-        _plot_view(FREQ_RESPONSE, "Frequency response: amplitude of d_I (mm) vs drive frequency (Hz)"),
-        rrb.TextDocumentView(origin=PEAKS_TABLE, name="Peak table (Hz, mm)"), notes,
-        row_shares=[5, 3, 2])
-    return rrb.Blueprint(
-        rrb.Horizontal(rrb.Vertical(*views, name="Time series", row_shares=[2] * len(directions) + [1]),
-                       response, column_shares=[1, 1]),
-        *_panels(False), collapse_panels=False)
-
-
-def blueprint(sweep: bool | Sequence[str] = False, time_window_s: float | None = None,
-              span: tuple[float, float] | None = None) -> rrb.Blueprint:
-    """The blueprint of a run, or of a sweep (``sweep``: True or its directions)."""
-    if sweep:
-        return sweep_blueprint(("forward", "backward") if sweep is True else tuple(sweep), span)
-    return run_blueprint(time_window_s, span)
 
 
 def parse_viewer_url(url: str, field: str = "rerun_url") -> rr.GrpcSink | rr.GrpcServerSink:
