@@ -199,13 +199,46 @@ def beat(t: np.ndarray, x: np.ndarray) -> tuple[float, np.ndarray]:
     return f_beat, env
 
 
-def poincare(t: np.ndarray, x: np.ndarray, v: np.ndarray, drive_hz: float,
-             skip_s: float = 0.0) -> np.ndarray:
-    """Samples ``(x, v)`` once per drive period (linear interpolation), after
-    ``skip_s`` seconds of transient. One cluster: periodic; two: period two."""
-    period = 1.0 / drive_hz
-    times = np.arange(math.ceil((t[0] + skip_s) / period) * period, t[-1], period)
-    return np.column_stack([np.interp(times, t, x), np.interp(times, t, v)])
+def strobe_times(t: np.ndarray, drive_hz: float | None = None, skip_s: float = 0.0,
+                 phi: np.ndarray | None = None, level: float | None = None) -> np.ndarray:
+    """Times (s) once per drive period, all at the same drive phase, from
+    ``skip_s`` seconds after ``t[0]`` to the end of ``t``.
+
+    Either by the clock, at the multiples of the period ``1 / drive_hz``
+    (drive phase 0 of a signal ``cos(2 pi f t)``), or, given the drive's
+    voltage ``phi`` (V) at the times ``t``, where it crosses ``level`` (V,
+    default its mean: the DC part) upwards, linearly interpolated between
+    samples (a drive of unknown frequency or phase, e.g. a recording).
+    """
+    t = np.asarray(t, dtype=float)
+    if phi is None:
+        if drive_hz is None:
+            raise ValueError("strobe_times: give drive_hz or the drive's voltage phi")
+        period = 1.0 / drive_hz
+        return np.arange(math.ceil((t[0] + skip_s) / period) * period, t[-1], period)
+    if len(t) < 2:
+        return np.zeros(0)
+    phi = np.asarray(phi, dtype=float)
+    phi = phi - (float(np.mean(phi)) if level is None else level)
+    up = np.flatnonzero((phi[:-1] < 0.0) & (phi[1:] >= 0.0))
+    w = -phi[up] / (phi[up + 1] - phi[up])
+    times = t[up] + w * (t[up + 1] - t[up])
+    return times[times >= t[0] + skip_s]
+
+
+def poincare(t: np.ndarray, x: np.ndarray, v: np.ndarray, drive_hz: float | None = None,
+             skip_s: float = 0.0, phi: np.ndarray | None = None, level: float | None = None
+             ) -> tuple[np.ndarray, np.ndarray]:
+    """Poincare section of ``(x, v)`` sampled at times ``t``: the state once
+    per drive period, at :func:`strobe_times` (by the clock at ``drive_hz``
+    or by the drive's voltage ``phi`` crossing ``level``), linearly
+    interpolated, after ``skip_s`` seconds of transient. One cluster of
+    points: periodic; two: period two.
+
+    Returns (strobe times [k], s; points [k, 2] of ``(x, v)``, their units).
+    """
+    times = strobe_times(t, drive_hz, skip_s, phi, level)
+    return times, np.column_stack([np.interp(times, t, x), np.interp(times, t, v)])
 
 
 def period_multiple(t: np.ndarray, x: np.ndarray, v: np.ndarray, drive_hz: float,
@@ -213,7 +246,7 @@ def period_multiple(t: np.ndarray, x: np.ndarray, v: np.ndarray, drive_hz: float
     """How many drive periods the response takes to repeat (1: periodic, 2:
     period doubling, large: not periodic), from its Poincare points clustered
     at ``rel_tol`` of the trajectory's range in x and v."""
-    points = poincare(t, x, v, drive_hz, skip_s)
+    _, points = poincare(t, x, v, drive_hz, skip_s)
     keep = t >= t[0] + skip_s
     scale = np.array([np.ptp(x[keep]), np.ptp(v[keep])])
     return count_clusters(points, scale, rel_tol)

@@ -48,6 +48,48 @@ def test_poincare_counts_period_one_and_two():
     assert analysis.period_multiple(T, x2, v2, drive) == 2
 
 
+def test_poincare_section_of_a_period_two_signal_is_its_two_known_points():
+    """x = A cos(w t + a) + B cos(w t / 2 + b) and its derivative v, on a grid
+    that does not hold the strobe times: by the clock (t_k = k / f) the
+    section is x_k = A cos a + (-1)^k B cos b, v_k = -w (A sin a + (-1)^k
+    (B / 2) sin b); strobed by a drive V0 + V1 cos(w t + c), whose upward
+    crossings of V0 are at w t_k + c = 3 pi / 2 + 2 pi k, it is the signal
+    at those t_k."""
+    f, amp, a, sub, b, c = 23.7, 1.3e-3, 0.4, 0.5e-3, -1.1, 0.9
+    w = 2 * np.pi * f
+    t = np.arange(0.0, 2.0, 1.3e-5)
+
+    def state(time):
+        x = amp * np.cos(w * time + a) + sub * np.cos(w * time / 2 + b)
+        v = -w * (amp * np.sin(w * time + a) + 0.5 * sub * np.sin(w * time / 2 + b))
+        return x, v
+
+    x, v = state(t)
+    # linear interpolation is within h^2 / 8 of the largest second derivative
+    h = t[1] - t[0]
+    x_tol = h ** 2 / 8 * w ** 2 * (amp + sub / 4)
+    v_tol = h ** 2 / 8 * w ** 3 * (amp + sub / 8)
+    skip = 0.3
+    times, points = analysis.poincare(t, x, v, f, skip_s=skip)
+    k = np.arange(np.ceil(skip * f), np.ceil(t[-1] * f))          # k / f in [skip, t[-1])
+    np.testing.assert_allclose(times, k / f, rtol=0, atol=1e-12)
+    sign = (-1.0) ** k
+    expected = np.column_stack([amp * np.cos(a) + sign * sub * np.cos(b),
+                                -w * (amp * np.sin(a) + sign * 0.5 * sub * np.sin(b))])
+    np.testing.assert_allclose(points[:, 0], expected[:, 0], rtol=0, atol=x_tol)
+    np.testing.assert_allclose(points[:, 1], expected[:, 1], rtol=0, atol=v_tol)
+
+    phi = 1500.0 + 900.0 * np.cos(w * t + c)
+    times, points = analysis.poincare(t, x, v, phi=phi, level=1500.0, skip_s=skip)
+    first = np.ceil((skip * w + c - 1.5 * np.pi) / (2 * np.pi))
+    k = np.arange(first, np.floor((t[-1] * w + c - 1.5 * np.pi) / (2 * np.pi)) + 1)
+    crossings = (1.5 * np.pi + 2 * np.pi * k - c) / w
+    np.testing.assert_allclose(times, crossings, rtol=0, atol=1e-9)
+    x_k, v_k = state(crossings)
+    np.testing.assert_allclose(points[:, 0], x_k, rtol=0, atol=x_tol)
+    np.testing.assert_allclose(points[:, 1], v_k, rtol=0, atol=v_tol)
+
+
 def test_case_d_beats_at_twice_the_frequency_difference():
     """Case d drives at 31 and 32 Hz; the superharmonic responses at 62 and 64
     Hz beat at 2 Hz."""

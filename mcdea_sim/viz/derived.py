@@ -73,41 +73,6 @@ def drive_side(phi_i: np.ndarray, phi_ii: np.ndarray) -> int | None:
     return int(np.argmax(spans))
 
 
-def strobe_times(t: np.ndarray, phi: np.ndarray, level: float) -> np.ndarray:
-    """Times (s) at which ``phi`` crosses ``level`` upwards (linear
-    interpolation between samples): one per drive period, at the same drive
-    phase, so the state sampled there is a Poincare section."""
-    t = np.asarray(t, dtype=float)
-    phi = np.asarray(phi, dtype=float) - level
-    if len(t) < 2:
-        return np.zeros(0)
-    up = np.flatnonzero((phi[:-1] < 0.0) & (phi[1:] >= 0.0))
-    w = -phi[up] / (phi[up + 1] - phi[up])
-    return t[up] + w * (t[up + 1] - t[up])
-
-
-def poincare_points(t: np.ndarray, phi: np.ndarray, d: np.ndarray, v: np.ndarray,
-                    level: float | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """Poincare section of ``(d, v)`` strobed by the drive ``phi``.
-
-    Parameters
-    ----------
-    t, phi:
-        Sample times (s) and the commanded voltage of the strobing membrane (V).
-    d, v:
-        Displacement (m) and velocity (m/s) of a magnet at the same times.
-    level:
-        Strobe level, V (default: the mean of ``phi``, i.e. the DC part).
-
-    Returns (strobe times [k], points [k, 2] of (d, v)).
-    """
-    if level is None:
-        level = float(np.mean(phi)) if len(phi) else 0.0
-    times = strobe_times(t, phi, level)
-    points = np.column_stack([np.interp(times, t, d), np.interp(times, t, v)])
-    return times, points
-
-
 def window_spectrum(t: np.ndarray, x: np.ndarray, f_max: float) -> tuple[np.ndarray, np.ndarray]:
     """Amplitude spectrum of ``x`` up to ``f_max`` Hz (Hann window,
     amplitude-corrected, :func:`mcdea_sim.analysis.spectrum`).

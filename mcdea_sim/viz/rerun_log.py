@@ -341,9 +341,9 @@ class RunLogger:
         level = float(np.mean(grid[:, COL[f"phi_{('I', 'II')[side]}"]]))   # the DC part
         start = max(0, first_new - 1)       # a crossing between the last old row and the first new one
         for name in ("I", "II"):
-            times, points = derived.poincare_points(
-                t[start:], phi[side][start:], context[start:, COL[f"d_{name}"]],
-                context[start:, COL[f"v_{name}"]], level=level)
+            times, points = analysis.poincare(
+                t[start:], context[start:, COL[f"d_{name}"]], context[start:, COL[f"v_{name}"]],
+                phi=phi[side][start:], level=level)
             if len(times) == 0:
                 continue
             positions = np.column_stack([points[:, 0] * MM, points[:, 1]])
