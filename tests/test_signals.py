@@ -10,6 +10,8 @@ import pytest
 
 from mcdea_sim import signals as sg
 
+PIECEWISE_TIMES = (0.0, 0.5, 1.0, 2.0)
+PIECEWISE_VALUES = (0.0, 1000.0, -200.0, 50.0)
 CASES = [
     sg.Constant(value=1234.5),
     sg.Cosine(dc=1740, ac=1740, freq=63, phase=0.3),
@@ -18,8 +20,8 @@ CASES = [
     sg.Chirp(dc=0, ac=1, f_start=120, f_end=0, duration=3.0),
     sg.Step(before=100, after=2000, time=0.7),
     sg.Ramp(start_v=0, end_v=3000, t_start=0.2, t_end=1.2),
-    sg.Piecewise(times=(0.0, 0.5, 1.0, 2.0), values=(0.0, 1000.0, -200.0, 50.0)),
-    sg.Piecewise(times=(0.0, 0.5, 1.0, 2.0), values=(0.0, 1000.0, -200.0, 50.0), hold=True),
+    sg.Piecewise(times=PIECEWISE_TIMES, values=PIECEWISE_VALUES),
+    sg.Piecewise(times=PIECEWISE_TIMES, values=PIECEWISE_VALUES, hold=True),
 ]
 
 
@@ -49,10 +51,15 @@ def closed_form(signal, t):
                        / (signal.t_end - signal.t_start), min(signal.start_v, signal.end_v),
                        max(signal.start_v, signal.end_v))
     if isinstance(signal, sg.Piecewise):
-        times, values = np.array(signal.times), np.array(signal.values)
+        # the samples of CASES written out by hand (t >= 0): linear, ramps of 2000, -2400
+        # and 250 V/s between them, then the last value; held, each value from its time on
+        assert signal.times == PIECEWISE_TIMES and signal.values == PIECEWISE_VALUES
+        before = [t < 0.5, t < 1.0, t < 2.0]
         if signal.hold:
-            return values[np.clip(np.searchsorted(times, t, side="right") - 1, 0, None)]
-        return np.interp(t, times, values)
+            return np.select(before, [np.full_like(t, 0.0), np.full_like(t, 1000.0),
+                                      np.full_like(t, -200.0)], 50.0)
+        return np.select(before, [2000.0 * t, 1000.0 - 2400.0 * (t - 0.5),
+                                  -200.0 + 250.0 * (t - 1.0)], 50.0)
     raise AssertionError(signal)
 
 

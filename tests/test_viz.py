@@ -427,8 +427,13 @@ def test_figures_label_the_peaks_and_save_readable_pngs(tmp_path):
     fig = figures.frequency_response_figure({"forward": (freq, amp), "backward": (freq, 0.9 * amp)},
                                             {"forward": [peak], "backward": [peak]}, title="test")
     ax = fig.axes[0]
-    texts = [t.get_text() for t in ax.texts]
-    assert texts == ["63.0 Hz\nprimary ($\\Omega$)\nin-phase"]     # the backward twin is not repeated
+    # one label (the backward twin is not repeated), on the peak, naming its frequency,
+    # harmonic and mode
+    (label,) = ax.texts
+    assert label.xy == pytest.approx((peak.drive_hz, peak.amplitude_m * 1e3))
+    freq_line, harmonic_line, mode_line = label.get_text().split("\n")
+    assert float(freq_line.removesuffix(" Hz")) == pytest.approx(peak.drive_hz, abs=0.05)
+    assert harmonic_line.startswith(peak.harmonic) and mode_line == peak.mode
     assert "Hz" in ax.get_xlabel() and "mm" in ax.get_ylabel()
     assert {"forward sweep (up)", "backward sweep (down)"} <= {t.get_text() for t in ax.get_legend().texts}
     path = tmp_path / "fr.png"
