@@ -272,10 +272,10 @@ def axis_from_value(key: str, raw: Any, where: str) -> Axis:
             raise ConfigError(f"{where}: a range is a mapping with from, to and n")
         return _linspace(key, raw["from"], raw["to"], raw["n"], where)
     if isinstance(raw, str) and raw.count(":") == 2 and "," not in raw:
-        low, high, n = (_yaml_value(part) for part in raw.split(":"))
+        low, high, n = (scenes.parse_value(part, where, numbers=True) for part in raw.split(":"))
         return _linspace(key, low, high, n, where)
     if isinstance(raw, str):
-        values = [_yaml_value(part) for part in raw.split(",")]
+        values = [scenes.parse_value(part, where, numbers=True) for part in raw.split(",")]
     elif isinstance(raw, (list, tuple)):
         values = list(raw)
     else:
@@ -290,19 +290,6 @@ def axis_from_value(key: str, raw: Any, where: str) -> Axis:
     if len(set(values)) != len(values):
         raise ConfigError(f"{where}: a value is listed twice")
     return Axis(key, tuple(values))
-
-
-def _yaml_value(text: str) -> Any:
-    """A number (``1e-3`` too, which YAML 1.1 reads as text), else YAML."""
-    import yaml
-    try:
-        return float(text) if text.strip().lower() not in ("nan", "inf", "-inf", "+inf") else text
-    except ValueError:
-        pass
-    try:
-        return yaml.safe_load(text.strip())
-    except yaml.YAMLError:
-        return text.strip()
 
 
 def _linspace(key: str, low: Any, high: Any, n: Any, where: str) -> Axis:

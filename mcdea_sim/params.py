@@ -58,6 +58,14 @@ def name_of(key: Any) -> str:
 YAML12_FLOAT = re.compile(r"[-+]?(?:[0-9]+(?:\.[0-9]*)?|\.[0-9]+)[eE][-+]?[0-9]+")
 
 
+def yaml12_number(value: Any) -> Any:
+    """``value`` as a float if it is text that YAML 1.2 reads as a number
+    (:data:`YAML12_FLOAT`: ``4e4``, ``1e-3``), else ``value`` unchanged."""
+    if isinstance(value, str) and YAML12_FLOAT.fullmatch(value.strip()):
+        return float(value)
+    return value
+
+
 def is_finite_number(value: Any) -> bool:
     """Whether ``value`` is a number (not a bool) that is a finite float (an
     integer too large for a float is not)."""
@@ -117,8 +125,7 @@ def check_number(path: str, value: Any, meta: Mapping[str, Any]) -> float:
 
     Text that YAML 1.2 reads as a number (``4e4``, ``1.0e6``) counts as one:
     PyYAML follows YAML 1.1, which needs ``4.0e+4``."""
-    if isinstance(value, str) and YAML12_FLOAT.fullmatch(value.strip()):
-        value = float(value)
+    value = yaml12_number(value)
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         raise ConfigError(
             f"{path} = {quote(value)}: expected a number in {_range_text(meta)} ({meta['doc']})")

@@ -43,7 +43,15 @@ from . import effects as effect_registry
 from .device import DeviceParams
 from .integrators import IntegratorSpec
 from .model import Model
-from .params import ConfigError, Params, is_finite_number, name_of, param, quote
+from .params import (
+    ConfigError,
+    Params,
+    is_finite_number,
+    name_of,
+    param,
+    quote,
+    yaml12_number,
+)
 from .sensor import LaserParams
 from .signals import Constant, Signal, signal_from_mapping
 from .simulator import Simulator
@@ -309,18 +317,29 @@ def with_overrides(scene: Scene, overrides: Mapping[str, Any]) -> Scene:
     return from_mapping(data)
 
 
-def parse_override(text: str) -> tuple[str, Any]:
-    """``dotted.key=value`` with the value read as YAML (numbers, booleans)."""
-    if "=" not in text:
-        raise ConfigError(f"--set {text!r}: expected dotted.key=value")
-    key, raw = text.split("=", 1)
+def parse_value(raw: str, where: str, numbers: bool = False) -> Any:
+    """A value given on the command line (``--set``, ``--each``, ``--grid``
+    and the grid of a campaign file), read as YAML (numbers, booleans,
+    lists); text that is not valid YAML stays as it is. ``numbers``: text
+    that YAML 1.2 reads as a number (``1e-3``, which PyYAML's YAML 1.1 reads
+    as text) is that number. Without it such text is kept, as in a scene
+    file, for the field checks, which take it as a number where the field is
+    one (``params.check_number``). ``where`` names the value in errors."""
     try:
         value = safe_yaml(raw)
     except (yaml.YAMLError, RecursionError):
         value = raw
     except ConfigError as exc:
-        raise ConfigError(f"--set {key.strip()}: {exc}") from None
-    return key.strip(), value
+        raise ConfigError(f"{where}: {exc}") from None
+    return yaml12_number(value) if numbers else value
+
+
+def parse_override(text: str) -> tuple[str, Any]:
+    """``dotted.key=value`` with the value read by :func:`parse_value`."""
+    if "=" not in text:
+        raise ConfigError(f"--set {text!r}: expected dotted.key=value")
+    key, raw = text.split("=", 1)
+    return key.strip(), parse_value(raw, f"--set {key.strip()}")
 
 
 def apply_override(data: dict, dotted: str, value: Any) -> None:

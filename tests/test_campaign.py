@@ -76,6 +76,18 @@ def test_grid_forms():
     assert campaign.blocks((3, 2), (2, 2)) == [((0, 2), (0, 2)), ((2, 3), (0, 2))]
 
 
+@pytest.mark.parametrize("text", ["1e-3", "4e4", "-2E-3", ".5e1", "40000", "0.25", "1.0e+2"])
+def test_grid_and_set_read_a_number_alike(text):
+    """A --grid value and the same text in --set give the field one number:
+    the one YAML 1.2 reading of ``1e-3`` (text to PyYAML), here against
+    Python's float."""
+    assert campaign.parse_grid(f"device.gap={text}").values == (float(text),)
+    assert campaign.parse_grid(f"device.gap={text}:{text}:1").values == (float(text),)
+    scene_data = {"effects": {"gent": {}, "magnets": {}}}
+    scenes.apply_override(scene_data, *scenes.parse_override(f"drive.I.value={text}"))
+    assert scenes.from_mapping(scene_data).drive[0].value == float(text)
+
+
 def test_steady_point_is_the_scene_run_alone():
     """Each point of a block (one ensemble call) equals its own simulator run
     with those values, analysed by the analysis functions directly."""
