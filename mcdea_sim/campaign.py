@@ -44,7 +44,6 @@ import numpy as np
 
 from . import analysis, experiments, scenes
 from .params import ConfigError, Params, param
-from .signals import Cosine, FixedPower, Signal
 
 #: attribute that marks a store as a campaign's and holds its fingerprint
 MARK = "mcdea_campaign"
@@ -103,15 +102,6 @@ def experiment_options(name: str, values: Mapping[str, Any] | None = None) -> Pa
     return EXPERIMENTS[name].from_mapping(values, name)
 
 
-def _ac_frequency(signal: Signal) -> float | None:
-    """Drive frequency of an AC signal, Hz (None: no AC)."""
-    if isinstance(signal, Cosine) and signal.ac > 0 and signal.freq > 0:
-        return signal.freq
-    if isinstance(signal, FixedPower) and signal.ratio > 0 and signal.freq > 0:
-        return signal.freq
-    return None
-
-
 def _variables(experiment: str, options: Params) -> dict[str, tuple[tuple[str, ...], str, Any, str]]:
     """name -> (extra dims, dtype, fill, meaning) of an experiment's results."""
     common = {
@@ -155,7 +145,7 @@ def _steady_point(samples, sim, scene, options: SteadyOptions, out: dict, j: int
     data = samples.data[keep]
     t, d = data[:, 0], data[:, 1:3]
     v = data[:, 3:5]
-    freqs = [_ac_frequency(s) for s in scene.drive]
+    freqs = [s.ac_frequency() for s in scene.drive]
     point_hz = next((f for f in freqs if f is not None), math.nan)
     out["drive_hz"][j] = point_hz
     finite = bool(np.isfinite(samples.data).all() and samples.valid.all() and np.isfinite(sim.y).all())

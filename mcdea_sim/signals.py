@@ -109,8 +109,11 @@ class Signal(Params):
     """Base of all drive signals.
 
     To add a new signal: a frozen dataclass subclass with its fields, a
-    ``kind`` name, ``at``, ``frequency`` and ``encode``; a branch in
-    :func:`signal_value`; an entry in :data:`SIGNALS`.
+    ``kind`` name, ``at``, ``frequency``, ``encode`` and, for a periodic
+    drive, ``ac_frequency``; a kind code and a branch in
+    :func:`_other_signal_value`; an entry in :data:`SIGNALS`; a case in
+    ``tests/test_signals.py`` with its closed form. Scenes, the nodes and
+    the bad-input tests take it from :data:`SIGNALS`.
     """
 
     kind: ClassVar[str] = ""
@@ -127,6 +130,11 @@ class Signal(Params):
     def encode(self) -> tuple[list[float], np.ndarray | None, np.ndarray | None]:
         """(parameters for u, sample times, sample values)."""
         raise NotImplementedError
+
+    def ac_frequency(self) -> float | None:
+        """The one frequency of a periodic drive with an AC part, Hz (what
+        a campaign's steady state is measured over); None for any other."""
+        return None
 
 
 @dataclasses.dataclass(frozen=True)
@@ -165,6 +173,9 @@ class Cosine(Signal):
     def encode(self):
         return [self.dc, self.ac, self.freq, self.phase], None, None
 
+    def ac_frequency(self):
+        return self.freq if self.ac > 0 and self.freq > 0 else None
+
 
 @dataclasses.dataclass(frozen=True)
 class FixedPower(Signal):
@@ -190,6 +201,9 @@ class FixedPower(Signal):
 
     def encode(self):
         return self.as_cosine().encode()
+
+    def ac_frequency(self):
+        return self.freq if self.ratio > 0 and self.freq > 0 else None
 
 
 @dataclasses.dataclass(frozen=True)

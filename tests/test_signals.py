@@ -90,3 +90,14 @@ def test_bad_signal_fields_are_named():
         sg.signal_from_mapping({"kind": "piecewise", "times": [0, 0], "values": [1, 2]}, "drive.I")
     with pytest.raises(ConfigError, match="drive.II.ac"):
         sg.signal_from_mapping({"kind": "cosine", "ac": -3}, "drive.II")
+
+
+def test_ac_frequency_is_the_one_frequency_of_a_periodic_drive():
+    """What a campaign's steady state is measured over: the drive frequency of
+    the periodic kinds with an AC part, nothing for the others."""
+    expected = {"cosine": 63.0, "fixed_power": 50.0}
+    for signal in CASES:
+        assert signal.ac_frequency() == expected.get(signal.kind), signal
+    assert sg.Cosine(dc=1000, ac=0, freq=63).ac_frequency() is None
+    assert sg.FixedPower(rms=2000, ratio=0, freq=50).ac_frequency() is None
+    assert sg.Cosine(dc=0, ac=100, freq=0).ac_frequency() is None
