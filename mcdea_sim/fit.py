@@ -49,14 +49,16 @@ import numpy as np
 
 from . import experiments, scenes
 from .ensemble import Ensemble
-from .params import ConfigError
-from .recording import bag
-from .recording.recorder import (
+from .interface import (
+    APPLIED_FIELDS,
     APPLIED_TOPIC,
     COMMAND_TOPICS,
-    METADATA_NAME,
     READING_TOPICS,
+    AppliedField,
 )
+from .params import ConfigError
+from .recording import bag
+from .recording.recorder import METADATA_NAME
 from .scenes import Scene
 from .sensor import SIGN, LaserParams
 from .simulator import Samples
@@ -318,14 +320,16 @@ def read_measurements(path: str | Path, scene: str | Path | None = None,
         readings_t = [(log - offset) / 1e9 for log, _, _ in raw_readings]
         if scene is None:
             recording = Recording(Path(path), mcap_path, True, "ros2", {}, info,
-                                  commands=[], applied=np.zeros((0, 5)), log_times_ordered=True,
+                                  commands=[], applied=np.zeros((0, len(APPLIED_FIELDS))), log_times_ordered=True,
                                   reading_span=[(0, 0, 0), (0, 0, 0)])
             sim_scene = replay.replay_scene(recording, dict(overrides or {}))
             initial = "the recorded scene's"
         else:
             sim_scene, initial = _commanded_scene(scene, overrides), "rest at 0 V"
         if len(applied):    # the float64 sim times of /mcdea/applied_command, as replay
-            commands = [(float(r[1]), int(r[0]), float(r[3])) for r in applied if r[4]]
+            commands = [(float(r[AppliedField.SIM_TIME_S]), int(r[AppliedField.SIDE]),
+                         float(r[AppliedField.VOLTS_APPLIED])) for r in applied
+                        if r[AppliedField.ACCEPTED]]
         else:
             commands = [((log - offset) / 1e9, side, v) for log, side, v in raw_commands]
     else:

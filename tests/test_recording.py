@@ -9,6 +9,7 @@ import signal
 import subprocess
 import sys
 import textwrap
+import threading
 import time
 from pathlib import Path
 
@@ -343,3 +344,47 @@ def test_recover_into_bag_directory(tmp_path, capsys):
     with AnyReader([tmp_path / "fixed"], default_typestore=TS) as reader:
         counts = {c.topic: c.msgcount for c in reader.connections}
     assert counts["/laser_I/range"] == read(tmp_path / "good.mcap").topics["/laser_I/range"][1]
+
+
+# ---- counters written from one thread each --------------------------------------------------
+def test_dropped_samples_are_counted_by_one_thread_each(tmp_path):
+    """The caller drops samples while the writer is ``max_backlog`` behind, the
+    writer drops what was queued when writing fails (disk full): each counter
+    must be changed by one thread only (``+=`` from two threads can lose an
+    update), and every offered sample is either written or counted dropped."""
+    writers: dict[str, set[int]] = {}
+
+    class Spied(Recorder):
+        def __setattr__(self, name, value):
+            if "dropped" in name and value:   # a count, not the zero it starts at
+                writers.setdefault(name, set()).add(threading.get_ident())
+            super().__setattr__(name, value)
+
+    scene = scenes.load("paper_case_a")
+    sim = scene.simulator(sample_period=1.0 / RATE)
+    rec = Spied(tmp_path / "full.mcap", scene, sim, max_backlog=40)
+    write = rec._write_samples
+    calls = []
+
+    def fails_after_three(*args):
+        calls.append(1)
+        if len(calls) > 3:
+            raise OSError(28, "No space left on device")
+        write(*args)
+
+    rec._write_samples = fails_after_three
+    data = np.zeros((7, 7))
+    data[:, 0] = np.arange(7)
+    offered = 0
+    deadline = time.monotonic() + 30.0
+    while (len(calls) <= 3 or rec.error is None) and time.monotonic() < deadline:
+        rec.on_samples(Samples(data, np.ones(7, bool)))
+        offered += 7
+    for _ in range(200):   # after the failure: dropped by the caller
+        rec.on_samples(Samples(data, np.ones(7, bool)))
+        offered += 7
+    with pytest.raises(RecordingError, match="No space left"):
+        rec.close()
+    assert rec.error is not None and rec.samples_written > 0
+    assert rec.samples_written + rec.dropped_samples == offered
+    assert all(len(threads) == 1 for threads in writers.values()), writers

@@ -1,5 +1,8 @@
 """Recording and replay: rosbag2-compatible MCAP bags of a simulation (no ROS needed).
 
+The channels a recording holds are named in :mod:`mcdea_sim.interface`
+(``CHANNELS``).
+
 * :class:`Recorder` (``recorder.py``): a sink for every sample and every
   voltage command, written by a background thread to a ROS 2 MCAP file or
   bag directory (``bag.py``), with our own fast MCAP writer
@@ -13,34 +16,37 @@
   offline recording and bit-identical lockstep replay.
 """
 
-from .bag import Qos, RecordingError
-from .reader import Recording, read
-from .recorder import (
-                       APPLIED_FIELDS,
-                       APPLIED_TOPIC,
-                       COMMAND_TOPICS,
-                       FRAME_IDS,
-                       READING_TOPICS,
-                       Recorder,
+from ..interface import (
+    APPLIED_FIELDS,
+    APPLIED_TOPIC,
+    COMMAND_TOPICS,
+    FRAME_IDS,
+    READING_TOPICS,
+    AppliedField,
+    Qos,
 )
+from .bag import RecordingError
+from .reader import Recording, read
+from .recorder import Recorder
 from .recover import recover
 from .replay import Comparison, command_schedule, compare, record_run, resimulate
 
 __all__ = [
-                       "APPLIED_FIELDS",
-                       "APPLIED_TOPIC",
-                       "COMMAND_TOPICS",
-                       "FRAME_IDS",
-                       "READING_TOPICS",
-                       "Comparison",
-                       "Qos",
-                       "Recorder",
-                       "Recording",
-                       "RecordingError",
-                       "command_schedule",
-                       "compare",
-                       "read",
-                       "record_run",
-                       "recover",
-                       "resimulate",
+    "APPLIED_FIELDS",
+    "APPLIED_TOPIC",
+    "COMMAND_TOPICS",
+    "FRAME_IDS",
+    "READING_TOPICS",
+    "AppliedField",
+    "Comparison",
+    "Qos",
+    "Recorder",
+    "Recording",
+    "RecordingError",
+    "command_schedule",
+    "compare",
+    "read",
+    "record_run",
+    "recover",
+    "resimulate",
 ]

@@ -1,4 +1,4 @@
-"""Bag layout: where the MCAP file goes, rosbag2 ``metadata.yaml``, QoS text.
+"""Bag layout: where the MCAP file goes, rosbag2 ``metadata.yaml``.
 
 A recording path is either
 
@@ -11,13 +11,12 @@ A recording path is either
   accepts, so it is the safest choice for ``ros2 bag info/play``.
 
 ``metadata.yaml`` needs the final message counts, so it is written when the
-recording is closed (and by :func:`mcdea_sim.recording.reader.recover`
+recording is closed (and by :func:`mcdea_sim.recording.recover.recover`
 after a crash).
 """
 
 from __future__ import annotations
 
-import dataclasses
 import zlib
 from pathlib import Path
 
@@ -31,33 +30,6 @@ ROS_DISTRO = "kilted"
 
 class RecordingError(ConfigError):
     """A recording cannot be written, read or replayed (the message says why)."""
-
-
-@dataclasses.dataclass(frozen=True)
-class Qos:
-    """Offered QoS of a recorded topic (the publisher's profile)."""
-    reliability: str = "reliable"     # reliable | best_effort
-    durability: str = "volatile"      # volatile | transient_local
-    history: str = "keep_last"        # keep_last | keep_all
-    depth: int = 10
-
-    @classmethod
-    def from_profile(cls, profile) -> Qos:
-        """From an ``rclpy.qos.QoSProfile`` (read by attribute; no ROS import here)."""
-        return cls(profile.reliability.name.lower(), profile.durability.name.lower(),
-                   profile.history.name.lower(), int(profile.depth))
-
-    def as_profile(self) -> dict:
-        infinite = {"sec": 9223372036, "nsec": 854775807}
-        return {"history": self.history, "depth": int(self.depth),
-                "reliability": self.reliability, "durability": self.durability,
-                "deadline": dict(infinite), "lifespan": dict(infinite),
-                "liveliness": "automatic", "liveliness_lease_duration": dict(infinite),
-                "avoid_ros_namespace_conventions": False}
-
-    def yaml_text(self) -> str:
-        """The channel metadata value ``offered_qos_profiles`` (a YAML list)."""
-        return yaml.safe_dump([self.as_profile()], sort_keys=False)
 
 
 def layout(path: str | Path) -> tuple[Path, Path | None]:
@@ -98,7 +70,7 @@ def find_mcap(path: str | Path) -> tuple[Path, Path | None]:
 def bag_metadata(mcap_name: str, topics: list[dict], start_ns: int, end_ns: int,
                  message_count: int, custom: dict[str, str] | None = None) -> dict:
     """rosbag2 ``metadata.yaml`` content (version 9). ``topics``: dicts with
-    name, type, qos (:class:`Qos`), type_hash, count."""
+    name, type, qos (:class:`mcdea_sim.interface.Qos`), type_hash, count."""
     duration = max(0, end_ns - start_ns) if message_count else 0
     entries = [{"topic_metadata": {"name": t["name"], "type": t["type"],
                                    "serialization_format": "cdr",

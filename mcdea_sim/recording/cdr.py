@@ -19,11 +19,10 @@ import struct
 
 import numpy as np
 
+from ..interface import FLOAT64, FLOAT64_MULTI_ARRAY, RANGE
+
 SEPARATOR = "=" * 80
 
-FLOAT64 = "std_msgs/msg/Float64"
-RANGE = "sensor_msgs/msg/Range"
-FLOAT64_MULTI_ARRAY = "std_msgs/msg/Float64MultiArray"
 
 _TIME_DEF = "MSG: builtin_interfaces/Time\nint32 sec\nuint32 nanosec\n"
 _HEADER_DEF = "MSG: std_msgs/Header\nbuiltin_interfaces/Time stamp\nstring frame_id\n"

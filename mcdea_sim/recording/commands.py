@@ -52,7 +52,7 @@ def _describe(recording) -> dict:
             "topics": {t: {"type": ty, "messages": n} for t, (ty, n) in recording.topics.items()},
             "first_sample_s": min(starts) / 1e9 if starts else None,
             "last_sample_s": max(ends) / 1e9 if ends else None,
-            "commands_applied": int(recording.applied[:, 4].sum()) if len(recording.applied) else 0}
+            "commands_applied": recording.commands_applied}
 
 
 def cmd_replay(args) -> int:

@@ -27,20 +27,12 @@ from pathlib import Path
 
 import numpy as np
 
+from ..interface import APPLIED_FIELDS, AppliedField, channel_of
 from . import bag, cdr
 from .bag import CRC_KEY, RecordingError, metadata_crc
-from .mcap_scan import (
-    Attachment,
-    Channel,
-    Chunk,
-    Damage,
-    End,
-    Header,
-    Metadata,
-    Schema,
-    walk,
-)
-from .recorder import APPLIED_FIELDS, METADATA_NAME, applied_packer
+from .contents import Contents, contents
+from .mcap_scan import Chunk, walk
+from .recorder import METADATA_NAME, applied_packer
 
 RECOVER_HINT = "recover the readable part with: mcdea-sim recover {path} RECOVERED.mcap"
 @dataclasses.dataclass
@@ -53,7 +45,7 @@ class Recording:
     topics: dict[str, tuple[str, int]]        # topic -> (type, messages)
     info: dict[str, str] | None               # the mcdea_sim metadata (None: foreign bag)
     commands: list[tuple[np.ndarray, np.ndarray]]   # per side: (sim ns, volts received)
-    applied: np.ndarray                       # rows side, sim_time_s, received, applied, accepted
+    applied: np.ndarray                       # rows of the interface.AppliedField columns
     log_times_ordered: bool
     reading_span: list[tuple[int, int, int]]  # per side: (first sim ns, last sim ns, count)
     log_offset_ns: int = 0
@@ -64,6 +56,13 @@ class Recording:
     @property
     def scene_yaml(self) -> str:
         return self.info["scene_yaml"]
+
+    @property
+    def commands_applied(self) -> int:
+        """How many recorded commands were accepted (applied, maybe clamped)."""
+        if not len(self.applied):
+            return 0
+        return int(self.applied[:, AppliedField.ACCEPTED].sum())
 
     def iter_readings(self) -> Iterator[tuple[int, np.ndarray, np.ndarray]]:
         """``(side, sim ns, range float32)`` blocks in file order (one per
@@ -92,77 +91,6 @@ class Recording:
         return self._readings
 
 
-def _suffix_index(topic: str, names) -> int | None:
-    for k, name in enumerate(names):
-        if topic == name or topic.endswith(name):
-            return k
-    return None
-
-
-@dataclasses.dataclass
-class Contents:
-    """One pass over a file: definitions, metadata, counts, damage."""
-    header: Header | None = None
-    schemas: dict = dataclasses.field(default_factory=dict)
-    channels: dict = dataclasses.field(default_factory=dict)
-    metadata: list = dataclasses.field(default_factory=list)
-    attachments: list = dataclasses.field(default_factory=list)
-    counts: dict = dataclasses.field(default_factory=dict)          # channel id -> messages
-    first: dict = dataclasses.field(default_factory=dict)           # channel id -> first log ns
-    last: dict = dataclasses.field(default_factory=dict)            # channel id -> last log ns
-    unordered: set = dataclasses.field(default_factory=set)         # channel ids out of order
-    damage: list = dataclasses.field(default_factory=list)
-    end: End | None = None
-
-    @property
-    def damage_text(self) -> str:
-        if not self.damage:
-            return ""
-        skipped = sum(d.length for d in self.damage)
-        return f"{len(self.damage)} damaged region(s), {skipped} bytes, first {self.damage[0].reason}"
-
-
-def contents(mcap_path: Path, on_chunk=None) -> Contents:
-    """Walk ``mcap_path`` once; ``on_chunk(contents, chunk)`` sees every chunk."""
-    out = Contents()
-    try:
-        for event in walk(mcap_path):
-            if isinstance(event, Chunk):
-                _count(out, event)
-                if on_chunk is not None:
-                    on_chunk(out, event)
-            elif isinstance(event, Schema):
-                out.schemas.setdefault(event.id, event)
-            elif isinstance(event, Channel):
-                out.channels.setdefault(event.id, event)
-            elif isinstance(event, Metadata):
-                out.metadata.append(event)
-            elif isinstance(event, Damage):
-                out.damage.append(event)
-            elif isinstance(event, Attachment):
-                out.attachments.append(event)
-            elif isinstance(event, Header):
-                out.header = out.header or event
-            elif isinstance(event, End):
-                out.end = event
-    except OSError as exc:
-        raise RecordingError(f"{mcap_path}: cannot read: {exc}") from exc
-    return out
-
-
-def _count(out: Contents, chunk: Chunk) -> None:
-    if not len(chunk):
-        return
-    ids, counts = np.unique(chunk.channel, return_counts=True)
-    for cid, n in zip(ids.tolist(), counts.tolist()):
-        times = chunk.log_time[chunk.channel == cid]
-        out.counts[cid] = out.counts.get(cid, 0) + n
-        if cid in out.last and times[0] < out.last[cid] or np.any(np.diff(times) < 0):
-            out.unordered.add(cid)
-        out.first.setdefault(cid, int(times[0]))
-        out.last[cid] = int(times[-1])
-
-
 def _info(mcap_path: Path, found: Contents) -> dict[str, str] | None:
     info = None
     for meta in found.metadata:
@@ -183,7 +111,6 @@ def read(path: str | Path, allow_truncated: bool = False) -> Recording:
     Raises :class:`RecordingError` for a file that is not MCAP, damaged,
     truncated (unless ``allow_truncated``: then the readable part), or
     whose commands do not decode."""
-    from .recorder import COMMAND_TOPICS, READING_TOPICS
     mcap_path, _ = bag.find_mcap(path)
     decoders: dict[int, tuple] = {}     # channel id -> (kind, side)
     collected: dict[int, list] = {}
@@ -194,15 +121,10 @@ def read(path: str | Path, allow_truncated: bool = False) -> Recording:
         if channel is None:
             return None
         msgtype = found.schemas[channel.schema_id].name if channel.schema_id in found.schemas else ""
-        side = _suffix_index(channel.topic, COMMAND_TOPICS)
-        if side is not None and msgtype == cdr.FLOAT64:
-            return ("command", side)
-        if channel.topic.endswith("/mcdea/applied_command") and msgtype == cdr.FLOAT64_MULTI_ARRAY:
-            return ("applied", 0)
-        side = _suffix_index(channel.topic, READING_TOPICS)
-        if side is not None and msgtype == cdr.RANGE:
-            return ("reading", side)
-        return ("other", 0)
+        ours = channel_of(channel.topic, msgtype)   # a channel of the table, in any namespace
+        if ours is None:
+            return ("other", 0)
+        return (ours.role, ours.side or 0)
 
     def on_chunk(found: Contents, chunk: Chunk) -> None:
         for cid in np.unique(chunk.channel).tolist():
@@ -314,9 +236,3 @@ def scene_info(recording: Recording) -> dict[str, str]:
             raise RecordingError(f"{recording.mcap_path}: metadata '{METADATA_NAME}' is unreadable "
                                  f"(it lacks {key!r})")
     return recording.info
-
-
-def recover(src: str | Path, dst: str | Path) -> dict:
-    """See :func:`mcdea_sim.recording.recover.recover`."""
-    from .recover import recover as _recover
-    return _recover(src, dst)

@@ -50,16 +50,12 @@ from pathlib import Path
 import numpy as np
 import yaml
 
+from ..interface import APPLIED_FIELDS, CHANNELS, FRAME_IDS, SCHEMA_ENCODING, Qos
 from ..sensor import LaserParams, displacement_to_range
 from . import bag, cdr
-from .bag import Qos, RecordingError
+from .bag import RecordingError
 from .mcap_writer import McapWriter
 
-READING_TOPICS = ("/laser_I/range", "/laser_II/range")
-COMMAND_TOPICS = ("/membrane_I/voltage", "/membrane_II/voltage")
-APPLIED_TOPIC = "/mcdea/applied_command"
-APPLIED_FIELDS = ("side", "sim_time_s", "volts_received", "volts_applied", "accepted")
-FRAME_IDS = ("laser_I", "laser_II")
 METADATA_NAME = "mcdea_sim"
 FORMAT = "mcdea_sim.recording/1"
 
@@ -176,27 +172,26 @@ class Recorder:
         self.wait_when_behind = bool(wait_when_behind)
         self.stamp_origin = stamp_origin
         prefix = "/" + namespace.strip("/") if namespace.strip("/") else ""
-        self.topics = {"reading": [prefix + t for t in READING_TOPICS],
-                       "command": [prefix + t for t in COMMAND_TOPICS],
-                       "applied": prefix + APPLIED_TOPIC}
-        self._qos = {"reading": reading_qos, "command": command_qos, "applied": command_qos}
+        # the offered QoS of each role's channels: the applied changes go with the commands
+        qos_of = {"reading": reading_qos, "command": command_qos, "applied": command_qos}
         self._writer = McapWriter(self._file, profile="ros2", library="mcdea_sim recorder",
                                   compression=compression)
         w = self._writer
-        schemas = {t: w.add_schema(t, "ros2msg", cdr.DEFINITIONS[t].encode())
-                   for t in (cdr.RANGE, cdr.FLOAT64, cdr.FLOAT64_MULTI_ARRAY)}
+        schemas = {t: w.add_schema(t, SCHEMA_ENCODING, cdr.DEFINITIONS[t].encode())
+                   for t in dict.fromkeys(c.schema for c in CHANNELS)}
         self._topic_list: list[tuple[str, str, Qos, int]] = []
-
-        def channel(topic: str, msgtype: str, qos: Qos) -> int:
-            cid = w.add_channel(topic, "cdr", schemas[msgtype],
+        #: channel ids by role, per side (the applied role has one channel)
+        self._channel_ids: dict[str, list[int]] = {}
+        for c in CHANNELS:   # in the table's order: the channel ids follow it
+            qos = qos_of[c.role]
+            cid = w.add_channel(prefix + c.topic, c.encoding, schemas[c.schema],
                                 {"offered_qos_profiles": qos.yaml_text(),
-                                 "topic_type_hash": cdr.TYPE_HASHES[msgtype]})
-            self._topic_list.append((topic, msgtype, qos, cid))
-            return cid
-
-        self._cmd_ch = [channel(t, cdr.FLOAT64, command_qos) for t in self.topics["command"]]
-        self._read_ch = [channel(t, cdr.RANGE, reading_qos) for t in self.topics["reading"]]
-        self._applied_ch = channel(self.topics["applied"], cdr.FLOAT64_MULTI_ARRAY, command_qos)
+                                 "topic_type_hash": cdr.TYPE_HASHES[c.schema]})
+            self._topic_list.append((prefix + c.topic, c.schema, qos, cid))
+            self._channel_ids.setdefault(c.role, []).append(cid)
+        self._cmd_ch = self._channel_ids["command"]
+        self._read_ch = self._channel_ids["reading"]
+        (self._applied_ch,) = self._channel_ids["applied"]
         self._templates = [cdr.range_template(fid, self.sensor.field_of_view,
                                               self.sensor.min_range, self.sensor.max_range)
                            for fid in frame_ids]
@@ -224,7 +219,10 @@ class Recorder:
         self._file.flush()
         self.samples_written = 0
         self.commands_written = 0
-        self.dropped_samples = 0
+        # dropped samples, counted by the thread that drops them (each counter
+        # has one writer: ``+=`` from two threads can lose an update)
+        self._dropped_by_caller = 0   # backlog full or recording stopped (caller thread)
+        self._dropped_by_writer = 0   # queued when the writing failed (writer thread)
         self.dropped_commands = 0
         self.chunks_written = 0
         self.max_backlog_seen = 0
@@ -256,7 +254,7 @@ class Recorder:
                and self._thread.is_alive() and self._put - self._done + n > self.max_backlog):
             time.sleep(WAIT_STEP)
         if self.error is not None or self._put - self._done + n > self.max_backlog:
-            self.dropped_samples += n
+            self._dropped_by_caller += n
             return
         origin = 0 if self.stamp_origin is None else int(self.stamp_origin() or 0)
         item = ("s", data[:, 0].copy(), data[:, 1].copy(), data[:, 2].copy(), valid.copy(), origin)
@@ -338,7 +336,7 @@ class Recorder:
                 self._failed(exc)
                 for item in items:
                     if item[0] == "s":
-                        self.dropped_samples += len(item[1])
+                        self._dropped_by_writer += len(item[1])
                         self._done += len(item[1])
             if stop:
                 return
@@ -369,7 +367,7 @@ class Recorder:
             if self.error is None:
                 self._write_samples(t, d, valid, origins)
             else:
-                self.dropped_samples += len(t)
+                self._dropped_by_writer += len(t)
             self._done += len(t)
 
     def _write_samples(self, t: np.ndarray, d, valid: np.ndarray, origins: np.ndarray) -> None:
@@ -402,6 +400,11 @@ class Recorder:
                     os.fsync(self._file.fileno())
             self.chunks_written = self._writer.chunk_count
             self._last_flush = now
+
+    @property
+    def dropped_samples(self) -> int:
+        """Samples not recorded: the writer was ``max_backlog`` behind, or writing failed."""
+        return self._dropped_by_caller + self._dropped_by_writer
 
     @property
     def backlog(self) -> int:

@@ -24,11 +24,12 @@ from pathlib import Path
 import numpy as np
 import yaml
 
+from ..interface import Qos
 from . import bag, cdr
 from .bag import RecordingError
+from .contents import Contents, contents
 from .mcap_scan import Chunk, End, walk
 from .mcap_writer import McapWriter
-from .reader import Contents, contents
 
 _HEAD = 9 + 2 + 4 + 8 + 8     # a Message record's bytes before its data
 
@@ -171,10 +172,10 @@ def _topic_entry(found: Contents, cid: int, count: int) -> dict:
     ch = found.channels[cid]
     schema = found.schemas.get(ch.schema_id)
     msgtype = schema.name if schema else ""
-    qos = bag.Qos()
+    qos = Qos()
     try:
         profile = yaml.safe_load(ch.metadata.get("offered_qos_profiles", ""))[0]
-        qos = bag.Qos(profile["reliability"], profile["durability"], profile["history"],
+        qos = Qos(profile["reliability"], profile["durability"], profile["history"],
                       int(profile["depth"]))
     except (yaml.YAMLError, TypeError, KeyError, IndexError, ValueError, AttributeError):
         pass

@@ -36,6 +36,7 @@ import numpy as np
 import yaml
 
 from .. import scenes
+from ..interface import AppliedField
 from ..params import ConfigError
 from ..sensor import displacement_to_range
 from ..simulator import Samples, Simulator
@@ -130,8 +131,10 @@ def replay_simulator(recording: Recording, overrides: dict | None = None):
     sim = Simulator(model, scene.integrator, scene.drive, sample_period=period, y0=y0, t0=t0)
     rows = recording.applied
     if len(rows):
-        rows = rows[np.argsort(rows[:, 1], kind="stable")]
-        rows = rows[(rows[:, 4] != 0) & np.isfinite(rows[:, 1]) & np.isin(rows[:, 0], (0, 1))]
+        at, side = rows[:, AppliedField.SIM_TIME_S], rows[:, AppliedField.SIDE]
+        order = np.argsort(at, kind="stable")
+        rows, at, side = rows[order], at[order], side[order]
+        rows = rows[(rows[:, AppliedField.ACCEPTED] != 0) & np.isfinite(at) & np.isin(side, (0, 1))]
     return scene, sim, rows
 
 
@@ -150,9 +153,11 @@ class _Replay:
         sim, parts = self.sim, []
         period = sim.sample_period
         while (self.next_command < len(self.commands)
-               and self.commands[self.next_command, 1] <= t_last + period):
-            side, at, _, applied, _ = self.commands[self.next_command]
-            parts.append(sim.set_command(int(side), float(applied), at_time=float(at)))
+               and self.commands[self.next_command, AppliedField.SIM_TIME_S] <= t_last + period):
+            row = self.commands[self.next_command]
+            parts.append(sim.set_command(int(row[AppliedField.SIDE]),
+                                         float(row[AppliedField.VOLTS_APPLIED]),
+                                         at_time=float(row[AppliedField.SIM_TIME_S])))
             self.next_command += 1
         if max(self.last_t, _last_time(parts)) < t_last - 0.5 * period:
             target = max(sim.t, t_last) + period
@@ -175,7 +180,7 @@ def resimulate(recording: Recording, overrides: dict | None = None):
     replay = _Replay(sim, commands)
     parts = replay.until(t_last)
     while replay.next_command < len(commands):
-        parts += replay.until(float(commands[replay.next_command, 1]))
+        parts += replay.until(float(commands[replay.next_command, AppliedField.SIM_TIME_S]))
     return scene, sim, Samples.concat(parts)
 
 

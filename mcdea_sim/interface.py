@@ -1,0 +1,157 @@
+"""The device's interface in one table: every ROS topic and every recorded channel.
+
+Topics (:data:`TOPICS`): name (relative unless it starts with ``/`` or
+``~``, so a namespace puts several devices side by side), message type
+(``package/msg/Type``), QoS (:class:`Qos`: reliability, durability, history,
+depth) and side (``I``, ``II`` or ``None``). The nodes of :mod:`mcdea_ros`
+create their publishers and subscriptions from these entries
+(``mcdea_ros.ros_interface`` turns them into rclpy QoS profiles and message
+classes); no ROS import here.
+
+Recorded channels (:data:`CHANNELS`): topic (relative to the recording
+node's namespace), schema name, message encoding, role (``command``,
+``reading``, ``applied``) and side. The recorder writes them in this order
+(which is the order of the channel ids), the reader and the Rerun converter
+find them by these names.
+
+To add a topic: an entry here (and in :data:`TOPICS`), then the node that
+publishes or subscribes it. To add a recorded channel: an entry in
+:data:`CHANNELS`, then the recorder code that packs its messages and the
+reader code that decodes them.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import enum
+
+import yaml
+
+#: the two membranes (and lasers); index 0 is I, 1 is II
+SIDES = ("I", "II")
+
+
+@dataclasses.dataclass(frozen=True)
+class Qos:
+    """A topic's QoS (also the offered QoS stored with a recorded channel)."""
+    reliability: str = "reliable"     # reliable | best_effort
+    durability: str = "volatile"      # volatile | transient_local
+    history: str = "keep_last"        # keep_last | keep_all
+    depth: int = 10
+
+    def as_profile(self) -> dict:
+        """The rosbag2 ``offered_qos_profiles`` entry (infinite deadlines, as rosbag2 writes them)."""
+        infinite = {"sec": 9223372036, "nsec": 854775807}
+        return {"history": self.history, "depth": int(self.depth),
+                "reliability": self.reliability, "durability": self.durability,
+                "deadline": dict(infinite), "lifespan": dict(infinite),
+                "liveliness": "automatic", "liveliness_lease_duration": dict(infinite),
+                "avoid_ros_namespace_conventions": False}
+
+    def yaml_text(self) -> str:
+        """The channel metadata value ``offered_qos_profiles`` (a YAML list)."""
+        return yaml.safe_dump([self.as_profile()], sort_keys=False)
+
+
+@dataclasses.dataclass(frozen=True)
+class Topic:
+    """One ROS topic of the device or of a node beside it."""
+    name: str
+    msgtype: str            # e.g. std_msgs/msg/Float64
+    qos: Qos
+    side: str | None = None  # I, II, or None (not per membrane)
+
+    @property
+    def side_index(self) -> int | None:
+        return None if self.side is None else SIDES.index(self.side)
+
+
+FLOAT64 = "std_msgs/msg/Float64"
+RANGE = "sensor_msgs/msg/Range"
+FLOAT64_MULTI_ARRAY = "std_msgs/msg/Float64MultiArray"
+
+#: sensor-data QoS for the readings (best effort, volatile); the depth holds
+#: a catch-up burst after a stall
+READING_QOS = Qos(reliability="best_effort", depth=100)
+#: commands must not get lost: reliable (the default of the node's
+#: ``command_reliability`` / ``command_depth`` parameters, and what the
+#: package's publishers use; a best-effort subscription matches them too)
+COMMAND_QOS = Qos(reliability="reliable", depth=10)
+#: the reliabilities the node's ``command_reliability`` parameter offers
+COMMAND_RELIABILITIES = ("reliable", "best_effort")
+#: /clock, /diagnostics and the controller's outputs: rclpy's default profile
+DEFAULT_QOS = Qos()
+
+#: voltage commands in, V (the device node subscribes; drive, controller and replay publish)
+COMMANDS = tuple(Topic(f"membrane_{s}/voltage", FLOAT64, COMMAND_QOS, s) for s in SIDES)
+#: laser readings out, one per sample (the device node publishes; the controller subscribes)
+READINGS = tuple(Topic(f"laser_{s}/range", RANGE, READING_QOS, s) for s in SIDES)
+#: the device node's status, about 1 Hz
+DIAGNOSTICS = Topic("/diagnostics", "diagnostic_msgs/msg/DiagnosticArray", DEFAULT_QOS)
+#: simulation time (device node in free run, replay node with publish_clock)
+CLOCK = Topic("/clock", "rosgraph_msgs/msg/Clock", DEFAULT_QOS)
+#: the amplitude controller's estimate (m) and AC amplitude (V)
+CONTROLLER_AMPLITUDE = Topic("~/amplitude", FLOAT64, DEFAULT_QOS)
+CONTROLLER_AC = Topic("~/ac", FLOAT64, DEFAULT_QOS)
+
+TOPICS = (*COMMANDS, *READINGS, DIAGNOSTICS, CLOCK, CONTROLLER_AMPLITUDE, CONTROLLER_AC)
+
+#: header frame ids of laser I and II (the node prefixes them with ``frame_prefix``)
+FRAME_IDS = tuple(f"laser_{s}" for s in SIDES)
+
+
+class AppliedField(enum.IntEnum):
+    """Columns of an ``/mcdea/applied_command`` message (and of ``Recording.applied``)."""
+    SIDE = 0              # 0 = I, 1 = II
+    SIM_TIME_S = 1        # float64 sim time of the change, s
+    VOLTS_RECEIVED = 2    # V
+    VOLTS_APPLIED = 3     # V after clamping; NaN when refused
+    ACCEPTED = 4          # 1.0 / 0.0
+
+
+APPLIED_FIELDS = tuple(field.name.lower() for field in AppliedField)
+
+
+@dataclasses.dataclass(frozen=True)
+class Channel:
+    """One channel of a recording."""
+    topic: str                 # relative to the recording node's namespace, leading /
+    schema: str                # schema name (ros2msg definition of this type)
+    role: str                  # command | reading | applied
+    side: int | None = None    # 0 = I, 1 = II
+    encoding: str = "cdr"      # message encoding
+
+    @property
+    def suffix(self) -> str:
+        """The topic without its leading ``/`` (matched at the end of a namespaced name)."""
+        return self.topic.lstrip("/")
+
+
+#: every channel the recorder writes, in channel-id order: the commands as
+#: received, the readings of every sample, the applied voltage changes
+CHANNELS = (
+    *(Channel("/" + t.name, t.msgtype, "command", t.side_index) for t in COMMANDS),
+    *(Channel("/" + t.name, t.msgtype, "reading", t.side_index) for t in READINGS),
+    Channel("/mcdea/applied_command", FLOAT64_MULTI_ARRAY, "applied"),
+)
+#: schema encoding of every channel
+SCHEMA_ENCODING = "ros2msg"
+
+
+def channels(role: str) -> tuple[Channel, ...]:
+    """The channels of one role, by side."""
+    return tuple(c for c in CHANNELS if c.role == role)
+
+
+def channel_of(topic: str, schema: str) -> Channel | None:
+    """The table's channel a recorded ``topic`` (any namespace) of type
+    ``schema`` is, or None."""
+    for c in CHANNELS:
+        if (topic == c.topic or topic.endswith(c.topic)) and schema == c.schema:
+            return c
+    return None
+
+
+READING_TOPICS = tuple(c.topic for c in channels("reading"))
+COMMAND_TOPICS = tuple(c.topic for c in channels("command"))
+APPLIED_TOPIC = channels("applied")[0].topic
