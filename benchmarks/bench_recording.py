@@ -6,7 +6,8 @@
    baseline measured in the same run: ``mcap.writer.Writer`` with
    struct-packed CDR (the fastest path with the mcap library).
 2. Real time: the simulator (paper_case_a, rk4) paced to the wall clock at
-   40 kHz samples with 1 kHz ticks, recorded; dropped samples (must be 0),
+   40 kHz samples with 1 kHz ticks (:func:`mcdea_sim.pacing.run_paced`, the
+   node's realtime loop), recorded; dropped samples (must be 0),
    largest writer backlog, CPU used per wall second with and without the
    recorder, file size per minute.
 
@@ -27,6 +28,7 @@ from pathlib import Path
 import numpy as np
 
 from mcdea_sim import scenes
+from mcdea_sim.pacing import run_paced
 from mcdea_sim.recording import Recorder, cdr, read
 from mcdea_sim.simulator import Samples
 
@@ -65,7 +67,8 @@ def bench_recorder(ticks, tmp: Path, k: int) -> dict:
 
 
 def bench_mcap_library(ticks) -> dict:
-    """Baseline: mcap.writer.Writer, Range packed with struct (NOTES A2 fast path)."""
+    """Baseline: mcap.writer.Writer, each Range packed with struct (the fastest
+    way with the mcap library)."""
     from mcap.writer import CompressionType, Writer
     scene = scenes.load("paper_case_a")
     sensor = scene.sensor
@@ -107,19 +110,10 @@ def realtime(seconds: float, record: Path | None) -> dict:
     warm.advance(0.002)
     sim = scene.simulator(sample_period=1.0 / RATE)
     rec = Recorder(record, scene, sim) if record is not None else None
-    cpu0, wall0 = time.process_time(), time.monotonic()
-    worst_lag = 0.0
-    samples = 0
-    while True:
-        now = time.monotonic() - wall0
-        if now >= seconds:
-            break
-        s = sim.advance(now)
-        samples += len(s)
-        if rec is not None:
-            rec.on_samples(s)
-        worst_lag = max(worst_lag, (time.monotonic() - wall0) - sim.t)
-        time.sleep(max(0.0, TICK - ((time.monotonic() - wall0) - now)))
+    cpu0 = time.process_time()
+    # the node's realtime loop (mcdea_sim.pacing), catching up fully: nothing skipped
+    run = run_paced(sim, seconds, rec.on_samples if rec is not None else None, publish_period=TICK)
+    samples, worst_lag = run.samples, run.worst_lag
     loop_cpu = time.process_time() - cpu0
     out = {"samples": samples, "worst_lag_ms": worst_lag * 1e3, "cpu_per_wall_s": loop_cpu / seconds}
     if rec is not None:

@@ -19,7 +19,8 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import Range
 from std_msgs.msg import Float64
 
-from mcdea_ros.sim_node import COMMAND_QOS
+from mcdea_ros.ros_interface import qos_profile
+from mcdea_sim.interface import COMMAND_QOS
 
 VENV_BIN = Path(sys.executable).parent
 #: the subscriber keeps a deep queue so this process's own scheduling does not count as loss
@@ -60,7 +61,7 @@ class Session:
                                          time.monotonic())), 100)
         self.diag: dict[str, str] = {}
         self.node.create_subscription(DiagnosticArray, "/diagnostics", self._on_diag, 10)
-        self.cmd = self.node.create_publisher(Float64, "membrane_I/voltage", COMMAND_QOS)
+        self.cmd = self.node.create_publisher(Float64, "membrane_I/voltage", qos_profile(COMMAND_QOS))
 
     def _on_diag(self, msg: DiagnosticArray) -> None:
         for status in msg.status:

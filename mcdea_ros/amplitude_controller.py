@@ -25,13 +25,13 @@ from rclpy.node import Node
 from sensor_msgs.msg import Range
 from std_msgs.msg import Float64
 
-from mcdea_sim import scenes
-from mcdea_sim.params import ConfigError
+from mcdea_sim import interface, scenes
+from mcdea_sim.interface import SIDES
 
 from . import conversions as conv
-from .node_main import declare as declare_parameter
+from . import ros_interface as ri
 from .node_main import run_node
-from .sim_node import COMMAND_QOS, READING_QOS, SIDES
+from .parameters import declare as declare_parameter
 
 TWO_PI = 2.0 * math.pi
 
@@ -73,11 +73,9 @@ class AmplitudeController(Node):
 
         scene = scenes.load(declare("scene", "paper_case_a", "scene whose sensor model converts readings"))
         self.sensor = scene.sensor
-        measure = declare("measure", "I", "laser whose magnet amplitude is held: I or II")
-        drive = declare("drive", "I", "membrane driven: I or II")
-        for name, value in (("measure", measure), ("drive", drive)):
-            if value not in SIDES:
-                raise ConfigError(f"parameter {name} = {value!r}: allowed values are I, II")
+        measure = declare("measure", "I", "laser whose magnet amplitude is held: I or II",
+                          choices=SIDES)
+        drive = declare("drive", "I", "membrane driven: I or II", choices=SIDES)
         self.measure_side = SIDES.index(measure)
         target = declare("target_amplitude", 0.001, "amplitude to hold, m", 0.0, 0.01)
         self.freq = declare("freq", 63.0, "drive frequency, Hz", 0.0, 10000.0)
@@ -91,10 +89,10 @@ class AmplitudeController(Node):
         self.window_readings: list[float] = []
         self.t0_ns: int | None = None
         self.window_start = 0.0
-        self.cmd_pub = self.create_publisher(Float64, f"membrane_{drive}/voltage", COMMAND_QOS)
-        self.amp_pub = self.create_publisher(Float64, "~/amplitude", 10)
-        self.ac_pub = self.create_publisher(Float64, "~/ac", 10)
-        self.create_subscription(Range, f"laser_{measure}/range", self._on_range, READING_QOS)
+        self.cmd_pub = ri.publisher(self, interface.COMMANDS[SIDES.index(drive)])
+        self.amp_pub = ri.publisher(self, interface.CONTROLLER_AMPLITUDE)
+        self.ac_pub = ri.publisher(self, interface.CONTROLLER_AC)
+        ri.subscription(self, interface.READINGS[self.measure_side], self._on_range)
         self.cmd = Float64()
         self.timer = self.create_timer(1.0 / rate, self._tick)   # on the ROS clock
         self.get_logger().info(f"holding the amplitude of magnet {measure} at {target * 1e3:g} mm "

@@ -22,7 +22,6 @@ from mcdea_sim.recording import cdr
 from mcdea_sim.sensor import LaserParams, displacement_to_range, range_to_displacement
 from mcdea_sim.simulator import Samples
 
-SIDE_NAMES = ("I", "II")
 #: sample column of the displacement of magnet I and II (see mcdea_sim.model.SAMPLE_COLUMNS)
 DISPLACEMENT_COLUMN = (1, 2)
 NS_PER_S = 1_000_000_000

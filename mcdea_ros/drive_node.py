@@ -20,14 +20,13 @@ from __future__ import annotations
 import functools
 
 from rclpy.node import Node
-from std_msgs.msg import Float64
 
-from mcdea_sim import experiments, scenes
+from mcdea_sim import experiments, interface, scenes
 from mcdea_sim.params import ConfigError
 
-from .node_main import declare as declare_parameter
+from . import ros_interface as ri
 from .node_main import run_node
-from .sim_node import COMMAND_QOS, SIDES
+from .parameters import declare as declare_parameter
 
 
 class DriveNode(Node):
@@ -59,9 +58,8 @@ class DriveNode(Node):
             duration = abs(sweep_to - sweep_from) / sweep_rate
             self.signals = [experiments.sweep_signal(s, sweep_from, sweep_to, duration)
                             for s in self.signals]
-        self.pubs = [self.create_publisher(Float64, f"membrane_{s}/voltage", COMMAND_QOS)
-                     for s in SIDES]
-        self.msgs = [Float64(), Float64()]
+        self.pubs = [ri.publisher(self, topic) for topic in interface.COMMANDS]
+        self.msgs = [ri.message_class(topic.msgtype)() for topic in interface.COMMANDS]
         self.t0_ns: int | None = None
         self.done = False
         self.timer = self.create_timer(1.0 / rate, self._tick)   # on the ROS clock

@@ -20,7 +20,6 @@ import sys
 from collections.abc import Callable
 
 import rclpy
-from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor
 from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
@@ -32,16 +31,6 @@ from mcdea_sim.params import ConfigError
 EXIT_CONFIG = 2
 #: the executor waits at most this long (s) before it looks for Ctrl-C again
 SPIN_WAKE = 0.1
-
-
-def declare(node: Node, name: str, default, description: str, low: float | None = None,
-            high: float | None = None):
-    """Declare a read-only parameter with its description (and a
-    floating-point range from ``low`` to ``high``); returns its value."""
-    desc = ParameterDescriptor(description=description, read_only=True)
-    if low is not None:
-        desc.floating_point_range = [FloatingPointRange(from_value=low, to_value=high, step=0.0)]
-    return node.declare_parameter(name, default, desc).value
 
 
 class _Interrupts:

@@ -30,13 +30,14 @@ from rclpy.node import Node
 from rosgraph_msgs.msg import Clock as ClockMsg
 from std_msgs.msg import Float64
 
+from mcdea_sim import interface
 from mcdea_sim.params import ConfigError
 from mcdea_sim.recording import command_schedule, read
 
 from . import conversions as conv
-from .node_main import declare as declare_parameter
+from . import ros_interface as ri
 from .node_main import run_node
-from .sim_node import CLOCK_QOS, COMMAND_QOS, SIDES
+from .parameters import declare as declare_parameter
 
 #: the replay timer period (wall), s: commands go out at most this late
 TICK = 0.001
@@ -72,10 +73,8 @@ class ReplayNode(Node):
         ends = [span[1] for span in recording.reading_span if span[2]]
         self.end_ns = max(ends + [c[0] for c in self.schedule] + [0])
         self.clock_period_ns = max(1, conv.seconds_to_ns(clock_period))
-        self.pubs = [self.create_publisher(Float64, f"membrane_{s}/voltage", COMMAND_QOS)
-                     for s in SIDES]
-        self.clock_pub = (self.create_publisher(ClockMsg, "/clock", CLOCK_QOS)
-                          if self.publish_clock else None)
+        self.pubs = [ri.publisher(self, topic) for topic in interface.COMMANDS]
+        self.clock_pub = ri.publisher(self, interface.CLOCK) if self.publish_clock else None
         self.clock_msg = ClockMsg()
         self.next_command = 0
         self.next_clock_ns = 0

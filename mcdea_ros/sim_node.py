@@ -39,6 +39,8 @@ the first ``/clock`` in sim_time, 0 in free_run).
 from __future__ import annotations
 
 import copy
+import dataclasses
+import functools
 import sys
 import threading
 import time
@@ -46,73 +48,35 @@ from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock as ClockMsg
-from sensor_msgs.msg import Range
 from std_msgs.msg import Float64
 
-from mcdea_sim import scenes
+from mcdea_sim import interface, pacing, scenes
 from mcdea_sim.integrators import METHODS
 from mcdea_sim.params import ConfigError
 from mcdea_sim.simulator import Samples, Simulator
 
 from . import conversions as conv
-from .commands import CLAMPED, REJECTED_NONFINITE, CommandLimits
+from . import diagnostics as diag
+from . import ros_interface as ri
+from .command_limits import CLAMPED, REJECTED_NONFINITE, CommandLimits
 from .node_main import run_node
+from .parameters import declare
 
 CLOCK_MODES = ("realtime", "sim_time", "free_run")
-SIDES = conv.SIDE_NAMES
+SIDES = interface.SIDES
 
-#: sensor-data QoS for the readings (best effort, volatile); the depth holds
-#: a catch-up burst after a stall
-READING_QOS = QoSProfile(reliability=ReliabilityPolicy.BEST_EFFORT,
-                         durability=DurabilityPolicy.VOLATILE,
-                         history=HistoryPolicy.KEEP_LAST, depth=100)
-#: commands must not get lost: reliable (the default of the node's
-#: ``command_reliability`` / ``command_depth`` parameters, and what the
-#: package's publishers use; a best-effort subscription matches them too)
-COMMAND_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE,
-                         durability=DurabilityPolicy.VOLATILE,
-                         history=HistoryPolicy.KEEP_LAST, depth=10)
-COMMAND_RELIABILITY = {"reliable": ReliabilityPolicy.RELIABLE,
-                       "best_effort": ReliabilityPolicy.BEST_EFFORT}
-
-
-def command_qos(reliability: str, depth: int) -> QoSProfile:
-    """The command subscriptions' QoS: ``reliability`` (``reliable`` or
-    ``best_effort``) and keep-last ``depth``, volatile."""
-    return QoSProfile(reliability=COMMAND_RELIABILITY[reliability],
-                      durability=DurabilityPolicy.VOLATILE,
-                      history=HistoryPolicy.KEEP_LAST, depth=int(depth))
-CLOCK_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, depth=10)
-
-#: ticks never run faster than this (ticking faster only burns CPU); each
-#: tick publishes every sample that is due
-MAX_TICK_RATE = 2000.0  # Hz
-#: a tick is late (a missed deadline) when it runs more than one publish
-#: period after its scheduled time, i.e. more than two periods of simulated
-#: time are due (one since the last tick plus one missed); smaller jitter is
-#: not counted but shows in max_backlog_ms
-LATE_PERIODS = 2.0
 #: in realtime and sim_time an adaptive step is capped at this many publish
 #: periods (readings wait for the step that passes them)
 MAX_STEP_PERIODS = 0.25
 #: GIL switch interval of the node process, s (see SimNode.__init__)
 GIL_SWITCH_INTERVAL = 0.0002
-#: free run as fast as possible: wall time spent advancing per tick, s, and
-#: the pause between ticks that lets commands in
-FREE_RUN_BUDGET = 0.02
-FREE_RUN_YIELD = 0.0005
 #: throttle of repeated warnings, s
 WARN_THROTTLE = 2.0
-#: sim_time before the first /clock: the loop looks again after this long, s
-#: (ticking at the sensor rate while waiting cost a quarter of a core)
-CLOCK_WAIT_POLL = 0.05
 
 SampleSink = Callable[[Samples], None]
 CommandSink = Callable[[int, float, float, "float | None", bool], None]
@@ -191,10 +155,8 @@ class SimNode(Node):
         if not p["use_scene_drive"]:
             self.held = [0.0, 0.0]
         self.counts = {"commands_received": 0, "commands_accepted": 0, "commands_clamped": 0,
-                           "commands_rejected": 0, "command_timeouts": 0, "ticks": 0, "late_ticks": 0,
-                           "slips": 0, "samples_published": 0, "loop_errors": 0}
-        self.slipped_time = 0.0
-        self.max_backlog = 0.0
+                       "commands_rejected": 0, "command_timeouts": 0, "samples_published": 0,
+                       "loop_errors": 0}
         self._waiting_for_clock = False
         #: other publishers on our laser topics (another device in this namespace)
         self.other_publishers: dict[str, list[str]] = {}
@@ -202,40 +164,42 @@ class SimNode(Node):
 
         # ---- ROS interface ----------------------------------------------------
         prefix = p["frame_prefix"]
-        self.range_pubs = [self.create_publisher(Range, f"laser_{s}/range", READING_QOS) for s in SIDES]
-        self.frame_ids = [f"{prefix}laser_{s}" for s in SIDES]
+        self.range_pubs = [ri.publisher(self, topic) for topic in interface.READINGS]
+        self.frame_ids = [prefix + frame for frame in interface.FRAME_IDS]
         self.range_serializers = [conv.RangeSerializer(self.sensor, f) for f in self.frame_ids]
         self.serialized = all(rs.self_check() for rs in self.range_serializers)
         if not self.serialized:
             self.get_logger().warning("sensor_msgs/Range layout differs from the CDR packer: "
                                       "publishing Python messages (slower)")
-        self.command_qos = command_qos(p["command_reliability"], p["command_depth"])
+        self.command_qos = dataclasses.replace(interface.COMMAND_QOS,
+                                               reliability=p["command_reliability"],
+                                               depth=p["command_depth"])
         self.command_subs = [
-            self.create_subscription(Float64, f"membrane_{s}/voltage",
-                                     lambda msg, side=k: self._on_command(side, msg),
-                                     self.command_qos)
-            for k, s in enumerate(SIDES)]
-        self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+            ri.subscription(self, topic, lambda msg, side=k: self._on_command(side, msg),
+                            self.command_qos)
+            for k, topic in enumerate(interface.COMMANDS)]
+        self.diag_pub = ri.publisher(self, interface.DIAGNOSTICS)
         self.clock_pub = None
         if self.clock_mode == "free_run":
-            self.clock_pub = self.create_publisher(ClockMsg, "/clock", CLOCK_QOS)
+            self.clock_pub = ri.publisher(self, interface.CLOCK)
             self.clock_msg = ClockMsg()
         self.steady = Clock(clock_type=ClockType.STEADY_TIME)
-        self.catchup_budget = p["catchup_budget"]
-        self.max_lag = p["max_lag"]
         self.free_run_chunk = p["free_run_chunk"]
         self.publish_period = 1.0 / self.publish_rate
-
-        self.origin_ns: int | None = None     # ROS time of simulation time 0
+        #: the lock of simulation time to the clock: ticks, late ticks, slips,
+        #: the stamp origin (ROS time of simulation time 0)
+        self.pacer = pacing.Pacer(publish_period=self.publish_period,
+                                  sample_rate=self.internal_rate, step_bound=self.step_bound,
+                                  max_lag=p["max_lag"], catchup_budget=p["catchup_budget"])
         # free run: /clock starts at 0, so a recording is logged from the wall-clock date
         self.start_date_ns = time.time_ns()
         if p["record_path"]:   # written by a background thread of mcdea_sim.recording, not via DDS
-            from mcdea_sim.recording import Qos, Recorder
+            from mcdea_sim.recording import Recorder
             self.recorder = Recorder(
                 p["record_path"], self.scene, self.sim, self.sensor, namespace=self.get_namespace(),
                 frame_ids=self.frame_ids,
-                reading_qos=Qos.from_profile(READING_QOS), command_qos=Qos.from_profile(self.command_qos),
-                source="node", stamp_origin=lambda: self.origin_ns,
+                reading_qos=interface.READINGS[0].qos, command_qos=self.command_qos,
+                source="node", stamp_origin=lambda: self.pacer.origin_ns,
                 log_time_origin=self._log_time_origin, on_error=self.get_logger().error,
                 # free run owes nothing to the wall clock: wait for the writer, lose nothing
                 wait_when_behind=self.clock_mode == "free_run")
@@ -247,13 +211,13 @@ class SimNode(Node):
             self.sample_sinks.append(self.rerun_sink)
             self.get_logger().info(f"Rerun live view: {p['rerun_path'] or ''} "
                                    f"{self.rerun_sink.viewer_uri or p['rerun_url']}")
-        self.wall0 = 0.0
+        self._diag_rate = pacing.RateMeter(self.sim.t)
         if self.clock_mode != "sim_time":
             self._start(0 if self.clock_mode == "free_run" else self.get_clock().now().nanoseconds)
-        self._diag_last = (time.monotonic(), self.sim.t)
+        self._diag_rate.restart(time.monotonic(), self.sim.t)
         self.diag_timer = self.create_timer(p["diagnostics_period"], self._publish_diagnostics,
                                             clock=self.steady)
-        self._status_last = (time.monotonic(), self.sim.t)
+        self._status_rate = pacing.RateMeter(self.sim.t)
         #: smallest and largest d_I, d_II since the last status line, m
         self._status_span: list[float] | None = None
         if p["status_period"] > 0:
@@ -265,7 +229,7 @@ class SimNode(Node):
         # jitter shows as late ticks. Commands (executor thread) and the loop
         # share the simulator under this lock.
         self.lock = threading.RLock()
-        self.tick_period = 1.0 / min(self.publish_rate, MAX_TICK_RATE)
+        self.tick_period = pacing.tick_period(self.publish_rate)
         if self.clock_mode == "free_run" and self.real_time_factor == 0:
             self.tick_period = 0.0
         # A thread waiting for the GIL gets it only when the holder's switch
@@ -277,23 +241,8 @@ class SimNode(Node):
         self.get_logger().info("ready")
 
     # ---- parameters -------------------------------------------------------------
-    def _declare(self, name: str, default, description: str, low=None, high=None,
-                 choices: tuple[str, ...] | None = None):
-        desc = ParameterDescriptor(description=description, read_only=True)
-        if low is not None and isinstance(default, float):
-            desc.floating_point_range = [FloatingPointRange(from_value=float(low), to_value=float(high),
-                                                            step=0.0)]
-        elif low is not None and isinstance(default, int) and not isinstance(default, bool):
-            desc.integer_range = [IntegerRange(from_value=int(low), to_value=int(high), step=1)]
-        if choices:
-            desc.additional_constraints = f"one of: {', '.join(choices)}"
-        value = self.declare_parameter(name, default, desc).value
-        if choices and value not in choices:
-            raise ConfigError(f"parameter {name} = {value!r}: allowed values are {', '.join(choices)}")
-        return value
-
     def _declare_parameters(self) -> dict:
-        d = self._declare
+        d = functools.partial(declare, self)
         methods = ("",) + tuple(METHODS)
         return {
             "scene": d("scene", "paper_case_a", "shipped scene name or path to a scene YAML file"),
@@ -328,7 +277,7 @@ class SimNode(Node):
                                      "lost sample is repaired, after a flood as late as the "
                                      "publisher's next heartbeat) or best_effort (never waits, "
                                      "a lost sample stays lost)",
-                                     choices=tuple(COMMAND_RELIABILITY)),
+                                     choices=interface.COMMAND_RELIABILITIES),
             "command_depth": d("command_depth", 10,
                                "QoS keep-last depth of the command subscriptions", 1, 10000),
             "safe_voltage": d("safe_voltage", 0.0, "voltage applied on a command timeout, V",
@@ -376,46 +325,34 @@ class SimNode(Node):
         """Simulation time 0 is ROS time ``origin_ns``; in realtime the origin
         is moved up to the next whole sample period so stamps fall on the
         grid of ROS time."""
-        self.wall0 = time.monotonic()
-        if self.clock_mode == "realtime":
-            period_ns = round(1e9 / self.internal_rate)
-            aligned = -(-int(origin_ns) // period_ns) * period_ns
-            self.wall0 += (aligned - origin_ns) * 1e-9
-            origin_ns = aligned
-        self.origin_ns = int(origin_ns)
-        self._diag_last = (self.wall0, self.sim.t)
+        self.pacer.start(origin_ns, align=self.clock_mode == "realtime")
+        self._diag_rate.restart(self.pacer.wall0, self.sim.t)
 
     def _log_time_origin(self) -> int | None:
         """Log time of simulation time 0 in a recording: the ROS time of sim
         time 0 (as stamped), in free run the wall-clock date of the start."""
-        return self.start_date_ns if self.clock_mode == "free_run" else self.origin_ns
+        return self.start_date_ns if self.clock_mode == "free_run" else self.pacer.origin_ns
 
     def clock_target(self) -> float | None:
         """The simulation time the clock asks for now, s (None before the first /clock)."""
         if self.clock_mode == "sim_time":
             now = self.get_clock().now().nanoseconds
-            if self.origin_ns is None:
+            if self.pacer.origin_ns is None:
                 if now <= 0:
                     return None
                 self._start(now)
-            return (now - self.origin_ns) * 1e-9
+            return (now - self.pacer.origin_ns) * 1e-9
         if self.clock_mode == "free_run" and self.real_time_factor == 0:
             return self.sim.t
         # realtime and free run at a factor: the wall clock less what slips skipped
-        return (time.monotonic() - self.wall0) * self.real_time_factor - self.slipped_time
+        return self.pacer.wall_target(self.real_time_factor)
 
     # ---- the loop ---------------------------------------------------------------
     def _loop(self) -> None:
         period = self.tick_period
-        next_wake = time.monotonic()
+        schedule = pacing.TickSchedule(period)
         while not self._stop.is_set():
-            if period > 0:
-                next_wake += period
-                delay = next_wake - time.monotonic()
-                if delay > 0:
-                    time.sleep(delay)
-                elif delay < -period:
-                    next_wake = time.monotonic()   # overslept: the tick catches up, no burst of ticks
+            schedule.wait()
             with self.lock:
                 if self._stop.is_set():
                     break
@@ -428,10 +365,10 @@ class SimNode(Node):
                     self.get_logger().error(f"simulation loop: {type(exc).__name__}: {exc}",
                                             throttle_duration_sec=WARN_THROTTLE)
             if period == 0:
-                time.sleep(FREE_RUN_YIELD)   # lets commands in between bursts
+                time.sleep(pacing.FREE_RUN_YIELD)   # lets commands in between bursts
             elif self._waiting_for_clock:
-                time.sleep(CLOCK_WAIT_POLL)   # no /clock yet: nothing to do at the tick rate
-                next_wake = time.monotonic()
+                time.sleep(pacing.CLOCK_WAIT_POLL)   # no /clock yet: nothing to do at the tick rate
+                schedule.restart()
 
     def stop_loop(self) -> None:
         """Stop the simulation thread (idempotent)."""
@@ -449,35 +386,22 @@ class SimNode(Node):
             self._waiting_for_clock = True
             return
         self._waiting_for_clock = False
-        self.counts["ticks"] += 1
         self._check_timeouts(target)
-        backlog = target - self.sim.t
-        self.max_backlog = max(self.max_backlog, backlog)
-        if backlog > LATE_PERIODS * self.publish_period + self.step_bound:
-            self.counts["late_ticks"] += 1
-        if backlog > self.max_lag:
-            # skip a whole number of internal sample periods: stamps stay on the grid
-            period_ns = round(1e9 / self.internal_rate)
-            skip_ns = int((backlog - self.publish_period) * 1e9) // period_ns * period_ns
-            skip = skip_ns * 1e-9
-            self.counts["slips"] += 1
+        # behind by more than max_lag: skip a whole number of internal sample
+        # periods and re-lock the stamps (not in free run: /clock is ours);
+        # the skipped span is a gap in the stamps, also in a recording's
+        tick = self.pacer.tick(self.sim.t, target, relock=self.clock_mode != "free_run")
+        if tick.skipped:
             self.get_logger().warning(
-                f"{backlog * 1e3:.0f} ms behind the clock: skipping {skip * 1e3:.0f} ms "
-                f"(slip {self.counts['slips']})", throttle_duration_sec=WARN_THROTTLE)
-            self.slipped_time += skip
-            if self.origin_ns is not None and self.clock_mode != "free_run":
-                # re-lock: simulation time t is stamped origin + t, so moving the
-                # origin by the skip puts the stamps on ROS time again (the
-                # skipped span is a gap in the stamps, also in a recording's)
-                self.origin_ns += skip_ns
-            target -= skip
-        self._advance_to(target, time.monotonic() + self.catchup_budget)
+                f"{tick.backlog * 1e3:.0f} ms behind the clock: skipping {tick.skipped * 1e3:.0f} ms "
+                f"(slip {self.pacer.slips})", throttle_duration_sec=WARN_THROTTLE)
+        self.pacer.catch_up(self.sim, tick.target, self._emit)
         if self.clock_pub is not None:
             self._publish_clock()
 
     def _free_run_tick(self) -> None:
-        deadline = time.monotonic() + FREE_RUN_BUDGET
-        self.counts["ticks"] += 1
+        deadline = time.monotonic() + pacing.FREE_RUN_BUDGET
+        self.pacer.ticks += 1
         while time.monotonic() < deadline:
             target = self.sim.t + self.free_run_chunk
             self._check_timeouts(target)
@@ -485,16 +409,6 @@ class SimNode(Node):
             # /clock first: a reading is never stamped ahead of the clock published
             self._publish_clock()
             self._emit(samples)
-
-    def _advance_to(self, target: float, deadline: float) -> None:
-        """Advance towards ``target`` in chunks of at most ``max_lag`` / 10,
-        stopping at ``deadline`` (wall, monotonic); the next tick goes on."""
-        chunk = max(self.max_lag / 10.0, self.publish_period)
-        while self.sim.t < target:
-            before = self.sim.t
-            self._emit(self.sim.advance(min(target, before + chunk)))
-            if self.sim.t <= before or time.monotonic() > deadline:
-                break
 
     def _check_timeouts(self, now: float) -> None:
         if self.command_timeout <= 0:
@@ -514,9 +428,7 @@ class SimNode(Node):
     # ---- commands ---------------------------------------------------------------
     def _command_time(self) -> float:
         target = self.clock_target()
-        if target is None or self.clock_mode == "free_run":
-            return self.sim.t
-        return min(max(target, self.sim.t), self.sim.t + self.max_lag)
+        return self.pacer.command_time(self.sim.t, None if self.clock_mode == "free_run" else target)
 
     def _on_command(self, side: int, msg: Float64) -> None:
         with self.lock:
@@ -573,7 +485,7 @@ class SimNode(Node):
             if len(samples) == 0:
                 return
         readings = conv.sample_readings(samples, self.sensor, self.rng)
-        stamps = self.origin_ns + np.rint(samples.t * 1e9).astype(np.int64)
+        stamps = self.pacer.origin_ns + np.rint(samples.t * 1e9).astype(np.int64)
         n = len(samples)
         if self.serialized:
             packed = [rs.pack(stamps, r) for rs, r in zip(self.range_serializers, readings, strict=True)]
@@ -594,7 +506,7 @@ class SimNode(Node):
         self.counts["samples_published"] += n
 
     def _publish_clock(self) -> None:
-        conv.set_stamp(self.clock_msg.clock, self.origin_ns + conv.seconds_to_ns(self.sim.t))
+        conv.set_stamp(self.clock_msg.clock, self.pacer.origin_ns + conv.seconds_to_ns(self.sim.t))
         self.clock_pub.publish(self.clock_msg)
 
     def _new_events(self) -> None:
@@ -606,60 +518,45 @@ class SimNode(Node):
                 f"{': ' + event.detail if event.detail else ''}", throttle_duration_sec=WARN_THROTTLE)
         self._events_seen = len(events)
 
+    def all_counts(self) -> dict[str, int]:
+        """The node's counters and the pacer's, in the diagnostics' order."""
+        c = self.counts
+        return {**{k: c[k] for k in ("commands_received", "commands_accepted", "commands_clamped",
+                                     "commands_rejected", "command_timeouts")},
+                **self.pacer.counts(),
+                "samples_published": c["samples_published"], "loop_errors": c["loop_errors"]}
+
     def diagnostics(self) -> DiagnosticStatus:
         """The node's status: counters, real-time factor, guard events, faults."""
         self._new_events()
-        now = time.monotonic()
-        last_wall, last_sim = self._diag_last
-        rtf = (self.sim.t - last_sim) / (now - last_wall) if now > last_wall else 0.0
-        self._diag_last = (now, self.sim.t)
+        rtf = self._diag_rate.rate(self.sim.t)
         faults = self.sim.faults()
-        status = DiagnosticStatus()
-        status.name = f"{self.get_fully_qualified_name()}: simulator"
-        status.hardware_id = f"mcdea_sim:{self.scene.name}"
-        level, message = DiagnosticStatus.OK, "running"
-        if self.counts["slips"]:
-            level, message = DiagnosticStatus.WARN, (
-                f"cannot keep up with the clock: {self.counts['slips']} slips, "
-                f"{self.slipped_time:.3f} s skipped")
-        if self.other_publishers:
-            level, message = DiagnosticStatus.WARN, (
-                "another publisher on our topics: " + ", ".join(
-                    f"{topic} ({len(names)} publishers)" for topic, names in self.other_publishers.items()))
-        if any(faults):
-            level, message = DiagnosticStatus.ERROR, "breakdown fault latched"
-        if self.origin_ns is None:
-            level, message = DiagnosticStatus.WARN, "waiting for /clock"
-        if self.recorder is not None and self.recorder.error is not None:
-            level, message = DiagnosticStatus.ERROR, (
-                f"recording failed ({self.recorder.stats()['write_error']}): "
-                f"{self.recorder.dropped_samples} samples not recorded")
-        status.level, status.message = level, message
+        pacer = self.pacer
+        level, message = diag.health(slips=pacer.slips, slipped_time=pacer.slipped_time,
+                                     other_publishers=self.other_publishers, faults=faults,
+                                     started=pacer.origin_ns is not None, recorder=self.recorder)
         values = dict(
             clock_mode=self.clock_mode, sim_time=f"{self.sim.t:.6f}",
             real_time_factor=f"{rtf:.4g}", steps=self.sim.integrator.steps,
-            max_backlog_ms=f"{self.max_backlog * 1e3:.3f}",
-            slipped_time=f"{self.slipped_time:.6f}",
+            max_backlog_ms=f"{pacer.max_backlog * 1e3:.3f}",
+            slipped_time=f"{pacer.slipped_time:.6f}",
             stamp_lag_ms=f"{self._stamp_lag() * 1e3:.3f}",
             fault_I=faults[0], fault_II=faults[1],
             failed_steps=self.sim.failed_steps, resets=self.sim.resets,
             voltage_I=self.held[0], voltage_II=self.held[1],
             other_publishers=max((len(v) - 1 for v in self.other_publishers.values()), default=0),
-            **self.counts,
+            **self.all_counts(),
             **{f"event_{k}": v for k, v in sorted(self.sim.event_counts.items())},
             **({f"record_{k}": v for k, v in self.recorder.stats().items()} if self.recorder else {}),
             **({f"rerun_{k}": v for k, v in self.rerun_sink.stats().items()} if self.rerun_sink else {}))
-        status.values = [KeyValue(key=k, value=str(v)) for k, v in values.items()]
-        return status
+        return diag.device_status(f"{self.get_fully_qualified_name()}: simulator",
+                                  f"mcdea_sim:{self.scene.name}", level, message, values)
 
     def status_line(self) -> str:
         """One line for a person watching: simulation time, real-time factor
         since the last line, readings published, commands, displacements."""
-        now = time.monotonic()
-        last_wall, last_sim = self._status_last
-        rtf = (self.sim.t - last_sim) / (now - last_wall) if now > last_wall else 0.0
-        self._status_last = (now, self.sim.t)
-        c = self.counts
+        rtf = self._status_rate.rate(self.sim.t)
+        c = self.all_counts()
         held = ", ".join("scene drive" if v is None else f"{v:.0f} V" for v in self.held)
         return (f"t = {self.sim.t:.3f} s, {rtf:.2f}x real time, {c['samples_published']} readings "
                 f"per laser, commands {c['commands_received']} received / {c['commands_accepted']} "
@@ -704,9 +601,9 @@ class SimNode(Node):
     def _stamp_lag(self) -> float:
         """How far the newest sample's stamp is behind ROS time now, s (about a
         tick in realtime and sim_time; 0 in free run and before the start)."""
-        if self.origin_ns is None or self.clock_mode == "free_run":
+        if self.clock_mode == "free_run":
             return 0.0
-        return (self.get_clock().now().nanoseconds - self.origin_ns) * 1e-9 - self.sim.t
+        return self.pacer.stamp_lag(self.get_clock().now().nanoseconds, self.sim.t)
 
     def _publish_diagnostics(self) -> None:
         self._check_other_devices()
@@ -737,7 +634,7 @@ def check_record_path(path: str) -> None:
     """Refuse a ``record_path`` the recorder could not create, before the
     node compiles and starts: NAME.mcap needs an existing writable
     directory; a bag directory must be new or empty (the recorder makes it)."""
-    from mcdea_sim.cli import check_output_path
+    from mcdea_sim.outputs import check_output_path
     target = Path(path)
     if target.suffix == ".mcap":
         check_output_path("parameter record_path =", target)

@@ -7,7 +7,6 @@ import dataclasses
 import itertools
 import json
 import math
-import os
 import sys
 from pathlib import Path
 
@@ -15,6 +14,7 @@ import numpy as np
 
 from . import experiments, scenes
 from .model import SAMPLE_COLUMNS, mode_kind
+from .outputs import SAMPLE_SUFFIXES, check_output_path, write_samples
 from .params import ConfigError, check_field
 
 
@@ -40,38 +40,6 @@ class Progress:
             if fraction >= 1.0:
                 sys.stderr.write("\n")
             sys.stderr.flush()
-
-
-#: the suffixes --out accepts
-SAMPLE_SUFFIXES = (".csv", ".npz")
-
-
-def write_samples(path: Path, samples) -> None:
-    """CSV (header line) or NPZ (one array per column) of the sample rows."""
-    if path.suffix == ".npz":
-        np.savez(path, **{name: samples.data[:, i] for i, name in enumerate(SAMPLE_COLUMNS)},
-                 valid=samples.valid)
-    elif path.suffix == ".csv":
-        np.savetxt(path, samples.data, delimiter=",", header=",".join(SAMPLE_COLUMNS),
-                   comments="", fmt="%.17g")
-    else:
-        raise ConfigError(f"--out {path}: allowed suffixes are .csv, .npz")
-
-
-def check_output_path(option: str, path: str | Path, suffixes: tuple[str, ...] = ()) -> Path:
-    """An output path checked before any work starts: the suffix, an existing
-    writable directory to put it in, and not a directory itself."""
-    out = Path(path)
-    if suffixes and out.suffix not in suffixes:
-        raise ConfigError(f"{option} {path}: allowed suffixes are {', '.join(suffixes)}")
-    if out.is_dir():
-        raise ConfigError(f"{option} {path}: is a directory; give a file name")
-    parent = out.parent
-    if not parent.is_dir():
-        raise ConfigError(f"{option} {path}: directory {parent} does not exist")
-    if not os.access(parent, os.W_OK | os.X_OK):
-        raise ConfigError(f"{option} {path}: directory {parent} is not writable")
-    return out
 
 
 class SampleStats:
@@ -252,7 +220,7 @@ def cmd_run(args) -> int:
     record_error = None
     if holding:
         if args.record:
-            from .recording.commands import run_recorded
+            from .recording.subcommands import run_recorded
             samples, record_error = run_recorded(args.record, scene, sim, duration, progress)
         else:
             samples = experiments.run_with_progress(sim, duration, progress)
@@ -519,7 +487,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("args", nargs=argparse.REMAINDER)
     p.set_defaults(func=cmd_bench_accuracy)
     _add_campaign_parser(sub)
-    from .recording.commands import add_parsers as add_recording_parsers
+    from .recording.subcommands import add_parsers as add_recording_parsers
     add_recording_parsers(sub)
     add_fit_parser(sub)
     return parser

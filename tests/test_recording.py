@@ -277,22 +277,24 @@ def test_damaged_input_cli_process(tmp_path):
 
 # ---- crash safety ---------------------------------------------------------------------------
 RECORDER_SCRIPT = textwrap.dedent("""
-    import sys, time
+    import math, sys
     from mcdea_sim import scenes
+    from mcdea_sim.pacing import run_paced
     from mcdea_sim.recording import Recorder
     scene = scenes.load("paper_case_a")
     sim = scene.simulator(sample_period=1.0 / 40000.0)
     sim.advance(0.001)       # compile before the clock starts
     sim = scene.simulator(sample_period=1.0 / 40000.0)
     rec = Recorder(sys.argv[1], scene, sim)
-    wall0 = time.monotonic()
-    last_report = 0.0
-    while True:      # real-time paced, like the node: advance to the wall clock
-        rec.on_samples(sim.advance(time.monotonic() - wall0))
-        if sim.t - last_report >= 0.05:
+    last_report = [0.0]
+
+    def sink(samples):
+        rec.on_samples(samples)
+        if sim.t - last_report[0] >= 0.05:
             print(f"{sim.t:.6f} {rec.samples_written}", flush=True)
-            last_report = sim.t
-        time.sleep(0.001)
+            last_report[0] = sim.t
+
+    run_paced(sim, math.inf, sink, publish_period=0.001)   # the node's realtime loop, until killed
 """)
 
 

@@ -63,7 +63,7 @@ def find_mcap(path: str | Path) -> tuple[Path, Path | None]:
                                  f".mcap file, found {len(found)}")
         return found[0], path
     if not path.exists():
-        raise RecordingError(f"{path}: no such recording (a .mcap file or a bag directory)")
+        raise RecordingError(f"{path}: no such recording (no such file or bag directory)")
     return path, None
 
 

@@ -41,13 +41,15 @@ from pathlib import Path
 import numpy as np
 import yaml
 
+from ..interface import CHANNELS, channels
 from ..model import SAMPLE_COLUMNS
 from ..params import ConfigError
 from ..sensor import LaserParams, range_to_displacement
 
-READING_SUFFIXES = ("laser_I/range", "laser_II/range")
-COMMAND_SUFFIXES = ("membrane_I/voltage", "membrane_II/voltage")
-APPLIED_SUFFIX = "mcdea/applied_command"
+# the recorded channels (mcdea_sim.interface), matched by their ending in any namespace
+READING_SUFFIXES = tuple(c.suffix for c in channels("reading"))
+COMMAND_SUFFIXES = tuple(c.suffix for c in channels("command"))
+APPLIED_SUFFIX = channels("applied")[0].suffix
 METADATA_NAME = "mcdea_sim"
 NS = 1e-9
 
@@ -67,15 +69,6 @@ def _side(topic: str, suffixes: tuple[str, ...]) -> int | None:
         if topic.rstrip("/").endswith(suffix):
             return side
     return None
-
-
-def find_mcap(path: str | Path) -> Path:
-    """The .mcap file itself, or the single .mcap inside a bag directory."""
-    from ..recording import bag
-    path = Path(path)
-    if not path.exists():
-        raise ConfigError(f"{path}: no such file")
-    return bag.find_mcap(path)[0]
 
 
 class _Topic:
@@ -111,8 +104,7 @@ def _own_range() -> bytes:
     return cdr.DEFINITIONS[cdr.RANGE].encode()
 
 
-_TYPES = {"reading": "sensor_msgs/msg/Range", "command": "std_msgs/msg/Float64",
-          "applied": "std_msgs/msg/Float64MultiArray"}
+_TYPES = {c.role: c.schema for c in CHANNELS}
 
 
 def _kind(topic: str) -> tuple[str, int] | None:
@@ -130,10 +122,11 @@ def _kind(topic: str) -> tuple[str, int] | None:
 def decode(path: str | Path) -> Decoded:
     """Read the device topics of an MCAP recording (streaming)."""
     from ..recording import bag
+    from ..recording.contents import contents
     from ..recording.mcap_scan import walk
-    from ..recording.reader import RECOVER_HINT, contents
+    from ..recording.reader import RECOVER_HINT
 
-    mcap_path = find_mcap(path)
+    mcap_path, _ = bag.find_mcap(path)
     found = contents(mcap_path)
     if found.header is None:
         raise ConfigError(f"{mcap_path}: cannot read as a ROS 2 MCAP recording: "

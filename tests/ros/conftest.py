@@ -22,7 +22,8 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import Range
 from std_msgs.msg import Float64
 
-from mcdea_ros.sim_node import COMMAND_QOS, READING_QOS
+from mcdea_ros.ros_interface import qos_profile
+from mcdea_sim.interface import COMMAND_QOS, READING_QOS
 
 VENV_BIN = Path(sys.executable).parent
 #: node start includes compiling the model (several seconds on a busy machine)
@@ -116,7 +117,7 @@ class Probe:
             out.last = msg
             out.append((msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec,
                         float(msg.range), msg.header.frame_id))
-        self.node.create_subscription(Range, topic, cb, READING_QOS)
+        self.node.create_subscription(Range, topic, cb, qos_profile(READING_QOS))
         return out
 
     def clock(self) -> list[int]:
@@ -126,7 +127,7 @@ class Probe:
         return out
 
     def voltage_publisher(self, topic: str):
-        return self.node.create_publisher(Float64, topic, COMMAND_QOS)
+        return self.node.create_publisher(Float64, topic, qos_profile(COMMAND_QOS))
 
     def spin_for(self, seconds: float) -> None:
         end = time.monotonic() + seconds

@@ -13,6 +13,7 @@ import json
 from pathlib import Path
 
 from .. import scenes
+from ..outputs import SAMPLE_SUFFIXES, check_output_path, write_samples
 from .bag import RecordingError
 from .reader import read
 from .recorder import Recorder
@@ -57,7 +58,6 @@ def _describe(recording) -> dict:
 
 def cmd_replay(args) -> int:
     if args.out and not args.compare:   # checked before the re-simulation, not after it
-        from ..cli import SAMPLE_SUFFIXES, check_output_path
         check_output_path("--out", args.out, SAMPLE_SUFFIXES)
     recording = read(args.bag)
     overrides = _overrides(args.set)
@@ -70,7 +70,6 @@ def cmd_replay(args) -> int:
                                       and result.max_difference_m <= args.tolerance)
         code = 0 if within else 1
     elif args.out:
-        from ..cli import write_samples
         _, _, samples = resimulate(recording, overrides)
         write_samples(Path(args.out), samples)
         summary["replayed_samples"] = len(samples)
@@ -94,7 +93,6 @@ def cmd_replay(args) -> int:
 
 
 def cmd_recover(args) -> int:
-    from ..cli import check_output_path
     out = Path(args.output)
     if out.suffix == ".mcap" or not out.exists():
         # checked before the input is read; recover checks an existing bag directory itself

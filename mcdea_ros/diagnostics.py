@@ -1,0 +1,49 @@
+"""The device node's ``/diagnostics`` status: its level, message and values.
+
+:func:`health` decides the level and the one-line message from the node's
+state (the worst condition wins, in this order: slips, another publisher
+on our topics, a latched fault, no ``/clock`` yet, a failed recording);
+:func:`device_status` builds the ``diagnostic_msgs/DiagnosticStatus``.
+"""
+
+from __future__ import annotations
+
+from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
+
+
+def health(*, slips: int, slipped_time: float, other_publishers: dict[str, list[str]],
+           faults, started: bool, recorder=None) -> tuple[bytes, str]:
+    """``(level, message)`` of the device node.
+
+    ``other_publishers``: topic -> publisher names (ours included) where
+    there is more than one; ``faults``: latched breakdown per membrane;
+    ``started``: the simulation has a time origin (sim_time: a /clock came);
+    ``recorder``: the :class:`mcdea_sim.recording.Recorder` or None."""
+    level, message = DiagnosticStatus.OK, "running"
+    if slips:
+        level, message = DiagnosticStatus.WARN, (
+            f"cannot keep up with the clock: {slips} slips, {slipped_time:.3f} s skipped")
+    if other_publishers:
+        level, message = DiagnosticStatus.WARN, (
+            "another publisher on our topics: " + ", ".join(
+                f"{topic} ({len(names)} publishers)" for topic, names in other_publishers.items()))
+    if any(faults):
+        level, message = DiagnosticStatus.ERROR, "breakdown fault latched"
+    if not started:
+        level, message = DiagnosticStatus.WARN, "waiting for /clock"
+    if recorder is not None and recorder.error is not None:
+        level, message = DiagnosticStatus.ERROR, (
+            f"recording failed ({recorder.stats()['write_error']}): "
+            f"{recorder.dropped_samples} samples not recorded")
+    return level, message
+
+
+def device_status(name: str, hardware_id: str, level: bytes, message: str,
+                  values: dict) -> DiagnosticStatus:
+    """A status with ``values`` as key/value strings, in their order."""
+    status = DiagnosticStatus()
+    status.name = name
+    status.hardware_id = hardware_id
+    status.level, status.message = level, message
+    status.values = [KeyValue(key=k, value=str(v)) for k, v in values.items()]
+    return status
