@@ -1,18 +1,10 @@
 """The recorder: a sink for every simulator sample and every voltage command.
 
-What a recording holds (ROS 2 MCAP; topic names relative to the node's
-namespace, default ``/``); log time = sim time + ``log_time_offset_ns``
-(0 offline; a node's: the ROS time of sim time 0, see ``log_time_origin``):
-
-==========================  ==================================  =====================
-topic                       type                                log time (sim time of)
-==========================  ==================================  =====================
-``/membrane_I/voltage``     ``std_msgs/msg/Float64``            receipt
-``/membrane_II/voltage``    ``std_msgs/msg/Float64``            receipt
-``/laser_I/range``          ``sensor_msgs/msg/Range``           the sample
-``/laser_II/range``         ``sensor_msgs/msg/Range``           the sample
-``/mcdea/applied_command``  ``std_msgs/msg/Float64MultiArray``  the change
-==========================  ==================================  =====================
+What a recording holds: the channels of :data:`mcdea_sim.interface.CHANNELS`
+(ROS 2 MCAP; topic names relative to the node's namespace, default ``/``),
+written in that order; log time = sim time + ``log_time_offset_ns`` (0
+offline; a node's: the ROS time of sim time 0, see ``log_time_origin``) of
+the receipt (commands), the sample (readings) or the change (applied).
 
 The voltage topics hold the commands as received, the laser topics a
 reading for *every* sample at the simulator's sample rate (the node's
