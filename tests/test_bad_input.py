@@ -544,15 +544,15 @@ def test_advance_refuses_a_time_that_is_not_finite():
 
 
 def test_replay_and_recover_check_their_outputs_first(tmp_path, capsys, monkeypatch):
-    from mcdea_sim.recording import commands
+    from mcdea_sim.recording import subcommands
     recording = tmp_path / "r.mcap"
     assert run_cli(["run", "paper_case_a", "--duration", "0.05", "--record", recording], capsys,
                    monkeypatch, forbid_simulation=False)[0] == 0
 
     def refuse(*args, **kwargs):
         raise AssertionError("the recording was read before the output was checked")
-    monkeypatch.setattr(commands, "read", refuse)
-    monkeypatch.setattr(commands, "recover", refuse)
+    monkeypatch.setattr(subcommands, "read", refuse)
+    monkeypatch.setattr(subcommands, "recover", refuse)
     for argv in (["replay", recording, "--out", tmp_path / "none" / "x.csv"],
                  ["replay", recording, "--out", tmp_path / "x.txt"],
                  ["recover", recording, tmp_path / "none" / "x.mcap"],
