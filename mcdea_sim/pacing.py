@@ -89,7 +89,8 @@ class TickSchedule:
 @dataclasses.dataclass(frozen=True)
 class Tick:
     """What :meth:`Pacer.tick` decided: advance to ``target`` (s); the
-    ``backlog`` found (s); ``skipped`` simulated seconds (0: no slip)."""
+    ``backlog`` found (s); ``skipped`` simulated seconds (0: no slip);
+    whether the tick was ``late``."""
     target: float
     backlog: float
     skipped: float
@@ -257,8 +258,7 @@ def run_paced(sim, seconds: float, sink: Callable | None = None, *, publish_peri
     schedule = TickSchedule(tick_period(1.0 / publish_period), clock, sleep)
     while stop is None or not stop():
         schedule.wait()
-        wall = pacer.wall_target() + pacer.slipped_time
-        if wall >= seconds:
+        if clock() - pacer.wall0 >= seconds:
             break
         tick = pacer.tick(sim.t, pacer.wall_target())
         pacer.catch_up(sim, tick.target, emit)
