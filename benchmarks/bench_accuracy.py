@@ -43,6 +43,7 @@ import numpy as np
 from scipy.integrate import solve_ivp
 
 from mcdea_sim import analysis, experiments, scenes
+from mcdea_sim.integrators import IntegratorSpec
 from mcdea_sim.params import ConfigError
 from mcdea_sim.scenes import Scene
 from mcdea_sim.signals import Chirp
@@ -122,9 +123,10 @@ LONG_SWEEP_REFERENCE_RTOL = 1e-12
 LONG_SWEEP_CHECK_RTOL = 1e-13
 #: scipy methods too slow for the 120 s sweep in a benchmark run (minutes each)
 LONG_SWEEP_SKIP = ("scipy-RK45", "scipy-Radau")
-#: the default integrator (the scene files' integrator block and IntegratorSpec's defaults), chosen
-#: from this table: see README "Accuracy and cost"
-DEFAULT_INTEGRATOR = {"method": "dop853", "rtol": 1e-9, "atol": 1e-11, "max_step": 2e-3}
+#: the default integrator: IntegratorSpec's defaults, the one default block (the
+#: shipped scenes carry none), chosen from this table: see README "Accuracy and cost"
+DEFAULT_INTEGRATOR = {name: getattr(IntegratorSpec(), name)
+                      for name in ("method", "rtol", "atol", "max_step")}
 #: simulated time of the fixed-step runs of the cost-by-scene table, s
 SCENE_DURATION_FIXED = 0.5
 #: fixed-step integrator of the cost-by-scene table's second column: a constant
