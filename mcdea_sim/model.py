@@ -17,9 +17,10 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from . import guards, kernel_cache
+from . import kernel_cache
 from .device import DeviceParams, Side
 from .effects import Effect
+from .integrators import guards
 from .signals import (
     N_FLAGS,
     U_PARAMETERS,

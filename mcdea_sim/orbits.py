@@ -34,9 +34,8 @@ from collections.abc import Callable, Sequence
 
 import numpy as np
 
-from . import scenes, stability
-from .integrators import FixedStep, Integrator
-from .integrators import kernels as K
+from . import scenes
+from .integrators import FixedStep, Integrator, guards, stability
 from .model import Model
 from .params import ConfigError
 from .signals import U_SIDE, Signal
@@ -322,13 +321,12 @@ def period_map(setup: Setup, y0: np.ndarray, t0: float, duration: float, steps: 
             result = integ.run_kernel(t_end, u, True, out)
             if result.rows:
                 parts.append(out[:result.rows].copy())
-            if result.status in (K.EVENT, K.OUT_FULL):
+            if result.status in (guards.EVENT, guards.OUT_FULL):
                 integ.invalidate()
                 continue
             break
-        if result.status == K.FAILED:
-            from .guards import NAMES
-            raise OrbitFailure(f"integration failed ({NAMES.get(result.fail_reason, 'error')}) "
+        if result.status == guards.FAILED:
+            raise OrbitFailure(f"integration failed ({guards.NAMES.get(result.fail_reason, 'error')}) "
                                f"at t = {result.fail_time:.6g} s")
         if not np.array_equal(u[:2 * U_SIDE], setup.inputs[:2 * U_SIDE]):
             raise OrbitFailure("a latched fault (breakdown) fired on the orbit")

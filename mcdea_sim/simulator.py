@@ -16,8 +16,14 @@ from collections.abc import Generator, Sequence
 
 import numpy as np
 
-from . import guards, stability
-from .integrators import METHODS, Adaptive, Integrator, IntegratorSpec
+from .integrators import (
+    METHODS,
+    Adaptive,
+    Integrator,
+    IntegratorSpec,
+    guards,
+    stability,
+)
 from .integrators import kernels as K
 from .model import SAMPLE_COLUMNS, Model
 from .params import ConfigError
@@ -102,7 +108,7 @@ class Simulator:
         Check a fixed explicit step against the dynamics every
         ``stability.CHECK_INTERVAL`` s and split it into substeps, or switch to
         ``rosenbrock23`` when the scene is stiff (events ``step_reduced``,
-        ``stiff_switch``); see :mod:`mcdea_sim.stability`.
+        ``stiff_switch``); see :mod:`mcdea_sim.integrators.stability`.
     """
 
     def __init__(self, model: Model, integrator: IntegratorSpec,
@@ -278,13 +284,13 @@ class Simulator:
             if result.rows:
                 data = out[:result.rows].copy()
                 parts.append(Samples(data, np.isfinite(data).all(axis=1)))
-            if result.status == K.EVENT:
+            if result.status == guards.EVENT:
                 self._record(result.event, self.t)
                 self._drain_events()
                 continue
-            if result.status == K.OUT_FULL:
+            if result.status == guards.OUT_FULL:
                 continue
-            if result.status == K.FAILED:
+            if result.status == guards.FAILED:
                 parts.append(self._handle_failure(result, to_time))
             break
         return Samples.concat(parts)
@@ -314,7 +320,7 @@ class Simulator:
         """Last resort: report, hold the last valid state with invalid readings
         until ``to_time``, then restart from rest."""
         self.failed_steps += 1
-        reason = guards.NAMES.get(result.fail_reason, "error_estimate")
+        reason = guards.NAMES.get(result.fail_reason, f"code_{result.fail_reason}")
         where = ", ".join(f"{k} {v:.3g}" for k, v in stability.limit_margins(self.model, self.y).items())
         self._record(guards.STEP_FAILED, result.fail_time,
                      f"step could not be completed: {reason} at t={result.fail_time:.9g} s ({where})")

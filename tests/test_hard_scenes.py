@@ -15,7 +15,8 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from mcdea_sim import analysis, guards, scenes
+from mcdea_sim import analysis, scenes
+from mcdea_sim.integrators import guards
 from mcdea_sim.signals import Constant
 from mcdea_sim.simulator import Simulator
 

@@ -26,9 +26,15 @@ import numpy as np
 import pytest
 from numba import njit
 
-from mcdea_sim import scenes, stability
-from mcdea_sim.integrators import METHODS, Adaptive, FixedStep, Integrator
-from mcdea_sim.integrators import kernels as K
+from mcdea_sim import scenes
+from mcdea_sim.integrators import (
+    METHODS,
+    Adaptive,
+    FixedStep,
+    Integrator,
+    guards,
+    stability,
+)
 from mcdea_sim.model import SAMPLE_COLUMNS
 
 # ---- an ODE with a known solution ------------------------------------------
@@ -90,7 +96,7 @@ def integrate(method: str, controller, t_end: float = T_END, sample_period: floa
     integ.set_sample_period(sample_period)
     out = integ.sample_buffer(t_end)
     result = integ.run_kernel(t_end, INPUTS, True, out)
-    assert result.status == K.DONE
+    assert result.status == guards.DONE
     return integ, out[:result.rows]
 
 
@@ -172,7 +178,7 @@ def test_adaptive_error_estimate_bounds_true_local_error(name, rtol):
         y_start = exact(t)
         integ.reset(t, y_start)
         result = integ.step(INPUTS)
-        assert result.status == K.MAX_STEPS
+        assert result.status == guards.MAX_STEPS
         t_new = integ.t
         true = integ.y - exact(t_new)
         tol = atol * MODEL.state_scale + rtol * np.maximum(np.abs(y_start), np.abs(integ.y))
@@ -221,7 +227,7 @@ def _run_chunks(model, y0, inputs, method, controller, cuts, exact_last=False, p
     for i, t_end in enumerate(cuts):
         out = integ.sample_buffer(t_end)
         result = integ.run_kernel(t_end, inputs, exact_last and i == len(cuts) - 1, out)
-        assert result.status == K.DONE
+        assert result.status == guards.DONE
         rows.append(out[:result.rows])
     return integ, np.concatenate(rows)
 
@@ -269,7 +275,7 @@ def test_fixed_step_grid_resumes_after_an_exact_landing(case_a):
     ends = []
     for _ in range(3):
         result = integ.step(inputs)
-        assert result.status == K.MAX_STEPS
+        assert result.status == guards.MAX_STEPS
         ends.append(integ.t)
     # first step only to the next grid point, then whole steps on the grid
     assert ends[0] == pytest.approx(math.ceil(0.01234 / h) * h, abs=1e-15)

@@ -14,7 +14,8 @@ import numpy as np
 import pytest
 from scipy import integrate, linalg
 
-from mcdea_sim import analysis, cli, experiments, orbits, stability
+from mcdea_sim import analysis, cli, experiments, orbits
+from mcdea_sim.integrators import stability
 from mcdea_sim.simulator import Simulator
 
 FREQ = "drive.freq"

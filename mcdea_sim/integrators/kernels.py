@@ -40,6 +40,8 @@ import numpy as np
 
 from .. import kernel_cache
 from ..kernel_cache import KernelBuildError, cache_dir
+from . import guards
+from .guards import DONE, EVENT, FAILED, MAX_STEPS, OUT_FULL  # noqa: F401 (K.DONE, ...)
 
 # state indices
 S_T, S_H, S_FSAL, S_STEPS, S_REJECTED, S_CALLS, S_SAMPLE_K, S_HCUR, S_ERR = range(9)
@@ -48,8 +50,6 @@ N_STATE = 9
 C_ADAPTIVE, C_RTOL, C_ATOL, C_SAFETY, C_FAC_MIN, C_FAC_MAX, C_H_MIN, C_H_MAX, C_H_FIXED, \
     C_ERR_ORDER, C_HAS_DENSE, C_MAX_STEPS = range(12)
 N_CTRL = 12
-# loop results
-DONE, EVENT, FAILED, OUT_FULL, MAX_STEPS = range(5)
 #: fixed-step integration halves a failing step at most this many times
 MAX_HALVINGS = 10
 #: a step shorter than this fraction of the time is treated as no step (s)
@@ -59,7 +59,7 @@ WORK_ROWS = 8
 
 _CONSTANTS = {name: value for name, value in globals().items()
               if name.isupper() and isinstance(value, (int, float)) and not name.startswith("_")
-}
+              } | guards.LOOP_CODES
 
 # The loop shared by all methods. It refers to the generated module's
 # functions (rhs, post, voltages, step, after, error_norm, dense_prepare,
@@ -141,7 +141,7 @@ def advance_loop(y, state, ctrl, scale, u, t_end, exact, sample_dt, out, K, work
         status, calls = step(t, y, h, u, y_new, err, K, state[S_FSAL], work, mat)
         state[S_CALLS] += calls
         if status == 0 and not all_finite(y_new):
-            status = 3
+            status = NONFINITE
         err_norm = 0.0
         if status == 0 and HAS_ERROR:
             err_norm = error_norm(err, y, y_new, scale, ctrl[C_ATOL], ctrl[C_RTOL], K, h)
@@ -162,7 +162,7 @@ def advance_loop(y, state, ctrl, scale, u, t_end, exact, sample_dt, out, K, work
                 state[S_H] = h * factor
                 if state[S_H] < ctrl[C_H_MIN]:
                     info[0] = FAILED
-                    info[3] = status if status != 0 else 5
+                    info[3] = status if status != 0 else ERROR_ESTIMATE
                     info[4] = t
                     break
                 continue

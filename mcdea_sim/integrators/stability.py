@@ -24,11 +24,14 @@ from __future__ import annotations
 
 import functools
 import math
+from typing import TYPE_CHECKING
 
 import numpy as np
 
-from .integrators.methods import Method
-from .model import Model
+from .methods import Method
+
+if TYPE_CHECKING:
+    from ..model import Model
 
 #: eigenvalues times this must lie in the stability region (the Jacobian
 #: changes between checks; 1.5 leaves room for a 50 % stiffer state)
