@@ -5,7 +5,7 @@ of the same set of effects (so one compiled module serves them all), each
 with its own parameter values, drive, initial state and step size. Each
 round gathers the lanes' next call of the compiled loop into arrays (row
 ``i`` is lane ``i``), runs them in parallel over numba's threads
-(``advance_ensemble``, a ``prange`` over lanes of the same loop a single
+(``integrators.lanes``: a ``prange`` over lanes of the same loop a single
 simulator runs) and hands each lane its result, so guard events, failed
 steps, resets, the stability guard and switches to ``rosenbrock23`` happen
 per lane exactly as they would alone: each lane's samples are bit for bit
@@ -24,9 +24,7 @@ from typing import Any
 import numba
 import numpy as np
 
-from .integrators import kernels as K
-from .integrators.base import Integrator
-from .model import SAMPLE_COLUMNS
+from .integrators import lanes
 from .simulator import KernelRequest, Samples, Simulator
 
 
@@ -85,10 +83,11 @@ class Ensemble:
             numba.set_num_threads(min(self.threads, numba.config.NUMBA_NUM_THREADS))
         try:
             while pending:
-                # lanes that switched method (stiff_switch) run in their own group
+                # one group per compiled loop: lanes that switched method
+                # (stiff_switch) or have another controller run in their own
                 groups: dict[int, list[int]] = {}
                 for i in pending:
-                    groups.setdefault(id(self.lanes[i].integrator.kernels), []).append(i)
+                    groups.setdefault(id(self.lanes[i].integrator.loop_lanes), []).append(i)
                 for members in groups.values():
                     replies = self._run_group(members, pending)
                     for i, reply in zip(members, replies):
@@ -113,51 +112,12 @@ class Ensemble:
             results[i] = done.value
 
     def _run_group(self, members: list[int], pending: dict[int, KernelRequest]) -> list[tuple]:
-        """One compiled call for lanes ``members`` (all with the same kernels)."""
+        """One compiled call for lanes ``members`` (all with the same loop)."""
         sims = [self.lanes[i] for i in members]
-        integrators: list[Integrator] = [s.integrator for s in sims]
         requests = [pending[i] for i in members]
-        n = len(members)
-        first = integrators[0]
-        y = _rows([g.y for g in integrators])
-        state = _rows([g.state for g in integrators])
-        ctrl = np.stack([g.ctrl for g in integrators])
-        ctrl[:, K.C_MAX_STEPS] = 0.0
-        u = _rows([s.inputs for s in sims])
-        t_end = np.array([r.t_end for r in requests])
-        exact = np.array([1 if r.exact else 0 for r in requests], dtype=np.int64)
-        sample_dt = np.array([g.sample_period for g in integrators])
-        rows = max(r.rows for r in requests)
-        out = np.zeros((n, rows, len(SAMPLE_COLUMNS)))
-        stages = np.stack([g.workspace[0] for g in integrators])
-        work = np.stack([g.workspace[1] for g in integrators])
-        mat = np.stack([g.workspace[2] for g in integrators])
-        info = _rows([np.zeros(5)] * n)
-        active = np.ones(n, dtype=np.int64)
-        first.kernels.advance_ensemble(y, state, ctrl, first.model.state_scale, u, t_end, exact,
-                                       sample_dt, out, stages, work, mat, info, active)
-        replies = []
-        for row, (sim, g) in enumerate(zip(sims, integrators)):
-            g.y[:] = y[row, :g.y.shape[0]]
-            g.state[:] = state[row, :g.state.shape[0]]
-            sim.inputs[:] = u[row, :sim.inputs.shape[0]]   # latched flags the loop changed
-            own_stages, own_work, own_mat = g.workspace
-            own_stages[:] = stages[row]
-            own_work[:] = work[row]
-            own_mat[:] = mat[row]
-            # a lane may fill more rows than it asked for (room is the largest
-            # request): the samples are the same ones a single call writes later
-            replies.append((Integrator.result_of(info[row]), out[row]))
-        return replies
-
-
-def _rows(vectors: list[np.ndarray]) -> np.ndarray:
-    """One row per lane, zero-padded to the longest (the loop reads only the
-    first entries of its row: inputs differ in length with piecewise drives)."""
-    out = np.zeros((len(vectors), max(v.shape[0] for v in vectors)))
-    for i, v in enumerate(vectors):
-        out[i, :v.shape[0]] = v
-    return out
+        return lanes.run_lanes([s.integrator for s in sims], [s.inputs for s in sims],
+                               [r.t_end for r in requests], [r.exact for r in requests],
+                               max(r.rows for r in requests))
 
 
 __all__ = ["Ensemble"]

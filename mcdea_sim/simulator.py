@@ -24,7 +24,6 @@ from .integrators import (
     guards,
     stability,
 )
-from .integrators import kernels as K
 from .model import SAMPLE_COLUMNS, Model
 from .params import ConfigError
 from .signals import (
@@ -270,8 +269,7 @@ class Simulator:
         controller = Adaptive(rtol=self.spec.rtol, atol=self.spec.atol,
                               max_step=self.spec.step, first_step=min(self.spec.step, 1e-6))
         self.integrator = Integrator(self.model, "rosenbrock23", controller, old.t, old.y)
-        self.integrator.sample_period = old.sample_period
-        self.integrator.state[K.S_SAMPLE_K] = old.state[K.S_SAMPLE_K]
+        self.integrator.continue_samples(old)
         self._guard_stability = False
         self._record(guards.STIFF_SWITCH, old.t, f"{why}: switched to rosenbrock23 "
                      f"rtol={self.spec.rtol:g} atol={self.spec.atol:g}")
@@ -325,21 +323,10 @@ class Simulator:
         self._record(guards.STEP_FAILED, result.fail_time,
                      f"step could not be completed: {reason} at t={result.fail_time:.9g} s ({where})")
         held = self.y.copy()
-        rows = []
-        period = self.sample_period
-        if period > 0:
-            k = self.integrator.state[K.S_SAMPLE_K]
-            while k * period <= to_time + K.TIME_EPS:
-                rows.append([k * period, *held[:4], math.nan, math.nan])
-                k += 1
-            self.integrator.state[K.S_SAMPLE_K] = k
+        rows = [[t, *held[:4], math.nan, math.nan] for t in self.integrator.skip_samples(to_time)]
         data = np.array(rows, dtype=float).reshape(-1, len(SAMPLE_COLUMNS))
         restart = self.rest_state() if RESET_AFTER_FAILURE else held
-        self.integrator.reset(max(to_time, self.t), restart)
-        # the failed step left the step size tiny (adaptive: below h_min, so
-        # no step would be taken again): start over as at the beginning
-        state, ctrl = self.integrator.state, self.integrator.ctrl
-        state[K.S_H] = ctrl[K.C_H_FIXED]
-        state[K.S_HCUR] = ctrl[K.C_H_FIXED]
+        # the failed step left the step size tiny: start over as at the beginning
+        self.integrator.restart(max(to_time, self.t), restart)
         self.resets += 1
         return Samples(data, np.zeros(len(rows), dtype=bool))

@@ -1,5 +1,11 @@
 """The integrator object: owns time, state, step counting and status; the
-method does the step, the controller chooses its size."""
+method does the step, the controller chooses its size.
+
+The arrays the compiled loop reads and writes (``state``, ``ctrl``, the
+workspace) are the integrator's own: callers use its methods (a new fixed
+step, a restart, the sample grid, the counters), and :mod:`.lanes` runs many
+integrators in one call.
+"""
 
 from __future__ import annotations
 
@@ -11,7 +17,7 @@ import numpy as np
 from ..model import SAMPLE_COLUMNS, Model
 from ..params import ConfigError, Params, param
 from . import kernels as K
-from .control import Adaptive, FixedStep
+from .control import Adaptive, Controller, FixedStep
 from .methods import METHODS, Method
 
 
@@ -49,7 +55,7 @@ class IntegratorSpec(Params):
             return METHODS[self.method].adaptive_capable
         return bool(self.adaptive)
 
-    def controller(self) -> FixedStep | Adaptive:
+    def controller(self) -> Controller:
         if self.is_adaptive:
             return Adaptive(rtol=self.rtol, atol=self.atol, max_step=self.max_step,
                             first_step=min(1e-5, self.max_step))
@@ -64,10 +70,10 @@ class IntegratorSpec(Params):
 @dataclasses.dataclass
 class AdvanceResult:
     """What one call of the compiled loop did."""
-    status: int          # kernels.DONE, EVENT, FAILED, OUT_FULL, MAX_STEPS
+    status: int          # guards.DONE, EVENT, FAILED, OUT_FULL, MAX_STEPS
     rows: int            # sample rows written
     event: int           # event code when status is EVENT
-    fail_reason: int     # guard code when status is FAILED
+    fail_reason: int     # guard code (or guards.ERROR_ESTIMATE) when status is FAILED
     fail_time: float
 
 
@@ -80,11 +86,11 @@ class Integrator:
     ``k * sample_period``.
     """
 
-    def __init__(self, model: Model, method: Method | str, controller: FixedStep | Adaptive,
+    def __init__(self, model: Model, method: Method | str, controller: Controller,
                  t0: float = 0.0, y0: np.ndarray | None = None) -> None:
         self.model = model
         self.method = METHODS[method] if isinstance(method, str) else method
-        if isinstance(controller, Adaptive) and not self.method.adaptive_capable:
+        if controller.needs_error_estimate and not self.method.adaptive_capable:
             raise ConfigError(f"integrator.method = {self.method.name!r} has no error estimate; "
                               "use a fixed step")
         self.controller = controller
@@ -92,15 +98,18 @@ class Integrator:
         self.y = np.zeros(n) if y0 is None else np.array(y0, dtype=float)
         self.state = np.zeros(K.N_STATE)
         self.state[K.S_T] = t0
-        self.state[K.S_H] = controller.to_array()[K.C_H_FIXED]
-        self.state[K.S_HCUR] = self.state[K.S_H]
         self.ctrl = controller.to_array()
+        self.state[K.S_H] = self.ctrl[K.C_H_FIXED]
+        self.state[K.S_HCUR] = self.state[K.S_H]
         self.ctrl[K.C_ERR_ORDER] = max(self.method.error_order, 1)
         self.ctrl[K.C_HAS_DENSE] = 1.0 if self.method.has_dense else 0.0
         self._stages, self._work, self._mat = K.workspace(self.method, n)
         self._info = np.zeros(5)
         #: the compiled model and loop for this method (generated, cached on disk)
         self.kernels = K.build(model, self.method)
+        #: the compiled loop of this controller, one trajectory and many
+        self.loop = getattr(self.kernels, f"advance_loop_{controller.kind}")
+        self.loop_lanes = getattr(self.kernels, f"advance_ensemble_{controller.kind}")
         self.sample_period = 0.0
 
     @property
@@ -132,15 +141,26 @@ class Integrator:
         return self._work[4].copy()
 
     def reset(self, t: float, y: np.ndarray) -> None:
-        """Restart at ``(t, y)`` (first stage recomputed, step size kept)."""
+        """Continue from ``(t, y)`` (first stage recomputed, step size kept)."""
         self.state[K.S_T] = t
         self.y[:] = y
         self.invalidate()
         self.set_sample_period(self.sample_period)
 
+    def restart(self, t: float, y: np.ndarray) -> None:
+        """Start over from ``(t, y)`` as at the beginning: the step size back
+        to the first step (after a failed step it is tiny: adaptive below
+        the smallest step, so no step would be taken again)."""
+        self.reset(t, y)
+        self.state[K.S_H] = self.ctrl[K.C_H_FIXED]
+        self.state[K.S_HCUR] = self.ctrl[K.C_H_FIXED]
+
     def set_fixed_step(self, h: float) -> None:
         """Fixed steps of ``h`` from now on (the grid ``j * h``; halving of a
         step that hits a guard still allowed ``MAX_HALVINGS`` times)."""
+        if not isinstance(self.controller, FixedStep):
+            raise TypeError(f"set_fixed_step: the integrator's controller is "
+                             f"{type(self.controller).__name__}, not FixedStep")
         self.ctrl[K.C_H_FIXED] = h
         self.ctrl[K.C_H_MAX] = h
         self.ctrl[K.C_H_MIN] = h / 2**K.MAX_HALVINGS
@@ -156,6 +176,25 @@ class Integrator:
         self.sample_period = float(period)
         if period > 0:
             self.state[K.S_SAMPLE_K] = math.floor(self.t / period + 1e-9) + 1.0
+
+    def continue_samples(self, other: Integrator) -> None:
+        """Take over ``other``'s sample grid where it stands (a switch of
+        method: the next sample is the one ``other`` would have written)."""
+        self.sample_period = other.sample_period
+        self.state[K.S_SAMPLE_K] = other.state[K.S_SAMPLE_K]
+
+    def skip_samples(self, t_end: float) -> np.ndarray:
+        """The sample times from the next one up to ``t_end``, and the grid
+        moved past them (samples the caller fills itself: a held state)."""
+        times = []
+        period = self.sample_period
+        if period > 0:
+            k = self.state[K.S_SAMPLE_K]
+            while k * period <= t_end + K.TIME_EPS:
+                times.append(k * period)
+                k += 1
+            self.state[K.S_SAMPLE_K] = k
+        return np.array(times, dtype=float)
 
     def sample_rows(self, t_end: float) -> int:
         """Rows enough for the samples up to ``t_end``."""
@@ -180,12 +219,13 @@ class Integrator:
 
     def run_kernel(self, t_end: float, inputs, exact: bool, out: np.ndarray,
                    max_steps: int = 0) -> AdvanceResult:
-        """One call of the compiled loop (see :data:`kernels.advance_loop_doc`)."""
+        """One call of the compiled loop (see :data:`kernels.advance_loop_doc`);
+        ``max_steps``: stop after that many accepted steps (0: no limit)."""
         u = inputs
         self.ctrl[K.C_MAX_STEPS] = max_steps
-        self.kernels.advance_loop(self.y, self.state, self.ctrl, self.model.state_scale, u,
-                                  float(t_end), bool(exact), self.sample_period, out,
-                                  self._stages, self._work, self._mat, self._info)
+        self.loop(self.y, self.state, self.ctrl, self.model.state_scale, u, float(t_end),
+                  bool(exact), self.sample_period, out, self._stages, self._work, self._mat,
+                  self._info)
         return self.result_of(self._info)
 
     def step(self, inputs) -> AdvanceResult:

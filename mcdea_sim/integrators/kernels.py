@@ -1,14 +1,15 @@
 """Compiled integration kernels, generated per set of effects and method.
 
 The stepping loop is generated as Python source together with the model's
-right-hand side (``Model.source``) and the method's step code (see
-``methods``), then compiled with numba as one module. Every call inside the
+right-hand side (``Model.source``), the method's step code (see
+``methods``) and the step-size controllers' code (see ``control``), then
+compiled with numba as one module. Every call inside the
 loop is a direct call of a module-level compiled function, so numba and
 LLVM specialise (and inline) the loop to the scene's effects, the number of
 states and the method's coefficients; no function objects or coefficient
 tables are passed at run time. No parameter value is in the code (the model
 reads them from ``u``), so one module serves every value of the same
-effects; ``advance_ensemble`` runs the same loop for many trajectories.
+effects; ``advance_ensemble_<kind>`` runs the same loop for many trajectories.
 
 Modules are memoised and cached on disk by ``mcdea_sim.kernel_cache``.
 
@@ -16,8 +17,8 @@ Array conventions
 -----------------
 ``state``  ``[t, h, fsal_valid, steps, rejected, rhs_calls, next_sample_k,
            h_fixed_current, last_error_norm]``
-``ctrl``   ``[adaptive, rtol, atol, safety, fac_min, fac_max, h_min, h_max, h_fixed,
-           err_order, has_dense, max_steps]``
+``ctrl``   ``[rtol, atol, safety, fac_min, fac_max, h_min, h_max, h_fixed,
+           err_order, has_dense, max_steps]`` (filled by the controller, see ``control``)
 ``info``   ``[status, rows_written, event_code, fail_reason, fail_time]``
 
 Generated function signatures (a method's source defines the first five)
@@ -27,9 +28,15 @@ Generated function signatures (a method's source defines the first five)
 ``error_norm(err, y, y_new, scale, atol, rtol, K, h) -> float`` (1: at tolerance)
 ``dense_prepare(t, y, y_new, h, u, K, work) -> (status, rhs_calls)``
 ``dense_eval(y, y_new, h, K, theta, out)``
-``advance_loop(y, state, ctrl, scale, u, t_end, exact, sample_dt, out, K, work, mat, info)``
-``advance_ensemble(Y, STATE, CTRL, scale, U, T_END, EXACT, SAMPLE_DT, OUT, KS, WORK, MAT,
-INFO, ACTIVE)``: ``advance_loop`` on row i of each for every active lane, in parallel
+``<kind>_start``, ``<kind>_propose``, ... of each controller (see ``control``)
+``advance_loop_<kind>(y, state, ctrl, scale, u, t_end, exact, sample_dt, out, K, work, mat,
+info)``: the stepping loop with controller ``<kind>``
+``advance_ensemble_<kind>(Y, STATE, CTRL, scale, U, T_END, EXACT, SAMPLE_DT, OUT, KS, WORK,
+MAT, INFO, ACTIVE)``: ``advance_loop_<kind>`` on row i of each for every active lane, in
+parallel
+
+Every controller's loop is in every module; numba compiles a function the
+first time it is called, so a module compiles only the loops it runs.
 """
 
 from __future__ import annotations
@@ -47,9 +54,9 @@ from .guards import DONE, EVENT, FAILED, MAX_STEPS, OUT_FULL  # noqa: F401 (K.DO
 S_T, S_H, S_FSAL, S_STEPS, S_REJECTED, S_CALLS, S_SAMPLE_K, S_HCUR, S_ERR = range(9)
 N_STATE = 9
 # ctrl indices
-C_ADAPTIVE, C_RTOL, C_ATOL, C_SAFETY, C_FAC_MIN, C_FAC_MAX, C_H_MIN, C_H_MAX, C_H_FIXED, \
-    C_ERR_ORDER, C_HAS_DENSE, C_MAX_STEPS = range(12)
-N_CTRL = 12
+C_RTOL, C_ATOL, C_SAFETY, C_FAC_MIN, C_FAC_MAX, C_H_MIN, C_H_MAX, C_H_FIXED, \
+    C_ERR_ORDER, C_HAS_DENSE, C_MAX_STEPS = range(11)
+N_CTRL = 11
 #: fixed-step integration halves a failing step at most this many times
 MAX_HALVINGS = 10
 #: a step shorter than this fraction of the time is treated as no step (s)
@@ -61,10 +68,10 @@ _CONSTANTS = {name: value for name, value in globals().items()
               if name.isupper() and isinstance(value, (int, float)) and not name.startswith("_")
               } | guards.LOOP_CODES
 
-# The loop shared by all methods. It refers to the generated module's
-# functions (rhs, post, voltages, step, after, error_norm, dense_prepare,
-# dense_eval) and constants by name.
-LOOP_SOURCE = '''
+# Helpers of the loop. The loop refers to the generated module's functions
+# (rhs, post, voltages, step, after, error_norm, dense_prepare, dense_eval,
+# and the controller's) and constants by name.
+HELPER_SOURCE = '''
 @jit_loop
 def write_row(t, y, u, scratch, phi, out, row):
     voltages(t, y, u, scratch, phi)
@@ -85,12 +92,15 @@ def all_finite(x):
     return True
 
 
+'''
+
+# The stepping loop, once per controller kind (CONTROLLER_ -> the kind's
+# functions, see ``control``).
+LOOP_SOURCE = '''
 @jit_loop
-def advance_loop(y, state, ctrl, scale, u, t_end, exact, sample_dt, out, K, work, mat, info):
+def advance_loop_CONTROLLER(y, state, ctrl, scale, u, t_end, exact, sample_dt, out, K, work, mat,
+                            info):
     """Integrate from state[S_T] towards t_end (see kernels.advance_loop_doc)."""
-    adaptive = ctrl[C_ADAPTIVE] != 0.0
-    h_fixed = ctrl[C_H_FIXED]
-    exponent = -1.0 / (ctrl[C_ERR_ORDER] + 1.0)
     max_steps = ctrl[C_MAX_STEPS]
     y_new = work[3]
     err = work[4]
@@ -101,27 +111,13 @@ def advance_loop(y, state, ctrl, scale, u, t_end, exact, sample_dt, out, K, work
     taken = 0
     info[0] = DONE
     info[2] = 0.0
-    # a step halved in an earlier call (which ended at an event or t_end)
-    # is still halved: resume the count, so the grid step comes back
-    halvings = 0
-    if not adaptive and state[S_HCUR] < h_fixed:
-        halvings = int(round(math.log2(h_fixed / state[S_HCUR])))
+    memory = CONTROLLER_start(state, ctrl)
     if sample_dt > 0.0:
         t_sample = state[S_SAMPLE_K] * sample_dt
     else:
         t_sample = math.inf
     while True:
-        if adaptive:
-            h = min(state[S_H], ctrl[C_H_MAX])
-            t_new = t + h
-        else:
-            # the next point of the global grid (t within 1e-6 h of a point is on it)
-            t_grid = (math.floor(t / h_fixed + 1e-6) + 1.0) * h_fixed
-            if state[S_HCUR] < t_grid - t:
-                t_new = t + state[S_HCUR]
-            else:
-                t_new = t_grid
-            h = t_new - t
+        t_new, h_proposed = CONTROLLER_propose(t, state, ctrl, memory)
         if not HAS_DENSE and t_sample < t_new - TIME_EPS:
             t_new = t_sample
         if t_new > t_end - TIME_EPS:
@@ -129,7 +125,6 @@ def advance_loop(y, state, ctrl, scale, u, t_end, exact, sample_dt, out, K, work
                 t_new = t_end
             else:
                 break
-        h_proposed = h
         h = t_new - t
         if h <= TIME_EPS:
             break
@@ -146,47 +141,18 @@ def advance_loop(y, state, ctrl, scale, u, t_end, exact, sample_dt, out, K, work
         if status == 0 and HAS_ERROR:
             err_norm = error_norm(err, y, y_new, scale, ctrl[C_ATOL], ctrl[C_RTOL], K, h)
         if status == 0 and HAS_DENSE and t_sample < t_new - TIME_EPS:
-            if not adaptive or err_norm <= 1.0:
+            if CONTROLLER_accepts(err_norm):
                 status, calls = dense_prepare(t, y, y_new, h, u, K, work)
                 state[S_CALLS] += calls
-        if adaptive:
-            if status != 0:
-                err_norm = math.inf
-                state[S_FSAL] = 0.0
-            if not err_norm <= 1.0:
-                state[S_REJECTED] += 1
-                if status != 0:
-                    factor = 0.25
-                else:
-                    factor = max(ctrl[C_FAC_MIN], ctrl[C_SAFETY] * err_norm ** exponent)
-                state[S_H] = h * factor
-                if state[S_H] < ctrl[C_H_MIN]:
-                    info[0] = FAILED
-                    info[3] = status if status != 0 else ERROR_ESTIMATE
-                    info[4] = t
-                    break
-                continue
-            if err_norm == 0.0:
-                factor = ctrl[C_FAC_MAX]
-            else:
-                factor = min(ctrl[C_FAC_MAX], ctrl[C_SAFETY] * err_norm ** exponent)
-            clipped = h < h_proposed * (1.0 - 1e-12)
-            if clipped and factor >= 1.0:
-                state[S_H] = max(h * factor, h_proposed)
-            else:
-                state[S_H] = h * factor
-        else:
-            if status != 0:
-                state[S_REJECTED] += 1
-                if halvings >= MAX_HALVINGS:
-                    info[0] = FAILED
-                    info[3] = status
-                    info[4] = t
-                    break
-                halvings += 1
-                state[S_HCUR] = state[S_HCUR] * 0.5
-                state[S_FSAL] = 0.0
-                continue
+        verdict, reason, memory = CONTROLLER_judge(status, err_norm, h, h_proposed, state, ctrl,
+                                                   memory)
+        if verdict == RETRY:
+            continue
+        if verdict == GIVE_UP:
+            info[0] = FAILED
+            info[3] = reason
+            info[4] = t
+            break
         state[S_ERR] = err_norm
         # accepted: samples inside the step, then move on
         while t_sample <= t_new + TIME_EPS:
@@ -205,10 +171,7 @@ def advance_loop(y, state, ctrl, scale, u, t_end, exact, sample_dt, out, K, work
         state[S_STEPS] += 1
         taken += 1
         state[S_FSAL] = after(K)
-        if not adaptive and halvings > 0:
-            if abs(t / h_fixed - math.floor(t / h_fixed + 0.5)) < 1e-6:
-                state[S_HCUR] = h_fixed
-                halvings = 0
+        memory = CONTROLLER_accepted(t, state, ctrl, memory)
         event = post(t, y, u, scratch)
         if event != 0:
             state[S_FSAL] = 0.0
@@ -228,12 +191,13 @@ def advance_loop(y, state, ctrl, scale, u, t_end, exact, sample_dt, out, K, work
 # sample grid, in parallel over numba's threads. Row i of every array is lane i.
 ENSEMBLE_SOURCE = '''
 @jit_parallel
-def advance_ensemble(Y, STATE, CTRL, scale, U, T_END, EXACT, SAMPLE_DT, OUT, KS, WORK, MAT,
-                     INFO, ACTIVE):
+def advance_ensemble_CONTROLLER(Y, STATE, CTRL, scale, U, T_END, EXACT, SAMPLE_DT, OUT, KS,
+                                WORK, MAT, INFO, ACTIVE):
     for i in prange(Y.shape[0]):
         if ACTIVE[i] != 0:
-            advance_loop(Y[i], STATE[i], CTRL[i], scale, U[i], T_END[i], EXACT[i] != 0,
-                         SAMPLE_DT[i], OUT[i], KS[i], WORK[i], MAT[i], INFO[i])
+            advance_loop_CONTROLLER(Y[i], STATE[i], CTRL[i], scale, U[i], T_END[i],
+                                    EXACT[i] != 0, SAMPLE_DT[i], OUT[i], KS[i], WORK[i], MAT[i],
+                                    INFO[i])
 '''
 
 advance_loop_doc = """Integrate from ``state[S_T]`` towards ``t_end``.
@@ -266,7 +230,7 @@ def module_source(model, method, cache: bool) -> str:
     """Source of the kernel module for ``model`` and ``method`` (without the
     lines that import the model's names, see ``kernel_cache.build``)."""
     n = int(model.n_states)
-    lines = ["# Generated by mcdea_sim.integrators.kernels (format 3): the compiled model and",
+    lines = ["# Generated by mcdea_sim.integrators.kernels (format 4): the compiled model and",
              f"# stepping loop of one set of effects ({n} states) with method {method.name!r}.",
              "import math", "", "from numba import njit, prange", ""]
     for name, value in sorted(_CONSTANTS.items()):
@@ -278,8 +242,12 @@ def module_source(model, method, cache: bool) -> str:
     lines.append(model.source)
     lines += ["rhs = jit_rhs(rhs)", "post = jit_loop(post)", "voltages = jit_loop(voltages)", ""]
     lines.append(method.source(n))
-    lines.append(LOOP_SOURCE)
-    lines.append(ENSEMBLE_SOURCE)
+    lines.append(HELPER_SOURCE)
+    from .control import CONTROLLERS  # control imports this module
+    for controller in CONTROLLERS:
+        lines.append(controller.source())
+        for template in (LOOP_SOURCE, ENSEMBLE_SOURCE):
+            lines.append(template.replace("CONTROLLER", controller.kind))
     return "\n".join(lines) + "\n"
 
 
