@@ -5,6 +5,5 @@ description: >-
 device: {}
 effects: {gent: {}, viscosity: {}, magnets: {}}
 drive: {I: {kind: constant, value: 0.0}, II: {kind: constant, value: 0.0}}
-integrator: {method: dop853, rtol: 1.0e-9, atol: 1.0e-11, max_step: 2.0e-3}   # see README "Accuracy and cost"
 initial: {d_I: 0.0022, d_II: -0.0019, v_I: 0.0, v_II: 0.0}
 run: {duration: 2.0, sample_rate: 2000.0}

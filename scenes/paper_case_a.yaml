@@ -12,6 +12,5 @@ effects:
 drive:
   I: {kind: cosine, dc: 1740.0, ac: 1740.0, freq: 63.0, phase: 0.0}
   II: {kind: constant, value: 0.0}
-integrator: {method: dop853, rtol: 1.0e-9, atol: 1.0e-11, max_step: 2.0e-3}   # see README "Accuracy and cost"
 initial: drive_equilibrium
 run: {duration: 5.0, sample_rate: 2000.0}

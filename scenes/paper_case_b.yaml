@@ -8,6 +8,5 @@ effects: {gent: {}, viscosity: {}, maxwell: {}, magnets: {}}
 drive:
   I: {kind: fixed_power, rms: 2131.1, ratio: 0.5, freq: 63.0}
   II: {kind: constant, value: 0.0}
-integrator: {method: dop853, rtol: 1.0e-9, atol: 1.0e-11, max_step: 2.0e-3}   # see README "Accuracy and cost"
 initial: drive_equilibrium
 run: {duration: 5.0, sample_rate: 2000.0}

@@ -8,6 +8,5 @@ effects: {gent: {}, viscosity: {}, maxwell: {}, magnets: {}}
 drive:
   I: {kind: cosine, dc: 1740.0, ac: 1740.0, freq: 31.0}
   II: {kind: cosine, dc: 1740.0, ac: 1740.0, freq: 32.0}
-integrator: {method: dop853, rtol: 1.0e-9, atol: 1.0e-11, max_step: 2.0e-3}   # see README "Accuracy and cost"
 initial: drive_equilibrium
 run: {duration: 6.0, sample_rate: 2000.0}

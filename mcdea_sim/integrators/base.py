@@ -27,9 +27,11 @@ class IntegratorSpec(Params):
 
     ``step`` is used by fixed-step integration (``rk4``, or ``dopri5`` with
     ``adaptive: false``); the tolerances by adaptive integration. The
-    defaults are the benchmarked choice of the shipped scenes (adaptive
-    ``dop853``, rtol 1e-9, atol 1e-11 m, max_step 2 ms; README, Accuracy
-    and cost); ``step`` is the default for a fixed-step method.
+    defaults are the one default integrator, the benchmarked choice
+    (adaptive ``dop853``, rtol 1e-9, atol 1e-11 m, max_step 2 ms; README,
+    Accuracy and cost): the shipped scenes outside ``hard/`` carry no
+    ``integrator`` block and use them; ``step`` is the default for a
+    fixed-step method.
     """
 
     section = "integrator"
