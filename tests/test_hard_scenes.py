@@ -193,9 +193,11 @@ def test_stiff_damping_default_integrator_matches_implicit_reference():
     scene = scenes.load("hard/stiff_damping")
     assert "integrator" not in scene.source       # the default integrator
     assert scene.integrator.method == "dop853" and scene.integrator.is_adaptive
-    assert dict(scenes.load("paper_case_a").source["integrator"]) == {
-        "method": scene.integrator.method, "rtol": scene.integrator.rtol,
-        "atol": scene.integrator.atol, "max_step": scene.integrator.max_step}
+    # the shipped scenes' choice: they carry no block either, and get the same
+    assert "integrator" not in scenes.load("paper_case_a").source
+    assert scenes.load("paper_case_a").integrator == scene.integrator
+    assert (scene.integrator.rtol, scene.integrator.atol, scene.integrator.max_step) == (
+        1e-9, 1e-11, 2e-3)
     sim = scene.simulator()
     s = sim.run(0.2)
     assert_finite(sim, s)
