@@ -18,7 +18,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from . import kernel_cache
-from .device import DeviceParams, Side
+from .device import DeviceParams, Side, membrane_stretch
 from .effects import Effect
 from .integrators import guards
 from .signals import (
@@ -161,7 +161,8 @@ class Model:
         self.parameter_values = np.array([values[n] for n in self.parameter_names], dtype=float)
         self.source = self._generate()
         #: names the generated source refers to besides builtins and ``math``
-        self.namespace: dict = {"math": math, "signal_value": signal_value, "U_SIDE": U_SIDE}
+        self.namespace: dict = {"math": math, "signal_value": signal_value, "U_SIDE": U_SIDE,
+                                "membrane_stretch": membrane_stretch}
         self.namespace.update({name.upper(): code for code, name in guards.NAMES.items()})
         for effect in self.effects:
             self.namespace.update(effect.kernels())
@@ -190,8 +191,7 @@ class Model:
         lines = [
             f"d{k} = y[{k}]",
             f"v{k} = y[{2 + k}]",
-            f"r{k} = math.sqrt(d{k} * d{k} + Lsq{k})",
-            f"l1_{k} = lp{k} * r{k} / L{k}",
+            f"r{k}, l1_{k} = membrane_stretch(d{k}, L{k}, Lsq{k}, lp{k})",
             f"l2_{k} = lp{k}",
             f"H{k} = Href{k} / (l1_{k} * l2_{k})",
             f"l1dot{k} = lp{k} * d{k} * v{k} / (L{k} * r{k})",

@@ -11,28 +11,43 @@ from ..params import Params, param
 from .base import Effect, latched_flag
 
 
+# The invariant and the locking margin are written here once: the stresses,
+# the energy and the diagnostics (``integrators.stability``) call them.
+@njit(cache=True)
+def first_invariant(l1: float, l2: float) -> tuple[float, float]:
+    """``I1 = l1^2 + l2^2 + 1 / (l1 l2)^2`` of an incompressible membrane,
+    and its last term ``1 / (l1 l2)^2`` (the thickness stretch squared)."""
+    inv = 1.0 / (l1 * l1 * l2 * l2)
+    return l1 * l1 + l2 * l2 + inv, inv
+
+
+@njit(cache=True)
+def locking_margin(i1: float, locking: float) -> float:
+    """Gent locking margin ``1 - (I1 - 3)/J`` (<= 0: at or past the locking stretch)."""
+    return 1.0 - (i1 - 3.0) / locking
+
+
 @njit(cache=True)
 def gent_stress(l1: float, l2: float, mu: float, locking: float) -> tuple[float, float]:
     """Radial true stress of a Gent membrane, Pa, and the locking margin
     ``1 - (I1 - 3)/J`` (<= 0: at or past the locking stretch)."""
-    inv = 1.0 / (l1 * l1 * l2 * l2)
-    i1 = l1 * l1 + l2 * l2 + inv
-    margin = 1.0 - (i1 - 3.0) / locking
+    i1, inv = first_invariant(l1, l2)
+    margin = locking_margin(i1, locking)
     return mu * (l1 * l1 - inv) / margin, margin
 
 
 @njit(cache=True)
 def neo_hookean_stress(l1: float, l2: float, mu: float) -> float:
     """Radial true stress of a neo-Hookean membrane, Pa."""
-    return mu * (l1 * l1 - 1.0 / (l1 * l1 * l2 * l2))
+    return mu * (l1 * l1 - first_invariant(l1, l2)[1])
 
 
 def gent_energy_density(l1: float, l2: float, mu: float, locking: float) -> float:
     """Strain energy per reference volume, J/m^3 (for energy checks)."""
-    i1 = l1 * l1 + l2 * l2 + 1.0 / (l1 * l1 * l2 * l2)
+    i1 = first_invariant(l1, l2)[0]
     if math.isinf(locking):
         return 0.5 * mu * (i1 - 3.0)
-    return -0.5 * mu * locking * math.log(1.0 - (i1 - 3.0) / locking)
+    return -0.5 * mu * locking * math.log(locking_margin(i1, locking))
 
 
 @dataclasses.dataclass(frozen=True)

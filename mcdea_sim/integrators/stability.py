@@ -28,6 +28,8 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from ..device import membrane_stretch
+from ..effects.gent import first_invariant, locking_margin
 from .methods import Method
 
 if TYPE_CHECKING:
@@ -133,7 +135,7 @@ def limit_margins(model: Model, y: np.ndarray) -> dict[str, float]:
         for k, name in enumerate(("I", "II")):
             side = model.sides[k]
             L, lp = side.annulus_width, side.prestretch
-            l1 = lp * math.sqrt(y[k] ** 2 + L * L) / L
-            i1 = l1 * l1 + lp * lp + 1.0 / (l1 * l1 * lp * lp)
-            out[f"locking_margin_{name}"] = 1.0 - (i1 - 3.0) / gent.params.locking
+            _, l1 = membrane_stretch(float(y[k]), L, L ** 2, lp)
+            i1, _ = first_invariant(l1, lp)
+            out[f"locking_margin_{name}"] = float(locking_margin(i1, gent.params.locking))
     return out
