@@ -8,8 +8,9 @@
   reported estimate;
 - advance() without ``exact`` does not depend on how the run is split,
   with ``exact`` lands on the time asked, and samples lie on the global grid;
-- ``benchmarks/bench_accuracy.py --quick --json`` runs and its errors fall as
-  tolerances tighten.
+- ``benchmarks/bench_accuracy.py --quick --json`` runs, its errors fall as
+  tolerances tighten, and its fixed-step errors are the ones this test
+  measures itself against a tight solve_ivp.
 """
 
 from __future__ import annotations
@@ -25,6 +26,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from numba import njit
+from scipy.integrate import solve_ivp
 
 from mcdea_sim import scenes
 from mcdea_sim.integrators import (
@@ -32,10 +34,12 @@ from mcdea_sim.integrators import (
     Adaptive,
     FixedStep,
     Integrator,
+    IntegratorSpec,
     guards,
     stability,
 )
 from mcdea_sim.model import SAMPLE_COLUMNS
+from mcdea_sim.simulator import Simulator
 
 # ---- an ODE with a known solution ------------------------------------------
 # y0'' = -W^2 y0 + cos(OMEGA t)   (y2 = y0'), forced linear oscillator
@@ -321,6 +325,30 @@ def test_bench_accuracy_quick_json():
     assert result["cost_by_scene"]
     for row in result["cost_by_scene"]:
         assert row["wall_s_per_sim_s"] > 0
+    # the error column against a reference of this test's own (not the
+    # benchmark's functions): the fixed-step rows rerun through the public
+    # API, compared with solve_ivp at a tight tolerance on the scene's model
+    scene = scenes.load(result["scene"])
+    model = scene.model()
+    y0 = scene.initial_state(model)
+    duration, period = result["duration_s"], result["sample_period_s"]
+    grid = np.arange(1, math.floor(duration / period + 1e-9) + 1) * period
+    inputs = model.make_inputs(scene.drive)
+    ref = solve_ivp(lambda t, y: model.derivative(t, y, inputs)[0], (0.0, duration), y0,
+                    method="DOP853", rtol=1e-13, atol=1e-16 * model.state_scale, t_eval=grid)
+    assert ref.status == 0
+    fixed = [r for r in rows if r["kind"] == "ours" and r["setting_kind"] == "h"
+             and r["batch"] == 1]
+    assert {r["method"] for r in fixed} == {"rk4", "dop853"}
+    for row in fixed:
+        spec = IntegratorSpec(method=row["method"], adaptive=False, step=row["setting_value"])
+        sim = Simulator(model, spec, scene.drive, sample_period=period, y0=y0,
+                        stability_guard=row["stability_guard"])
+        samples = sim.advance(duration, exact=True)
+        assert np.allclose(samples.t, grid, rtol=0, atol=1e-12)
+        error = np.max(np.abs(samples.data[:, 1:3] - ref.y[0:2].T))
+        # (the two references agree to some 4e-14 m)
+        assert row["error_m"] == pytest.approx(error, rel=1e-3, abs=1e-13), row
 
 
 def test_dop853_table_is_scipys():
