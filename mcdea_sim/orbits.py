@@ -310,7 +310,7 @@ def period_map(setup: Setup, y0: np.ndarray, t0: float, duration: float, steps: 
         u = setup.inputs.copy()
         # the step is set per call (the fixed grid j * h from t = 0)
         integ.set_fixed_step(h)
-        integ.sample_period = 0.0
+        integ.set_sample_period(0.0)
         integ.reset(t0, start)
         if i == 0 and samples_per_period > 0:
             integ.set_sample_period(setup.period / samples_per_period)
