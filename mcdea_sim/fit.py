@@ -165,20 +165,24 @@ def _match_topic(wanted: str, available: Sequence[str], explicit: bool) -> str |
     return found[0] if found else None
 
 
-def _mcap_metadata(mcap_path: Path) -> dict[str, dict[str, str]]:
-    """The metadata records of an MCAP file (from its summary, by the mcap
-    library); empty when there is none or no summary (a truncated file)."""
-    from mcap.reader import make_reader
-    metadata: dict[str, dict[str, str]] = {}
+def _intact_metadata(mcap_path: Path) -> dict[str, dict[str, str]]:
+    """The metadata records of an intact MCAP file, by our streaming scanner
+    (:func:`mcdea_sim.recording.contents.contents`: bounded memory, every
+    record checked). A damaged or cut file is refused here: the mcap
+    library's seeking reader trusts the lengths in the file, and one flipped
+    byte made it allocate 1.7 GB (tests/test_recording_damage.py's fuzz test)."""
+    from .recording.bag import RecordingError
+    from .recording.contents import contents
     try:
-        with open(mcap_path, "rb") as f:
-            for record in make_reader(f).iter_metadata():
-                metadata[record.name] = dict(record.metadata)
-    except OSError as exc:
-        raise FitError(f"{mcap_path}: cannot read: {exc}") from exc
-    except Exception:  # noqa: BLE001, S110 - unreadable: _mcap_messages says what is wrong
-        pass
-    return metadata
+        found = contents(mcap_path)
+    except RecordingError as exc:
+        raise FitError(str(exc)) from exc
+    if found.end is None or not found.end.complete:
+        reason = found.end.reason if found.end is not None else "not an MCAP file"
+        raise FitError(f"{mcap_path}: not a readable MCAP recording as it stands ({reason}); "
+                       f"if it was cut short or damaged, recover it first: "
+                       f"mcdea-sim recover {mcap_path} RECOVERED.mcap")
+    return {record.name: dict(record.metadata) for record in found.metadata}
 
 
 def _mcap_messages(mcap_path: Path) -> list[tuple[str, str, int, Any]]:
@@ -298,7 +302,7 @@ def read_measurements(path: str | Path, scene: str | Path | None = None,
     from .recording import replay
     from .recording.reader import Recording
     mcap_path, _ = bag.find_mcap(path)
-    info = _mcap_metadata(mcap_path).get(METADATA_NAME)
+    info = _intact_metadata(mcap_path).get(METADATA_NAME)
     ours = info is not None and "scene_yaml" in info
     wanted = dict(TOPIC_ROLES) if topics is None else dict(topics)
     if ours and wanted == TOPIC_ROLES and not library:
