@@ -1,23 +1,35 @@
-"""The registry of physical effects. A scene names the effects it enables."""
+"""The registry of physical effects. A scene names the effects it enables.
+
+Every module of this package that defines an :class:`Effect` subclass with a
+``name`` is an effect: the registry finds them itself, so adding an effect is
+adding its module (and its row in the README's table, and its test). The
+registry lists them in the order the model composes them (priority, name).
+"""
 
 from __future__ import annotations
 
-from ..params import ConfigError
-from .amplifier import Amplifier
-from .asymmetry import Asymmetry
-from .base import Effect
-from .breakdown import Breakdown
-from .contact import Contact
-from .gent import Gent
-from .gravity import Gravity
-from .magnets import Magnets
-from .maxwell import Maxwell
-from .tension_only import TensionOnly
-from .viscosity import Viscosity
+import importlib
+import pkgutil
 
-REGISTRY: dict[str, type[Effect]] = {
-    cls.name: cls for cls in (Gent, Viscosity, Maxwell, Magnets, Gravity, TensionOnly,
-                              Breakdown, Amplifier, Asymmetry, Contact)}
+from ..params import ConfigError
+from .base import Effect
+
+
+def _discover() -> dict[str, type[Effect]]:
+    found: dict[str, type[Effect]] = {}
+    for info in pkgutil.iter_modules(__path__):
+        module = importlib.import_module(f"{__name__}.{info.name}")
+        for value in vars(module).values():
+            if (isinstance(value, type) and issubclass(value, Effect) and value.name
+                    and value.__module__ == module.__name__):
+                if value.name in found:
+                    raise ImportError(f"effects {found[value.name].__module__} and "
+                                      f"{module.__name__} both are named {value.name!r}")
+                found[value.name] = value
+    return {cls.name: cls for cls in sorted(found.values(), key=lambda c: (c.priority, c.name))}
+
+
+REGISTRY: dict[str, type[Effect]] = _discover()
 
 
 def create(name: str, params_mapping) -> Effect:

@@ -12,19 +12,33 @@ To add a method:
    for an embedded pair, ``E`` and a dense-output matrix ``P``), or a
    :class:`Method` whose ``source(n)`` returns the five functions (see
    ``rosenbrock23``).
-2. Register it in :data:`METHODS` below.
+2. That is all: :data:`METHODS` below finds every module-level
+   :class:`Method` of this package's modules itself.
 3. ``tests/test_integrators.py`` checks the order of every entry (and its
    dense output and error estimate where it has them).
 """
 
 from __future__ import annotations
 
-from .base import Method
-from .dop853 import DOP853
-from .dopri5 import DOPRI5
-from .rk4 import RK4
-from .rosenbrock23 import ROS23
+import importlib
+import pkgutil
 
-METHODS: dict[str, Method] = {m.name: m for m in (RK4, DOPRI5, DOP853, ROS23)}
+from .base import Method
+
+
+def _discover() -> dict[str, Method]:
+    found: dict[str, Method] = {}
+    for info in pkgutil.iter_modules(__path__):
+        module = importlib.import_module(f"{__name__}.{info.name}")
+        for value in vars(module).values():
+            if isinstance(value, Method):
+                if value.name in found and found[value.name] is not value:
+                    raise ImportError(f"two methods are named {value.name!r}")
+                found[value.name] = value
+    return {name: found[name] for name in sorted(found)}
+
+
+#: every method, by name (in name order)
+METHODS: dict[str, Method] = _discover()
 
 __all__ = ["METHODS", "Method"]
