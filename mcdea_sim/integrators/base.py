@@ -83,7 +83,7 @@ class Integrator:
     """Integrates a :class:`Model` with a method and a step controller.
 
     The public methods own time, state and counters; the compiled kernels do
-    the work. :meth:`step` takes exactly one step; :meth:`advance` runs the
+    the work. :meth:`step` takes exactly one step; :meth:`run_kernel` runs the
     compiled loop towards a time, writing samples on the global grid
     ``k * sample_period``.
     """

@@ -40,7 +40,7 @@ from typing import ClassVar
 import numpy as np
 
 from ..params import ConfigError, Params, param
-from . import kernels as K
+from . import layout as K
 
 #: Safety factor on the optimal step (as scipy's rk.py SAFETY).
 SAFETY = 0.9

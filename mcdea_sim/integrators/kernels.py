@@ -48,21 +48,35 @@ import numpy as np
 from .. import kernel_cache
 from ..kernel_cache import KernelBuildError, cache_dir
 from . import guards
+from .control import CONTROLLERS
 from .guards import DONE, EVENT, FAILED, MAX_STEPS, OUT_FULL  # noqa: F401 (K.DONE, ...)
-
-# state indices
-S_T, S_H, S_FSAL, S_STEPS, S_REJECTED, S_CALLS, S_SAMPLE_K, S_HCUR, S_ERR = range(9)
-N_STATE = 9
-# ctrl indices
-C_RTOL, C_ATOL, C_SAFETY, C_FAC_MIN, C_FAC_MAX, C_H_MIN, C_H_MAX, C_H_FIXED, \
-    C_ERR_ORDER, C_HAS_DENSE, C_MAX_STEPS = range(11)
-N_CTRL = 11
-#: fixed-step integration halves a failing step at most this many times
-MAX_HALVINGS = 10
-#: a step shorter than this fraction of the time is treated as no step (s)
-TIME_EPS = 1e-12
-#: rows of the ``work`` scratch array given to the loop (each of length n)
-WORK_ROWS = 8
+from .layout import (  # noqa: F401 (K.S_T, ...; and the generated module's constants)
+    C_ATOL,
+    C_ERR_ORDER,
+    C_FAC_MAX,
+    C_FAC_MIN,
+    C_H_FIXED,
+    C_H_MAX,
+    C_H_MIN,
+    C_HAS_DENSE,
+    C_MAX_STEPS,
+    C_RTOL,
+    C_SAFETY,
+    MAX_HALVINGS,
+    N_CTRL,
+    N_STATE,
+    S_CALLS,
+    S_ERR,
+    S_FSAL,
+    S_H,
+    S_HCUR,
+    S_REJECTED,
+    S_SAMPLE_K,
+    S_STEPS,
+    S_T,
+    TIME_EPS,
+    WORK_ROWS,
+)
 
 _CONSTANTS = {name: value for name, value in globals().items()
               if name.isupper() and isinstance(value, (int, float)) and not name.startswith("_")
@@ -243,7 +257,6 @@ def module_source(model, method, cache: bool) -> str:
     lines += ["rhs = jit_rhs(rhs)", "post = jit_loop(post)", "voltages = jit_loop(voltages)", ""]
     lines.append(method.source(n))
     lines.append(HELPER_SOURCE)
-    from .control import CONTROLLERS  # control imports this module
     for controller in CONTROLLERS:
         lines.append(controller.source())
         for template in (LOOP_SOURCE, ENSEMBLE_SOURCE):
