@@ -44,9 +44,9 @@ class _Interrupts:
         self.requested = False
 
     def __call__(self, signum, frame) -> None:
+        self.requested = True
         if self.building:
             raise KeyboardInterrupt(signal.Signals(signum).name)
-        self.requested = True
 
 
 def run_node(factory: Callable[[], Node], args: list[str] | None = None) -> int:
@@ -60,6 +60,16 @@ def run_node(factory: Callable[[], Node], args: list[str] | None = None) -> int:
     # as rclpy's own handler did
     interrupts = _Interrupts()
     previous = (signal.signal(signal.SIGINT, interrupts), signal.signal(signal.SIGTERM, interrupts))
+    # an interrupt raised inside a ctypes callback (numba compiling) cannot
+    # propagate: Python reports it as "Exception ignored" with a traceback.
+    # It is ours and handled below: not reported.
+    previous_hook = sys.unraisablehook
+
+    def quiet_interrupts(unraisable) -> None:
+        if not isinstance(unraisable.exc_value, KeyboardInterrupt):
+            previous_hook(unraisable)
+
+    sys.unraisablehook = quiet_interrupts
     node = None
     code = 0
     try:
@@ -74,9 +84,18 @@ def run_node(factory: Callable[[], Node], args: list[str] | None = None) -> int:
             print("interrupted while starting; nothing was left running", file=sys.stderr)
     except ExternalShutdownException:
         pass
-    except (ConfigError, ParameterException, ValueError) as exc:
-        print(f"error: {' '.join(str(exc).split())}", file=sys.stderr)
-        code = EXIT_CONFIG
+    except Exception as exc:
+        if interrupts.building and interrupts.requested:
+            # the interrupt was raised inside a callback that swallowed it
+            # (numba compiles through ctypes callbacks: "Exception ignored on
+            # calling ctypes callback function") and the build failed of it
+            if node is None:
+                print("interrupted while starting; nothing was left running", file=sys.stderr)
+        elif isinstance(exc, (ConfigError, ParameterException, ValueError)):
+            print(f"error: {' '.join(str(exc).split())}", file=sys.stderr)
+            code = EXIT_CONFIG
+        else:
+            raise
     finally:
         # a second Ctrl-C while closing does not cut the closing short
         signal.signal(signal.SIGINT, signal.SIG_IGN)
@@ -88,4 +107,5 @@ def run_node(factory: Callable[[], Node], args: list[str] | None = None) -> int:
         finally:
             signal.signal(signal.SIGINT, previous[0])
             signal.signal(signal.SIGTERM, previous[1])
+            sys.unraisablehook = previous_hook
     return code
