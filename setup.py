@@ -53,6 +53,9 @@ setup(
         "bench": ["heyoka>=7", "numbalsoda>=0.3"],
         "test": [
             "pytest>=7",
+            # real-time DDS tests on a shared 2-core machine: a late scheduler
+            # can cost one run its timing; such a test reruns (marked flaky)
+            "pytest-rerunfailures>=14",
             "hypothesis>=6",
             "rosbags>=0.10",
             "mcap-ros2-support>=0.5",

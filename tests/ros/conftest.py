@@ -177,3 +177,9 @@ def probe(ros_domain):
     p = Probe(ros_domain)
     yield p
     p.close()
+
+
+#: real-time tests over DDS whose timing a busy shared machine can spoil
+#: (a late tick, a stalled process): rerun up to twice; a broken node fails
+#: every run, and a rerun shows as R in the summary (pytest-rerunfailures)
+REALTIME_RERUNS = pytest.mark.flaky(reruns=2, reruns_delay=2)

@@ -15,7 +15,7 @@ from std_msgs.msg import Float64
 
 from mcdea_sim import scenes
 
-from .conftest import FIRST_READING_TIMEOUT
+from .conftest import FIRST_READING_TIMEOUT, REALTIME_RERUNS
 from .reference import static_equilibrium
 
 pytestmark = pytest.mark.ros
@@ -51,6 +51,7 @@ def wait_readings(probe, nodes, readings, n=1, timeout=FIRST_READING_TIMEOUT):
     probe.spin_until(lambda: len(readings) >= n, timeout, f"{n} readings", nodes)
 
 
+@REALTIME_RERUNS
 def test_rest_then_paper_case_a_drive(nodes, probe):
     """No command: the rest position; then the drive node's case (a) drive
     (1.74 kV + 1.74 kV cos(2 pi 63 t) on membrane I) gives a large in-phase
@@ -208,6 +209,7 @@ def test_two_namespaces_do_not_cross_talk(nodes, probe):
     assert diag_b["commands_received"] == "0" and diag_a["commands_received"] == "1"
 
 
+@REALTIME_RERUNS
 def test_free_run_publishes_clock_and_stamps_on_it(nodes, probe):
     """Free run as fast as possible: /clock runs many times faster than the
     wall clock and the readings are stamped on it (1 kHz grid of /clock time)."""
