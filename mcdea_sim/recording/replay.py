@@ -24,6 +24,14 @@ command times cut steps, and those are stored exactly. What breaks it:
   close but not bit-identical;
 * an exact landing the recording side made without a command (a node that
   calls ``advance(..., exact=True)`` on its own) is not in the file.
+
+The replay itself must never step past a command before applying it: a
+step that ends after a command's time would apply it late, at the end of
+that step. A non-exact advance stops up to one integrator step short of
+its target, and where that step is longer than the sample period (a
+40 kHz recording with a 0.25 ms step bound) the replay has to go on past
+the last recorded sample; it goes no further than the next command's time
+(:class:`_Replay`).
 """
 
 from __future__ import annotations
@@ -139,35 +147,54 @@ def replay_simulator(recording: Recording, overrides: dict | None = None):
 
 
 class _Replay:
-    """The replayed samples, produced on demand up to a sim time."""
+    """The replayed samples, produced on demand up to a sim time.
+
+    The integrator never steps past a command that is not applied yet:
+    every advance goes no further than the next command's time, and the
+    command is applied there (an exact cut, as the recording side made
+    it). A command whose time the simulator has already passed would take
+    effect late (at ``sim.t``, not at its time) and the replay would
+    differ from the recording; such commands are counted in :attr:`late`
+    (none for a recording of ours: its command times never go back)."""
 
     def __init__(self, sim: Simulator, commands: np.ndarray) -> None:
         self.sim = sim
         self.commands = commands
         self.next_command = 0
         self.last_t = -math.inf
+        self.late = 0
+
+    def _apply_due(self, until: float, parts: list) -> None:
+        """Apply every command at or before ``until`` (s), in time order."""
+        sim = self.sim
+        while (self.next_command < len(self.commands)
+               and self.commands[self.next_command, AppliedField.SIM_TIME_S] <= until):
+            row = self.commands[self.next_command]
+            at = float(row[AppliedField.SIM_TIME_S])
+            if at < sim.t:
+                self.late += 1
+            parts.append(sim.set_command(int(row[AppliedField.SIDE]),
+                                         float(row[AppliedField.VOLTS_APPLIED]), at_time=at))
+            self.next_command += 1
 
     def until(self, t_last: float) -> list[Samples]:
         """Samples from where the last call stopped until one at or past
         ``t_last`` - half a period (commands applied on the way)."""
         sim, parts = self.sim, []
         period = sim.sample_period
-        while (self.next_command < len(self.commands)
-               and self.commands[self.next_command, AppliedField.SIM_TIME_S] <= t_last + period):
-            row = self.commands[self.next_command]
-            parts.append(sim.set_command(int(row[AppliedField.SIDE]),
-                                         float(row[AppliedField.VOLTS_APPLIED]),
-                                         at_time=float(row[AppliedField.SIM_TIME_S])))
-            self.next_command += 1
-        if max(self.last_t, _last_time(parts)) < t_last - 0.5 * period:
-            target = max(sim.t, t_last) + period
-            for _ in range(MAX_EXTENSIONS):
-                parts.append(sim.advance(target, exact=False))
-                if period <= 0 or _last_time(parts) >= t_last - 0.5 * period:
-                    break
-                target += max(EXTEND_STEP, period)
-        last = _last_time(parts)
-        self.last_t = max(self.last_t, last)
+        goal = t_last - 0.5 * period
+        target = max(sim.t, t_last) + period
+        for _ in range(MAX_EXTENSIONS):
+            # an advance never passes a pending command: apply those up to its target first
+            self._apply_due(target, parts)
+            if max(self.last_t, _last_time(parts)) >= goal:
+                break
+            parts.append(sim.advance(target, exact=False))
+            if period <= 0 or _last_time(parts) >= goal:
+                break
+            # a step longer than the sample period stopped short of the goal: go further
+            target += max(EXTEND_STEP, period)
+        self.last_t = max(self.last_t, _last_time(parts))
         return parts
 
 
@@ -203,10 +230,13 @@ class Comparison:
     max_abs_diff_m: list[float]     # largest |recorded - replayed| among finite pairs, m
     finiteness_mismatch: list[int]  # one finite, the other not (or different REP 117 value)
     first_difference_s: float | None
+    #: commands the replay reached after its simulator had passed their time (applied late)
+    commands_late: int = 0
 
     @property
     def identical(self) -> bool:
-        return sum(self.different) == 0 and sum(self.missing) == 0 and sum(self.compared) > 0
+        return (sum(self.different) == 0 and sum(self.missing) == 0 and sum(self.compared) > 0
+                and self.commands_late == 0)
 
     @property
     def max_difference_m(self) -> float:
@@ -215,9 +245,16 @@ class Comparison:
         return max(self.max_abs_diff_m)
 
     def as_dict(self) -> dict:
+        """Strict JSON values (no NaN or infinity): ``max_difference_m`` is
+        ``null`` when a reading is finite on one side only, and
+        ``max_difference_reason`` says so."""
         out = dataclasses.asdict(self)
         out["identical"] = self.identical
-        out["max_difference_m"] = self.max_difference_m
+        mismatch = sum(self.finiteness_mismatch)
+        out["max_difference_m"] = None if mismatch else self.max_difference_m
+        if mismatch:
+            out["max_difference_reason"] = (f"{mismatch} readings are finite in one of recording "
+                                            "and replay and not in the other (out of range)")
         return out
 
 
@@ -265,6 +302,7 @@ def compare(recording: Recording, overrides: dict | None = None) -> Comparison:
         raise RecordingError(f"{recording.mcap_path}: no laser readings to compare (topics: "
                              f"{', '.join(recording.topics) or 'none'})")
     result.first_difference_s = None if first == math.inf else float(first)
+    result.commands_late = replay.late
     return result
 
 

@@ -3,7 +3,10 @@
 Errors are :class:`~mcdea_sim.recording.bag.RecordingError` (a
 ``ConfigError``): ``mcdea-sim`` prints the message and exits with code 2.
 ``replay --compare`` exits with 0 when the replay reproduces the recorded
-readings (within ``--tolerance``, default 0: bit for bit), 1 when not.
+readings (within ``--tolerance``, default 0: bit for bit), 1 when not
+(:data:`EXIT_REPRODUCED`, :data:`EXIT_DIFFERENT`); its ``--json`` is
+strict JSON (no NaN or infinity) and carries the same verdict
+(``comparison.reproduced``, ``exit_code``).
 """
 
 from __future__ import annotations
@@ -19,6 +22,10 @@ from .reader import read
 from .recorder import Recorder
 from .recover import recover
 from .replay import compare, record_run, resimulate
+
+#: exit codes of ``replay --compare`` (2: the input cannot be read, as every command)
+EXIT_REPRODUCED = 0
+EXIT_DIFFERENT = 1
 
 
 def run_recorded(path: str, scene, sim, duration: float, progress=None):
@@ -62,33 +69,41 @@ def cmd_replay(args) -> int:
     recording = read(args.bag)
     overrides = _overrides(args.set)
     summary = _describe(recording)
-    code = 0
+    code = EXIT_REPRODUCED
+    result = None
     if args.compare:
         result = compare(recording, overrides)
         summary["comparison"] = result.as_dict()
         within = result.identical or (sum(result.missing) == 0 and sum(result.compared) > 0
+                                      and result.commands_late == 0
                                       and result.max_difference_m <= args.tolerance)
-        code = 0 if within else 1
+        code = EXIT_REPRODUCED if within else EXIT_DIFFERENT
+        summary["comparison"]["reproduced"] = within
+        summary["exit_code"] = code
     elif args.out:
         _, _, samples = resimulate(recording, overrides)
         write_samples(Path(args.out), samples)
         summary["replayed_samples"] = len(samples)
     if args.json:
-        print(json.dumps(summary, indent=2))
+        print(json.dumps(summary, indent=2, allow_nan=False))
         return code
     print(f"{summary['recording']}: scene {summary['scene']}, {summary['integrator']}, "
           f"samples {summary['first_sample_s']} .. {summary['last_sample_s']} s, "
           f"{summary['commands_applied']} commands applied")
     for topic, t in summary["topics"].items():
         print(f"  {topic:32s} {t['type']:34s} {t['messages']:9d} messages")
-    if args.compare:
-        c = summary["comparison"]
-        verdict = "bit-identical" if c["identical"] else "DIFFERENT"
-        print(f"replay with {c['integrator']} (recorded: {c['recorded_integrator']}): {verdict}; "
-              f"largest difference {c['max_difference_m']:.3e} m over {sum(c['compared'])} readings "
-              f"({sum(c['different'])} differ, {sum(c['missing'])} recorded samples not replayed"
-              + (f", first at t = {c['first_difference_s']:.6f} s" if c["first_difference_s"] is not None
-                 else "") + ")")
+    if result is not None:
+        verdict = "bit-identical" if result.identical else "DIFFERENT"
+        if not result.identical and code == EXIT_REPRODUCED:
+            verdict = f"within --tolerance {args.tolerance:g} m"
+        late = (f", {result.commands_late} commands applied after their time"
+                if result.commands_late else "")
+        first = (f", first at t = {result.first_difference_s:.6f} s"
+                 if result.first_difference_s is not None else "")
+        print(f"replay with {result.integrator} (recorded: {result.recorded_integrator}): {verdict}; "
+              f"largest difference {result.max_difference_m:.3e} m over {sum(result.compared)} "
+              f"readings ({sum(result.different)} differ, {sum(result.missing)} recorded samples "
+              f"not replayed{late}{first})")
     return code
 
 
@@ -123,7 +138,9 @@ def add_parsers(sub) -> None:
         description="Re-simulate a recording (a .mcap file or bag directory written by "
                     "`run --record` or the node's record_path) from its scene and recorded "
                     "commands. With --compare, report the largest difference from the recorded "
-                    "readings; exit code 0 when they match within --tolerance, 1 when not.",
+                    "readings. Exit codes: 0 the replay reproduces the recording (within --tolerance), "
+                    "1 it differs, 2 the input cannot be read. --json prints strict JSON (no "
+                    "NaN/Infinity: null with a reason).",
         formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     p.add_argument("bag", help="recording: NAME.mcap or a bag directory with metadata.yaml")
     p.add_argument("--compare", action="store_true", help="compare the replayed readings with the recorded ones")
