@@ -216,6 +216,35 @@ def test_node_like_loop_replays_bit_for_bit(tmp_path):
     assert result.commands_applied == int(recording.applied[:, 4].sum()) > 3
 
 
+@pytest.mark.parametrize("internal_rate", [1000.0, 40_000.0])
+@pytest.mark.parametrize("command_every", [0, 5, 50], ids=["no_commands", "200Hz", "20Hz"])
+def test_node_loop_with_a_step_longer_than_the_sample_period_replays(tmp_path, internal_rate,
+                                                                    command_every):
+    """The node's loop at its step bound (0.25 ms at 1 kHz readings) with 1 ms
+    ticks and commands at the tick's time: at 40 kHz the step is longer than
+    the sample period, so the replay has to advance past the last recorded
+    sample and must still apply every command at its time (it once went on
+    10 ms at a time past commands not yet applied: DIFFERENT)."""
+    scene = scenes.load("paper_case_a", {"drive.I": {"kind": "constant", "value": 0.0},
+                                         "drive.II": {"kind": "constant", "value": 0.0},
+                                         "integrator.max_step": 0.25e-3})
+    sim = scene.simulator(sample_period=1.0 / internal_rate)
+    sent = 0
+    with Recorder(tmp_path / "n.mcap", scene, sim, source="node", flush_interval=0.05) as rec:
+        for tick in range(1, 1201):
+            t = tick * 1e-3
+            if command_every and tick % command_every == 3:
+                volts = 1500.0 + 1000.0 * np.sin(0.7 * sent)
+                rec.on_samples(sim.set_command(sent % 2, volts, at_time=t))
+                rec.on_command(sent % 2, t, volts, volts, True)
+                sent += 1
+            rec.on_samples(sim.advance(t))
+    result = compare(read(tmp_path / "n.mcap"))
+    assert result.identical, result.as_dict()
+    assert result.commands_applied == sent and result.commands_late == 0
+    assert result.compared[0] >= 0.99 * 1.2 * internal_rate   # every sample compared
+
+
 def test_cli_record_replay_compare(tmp_path, capsys):
     out = tmp_path / "cli.mcap"
     assert cli.main(["run", "minimal", "--duration", "0.3", "--record", str(out)]) == 0
