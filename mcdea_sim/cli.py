@@ -302,7 +302,7 @@ def cmd_sweep(args) -> int:
 
 def cmd_rerun_convert(args) -> int:
     from .viz import convert
-    summary = convert.convert(args.mcap, args.rrd)
+    summary = convert.convert(args.mcap, args.rrd, force=args.force)
     print(f"{args.rrd}: {summary['samples']} samples from {len(summary['topics'])} topics "
           f"(sensor: {summary['sensor']})")
     return 0
@@ -474,6 +474,7 @@ def build_parser() -> argparse.ArgumentParser:
                                    "membrane_*/voltage) to a Rerun recording; open it with `rerun OUT.rrd`.")
     p.add_argument("mcap", metavar="IN.mcap", help="the .mcap file or a bag directory holding one")
     p.add_argument("rrd", metavar="OUT.rrd", help="the Rerun recording to write")
+    p.add_argument("--force", action="store_true", help="replace OUT.rrd if it exists")
     p.set_defaults(func=cmd_rerun_convert)
 
     p = sub.add_parser("bench", help="benchmarks (accuracy against cost)",

@@ -7,7 +7,11 @@ Shared by ``mcdea-sim`` (:mod:`mcdea_sim.cli`), its recording subcommands
 
 from __future__ import annotations
 
+import contextlib
 import os
+import shutil
+import uuid
+from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
@@ -45,3 +49,30 @@ def check_output_path(option: str, path: str | Path, suffixes: tuple[str, ...] =
     if not os.access(parent, os.W_OK | os.X_OK):
         raise ConfigError(f"{option} {path}: directory {parent} is not writable")
     return out
+
+
+@contextlib.contextmanager
+def replacing(path: str | Path, *, force: bool = False, option: str = "output") -> Iterator[Path]:
+    """Write ``path`` whole or not at all: the body writes the temporary path
+    it is given (beside ``path``, same suffix, hidden: ``.NAME.partial-XXXX.SUFFIX``),
+    which is renamed to ``path`` when the body ends and removed if it raises,
+    so ``path`` is never a partial file. An existing ``path`` is refused
+    (:class:`ConfigError` naming ``option`` and ``--force``) unless ``force``.
+    A directory written at the temporary path is moved into place too (an
+    existing one is replaced only if ``force``)."""
+    out = Path(path)
+    if out.exists() and not force:
+        raise ConfigError(f"{option} {out}: exists; give --force to replace it")
+    partial = out.with_name(f".{out.stem}.partial-{uuid.uuid4().hex[:8]}{out.suffix}")
+    try:
+        yield partial
+        if partial.is_dir() and out.is_dir():
+            shutil.rmtree(out)
+        os.replace(partial, out)
+    except BaseException:
+        if partial.is_dir():
+            shutil.rmtree(partial, ignore_errors=True)
+        else:
+            with contextlib.suppress(OSError):
+                partial.unlink()
+        raise

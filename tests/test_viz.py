@@ -112,14 +112,23 @@ def test_spectrum_and_drive_marks(case_a_run):
     assert 3 * CASE_A_DRIVE_HZ - 1.5 <= freqs[-1] <= 3 * CASE_A_DRIVE_HZ
     # the primary response at the drive frequency dominates this spectrum
     assert abs(freqs[np.argmax(amp)] - CASE_A_DRIVE_HZ) <= 1.0
-    (_, marks), = [m for m in plots.strips("/spectrum/data/marks/I") if m[0] == at_ns]
-    names = next(lab for t, _, lab in plots.labelled_points("/spectrum/data/marks/I/labels") if t == at_ns)
+    # the marks are logged when they change and hold until then (what the viewer shows at a
+    # time is the last one logged at or before it)
+    (_, marks) = [m for m in plots.strips("/spectrum/data/marks/I") if m[0] <= at_ns][-1]
+    names = [lab for t, _, lab in plots.labelled_points("/spectrum/data/marks/I/labels")
+             if t <= at_ns][-1]
     assert names == ["f_I/2", "f_I", "2f_I"]
     for strip, ratio in zip(marks, (0.5, 1.0, 2.0)):
         assert abs(strip[0, 0] - ratio * CASE_A_DRIVE_HZ) < 0.05 * ratio
         assert strip[1, 1] >= 0.8 * amp.max()         # a line up to the top of the spectrum
     # membrane II is not driven: no marks for it
-    assert not [m for m in plots.strips("/spectrum/data/marks/II") if m[0] == at_ns]
+    assert not plots.strips("/spectrum/data/marks/II")
+    # the peak of each spectrum is labelled with its frequency
+    peaks = plots.labelled_points("/spectrum/data/d_I/peak")
+    assert len(peaks) == len(spectra)
+    at_peak, position, (label,) = peaks[-1]
+    assert at_peak == at_ns and position[0, 0] == pytest.approx(freqs[np.argmax(amp)], rel=1e-6)
+    assert label == f"d_I {amp.max():.3f} mm at {freqs[np.argmax(amp)]:.1f} Hz"
 
 
 def _to_view(plots: RrdPlots, root: str, xy: np.ndarray) -> np.ndarray:

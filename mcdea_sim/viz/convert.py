@@ -43,6 +43,7 @@ import yaml
 
 from ..interface import CHANNELS, channels
 from ..model import SAMPLE_COLUMNS
+from ..outputs import check_output_path
 from ..params import ConfigError
 from ..sensor import LaserParams, range_to_displacement
 
@@ -52,16 +53,12 @@ COMMAND_SUFFIXES = tuple(c.suffix for c in channels("command"))
 APPLIED_SUFFIX = channels("applied")[0].suffix
 METADATA_NAME = "mcdea_sim"
 NS = 1e-9
-
-
-@dataclasses.dataclass
-class Decoded:
-    """What the conversion needs from a recording (times in s)."""
-    readings: list[tuple[np.ndarray, np.ndarray]]      # per side: (stamp s, range m)
-    commands: list[tuple[np.ndarray, np.ndarray]]      # per side: (log time s, V)
-    applied: list[tuple[np.ndarray, np.ndarray]] | None  # per side: (sim time s, V applied)
-    info: dict[str, str] | None
-    topics: dict[str, int]
+#: rows given to the Rerun logger at a time (7 float64 each: about 1 MB); the logger
+#: keeps its own history (the envelope's and the spectrum's windows) between blocks
+FEED_ROWS = 20_000
+#: rows are final once both lasers have readings this much later, s (header stamps
+#: a little out of order still fall in place)
+HOLDBACK_S = 0.5
 
 
 def _side(topic: str, suffixes: tuple[str, ...]) -> int | None:
@@ -119,15 +116,47 @@ def _kind(topic: str) -> tuple[str, int] | None:
     return None
 
 
-def decode(path: str | Path) -> Decoded:
-    """Read the device topics of an MCAP recording (streaming)."""
+@dataclasses.dataclass
+class Source:
+    """A recording's first pass: what the conversion needs before the readings (times in s)."""
+    mcap_path: Path
+    info: dict[str, str] | None
+    offset: int | None                          # log_time_offset_ns (None: foreign, header stamps)
+    topics: dict[str, int]                      # topic -> messages
+    wanted: dict[int, _Topic]                   # channel id -> decoding
+    skipped: list[str]                          # topics with our names but another type
+    readings: list[int]                         # messages per laser
+    commands: list[tuple[np.ndarray, np.ndarray]]      # per side: (log time s, V)
+    applied: list[tuple[np.ndarray, np.ndarray]] | None  # per side: (sim time s, V applied)
+    span: tuple[float, float] | None            # first and last reading, s (ours; None: foreign)
+
+
+def open_source(path: str | Path) -> Source:
+    """The first pass over an MCAP recording (streaming): definitions,
+    metadata, counts, damage, and the commands (small: kept). A damaged or
+    truncated file is refused here, before anything is written."""
     from ..recording import bag
     from ..recording.contents import contents
     from ..recording.mcap_scan import walk
     from ..recording.reader import RECOVER_HINT
 
     mcap_path, _ = bag.find_mcap(path)
-    found = contents(mcap_path)
+    blocks: dict[int, list] = {}      # command/applied channel id -> [(chunk log times, data)]
+    late: set[int] = set()            # channels whose messages came before their definition
+
+    def on_chunk(found, chunk) -> None:
+        for cid in np.unique(chunk.channel).tolist():
+            channel = found.channels.get(cid)
+            if channel is None:
+                late.add(cid)
+                continue
+            kind = _kind(channel.topic)
+            if kind is not None and kind[0] != "reading":
+                rows = np.flatnonzero(chunk.channel == cid)
+                blocks.setdefault(cid, []).append(
+                    (chunk.log_time[rows], [chunk.data(r) for r in rows.tolist()]))
+
+    found = contents(mcap_path, on_chunk)
     if found.header is None:
         raise ConfigError(f"{mcap_path}: cannot read as a ROS 2 MCAP recording: "
                           f"{found.end.reason if found.end else 'no header'}")
@@ -161,29 +190,43 @@ def decode(path: str | Path) -> Decoded:
             skipped.append(f"{ch.topic} ({schema.name if schema else 'no schema'})")
             continue
         wanted[cid] = _Topic(kind[0], kind[1], ch, schema)
-    parts: dict[str, list[list]] = {"reading": [[], []], "command": [[], []], "applied": [[], []]}
-    topics = {ch.topic: found.counts.get(cid, 0) for cid, ch in found.channels.items()}
-    try:
+    if late & {cid for cid, t in wanted.items() if t.kind != "reading"}:
+        blocks.clear()      # commands before their channel's definition: read them again
         for event in walk(mcap_path):
-            if not hasattr(event, "channel") or not len(getattr(event, "log_time", ())):
-                continue
-            for cid, topic in wanted.items():
-                rows = np.flatnonzero(event.channel == cid)
-                if len(rows):
-                    _decode_rows(topic, event, rows, offset, parts)
-    except (struct.error, ValueError, AttributeError, TypeError, IndexError,
-            UnicodeDecodeError, KeyError) as exc:
-        raise ConfigError(f"{mcap_path}: a message does not decode as its type "
-                          f"({type(exc).__name__}: {exc})") from exc
-    readings = [_arrays(p) for p in parts["reading"]]
-    if not any(len(r[0]) for r in readings):
+            if hasattr(event, "channel") and len(getattr(event, "log_time", ())):
+                for cid, topic in wanted.items():
+                    rows = np.flatnonzero(event.channel == cid)
+                    if topic.kind != "reading" and len(rows):
+                        blocks.setdefault(cid, []).append(
+                            (event.log_time[rows], [event.data(r) for r in rows.tolist()]))
+    topics = {ch.topic: found.counts.get(cid, 0) for cid, ch in found.channels.items()}
+    readings = [0, 0]
+    spans = []
+    for cid, topic in wanted.items():
+        if topic.kind == "reading" and found.counts.get(cid):
+            readings[topic.side] += found.counts[cid]
+            if offset is not None:
+                spans.append(((found.first[cid] - offset) * NS, (found.last[cid] - offset) * NS))
+    if not any(readings):
         raise ConfigError(f"{mcap_path}: no laser readings (topics ending in "
                           f"{', '.join(READING_SUFFIXES)} of type sensor_msgs/msg/Range); topics: "
                           f"{', '.join(topics) or 'none'}"
                           + (f"; of another type: {', '.join(skipped)}" if skipped else ""))
+    parts: dict[str, list[list]] = {"command": [[], []], "applied": [[], []]}
+    try:
+        for cid, items in blocks.items():
+            if cid in wanted:
+                for log_times, data in items:
+                    _decode_commands(wanted[cid], log_times, data, offset, parts)
+    except (struct.error, ValueError, AttributeError, TypeError, IndexError,
+            UnicodeDecodeError, KeyError) as exc:
+        raise ConfigError(f"{mcap_path}: a message does not decode as its type "
+                          f"({type(exc).__name__}: {exc})") from exc
     seen_applied = any(t.kind == "applied" for t in wanted.values())
-    return Decoded(readings, [_arrays(p) for p in parts["command"]],
-                   [_arrays(p) for p in parts["applied"]] if seen_applied else None, info, topics)
+    span = (min(a for a, _ in spans), max(b for _, b in spans)) if spans else None
+    return Source(mcap_path, info, offset, topics, wanted, skipped, readings,
+                  [_arrays(p) for p in parts["command"]],
+                  [_arrays(p) for p in parts["applied"]] if seen_applied else None, span)
 
 
 def _arrays(blocks: list) -> tuple[np.ndarray, np.ndarray]:
@@ -195,38 +238,12 @@ def _arrays(blocks: list) -> tuple[np.ndarray, np.ndarray]:
     return t[order], v[order]
 
 
-def _decode_rows(topic: _Topic, chunk, rows: np.ndarray, offset: int | None, parts) -> None:
-    """Times (s) and values of messages ``rows`` of ``chunk`` into ``parts``."""
-    from ..recording import cdr
-    log_s = (chunk.log_time[rows] - (offset or 0)) * NS
-    if topic.kind == "reading":
-        if topic.fast:
-            from ..recording.reader import range_layout
-            dtype = range_layout(chunk, rows)
-            if dtype is not None:
-                sec = chunk.field(rows, dtype.fields["sec"][1], "<i4").astype(np.int64)
-                stamps = sec * 1_000_000_000 + chunk.field(rows, dtype.fields["nanosec"][1], "<u4")
-                ranges = chunk.field(rows, dtype.fields["range"][1], "<f4")
-            else:
-                unpacked = [cdr.unpack_range(chunk.data(r)) for r in rows.tolist()]
-                stamps = np.array([u[0] for u in unpacked], np.int64)
-                ranges = np.array([u[2] for u in unpacked], np.float32)
-            times = log_s if offset is not None else stamps * NS
-        else:
-            decode = topic.decoder()
-            msgs = [decode(chunk.data(r)) for r in rows.tolist()]
-            try:
-                stamps = np.array([m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec
-                                   for m in msgs], np.int64)
-                ranges = np.array([float(m.range) for m in msgs])
-            except AttributeError as exc:
-                raise ConfigError(f"topic {topic.channel.topic}: its sensor_msgs/msg/Range "
-                                  f"definition lacks a field ({exc})") from exc
-            times = log_s if offset is not None else stamps * NS
-        parts["reading"][topic.side].append((times, ranges))
-        return
+def _decode_commands(topic: _Topic, log_times: np.ndarray, data: list[bytes], offset: int | None,
+                     parts) -> None:
+    """Times (s) and volts of command or applied messages into ``parts``."""
+    log_s = (log_times - (offset or 0)) * NS
     decode = topic.decoder()
-    msgs = [decode(chunk.data(r)) for r in rows.tolist()]
+    msgs = [decode(d) for d in data]
     if topic.kind == "command":
         parts["command"][topic.side].append((log_s, np.array([float(m.data) for m in msgs])))
         return
@@ -237,6 +254,56 @@ def _decode_rows(topic: _Topic, chunk, rows: np.ndarray, offset: int | None, par
         side_code, sim_time, _, volts, accepted = values
         if accepted and int(side_code) in (0, 1):
             parts["applied"][int(side_code)].append((np.array([sim_time]), np.array([volts])))
+
+
+def iter_readings(source: Source):
+    """``(side, times s, ranges m)`` per chunk and laser, in file order (the second pass)."""
+    from ..recording.mcap_scan import walk
+
+    try:
+        for event in walk(source.mcap_path):
+            if not hasattr(event, "channel") or not len(getattr(event, "log_time", ())):
+                continue
+            for cid, topic in source.wanted.items():
+                if topic.kind != "reading":
+                    continue
+                rows = np.flatnonzero(event.channel == cid)
+                if len(rows):
+                    yield (topic.side, *_decode_readings(topic, event, rows, source.offset))
+    except (struct.error, ValueError, AttributeError, TypeError, IndexError,
+            UnicodeDecodeError, KeyError) as exc:
+        raise ConfigError(f"{source.mcap_path}: a message does not decode as its type "
+                          f"({type(exc).__name__}: {exc})") from exc
+
+
+def _decode_readings(topic: _Topic, chunk, rows: np.ndarray, offset: int | None
+                     ) -> tuple[np.ndarray, np.ndarray]:
+    """Times (s: sim time for ours, else header stamps) and ranges of messages ``rows``."""
+    from ..recording import cdr
+    if topic.fast:
+        from ..recording.reader import range_layout
+        dtype = range_layout(chunk, rows)
+        if dtype is not None:
+            sec = chunk.field(rows, dtype.fields["sec"][1], "<i4").astype(np.int64)
+            stamps = sec * 1_000_000_000 + chunk.field(rows, dtype.fields["nanosec"][1], "<u4")
+            ranges = chunk.field(rows, dtype.fields["range"][1], "<f4")
+        else:
+            unpacked = [cdr.unpack_range(chunk.data(r)) for r in rows.tolist()]
+            stamps = np.array([u[0] for u in unpacked], np.int64)
+            ranges = np.array([u[2] for u in unpacked], np.float32)
+    else:
+        decode = topic.decoder()
+        msgs = [decode(chunk.data(r)) for r in rows.tolist()]
+        try:
+            stamps = np.array([m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec
+                               for m in msgs], np.int64)
+            ranges = np.array([float(m.range) for m in msgs])
+        except AttributeError as exc:
+            raise ConfigError(f"topic {topic.channel.topic}: its sensor_msgs/msg/Range "
+                              f"definition lacks a field ({exc})") from exc
+    if offset is not None:
+        return (chunk.log_time[rows] - offset) * NS, ranges.astype(float)
+    return stamps * NS, ranges.astype(float)
 
 
 def sensor_of(info: dict[str, str] | None) -> tuple[LaserParams, str]:
@@ -274,58 +341,159 @@ def held(times: np.ndarray, cmd_t: np.ndarray, cmd_v: np.ndarray, before) -> np.
     return out
 
 
-def sample_rows(decoded: Decoded) -> tuple[np.ndarray, LaserParams, str]:
-    """Sample rows ``t, d_I, d_II, v_I, v_II, phi_I, phi_II`` (SI) on the time
-    stamps of laser I (or II if I is empty)."""
-    sensor, source = sensor_of(decoded.info)
-    base = 0 if len(decoded.readings[0][0]) else 1
-    t = decoded.readings[base][0]
-    d = []
-    for side in (0, 1):
-        ts, r = decoded.readings[side]
-        disp = np.where(np.isfinite(r), range_to_displacement(r, side, sensor), np.nan)
-        if len(ts) == 0:
-            d.append(np.full(len(t), np.nan))
-        elif len(ts) == len(t) and np.array_equal(ts, t):
-            d.append(disp)
+class SampleRows:
+    """Sample rows ``t, d_I, d_II, v_I, v_II, phi_I, phi_II`` (SI) on the
+    times of laser I (or II if I has none), built as the readings stream in.
+
+    :meth:`add` takes a block of one laser's readings; :meth:`take` returns
+    the rows that are final: those more than :data:`HOLDBACK_S` behind the
+    newest reading of both lasers (so readings a little out of time order,
+    header stamps, still fall in place, and the other laser is read between
+    its neighbours), and all of them at the end. Each value is what the
+    whole recording in memory gives: the other laser's displacement at the
+    same time or interpolated linearly between its neighbours (NaN outside
+    its readings), the velocity ``numpy.gradient`` with the neighbouring
+    rows on both sides (one-sided at the two ends of the recording), the
+    voltage the command held then. A reading that comes after rows later
+    than it were given out is dropped and counted (:attr:`late`)."""
+
+    def __init__(self, source: Source, sensor: LaserParams) -> None:
+        self.sensor = sensor
+        self.base = 0 if source.readings[0] else 1
+        self.other = 1 - self.base
+        self.has_other = source.readings[self.other] > 0
+        self._t = [np.zeros(0), np.zeros(0)]      # pending times per laser, s (sorted)
+        self._d = [np.zeros(0), np.zeros(0)]      # their displacements, m
+        self.newest = [-np.inf, -np.inf]
+        self._prev: np.ndarray | None = None      # t, d_I, d_II of the last row given out
+        self.late = 0
+        drive = _scene_drive(source.info)
+        commands = source.applied if source.applied is not None else source.commands
+        self._held = [(commands[k][0], commands[k][1], drive[k].at if drive is not None else None)
+                      for k in (0, 1)]
+        self.rows_out = 0
+
+    def add(self, side: int, times: np.ndarray, ranges: np.ndarray) -> None:
+        disp = np.where(np.isfinite(ranges), range_to_displacement(ranges, side, self.sensor), np.nan)
+        if side == self.base and self._prev is not None:
+            fresh = times > self._prev[0]
+            self.late += int((~fresh).sum())
+            times, disp = times[fresh], disp[fresh]
+        if not len(times):
+            return
+        self.newest[side] = max(self.newest[side], float(times.max()))
+        t, d = np.concatenate([self._t[side], times]), np.concatenate([self._d[side], disp])
+        if np.any(np.diff(t) < 0):
+            order = np.argsort(t, kind="stable")
+            t, d = t[order], d[order]
+        self._t[side], self._d[side] = t, d
+
+    def take(self, final: bool = False) -> np.ndarray:
+        """The rows that are final now (shape [n, 7]; all of them if ``final``)."""
+        t_base, d_base = self._t[self.base], self._d[self.base]
+        if final:
+            n = len(t_base)
         else:
-            d.append(np.interp(t, ts, disp, left=np.nan, right=np.nan))
-    v = [np.gradient(x, t) if len(t) > 1 else np.zeros_like(x) for x in d]
-    drive = _scene_drive(decoded.info)
-    phi = []
-    for side in (0, 1):
-        source_cmds = decoded.applied if decoded.applied is not None else decoded.commands
-        cmd_t, cmd_v = source_cmds[side]
-        phi.append(held(t, cmd_t, cmd_v, drive[side].at if drive is not None else None))
-    rows = np.column_stack([t, d[0], d[1], v[0], v[1], phi[0], phi[1]])
-    assert rows.shape[1] == len(SAMPLE_COLUMNS)
-    return rows, sensor, source
+            newest = self.newest[self.base] if not self.has_other else min(self.newest)
+            n = int(np.searchsorted(t_base, newest - HOLDBACK_S, side="right"))
+            n = min(n, len(t_base) - 1)       # one row after them: their velocity's neighbour
+        if n <= 0:
+            return np.zeros((0, len(SAMPLE_COLUMNS)))
+        m = min(n + 1, len(t_base))           # the given-out rows and the neighbour after them
+        t = t_base[:m]
+        d = [None, None]
+        d[self.base] = d_base[:m]
+        d[self.other] = self._at(t) if self.has_other else np.full(m, np.nan)
+        # the velocity with the neighbours on both sides (one-sided only at the recording's ends)
+        if self._prev is not None:
+            t_ext = np.concatenate([[self._prev[0]], t])
+            d_ext = [np.concatenate([[self._prev[1 + k]], d[k]]) for k in (0, 1)]
+            first = 1
+        else:
+            t_ext, d_ext, first = t, d, 0
+        if len(t_ext) > 1:
+            v = [np.gradient(x, t_ext)[first:first + n] for x in d_ext]
+        else:
+            v = [np.zeros(n), np.zeros(n)]
+        t, d = t[:n], [d[0][:n], d[1][:n]]
+        phi = [held(t, *self._held[k]) for k in (0, 1)]
+        rows = np.column_stack([t, d[0], d[1], v[0], v[1], phi[0], phi[1]])
+        self._prev = rows[-1, :3].copy()
+        self._t[self.base], self._d[self.base] = t_base[n:], d_base[n:]
+        if self.has_other:    # keep the other laser's reading just before the next row
+            t_o = self._t[self.other]
+            keep = max(0, int(np.searchsorted(t_o, t[-1], side="right")) - 1)
+            self._t[self.other], self._d[self.other] = t_o[keep:], self._d[self.other][keep:]
+        self.rows_out += n
+        return rows
+
+    def _at(self, t: np.ndarray) -> np.ndarray:
+        """The other laser's displacement at times ``t`` (its own value at the
+        same time, else linear between its neighbours, NaN outside)."""
+        t_o, d_o = self._t[self.other], self._d[self.other]
+        if not len(t_o):
+            return np.full(len(t), np.nan)
+        pos = np.minimum(np.searchsorted(t_o, t), len(t_o) - 1)
+        same = t_o[pos] == t
+        out = np.interp(t, t_o, d_o, left=np.nan, right=np.nan)
+        out[same] = d_o[pos[same]]
+        return out
 
 
-def convert(mcap_in: str | Path, rrd_out: str | Path) -> dict:
-    """Write the .rrd ``rrd_out`` from the recording ``mcap_in``; returns a
-    summary (samples, topics, sensor source)."""
+def convert(mcap_in: str | Path, rrd_out: str | Path, force: bool = False) -> dict:
+    """Write the .rrd ``rrd_out`` from the recording ``mcap_in``, streaming;
+    returns a summary (samples, topics, sensor source). The file is written
+    under a temporary name and renamed when complete; an existing
+    ``rrd_out`` is refused unless ``force``."""
+    from ..outputs import replacing
     from . import rerun_log
 
     if Path(rrd_out).suffix != ".rrd":
         raise ConfigError(f"{rrd_out}: the output file must end in .rrd")
-    decoded = decode(mcap_in)
-    rows, sensor, source = sample_rows(decoded)
-    rec = rerun_log.open_recording(rrd_out)
-    logger = rerun_log.log_samples(rec, rows)
-    name = (decoded.info or {}).get("scene_name", "unknown scene")
-    topics = "\n".join(f"- `{topic}`: {count} messages" for topic, count in decoded.topics.items())
-    voltage = "applied commands (mcdea/applied_command)" if decoded.applied is not None \
-        else "commands as received (membrane_*/voltage)"
-    rerun_log.log_notes(rec, f"# Recording {Path(mcap_in).name} ({name})\n\n{topics}\n\n"
-                             f"- displacement from the laser readings with the {source} sensor "
-                             f"(standoff {sensor.standoff} m)\n- voltage: {voltage}, held\n"
-                             f"- velocity: numerical derivative of the displacement\n"
-                             f"- samples: {len(rows)}, spectra: {logger.spectra_logged}\n")
-    rec.set_time(rerun_log.TIMELINE, duration=float(rows[0, 0]))
-    rec.log(rerun_log.EVENTS, rerun_log.rr.TextLog("guard events are not recorded in MCAP recordings "
-                                                   "(the node counts them in /diagnostics)",
-                                                   level=rerun_log.rr.TextLogLevel.INFO))
-    rec.reset_time()
-    rerun_log.close_recording(rec)
-    return {"samples": len(rows), "topics": decoded.topics, "sensor": source}
+    check_output_path("OUT.rrd", rrd_out)
+    if Path(rrd_out).exists() and not force:
+        raise ConfigError(f"{rrd_out}: exists; give --force to replace it")
+    source = open_source(mcap_in)
+    sensor, sensor_source = sensor_of(source.info)
+    rows = SampleRows(source, sensor)
+    with replacing(rrd_out, force=force, option="OUT.rrd") as partial:
+        rec = rerun_log.open_recording(partial, span=source.span)
+        logger = rerun_log.RunLogger(rec)
+        first = None
+        pending: list[np.ndarray] = []
+        count = 0
+        for side, times, ranges in iter_readings(source):
+            rows.add(side, times, ranges)
+            block = rows.take()
+            if len(block):
+                pending.append(block)
+                count += len(block)
+                first = float(block[0, 0]) if first is None else first
+            if count >= FEED_ROWS:
+                logger.feed(np.concatenate(pending))
+                pending, count = [], 0
+        block = rows.take(final=True)
+        if len(block):
+            pending.append(block)
+            first = float(block[0, 0]) if first is None else first
+        if pending:
+            logger.feed(np.concatenate(pending))
+        name = (source.info or {}).get("scene_name", "unknown scene")
+        topics = "\n".join(f"- `{topic}`: {count} messages" for topic, count in source.topics.items())
+        voltage = "applied commands (mcdea/applied_command)" if source.applied is not None \
+            else "commands as received (membrane_*/voltage)"
+        late = (f"- {rows.late} readings out of time order by more than {HOLDBACK_S:g} s left "
+                "out\n" if rows.late else "")
+        rerun_log.log_notes(rec, f"# Recording {Path(mcap_in).name} ({name})\n\n{topics}\n\n"
+                                 f"- displacement from the laser readings with the {sensor_source} "
+                                 f"sensor (standoff {sensor.standoff} m)\n- voltage: {voltage}, held\n"
+                                 f"- velocity: numerical derivative of the displacement\n"
+                                 f"- samples: {rows.rows_out}, spectra: {logger.spectra_logged}\n{late}")
+        rec.set_time(rerun_log.TIMELINE, duration=first if first is not None else 0.0)
+        rec.log(rerun_log.EVENTS, rerun_log.rr.TextLog(
+            "guard events are not recorded in MCAP recordings (the node counts them in "
+            "/diagnostics)", level=rerun_log.rr.TextLogLevel.INFO))
+        rec.reset_time()
+        rerun_log.close_recording(rec)
+    return {"samples": rows.rows_out, "topics": source.topics, "sensor": sensor_source,
+            "late_readings": rows.late, "spectra": logger.spectra_logged}

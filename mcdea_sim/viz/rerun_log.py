@@ -88,6 +88,7 @@ SWEEP_SERIES = ("timeseries/displacement/d_I", "timeseries/displacement/d_II")
 #: drawn as a band between the min and max of each pixel column when zoomed out
 AGGREGATION = "MinMax"
 SPECTRUM = f"{SPECTRUM_ROOT}/data/d_I"
+SPECTRUM_PEAK = f"{SPECTRUM}/peak"
 SPECTRUM_MARKS = f"{SPECTRUM_ROOT}/data/marks"   # children I, II (lines) and I/labels, II/labels
 SPECTRUM_COLOUR = (200, 200, 200)
 MARK_RATIOS = {"f/2": 0.5, "f": 1.0, "2f": 2.0}
@@ -230,6 +231,14 @@ class RunLogger:
                         static=True)
                 rec.log(POINCARE[side], rr.Points2D.from_fields(colors=[colour],
                                                                 radii=[rr.Radius.ui_points(3.0)]), static=True)
+            # the spectra of a block go in one column each (one Rerun call, not one per spectrum)
+            rec.log(SPECTRUM, rr.LineStrips2D.from_fields(colors=[SPECTRUM_COLOUR],
+                                                          radii=[rr.Radius.ui_points(1.0)]), static=True)
+            rec.log(SPECTRUM_PEAK, rr.Points2D.from_fields(colors=[SPECTRUM_COLOUR], show_labels=True,
+                                                           radii=[rr.Radius.ui_points(2.5)]), static=True)
+        #: what the drive marks and the caption show now (logged again only when it changes)
+        self._marks_shown: dict[str, tuple | None] = {"I": None, "II": None}
+        self._caption_shown: tuple | None = None
 
     # ---- the pipeline -------------------------------------------------------
     def feed(self, data: np.ndarray) -> None:
@@ -356,21 +365,33 @@ class RunLogger:
         if self._next_spectrum is None:
             self._next_spectrum = self._t0 + self.spectrum_every_s
         t = context[:, 0]
+        spectra = []
         while self._next_spectrum <= t_last + 1e-12:
             at = self._next_spectrum
             self._next_spectrum += self.spectrum_every_s
             lo, hi = np.searchsorted(t, [at - self.spectrum_window_s - 1e-12, at + 1e-12])
             if hi - lo < 32:
                 continue
-            self.log_spectrum(at, context[lo:hi])
+            spectrum = self._spectrum(at, context[lo:hi])
+            if spectrum is not None:
+                spectra.append(spectrum)
+        self._send_spectra(spectra)
 
     def log_spectrum(self, at: float, window: np.ndarray) -> None:
         """Spectrum of ``d_I`` over the rows ``window`` logged at time ``at``
         (s), with the drive frequencies of both membranes marked."""
+        spectrum = self._spectrum(at, window)
+        self._send_spectra([spectrum] if spectrum is not None else [])
+
+    def _spectrum(self, at: float, window: np.ndarray) -> tuple | None:
+        """The spectrum of ``d_I`` over ``window`` at ``at`` (s): ``(at, strip
+        [k, 2], peak [2], peak label)``, None if the window has a gap. The
+        axes, the drive marks and the caption are logged here when they
+        change (they hold until they change again)."""
         t = window[:, 0]
         d_i = window[:, COL["d_I"]]
         if not np.isfinite(d_i).all():
-            return
+            return None
         drives = {name: derived.drive_frequency(t, window[:, COL[f"phi_{name}"]]) for name in ("I", "II")}
         nyquist = 0.5 / float(np.median(np.diff(t)))
         highest = max(drives.values())
@@ -378,18 +399,21 @@ class RunLogger:
         freqs, amp = derived.window_spectrum(t, d_i, f_max)
         amp = amp * MM
         width = float(freqs[1] - freqs[0])
-        self.rec.set_time(TIMELINE, duration=float(at))
         frame = self.spectrum_frame
         frame.fit(self.rec, (0.0, f_max), (0.0, float(amp.max()) if amp.max() > 0 else 1e-3),
                   pad=0.0, min_span=(1.0, 1e-3))
-        self.rec.log(SPECTRUM, rr.LineStrips2D([np.column_stack([freqs, amp])], colors=[SPECTRUM_COLOUR],
-                                               radii=[rr.Radius.ui_points(1.0)]))
         if drives["II"] > 0 and drives["I"] > 0 and abs(drives["II"] - drives["I"]) < width:
             drives["II"] = 0.0           # same frequency: one set of marks
         top = frame.y_range[1]
         for row, (name, f_drive) in enumerate(drives.items()):
             marks = [(key, ratio * f_drive) for key, ratio in MARK_RATIOS.items()
                      if f_drive > 0 and ratio * f_drive <= frame.x_range[1]]
+            # a mark moves only when the drive's frequency does (by more than a tenth of a bin)
+            shown = (tuple((key, round(f / (0.1 * width))) for key, f in marks), top) if marks else ()
+            if shown == self._marks_shown[name]:
+                continue
+            self._marks_shown[name] = shown
+            self.rec.set_time(TIMELINE, duration=float(at))
             path = f"{SPECTRUM_MARKS}/{name}"
             if not marks:
                 self.rec.log(path, rr.Clear(recursive=True))
@@ -404,15 +428,28 @@ class RunLogger:
                 [[f, label_y] for _, f in marks], radii=[plot2d.ANCHOR_RADIUS], colors=[colour],
                 labels=[key.replace("f", f"f_{name}") for key, _ in marks], show_labels=True))
         caption = "\n".join(f"f_{name} = {f:.1f} Hz (drive {name})" for name, f in drives.items() if f > 0)
-        self.rec.log(f"{SPECTRUM_MARKS}/caption", rr.Points2D(
-            [[0.86 * frame.x_range[1], top * 0.35]], radii=[plot2d.ANCHOR_RADIUS], colors=[plot2d.LABEL_COLOUR],
-            labels=[caption or "no AC drive"], show_labels=True))
-        peak = int(np.argmax(amp))
-        self.rec.log(f"{SPECTRUM}/peak", rr.Points2D(
-            [[freqs[peak], amp[peak]]], radii=[rr.Radius.ui_points(2.5)], colors=[SPECTRUM_COLOUR],
-            labels=[f"d_I {amp[peak]:.3f} mm at {freqs[peak]:.1f} Hz"], show_labels=True))
+        where = (0.86 * frame.x_range[1], top * 0.35)
+        if (caption, where) != self._caption_shown:
+            self._caption_shown = (caption, where)
+            self.rec.set_time(TIMELINE, duration=float(at))
+            self.rec.log(f"{SPECTRUM_MARKS}/caption", rr.Points2D(
+                [where], radii=[plot2d.ANCHOR_RADIUS], colors=[plot2d.LABEL_COLOUR],
+                labels=[caption or "no AC drive"], show_labels=True))
         self.rec.reset_time()
-        self.spectra_logged += 1
+        peak = int(np.argmax(amp))
+        return (at, np.column_stack([freqs, amp]), (freqs[peak], amp[peak]),
+                f"d_I {amp[peak]:.3f} mm at {freqs[peak]:.1f} Hz")
+
+    def _send_spectra(self, spectra: list[tuple]) -> None:
+        """Spectra (from :meth:`_spectrum`) and their peaks, one column each."""
+        if not spectra:
+            return
+        times = [rr.TimeColumn(TIMELINE, duration=[s[0] for s in spectra])]
+        self.rec.send_columns(SPECTRUM, indexes=times,
+                              columns=rr.LineStrips2D.columns(strips=[s[1] for s in spectra]))
+        self.rec.send_columns(SPECTRUM_PEAK, indexes=times, columns=rr.Points2D.columns(
+            positions=np.array([s[2] for s in spectra], dtype=float), labels=[s[3] for s in spectra]))
+        self.spectra_logged += len(spectra)
 
 
 def log_samples(rec: rr.RecordingStream, data: np.ndarray, **options) -> RunLogger:
