@@ -392,6 +392,134 @@ def test_rerun_convert_of_an_mcap_written_by_other_tools(tmp_path, embedded):
     assert np.isnan(phi_i[t < 0.1]).all()       # no scene embedded: unknown before the first command
 
 
+def _write_jittered_mcap(path: Path, t: np.ndarray, d: list[np.ndarray], sensor: LaserParams,
+                         commands) -> None:
+    """Laser I stamped at ``t``, laser II 0.4 ms later; each message logged
+    0-2 ms after its stamp, in log-time order (so the stamps are a little out
+    of order), in chunks of 4 kB (many chunks); REP 117 values on both."""
+    from mcap.well_known import MessageEncoding, Profile, SchemaEncoding
+    from mcap.writer import Writer
+    from rosbags.typesys import Stores, get_typestore
+    ts = get_typestore(Stores.ROS2_JAZZY)
+    Range, Header = ts.types["sensor_msgs/msg/Range"], ts.types["std_msgs/msg/Header"]
+    Time, Float64 = ts.types["builtin_interfaces/msg/Time"], ts.types["std_msgs/msg/Float64"]
+    rng = np.random.default_rng(3)
+    messages = []
+    sign = (-1.0, 1.0)
+    for side in (0, 1):
+        for k, tk in enumerate(t):
+            stamp = round((tk + 0.4e-3 * side) * 1e9)
+            reading = sensor.standoff + sign[side] * d[side][k]
+            if (side, k) in ((0, 7), (1, 900)):
+                reading = (math.inf, math.nan)[side]
+            msg = Range(Header(Time(stamp // 10**9, stamp % 10**9), f"laser_{side}"), 1,
+                        sensor.field_of_view, sensor.min_range, sensor.max_range, reading, 0.0)
+            log = stamp + int(rng.integers(0, 2_000_000))
+            messages.append((log, f"/laser_{('I', 'II')[side]}/range",
+                             ts.serialize_cdr(msg, "sensor_msgs/msg/Range")))
+    for when, volts in commands:
+        messages.append((round(when * 1e9), "/membrane_I/voltage",
+                         ts.serialize_cdr(Float64(float(volts)), "std_msgs/msg/Float64")))
+    messages.sort(key=lambda m: m[0])
+    with open(path, "wb") as f:
+        w = Writer(f, chunk_size=4096)
+        w.start(profile=Profile.ROS2, library="test_viz")
+        channels = {}
+        for msgtype, topics in (("sensor_msgs/msg/Range", ("/laser_I/range", "/laser_II/range")),
+                                ("std_msgs/msg/Float64", ("/membrane_I/voltage",))):
+            text, _ = ts.generate_msgdef(msgtype, ros_version=2)
+            sid = w.register_schema(name=msgtype, encoding=SchemaEncoding.ROS2, data=text.encode())
+            for topic in topics:
+                channels[topic] = w.register_channel(topic=topic, message_encoding=MessageEncoding.CDR,
+                                                     schema_id=sid)
+        for log, topic, data in messages:
+            w.add_message(channels[topic], log_time=log, publish_time=log, data=data)
+        w.finish()
+
+
+def test_rerun_convert_streams_the_values_of_the_whole_recording(tmp_path, monkeypatch):
+    """A foreign recording in many small chunks, the lasers at different times and a
+    little out of order, converted in blocks of 97 rows: every displacement,
+    interpolated displacement, velocity and held voltage is what numpy gives on
+    the whole recording at once, and the same as converting it in the default blocks."""
+    pytest.importorskip("rosbags")
+    from mcdea_sim.sensor import SIGN
+    from mcdea_sim.viz import convert
+    samples = _simulated(2.0, 1e-3).run(2.0)
+    t, d = samples.t, [samples.column("d_I"), samples.column("d_II")]
+    sensor = LaserParams()
+    commands = [(0.3, 1000.0), (1.25, 2500.0)]
+    _write_jittered_mcap(tmp_path / "in.mcap", t, d, sensor, commands)
+    convert.convert(tmp_path / "in.mcap", tmp_path / "whole_blocks.rrd")
+    monkeypatch.setattr(convert, "FEED_ROWS", 97)
+    monkeypatch.setattr(convert, "HOLDBACK_S", 0.05)
+    summary = convert.convert(tmp_path / "in.mcap", tmp_path / "small_blocks.rrd")
+    assert summary["samples"] == len(t) and summary["late_readings"] == 0
+    # the reference: numpy on the whole recording (float32 readings, as recorded)
+    ranges = [np.float32(sensor.standoff + SIGN[k] * d[k]).astype(float) for k in (0, 1)]
+    ranges[0][7], ranges[1][900] = math.inf, math.nan
+    disp = [np.where(np.isfinite(r), (r - sensor.standoff) * SIGN[k], np.nan)
+            for k, r in enumerate(ranges)]
+    t_i, t_ii = np.rint(t * 1e9) * 1e-9, np.rint((t + 0.4e-3) * 1e9) * 1e-9   # the stamps, s
+    ref_d = [disp[0], np.interp(t_i, t_ii, disp[1], left=np.nan, right=np.nan)]
+    ref_v = [np.gradient(x, t_i) for x in ref_d]
+    ref_phi = np.select([t >= 1.25, t >= 0.3], [2500.0, 1000.0], np.nan)
+    small, whole = Rrd(tmp_path / "small_blocks.rrd"), Rrd(tmp_path / "whole_blocks.rrd")
+    for side, name in enumerate(("d_I", "d_II")):
+        times, values = small.scalars(f"/timeseries/displacement/{name}")
+        assert np.abs(times - np.rint(t * 1e9)).max() <= 1
+        np.testing.assert_array_equal(np.isnan(values), np.isnan(ref_d[side]))
+        np.testing.assert_array_equal(values, ref_d[side] * 1e3, err_msg=name)
+        _, positions = small.points(f"/phase/data/{('I', 'II')[side]}")
+        finite = np.isfinite(ref_v[side])
+        assert len(positions) == len(t)
+        np.testing.assert_allclose(positions[finite, 1], ref_v[side][finite], rtol=2e-6, atol=1e-9)
+        _, same = whole.scalars(f"/timeseries/displacement/{name}")
+        np.testing.assert_array_equal(values, same)
+        assert np.array_equal(small.points(f"/phase/data/{('I', 'II')[side]}")[1],
+                              whole.points(f"/phase/data/{('I', 'II')[side]}")[1], equal_nan=True)
+    _, phi = small.scalars("/timeseries/voltage/phi_I")
+    np.testing.assert_array_equal(phi, ref_phi * 1e-3)
+
+
+def test_rerun_convert_refuses_an_existing_output_and_leaves_no_partial_file(tmp_path, capsys):
+    from mcap.well_known import MessageEncoding, Profile, SchemaEncoding
+    from mcap.writer import Writer
+    from rosbags.typesys import Stores, get_typestore
+
+    from mcdea_sim.cli import main
+    sim = _simulated(0.3, 1e-3)
+    samples = sim.run(0.3)
+    mcap_path, out = tmp_path / "in.mcap", tmp_path / "out.rrd"
+    _write_mcap(mcap_path, samples.t, [samples.column("d_I"), samples.column("d_II")], [[], []],
+                LaserParams())
+    out.write_bytes(b"someone's file")
+    assert main(["rerun-convert", str(mcap_path), str(out)]) == 2
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert len(lines) == 1 and "exists" in lines[0] and "--force" in lines[0], lines
+    assert out.read_bytes() == b"someone's file"
+    assert main(["rerun-convert", str(mcap_path), str(out), "--force"]) == 0
+    assert len(Rrd(out).scalars("/timeseries/displacement/d_I")[1]) == len(samples.t)
+    # a recording that fails while it is converted (a reading that does not decode) leaves
+    # neither the output nor a temporary file
+    text, _ = get_typestore(Stores.ROS2_JAZZY).generate_msgdef("sensor_msgs/msg/Range", ros_version=2)
+    broken = tmp_path / "broken.mcap"
+    with open(broken, "wb") as f:
+        w = Writer(f)
+        w.start(profile=Profile.ROS2, library="test_viz")
+        sid = w.register_schema(name="sensor_msgs/msg/Range", encoding=SchemaEncoding.ROS2,
+                                data=text.encode())
+        cid = w.register_channel(topic="/laser_I/range", message_encoding=MessageEncoding.CDR,
+                                 schema_id=sid)
+        w.add_message(cid, log_time=1, publish_time=1, data=b"\x00\x01\x00\x00short")
+        w.finish()
+    capsys.readouterr()
+    assert main(["rerun-convert", str(broken), str(tmp_path / "b.rrd")]) == 2
+    err = capsys.readouterr().err
+    assert "does not decode" in err and "Traceback" not in err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["broken.mcap", "in.mcap", "out.rrd"]
+
+
 def test_rerun_convert_of_the_projects_own_recording(tmp_path):
     """End to end: `run --record` (the recorder) then rerun-convert (mcap_ros2 decoder)."""
     mcap_path, npz, rrd_path = tmp_path / "rec.mcap", tmp_path / "rec.npz", tmp_path / "rec.rrd"

@@ -26,8 +26,22 @@ Time: in a recording of this simulator (``mcdea_sim`` metadata) sim time
 header stamps and the commands' log times.
 
 Velocities are not recorded: the phase portrait uses the numerical
-derivative of the displacement (``numpy.gradient``). Memory: the input is
-streamed, the samples logged are held (7 float64 per reading).
+derivative of the displacement (``numpy.gradient``).
+
+Streaming, in flat memory whatever the recording's length: a first pass
+(:func:`open_source`) reads the definitions, the metadata, the counts and
+the commands (kept: 40 B each) and refuses a damaged file before anything
+is written; the second (:func:`iter_readings`) decodes the readings a
+chunk at a time into sample rows (:class:`SampleRows`: the values the
+whole recording in memory would give), which go to
+:class:`~mcdea_sim.viz.rerun_log.RunLogger` :data:`FEED_ROWS` at a time;
+the logger keeps only the windows of its derived views (envelope 2 s,
+spectrum 1 s) and sends each block's series and spectra as columns. Why
+our scan and not the ``mcap`` library's stream reader: it builds a Python
+object per message and stops at the first damaged byte
+(``benchmarks/bench_recovery.py`` measures both). The ``.rrd`` is written
+under a temporary name and renamed when complete (an existing one is
+refused unless ``force``).
 """
 
 from __future__ import annotations
@@ -440,6 +454,31 @@ class SampleRows:
         return out
 
 
+def _stream(source: Source, rows: SampleRows, logger) -> float:
+    """Log every reading of ``source`` through ``logger``, :data:`FEED_ROWS`
+    rows at a time; the time of the first row, s (0 if none)."""
+    first = None
+    pending: list[np.ndarray] = []
+    count = 0
+    for side, times, ranges in iter_readings(source):
+        rows.add(side, times, ranges)
+        block = rows.take()
+        if len(block):
+            pending.append(block)
+            count += len(block)
+            first = float(block[0, 0]) if first is None else first
+        if count >= FEED_ROWS:
+            logger.feed(np.concatenate(pending))
+            pending, count = [], 0
+    block = rows.take(final=True)
+    if len(block):
+        pending.append(block)
+        first = float(block[0, 0]) if first is None else first
+    if pending:
+        logger.feed(np.concatenate(pending))
+    return 0.0 if first is None else first
+
+
 def convert(mcap_in: str | Path, rrd_out: str | Path, force: bool = False) -> dict:
     """Write the .rrd ``rrd_out`` from the recording ``mcap_in``, streaming;
     returns a summary (samples, topics, sensor source). The file is written
@@ -458,42 +497,27 @@ def convert(mcap_in: str | Path, rrd_out: str | Path, force: bool = False) -> di
     rows = SampleRows(source, sensor)
     with replacing(rrd_out, force=force, option="OUT.rrd") as partial:
         rec = rerun_log.open_recording(partial, span=source.span)
-        logger = rerun_log.RunLogger(rec)
-        first = None
-        pending: list[np.ndarray] = []
-        count = 0
-        for side, times, ranges in iter_readings(source):
-            rows.add(side, times, ranges)
-            block = rows.take()
-            if len(block):
-                pending.append(block)
-                count += len(block)
-                first = float(block[0, 0]) if first is None else first
-            if count >= FEED_ROWS:
-                logger.feed(np.concatenate(pending))
-                pending, count = [], 0
-        block = rows.take(final=True)
-        if len(block):
-            pending.append(block)
-            first = float(block[0, 0]) if first is None else first
-        if pending:
-            logger.feed(np.concatenate(pending))
-        name = (source.info or {}).get("scene_name", "unknown scene")
-        topics = "\n".join(f"- `{topic}`: {count} messages" for topic, count in source.topics.items())
-        voltage = "applied commands (mcdea/applied_command)" if source.applied is not None \
-            else "commands as received (membrane_*/voltage)"
-        late = (f"- {rows.late} readings out of time order by more than {HOLDBACK_S:g} s left "
-                "out\n" if rows.late else "")
-        rerun_log.log_notes(rec, f"# Recording {Path(mcap_in).name} ({name})\n\n{topics}\n\n"
-                                 f"- displacement from the laser readings with the {sensor_source} "
-                                 f"sensor (standoff {sensor.standoff} m)\n- voltage: {voltage}, held\n"
-                                 f"- velocity: numerical derivative of the displacement\n"
-                                 f"- samples: {rows.rows_out}, spectra: {logger.spectra_logged}\n{late}")
-        rec.set_time(rerun_log.TIMELINE, duration=first if first is not None else 0.0)
-        rec.log(rerun_log.EVENTS, rerun_log.rr.TextLog(
-            "guard events are not recorded in MCAP recordings (the node counts them in "
-            "/diagnostics)", level=rerun_log.rr.TextLogLevel.INFO))
-        rec.reset_time()
-        rerun_log.close_recording(rec)
+        try:
+            logger = rerun_log.RunLogger(rec)
+            first = _stream(source, rows, logger)
+            name = (source.info or {}).get("scene_name", "unknown scene")
+            topics = "\n".join(f"- `{topic}`: {n} messages" for topic, n in source.topics.items())
+            voltage = "applied commands (mcdea/applied_command)" if source.applied is not None \
+                else "commands as received (membrane_*/voltage)"
+            late = (f"- {rows.late} readings out of time order by more than {HOLDBACK_S:g} s left "
+                    "out\n" if rows.late else "")
+            rerun_log.log_notes(rec, f"# Recording {Path(mcap_in).name} ({name})\n\n{topics}\n\n"
+                                     f"- displacement from the laser readings with the {sensor_source} "
+                                     f"sensor (standoff {sensor.standoff} m)\n- voltage: {voltage}, "
+                                     f"held\n- velocity: numerical derivative of the displacement\n"
+                                     f"- samples: {rows.rows_out}, spectra: {logger.spectra_logged}\n"
+                                     f"{late}")
+            rec.set_time(rerun_log.TIMELINE, duration=first)
+            rec.log(rerun_log.EVENTS, rerun_log.rr.TextLog(
+                "guard events are not recorded in MCAP recordings (the node counts them in "
+                "/diagnostics)", level=rerun_log.rr.TextLogLevel.INFO))
+            rec.reset_time()
+        finally:   # closed on an error too: the partial file is removed after this
+            rerun_log.close_recording(rec)
     return {"samples": rows.rows_out, "topics": source.topics, "sensor": sensor_source,
             "late_readings": rows.late, "spectra": logger.spectra_logged}
