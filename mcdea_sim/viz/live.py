@@ -23,6 +23,7 @@ import atexit
 import collections
 import json
 import os
+import select
 import struct
 import subprocess
 import sys
@@ -47,6 +48,13 @@ LIVE_WINDOW_S = 10.0
 WORKER_NICE = 19
 #: frame header on the pipe: payload length in bytes (0: end of stream)
 _HEADER = struct.Struct("<Q")
+#: the worker logs the frames waiting in the pipe together, up to this many rows: one
+#: Rerun chunk per series for all of them (a chunk costs about a millisecond whatever
+#: its size), so a worker that fell behind catches up instead of falling further behind
+COALESCE_ROWS = 20_000
+#: frames further apart than this many sample periods are logged apart (a gap: dropped blocks)
+GAP_PERIODS = 1.5
+_END = object()
 _WIDTH = len(SAMPLE_COLUMNS)
 
 
@@ -233,15 +241,51 @@ def _close_at_exit(ref: weakref.ref) -> None:
         sink.close(timeout_s=10.0)
 
 
-def _read_exact(stream, n: int) -> bytes | None:
-    chunks, got = [], 0
-    while got < n:
-        chunk = stream.read(n - got)
-        if not chunk:
-            return None
-        chunks.append(chunk)
-        got += len(chunk)
-    return b"".join(chunks)
+class _Frames:
+    """Frames from the sender on a pipe: :meth:`next` returns a payload,
+    ``_END`` at the end of the stream (or when the parent is gone), or None
+    when ``block`` is false and no whole frame is waiting."""
+
+    def __init__(self, fd: int) -> None:
+        self.fd = fd
+        self.buffer = bytearray()
+        self.eof = False
+
+    def _whole(self) -> bytes | object | None:
+        if len(self.buffer) < _HEADER.size:
+            return _END if self.eof else None
+        (size,) = _HEADER.unpack_from(self.buffer)
+        if size == 0:
+            return _END
+        if len(self.buffer) < _HEADER.size + size:
+            return _END if self.eof else None
+        payload = bytes(self.buffer[_HEADER.size:_HEADER.size + size])
+        del self.buffer[:_HEADER.size + size]
+        return payload
+
+    def next(self, block: bool = True):
+        while True:
+            frame = self._whole()
+            if frame is not None:
+                return frame
+            if not block and not select.select([self.fd], [], [], 0)[0]:
+                return None
+            chunk = os.read(self.fd, 1 << 20)
+            if not chunk:
+                self.eof = True
+            self.buffer += chunk
+
+
+def _rows(payload: bytes) -> np.ndarray:
+    return np.frombuffer(payload, dtype="<f8").reshape(-1, _WIDTH)
+
+
+def _follows(previous: np.ndarray, rows: np.ndarray) -> bool:
+    """Whether ``rows`` continue ``previous`` without a gap."""
+    if len(previous) < 2 or not len(rows):
+        return False
+    period = float(previous[-1, 0] - previous[-2, 0])
+    return 0 < rows[0, 0] - previous[-1, 0] <= GAP_PERIODS * period
 
 
 def _worker_main(config_json: str) -> int:
@@ -265,23 +309,30 @@ def _worker_main(config_json: str) -> int:
     rerun_log.log_notes(rec, f"# Live view\n\nSamples as the simulator makes them, time series thinned to "
                              f"{config['display_rate']} Hz, the last {config['time_window_s']} s shown.\n\n"
                              f"Units: displacement mm, voltage kV, velocity m/s, frequency Hz, time s.\n")
-    stdin = sys.stdin.buffer
+    frames = _Frames(sys.stdin.fileno())
     stats = {"rows_seen": 0, "rows_logged": 0, "errors": 0, "last_error": None, "busy_s": 0.0}
     print(json.dumps(stats), flush=True)     # ready
     last_report = time.monotonic()
+    waiting = None
     while True:
-        header = _read_exact(stdin, _HEADER.size)
-        if header is None:
-            break                        # the parent died: keep what was logged
-        (size,) = _HEADER.unpack(header)
-        if size == 0:
-            break
-        payload = _read_exact(stdin, size)
-        if payload is None:
-            break
+        frame = waiting if waiting is not None else frames.next()
+        waiting = None
+        if frame is _END:
+            break                        # the end, or the parent died: keep what was logged
+        blocks = [_rows(frame)]
+        count = len(blocks[0])
+        while count < COALESCE_ROWS:     # what else is waiting, if it follows on
+            more = frames.next(block=False)
+            if more is None:
+                break
+            if more is _END or not _follows(blocks[-1], _rows(more)):
+                waiting = more
+                break
+            blocks.append(_rows(more))
+            count += len(blocks[-1])
         began = time.process_time()      # CPU of the worker, Rerun's own threads included
         try:
-            logger.feed(np.frombuffer(payload, dtype="<f8").reshape(-1, _WIDTH))
+            logger.feed(np.concatenate(blocks) if len(blocks) > 1 else blocks[0])
         except Exception as exc:  # noqa: BLE001 -- one bad block must not end the live view
             stats["errors"] += 1
             stats["last_error"] = f"{type(exc).__name__}: {exc}"
