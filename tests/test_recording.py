@@ -260,6 +260,36 @@ def test_cli_record_replay_compare(tmp_path, capsys):
     assert "exists" in capsys.readouterr().err
 
 
+def test_replay_and_recover_outputs_are_never_overwritten_silently_nor_left_partial(
+        tmp_path, capsys, monkeypatch):
+    rec = tmp_path / "r.mcap"
+    assert cli.main(["run", "minimal", "--duration", "0.1", "--record", str(rec)]) == 0
+    for argv, out in ((["replay", str(rec), "--out"], tmp_path / "x.csv"),
+                      (["recover", str(rec)], tmp_path / "y.mcap")):
+        out.write_text("someone's file")
+        capsys.readouterr()
+        assert cli.main(argv + [str(out)]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and "exists" in err[0] and "--force" in err[0], err
+        assert out.read_text() == "someone's file"
+        assert cli.main(argv + [str(out), "--force"]) == 0
+        assert out.read_bytes() != b"someone's file"
+    assert np.loadtxt(tmp_path / "x.csv", delimiter=",", skiprows=1).shape[1] == 7
+    assert read(tmp_path / "y.mcap").topics == read(rec).topics
+    # a recovery that fails half way leaves neither its output nor a temporary file, nor
+    # the bag directory it made
+    from mcdea_sim.recording import mcap_writer
+
+    def full_disk(*args, **kwargs):
+        raise OSError(28, "No space left on device")
+    monkeypatch.setattr(mcap_writer.McapWriter, "add_records", full_disk)
+    before = sorted(p.name for p in tmp_path.iterdir())
+    for out in (tmp_path / "z.mcap", tmp_path / "zbag"):
+        with pytest.raises(OSError, match="No space"):
+            recover(rec, out)
+    assert sorted(p.name for p in tmp_path.iterdir()) == before
+
+
 # ---- damaged input ------------------------------------------------------------------------
 def _damaged(tmp_path) -> dict[str, Path]:
     make_recording(tmp_path / "good.mcap", duration=0.1)

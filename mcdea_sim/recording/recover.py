@@ -19,12 +19,14 @@ A bag directory gets a fresh ``metadata.yaml``.
 
 from __future__ import annotations
 
+import shutil
 from pathlib import Path
 
 import numpy as np
 import yaml
 
 from ..interface import Qos
+from ..outputs import replacing
 from . import bag, cdr
 from .bag import RecordingError
 from .contents import Contents, contents
@@ -76,17 +78,22 @@ class _Pool:
         self.length = self.length[rows]
 
 
-def recover(src: str | Path, dst: str | Path) -> dict:
+def recover(src: str | Path, dst: str | Path, force: bool = False) -> dict:
     """Copy every intact record of ``src`` into a complete, indexed
     recording ``dst`` (``.mcap`` file or new bag directory); returns a
     report (messages written, what was skipped). Raises
-    :class:`RecordingError` when the input is not MCAP at all."""
+    :class:`RecordingError` when the input is not MCAP at all, or ``dst``
+    exists (a ``.mcap`` file, unless ``force``; a directory that is not
+    empty). The output is written under a temporary name and renamed when
+    complete."""
     mcap_path, _ = bag.find_mcap(src)
     out_mcap, out_dir = bag.layout(dst)
     if Path(dst).resolve() == Path(src).resolve() or out_mcap.resolve() == mcap_path.resolve():
         raise RecordingError(f"recover: output {dst} must differ from the input {src}")
     if out_dir is not None and out_dir.exists() and (not out_dir.is_dir() or any(out_dir.iterdir())):
         raise RecordingError(f"recover: output {out_dir} exists and is not an empty directory")
+    if out_dir is None and out_mcap.exists() and not force:
+        raise RecordingError(f"recover: output {out_mcap} exists; give --force to replace it")
     spans: list[tuple[int, int]] = []      # per chunk event: (min log ns, messages)
 
     def on_chunk(found: Contents, chunk: Chunk) -> None:
@@ -102,59 +109,68 @@ def recover(src: str | Path, dst: str | Path) -> dict:
                                                dtype=np.int64)[::-1])[::-1]
     usable = {cid for cid, ch in found.channels.items()
               if ch.schema_id == 0 or ch.schema_id in found.schemas}
+    made_dir = out_dir is not None and not out_dir.exists()
     if out_dir is not None:
         out_dir.mkdir(parents=True, exist_ok=True)
     dropped = 0
     pool = _Pool()
     try:
-        f = open(out_mcap, "wb")  # noqa: SIM115 - closed below
-    except OSError as exc:
-        raise RecordingError(f"recover: cannot create {out_mcap}: {exc}") from exc
-    with f:
-        writer = McapWriter(f, profile=found.header.profile,
-                            library=f"{found.header.library} (recovered by mcdea-sim)")
-        for sid, schema in sorted(found.schemas.items()):
-            writer.add_schema(schema.name, schema.encoding, schema.data, schema_id=sid)
-        for cid in sorted(usable):
-            ch = found.channels[cid]
-            writer.add_channel(ch.topic, ch.message_encoding, ch.schema_id, ch.metadata, channel_id=cid)
-        for meta in found.metadata:
-            if meta.name != "rosbag2":
-                writer.add_metadata(meta.name, meta.metadata)
-        for a in found.attachments:
-            writer.add_attachment(a.name, a.media_type, a.data, a.log_time, a.create_time)
-        k = 0
-        for event in walk(mcap_path):
-            if not isinstance(event, Chunk):
-                continue
-            if k >= len(spans):
-                raise RecordingError(f"{mcap_path}: the file changed while it was recovered")
-            k += 1
-            if not len(event):
-                continue
-            keep = np.isin(event.channel, list(usable))
-            dropped += int((~keep).sum())
-            pool.add(event, np.flatnonzero(keep))
-            bound = later_min[k]
-            ready = pool.log < bound
-            if ready.any():
-                rows = np.flatnonzero(ready)
-                rows = rows[np.argsort(pool.log[rows], kind="stable")]
-                writer.add_records(*pool.take(rows))
-                pool.keep_only(np.flatnonzero(~ready))
-        if len(pool):
-            rows = np.argsort(pool.log, kind="stable")
-            writer.add_records(*pool.take(rows))
-        writer.flush_chunk()
-        topics = [_topic_entry(found, cid, writer.channel_counts[cid]) for cid in sorted(usable)]
-        meta = bag.bag_metadata(out_mcap.name, topics, writer.message_start or 0,
-                                writer.message_end or 0, writer.message_count,
-                                {"generator": "mcdea_sim recover"})
-        text = bag.dump_metadata(meta)
-        writer.add_metadata("rosbag2", {"serialized_metadata": text})
-        writer.finish()
-    if out_dir is not None:
-        (out_dir / "metadata.yaml").write_text(text)
+        # written under a temporary name, renamed when complete: never a partial output
+        with replacing(out_mcap, force=force, option="recover: output") as partial:
+            try:
+                f = open(partial, "wb")  # noqa: SIM115 - closed below
+            except OSError as exc:
+                raise RecordingError(f"recover: cannot create {out_mcap}: {exc}") from exc
+            with f:
+                writer = McapWriter(f, profile=found.header.profile,
+                                    library=f"{found.header.library} (recovered by mcdea-sim)")
+                for sid, schema in sorted(found.schemas.items()):
+                    writer.add_schema(schema.name, schema.encoding, schema.data, schema_id=sid)
+                for cid in sorted(usable):
+                    ch = found.channels[cid]
+                    writer.add_channel(ch.topic, ch.message_encoding, ch.schema_id, ch.metadata, channel_id=cid)
+                for meta in found.metadata:
+                    if meta.name != "rosbag2":
+                        writer.add_metadata(meta.name, meta.metadata)
+                for a in found.attachments:
+                    writer.add_attachment(a.name, a.media_type, a.data, a.log_time, a.create_time)
+                k = 0
+                for event in walk(mcap_path):
+                    if not isinstance(event, Chunk):
+                        continue
+                    if k >= len(spans):
+                        raise RecordingError(f"{mcap_path}: the file changed while it was recovered")
+                    k += 1
+                    if not len(event):
+                        continue
+                    keep = np.isin(event.channel, list(usable))
+                    dropped += int((~keep).sum())
+                    pool.add(event, np.flatnonzero(keep))
+                    bound = later_min[k]
+                    ready = pool.log < bound
+                    if ready.any():
+                        rows = np.flatnonzero(ready)
+                        rows = rows[np.argsort(pool.log[rows], kind="stable")]
+                        writer.add_records(*pool.take(rows))
+                        pool.keep_only(np.flatnonzero(~ready))
+                if len(pool):
+                    rows = np.argsort(pool.log, kind="stable")
+                    writer.add_records(*pool.take(rows))
+                writer.flush_chunk()
+                topics = [_topic_entry(found, cid, writer.channel_counts[cid]) for cid in sorted(usable)]
+                meta = bag.bag_metadata(out_mcap.name, topics, writer.message_start or 0,
+                                        writer.message_end or 0, writer.message_count,
+                                        {"generator": "mcdea_sim recover"})
+                text = bag.dump_metadata(meta)
+                writer.add_metadata("rosbag2", {"serialized_metadata": text})
+                writer.finish()
+        if out_dir is not None:
+            with replacing(out_dir / "metadata.yaml", force=True) as partial:
+                partial.write_text(text)
+    except BaseException:
+        if made_dir:
+            shutil.rmtree(out_dir, ignore_errors=True)
+        raise
     end: End = found.end
     return {"messages": writer.message_count, "complete_input": bool(end and end.complete),
             "stopped_at": None if end is None else end.reason,

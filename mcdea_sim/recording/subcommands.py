@@ -16,7 +16,7 @@ import json
 from pathlib import Path
 
 from .. import scenes
-from ..outputs import SAMPLE_SUFFIXES, check_output_path, write_samples
+from ..outputs import SAMPLE_SUFFIXES, check_output_path, replacing, write_samples
 from .bag import RecordingError
 from .reader import read
 from .recorder import Recorder
@@ -66,6 +66,8 @@ def _describe(recording) -> dict:
 def cmd_replay(args) -> int:
     if args.out and not args.compare:   # checked before the re-simulation, not after it
         check_output_path("--out", args.out, SAMPLE_SUFFIXES)
+        if Path(args.out).exists() and not args.force:
+            raise RecordingError(f"--out {args.out}: exists; give --force to replace it")
     recording = read(args.bag)
     overrides = _overrides(args.set)
     summary = _describe(recording)
@@ -82,7 +84,8 @@ def cmd_replay(args) -> int:
         summary["exit_code"] = code
     elif args.out:
         _, _, samples = resimulate(recording, overrides)
-        write_samples(Path(args.out), samples)
+        with replacing(args.out, force=args.force, option="--out") as partial:   # whole or nothing
+            write_samples(partial, samples)
         summary["replayed_samples"] = len(samples)
     if args.json:
         print(json.dumps(summary, indent=2, allow_nan=False))
@@ -112,7 +115,9 @@ def cmd_recover(args) -> int:
     if out.suffix == ".mcap" or not out.exists():
         # checked before the input is read; recover checks an existing bag directory itself
         check_output_path("OUTPUT", out)
-    result = recover(args.input, args.output)
+    if out.suffix == ".mcap" and out.exists() and not args.force:
+        raise RecordingError(f"OUTPUT {out}: exists; give --force to replace it")
+    result = recover(args.input, args.output, force=args.force)
     if args.json:
         print(json.dumps(result, indent=2))
         return 0
@@ -148,14 +153,18 @@ def add_parsers(sub) -> None:
     p.add_argument("--set", action="append", metavar="KEY=VALUE",
                    help="change the recorded scene, e.g. --set integrator.method=dopri5")
     p.add_argument("--out", help="write the replayed samples to .csv or .npz")
+    p.add_argument("--force", action="store_true", help="replace the --out file if it exists")
     p.add_argument("--json", action="store_true", help="print JSON")
     p.set_defaults(func=cmd_replay)
 
     p = sub.add_parser(
         "recover", help="rebuild a truncated recording (after a crash)",
         description="Copy every complete record of a truncated or damaged recording into a new, "
-                    "indexed one (OUTPUT.mcap or a bag directory with metadata.yaml).")
+                    "indexed one (OUTPUT.mcap or a bag directory with metadata.yaml), written under "
+                    "a temporary name and renamed when complete; an existing OUTPUT is refused "
+                    "(a .mcap file unless --force).")
     p.add_argument("input", help="the damaged recording (.mcap file or bag directory)")
     p.add_argument("output", help="the new recording: NAME.mcap or a new bag directory")
+    p.add_argument("--force", action="store_true", help="replace OUTPUT.mcap if it exists")
     p.add_argument("--json", action="store_true", help="print JSON")
     p.set_defaults(func=cmd_recover)
