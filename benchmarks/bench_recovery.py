@@ -1,6 +1,6 @@
 """Reading recordings back: peak memory and time against the recording's length.
 
-For each length (minutes of 2 x 40 kHz laser readings) a recording is made
+For each length (minutes of 2 lasers at ``--rate``, default 40 kHz) a recording is made
 (``--source node``: ``mcdea_sim_node`` in free run as fast as it goes,
 ``record_path`` set, stopped by SIGINT once its sim time passes the length;
 ``--source offline``: ``mcdea-sim run paper_case_a --record``), then each
@@ -8,8 +8,8 @@ reader command runs ``--runs`` times as its own process under GNU ``time``:
 
 * ``mcdea-sim replay BAG --compare`` (must say bit-identical),
 * ``mcdea-sim recover BAG OUT.mcap``,
-* ``mcdea-sim rerun-convert BAG OUT.rrd`` (only up to ``--convert-max``
-  minutes: it holds and logs every sample, see the README),
+* ``mcdea-sim rerun-convert BAG OUT.rrd`` (streams: memory flat in the
+  length; ``--convert-max`` minutes at most, default all),
 
 and prints the median wall time, CPU time (user + system: on a shared
 machine the wall time includes waiting for a core), peak resident memory,
@@ -20,13 +20,14 @@ and the ``mcap`` library's ``StreamReader`` iterating the shortest
 recording's records (messages per second; our scan's rate beside it).
 
 Run: ``.venv/bin/python benchmarks/bench_recovery.py [--minutes 1 5 20] [--runs 3]
-[--source node|offline] [--dir DIR]``.
+[--rate 40000] [--source node|offline] [--dir DIR]``.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import shutil
 import statistics
 import subprocess
@@ -51,20 +52,20 @@ def timed(cmd: list[str]) -> tuple[float, int, str, float]:
     return float(wall), int(rss), proc.stdout, float(user) + float(system)
 
 
-def make_offline(path: Path, minutes: float) -> float:
+def make_offline(path: Path, minutes: float, rate: float) -> float:
     start = time.monotonic()
     subprocess.run([str(VENV_BIN / "mcdea-sim"), "run", "paper_case_a", "--duration",
-                    str(60 * minutes), "--set", "run.sample_rate=40000", "--record", str(path)],
+                    str(60 * minutes), "--set", f"run.sample_rate={rate:g}", "--record", str(path)],
                    check=True, capture_output=True)
     return time.monotonic() - start
 
 
-def make_node(path: Path, minutes: float) -> float:
+def make_node(path: Path, minutes: float, rate: float) -> float:
     sys.path.insert(0, str(Path(__file__).parent))
     from node_session import Session
     start = time.monotonic()
     session = Session({"clock_mode": "free_run", "real_time_factor": "0.0",
-                       "internal_rate": "40000.0", "sensor_rate": "1000.0",
+                       "internal_rate": str(rate), "sensor_rate": str(min(rate, 1000.0)),
                        "record_path": str(path)}, subscribe_lasers=False)
     try:
         session.spin_until(lambda: float(session.diag.get("sim_time", "0")) >= 60 * minutes,
@@ -98,7 +99,9 @@ def main() -> None:
     parser.add_argument("--minutes", type=float, nargs="+", default=[1.0, 5.0, 20.0])
     parser.add_argument("--runs", type=int, default=3)
     parser.add_argument("--source", choices=("node", "offline"), default="node")
-    parser.add_argument("--convert-max", type=float, default=5.0,
+    parser.add_argument("--rate", type=float, default=RATE,
+                        help="internal (recorded) sample rate of the recordings, Hz")
+    parser.add_argument("--convert-max", type=float, default=float("inf"),
                         help="longest recording (min) to run rerun-convert on")
     parser.add_argument("--dir", help="where the recordings go (default: a temporary directory)")
     parser.add_argument("--json", action="store_true")
@@ -108,9 +111,10 @@ def main() -> None:
     cli = str(VENV_BIN / "mcdea-sim")
     base = [sys.executable, "-c", ("from mcdea_sim import scenes; import mcdea_sim.recording, "
             "mcdea_sim.viz.convert; s = scenes.load('paper_case_a'); "
-            "s.simulator(sample_period=1 / 40000).advance(0.001)")]
+            f"s.simulator(sample_period=1 / {args.rate:g}).advance(0.001)")]
     baseline = [timed(base) for _ in range(args.runs)]
-    out = {"baseline_import_and_kernel": {"wall_s": statistics.median(b[0] for b in baseline),
+    out = {"load_average_start": os.getloadavg(), "rate_hz": args.rate,
+           "baseline_import_and_kernel": {"wall_s": statistics.median(b[0] for b in baseline),
                                           "cpu_s": statistics.median(b[3] for b in baseline),
                                           "peak_rss_mb": statistics.median(b[1] for b in baseline) / 1024},
            "source": args.source, "rows": []}
@@ -118,9 +122,9 @@ def main() -> None:
     print(f"baseline (imports + kernel): {b['wall_s']:.2f} s wall, {b['cpu_s']:.2f} s CPU, "
           f"{b['peak_rss_mb']:.0f} MB", flush=True)
     for minutes in args.minutes:
-        bag = work / f"rec_{minutes:g}min.mcap"
+        bag = work / f"rec_{minutes:g}min_{args.rate:g}Hz_{args.source}.mcap"
         if not bag.exists():
-            made = (make_node if args.source == "node" else make_offline)(bag, minutes)
+            made = (make_node if args.source == "node" else make_offline)(bag, minutes, args.rate)
             print(f"{minutes:g} min: recorded in {made:.0f} s, {bag.stat().st_size / 1e6:.0f} MB",
                   flush=True)
         size_mb = bag.stat().st_size / 1e6
@@ -158,11 +162,14 @@ def main() -> None:
         for leftover in (work / "recovered.mcap", work / "out.rrd"):
             if leftover.exists():
                 leftover.unlink()
-    shortest = work / f"rec_{min(args.minutes):g}min.mcap"
+    shortest = work / f"rec_{min(args.minutes):g}min_{args.rate:g}Hz_{args.source}.mcap"
     lib, ours = stream_reader_rate(shortest)
     out["messages_per_s"] = {"mcap_stream_reader": lib, "mcdea_scan": ours}
     print(f"messages per second on {shortest.name}: mcap StreamReader {lib:,.0f}, "
           f"our scan {ours:,.0f} ({ours / lib:.0f}x)")
+    out["load_average_end"] = os.getloadavg()
+    print(f"load average {out['load_average_start'][0]:.1f} at the start, "
+          f"{out['load_average_end'][0]:.1f} at the end ({os.cpu_count()} cores)")
     if args.json:
         print(json.dumps(out, indent=2))
     if not args.dir:
