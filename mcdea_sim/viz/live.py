@@ -303,8 +303,10 @@ def _worker_main(config_json: str) -> int:
         os.nice(WORKER_NICE)
     except OSError:
         pass
+    # no chunk manifest at the end of the file: the sink would hold one entry per chunk
+    # for as long as the node runs (memory growing with the length of the run)
     rec = rerun_log.open_recording(config["path"], config["url"], time_window_s=config["time_window_s"],
-                                   recording_id=config["recording_id"])
+                                   recording_id=config["recording_id"], write_footer=False)
     logger = rerun_log.RunLogger(rec, display_rate=config["display_rate"], **config["logger_options"])
     rerun_log.log_notes(rec, f"# Live view\n\nSamples as the simulator makes them, time series thinned to "
                              f"{config['display_rate']} Hz, the last {config['time_window_s']} s shown.\n\n"

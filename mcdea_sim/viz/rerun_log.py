@@ -113,12 +113,15 @@ def parse_viewer_url(url: str, field: str = "rerun_url") -> rr.GrpcSink | rr.Grp
 def open_recording(path: str | Path | None = None, url: str | None = None, *,
                    sweep: bool | Sequence[str] = False, time_window_s: float | None = None,
                    recording_id: str | None = None, batcher_config: rr.ChunkBatcherConfig | None = None,
-                   sinks_out: list | None = None, span: tuple[float, float] | None = None
-                   ) -> rr.RecordingStream:
+                   sinks_out: list | None = None, span: tuple[float, float] | None = None,
+                   write_footer: bool = True) -> rr.RecordingStream:
     """A new recording stream (no global state) writing to ``path`` (.rrd)
     and/or streaming per :func:`parse_viewer_url`, with the run's (or, with
     ``sweep``, the sweep's) blueprint as its default layout (time series
-    over ``span``, s, when given). The sinks are
+    over ``span``, s, when given). ``write_footer``: end the file with
+    Rerun's manifest of every chunk (random access in the viewer), which
+    the file sink keeps in memory until then, about 1 kB a chunk: a stream
+    of unbounded length (the live view) leaves it out. The sinks are
     appended to ``sinks_out`` if given (a server sink has the viewer address
     in ``.uri``)."""
     if path is None and not url:
@@ -129,7 +132,7 @@ def open_recording(path: str | Path | None = None, url: str | None = None, *,
                              batcher_config=batcher_config)
     sinks = []
     if path is not None:
-        sinks.append(rr.FileSink(str(path)))
+        sinks.append(rr.FileSink(str(path), write_footer=write_footer))
     if url:
         sinks.append(parse_viewer_url(url))
     rec.set_sinks(*sinks, default_blueprint=blueprint(sweep=sweep, time_window_s=time_window_s, span=span))
