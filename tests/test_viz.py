@@ -482,6 +482,28 @@ def test_rerun_convert_streams_the_values_of_the_whole_recording(tmp_path, monke
     np.testing.assert_array_equal(phi, ref_phi * 1e-3)
 
 
+def test_rerun_convert_envelope_has_no_edge_at_the_block_boundaries(tmp_path, monkeypatch):
+    """Converted in blocks of 0.5 s, the beat envelope is scipy's on the whole
+    recording (away from its two ends): each block's envelope sees a second of
+    what follows (without that, the analytic signal's edge effect made a spike
+    of about 9 % at every block boundary)."""
+    from mcdea_sim.recording import Recorder, record_run
+    from mcdea_sim.viz import convert
+    scene = scenes.load("paper_case_a")
+    sim = scene.simulator(sample_period=1e-3)
+    with Recorder(tmp_path / "a.mcap", scene, sim) as recorder:
+        record_run(sim, 6.0, recorder)
+    monkeypatch.setattr(convert, "FEED_ROWS", 500)
+    convert.convert(tmp_path / "a.mcap", tmp_path / "a.rrd")
+    rrd = Rrd(tmp_path / "a.rrd")
+    t, d = rrd.scalars("/timeseries/displacement/d_I")
+    _, env = rrd.scalars("/timeseries/envelope/d_I")
+    ref = ndimage.uniform_filter1d(np.abs(sps.hilbert(d - d.mean())), round(1 / CASE_A_DRIVE_HZ / 1e-3),
+                                   mode="nearest")
+    middle = (t > 2e9) & (t < t[-1] - 2e9)
+    assert np.max(np.abs(env[middle] - ref[middle])) < 1e-3 * ref[middle].mean()
+
+
 def test_rerun_convert_refuses_an_existing_output_and_leaves_no_partial_file(tmp_path, capsys):
     from mcap.well_known import MessageEncoding, Profile, SchemaEncoding
     from mcap.writer import Writer

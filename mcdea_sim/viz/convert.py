@@ -70,6 +70,9 @@ NS = 1e-9
 #: rows given to the Rerun logger at a time (7 float64 each: about 1 MB); the logger
 #: keeps its own history (the envelope's and the spectrum's windows) between blocks
 FEED_ROWS = 20_000
+#: the envelope of each row sees this much of the signal after it, s (no edge effect at the
+#: end of a block: see RunLogger's lookahead_s)
+LOOKAHEAD_S = 1.0
 #: rows are final once both lasers have readings this much later, s (header stamps
 #: a little out of order still fall in place)
 HOLDBACK_S = 0.5
@@ -454,6 +457,15 @@ class SampleRows:
         return out
 
 
+def _feed(logger, block: np.ndarray, keep: bool) -> list[np.ndarray]:
+    """Feed ``block`` to ``logger`` :data:`FEED_ROWS` rows at a time; with
+    ``keep``, the last part shorter than that is returned, not fed."""
+    n = len(block) // FEED_ROWS * FEED_ROWS if keep else len(block)
+    for lo in range(0, n, FEED_ROWS):
+        logger.feed(block[lo:min(lo + FEED_ROWS, n)])
+    return [block[n:]] if n < len(block) else []
+
+
 def _stream(source: Source, rows: SampleRows, logger) -> float:
     """Log every reading of ``source`` through ``logger``, :data:`FEED_ROWS`
     rows at a time; the time of the first row, s (0 if none)."""
@@ -468,14 +480,15 @@ def _stream(source: Source, rows: SampleRows, logger) -> float:
             count += len(block)
             first = float(block[0, 0]) if first is None else first
         if count >= FEED_ROWS:
-            logger.feed(np.concatenate(pending))
-            pending, count = [], 0
+            pending = _feed(logger, np.concatenate(pending), keep=True)
+            count = sum(len(p) for p in pending)
     block = rows.take(final=True)
     if len(block):
         pending.append(block)
         first = float(block[0, 0]) if first is None else first
     if pending:
-        logger.feed(np.concatenate(pending))
+        _feed(logger, np.concatenate(pending), keep=False)
+    logger.finish()
     return 0.0 if first is None else first
 
 
@@ -498,7 +511,7 @@ def convert(mcap_in: str | Path, rrd_out: str | Path, force: bool = False) -> di
     with replacing(rrd_out, force=force, option="OUT.rrd") as partial:
         rec = rerun_log.open_recording(partial, span=source.span)
         try:
-            logger = rerun_log.RunLogger(rec)
+            logger = rerun_log.RunLogger(rec, lookahead_s=LOOKAHEAD_S)
             first = _stream(source, rows, logger)
             name = (source.info or {}).get("scene_name", "unknown scene")
             topics = "\n".join(f"- `{topic}`: {n} messages" for topic, n in source.topics.items())

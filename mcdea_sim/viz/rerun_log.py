@@ -196,17 +196,27 @@ class RunLogger:
         Log the spectrum, phase portrait and Poincare section (runs; not sweeps).
     series:
         The keys of :data:`SERIES` to log.
+    lookahead_s:
+        Log each row only once this much (s) of what follows it has been
+        fed, so its envelope sees the signal on both sides (the analytic
+        signal of a block has an edge effect at its end that shows as a
+        spike at every block boundary); :meth:`finish` logs what is held.
+        0 (a live view): every row at once.
     """
 
     def __init__(self, rec: rr.RecordingStream, display_rate: float | None = None,
                  spectrum_every_s: float = 0.25, spectrum_window_s: float = 1.0,
                  envelope_window_s: float = 2.0, root: str = "", plots: bool = True,
-                 series: Iterable[str] = tuple(SERIES)) -> None:
+                 series: Iterable[str] = tuple(SERIES), lookahead_s: float = 0.0) -> None:
         if display_rate is not None and not display_rate > 0:
             raise ConfigError(f"display_rate = {display_rate!r}: must be positive (Hz) or None")
         if not (spectrum_every_s > 0 and spectrum_window_s > 0 and envelope_window_s > 0):
             raise ConfigError("spectrum_every_s, spectrum_window_s, envelope_window_s: must be positive (s)")
+        if not lookahead_s >= 0:
+            raise ConfigError(f"lookahead_s = {lookahead_s!r}: must be 0 or positive (s)")
         self.rec = rec
+        self.lookahead_s = float(lookahead_s)
+        self._ahead = np.zeros((0, len(SAMPLE_COLUMNS)))    # rows fed, not logged yet
         self.display_rate = display_rate
         self.spectrum_every_s = spectrum_every_s
         self.spectrum_window_s = spectrum_window_s
@@ -255,18 +265,43 @@ class RunLogger:
         if self._t0 is None:
             self._t0 = float(data[0, 0])
         self._learn_period(data)
-        if len(self._history) and self._period is not None \
-                and data[0, 0] - self._history[-1, 0] > 1.5 * self._period:
+        if self.lookahead_s > 0:
+            data = np.concatenate([self._ahead, data]) if len(self._ahead) else data
+            cut = int(np.searchsorted(data[:, 0], data[-1, 0] - self.lookahead_s, side="right"))
+            data, self._ahead = data[:cut], data[cut:]
+        if len(data):
+            self._log_block(data, self._ahead)
+
+    def finish(self) -> None:
+        """Log the rows held back for :attr:`lookahead_s` (at the end of the data)."""
+        if len(self._ahead):
+            data, self._ahead = self._ahead, self._ahead[:0]
+            self._log_block(data, self._ahead)
+
+    def _follows(self, before: np.ndarray, after: np.ndarray) -> bool:
+        return (self._period is not None and len(before) > 0 and len(after) > 0
+                and after[0, 0] - before[-1, 0] <= 1.5 * self._period)
+
+    def _log_block(self, data: np.ndarray, ahead: np.ndarray) -> None:
+        """Log the rows ``data``; ``ahead``: rows after them, for the envelope only."""
+        if len(self._history) and self._period is not None and not self._follows(self._history, data):
             self._history = self._history[:0]       # gap (dropped rows): no envelope across it
+        if len(ahead) and self._period is not None:
+            # up to the first gap
+            gaps = np.flatnonzero(np.diff(ahead[:, 0]) > 1.5 * self._period)
+            ahead = ahead[:gaps[0] + 1] if len(gaps) else ahead
+            if not self._follows(data, ahead):
+                ahead = ahead[:0]
         context = np.concatenate([self._history, data]) if len(self._history) else data
         new = slice(len(context) - len(data), len(context))
         shown = self._display_rows(data[:, 0])
         # the rows of the context on the display grid: the newly shown rows are its tail; the
         # envelope and the drive statistics use it (1/stride of the work at high rates)
         grid = context[self._display_rows(context[:, 0])] if self._stride > 1 else context
+        later = ahead[self._display_rows(ahead[:, 0])] if self._stride > 1 else ahead
         if self.plots:
             self._fit_phase_frames(data)
-        self._log_series(context[new][shown], grid)
+        self._log_series(context[new][shown], grid, later)
         if self.plots:
             self._log_poincare(context, len(context) - len(data), grid)
             self._log_spectra(context, data[-1, 0])
@@ -318,7 +353,9 @@ class RunLogger:
             return [1.0 / f] if f > 0 else []
         return []
 
-    def _log_series(self, rows: np.ndarray, grid: np.ndarray) -> None:
+    def _log_series(self, rows: np.ndarray, grid: np.ndarray, later: np.ndarray | None = None) -> None:
+        """Log ``rows`` (the tail of ``grid``); ``later``: the rows after them on
+        the display grid, which their envelope sees too."""
         if len(rows) == 0:
             return
         t = rows[:, 0]
@@ -330,8 +367,10 @@ class RunLogger:
         if keys & {"env_I", "env_II"}:
             dt = float(np.median(np.diff(grid[:, 0]))) if len(grid) > 1 else 0.0
             samples = [round(period / dt) for period in self._drive_periods(grid)] if dt > 0 else []
+            extended = np.concatenate([grid, later]) if later is not None and len(later) else grid
             for key, side in (("env_I", "d_I"), ("env_II", "d_II")):
-                values[key] = derived.envelope(grid[:, COL[side]], samples)[len(grid) - len(rows):]
+                values[key] = derived.envelope(extended[:, COL[side]], samples)[
+                    len(grid) - len(rows):len(grid)]
         times = [rr.TimeColumn(TIMELINE, duration=t)]
         for key in self.series:
             name, scale, _, _ = SERIES[key]
