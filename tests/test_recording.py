@@ -4,6 +4,7 @@ and refused with a clear message when damaged."""
 
 from __future__ import annotations
 
+import json
 import os
 import signal
 import subprocess
@@ -288,6 +289,32 @@ def test_replay_and_recover_outputs_are_never_overwritten_silently_nor_left_part
         with pytest.raises(OSError, match="No space"):
             recover(rec, out)
     assert sorted(p.name for p in tmp_path.iterdir()) == before
+
+
+def _strict_json(text: str):
+    def refuse(constant):
+        raise ValueError(f"not strict JSON: {constant}")
+    return json.loads(text, parse_constant=refuse)
+
+
+def test_replay_compare_json_is_strict_and_says_the_exit_code(tmp_path, capsys):
+    """A replay whose readings leave the laser's range where the recorded ones
+    did not: the largest difference is no number (``null`` with the reason,
+    not ``Infinity``), the verdict and the exit code are in the JSON."""
+    out = tmp_path / "a.mcap"
+    assert cli.main(["run", "paper_case_a", "--duration", "0.2", "--record", str(out)]) == 0
+    capsys.readouterr()
+    assert cli.main(["replay", str(out), "--compare", "--json"]) == 0
+    same = _strict_json(capsys.readouterr().out)
+    assert same["exit_code"] == 0 and same["comparison"]["identical"] and same["comparison"]["reproduced"]
+    narrow = ["--set", "sensor.max_range=0.03001", "--set", "sensor.min_range=0.02999"]
+    assert cli.main(["replay", str(out), "--compare", "--json", *narrow]) == 1
+    other = _strict_json(capsys.readouterr().out)["comparison"]
+    assert other["max_difference_m"] is None and "finite" in other["max_difference_reason"]
+    assert not other["reproduced"] and sum(other["finiteness_mismatch"]) > 0
+    # the tolerance does not make an out-of-range reading a small difference
+    assert cli.main(["replay", str(out), "--compare", "--tolerance", "1", *narrow]) == 1
+    assert "DIFFERENT" in capsys.readouterr().out
 
 
 # ---- damaged input ------------------------------------------------------------------------
