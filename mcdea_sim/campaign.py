@@ -42,7 +42,7 @@ from typing import Any
 
 import numpy as np
 
-from . import analysis, experiments, scenes
+from . import analysis, checks, experiments, scenes
 from .params import ConfigError, Params, param
 
 #: attribute that marks a store as a campaign's and holds its fingerprint
@@ -62,6 +62,17 @@ KINDS_DTYPE = "<U64"
 #: smallest oscillation analysed, m peak to peak (below: rounding noise of a
 #: steady state, no frequency, harmonic or period is given)
 MOTION_FLOOR_M = 1e-12
+#: memory estimates of the budget check (checks.check_memory): a worker
+#: process with the model compiled (183 MB measured for a 32-point block,
+#: plus Dask), the bytes a block holds per sample of each lane (the samples,
+#: 57 B, and the analysis' copies of them), and the client's per point (the
+#: done flags, block list and coordinates) and per stored variable
+WORKER_BYTES = 250e6
+BLOCK_BYTES_PER_SAMPLE = 3 * experiments.SAMPLE_BYTES
+CLIENT_BYTES_PER_POINT = 64
+#: bytes of the store per point (its variables, compressed), and its metadata
+STORE_BYTES_PER_POINT = 200
+STORE_BYTES_FIXED = 1 << 20
 
 
 # ---- experiments ------------------------------------------------------------
@@ -272,6 +283,10 @@ def axis_from_value(key: str, raw: Any, where: str) -> Axis:
         values = [raw]
     if not values or any(v is None or v == "" for v in values):
         raise ConfigError(f"{where}: empty value; expected KEY=FROM:TO:N or KEY=V1,V2,...")
+    for v in values:
+        if not isinstance(v, (bool, int, float, str)):
+            raise ConfigError(f"{where}: a value is {type(v).__name__} {v!r:.60}; each value of an "
+                              "axis is a number or a word (KEY=V1,V2,... or a flat list)")
     numeric = [isinstance(v, (int, float)) and not isinstance(v, bool) for v in values]
     if any(numeric) and not all(numeric):
         raise ConfigError(f"{where}: mixes numbers and text")
@@ -291,6 +306,7 @@ def _linspace(key: str, low: Any, high: Any, n: Any, where: str) -> Axis:
     n = int(n) if isinstance(n, float) else n
     if n < 1:
         raise ConfigError(f"{where}: N = {n!r}: a grid axis needs at least 1 point")
+    checks.check_points(where, "the axis", n)     # before its values are made
     if n > 1 and low == high:
         raise ConfigError(f"{where}: FROM = TO with N = {n}: the values would repeat")
     return Axis(key, tuple(float(v) for v in np.linspace(float(low), float(high), int(n))))
@@ -349,6 +365,8 @@ def build(scene_ref: str | Path, fixed: Mapping[str, Any] | None, axes: Sequence
     checked_options = experiment_options(experiment, options)
     if not axes:
         raise ConfigError("campaign: no --grid KEY=FROM:TO:N; a campaign needs at least one axis")
+    checks.check_points("--grid", f"the grid ({' x '.join(str(len(a.values)) for a in axes)})",
+                        math.prod(len(a.values) for a in axes))
     seen = set()
     for axis in axes:
         if axis.key in seen:
@@ -356,7 +374,9 @@ def build(scene_ref: str | Path, fixed: Mapping[str, Any] | None, axes: Sequence
         if axis.key in (fixed or {}):
             raise ConfigError(f"--grid {axis.key}: also fixed by --set")
         seen.add(axis.key)
-        for value in axis.values:
+        numeric = all(isinstance(v, float) for v in axis.values)
+        # a field's range is an interval: the ends of a numeric axis stand for all its values
+        for value in ((min(axis.values), max(axis.values)) if numeric else axis.values):
             try:
                 scenes.with_overrides(scene, {axis.key: value})
             except ConfigError as exc:
@@ -369,6 +389,36 @@ def build(scene_ref: str | Path, fixed: Mapping[str, Any] | None, axes: Sequence
         raise ConfigError(f"--chunk {chunk_points!r}: at least 1 point per chunk")
     return Campaign(scene, tuple(axes), experiment, checked_options,
                     chunk_points or DEFAULT_CHUNK_POINTS)
+
+
+def samples_per_point(campaign: Campaign) -> float:
+    """Samples one point's run holds (settling and window, or the whole sweep)."""
+    o = campaign.options
+    if campaign.experiment == "steady":
+        return (o.settle + o.window) * o.sample_rate + 1
+    return abs(o.f_to - o.f_from) / o.rate * o.sample_rate + 1
+
+
+def check_budget(campaign: Campaign, workers: int | None, scheduler: str | None) -> None:
+    """Refuse (one line) a campaign whose client and workers would hold more
+    than the memory budget (:func:`mcdea_sim.checks.check_memory`): every
+    worker process (:data:`WORKER_BYTES`) holds one block's runs at a time,
+    the client a few bytes per grid point."""
+    block_points = math.prod(campaign.block_shape())
+    block = block_points * samples_per_point(campaign) * BLOCK_BYTES_PER_SAMPLE
+    client = campaign.size * CLIENT_BYTES_PER_POINT
+    if workers == 0:
+        total, where = client + block, "this process"
+    elif scheduler:
+        # the cluster's workers are elsewhere: each must hold a block, as one here would
+        total, where = max(client, WORKER_BYTES + block), "a worker of the cluster"
+    else:
+        n = workers or os.cpu_count() or 1
+        total, where = client + n * (WORKER_BYTES + block), f"{n} LocalCluster workers"
+    checks.check_memory("--workers/--chunk/--settle/--window/--sample-rate",
+                        f"{where} running chunks of {block_points} points of "
+                        f"{samples_per_point(campaign):.3g} samples each", total,
+                        "use fewer --workers, a smaller --chunk, or fewer samples per point")
 
 
 def load_spec(path: str | Path) -> dict:
@@ -449,6 +499,10 @@ def check_output(campaign: Campaign, out: str | Path) -> bool:
     if out.suffix != ".zarr":
         raise ConfigError(f"--out {out}: the result is a zarr store: the name must end in .zarr")
     if not out.exists():
+        from .outputs import Output
+        # a new store: its directory must exist (none is made) and take it
+        Output("--out", out, (".zarr",), False,
+               campaign.size * STORE_BYTES_PER_POINT + STORE_BYTES_FIXED)
         return False
     import zarr
     try:
@@ -541,6 +595,13 @@ class Store:
         zarr.consolidate_metadata(self.path, zarr_format=2)
 
 
+def points_failed(out: str | Path) -> int:
+    """Points of the store whose ``error`` is set, this run's and earlier
+    runs' (the store's ``points_failed`` attribute)."""
+    import zarr
+    return int(zarr.open_group(str(out), mode="r").attrs.get("points_failed", 0))
+
+
 def open_result(out: str | Path):
     """The campaign's Dataset (``xarray.open_zarr``, loaded)."""
     import xarray as xr
@@ -583,6 +644,7 @@ def connect(scheduler: str | None, workers: int | None):
 
     from distributed import Client, LocalCluster
     if scheduler:
+        probe_scheduler(scheduler)
         try:
             client = Client(scheduler, timeout=CONNECT_TIMEOUT_S)
         except ValueError:
@@ -601,6 +663,39 @@ def connect(scheduler: str | None, workers: int | None):
     cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
                            dashboard_address=None, silence_logs=logging.ERROR)
     return Client(cluster), cluster
+
+
+def probe_scheduler(address: str, timeout: float = CONNECT_TIMEOUT_S) -> None:
+    """Ask ``address`` who it is (Dask's ``identity``), all within
+    ``timeout`` s: a :class:`ConfigError` when nothing answers as a Dask
+    scheduler in time (``Client`` alone waits without end on a port that
+    accepts the connection and never replies, or on an HTTP server)."""
+    import asyncio
+
+    from distributed.comm import connect
+    from distributed.comm.core import CommClosedError
+
+    async def ask() -> Any:
+        comm = await connect(address, timeout=timeout)
+        try:
+            await comm.write({"op": "identity", "reply": True})
+            return await comm.read()
+        finally:
+            comm.abort()
+
+    try:
+        reply = asyncio.run(asyncio.wait_for(ask(), timeout))
+    except ValueError:
+        raise ConfigError(f"--scheduler {address}: not a scheduler address (tcp://HOST:PORT)") from None
+    except (OSError, TimeoutError, CommClosedError) as exc:
+        raise ConfigError(f"--scheduler {address}: no Dask scheduler answered within {timeout:g} s "
+                          f"({type(exc).__name__})") from None
+    except Exception as exc:  # noqa: BLE001 - whatever a non-Dask peer makes the protocol raise
+        raise ConfigError(f"--scheduler {address}: the peer is not a Dask scheduler "
+                          f"({type(exc).__name__})") from None
+    if not isinstance(reply, Mapping) or reply.get("type") != "Scheduler":
+        raise ConfigError(f"--scheduler {address}: the peer is not a Dask scheduler "
+                          f"(it answered {str(reply)[:60]!r})")
 
 
 def run(campaign: Campaign, out: str | Path, *, scheduler: str | None = None,
@@ -771,4 +866,7 @@ def from_command(target: str, grid: Sequence[str] | None = None, fixed: Sequence
         raise ConfigError(f"--workers {where['workers']!r}: a whole number, 0 for this process without Dask")
     if where["scheduler"] and where["workers"] is not None:
         raise ConfigError("--workers is for a LocalCluster or this process: it does not go with --scheduler")
+    if where["workers"] is not None:
+        checks.check_whole("--workers", where["workers"], "LocalCluster worker processes", 0, 1024)
+    check_budget(campaign, where["workers"], where["scheduler"])
     return campaign, where

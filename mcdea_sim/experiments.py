@@ -107,6 +107,19 @@ def sweep_setup(scene: Scene, f_from: float, f_to: float, rate: float,
                 sample_rate: float = 2000.0) -> tuple[Simulator, float, Chirp]:
     """The simulator of a sweep (every AC drive a chirp), its duration (s)
     and the chirp whose frequency the peaks are read against."""
+    duration = check_sweep(f_from, f_to, rate, sample_rate)
+    signals = [sweep_signal(s, f_from, f_to, duration) for s in scene.drive]
+    if not any(isinstance(s, Chirp) for s in signals):
+        raise ConfigError(f"scene {scene.name!r} has no AC drive to sweep (drive.I/II need ac > 0)")
+    swept = dataclasses.replace(scene, drive=tuple(signals))
+    chirp = next(s for s in signals if isinstance(s, Chirp))
+    return swept.simulator(sample_period=1.0 / sample_rate), duration, chirp
+
+
+def check_sweep(f_from: float, f_to: float, rate: float, sample_rate: float = 2000.0) -> float:
+    """The duration (s) of a sweep, its options checked (a
+    :class:`ConfigError` naming the option) and its samples within
+    :data:`MAX_HELD_SAMPLES`, before anything is built."""
     rate = check_option("--rate", rate, "Hz/s", "sweep rate", 0.0, MAX_SWEEP_RATE, low_open=True)
     f_from = check_option("--from", f_from, "Hz", "start frequency", 0.0, MAX_SWEEP_HZ)
     f_to = check_option("--to", f_to, "Hz", "end frequency", 0.0, MAX_SWEEP_HZ)
@@ -121,12 +134,7 @@ def sweep_setup(scene: Scene, f_from: float, f_to: float, rate: float,
                           "twice the drive must be resolved")
     duration = abs(f_to - f_from) / rate
     check_sample_budget(duration, sample_rate, "a sweep", "--from/--to/--rate/--sample-rate")
-    signals = [sweep_signal(s, f_from, f_to, duration) for s in scene.drive]
-    if not any(isinstance(s, Chirp) for s in signals):
-        raise ConfigError(f"scene {scene.name!r} has no AC drive to sweep (drive.I/II need ac > 0)")
-    swept = dataclasses.replace(scene, drive=tuple(signals))
-    chirp = next(s for s in signals if isinstance(s, Chirp))
-    return swept.simulator(sample_period=1.0 / sample_rate), duration, chirp
+    return duration
 
 
 def sweep_peaks(samples: Samples, chirp: Chirp, rate: float, window_s: float | None = None

@@ -38,6 +38,7 @@ recordings (ours: float32 readings) they come out too small.
 from __future__ import annotations
 
 import contextlib
+import copy
 import dataclasses
 import io
 import math
@@ -48,6 +49,7 @@ from typing import Any
 import numpy as np
 
 from . import experiments, scenes
+from .checks import range_text
 from .ensemble import Ensemble
 from .interface import (
     APPLIED_FIELDS,
@@ -83,6 +85,20 @@ MAX_EVALUATIONS = 40
 TOGETHER_MAX_ROUNDS = 2
 #: default bounds: this factor below and above the start value
 DEFAULT_BOUND_FACTOR = 3.0
+#: a fit explains a recording when its residual RMS is within this factor of
+#: the reading error the data allow (laser noise, resolution step / sqrt(12),
+#: float32 rounding), where they are known (our recordings; a scene whose
+#: sensor states its noise or resolution)
+NOISE_FACTOR = 2.0
+#: where the reading error is not known it is estimated from the residual
+#: itself (white reading noise: the RMS of successive differences / sqrt(2);
+#: a residual the model left, smooth, has small differences), and the
+#: residual RMS must also stay below this fraction of the readings' own RMS
+#: about their mean (a fit that explains less than 3/4 of the signal's
+#: variance explains nothing the data allow)
+SIGNAL_FRACTION = 0.5
+#: a fitted parameter this close to a bound (relative to the bounds' span) is at it
+AT_BOUND = 1e-6
 #: the case-(a) forward sweep of the features mode: 0 -> 120 Hz at 1 Hz/s
 SWEEP_FROM_HZ, SWEEP_TO_HZ, SWEEP_RATE = 0.0, 120.0, 1.0
 #: the paper's modelled case-(a) peaks (Cao et al. 2019), Hz, in the order of PEAK_KINDS
@@ -115,6 +131,8 @@ class Measurements:
     time_base: str                                  # how readings were placed in time
     skipped: dict[str, int]                         # readings/commands left out, by reason
     topics: dict[str, str]                          # role -> topic found
+    note: str = ""                                  # what --scene replaced in a recording of ours
+    noise_known: bool = False                       # the sensor's noise and resolution are known
 
     @property
     def n_readings(self) -> int:
@@ -322,20 +340,22 @@ def read_measurements(path: str | Path, scene: str | Path | None = None,
         period = float(info["sample_period_s"])
         offset = int(info.get("log_time_offset_ns", "0"))   # a node's recording logs ROS time
         readings_t = [(log - offset) / 1e9 for log, _, _ in raw_readings]
-        if scene is None:
-            recording = Recording(Path(path), mcap_path, True, "ros2", {}, info,
-                                  commands=[], applied=np.zeros((0, len(APPLIED_FIELDS))), log_times_ordered=True,
-                                  reading_span=[(0, 0, 0), (0, 0, 0)])
-            sim_scene = replay.replay_scene(recording, dict(overrides or {}))
-            initial = "the recorded scene's"
-        else:
-            sim_scene, initial = _commanded_scene(scene, overrides), "rest at 0 V"
+        recording = Recording(Path(path), mcap_path, True, "ros2", {}, info,
+                              commands=[], applied=np.zeros((0, len(APPLIED_FIELDS))), log_times_ordered=True,
+                              reading_span=[(0, 0, 0), (0, 0, 0)])
+        initial = "the recorded scene's"
         if len(applied):    # the float64 sim times of /mcdea/applied_command, as replay
             commands = [(float(r[AppliedField.SIM_TIME_S]), int(r[AppliedField.SIDE]),
                          float(r[AppliedField.VOLTS_APPLIED])) for r in applied
                         if r[AppliedField.ACCEPTED]]
         else:
             commands = [((log - offset) / 1e9, side, v) for log, side, v in raw_commands]
+        note = ""
+        if scene is None:
+            sim_scene = replay.replay_scene(recording, dict(overrides or {}))
+        else:
+            sim_scene, note = _own_with_scene(mcap_path, replay.replay_scene(recording), scene,
+                                              overrides, len(commands))
     else:
         if scene is None:
             raise FitError(f"{mcap_path}: not a recording of mcdea-sim (no '{METADATA_NAME}' "
@@ -376,13 +396,58 @@ def read_measurements(path: str | Path, scene: str | Path | None = None,
             keep &= inside
         order = np.argsort(t[keep], kind="stable")
         readings.append((t[keep][order], value[keep][order]))
+    sensor = sim_scene.sensor
     result = Measurements(Path(path), sim_scene, period, t0, initial, readings, good_commands,
                           "mcdea_sim" if ours else "foreign", time_base, skipped,
-                          {role: topic for role, topic in found.items() if topic})
+                          {role: topic for role, topic in found.items() if topic},
+                          note if ours else "",
+                          ours or sensor.noise_std > 0 or sensor.resolution > 0)
     if result.n_readings == 0:
         raise FitError(f"{mcap_path}: no usable readings (all {skipped['nonfinite_readings']} "
                        f"not finite, {skipped['outside_window']} outside --window)")
     return result
+
+
+def _own_with_scene(mcap_path: Path, recorded: Scene, scene: str | Path,
+                    overrides: Mapping[str, Any] | None, n_commands: int) -> tuple[Scene, str]:
+    """``--scene`` with a recording of ours: the scene's device and effect
+    parameters replace the recorded ones; the recording keeps its drive,
+    commands, integrator, sensor and initial state. Returns the scene to
+    simulate and one line saying what was replaced; a scene with other
+    effects is refused (it is another model than the one that made the
+    readings)."""
+    given = scenes.load(scene)
+    if set(given.effect_names()) != set(recorded.effect_names()):
+        raise FitError(f"--scene {scene}: {mcap_path} is a recording of mcdea-sim made with the "
+                       f"effects {', '.join(recorded.effect_names())}; scene {given.name} has "
+                       f"{', '.join(given.effect_names())}: --scene replaces only the device and "
+                       "effect parameters of a recording of ours; choose a scene with the same "
+                       "effects, or leave out --scene to fit the recorded scene")
+    data = copy.deepcopy(dict(recorded.source))
+    data["device"] = dict(given.source.get("device") or {})
+    data["effects"] = {e.name: dict((given.source.get("effects") or {}).get(e.name) or {})
+                       if isinstance(given.source.get("effects"), Mapping) else {}
+                       for e in recorded.effects}
+    for key, value in (overrides or {}).items():
+        scenes.apply_override(data, key, value)
+    merged = scenes.from_mapping(data)
+    changed = []
+    blocks = [("device", recorded.device, merged.device)] + [
+        (f"effects.{a.name}", a.params, next(b for b in merged.effects if b.name == a.name).params)
+        for a in recorded.effects]
+    for section, old, new in blocks:
+        for f in dataclasses.fields(old):
+            before, after = getattr(old, f.name), getattr(new, f.name)
+            if before != after:
+                changed.append(f"{section}.{f.name} {before:g} -> {after:g}"
+                               if isinstance(before, float) and isinstance(after, float)
+                               else f"{section}.{f.name} {before!r} -> {after!r}")
+    what = "; ".join(changed) if changed else "no value differs"
+    kept = (f"the recording's drive, {n_commands} commands, integrator "
+            f"{recorded.integrator.label()} and sensor are kept")
+    note = (f"{mcap_path} is a recording of mcdea-sim (scene {recorded.name}): --scene "
+            f"{given.name} replaces its device and effect parameters ({what}); {kept}")
+    return merged, note
 
 
 def _commanded_scene(scene: str | Path, overrides: Mapping[str, Any] | None) -> Scene:
@@ -467,20 +532,22 @@ def parse_bounds(items: Sequence[str] | None, keys: Sequence[str], start: Sequen
             low, high = (float(x) for x in span.split(":"))
         except ValueError:
             raise FitError(f"--bounds {item!r}: expected KEY=LO:HI (two numbers)") from None
+        if not (math.isfinite(low) and math.isfinite(high)):
+            raise FitError(f"--bounds {item!r}: LO and HI must be finite numbers")
         if not low < high:
             raise FitError(f"--bounds {item!r}: LO must be below HI")
         i = list(keys).index(key)
         if low < allowed[i][0] or high > allowed[i][1]:
             raise FitError(f"--bounds {item!r}: the scene allows {key} only within "
-                           f"{allowed[i][0]:g}:{allowed[i][1]:g}")
+                           f"{range_text(*allowed[i])}")
         lo[i], hi[i] = low, high
     for key, s, a, b in zip(keys, start, lo, hi):
         if s == 0.0:
             raise FitError(f"--params {key}: the start value is 0; parameters are scaled by "
                            "their start, give a non-zero one with --set")
         if not a < s < b:
-            raise FitError(f"--bounds {key}={a:g}:{b:g} exclude the start value {s:g} "
-                           f"(change the start with --set {key}=...)")
+            raise FitError(f"--bounds {key}={range_text(a, b)[1:-1].replace(', ', ':')} exclude "
+                           f"the start value {s:g} (change the start with --set {key}=...)")
     return lo, hi
 
 
@@ -500,15 +567,48 @@ class FitResult:
     evaluations: int             # ensemble calls
     message: str
     extra: dict = dataclasses.field(default_factory=dict)
+    converged: bool = True       # the optimizer's own criterion (not: evaluations ran out)
+    at_bound: list[str] = dataclasses.field(default_factory=list)   # keys ended at a bound
+    lower: np.ndarray | None = None
+    upper: np.ndarray | None = None
+    #: what the fit found wrong with itself: (kind, one-line reason), kinds of
+    #: :data:`mcdea_sim.status.KINDS`; empty when the fit fitted
+    problems: list[tuple[str, str]] = dataclasses.field(default_factory=list)
+
+    @property
+    def fitted_ok(self) -> bool:
+        return not self.problems
 
     def as_dict(self) -> dict:
-        return {"parameters": {k: {"start": float(s), "fitted": float(f), "stderr": float(e),
-                                   "relative_change": float(f / s - 1.0)}
-                               for k, s, f, e in zip(self.keys, self.start, self.fitted, self.stderr)},
+        """Everything, as plain data (non-finite numbers stay: write it with
+        :func:`mcdea_sim.status.dumps`, which makes them null with
+        :meth:`null_reasons`)."""
+        return {"converged": self.converged,
+                "parameters": {k: {"start": float(s), "fitted": float(f), "stderr": float(e),
+                                   "relative_change": float(f / s - 1.0),
+                                   "at_bound": k in self.at_bound,
+                                   "bounds": ([float(self.lower[i]), float(self.upper[i])]
+                                              if self.lower is not None else None)}
+                               for i, (k, s, f, e) in enumerate(zip(self.keys, self.start,
+                                                                    self.fitted, self.stderr))},
                 "correlation": [[float(c) for c in row] for row in self.correlation],
                 "rms_before": self.rms_before, "rms_after": self.rms_after,
                 "residuals": self.n_residuals, "runs": self.runs,
-                "evaluations": self.evaluations, "message": self.message, **self.extra}
+                "evaluations": self.evaluations, "message": self.message,
+                "problems": [{"kind": k, "message": m} for k, m in self.problems], **self.extra}
+
+    def null_reasons(self) -> dict[str, str]:
+        """Why a value of :meth:`as_dict` that is not finite is null (by its JSON path)."""
+        reasons = {}
+        for i, key in enumerate(self.keys):
+            if not math.isfinite(self.stderr[i]):
+                reasons[f"parameters.{key}.stderr"] = (
+                    "not finite: the data do not determine this parameter (J^T J is singular)")
+            for j in range(len(self.keys)):
+                reasons[f"correlation[{i}][{j}]"] = "not finite: a standard error is zero or not finite"
+        for when in ("before", "after"):
+            reasons[f"max_relative_error_{when}"] = "a peak is missing from the sweep"
+        return reasons
 
 
 class _Problem:
@@ -568,11 +668,10 @@ class _Problem:
                                 method="trf", x_scale=1.0, max_nfev=max_evaluations)
         except ValueError as exc:
             raise FitError(f"the fit could not run: {exc}") from exc
-        if res.status <= 0:
-            raise FitError(f"the fit did not converge after {self.evaluations} evaluations "
-                           f"({self.runs} runs): {res.message}; narrow --bounds, shorten "
-                           "--window or start closer with --set")
+        if res.status < 0:
+            raise FitError(f"the fit could not run: {res.message}")
         r, jac = self.evaluate(res.x)
+        self.final_residual = r
         fitted = self.theta(res.x)
         m, p = len(r), len(self.keys)
         dof = max(m - p, 1)
@@ -585,9 +684,29 @@ class _Problem:
         stderr = np.sqrt(np.abs(np.diag(cov)))
         with np.errstate(invalid="ignore", divide="ignore"):
             corr = cov / np.outer(stderr, stderr)
-        return FitResult(self.keys, self.start.copy(), fitted, stderr, corr,
-                         float(np.sqrt(np.mean(r0 ** 2))), float(np.sqrt(np.mean(r ** 2))),
-                         m, self.runs, self.evaluations, str(res.message))
+        lower, upper = np.minimum(lo, hi) * self.start, np.maximum(lo, hi) * self.start
+        at_bound = [k for k, f, a, b, active in zip(self.keys, fitted, lower, upper, res.active_mask)
+                    if active != 0 or min(f - a, b - f) <= AT_BOUND * abs(b - a)]
+        result = FitResult(self.keys, self.start.copy(), fitted, stderr, corr,
+                           float(np.sqrt(np.mean(r0 ** 2))), float(np.sqrt(np.mean(r ** 2))),
+                           m, self.runs, self.evaluations, str(res.message),
+                           converged=res.status > 0, at_bound=at_bound, lower=lower, upper=upper)
+        if not result.converged:
+            result.problems.append(("not_converged", (
+                f"the fit did not converge: {res.message} after {self.evaluations} evaluations "
+                f"({self.runs} runs); narrow --bounds, shorten --window or start closer with --set")))
+        for k in at_bound:
+            i = self.keys.index(k)
+            side = "lower" if fitted[i] - lower[i] <= upper[i] - fitted[i] else "upper"
+            result.problems.append(("at_bound", (
+                f"{k} ended at its {side} bound {fitted[i]:.6g} (bounds {lower[i]:.6g}:"
+                f"{upper[i]:.6g}): the best value may lie outside; widen --bounds {k}=LO:HI")))
+        for k, e in zip(self.keys, stderr):
+            if not math.isfinite(e):
+                result.problems.append(("stderr_not_finite", (
+                    f"{k}: the standard error is not finite: the data do not determine it "
+                    "(fit fewer parameters or data that excite it)")))
+        return result
 
 
 def simulate_lanes(data: Measurements, lane_scenes: Sequence[Scene],
@@ -691,12 +810,52 @@ def fit(data: Measurements, keys: Sequence[str], bounds: Sequence[str] | None = 
     result = problem.solve(lower, upper, max_evaluations)
     result.rms_before *= 1e-6
     result.rms_after *= 1e-6
+    allowed, basis = residual_allowed(data, problem.final_residual * 1e-6)
+    if not result.rms_after <= allowed:
+        result.problems.append(("residual_too_large", (
+            f"the residual RMS {result.rms_after:.4g} m is above what the data allow, "
+            f"{allowed:.4g} m ({basis}): the model does not explain the readings")))
     result.extra = {"recording": str(data.path), "source": data.source,
                     "scene": data.scene.name, "time_base": data.time_base,
                     "sample_period_s": data.sample_period, "commands": len(data.commands),
                     "readings": data.n_readings, "skipped": data.skipped, "topics": data.topics,
-                    "rms_unit": "m"}
+                    "rms_unit": "m", "rms_allowed": allowed, "rms_allowed_basis": basis}
+    if data.note:
+        result.extra["scene_replaced"] = data.note
     return result
+
+
+def residual_allowed(data: Measurements, residual: np.ndarray) -> tuple[float, str]:
+    """The largest residual RMS (m) of a fit that explains ``data``, and what
+    it rests on. Where the sensor's noise and resolution are known:
+    :data:`NOISE_FACTOR` times the reading error (noise, resolution step /
+    sqrt(12), float32 rounding of the Range message). Elsewhere the reading
+    error is estimated from ``residual`` (m, side I then side II, in time
+    order): RMS of successive differences / sqrt(2), white noise's RMS; and
+    the residual must also be below :data:`SIGNAL_FRACTION` of the readings'
+    RMS about their mean."""
+    values = np.concatenate([v for _, v in data.readings if len(v)])
+    rounding = float(np.sqrt(np.mean(np.spacing(np.abs(values).astype(np.float32))
+                                     .astype(float) ** 2) / 12.0))
+    if data.noise_known:
+        sensor = data.scene.sensor
+        error = math.sqrt(sensor.noise_std ** 2 + sensor.resolution ** 2 / 12.0 + rounding ** 2)
+        return NOISE_FACTOR * error, (f"{NOISE_FACTOR:g} x the reading error {error:.3g} m: noise "
+                                      f"{sensor.noise_std:g} m, resolution {sensor.resolution:g} m, "
+                                      "float32 rounding")
+    signal = float(np.sqrt(np.mean(np.concatenate(
+        [(v - np.mean(v)) ** 2 for _, v in data.readings if len(v)]))))
+    steps, start = [], 0
+    for t, _ in data.readings:
+        part = residual[start:start + len(t)]
+        start += len(t)
+        if len(part) > 1:
+            steps.append(np.diff(part))
+    noise = float(np.sqrt(np.mean(np.concatenate(steps) ** 2) / 2.0)) if steps else math.inf
+    allowed = min(max(NOISE_FACTOR * noise, NOISE_FACTOR * rounding), SIGNAL_FRACTION * signal)
+    return allowed, (f"the sensor's noise is not stated: {NOISE_FACTOR:g} x the reading noise "
+                     f"{noise:.3g} m estimated from the residual's successive differences, at "
+                     f"most {SIGNAL_FRACTION:g} x the readings' RMS {signal:.3g} m about their mean")
 
 
 def _unique(keys: Sequence[str]) -> list[str]:
@@ -781,12 +940,24 @@ def fit_peaks(scene: Scene, keys: Sequence[str], targets: Sequence[float] = PAPE
         result.runs += 2
     errors = [[None if p is None else p / t - 1.0 for p, t in zip(row, targets)]
               for row in (before, after)]
+    missing = [f"{h}/{m}" for (h, m), p in zip(PEAK_KINDS, after) if p is None]
+    if missing:
+        result.problems.append(("peak_missing", f"the fitted sweep has no {', '.join(missing)} peak"))
+    # what the peaks allow: each is read to about a window of the sweep (uniform: w / sqrt(12))
+    resolution = min(1.0, max(0.1, 0.5 / SWEEP_RATE)) * SWEEP_RATE / math.sqrt(12.0)
+    allowed = NOISE_FACTOR * float(np.sqrt(np.mean((resolution / targets) ** 2)))
+    if not missing and not result.rms_after <= allowed:
+        result.problems.append(("residual_too_large", (
+            f"the RMS peak error {100 * result.rms_after:.3g} % is above what the peaks allow, "
+            f"{100 * allowed:.3g} % ({NOISE_FACTOR:g} x their resolution, a sweep window of "
+            f"{resolution * math.sqrt(12.0):g} Hz): no parameter values in the bounds put the "
+            "peaks on the targets")))
     result.extra = {"scene": scene.name, "target_peaks_hz": [float(t) for t in targets],
                     "peak_kinds": [f"{h}/{m}" for h, m in PEAK_KINDS],
                     "peaks_before_hz": before, "peaks_after_hz": after,
                     "max_relative_error_before": _worst(errors[0]),
                     "max_relative_error_after": _worst(errors[1]),
-                    "rms_unit": "relative", "trials": seen}
+                    "rms_unit": "relative", "rms_allowed": allowed, "trials": seen}
     return result
 
 
@@ -819,6 +990,11 @@ def format_report(result: FitResult) -> str:
     lines.append(f"residual RMS {result.rms_before:.4g}{unit} before, {result.rms_after:.4g}{unit} "
                  f"after; {result.n_residuals} residuals, {result.runs} runs in "
                  f"{result.evaluations} evaluations")
+    allowed = x.get("rms_allowed")
+    verdict = "fitted" if result.fitted_ok else "NOT FITTED (warnings on stderr)"
+    lines.append(f"{verdict}: optimizer {'converged' if result.converged else 'did not converge'} "
+                 f"({result.message})" + (f"; residual allowed {allowed:.4g}{unit}"
+                                          if allowed is not None else ""))
     if "peaks_after_hz" in x:
         for label, key, worst in (("before", "peaks_before_hz", "max_relative_error_before"),
                                   ("after", "peaks_after_hz", "max_relative_error_after")):

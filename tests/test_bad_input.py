@@ -12,6 +12,7 @@ import copy
 import dataclasses
 import itertools
 import math
+import os
 from pathlib import Path
 
 import numpy as np
@@ -502,26 +503,30 @@ def test_no_static_equilibrium_is_one_line_naming_the_parameters(capsys, monkeyp
 
 def test_run_streams_long_runs(tmp_path):
     """A valid 10^7 s run (the largest) starts streaming, not allocating:
-    its peak memory after 15 s is that of a short run."""
+    after 20 s of stepping its peak memory is that of a short run. (Its CSV,
+    3.5 TB, is refused for want of disk space: tests/test_cli_matrix.py; the
+    summary run streams the same chunks.)"""
     import subprocess
     import sys
     import time
     proc = subprocess.Popen([sys.executable, "-m", "mcdea_sim.cli", "run", "paper_case_a",
-                             "--duration", "1e7", "--out", str(tmp_path / "long.csv")],
+                             "--duration", "1e7"],
                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    ticks = os.sysconf("SC_CLK_TCK")
     try:
-        written = 0
-        deadline = time.monotonic() + 120
-        while time.monotonic() < deadline and written < 2_000_000:
+        cpu = 0.0
+        deadline = time.monotonic() + 180
+        while time.monotonic() < deadline and cpu < 20.0:
             time.sleep(0.5)
             assert proc.poll() is None, proc.stderr.read()
-            written = (tmp_path / "long.csv").stat().st_size if (tmp_path / "long.csv").exists() else 0
+            fields = Path(f"/proc/{proc.pid}/stat").read_text().rsplit(")", 1)[1].split()
+            cpu = (int(fields[11]) + int(fields[12])) / ticks      # utime + stime
         status = Path(f"/proc/{proc.pid}/status").read_text()
     finally:
         proc.kill()
         proc.wait()
     peak_kb = int(next(line for line in status.splitlines() if line.startswith("VmHWM")).split()[1])
-    assert written >= 2_000_000          # the CSV grows while it runs
+    assert cpu >= 20.0                   # it ran (startup is a few s of it)
     assert peak_kb < 600_000, peak_kb    # 1e10 samples held would be 570 GB
 
 

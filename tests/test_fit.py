@@ -14,10 +14,15 @@ import fit_data as fd
 import numpy as np
 import pytest
 
-from mcdea_sim import cli, experiments, fit, scenes
+from mcdea_sim import cli, experiments, fit, scenes, status
 from mcdea_sim.recording import Recorder, read, record_run, resimulate
 
 NOISE, RESOLUTION = 3e-6, 2e-6
+
+
+def _refuse(constant):
+    """parse_constant of a strict JSON parser: NaN and Infinity are not JSON."""
+    raise ValueError(f"not strict JSON: {constant}")
 GAP_VISC = {"device.gap": 1.2e-3, "effects.viscosity.eta": 450.0}
 GAP_MASS = {"device.gap": 1.25e-3, "device.mass": 1.45e-3}
 
@@ -209,12 +214,21 @@ def test_default_bounds_stay_inside_what_the_scene_allows():
     assert lo[1] == pytest.approx(0.45e-3) and hi[1] == pytest.approx(4.05e-3)
 
 
-def test_a_fit_that_does_not_converge_is_an_error(tmp_path):
+def test_a_fit_that_does_not_converge_says_so(tmp_path):
+    """One evaluation allowed: the optimizer stops on its evaluation count,
+    not its convergence test; the result says so (converged false, the
+    reason), where the same fit given its evaluations converges and fits."""
     path = tmp_path / "rig.mcap"
     _noisy_bag(path, GAP_VISC)
     data = fit.read_measurements(path, scene="paper_case_a")
-    with pytest.raises(fit.FitError, match="did not converge"):
-        fit.fit(data, list(GAP_VISC), max_evaluations=1)
+    stopped = fit.fit(data, list(GAP_VISC), max_evaluations=1)
+    assert not stopped.converged and not stopped.fitted_ok
+    assert [k for k, _ in stopped.problems][0] == "not_converged"
+    assert "did not converge" in stopped.problems[0][1]
+    report = json.loads(status.dumps(stopped.as_dict()), parse_constant=_refuse)
+    assert report["converged"] is False and report["problems"][0]["kind"] == "not_converged"
+    done = fit.fit(data, list(GAP_VISC))
+    assert done.converged and done.fitted_ok, done.problems
 
 
 def test_peaks_mode_recovers_the_gap_of_a_sweep():
@@ -231,3 +245,93 @@ def test_peaks_mode_recovers_the_gap_of_a_sweep():
     assert abs(result.fitted[0] / truth - 1) < 0.01, result.as_dict()
     assert result.extra["max_relative_error_after"] < 0.002
     assert result.extra["max_relative_error_before"] > result.extra["max_relative_error_after"]
+
+
+# ---- --scene with a recording of ours; fits that do not fit -------------------------------
+def _cli(capsys, argv):
+    """``mcdea-sim`` in this process: (exit code, stdout, stderr lines)."""
+    capsys.readouterr()
+    code = cli.main([str(a) for a in argv])
+    captured = capsys.readouterr()
+    return code, captured.out, captured.err.strip().splitlines()
+
+
+@pytest.mark.parametrize("recorded, overrides, truth", [
+    ("paper_case_a", ["--set", "device.gap=0.0012"], 1.2e-3),     # the scene it was made from
+    ("paper_case_d", ["--set", "device.gap=0.00125"], 1.25e-3),   # another drive, same device
+], ids=["case-a-as-a", "case-d-as-a"])
+def test_scene_with_our_recording_keeps_its_drive(tmp_path, capsys, recorded, overrides, truth):
+    """``fit --scene`` on a recording of ours: the scene's device and effect
+    values replace the recorded ones (the start of the fit), the recording
+    keeps its drive (a cosine, no commands), integrator and sensor, and the
+    fit finds the recorded gap from the scene's 1.35 mm (float32 readings:
+    to 1e-5). Before, the drive was replaced by 0 V: 1.3348 mm "fitted" for
+    case (a) with the residual unchanged, 1.107 mm for case (d)."""
+    path = tmp_path / "x.mcap"
+    assert _cli(capsys, ["run", recorded, "--duration", "0.5", *overrides, "--record", path])[0] == 0
+    data = fit.read_measurements(path, scene="paper_case_a")
+    import yaml
+    assert yaml.safe_load(read(path).info["scene_yaml"])["device"]["gap"] == truth
+    assert data.scene.drive == scenes.load(recorded).drive and len(data.commands) == 0
+    assert data.scene.integrator == scenes.load(recorded).integrator
+    assert data.scene.device.gap == 1.35e-3          # the scene's value: the start of the fit
+    code, out, err = _cli(capsys, ["fit", path, "--params", "device.gap", "--scene", "paper_case_a",
+                                   "--json"])
+    assert code == 0, err
+    assert len(err) == 1 and "--scene paper_case_a replaces its device and effect parameters" in err[0]
+    assert f"device.gap {truth:g} -> 0.00135" in err[0] and "0 commands" in err[0], err
+    report = json.loads(out, parse_constant=_refuse)
+    gap = report["parameters"]["device.gap"]
+    assert abs(gap["fitted"] / truth - 1) < 1e-5, gap
+    assert report["converged"] is True and report["status"]["ok"] is True
+    assert report["rms_after"] < 0.01 * report["rms_before"]
+
+
+def test_scene_with_other_effects_is_refused_for_our_recording(tmp_path, capsys):
+    """A scene with another set of effects is another model than the one
+    that made the readings: refused in one line, nothing fitted."""
+    path = tmp_path / "x.mcap"
+    assert _cli(capsys, ["run", "paper_case_a", "--duration", "0.1", "--record", path])[0] == 0
+    code, out, err = _cli(capsys, ["fit", path, "--params", "device.gap", "--scene",
+                                   "hard/breakdown", "--json"])
+    assert code == 2 and out == "" and len(err) == 1, err
+    assert "--scene replaces only the device and effect parameters" in err[0]
+    assert "breakdown" in err[0]
+
+
+def test_a_fit_on_pure_noise_says_it_did_not_fit(tmp_path, capsys):
+    """Readings that are laser noise around the standoff, nothing the device
+    did: the fit does not explain them, and says so: exit code 3, each
+    problem one warning line, the JSON (strict: no NaN or Infinity) with
+    "converged" and the problems."""
+    rng = np.random.default_rng(3)
+    t = np.arange(1, 1001) * 1e-3
+    noise = [0.030 + 5e-6 * rng.standard_normal(len(t)) for _ in range(2)]
+    path = tmp_path / "noise.mcap"
+    fd.write_foreign_bag(path, [t, t], noise, fd.STEP_COMMANDS)
+    code, out, err = _cli(capsys, ["fit", path, "--scene", "paper_case_a", "--params",
+                                   "device.gap,effects.viscosity.eta", "--json"])
+    report = json.loads(out, parse_constant=_refuse)
+    assert code == 3, err
+    kinds = {p["kind"] for p in report["status"]["problems"]}
+    assert kinds and kinds <= set(status.KINDS), kinds
+    assert "residual_too_large" in kinds, report["status"]
+    assert "converged" in report and report["status"]["ok"] is False
+    assert len(err) == len(report["status"]["problems"])
+    assert all(line.startswith("mcdea-sim fit: warning: ") for line in err), err
+
+
+def test_stiff_damping_recording_fitted_as_case_a_says_it_did_not_fit(tmp_path, capsys):
+    """A hard/stiff_damping recording (viscosity 5.5 MPa s) fitted as
+    paper_case_a (550 Pa s, default bounds up to 1650): the viscosity ends at
+    its bound with the residual far above the float32 rounding the
+    recording allows; both are problems, exit code 3."""
+    path = tmp_path / "stiff.mcap"
+    assert _cli(capsys, ["run", "hard/stiff_damping", "--duration", "0.2", "--record", path])[0] == 0
+    code, out, err = _cli(capsys, ["fit", path, "--scene", "paper_case_a", "--params",
+                                   "effects.viscosity.eta", "--json"])
+    report = json.loads(out, parse_constant=_refuse)
+    kinds = [p["kind"] for p in report["status"]["problems"]]
+    assert code == 3 and "at_bound" in kinds and "residual_too_large" in kinds, (kinds, err)
+    assert report["parameters"]["effects.viscosity.eta"]["at_bound"] is True
+    assert err[0].startswith("mcdea-sim fit: ") and "eta 5.5e+06 -> 550" in err[0], err

@@ -290,15 +290,17 @@ def test_failure_to_converge_is_reported_and_the_branch_kept(monkeypatch, capsys
     monkeypatch.setattr(orbits, "corrector", stubborn)
     code = cli.main(["orbits", "paper_case_a", "--from", "80", "--to", "90", "--json"])
     captured = capsys.readouterr()
-    assert code == 0
+    assert code == 3        # a branch that stopped early: not all of the result asked for
     report = json.loads(captured.out)
     assert report["branches"][0]["points"]
     assert max(p["param"] for p in report["branches"][0]["points"]) <= 82.0
     (failure,) = report["failures"]
     assert "corrector did not converge (test)" in failure["reason"]
     assert 81.0 < failure["param"] <= 82.5
+    assert report["status"]["ok"] is False
+    assert [p["kind"] for p in report["status"]["problems"]] == ["branch_stopped"]
     assert "Traceback" not in captured.err
-    assert "stopped at drive.freq = " in captured.err
+    assert "mcdea-sim orbits: warning: branch 0 stopped at drive.freq = " in captured.err
 
 
 @pytest.mark.parametrize("argv, needle", [
@@ -447,4 +449,5 @@ def test_follow_in_the_command_line_and_a_bad_second_parameter(capsys):
     code = cli.main(["orbits", "paper_case_b", "--from", "84", "--to", "87", "--follow", "fold",
                      "--param2", "drive.I.nonsense", "--to2", "0"])
     assert code == 2
-    assert "numeric fields are" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert "numeric fields are" in err and err.startswith("mcdea-sim: error: --param2 drive.I.nonsense")
