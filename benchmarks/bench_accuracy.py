@@ -31,7 +31,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import json
 import math
 import statistics
 import sys
@@ -42,7 +41,7 @@ from pathlib import Path
 import numpy as np
 from scipy.integrate import solve_ivp
 
-from mcdea_sim import analysis, experiments, scenes
+from mcdea_sim import analysis, experiments, scenes, status
 from mcdea_sim.integrators import IntegratorSpec
 from mcdea_sim.params import ConfigError
 from mcdea_sim.scenes import Scene
@@ -911,7 +910,7 @@ def main(argv: Sequence[str] | None = None, prog: str | None = None) -> int:
     if args.plot:
         plot(result, args.plot)
     if args.json:
-        print(json.dumps(result, indent=2, default=float))
+        print(status.dumps(result))   # strict JSON: a failed reference is null, not Infinity
     else:
         print(format_table(result))
     return 0

@@ -688,7 +688,7 @@ def probe_scheduler(address: str, timeout: float = CONNECT_TIMEOUT_S) -> None:
     except ValueError:
         raise ConfigError(f"--scheduler {address}: not a scheduler address (tcp://HOST:PORT)") from None
     except (OSError, TimeoutError, CommClosedError) as exc:
-        raise ConfigError(f"--scheduler {address}: no Dask scheduler answered within {timeout:g} s "
+        raise ConfigError(f"--scheduler {address}: no scheduler answered within {timeout:g} s "
                           f"({type(exc).__name__})") from None
     except Exception as exc:  # noqa: BLE001 - whatever a non-Dask peer makes the protocol raise
         raise ConfigError(f"--scheduler {address}: the peer is not a Dask scheduler "

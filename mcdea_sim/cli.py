@@ -481,8 +481,9 @@ def cmd_orbits(args) -> int:
                           "higher frequency")
     draw_sweeps = args.sweep_rate > 0 and args.param == "drive.freq" and (args.plot or args.rerun)
     if draw_sweeps:
-        experiments.check_sweep(min(args.p_from, args.p_to), max(args.p_from, args.p_to),
-                                args.sweep_rate, ORBITS_SWEEP_SAMPLE_RATE)
+        experiments.check_sample_budget(abs(args.p_to - args.p_from) / args.sweep_rate,
+                                        ORBITS_SWEEP_SAMPLE_RATE, "a brute-force sweep under the "
+                                        "branches", "--sweep-rate/--from/--to")
     plot = Output("--plot", args.plot, (".png",), args.force, PLOT_BYTES) if args.plot else None
     rrd = (Output("--rerun", args.rerun, (".rrd",), args.force,
                   ORBITS_RRD_BYTES_PER_POINT * args.max_points * 4) if args.rerun else None)
@@ -688,8 +689,10 @@ def add_fit_parser(sub) -> None:
     p.add_argument("recording", nargs="?", help="NAME.mcap or a bag directory (not with --target-peaks)")
     p.add_argument("--params", required=True, metavar="KEY[,KEY...]",
                    help="scene fields to fit, e.g. device.gap,effects.viscosity.eta")
-    p.add_argument("--scene", help="scene of the device (required for a recording not made by "
-                                   "mcdea-sim; its drive is replaced by the commands)")
+    p.add_argument("--scene", help="scene of the device: required for a recording not made by "
+                                   "mcdea-sim (its drive is replaced by the commands); for one of "
+                                   "ours it replaces only the device and effect values, keeping the "
+                                   "recorded drive, commands, integrator and sensor")
     p.add_argument("--set", action="append", metavar="KEY=VALUE",
                    help="change a scene field (also the start value of a fitted one)")
     p.add_argument("--bounds", action="append", metavar="KEY=LO:HI",
@@ -871,7 +874,10 @@ def main(argv: list[str] | None = None) -> int:
         return args.func(args)
     except ConfigError as exc:
         print(f"mcdea-sim: error: {exc}", file=sys.stderr)
-        return 2
+        return status.EXIT_REFUSED
+    except KeyboardInterrupt:      # outputs being written were removed on the way out
+        print("\nmcdea-sim: interrupted", file=sys.stderr)
+        return status.EXIT_INTERRUPTED
 
 
 if __name__ == "__main__":

@@ -267,8 +267,15 @@ def _library_read(mcap_path: Path, wanted: Mapping[str, str]):
                           for r in rows], dtype=np.int64)
         readings.append((log, stamp, np.array([r[1].range for r in rows], dtype=float)))
     applied_topic = _match_topic(APPLIED_TOPIC, available, False)
-    applied = np.array([list(msg.data) for _, _, msg in by_topic.get(applied_topic or "", [])],
-                       dtype=float).reshape(-1, 5)
+    rows = by_topic.get(applied_topic or "", [])
+    width = len(APPLIED_FIELDS)
+    for name, _, msg in rows:
+        if name != "std_msgs/msg/Float64MultiArray" or len(msg.data) != width:
+            what = name if name != "std_msgs/msg/Float64MultiArray" else f"{len(msg.data)} values"
+            raise FitError(f"{mcap_path}: topic {applied_topic} has {what}; it must carry "
+                           f"std_msgs/msg/Float64MultiArray of {width} values "
+                           f"({', '.join(APPLIED_FIELDS)})")
+    applied = np.array([list(msg.data) for _, _, msg in rows], dtype=float).reshape(-1, width)
     commands = [(log_ns, side, float(msg.data))
                 for side, role in enumerate(("membrane_I", "membrane_II"))
                 for log_ns, msg in decoded(role, FLOAT64_TYPE)]

@@ -223,7 +223,7 @@ def test_a_fit_that_does_not_converge_says_so(tmp_path):
     data = fit.read_measurements(path, scene="paper_case_a")
     stopped = fit.fit(data, list(GAP_VISC), max_evaluations=1)
     assert not stopped.converged and not stopped.fitted_ok
-    assert [k for k, _ in stopped.problems][0] == "not_converged"
+    assert stopped.problems[0][0] == "not_converged"
     assert "did not converge" in stopped.problems[0][1]
     report = json.loads(status.dumps(stopped.as_dict()), parse_constant=_refuse)
     assert report["converged"] is False and report["problems"][0]["kind"] == "not_converged"
@@ -335,3 +335,54 @@ def test_stiff_damping_recording_fitted_as_case_a_says_it_did_not_fit(tmp_path, 
     assert code == 3 and "at_bound" in kinds and "residual_too_large" in kinds, (kinds, err)
     assert report["parameters"]["effects.viscosity.eta"]["at_bound"] is True
     assert err[0].startswith("mcdea-sim fit: ") and "eta 5.5e+06 -> 550" in err[0], err
+
+
+MULTIARRAY_DEF = """std_msgs/MultiArrayLayout layout
+float64[] data
+================================================================================
+MSG: std_msgs/MultiArrayLayout
+std_msgs/MultiArrayDimension[] dim
+uint32 data_offset
+================================================================================
+MSG: std_msgs/MultiArrayDimension
+string label
+uint32 size
+uint32 stride
+"""
+
+
+def _range_message(t_ns: int) -> dict:
+    return {"header": {"stamp": {"sec": t_ns // 10**9, "nanosec": t_ns % 10**9}, "frame_id": "x"},
+            "radiation_type": 1, "field_of_view": 0.0, "min_range": 0.0, "max_range": 1.0,
+            "range": 0.03}
+
+
+@pytest.mark.parametrize("topic, schema, named", [
+    ("/laser_II/range", "std_msgs/msg/Float64", "laser_II needs sensor_msgs/msg/Range"),
+    ("/membrane_I/voltage", "sensor_msgs/msg/Range", "membrane_I needs std_msgs/msg/Float64"),
+    ("/mcdea/applied_command", "std_msgs/msg/Float64", "must carry std_msgs/msg/Float64MultiArray"),
+    ("/mcdea/applied_command", "std_msgs/msg/Float64MultiArray", "has 3 values"),
+])
+def test_a_topic_of_another_type_is_one_line(tmp_path, capsys, topic, schema, named):
+    """A bag (mcap_ros2's writer) whose device topic carries another message
+    type than ours: one line naming the topic, exit code 2."""
+    from mcap_ros2.writer import Writer
+    path = tmp_path / "wrong.mcap"
+    with open(path, "wb") as f:
+        writer = Writer(f)
+        range_schema = writer.register_msgdef("sensor_msgs/msg/Range", fd.RANGE_DEF)
+        definition = {"std_msgs/msg/Float64": fd.FLOAT64_DEF, "sensor_msgs/msg/Range": fd.RANGE_DEF,
+                      "std_msgs/msg/Float64MultiArray": MULTIARRAY_DEF}[schema]
+        other = writer.register_msgdef(schema, definition)
+        value = {"std_msgs/msg/Float64": lambda t: {"data": 1.0},
+                 "sensor_msgs/msg/Range": _range_message,
+                 "std_msgs/msg/Float64MultiArray": lambda t: {"layout": {"dim": [], "data_offset": 0},
+                                                              "data": [1.0, 2.0, 3.0]}}[schema]
+        for i in range(50):
+            t = 1_700_000_000_000_000_000 + i * 1_000_000
+            writer.write_message("/laser_I/range", range_schema, _range_message(t), log_time=t,
+                                 publish_time=t)
+            writer.write_message(topic, other, value(t), log_time=t, publish_time=t)
+        writer.finish()
+    code, _, err = _cli(capsys, ["fit", path, "--scene", "paper_case_a", "--params", "device.gap"])
+    assert code == 2 and len(err) == 1 and named in err[0] and topic in err[0], err

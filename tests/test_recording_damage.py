@@ -430,10 +430,10 @@ def test_fuzzed_recordings_never_crash_a_reader(small, tmp_path, capsys, flips, 
 
 
 # ---- run --record on a full disk -------------------------------------------------------------------
-def test_run_record_on_a_full_disk_exits_2_with_one_line(tmp_path):
+def test_run_record_on_a_full_disk_is_refused_before_the_run(tmp_path):
     """A 12 MB tmpfs in a private mount namespace (skipped where that cannot be mounted):
-    room for the first chunk and its Message Index (up to 16 MB of records, about 8 MB
-    on disk), not for the 8 s run."""
+    the 8 s run at 40 kHz would write about 32 MB (outputs.BYTES_PER_SAMPLE): refused in
+    one line before the run, nothing written (not the run's --out either)."""
     mnt, out = tmp_path / "small", tmp_path / "copied"
     mnt.mkdir()
     out.mkdir()
@@ -451,8 +451,32 @@ def test_run_record_on_a_full_disk_exits_2_with_one_line(tmp_path):
                           text=True, env=os.environ.copy(), check=False, timeout=600)
     assert proc.returncode == 2, proc.stderr
     lines = proc.stderr.strip().splitlines()
-    assert len(lines) == 1 and "No space left on device" in lines[0], proc.stderr
-    assert (out / "run.npz").is_file()           # the run's other output is written
-    recording = read(out / "run.mcap")           # closed with what fitted
-    assert recording.complete and recording.reading_span[0][2] > 10_000
-    assert compare(recording).identical
+    assert len(lines) == 1 and "to write and" in lines[0] and "free on" in lines[0], proc.stderr
+    assert list(out.iterdir()) == []              # nothing run, nothing written
+
+
+def _file_size_limit(limit: int):
+    """preexec_fn: writes past ``limit`` bytes fail with EFBIG (the disk
+    filling up while the command writes, for any user)."""
+    def apply():
+        import resource
+        import signal
+        signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
+        resource.setrlimit(resource.RLIMIT_FSIZE, (limit, limit))
+    return apply
+
+
+@pytest.mark.parametrize("target", ["run.mcap", "bag"])
+def test_run_record_that_fails_while_writing_leaves_nothing(tmp_path, target):
+    """The space check passes, then writing fails (a 2 MB file size limit: a
+    disk that fills up meanwhile): one line, exit code 2, and neither the
+    recording nor a part of it is left."""
+    proc = subprocess.run([sys.executable, "-m", "mcdea_sim.cli", "run", "paper_case_a",
+                           "--duration", "8", "--set", "run.sample_rate=40000",
+                           "--record", str(tmp_path / target)],
+                          capture_output=True, text=True, check=False, timeout=600,
+                          preexec_fn=_file_size_limit(2_000_000))
+    assert proc.returncode == 2, proc.stderr
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and "writing failed (File too large); nothing written" in lines[0], lines
+    assert list(tmp_path.iterdir()) == []

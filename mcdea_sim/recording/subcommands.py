@@ -128,6 +128,9 @@ def cmd_replay(args) -> int:
     if args.out and not args.compare:   # checked before the re-simulation, not after it
         out = Output("--out", args.out, SAMPLE_SUFFIXES, args.force)
     recording = read(args.bag)
+    if out is not None:     # room for the replayed samples, before the re-simulation
+        check_space("--out", args.out, sample_output_size(
+            out.path.suffix, max([span[2] for span in recording.reading_span] or [0])))
     overrides = _overrides(args.set)
     summary = _describe(recording)
     code = 0
@@ -139,7 +142,6 @@ def cmd_replay(args) -> int:
         code = 0 if within else 1
     elif out is not None:
         _, _, samples = resimulate(recording, overrides)
-        check_space("--out", args.out, sample_output_size(out.path.suffix, len(samples)))
         with out.writing() as tmp:
             write_samples(tmp, samples)
         summary["replayed_samples"] = len(samples)
