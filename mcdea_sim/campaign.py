@@ -724,7 +724,12 @@ def run(campaign: Campaign, out: str | Path, *, scheduler: str | None = None,
         client = own_client
     try:
         if not resume:
-            create_store(campaign, out)
+            try:
+                create_store(campaign, out)
+            except BaseException:     # a store half made (disk full) is no store: not kept
+                from .outputs import remove
+                remove(Path(out))
+                raise
         store = Store(out)
         pending = store.pending()
         total = campaign.size

@@ -823,6 +823,11 @@ def cmd_campaign(args) -> int:
         print(f"\nmcdea-sim: interrupted; the chunks finished are in {where['out']}: "
               "the same command again computes the rest", file=sys.stderr)
         return status.EXIT_INTERRUPTED
+    except OSError as exc:         # the store's disk filled up (its chunks are written whole)
+        kept = ("the chunks finished are kept: free some space and run the same command again "
+                "to compute the rest" if Path(where["out"]).exists() else "nothing written")
+        raise ConfigError(f"--out {where['out']}: writing failed ({exc.strerror or exc}); "
+                          f"{kept}") from None
     if rrd is not None:
         from .viz import campaign_view
         with rrd.writing(RRD_FAILURES) as tmp:

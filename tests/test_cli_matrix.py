@@ -460,3 +460,25 @@ def test_the_exit_code_table_of_the_docs_is_the_code():
     assert codes == set(status.EXIT_CODES), codes
     kinds = {r.strip("`") for r in rows if r.startswith("`")}
     assert set(status.KINDS) <= kinds, set(status.KINDS) - kinds
+
+
+def test_a_campaign_whose_store_cannot_be_written_is_one_line(tmp_path):
+    """The store's disk fills up as the store is made (a 2 kB file size
+    limit; its consolidated metadata is 8 kB): one line, exit code 2, and
+    the half-made store removed. (Later, each chunk file is written whole:
+    the chunks finished stay, the same command again computes the rest.)"""
+    def apply():
+        import resource
+        import signal
+        signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
+        resource.setrlimit(resource.RLIMIT_FSIZE, (2_000, 2_000))
+    out = tmp_path / "c.zarr"
+    proc = subprocess.run([sys.executable, "-m", "mcdea_sim.cli", "campaign", "paper_case_b",
+                           "--grid", "drive.freq=20:140:4", "--workers", "0", "--settle", "0.05",
+                           "--window", "0.05", "--out", str(out)],
+                          capture_output=True, text=True, check=False, timeout=300,
+                          preexec_fn=apply)
+    lines = proc.stderr.strip().splitlines()
+    assert proc.returncode == 2, proc.stderr
+    assert len(lines) == 1 and "writing failed (File too large); nothing written" in lines[0], lines
+    assert _entries(tmp_path) == []
