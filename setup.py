@@ -62,7 +62,10 @@ setup(
             "colcon-core",
             "colcon-ros",
             "ruff",
+            "pytest-repeat",   # the README's --count N for a flaky-test hunt
         ],
+        # the documentation site: mkdocs build --strict (the test command builds it)
+        "docs": ["mkdocs>=1.6", "mkdocs-material>=9.5", "mkdocstrings[python]>=0.26"],
     },
     zip_safe=True,
     maintainer="MCDEA simulator maintainers",
