@@ -1,10 +1,12 @@
 #!/usr/bin/env bash
 # Refresh the pinned list requirements/lock.txt from setup.py (requirements
 # and every extra) and requirements/tools.in, for CPython 3.11 on x86_64 Linux.
-#   bash scripts/lock.sh              # newest versions that fit, wheels only
-#   bash scripts/lock.sh --upgrade-package numba   # one package newer, the rest kept
-# Run it when setup.py's requirements change or to take newer releases on
-# purpose, then run bash scripts/test.sh on a fresh clone before committing.
+#   bash scripts/lock.sh                           # keep today's pins, add what setup.py gained
+#   bash scripts/lock.sh --upgrade-package numba   # one package to its newest, the rest kept
+#   bash scripts/lock.sh --upgrade                 # every package to its newest
+# Always wheels only (but requirements/source-builds.txt). Run it when
+# setup.py's requirements change or to take newer releases on purpose, then
+# run bash scripts/test.sh in a fresh clone before committing the lock.
 # The resolver is uv (pinned below), run from a throwaway environment.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -27,6 +29,8 @@ compile() {
 # over), until the set of names stops changing.
 args=()
 names=""
+# uv keeps the versions of an existing output file unless told to upgrade
+[ -f "$LOCK" ] && cp "$LOCK" "$LOCK.new"
 for _ in 1 2 3 4; do
   compile "${args[@]}" "$@" -o "$LOCK.new"
   new=$(grep -oE '^[A-Za-z0-9._-]+' "$LOCK.new" | sort -u)

@@ -28,7 +28,7 @@ PIP=(.venv/bin/python -m pip install --quiet --disable-pip-version-check --const
 # the package pip could not install, from its own messages (for the one-line summary)
 failed_package() {
   grep -oE "(requirement|distribution found for|Failed to build|Failed building wheel for|building wheel for) [A-Za-z0-9._-]+" "$LOG" \
-    | awk '{print $NF}' | head -1
+    | awk '{print $NF}' | head -1 || true
 }
 install() {  # install REQUIRED|OPTIONAL WHAT-IT-IS-FOR PACKAGES...
   local kind=$1 purpose=$2
