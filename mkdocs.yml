@@ -1,0 +1,44 @@
+site_name: MCDEA device simulator
+site_description: >-
+  A ROS 2 simulator of a magnetically coupled dielectric elastomer actuator,
+  with a pure-Python physics core that reproduces the published nonlinear dynamics.
+docs_dir: docs
+site_dir: site
+strict: true
+theme:
+  name: material
+  features:
+    - navigation.sections
+    - content.code.copy
+markdown_extensions:
+  - admonition
+  - attr_list
+  - tables
+  - toc:
+      permalink: true
+  - pymdownx.superfences
+hooks:
+  - scripts/mkdocs_hooks.py
+plugins:
+  - search
+  - mkdocstrings:
+      default_handler: python
+      handlers:
+        python:
+          options:
+            show_source: false
+            docstring_style: numpy
+            show_root_heading: true
+            members_order: source
+validation:
+  omitted_files: warn
+  absolute_links: warn
+  unrecognized_links: warn
+  anchors: warn
+nav:
+  - Home: index.md
+  - The model: model.md
+  - Fitting and calibration: calibration.md
+  - Reference:
+      - Command line: reference/cli.md
+      - Scene files: reference/scene-fields.md
