@@ -39,6 +39,7 @@ nav:
   - Home: index.md
   - The model: model.md
   - Fitting and calibration: calibration.md
+  - "Results, limits and outputs": cli.md
   - Reference:
       - Command line: reference/cli.md
       - Scene files: reference/scene-fields.md

@@ -187,13 +187,18 @@ def cmd_run_each(args, scene, duration) -> int:
             np.savez(tmp, **{name: stacked[:, :, i] for i, name in enumerate(SAMPLE_COLUMNS)},
                      **{f"lane_{k}": np.array([lane[k] for lane in lanes]) for k in lanes[0]})
     summaries = []
-    result_status = status.Status("run")
+    first: dict[str, tuple[int, str]] = {}       # problem kind -> (lanes with it, the first's message)
     for lane, sim, samples in zip(lanes, ensemble.lanes, results):
         stats = SampleStats()
         stats.add(samples)
         summary = _summary(scene, sim, stats, {"overrides": lane})
         where = "lane " + ", ".join(f"{k}={v}" for k, v in lane.items())
-        status.guard_status(result_status, sim.events, sim.failed_steps, summary["finite"], where)
+        lane_status = status.guard_status(status.Status("run"), sim.events, sim.failed_steps,
+                                          summary["finite"], where)
+        summary["status"] = lane_status.as_dict()
+        for p in lane_status.problems:
+            count, message = first.get(p.kind, (0, p.message))
+            first[p.kind] = (count + 1, message)
         half = samples.data[len(samples) // 2:, 1:3]
         if len(half):
             with np.errstate(all="ignore"):
@@ -201,6 +206,9 @@ def cmd_run_each(args, scene, duration) -> int:
                     "I": float(np.nanmax(half[:, 0]) - np.nanmin(half[:, 0])) / 2,
                     "II": float(np.nanmax(half[:, 1]) - np.nanmin(half[:, 1])) / 2}
         summaries.append(summary)
+    result_status = status.Status("run")     # one line per kind of problem, however many lanes
+    for kind, (count, message) in first.items():
+        result_status.add(kind, f"{count} of {len(lanes)} lanes; the first: {message}")
     if args.json:
         print(status.dumps({"scene": scene.name, "lanes": summaries,
                             "status": result_status.as_dict()}))
@@ -473,6 +481,8 @@ def cmd_orbits(args) -> int:
         except ConfigError as exc:
             raise _as_param2(exc) from None
         _orbit_value(space, args.param2, args.to2, "--to2")
+        if args.to2 == space.value(args.param2):
+            raise ConfigError(f"--to2 = {args.to2!r}: equals the start value of {args.param2}")
     # budgets before work: the shooting's steps per period, the brute-force sweeps' samples
     steps = orbits._steps_per_period(space, args.param, (args.p_from, args.p_to), {})
     if steps > MAX_STEPS_PER_PERIOD:
@@ -481,9 +491,11 @@ def cmd_orbits(args) -> int:
                           "higher frequency")
     draw_sweeps = args.sweep_rate > 0 and args.param == "drive.freq" and (args.plot or args.rerun)
     if draw_sweeps:
-        experiments.check_sample_budget(abs(args.p_to - args.p_from) / args.sweep_rate,
-                                        ORBITS_SWEEP_SAMPLE_RATE, "a brute-force sweep under the "
-                                        "branches", "--sweep-rate/--from/--to")
+        try:
+            experiments.check_sweep(args.p_from, args.p_to, args.sweep_rate, ORBITS_SWEEP_SAMPLE_RATE)
+        except ConfigError as exc:
+            raise ConfigError(f"--sweep-rate {args.sweep_rate:g}: the brute-force sweeps drawn "
+                              f"under the branches: {exc} (--sweep-rate 0 draws none)") from None
     plot = Output("--plot", args.plot, (".png",), args.force, PLOT_BYTES) if args.plot else None
     rrd = (Output("--rerun", args.rerun, (".rrd",), args.force,
                   ORBITS_RRD_BYTES_PER_POINT * args.max_points * 4) if args.rerun else None)
