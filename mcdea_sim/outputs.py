@@ -27,6 +27,9 @@ SAMPLE_SUFFIXES = (".csv", ".npz")
 BYTES_PER_SAMPLE = {".csv": 175, ".npz": 60, ".rrd": 300, ".mcap": 100}
 #: fixed part of an output's estimated size, bytes (headers, notes, spectra, a figure)
 BYTES_FIXED = 2 << 20
+#: outputs whose writer may not report a failed write (Rerun's file sink logs
+#: some and goes on): a file system left full after writing one counts as a failure
+UNREPORTED_WRITERS = (".rrd",)
 
 
 def write_samples(path: Path, samples) -> None:
@@ -107,7 +110,7 @@ class Output:
         try:
             if not tmp.exists():
                 raise ConfigError(f"{self.option} {self.path}: the writer wrote nothing")
-            if full(tmp.parent):
+            if self.path.suffix in UNREPORTED_WRITERS and full(tmp.parent):
                 raise OSError(28, "No space left on device")
             os.replace(tmp, self.path)
         except OSError as exc:
@@ -120,7 +123,7 @@ class Output:
     def failed(self, exc: BaseException) -> ConfigError:
         """The one-line error of a write that failed with ``exc``."""
         reason = exc.strerror if isinstance(exc, OSError) and exc.strerror else str(exc)
-        if full(self.path.parent):
+        if full(self.path.parent) and "No space" not in reason:
             reason += "; the file system is full"
         return ConfigError(f"{self.option} {self.path}: writing failed ({reason}); nothing written")
 
