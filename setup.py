@@ -1,8 +1,8 @@
 """ament_python package ``mcdea_ros``: the pure-Python core ``mcdea_sim`` and
 the ROS 2 layer ``mcdea_ros``. ``colcon build`` installs the executables
-under ``lib/mcdea_ros`` (where ``ros2 run`` looks) and the scenes and
-config under ``share/mcdea_ros``; ``pip install -e .`` gives the same
-console scripts in a virtual environment."""
+under ``lib/mcdea_ros`` (where ``ros2 run`` looks) and the scenes, config,
+launch files and URDF under ``share/mcdea_ros``; ``pip install -e .``
+gives the same console scripts in a virtual environment."""
 
 from glob import glob
 
@@ -20,6 +20,8 @@ setup(
         (f"share/{PACKAGE}/scenes", glob("scenes/*.yaml")),
         (f"share/{PACKAGE}/scenes/hard", glob("scenes/hard/*.yaml")),
         (f"share/{PACKAGE}/config", glob("config/*.yaml")),
+        (f"share/{PACKAGE}/launch", glob("launch/*.launch.py")),
+        (f"share/{PACKAGE}/urdf", glob("urdf/*.urdf")),
     ],
     python_requires=">=3.10",
     # The core's requirements. ROS comes from the ROS install (colcon) or the
@@ -41,6 +43,12 @@ setup(
             "ros-sensor-msgs",
             "ros-diagnostic-msgs",
             "ros-rosgraph-msgs",
+            # the node's services (~/reset, ~/pause, ~/step) and its managed
+            # variant; the same releases as std_msgs (5.5) and rclpy's
+            # rcl_interfaces (2.3)
+            "ros-std-srvs",
+            "ros-lifecycle-msgs",
+            "ros-rcl-interfaces",
         ],
         "figures": ["matplotlib>=3.7"],
         # `mcdea-sim campaign`: Dask distributed runs the points, results are
@@ -73,6 +81,7 @@ setup(
         "console_scripts": [
             "mcdea-sim = mcdea_sim.cli:main",
             "mcdea_sim_node = mcdea_ros.sim_node:main",
+            "mcdea_sim_lifecycle_node = mcdea_ros.lifecycle_node:main",
             "mcdea_drive_node = mcdea_ros.drive_node:main",
             "mcdea_amplitude_controller = mcdea_ros.amplitude_controller:main",
             "mcdea_replay_node = mcdea_ros.replay_node:main",

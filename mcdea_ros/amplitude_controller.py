@@ -92,7 +92,9 @@ class AmplitudeController(Node):
         self.cmd_pub = ri.publisher(self, interface.COMMANDS[SIDES.index(drive)])
         self.amp_pub = ri.publisher(self, interface.CONTROLLER_AMPLITUDE)
         self.ac_pub = ri.publisher(self, interface.CONTROLLER_AC)
-        ri.subscription(self, interface.READINGS[self.measure_side], self._on_range)
+        # REP 2003: a consumer of sensor data subscribes best effort
+        ri.subscription(self, interface.READINGS[self.measure_side], self._on_range,
+                        interface.READING_SUBSCRIPTION_QOS)
         self.cmd = Float64()
         self.timer = self.create_timer(1.0 / rate, self._tick)   # on the ROS clock
         self.get_logger().info(f"holding the amplitude of magnet {measure} at {target * 1e3:g} mm "

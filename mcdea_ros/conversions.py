@@ -3,7 +3,8 @@
 Readings: a :class:`mcdea_sim.simulator.Samples` chunk becomes
 ``sensor_msgs/Range`` messages through :mod:`mcdea_sim.sensor`
 (``range_I = standoff - d_I``, ``range_II = standoff + d_II``; REP 117
--Inf/+Inf/NaN for too close/too far/invalid), and back again for
+-Inf/+Inf/NaN for too close/too far/invalid; ``variance`` the sensor's
+noise and quantisation), and back again for
 controllers. Times: seconds <-> ``builtin_interfaces/Time``. Commands:
 ``std_msgs/Float64`` volts -> float.
 """
@@ -15,11 +16,16 @@ import math
 
 import numpy as np
 from builtin_interfaces.msg import Time
-from rclpy.serialization import serialize_message
+from rclpy.serialization import deserialize_message, serialize_message
 from sensor_msgs.msg import Range
 
 from mcdea_sim.recording import cdr
-from mcdea_sim.sensor import LaserParams, displacement_to_range, range_to_displacement
+from mcdea_sim.sensor import (
+    LaserParams,
+    displacement_to_range,
+    range_to_displacement,
+    reading_variance,
+)
 from mcdea_sim.simulator import Samples
 
 #: sample column of the displacement of magnet I and II (see mcdea_sim.model.SAMPLE_COLUMNS)
@@ -54,6 +60,7 @@ def range_template(sensor: LaserParams, frame_id: str) -> Range:
     msg.field_of_view = float(sensor.field_of_view)
     msg.min_range = float(sensor.min_range)
     msg.max_range = float(sensor.max_range)
+    msg.variance = float(reading_variance(sensor))
     return msg
 
 
@@ -81,7 +88,7 @@ class RangeSerializer:
 
     def __init__(self, sensor: LaserParams, frame_id: str) -> None:
         self.template = cdr.range_template(frame_id, sensor.field_of_view, sensor.min_range,
-                                           sensor.max_range)
+                                           sensor.max_range, reading_variance(sensor))
         self.size = self.template.dtype.itemsize
         self.message = range_template(sensor, frame_id)
 
@@ -90,11 +97,16 @@ class RangeSerializer:
         return cdr.range_payloads(self.template, stamps_ns, readings).tobytes()
 
     def self_check(self) -> bool:
-        """Whether the packed bytes equal what rclpy serializes for the same message."""
+        """Whether rclpy reads the packed bytes as the same message it
+        serializes itself (compared as messages: rclpy leaves its padding
+        bytes uninitialised, so the bytes may differ there)."""
         stamp, reading = 1_500_000_123, 0.025
         expected = fill_range(copy.deepcopy(self.message), reading, stamp)
         try:
-            return serialize_message(expected) == self.pack(np.array([stamp]), np.array([reading]))
+            # through rclpy's own bytes, so both sides carry float32 values
+            expected = deserialize_message(serialize_message(expected), Range)
+            packed = self.pack(np.array([stamp]), np.array([reading]))
+            return len(packed) == self.size and deserialize_message(packed, Range) == expected
         except Exception:  # noqa: BLE001 - any failure means: do not use the fast path
             return False
 

@@ -1,8 +1,9 @@
 """The device node's ``/diagnostics`` status: its level, message and values.
 
 :func:`health` decides the level and the one-line message from the node's
-state (the worst condition wins, in this order: slips, another publisher
-on our topics, a latched fault, no ``/clock`` yet, a failed recording);
+state (the worst condition wins, in this order: paused or inactive (OK),
+recent slips, another publisher on our topics, a latched fault, no
+``/clock`` yet, a failed recording);
 :func:`device_status` builds the ``diagnostic_msgs/DiagnosticStatus``.
 """
 
@@ -12,24 +13,34 @@ from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
 
 
 def health(*, slips: int, slipped_time: float, other_publishers: dict[str, list[str]],
-           faults, started: bool, recorder=None) -> tuple[bytes, str]:
+           faults, started: bool, recorder=None, recent_slips: int | None = None,
+           halted: str | None = None) -> tuple[bytes, str]:
     """``(level, message)`` of the device node.
 
-    ``other_publishers``: topic -> publisher names (ours included) where
-    there is more than one; ``faults``: latched breakdown per membrane;
-    ``started``: the simulation has a time origin (sim_time: a /clock came);
-    ``recorder``: the :class:`mcdea_sim.recording.Recorder` or None."""
+    ``slips``, ``slipped_time``: since the start; ``recent_slips``: how many
+    of them are recent (see ``SimNode.diagnostics``; None: all of them):
+    only recent slips are a WARN, so the level clears once the node keeps up
+    again; ``other_publishers``: topic -> publisher names (ours included)
+    where there is more than one; ``faults``: latched breakdown per
+    membrane; ``started``: the simulation has a time origin (sim_time: a
+    /clock came); ``recorder``: the :class:`mcdea_sim.recording.Recorder` or
+    None; ``halted``: why simulation time stands still (``paused``,
+    ``inactive``), or None."""
     level, message = DiagnosticStatus.OK, "running"
-    if slips:
+    if halted:
+        message = halted
+    recent = slips if recent_slips is None else recent_slips
+    if recent:
         level, message = DiagnosticStatus.WARN, (
-            f"cannot keep up with the clock: {slips} slips, {slipped_time:.3f} s skipped")
+            f"cannot keep up with the clock: {recent} recent slips ({slips} in all, "
+            f"{slipped_time:.3f} s skipped)")
     if other_publishers:
         level, message = DiagnosticStatus.WARN, (
             "another publisher on our topics: " + ", ".join(
                 f"{topic} ({len(names)} publishers)" for topic, names in other_publishers.items()))
     if any(faults):
         level, message = DiagnosticStatus.ERROR, "breakdown fault latched"
-    if not started:
+    if not started and not halted:
         level, message = DiagnosticStatus.WARN, "waiting for /clock"
     if recorder is not None and recorder.error is not None:
         level, message = DiagnosticStatus.ERROR, (

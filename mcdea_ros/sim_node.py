@@ -3,9 +3,13 @@
 Voltage commands in (``membrane_I/voltage``, ``membrane_II/voltage``,
 ``std_msgs/Float64``, V), laser readings out (``laser_I/range``,
 ``laser_II/range``, ``sensor_msgs/Range``, one per sample, stamped with the
-sample's simulation time), ``/diagnostics`` at about 1 Hz and, in free-run
-mode, ``/clock``. All topic names except ``/diagnostics`` and ``/clock`` are
-relative, so a namespace puts several devices side by side.
+sample's simulation time), the voltage each membrane holds
+(``membrane_I/applied_voltage``, ``membrane_II/applied_voltage``, when it
+changes), ``/diagnostics`` at about 1 Hz and, in free-run mode, ``/clock``.
+All topic names except ``/diagnostics`` and ``/clock`` are relative, so a
+namespace puts several devices side by side. Services ``~/reset``,
+``~/pause`` and ``~/step``; the parameters in ``LIVE_PARAMETERS`` change
+while it runs (the names and types: :mod:`mcdea_sim.interface`).
 
 The node only wires ROS to the core: the device, the integration, the drive
 signals and the sensor model are :mod:`mcdea_sim`. Each tick it works out
@@ -30,10 +34,17 @@ Clock modes (parameter ``clock_mode``):
 ``free_run``
     own simulated time, as fast as possible (``real_time_factor: 0``) or at
     ``real_time_factor`` times the wall clock; publishes ``/clock``.
+    ``use_sim_time:=true`` contradicts it and is refused at start-up.
 
 Stamps are ``origin + t`` where ``t`` is the sample's simulation time and
 ``origin`` is the ROS time when simulation started (wall clock in realtime,
-the first ``/clock`` in sim_time, 0 in free_run).
+the first ``/clock`` in sim_time, 0 in free_run); ``/diagnostics`` is stamped
+on the same timeline. A pause (``~/pause``, or a managed node made
+inactive) stops simulation time; when it goes on, the origin moves by the
+time it stood (realtime, sim_time), so the stamps are on the clock again.
+
+The device logic is :class:`DeviceNode`, on a plain node here
+(:class:`SimNode`) and on a lifecycle node in :mod:`mcdea_ros.lifecycle_node`.
 """
 
 from __future__ import annotations
@@ -41,6 +52,7 @@ from __future__ import annotations
 import copy
 import dataclasses
 import functools
+import math
 import sys
 import threading
 import time
@@ -49,15 +61,20 @@ from pathlib import Path
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from rclpy.clock import Clock, ClockType
+from rclpy.lifecycle import LifecyclePublisher
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from rclpy.publisher import Publisher
+from rclpy.subscription import Subscription
 from rosgraph_msgs.msg import Clock as ClockMsg
 from std_msgs.msg import Float64
 
 from mcdea_sim import interface, pacing, scenes
 from mcdea_sim.integrators import METHODS
 from mcdea_sim.params import ConfigError
+from mcdea_sim.signals import Constant
 from mcdea_sim.simulator import Samples, Simulator
 
 from . import conversions as conv
@@ -73,182 +90,100 @@ SIDES = interface.SIDES
 #: in realtime and sim_time an adaptive step is capped at this many publish
 #: periods (readings wait for the step that passes them)
 MAX_STEP_PERIODS = 0.25
-#: GIL switch interval of the node process, s (see SimNode.__init__)
+#: GIL switch interval of the node process, s (see DeviceNode.configure_device)
 GIL_SWITCH_INTERVAL = 0.0002
 #: throttle of repeated warnings, s
 WARN_THROTTLE = 2.0
+#: the shortest status line period, s (0 turns the line off): a line for a
+#: person to read; 1e-6 s gave 870 lines a second
+MIN_STATUS_PERIOD = 0.5
+#: a slip keeps the diagnostics at WARN for this long (wall s), then the level
+#: clears if no other slip came (the counters keep the totals)
+SLIP_WARN_HOLD = 2.0
+#: a step (``~/step``) advances in chunks of this much simulated time, s
+STEP_CHUNK = 0.05
+#: the parameters that change while the node runs (checked as at start-up);
+#: every other parameter is read-only
+LIVE_PARAMETERS = ("set", "noise_std", "resolution", "v_min", "v_max", "reject_margin",
+                   "safe_voltage", "command_timeout", "diagnostics_period", "status_period",
+                   "max_lag", "catchup_budget", "step_ticks")
+#: live parameters that change the scene (rebuilt from the scene file as read at start)
+SCENE_PARAMETERS = ("set", "noise_std", "resolution")
 
 SampleSink = Callable[[Samples], None]
 CommandSink = Callable[[int, float, float, "float | None", bool], None]
 
 
-class SimNode(Node):
-    """The device node (see the module docstring)."""
+class DeviceNode:
+    """The device (see the module docstring), mixed into a ``Node`` or a
+    ``LifecycleNode``. Its life in four steps, which the plain node runs
+    as one start-up and the managed node as lifecycle transitions:
 
-    def __init__(self, **kwargs) -> None:
-        super().__init__("mcdea_sim_node", **kwargs)
-        # what destroy_node closes, set first: a failure (or Ctrl-C) anywhere
-        # in the start-up closes what was opened so far and nothing else
+    :meth:`declare_device_parameters`
+        declare every parameter (with ranges and descriptions), settle
+        ``use_sim_time``, install the on-set-parameters callback;
+    :meth:`configure_device`
+        check the parameters, compile, create the publishers, subscriptions,
+        services, timers, recorder, live view and the loop thread (which
+        does not advance yet);
+    :meth:`activate_device` / :meth:`deactivate_device`
+        simulation time runs / stands still (nothing is lost: state, held
+        voltages, counters, recording);
+    :meth:`release_device`
+        stop the loop, close the recording and the live view, destroy what
+        configure created.
+    """
+
+    #: readings, applied voltages and /clock go through lifecycle publishers
+    MANAGED_PUBLISHERS = False
+
+    def _init_device(self) -> None:
+        """What release_device closes, set first: a failure (or Ctrl-C)
+        anywhere in the start-up closes what was opened so far and nothing else."""
         self._stop = threading.Event()
         self._loop_thread: threading.Thread | None = None
         self.recorder = None
         self.rerun_sink = None
-        try:
-            self._setup()
-        except BaseException:
-            self.destroy_node()
-            raise
-
-    def _setup(self) -> None:
-        p = self._declare_parameters()
-        self.clock_mode = p["clock_mode"]
-        if self.get_parameter("use_sim_time").value:
-            self.clock_mode = "sim_time"
-        if self.clock_mode == "sim_time" and not self.get_parameter("use_sim_time").value:
-            self.set_parameters([Parameter("use_sim_time", Parameter.Type.BOOL, True)])
-        self.real_time_factor = p["real_time_factor"] if self.clock_mode == "free_run" else 1.0
-
-        # ---- the core ----------------------------------------------------------
-        self.publish_rate = p["sensor_rate"]
-        internal = p["internal_rate"] or self.publish_rate
-        decimation = internal / self.publish_rate
-        if internal < self.publish_rate or abs(decimation - round(decimation)) > 1e-9:
-            raise ConfigError(f"internal_rate = {internal!r}: must be a whole multiple of "
-                              f"sensor_rate = {self.publish_rate!r} Hz (or 0: the sensor rate)")
-        self.internal_rate = float(internal)
-        self.decimation = round(decimation)
-        self.scene = load_scene(p)
-        if p["record_path"]:   # before the compile, not after it
-            check_record_path(p["record_path"])
-        spec = self.scene.integrator
-        self.step_bound = spec.max_step if spec.is_adaptive else spec.step   # s
-        self.sensor = self.scene.sensor
-        self.rng = np.random.default_rng(p["seed"])
-        self.get_logger().info(
-            f"scene {self.scene.name!r} ({', '.join(self.scene.effect_names())}), "
-            f"{self.scene.integrator.label()}, clock {self.clock_mode}, readings at "
-            f"{self.publish_rate:g} Hz, internal samples at {self.internal_rate:g} Hz; compiling...")
-        model = self.scene.model()
-        warm = self.scene.simulator(sample_period=1.0 / self.internal_rate, model=model)
-        warm.advance(0.002)   # compiles the kernels now, not on the first tick
-        self.sim: Simulator = self.scene.simulator(sample_period=1.0 / self.internal_rate, model=model)
-
-        # ---- extension points -------------------------------------------------
-        # Recording and live views attach here. Every sample the simulator
-        # produces at the internal rate (before decimation to the publish rate)
-        # is passed to each sink as a mcdea_sim.simulator.Samples chunk, in time
-        # order: sink(samples) -> None. Called on the executor thread; keep it fast.
-        self.sample_sinks: list[SampleSink] = []
-        # Every command that arrives, applied or not, and every command-timeout
-        # fallback (reported as volts_received = volts_applied = safe_voltage):
-        # sink(side, sim_time, volts_received, volts_applied | None, accepted) -> None,
-        # side 0 = I, 1 = II, sim_time in s of simulation time (where the
-        # command took effect, or would have).
-        self.command_sinks: list[CommandSink] = []
-
-        # ---- commands ---------------------------------------------------------
-        self.limits = CommandLimits(p["v_min"], p["v_max"], p["reject_margin"])
-        self.command_timeout = p["command_timeout"]
-        self.safe_voltage = min(max(p["safe_voltage"], self.limits.v_min), self.limits.v_max)
-        self.last_command_time = [0.0, 0.0]
-        self.held: list[float | None] = [None, None]   # None: the scene's drive
-        if not p["use_scene_drive"]:
-            self.held = [0.0, 0.0]
-        self.counts = {"commands_received": 0, "commands_accepted": 0, "commands_clamped": 0,
-                       "commands_rejected": 0, "command_timeouts": 0, "samples_published": 0,
-                       "loop_errors": 0}
-        self._waiting_for_clock = False
-        #: other publishers on our laser topics (another device in this namespace)
-        self.other_publishers: dict[str, list[str]] = {}
-        self._events_seen = 0
-
-        # ---- ROS interface ----------------------------------------------------
-        prefix = p["frame_prefix"]
-        self.range_pubs = [ri.publisher(self, topic) for topic in interface.READINGS]
-        self.frame_ids = [prefix + frame for frame in interface.FRAME_IDS]
-        self.range_serializers = [conv.RangeSerializer(self.sensor, f) for f in self.frame_ids]
-        self.serialized = all(rs.self_check() for rs in self.range_serializers)
-        if not self.serialized:
-            self.get_logger().warning("sensor_msgs/Range layout differs from the CDR packer: "
-                                      "publishing Python messages (slower)")
-        self.command_qos = dataclasses.replace(interface.COMMAND_QOS,
-                                               reliability=p["command_reliability"],
-                                               depth=p["command_depth"])
-        self.command_subs = [
-            ri.subscription(self, topic, lambda msg, side=k: self._on_command(side, msg),
-                            self.command_qos)
-            for k, topic in enumerate(interface.COMMANDS)]
-        self.diag_pub = ri.publisher(self, interface.DIAGNOSTICS)
-        self.clock_pub = None
-        if self.clock_mode == "free_run":
-            self.clock_pub = ri.publisher(self, interface.CLOCK)
-            self.clock_msg = ClockMsg()
-        self.steady = Clock(clock_type=ClockType.STEADY_TIME)
-        self.free_run_chunk = p["free_run_chunk"]
-        self.publish_period = 1.0 / self.publish_rate
-        #: the lock of simulation time to the clock: ticks, late ticks, slips,
-        #: the stamp origin (ROS time of simulation time 0)
-        self.pacer = pacing.Pacer(publish_period=self.publish_period,
-                                  sample_rate=self.internal_rate, step_bound=self.step_bound,
-                                  max_lag=p["max_lag"], catchup_budget=p["catchup_budget"])
-        # free run: /clock starts at 0, so a recording is logged from the wall-clock date
-        self.start_date_ns = time.time_ns()
-        if p["record_path"]:   # written by a background thread of mcdea_sim.recording, not via DDS
-            from mcdea_sim.recording import Recorder
-            self.recorder = Recorder(
-                p["record_path"], self.scene, self.sim, self.sensor, namespace=self.get_namespace(),
-                frame_ids=self.frame_ids,
-                reading_qos=interface.READINGS[0].qos, command_qos=self.command_qos,
-                source="node", stamp_origin=lambda: self.pacer.origin_ns,
-                log_time_origin=self._log_time_origin, on_error=self.get_logger().error,
-                # free run owes nothing to the wall clock: wait for the writer, lose nothing
-                wait_when_behind=self.clock_mode == "free_run")
-            self.sample_sinks.append(self.recorder.on_samples)
-            self.command_sinks.append(self.recorder.on_command)
-        if p["rerun_path"] or p["rerun_url"]:   # logged by a background thread of mcdea_sim.viz
-            from mcdea_sim.viz.live import RerunLiveSink
-            self.rerun_sink = RerunLiveSink(p["rerun_path"] or None, url=p["rerun_url"] or None)
-            self.sample_sinks.append(self.rerun_sink)
-            self.get_logger().info(f"Rerun live view: {p['rerun_path'] or ''} "
-                                   f"{self.rerun_sink.viewer_uri or p['rerun_url']}")
-        self._diag_rate = pacing.RateMeter(self.sim.t)
-        if self.clock_mode != "sim_time":
-            self._start(0 if self.clock_mode == "free_run" else self.get_clock().now().nanoseconds)
-        self._diag_rate.restart(time.monotonic(), self.sim.t)
-        self.diag_timer = self.create_timer(p["diagnostics_period"], self._publish_diagnostics,
-                                            clock=self.steady)
-        self._status_rate = pacing.RateMeter(self.sim.t)
-        #: smallest and largest d_I, d_II since the last status line, m
-        self._status_span: list[float] | None = None
-        if p["status_period"] > 0:
-            self._status_span = [np.inf, -np.inf, np.inf, -np.inf]
-            self.status_timer = self.create_timer(p["status_period"], self._log_status,
-                                                  clock=self.steady)
-        # The loop runs on its own thread, paced by time.sleep: an rclpy timer
-        # at 1 kHz costs several times more CPU in the executor, and its
-        # jitter shows as late ticks. Commands (executor thread) and the loop
-        # share the simulator under this lock.
         self.lock = threading.RLock()
-        self.tick_period = pacing.tick_period(self.publish_rate)
-        if self.clock_mode == "free_run" and self.real_time_factor == 0:
-            self.tick_period = 0.0
-        # A thread waiting for the GIL gets it only when the holder's switch
-        # interval (default 5 ms) ends: with the executor busy on 1 kHz commands
-        # that alone makes ticks late. Shorter intervals bound that wait.
-        sys.setswitchinterval(min(sys.getswitchinterval(), GIL_SWITCH_INTERVAL))
-        self._loop_thread = threading.Thread(target=self._loop, name="mcdea_sim_loop", daemon=True)
-        self._loop_thread.start()
-        self.get_logger().info("ready")
+        self.configured = False
+        self.active = False
+        self.paused = False
+        self.diag_timer = None
+        self.status_timer = None
+        self._endpoints: list[tuple[Callable, object]] = []   # (destroy function, entity)
+        self._parameter_names: tuple[str, ...] = ()
 
     # ---- parameters -------------------------------------------------------------
+    def declare_device_parameters(self) -> None:
+        """Declare the parameters; ``clock_mode:=sim_time`` sets
+        ``use_sim_time``, which is read-only from here on (the clock mode is
+        chosen at start-up); changes of the live parameters are checked by
+        :meth:`_on_set_parameters` from now on."""
+        p = self._declare_parameters()
+        self._parameter_names = tuple(p)
+        if p["clock_mode"] == "sim_time" and not self.get_parameter("use_sim_time").value:
+            self.set_parameters([Parameter("use_sim_time", Parameter.Type.BOOL, True)])
+        # rclpy's time source switches the node's clock inside its own
+        # on-set callback, before ours could refuse: read-only it is refused first
+        self.set_descriptor("use_sim_time", ParameterDescriptor(
+            type=Parameter.Type.BOOL.value,
+            description="the node's ROS time follows /clock; true selects clock_mode sim_time, "
+                        "contradicts free_run (set at start-up)", read_only=True))
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+
+    def current_parameters(self) -> dict:
+        """The device parameters' values now."""
+        return {name: self.get_parameter(name).value for name in self._parameter_names}
+
     def _declare_parameters(self) -> dict:
         d = functools.partial(declare, self)
+        live = functools.partial(declare, self, live=True)
         methods = ("",) + tuple(METHODS)
         return {
             "scene": d("scene", "paper_case_a", "shipped scene name or path to a scene YAML file"),
-            "set": d("set", "", "scene fields to override, 'key=value;key=value' (as mcdea-sim "
-                     "--set; e.g. device.gap=1.3e-3;effects.viscosity.eta=400); a new value "
-                     "costs no compile"),
+            "set": live("set", "", "scene fields to override, 'key=value;key=value' (as mcdea-sim "
+                        "--set; e.g. device.gap=1.3e-3;effects.viscosity.eta=400); a new value "
+                        "costs no compile; live: values of the same effects and integrator"),
             "use_scene_drive": d("use_scene_drive", False,
                               "keep the scene's drive signals until the first command on a membrane "
                               "(default: both membranes held at 0 V until commanded)"),
@@ -268,10 +203,10 @@ class SimNode(Node):
             "real_time_factor": d("real_time_factor", 0.0,
                                "free_run only: simulated seconds per wall second (0: as fast as "
                                "possible)", 0.0, 10000.0),
-            "command_timeout": d("command_timeout", 1.0,
-                              "no command on a membrane for this long (s of simulation time): its "
-                              "voltage goes to safe_voltage, warned once, counted; 0: never",
-                              0.0, 3600.0),
+            "command_timeout": live("command_timeout", 1.0,
+                                    "no command on a membrane for this long (s of simulation "
+                                    "time): its voltage goes to safe_voltage, warned once, "
+                                    "counted; 0: never", 0.0, 3600.0),
             "command_reliability": d("command_reliability", "reliable",
                                      "QoS reliability of the command subscriptions: reliable (a "
                                      "lost sample is repaired, after a flood as late as the "
@@ -280,45 +215,384 @@ class SimNode(Node):
                                      choices=interface.COMMAND_RELIABILITIES),
             "command_depth": d("command_depth", 10,
                                "QoS keep-last depth of the command subscriptions", 1, 10000),
-            "safe_voltage": d("safe_voltage", 0.0, "voltage applied on a command timeout, V",
-                           -10000.0, 10000.0),
-            "v_min": d("v_min", 0.0, "lowest accepted command, V (lower ones are clamped)",
-                    -10000.0, 10000.0),
-            "v_max": d("v_max", 5000.0, "highest accepted command, V (higher ones are clamped)",
-                    -10000.0, 10000.0),
-            "reject_margin": d("reject_margin", 1000.0,
-                            "commands further than this outside [v_min, v_max] are refused, V",
-                            0.0, 1.0e6),
-            "noise_std": d("noise_std", -1.0,
-                        "laser noise standard deviation, m (negative: the scene's sensor value)",
-                        -1.0, 1.0),
-            "resolution": d("resolution", -1.0,
-                         "laser resolution, m (negative: the scene's sensor value)", -1.0, 1.0),
+            "reading_reliability": d("reading_reliability", "reliable",
+                                     "QoS reliability of the laser readings: reliable (REP 2003: "
+                                     "reliable and best-effort subscribers both match) or "
+                                     "best_effort (only best-effort subscribers match)",
+                                     choices=interface.READING_RELIABILITIES),
+            "reading_depth": d("reading_depth", 0,
+                               "QoS keep-last depth of the laser readings; 0: the middleware's "
+                               "system default (REP 2003)", 0, 10000),
+            "safe_voltage": live("safe_voltage", 0.0, "voltage applied on a command timeout, V",
+                                 -10000.0, 10000.0),
+            "v_min": live("v_min", 0.0, "lowest accepted command, V (lower ones are clamped)",
+                          -10000.0, 10000.0),
+            "v_max": live("v_max", 5000.0, "highest accepted command, V (higher ones are clamped)",
+                          -10000.0, 10000.0),
+            "reject_margin": live("reject_margin", 1000.0,
+                                  "commands further than this outside [v_min, v_max] are refused, V",
+                                  0.0, 1.0e6),
+            "noise_std": live("noise_std", -1.0,
+                              "laser noise standard deviation, m (negative: the scene's sensor value)",
+                              -1.0, 1.0),
+            "resolution": live("resolution", -1.0,
+                               "laser resolution, m (negative: the scene's sensor value)", -1.0, 1.0),
             "seed": d("seed", 0, "seed of the sensor noise", 0, 2**31 - 1),
             "frame_prefix": d("frame_prefix", "", "prefix of the frame ids laser_I and laser_II"),
-            "diagnostics_period": d("diagnostics_period", 1.0, "period of /diagnostics, s (wall)",
-                                 0.05, 60.0),
-            "status_period": d("status_period", 0.0,
-                               "log a status line this often, s (wall): simulation time, "
-                               "real-time factor, readings, commands, displacements; 0: off",
-                               0.0, 3600.0),
-            "catchup_budget": d("catchup_budget", 0.02,
-                             "wall time one tick may spend catching up after a stall, s",
-                             0.0001, 1.0),
-            "max_lag": d("max_lag", 0.5,
-                      "behind the clock by more than this (s), the node skips ahead (a slip, "
-                      "counted) instead of drifting", 0.01, 60.0),
+            "diagnostics_period": live("diagnostics_period", 1.0,
+                                       "period of /diagnostics, s (wall)", 0.05, 60.0),
+            "status_period": live("status_period", 0.0,
+                                  "log a status line this often, s (wall): simulation time, "
+                                  f"real-time factor, readings, commands, displacements; 0: off, "
+                                  f"else at least {MIN_STATUS_PERIOD:g}", 0.0, 3600.0),
+            "catchup_budget": live("catchup_budget", 0.02,
+                                   "wall time one tick may spend catching up after a stall, s",
+                                   0.0001, 1.0),
+            "max_lag": live("max_lag", 0.5,
+                            "behind the clock by more than this (s), the node skips ahead (a slip, "
+                            "counted) instead of drifting", 0.01, 60.0),
             "free_run_chunk": d("free_run_chunk", 0.05,
                              "free_run as fast as possible: simulated time per advance call, s",
                              0.0001, 1.0),
+            "step_ticks": live("step_ticks", 1,
+                               "publish periods one ~/step call advances while paused", 1, 100000),
             "record_path": d("record_path", "",
                              "record every internal sample and command to a ROS 2 bag (NAME.mcap, "
                              "or a new bag directory NAME); empty: no recording"),
+            "record_overwrite": d("record_overwrite", False,
+                                  "replace an existing recording at record_path (NAME.mcap, or a "
+                                  "bag directory holding only a bag); false: refuse it"),
             "rerun_path": d("rerun_path", "", "live Rerun view saved to this .rrd file; empty: off"),
             "rerun_url": d("rerun_url", "",
                            "live Rerun view streamed to a viewer: rerun+http://HOST:PORT/proxy, or "
                            "serve / serve:PORT to host one on 127.0.0.1; empty: off"),
         }
+
+    def _on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:
+        """A change of live parameters, checked as at start-up: all applied or
+        none, refused with the reason (rclpy itself refuses a read-only one
+        and a value outside its range, naming it)."""
+        changed = {prm.name: prm.value for prm in params if prm.name in self._parameter_names}
+        if not changed:
+            return SetParametersResult(successful=True)
+        staged = {**self.current_parameters(), **changed}
+        try:
+            check_parameters(staged)
+            if not self.configured:   # a managed node before configure: it reads them then
+                return SetParametersResult(successful=True)
+            scene, model = self._scene_change(staged, changed)
+        except ConfigError as exc:
+            reason = " ".join(str(exc).split())
+            self.get_logger().warning(f"parameter change refused: {reason}")
+            return SetParametersResult(successful=False, reason=reason)
+        with self.lock:
+            self._apply_live(staged, changed, scene, model)
+        self.get_logger().info("parameters changed: " + ", ".join(
+            f"{k} = {v!r}" for k, v in changed.items()))
+        return SetParametersResult(successful=True)
+
+    def _scene_change(self, staged: dict, changed: dict):
+        """``(scene, model)`` a change of ``set``, ``noise_std`` or
+        ``resolution`` asks for (``(None, None)``: the scene stays; model
+        None: only the sensor changes), checked as at start-up and against
+        what the running device can take: the same effects and integrator
+        (another compiles kernels), no latched fault, no recording (a
+        recording holds the scene it started with)."""
+        if not any(name in changed for name in SCENE_PARAMETERS):
+            return None, None
+        scene = load_scene({**staged, "clock_mode": self.clock_mode}, base=self._file_scene)
+        old = self.scene
+        if scene.effect_names() != old.effect_names():
+            raise ConfigError(
+                f"set = {staged['set']!r}: the effects would be {', '.join(scene.effect_names())} "
+                f"instead of {', '.join(old.effect_names())}; other effects compile other "
+                "kernels: restart the node to change them")
+        if scene.integrator != old.integrator:
+            raise ConfigError(f"set = {staged['set']!r}: the integrator would be "
+                              f"{scene.integrator.label()} instead of {old.integrator.label()}; "
+                              "restart the node to change it")
+        physics = physics_key(scene) != physics_key(old)
+        sensor_recorded = dataclasses.replace(scene.sensor, noise_std=old.sensor.noise_std)
+        if self.recorder is not None and (physics or sensor_recorded != old.sensor):
+            raise ConfigError(f"{', '.join(changed)}: not while recording (the recording holds "
+                              "the scene and sensor it started with; only noise_std changes)")
+        if not physics:
+            return scene, None
+        if any(self.sim.faults()):
+            raise ConfigError(f"{', '.join(changed)}: a breakdown fault is latched; call ~/reset "
+                              "first")
+        model = scene.model()   # the same effects: the compiled code is shared
+        scene.equilibrium((0.0, 0.0), model)   # as at start-up: a device with no rest is refused
+        return scene, model
+
+    def _apply_live(self, staged: dict, changed: dict, scene, model) -> None:
+        """Apply checked live values (under the lock)."""
+        if scene is not None:
+            self._switch_scene(scene, model)
+        self.limits = CommandLimits(staged["v_min"], staged["v_max"], staged["reject_margin"])
+        self.safe_voltage = min(max(staged["safe_voltage"], self.limits.v_min), self.limits.v_max)
+        self.command_timeout = staged["command_timeout"]
+        self.pacer.max_lag = staged["max_lag"]
+        self.pacer.catchup_budget = staged["catchup_budget"]
+        self.step_ticks = staged["step_ticks"]
+        if "diagnostics_period" in changed:
+            self._start_diagnostics_timer(staged["diagnostics_period"])
+        if "status_period" in changed:
+            self._start_status_timer(staged["status_period"])
+        # a voltage held outside new limits goes to the nearest one now
+        for side, held in enumerate(self.held):
+            if held is not None:
+                applied = min(max(held, self.limits.v_min), self.limits.v_max)
+                if applied != held:
+                    self.get_logger().warning(
+                        f"membrane_{SIDES[side]}: held {held:g} V is outside the new limits "
+                        f"[{self.limits.v_min:g}, {self.limits.v_max:g}] V; now {applied:g} V")
+                    self._apply(side, held, applied, self._command_time())
+
+    def _switch_scene(self, scene: scenes.Scene, model) -> None:
+        """The running device takes ``scene``'s values: a new simulator of
+        the same effects from the current time and state (``model`` None:
+        only the sensor changes). Counters and events go on."""
+        old = self.sim
+        if model is not None:
+            signals = [scene.drive[k] if held is None else Constant(value=float(held))
+                       for k, held in enumerate(self.held)]
+            sim = Simulator(model, scene.integrator, signals, sample_period=old.sample_period,
+                            y0=old.y, t0=old.t)
+            sim.integrator.continue_samples(old.integrator)
+            sim.events, sim.event_counts = old.events, old.event_counts
+            sim.failed_steps, sim.resets = old.failed_steps, old.resets
+            self._steps_before += old.integrator.steps
+            self.sim = sim
+        self.scene = scene
+        if scene.sensor != self.sensor:
+            self._set_sensor(scene.sensor)
+
+    def _set_sensor(self, sensor) -> None:
+        self.sensor = sensor
+        self.range_serializers = [conv.RangeSerializer(sensor, f) for f in self.frame_ids]
+        self.serialized = all(rs.self_check() for rs in self.range_serializers)
+        if not self.serialized:
+            self.get_logger().warning("sensor_msgs/Range layout differs from the CDR packer: "
+                                      "publishing Python messages (slower)")
+
+    # ---- configure / activate / deactivate / release ------------------------------
+    def configure_device(self) -> None:
+        """Check, compile and create everything (see the class docstring);
+        raises ConfigError (one line) for a parameter or scene refused."""
+        p = self.current_parameters()
+        check_parameters(p)
+        use_sim_time = self.get_parameter("use_sim_time").value
+        self.clock_mode = resolve_clock_mode(p["clock_mode"], use_sim_time)
+        self.real_time_factor = p["real_time_factor"] if self.clock_mode == "free_run" else 1.0
+
+        # ---- the core ----------------------------------------------------------
+        self.publish_rate = p["sensor_rate"]
+        internal = p["internal_rate"] or self.publish_rate
+        decimation = internal / self.publish_rate
+        if internal < self.publish_rate or abs(decimation - round(decimation)) > 1e-9:
+            raise ConfigError(f"internal_rate = {internal!r}: must be a whole multiple of "
+                              f"sensor_rate = {self.publish_rate!r} Hz (or 0: the sensor rate)")
+        self.internal_rate = float(internal)
+        self.decimation = round(decimation)
+        #: the scene file as read at start: live changes of ``set`` apply to it
+        self._file_scene = scenes.load(p["scene"])
+        self.scene = load_scene({**p, "clock_mode": self.clock_mode}, base=self._file_scene)
+        if p["record_path"]:   # before the compile, not after it
+            check_record_path(p["record_path"], p["record_overwrite"])
+        spec = self.scene.integrator
+        self.step_bound = spec.max_step if spec.is_adaptive else spec.step   # s
+        self.sensor = self.scene.sensor
+        self.rng = np.random.default_rng(p["seed"])
+        self.get_logger().info(
+            f"scene {self.scene.name!r} ({', '.join(self.scene.effect_names())}), "
+            f"{self.scene.integrator.label()}, clock {self.clock_mode}, readings at "
+            f"{self.publish_rate:g} Hz, internal samples at {self.internal_rate:g} Hz; compiling...")
+        model = self.scene.model()
+        warm = self.scene.simulator(sample_period=1.0 / self.internal_rate, model=model)
+        warm.advance(0.002)   # compiles the kernels now, not on the first tick
+        self.sim: Simulator = self.scene.simulator(sample_period=1.0 / self.internal_rate, model=model)
+        #: integrator steps of simulators a live scene change replaced
+        self._steps_before = 0
+
+        # ---- extension points -------------------------------------------------
+        # Recording and live views attach here. Every sample the simulator
+        # produces at the internal rate (before decimation to the publish rate)
+        # is passed to each sink as a mcdea_sim.simulator.Samples chunk, in time
+        # order: sink(samples) -> None. Called on the executor thread; keep it fast.
+        self.sample_sinks: list[SampleSink] = []
+        # Every command that arrives, applied or not, and every command-timeout
+        # fallback (reported as volts_received = volts_applied = safe_voltage):
+        # sink(side, sim_time, volts_received, volts_applied | None, accepted) -> None,
+        # side 0 = I, 1 = II, sim_time in s of simulation time (where the
+        # command took effect, or would have).
+        self.command_sinks: list[CommandSink] = []
+
+        # ---- commands ---------------------------------------------------------
+        self.limits = CommandLimits(p["v_min"], p["v_max"], p["reject_margin"])
+        self.command_timeout = p["command_timeout"]
+        self.safe_voltage = min(max(p["safe_voltage"], self.limits.v_min), self.limits.v_max)
+        self.step_ticks = p["step_ticks"]
+        self.last_command_time = [0.0, 0.0]
+        self.held: list[float | None] = [None, None]   # None: the scene's drive
+        if not p["use_scene_drive"]:
+            self.held = [0.0, 0.0]
+        self.counts = {"commands_received": 0, "commands_accepted": 0, "commands_clamped": 0,
+                       "commands_rejected": 0, "command_timeouts": 0, "samples_published": 0,
+                       "loop_errors": 0, "reset_requests": 0, "step_requests": 0}
+        self._waiting_for_clock = False
+        #: other publishers on our laser topics (another device in this namespace)
+        self.other_publishers: dict[str, list[str]] = {}
+        self._events_seen = 0
+        #: simulated time skipped by pauses (realtime, sim_time: a gap in the stamps), s
+        self.paused_time = 0.0
+        #: the simulation time the last tick (or step) asked for, s
+        self._asked = self.sim.t
+        # recent slips (see diagnostics): the count seen, when it last grew, the calm count
+        self._slips_seen, self._slips_calm, self._last_slip_wall = 0, 0, -math.inf
+
+        # ---- ROS interface ----------------------------------------------------
+        managed = self.MANAGED_PUBLISHERS
+        prefix = p["frame_prefix"]
+        self.reading_qos = reading_qos(p["reading_reliability"], p["reading_depth"])
+        self.range_pubs = [self._keep(ri.publisher(self, topic, self.reading_qos, lifecycle=managed))
+                           for topic in interface.READINGS]
+        self.frame_ids = [prefix + frame for frame in interface.FRAME_IDS]
+        self._set_sensor(self.sensor)
+        self.applied_pubs = [self._keep(ri.publisher(self, topic, lifecycle=managed))
+                             for topic in interface.APPLIED_VOLTAGES]
+        self.command_qos = dataclasses.replace(interface.COMMAND_QOS,
+                                               reliability=p["command_reliability"],
+                                               depth=p["command_depth"])
+        self.command_subs = [
+            self._keep(ri.subscription(self, topic, lambda msg, side=k: self._on_command(side, msg),
+                                       self.command_qos))
+            for k, topic in enumerate(interface.COMMANDS)]
+        self.diag_pub = self._keep(ri.publisher(self, interface.DIAGNOSTICS))
+        self.clock_pub = None
+        if self.clock_mode == "free_run":
+            self.clock_pub = self._keep(ri.publisher(self, interface.CLOCK, lifecycle=managed))
+            self.clock_msg = ClockMsg()
+        for svc, callback in ((interface.RESET, self._on_reset), (interface.PAUSE, self._on_pause),
+                              (interface.STEP, self._on_step)):
+            self._keep(ri.service(self, svc, callback))
+        self.steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self.free_run_chunk = p["free_run_chunk"]
+        self.publish_period = 1.0 / self.publish_rate
+        #: the lock of simulation time to the clock: ticks, late ticks, slips,
+        #: the stamp origin (ROS time of simulation time 0)
+        self.pacer = pacing.Pacer(publish_period=self.publish_period,
+                                  sample_rate=self.internal_rate, step_bound=self.step_bound,
+                                  max_lag=p["max_lag"], catchup_budget=p["catchup_budget"])
+        # free run: /clock starts at 0, so a recording is logged from the wall-clock date
+        self.start_date_ns = time.time_ns()
+        if p["record_path"]:   # written by a background thread of mcdea_sim.recording, not via DDS
+            from mcdea_sim.recording import Recorder
+            if p["record_overwrite"]:
+                remove_recording(p["record_path"])
+            self.recorder = Recorder(
+                p["record_path"], self.scene, self.sim, self.sensor, namespace=self.get_namespace(),
+                frame_ids=self.frame_ids,
+                reading_qos=self.reading_qos, command_qos=self.command_qos,
+                source="node", stamp_origin=lambda: self.pacer.origin_ns,
+                log_time_origin=self._log_time_origin, on_error=self.get_logger().error,
+                # free run owes nothing to the wall clock: wait for the writer, lose nothing
+                wait_when_behind=self.clock_mode == "free_run")
+            self.sample_sinks.append(self.recorder.on_samples)
+            self.command_sinks.append(self.recorder.on_command)
+        if p["rerun_path"] or p["rerun_url"]:   # logged by a background thread of mcdea_sim.viz
+            from mcdea_sim.viz.live import RerunLiveSink
+            self.rerun_sink = RerunLiveSink(p["rerun_path"] or None, url=p["rerun_url"] or None)
+            self.sample_sinks.append(self.rerun_sink)
+            self.get_logger().info(f"Rerun live view: {p['rerun_path'] or ''} "
+                                   f"{self.rerun_sink.viewer_uri or p['rerun_url']}")
+        self._diag_rate = pacing.RateMeter(self.sim.t)
+        self._status_rate = pacing.RateMeter(self.sim.t)
+        #: smallest and largest d_I, d_II since the last status line, m
+        self._status_span: list[float] | None = None
+        self._start_diagnostics_timer(p["diagnostics_period"])
+        self._start_status_timer(p["status_period"])
+        # The loop runs on its own thread, paced by time.sleep: an rclpy timer
+        # at 1 kHz costs several times more CPU in the executor, and its
+        # jitter shows as late ticks. Commands (executor thread) and the loop
+        # share the simulator under this lock. It advances only while active.
+        self.tick_period = pacing.tick_period(self.publish_rate)
+        if self.clock_mode == "free_run" and self.real_time_factor == 0:
+            self.tick_period = 0.0
+        # A thread waiting for the GIL gets it only when the holder's switch
+        # interval (default 5 ms) ends: with the executor busy on 1 kHz commands
+        # that alone makes ticks late. Shorter intervals bound that wait.
+        sys.setswitchinterval(min(sys.getswitchinterval(), GIL_SWITCH_INTERVAL))
+        self._stop.clear()
+        self._loop_thread = threading.Thread(target=self._loop, name="mcdea_sim_loop", daemon=True)
+        self._loop_thread.start()
+        self.configured = True
+
+    def activate_device(self) -> None:
+        """Simulation time runs (again): the first time from the clock's now,
+        after a pause re-locked to it; the applied voltages are published."""
+        with self.lock:
+            self.active = True
+            if not self.paused:
+                self._resume()
+            for side in (0, 1):
+                self._publish_applied(side)
+
+    def deactivate_device(self) -> None:
+        """Simulation time stands still; nothing is lost."""
+        with self.lock:
+            self.active = False
+
+    def release_device(self) -> None:
+        """Stop the loop, close the recording and the live view, destroy the
+        endpoints and timers configure made (idempotent)."""
+        self.stop_loop()
+        self.active = self.configured = False
+        recorder, self.recorder = self.recorder, None
+        if recorder is not None:
+            try:
+                recorder.close()   # summary, metadata.yaml
+                self.get_logger().info(f"recording closed: {recorder.stats()}")
+            except ConfigError as exc:   # a write error, already logged at ERROR when it happened
+                self.get_logger().warning(f"recording closed after a write error: {exc}")
+        sink, self.rerun_sink = self.rerun_sink, None
+        if sink is not None:
+            sink.close()
+            self.get_logger().info(f"Rerun live view closed: {sink.stats()}")
+        for timer in (self.diag_timer, self.status_timer):
+            if timer is not None:
+                self.destroy_timer(timer)
+        self.diag_timer = self.status_timer = None
+        endpoints, self._endpoints = self._endpoints, []
+        for destroy, entity in reversed(endpoints):
+            destroy(entity)
+
+    def _keep(self, entity):
+        """An endpoint release_device destroys."""
+        if isinstance(entity, LifecyclePublisher):
+            destroy = self.destroy_lifecycle_publisher
+        elif isinstance(entity, Publisher):
+            destroy = self.destroy_publisher
+        elif isinstance(entity, Subscription):
+            destroy = self.destroy_subscription
+        else:
+            destroy = self.destroy_service
+        self._endpoints.append((destroy, entity))
+        return entity
+
+    def _start_diagnostics_timer(self, period: float) -> None:
+        if self.diag_timer is not None:
+            self.destroy_timer(self.diag_timer)
+        self.diag_timer = self.create_timer(period, self._publish_diagnostics, clock=self.steady)
+
+    def _start_status_timer(self, period: float) -> None:
+        if self.status_timer is not None:
+            self.destroy_timer(self.status_timer)
+            self.status_timer = None
+        self._status_span = None
+        if period > 0:
+            self._status_span = [np.inf, -np.inf, np.inf, -np.inf]
+            self.status_timer = self.create_timer(period, self._log_status, clock=self.steady)
 
     # ---- time -------------------------------------------------------------------
     def _start(self, origin_ns: int) -> None:
@@ -347,28 +621,62 @@ class SimNode(Node):
         # realtime and free run at a factor: the wall clock less what slips skipped
         return self.pacer.wall_target(self.real_time_factor)
 
+    def halted(self) -> str | None:
+        """Why simulation time stands still (``inactive``, ``paused``), or None."""
+        if not self.active:
+            return "inactive"
+        return "paused" if self.paused else None
+
+    def _resume(self) -> None:
+        """Simulation time runs again (under the lock): started at the
+        clock's now the first time (sim_time: at the first /clock), else
+        re-locked, the time it stood skipped (not a slip)."""
+        if self.pacer.origin_ns is None:
+            if self.clock_mode != "sim_time":
+                self._start(0 if self.clock_mode == "free_run" else self.get_clock().now().nanoseconds)
+            return
+        target = self.clock_target()
+        if target is not None:
+            factor = {"realtime": 1.0, "free_run": self.real_time_factor}.get(self.clock_mode, 0.0)
+            self.paused_time += self.pacer.resume(self.sim.t, target, factor,
+                                                  relock=self.clock_mode != "free_run")
+        self._asked = self.sim.t
+        self._diag_rate.restart(time.monotonic(), self.sim.t)
+
+    def timeline_ns(self) -> int:
+        """Now on the node's timeline, ns: ROS time (realtime, sim_time); in
+        free run the simulation time on /clock (which starts at 0)."""
+        if self.clock_mode == "free_run":
+            return (self.pacer.origin_ns or 0) + conv.seconds_to_ns(self.sim.t)
+        return self.get_clock().now().nanoseconds
+
     # ---- the loop ---------------------------------------------------------------
     def _loop(self) -> None:
         period = self.tick_period
         schedule = pacing.TickSchedule(period)
         while not self._stop.is_set():
             schedule.wait()
+            idle = False
             with self.lock:
                 if self._stop.is_set():
                     break
-                try:
-                    self._tick()
-                except Exception as exc:  # noqa: BLE001 - keep the device alive, report it
-                    if not self.context.ok():
-                        break   # shutting down (Ctrl-C): the publishers are gone, not an error
-                    self.counts["loop_errors"] += 1
-                    self.get_logger().error(f"simulation loop: {type(exc).__name__}: {exc}",
-                                            throttle_duration_sec=WARN_THROTTLE)
-            if period == 0:
-                time.sleep(pacing.FREE_RUN_YIELD)   # lets commands in between bursts
-            elif self._waiting_for_clock:
-                time.sleep(pacing.CLOCK_WAIT_POLL)   # no /clock yet: nothing to do at the tick rate
+                if self.halted():
+                    idle = True
+                else:
+                    try:
+                        self._tick()
+                    except Exception as exc:  # noqa: BLE001 - keep the device alive, report it
+                        if not self.context.ok():
+                            break   # shutting down (Ctrl-C): the publishers are gone, not an error
+                        self.counts["loop_errors"] += 1
+                        self.get_logger().error(f"simulation loop: {type(exc).__name__}: {exc}",
+                                                throttle_duration_sec=WARN_THROTTLE)
+            if idle or (period > 0 and self._waiting_for_clock):
+                # paused, inactive or no /clock yet: nothing to do at the tick rate
+                time.sleep(pacing.CLOCK_WAIT_POLL)
                 schedule.restart()
+            elif period == 0:
+                time.sleep(pacing.FREE_RUN_YIELD)   # lets commands in between bursts
 
     def stop_loop(self) -> None:
         """Stop the simulation thread (idempotent)."""
@@ -395,6 +703,7 @@ class SimNode(Node):
             self.get_logger().warning(
                 f"{tick.backlog * 1e3:.0f} ms behind the clock: skipping {tick.skipped * 1e3:.0f} ms "
                 f"(slip {self.pacer.slips})", throttle_duration_sec=WARN_THROTTLE)
+        self._asked = tick.target
         self.pacer.catch_up(self.sim, tick.target, self._emit)
         if self.clock_pub is not None:
             self._publish_clock()
@@ -406,6 +715,7 @@ class SimNode(Node):
             target = self.sim.t + self.free_run_chunk
             self._check_timeouts(target)
             samples = self.sim.advance(target)
+            self._asked = target
             # /clock first: a reading is never stamped ahead of the clock published
             self._publish_clock()
             self._emit(samples)
@@ -425,8 +735,77 @@ class SimNode(Node):
                     f"voltage set to {self.safe_voltage:g} V (timeout {self.counts['command_timeouts']})")
                 self._apply(side, self.safe_voltage, self.safe_voltage, max(due, self.sim.t))
 
+    # ---- services ---------------------------------------------------------------
+    def _on_reset(self, request, response):
+        """``~/reset`` (std_srvs/Trigger): back to rest at the current time."""
+        with self.lock:
+            if self.recorder is not None:
+                response.success = False
+                response.message = ("refused while recording: a recording cannot hold a reset "
+                                    "(its replay would differ); restart the node to start over")
+                return response
+            sim = self.sim
+            sim.clear_faults()
+            sim.integrator.restart(sim.t, sim.rest_state())
+            for side in (0, 1):
+                self._apply(side, 0.0, 0.0, sim.t)
+            self.counts["reset_requests"] += 1
+            response.success = True
+            response.message = (f"at rest at t = {sim.t:.6f} s: d_I = {sim.y[0] * 1e3:+.4f} mm, "
+                                f"d_II = {sim.y[1] * 1e3:+.4f} mm, 0 V on both membranes")
+        self.get_logger().info(f"~/reset: {response.message}")
+        return response
+
+    def _on_pause(self, request, response):
+        """``~/pause`` (std_srvs/SetBool): true stops simulation time, false
+        lets it go on (re-locked to the clock)."""
+        with self.lock:
+            if bool(request.data) == self.paused:
+                response.success = True
+                response.message = f"already {'paused' if self.paused else 'running'} " \
+                                   f"at t = {self.sim.t:.6f} s"
+                return response
+            self.paused = bool(request.data)
+            if not self.paused and self.active:
+                self._resume()
+            response.success = True
+            response.message = f"{'paused' if self.paused else 'running'} at t = {self.sim.t:.6f} s"
+        self.get_logger().info(f"~/pause: {response.message}")
+        return response
+
+    def _on_step(self, request, response):
+        """``~/step`` (std_srvs/Trigger): while paused, advance ``step_ticks``
+        publish periods and publish their readings."""
+        with self.lock:
+            why = self.halted()
+            if why != "paused":
+                response.success = False
+                response.message = ("the node is inactive: activate it, then pause it"
+                                    if why == "inactive" else
+                                    "not paused: call ~/pause with data: true first")
+                return response
+            n = self.step_ticks
+            target = max(self._asked, self.sim.t) + n * self.publish_period
+            published = self.counts["samples_published"]
+            self._check_timeouts(target)
+            while self.sim.t < target:
+                before = self.sim.t
+                self._emit(self.sim.advance(min(target, before + STEP_CHUNK)))
+                if self.sim.t <= before:
+                    break
+            self._asked = target
+            if self.clock_pub is not None:
+                self._publish_clock()
+            self.counts["step_requests"] += 1
+            response.success = True
+            response.message = (f"stepped {n} ticks to t = {target:.6f} s: "
+                                f"{self.counts['samples_published'] - published} readings per laser")
+        return response
+
     # ---- commands ---------------------------------------------------------------
     def _command_time(self) -> float:
+        if self.halted():
+            return self.sim.t   # time stands still: the command holds from now on
         target = self.clock_target()
         return self.pacer.command_time(self.sim.t, None if self.clock_mode == "free_run" else target)
 
@@ -462,10 +841,18 @@ class SimNode(Node):
 
     def _apply(self, side: int, received: float, applied: float, at: float) -> None:
         self._emit(self.sim.set_command(side, applied, at_time=at))
+        changed = self.held[side] != applied
         self.held[side] = applied
         self.last_command_time[side] = at
         for sink in self.command_sinks:
             sink(side, at, received, applied, True)
+        if changed:
+            self._publish_applied(side)
+
+    def _publish_applied(self, side: int) -> None:
+        """The voltage membrane ``side`` holds (nothing while the scene's drive runs)."""
+        if self.held[side] is not None:
+            self.applied_pubs[side].publish(Float64(data=float(self.held[side])))
 
     # ---- output -----------------------------------------------------------------
     def _emit(self, samples: Samples) -> None:
@@ -524,7 +911,18 @@ class SimNode(Node):
         return {**{k: c[k] for k in ("commands_received", "commands_accepted", "commands_clamped",
                                      "commands_rejected", "command_timeouts")},
                 **self.pacer.counts(),
-                "samples_published": c["samples_published"], "loop_errors": c["loop_errors"]}
+                "samples_published": c["samples_published"], "loop_errors": c["loop_errors"],
+                "reset_requests": c["reset_requests"], "step_requests": c["step_requests"]}
+
+    def recent_slips(self, now: float) -> int:
+        """Slips of the last :data:`SLIP_WARN_HOLD` s of wall time (``now``,
+        monotonic s), as the diagnostics see them come."""
+        slips = self.pacer.slips
+        if slips != self._slips_seen:
+            self._slips_seen, self._last_slip_wall = slips, now
+        if now - self._last_slip_wall >= SLIP_WARN_HOLD:
+            self._slips_calm = slips
+        return slips - self._slips_calm
 
     def diagnostics(self) -> DiagnosticStatus:
         """The node's status: counters, real-time factor, guard events, faults."""
@@ -532,14 +930,17 @@ class SimNode(Node):
         rtf = self._diag_rate.rate(self.sim.t)
         faults = self.sim.faults()
         pacer = self.pacer
+        halted = self.halted()
         level, message = diag.health(slips=pacer.slips, slipped_time=pacer.slipped_time,
+                                     recent_slips=self.recent_slips(time.monotonic()),
                                      other_publishers=self.other_publishers, faults=faults,
-                                     started=pacer.origin_ns is not None, recorder=self.recorder)
+                                     started=pacer.origin_ns is not None, recorder=self.recorder,
+                                     halted=halted)
         values = dict(
-            clock_mode=self.clock_mode, sim_time=f"{self.sim.t:.6f}",
-            real_time_factor=f"{rtf:.4g}", steps=self.sim.integrator.steps,
+            clock_mode=self.clock_mode, state=halted or "running", sim_time=f"{self.sim.t:.6f}",
+            real_time_factor=f"{rtf:.4g}", steps=self._steps_before + self.sim.integrator.steps,
             max_backlog_ms=f"{pacer.max_backlog * 1e3:.3f}",
-            slipped_time=f"{pacer.slipped_time:.6f}",
+            slipped_time=f"{pacer.slipped_time:.6f}", paused_time=f"{self.paused_time:.6f}",
             stamp_lag_ms=f"{self._stamp_lag() * 1e3:.3f}",
             fault_I=faults[0], fault_II=faults[1],
             failed_steps=self.sim.failed_steps, resets=self.sim.resets,
@@ -558,7 +959,9 @@ class SimNode(Node):
         rtf = self._status_rate.rate(self.sim.t)
         c = self.all_counts()
         held = ", ".join("scene drive" if v is None else f"{v:.0f} V" for v in self.held)
-        return (f"t = {self.sim.t:.3f} s, {rtf:.2f}x real time, {c['samples_published']} readings "
+        halted = self.halted()
+        return (f"t = {self.sim.t:.3f} s, {rtf:.2f}x real time{f' ({halted})' if halted else ''}, "
+                f"{c['samples_published']} readings "
                 f"per laser, commands {c['commands_received']} received / {c['commands_accepted']} "
                 f"accepted (holding {held}), d_I = {self.sim.y[0] * 1e3:+.3f} mm"
                 f"{self._span_text(0)}, d_II = {self.sim.y[1] * 1e3:+.3f} mm{self._span_text(2)}"
@@ -600,52 +1003,122 @@ class SimNode(Node):
 
     def _stamp_lag(self) -> float:
         """How far the newest sample's stamp is behind ROS time now, s (about a
-        tick in realtime and sim_time; 0 in free run and before the start)."""
-        if self.clock_mode == "free_run":
+        tick in realtime and sim_time; 0 in free run, paused and before the start)."""
+        if self.clock_mode == "free_run" or self.halted():
             return 0.0
         return self.pacer.stamp_lag(self.get_clock().now().nanoseconds, self.sim.t)
 
     def _publish_diagnostics(self) -> None:
         self._check_other_devices()
         msg = DiagnosticArray()
-        msg.header.stamp = self.get_clock().now().to_msg()
         with self.lock:
+            conv.set_stamp(msg.header.stamp, self.timeline_ns())
             msg.status = [self.diagnostics()]
         self.diag_pub.publish(msg)
 
+
+class SimNode(DeviceNode, Node):
+    """The device node: configured and active from the start."""
+
+    def __init__(self, **kwargs) -> None:
+        Node.__init__(self, "mcdea_sim_node", **kwargs)
+        self._init_device()
+        try:
+            self.declare_device_parameters()
+            self.configure_device()
+            self.activate_device()
+        except BaseException:
+            self.destroy_node()
+            raise
+        self.get_logger().info("ready")
+
     def destroy_node(self) -> None:
         """Stop the loop, close the recording and the live view (idempotent)."""
-        self.stop_loop()
-        recorder, self.recorder = self.recorder, None
-        if recorder is not None:
-            try:
-                recorder.close()   # summary, metadata.yaml
-                self.get_logger().info(f"recording closed: {recorder.stats()}")
-            except ConfigError as exc:   # a write error, already logged at ERROR when it happened
-                self.get_logger().warning(f"recording closed after a write error: {exc}")
-        sink, self.rerun_sink = self.rerun_sink, None
-        if sink is not None:
-            sink.close()
-            self.get_logger().info(f"Rerun live view closed: {sink.stats()}")
+        self.release_device()
         super().destroy_node()
 
 
-def check_record_path(path: str) -> None:
+def physics_key(scene: scenes.Scene) -> tuple:
+    """What a scene simulates, apart from the sensor and the integrator."""
+    return (scene.device, tuple((e.name, e.params) for e in scene.effects), scene.drive)
+
+
+def reading_qos(reliability: str, depth: int) -> interface.Qos:
+    """The readings' QoS for the node's ``reading_reliability`` and
+    ``reading_depth`` (0: the system default depth)."""
+    if depth == 0:
+        return dataclasses.replace(interface.READING_QOS, reliability=reliability)
+    return dataclasses.replace(interface.READING_QOS, reliability=reliability,
+                               history="keep_last", depth=depth)
+
+
+def check_parameters(p: dict) -> None:
+    """The checks of parameter values beyond their declared ranges, at
+    start-up and for a live change: ConfigError naming the parameter."""
+    try:
+        CommandLimits(p["v_min"], p["v_max"], p["reject_margin"])
+    except ValueError as exc:
+        raise ConfigError(f"parameter {exc}") from None
+    if 0 < p["status_period"] < MIN_STATUS_PERIOD:
+        raise ConfigError(f"parameter status_period = {p['status_period']!r}: 0 (off) or at least "
+                          f"{MIN_STATUS_PERIOD:g} s")
+
+
+def resolve_clock_mode(clock_mode: str, use_sim_time: bool) -> str:
+    """The clock mode of ``clock_mode`` and ``use_sim_time``: use_sim_time
+    makes the default realtime sim_time; with free_run (the device is the
+    clock) it is refused."""
+    if use_sim_time and clock_mode == "free_run":
+        raise ConfigError("parameters use_sim_time = true and clock_mode = free_run contradict: a "
+                          "free-running device publishes /clock itself; set use_sim_time:=false "
+                          "on this node, or clock_mode:=sim_time to follow another clock")
+    return "sim_time" if use_sim_time else clock_mode
+
+
+def check_record_path(path: str, overwrite: bool = False) -> None:
     """Refuse a ``record_path`` the recorder could not create, before the
     node compiles and starts: NAME.mcap needs an existing writable
-    directory; a bag directory must be new or empty (the recorder makes it)."""
+    directory and, unless ``overwrite``, no file of that name; a bag
+    directory must be new or empty, or (with ``overwrite``) hold only a bag."""
     from mcdea_sim.outputs import check_output_path
     target = Path(path)
     if target.suffix == ".mcap":
         check_output_path("parameter record_path =", target)
+        if target.exists() and not overwrite:
+            raise ConfigError(f"parameter record_path = {path}: exists; set record_overwrite:=true "
+                              "to replace it, or choose a new name")
     elif target.exists() and (not target.is_dir() or any(target.iterdir())):
-        raise ConfigError(f"parameter record_path = {path}: exists and is not an empty directory; "
-                          "choose a new bag name (or NAME.mcap for one file)")
+        bag = is_bag_directory(target)
+        if overwrite and bag:
+            return
+        what = (" (a bag: set record_overwrite:=true to replace it)" if bag
+                else " (not only a bag: never replaced)" if overwrite else "")
+        raise ConfigError(f"parameter record_path = {path}: exists and is not an empty directory"
+                          f"{what}; choose a new bag name (or NAME.mcap for one file)")
 
 
-def load_scene(p: dict) -> scenes.Scene:
+def is_bag_directory(path: Path) -> bool:
+    """A directory holding only what a recording writes (metadata.yaml, MCAP files)."""
+    entries = list(path.iterdir()) if path.is_dir() else []
+    return bool(entries) and all(e.is_file() and (e.name == "metadata.yaml" or e.suffix == ".mcap")
+                                 for e in entries)
+
+
+def remove_recording(path: str) -> None:
+    """The recording at ``path`` (checked by :func:`check_record_path` with
+    overwrite) removed, so the recorder makes it anew."""
+    target = Path(path)
+    if target.suffix == ".mcap":
+        target.unlink(missing_ok=True)
+    elif is_bag_directory(target):
+        for entry in target.iterdir():
+            entry.unlink()
+
+
+def load_scene(p: dict, base: scenes.Scene | None = None) -> scenes.Scene:
     """The scene with the node's overrides: held 0 V commands instead of the
-    scene's drive (unless ``use_scene_drive``), integrator, sensor noise."""
+    scene's drive (unless ``use_scene_drive``), integrator, sensor noise;
+    applied to ``base`` (the scene file as read) or read from ``p["scene"]``."""
     overrides = dict(scenes.parse_override(item) for item in p["set"].split(";") if item.strip())
     if not p["use_scene_drive"]:
         overrides["drive.I"] = {"kind": "constant", "value": 0.0}
@@ -660,7 +1133,8 @@ def load_scene(p: dict) -> scenes.Scene:
         overrides["sensor.resolution"] = p["resolution"]
     if p["max_step"] > 0:
         overrides["integrator.max_step"] = p["max_step"]
-    scene = scenes.load(p["scene"], overrides=overrides)
+    scene = (scenes.with_overrides(base, overrides) if base is not None
+             else scenes.load(p["scene"], overrides=overrides))
     if p["max_step"] == 0 and p["clock_mode"] != "free_run" and scene.integrator.is_adaptive:
         # non-exact advance stops at the last whole step before the clock, so
         # an adaptive step of up to max_step delays readings by as much

@@ -14,6 +14,9 @@ node's namespace), schema name, message encoding, role (``command``,
 (which is the order of the channel ids), the reader and the Rerun converter
 find them by these names.
 
+Services (:data:`SERVICES`): name and type of each service of the device
+node.
+
 To add a topic: an entry here (and in :data:`TOPICS`), then the node that
 publishes or subscribes it. To add a recorded channel: an entry in
 :data:`CHANNELS`, then the recorder code that packs its messages and the
@@ -36,8 +39,8 @@ class Qos:
     """A topic's QoS (also the offered QoS stored with a recorded channel)."""
     reliability: str = "reliable"     # reliable | best_effort
     durability: str = "volatile"      # volatile | transient_local
-    history: str = "keep_last"        # keep_last | keep_all
-    depth: int = 10
+    history: str = "keep_last"        # keep_last | keep_all | system_default
+    depth: int = 10                   # keep_last depth (0 with system_default)
 
     def as_profile(self) -> dict:
         """The rosbag2 ``offered_qos_profiles`` entry (infinite deadlines, as rosbag2 writes them)."""
@@ -70,9 +73,17 @@ FLOAT64 = "std_msgs/msg/Float64"
 RANGE = "sensor_msgs/msg/Range"
 FLOAT64_MULTI_ARRAY = "std_msgs/msg/Float64MultiArray"
 
-#: sensor-data QoS for the readings (best effort, volatile); the depth holds
-#: a catch-up burst after a stall
-READING_QOS = Qos(reliability="best_effort", depth=100)
+#: the readings as a sensor driver offers them (REP 2003): the system default
+#: profile, reliable and volatile with the middleware's default depth, so a
+#: reliable subscriber (rclpy's ``create_subscription(Range, topic, cb, 10)``)
+#: and a best-effort one (sensor data QoS) both match. The node's
+#: ``reading_reliability`` / ``reading_depth`` parameters change it.
+READING_QOS = Qos(reliability="reliable", history="system_default", depth=0)
+#: the reliabilities the node's ``reading_reliability`` parameter offers
+READING_RELIABILITIES = ("reliable", "best_effort")
+#: how the package's own consumers of readings subscribe (REP 2003: sensor
+#: data QoS, best effort; the depth holds a catch-up burst after a stall)
+READING_SUBSCRIPTION_QOS = Qos(reliability="best_effort", depth=100)
 #: commands must not get lost: reliable (the default of the node's
 #: ``command_reliability`` / ``command_depth`` parameters, and what the
 #: package's publishers use; a best-effort subscription matches them too)
@@ -81,11 +92,19 @@ COMMAND_QOS = Qos(reliability="reliable", depth=10)
 COMMAND_RELIABILITIES = ("reliable", "best_effort")
 #: /clock, /diagnostics and the controller's outputs: rclpy's default profile
 DEFAULT_QOS = Qos()
+#: the voltage each membrane holds, published when it changes: a late
+#: subscriber gets the current value at once (transient local, depth 1;
+#: a volatile subscriber matches too)
+APPLIED_QOS = Qos(reliability="reliable", durability="transient_local", depth=1)
 
 #: voltage commands in, V (the device node subscribes; drive, controller and replay publish)
 COMMANDS = tuple(Topic(f"membrane_{s}/voltage", FLOAT64, COMMAND_QOS, s) for s in SIDES)
 #: laser readings out, one per sample (the device node publishes; the controller subscribes)
 READINGS = tuple(Topic(f"laser_{s}/range", RANGE, READING_QOS, s) for s in SIDES)
+#: the voltage each membrane holds after limits and command timeouts, V
+#: (the device node publishes it when it changes)
+APPLIED_VOLTAGES = tuple(Topic(f"membrane_{s}/applied_voltage", FLOAT64, APPLIED_QOS, s)
+                         for s in SIDES)
 #: the device node's status, about 1 Hz
 DIAGNOSTICS = Topic("/diagnostics", "diagnostic_msgs/msg/DiagnosticArray", DEFAULT_QOS)
 #: simulation time (device node in free run, replay node with publish_clock)
@@ -94,10 +113,33 @@ CLOCK = Topic("/clock", "rosgraph_msgs/msg/Clock", DEFAULT_QOS)
 CONTROLLER_AMPLITUDE = Topic("~/amplitude", FLOAT64, DEFAULT_QOS)
 CONTROLLER_AC = Topic("~/ac", FLOAT64, DEFAULT_QOS)
 
-TOPICS = (*COMMANDS, *READINGS, DIAGNOSTICS, CLOCK, CONTROLLER_AMPLITUDE, CONTROLLER_AC)
+TOPICS = (*COMMANDS, *READINGS, *APPLIED_VOLTAGES, DIAGNOSTICS, CLOCK, CONTROLLER_AMPLITUDE,
+          CONTROLLER_AC)
 
 #: header frame ids of laser I and II (the node prefixes them with ``frame_prefix``)
 FRAME_IDS = tuple(f"laser_{s}" for s in SIDES)
+#: the device's own frame, the root of its URDF (``urdf/mcdea.urdf``): the
+#: lasers' frames are fixed in it (see :mod:`mcdea_sim.sensor`)
+DEVICE_FRAME = "mcdea"
+
+
+@dataclasses.dataclass(frozen=True)
+class Service:
+    """One ROS service of the device node (name relative to the node: ``~/``)."""
+    name: str
+    srvtype: str            # e.g. std_srvs/srv/Trigger
+    what: str
+
+
+#: the device node's services
+RESET = Service("~/reset", "std_srvs/srv/Trigger",
+                "back to rest: both magnets at the no-voltage equilibrium, both membranes at 0 V, "
+                "faults cleared; time and counters go on")
+PAUSE = Service("~/pause", "std_srvs/srv/SetBool",
+                "true: simulation time stops (no readings); false: it goes on, re-locked to the clock")
+STEP = Service("~/step", "std_srvs/srv/Trigger",
+               "while paused: advance step_ticks publish periods and publish their readings")
+SERVICES = (RESET, PAUSE, STEP)
 
 
 class AppliedField(enum.IntEnum):

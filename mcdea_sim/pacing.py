@@ -176,6 +176,25 @@ class Pacer:
             target -= skip
         return Tick(target, backlog, skip, late)
 
+    def resume(self, sim_t: float, target: float, factor: float = 1.0,
+               relock: bool = True) -> float:
+        """After a pause: the clock asks for ``target`` (s) while the
+        simulation stands at ``sim_t``; move the lock by the time in between
+        (a whole number of sample periods) so the clock asks for ``sim_t``
+        again. Not a slip: the simulation skips nothing. The wall clock's
+        start moves by the skip over ``factor`` (simulated per wall second;
+        0: not paced by the wall clock); with ``relock`` the origin moves by
+        the skip, so stamps ``origin + t`` are on the clock again and the
+        pause is a gap in them (without: free run, whose clock is the
+        simulation's own, goes on from where it stood). Returns the skip, s."""
+        period_ns = self.sample_period_ns
+        skip_ns = max(0, int((target - sim_t) * 1e9) // period_ns * period_ns)
+        if factor > 0:
+            self.wall0 += skip_ns * 1e-9 / factor
+        if relock and self.origin_ns is not None:
+            self.origin_ns += skip_ns
+        return skip_ns * 1e-9
+
     def catch_up(self, sim, target: float, emit: Callable) -> None:
         """Advance ``sim`` towards ``target`` in chunks of ``max_lag`` /
         :data:`CATCHUP_CHUNKS` (at least a publish period), passing each

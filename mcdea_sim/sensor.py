@@ -10,6 +10,13 @@ A reading is the distance from the sensor to the magnet:
 Readings outside ``[min_range, max_range]`` are out of range; REP 117 says
 to report -Inf (too close), +Inf (too far) and NaN (invalid). This module
 is the one place that converts between displacement and reading.
+
+Where the lasers sit (the device's URDF, ``urdf/mcdea.urdf``, states the
+same): in the device frame, z up, origin midway between the two magnet
+centres when both membranes are flat (``device.gap`` apart), magnet I's
+flat position is ``z = +gap/2`` and magnet II's ``z = -gap/2``; laser I is
+at ``z = gap/2 + standoff`` with its beam pointing down, laser II at
+``z = -gap/2 - standoff`` pointing up (:func:`laser_height`, :data:`BEAM`).
 """
 
 from __future__ import annotations
@@ -41,6 +48,30 @@ class LaserParams(Params):
 
 
 SIGN = (-1.0, 1.0)   # range = standoff + SIGN[side] * d
+#: vertical direction each beam points in (up positive): laser I looks down
+#: at magnet I, laser II up at magnet II (so SIGN = -BEAM)
+BEAM = (-1.0, 1.0)
+#: vertical position of each magnet's flat-state centre, in units of the gap
+MAGNET_HEIGHT = (0.5, -0.5)
+
+
+def magnet_height(side: int, gap: float) -> float:
+    """Height of magnet ``side``'s centre with its membrane flat, m, in the
+    device frame (origin midway between the magnets, z up; ``gap``: the
+    flat-state magnet centre distance, m)."""
+    return MAGNET_HEIGHT[side] * gap
+
+
+def laser_height(side: int, params: LaserParams, gap: float) -> float:
+    """Height of laser ``side`` in the device frame, m: ``standoff`` from its
+    magnet's flat position, on the side its beam comes from."""
+    return magnet_height(side, gap) - BEAM[side] * params.standoff
+
+
+def reading_variance(params: LaserParams) -> float:
+    """Variance of a reading about the true distance, m^2: the white noise
+    plus the quantisation (uniform over one ``resolution`` step: q^2 / 12)."""
+    return params.noise_std ** 2 + params.resolution ** 2 / 12.0
 
 
 def displacement_to_range(d: np.ndarray | float, side: int, params: LaserParams,

@@ -23,7 +23,7 @@ from sensor_msgs.msg import Range
 from std_msgs.msg import Float64
 
 from mcdea_ros.ros_interface import qos_profile
-from mcdea_sim.interface import COMMAND_QOS, READING_QOS
+from mcdea_sim.interface import COMMAND_QOS, READING_SUBSCRIPTION_QOS
 
 VENV_BIN = Path(sys.executable).parent
 #: node start includes compiling the model (several seconds on a busy machine)
@@ -117,7 +117,7 @@ class Probe:
             out.last = msg
             out.append((msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec,
                         float(msg.range), msg.header.frame_id))
-        self.node.create_subscription(Range, topic, cb, qos_profile(READING_QOS))
+        self.node.create_subscription(Range, topic, cb, qos_profile(READING_SUBSCRIPTION_QOS))
         return out
 
     def clock(self) -> list[int]:

@@ -20,7 +20,13 @@ CALM = {"slips": 0, "slipped_time": 0.0, "other_publishers": {}, "faults": (Fals
 def test_running_warn_and_error_in_their_order():
     assert health(**CALM) == (DiagnosticStatus.OK, "running")
     level, message = health(**{**CALM, "slips": 2, "slipped_time": 3.25})
-    assert level == DiagnosticStatus.WARN and "2 slips, 3.250 s skipped" in message
+    assert level == DiagnosticStatus.WARN and "2 in all, 3.250 s skipped" in message
+    # slips long past (none recent): the level clears, the counters keep them
+    assert health(**{**CALM, "slips": 2, "slipped_time": 3.25, "recent_slips": 0}) == (
+        DiagnosticStatus.OK, "running")
+    assert health(**{**CALM, "halted": "paused"}) == (DiagnosticStatus.OK, "paused")
+    assert health(**{**CALM, "started": False, "halted": "inactive"}) == (DiagnosticStatus.OK,
+                                                                          "inactive")
     two = {"laser_I/range": ["/a/mcdea_sim_node", "/b/mcdea_sim_node"]}
     level, message = health(**{**CALM, "slips": 2, "other_publishers": two})
     assert level == DiagnosticStatus.WARN and "laser_I/range (2 publishers)" in message

@@ -25,9 +25,18 @@ def test_every_topic_type_is_a_message_class(topic):
 
 
 def test_qos_profiles_as_documented():
+    # readings: REP 2003, the system default profile, reliable
     readings = ri.qos_profile(interface.READINGS[0].qos)
+    system_default = rclpy.qos.qos_profile_system_default
     assert (readings.reliability, readings.durability, readings.history, readings.depth) == (
-        ReliabilityPolicy.BEST_EFFORT, DurabilityPolicy.VOLATILE, HistoryPolicy.KEEP_LAST, 100)
+        ReliabilityPolicy.RELIABLE, DurabilityPolicy.VOLATILE, HistoryPolicy.SYSTEM_DEFAULT,
+        system_default.depth)
+    # the package's own consumers: best effort (sensor data), deep enough for a catch-up burst
+    consumers = ri.qos_profile(interface.READING_SUBSCRIPTION_QOS)
+    assert (consumers.reliability, consumers.depth) == (ReliabilityPolicy.BEST_EFFORT, 100)
+    applied = ri.qos_profile(interface.APPLIED_VOLTAGES[0].qos)
+    assert (applied.reliability, applied.durability, applied.depth) == (
+        ReliabilityPolicy.RELIABLE, DurabilityPolicy.TRANSIENT_LOCAL, 1)
     commands = ri.qos_profile(interface.COMMANDS[1].qos)
     assert (commands.reliability, commands.depth) == (ReliabilityPolicy.RELIABLE, 10)
     # /clock and /diagnostics: what rclpy makes of a bare depth of 10
@@ -47,3 +56,10 @@ def test_channels_record_the_topics_types_and_are_found_in_any_namespace():
             assert by_name[channel.topic].side_index == channel.side
         assert interface.channel_of("/left" + channel.topic, channel.schema) == channel
         assert interface.channel_of(channel.topic, "std_msgs/msg/String") is None
+
+
+@pytest.mark.parametrize("svc", interface.SERVICES, ids=lambda s: s.name)
+def test_every_service_type_is_a_service_class(svc):
+    cls = ri.message_class(svc.srvtype)
+    assert cls.__name__ == svc.srvtype.rsplit("/", 1)[1]
+    cls.Request(), cls.Response()

@@ -126,8 +126,8 @@ def test_realtime_relocks_to_the_clock_after_a_stall(nodes, probe, tmp_path):
         received.append((clock.now().nanoseconds,
                          msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec))
     from mcdea_ros.ros_interface import qos_profile
-    from mcdea_sim.interface import READING_QOS
-    probe.node.create_subscription(Range, "laser_I/range", on_range, qos_profile(READING_QOS))
+    from mcdea_sim.interface import READING_SUBSCRIPTION_QOS
+    probe.node.create_subscription(Range, "laser_I/range", on_range, qos_profile(READING_SUBSCRIPTION_QOS))
     record = tmp_path / "stall.mcap"
     proc = nodes.start("mcdea_sim_node", {"diagnostics_period": 0.2, "record_path": str(record)})
     probe.spin_until(lambda: len(received) > 0, FIRST_READING_TIMEOUT, "readings", nodes)
