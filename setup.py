@@ -67,6 +67,8 @@ setup(
             "hypothesis>=6",
             "rosbags>=0.10",
             "mcap-ros2-support>=0.5",
+            # the ROS URDF parser (urdf_parser_py) reads the shipped URDF in tests/test_urdf.py
+            "urdfdom-py>=1.2",
             "colcon-core",
             "colcon-ros",
             "ruff",

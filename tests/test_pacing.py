@@ -156,6 +156,38 @@ def test_a_stall_slips_a_whole_number_of_sample_periods_and_relocks_the_stamps()
     assert free.origin_ns == 0 and free.slips == 1
 
 
+def test_resume_after_a_pause_relocks_without_a_slip():
+    """Paused 2.5003 s at sim time 1.0: the lock moves by 2.500 s (whole
+    1 ms periods), so the wall target is the simulation time again (up to
+    the remainder) and the stamps are on the clock; nothing counts as a slip."""
+    clock = FakeClock(10.0)
+    pacer = make_pacer(clock)
+    pacer.start(7_000_000_000, align=True)
+    clock.t = 11.0                                   # 1 s of simulation, then paused
+    clock.t = 13.5003                                # resumed
+    skipped = pacer.resume(1.0, pacer.wall_target())
+    assert skipped == pytest.approx(2.5, abs=1e-12)
+    assert pacer.wall_target() == pytest.approx(1.0003, abs=1e-9)
+    assert pacer.origin_ns == 7_000_000_000 + 2_500_000_000
+    assert pacer.stamp_lag(7_000_000_000 + 3_500_300_000, 1.0003) == pytest.approx(0.0, abs=1e-9)
+    assert (pacer.slips, pacer.slipped_time) == (0, 0.0)
+    # free run at 4x: the clock is the simulation's own, its origin stays; the
+    # wall lock moves by the skip over the factor
+    free = make_pacer(clock)
+    free.start(0, align=False)
+    clock.t += 1.0                                   # asks for 4 s of simulation
+    assert free.resume(2.0, free.wall_target(4.0), factor=4.0, relock=False) == pytest.approx(2.0)
+    assert free.origin_ns == 0 and free.wall_target(4.0) == pytest.approx(2.0, abs=1e-9)
+    # sim_time: not paced by the wall clock (factor 0), the origin follows the external clock
+    ext = make_pacer(clock)
+    ext.start(1_000_000_000, align=False)
+    wall0 = ext.wall0
+    assert ext.resume(0.5, 3.0, factor=0.0) == pytest.approx(2.5)
+    assert ext.origin_ns == 3_500_000_000 and ext.wall0 == wall0
+    # asked for less than it has: nothing moves
+    assert ext.resume(1.0, 0.9, factor=0.0) == 0.0 and ext.origin_ns == 3_500_000_000
+
+
 def test_catch_up_in_chunks_within_the_budget():
     clock = FakeClock(0.0)
     pacer = make_pacer(clock, max_lag=0.5, catchup_budget=0.02)

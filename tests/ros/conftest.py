@@ -142,6 +142,31 @@ class Probe:
                 raise AssertionError(f"timed out after {timeout:g} s waiting for {what}\n{logs}")
             self.executor.spin_once(timeout_sec=0.02)
 
+    def call(self, srv_type, name: str, request, timeout: float = 30.0, procs=None):
+        """Call service ``name`` and wait for the response (discovery included)."""
+        client = self.node.create_client(srv_type, name)
+        try:
+            self.spin_until(client.service_is_ready, timeout, f"service {name}", procs)
+            future = client.call_async(request)
+            self.spin_until(future.done, timeout, f"the answer of {name}", procs)
+            return future.result()
+        finally:
+            self.node.destroy_client(client)
+
+    def set_parameters(self, node_name: str, values: dict, procs=None,
+                       atomically: bool = False) -> list:
+        """Set parameters of ``node_name`` through its parameter service, as
+        ``ros2 param set`` does (one by one; ``atomically``: all or none, one
+        result); the ``SetParametersResult`` of each."""
+        from rcl_interfaces.srv import SetParameters, SetParametersAtomically
+        from rclpy.parameter import Parameter
+        srv = SetParametersAtomically if atomically else SetParameters
+        name = "set_parameters_atomically" if atomically else "set_parameters"
+        request = srv.Request(
+            parameters=[Parameter(k, value=v).to_parameter_msg() for k, v in values.items()])
+        response = self.call(srv, f"{node_name}/{name}", request, procs=procs)
+        return [response.result] if atomically else list(response.results)
+
     def diag_of(self, node_name: str) -> dict[str, str] | None:
         for name, values in self.diagnostics.items():
             if name.startswith(node_name + ":"):

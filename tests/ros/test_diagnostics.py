@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import types
 
 import pytest
@@ -46,3 +47,22 @@ def test_values_are_strings_in_their_order():
     assert [(v.key, v.value) for v in status.values] == [("b", "1"), ("a", "2.5"), ("c", "True")]
     assert (status.name, status.hardware_id, status.level) == ("/n: simulator", "mcdea_sim:x",
                                                                DiagnosticStatus.OK)
+
+
+def test_a_slip_is_a_warn_for_a_while_then_clears():
+    """One slip: WARN in the diagnostics that first see it and for
+    SLIP_WARN_HOLD s of wall time after, then OK again (the counters keep
+    it); a second slip starts the hold again."""
+    from mcdea_ros.sim_node import SLIP_WARN_HOLD, DeviceNode
+    node = types.SimpleNamespace(pacer=types.SimpleNamespace(slips=0), _slips_seen=0,
+                                 _slips_calm=0, _last_slip_wall=float("-inf"))
+    recent = functools.partial(DeviceNode.recent_slips, node)
+    assert recent(100.0) == 0
+    node.pacer.slips = 1
+    assert recent(101.0) == 1
+    assert recent(101.0 + SLIP_WARN_HOLD - 0.1) == 1
+    assert recent(101.0 + SLIP_WARN_HOLD) == 0
+    node.pacer.slips = 3
+    assert recent(200.0) == 2 and recent(200.0 + SLIP_WARN_HOLD + 1) == 0
+    assert health(**{**CALM, "slips": 3, "slipped_time": 1.5, "recent_slips": 0})[0] == \
+        DiagnosticStatus.OK
