@@ -99,9 +99,12 @@ class Probe:
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
         self.diagnostics: dict[str, dict[str, str]] = {}
+        #: header stamps of the /diagnostics messages, ns
+        self.diag_stamps: list[int] = []
         self.node.create_subscription(DiagnosticArray, "/diagnostics", self._on_diag, 50)
 
     def _on_diag(self, msg: DiagnosticArray) -> None:
+        self.diag_stamps.append(msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec)
         for status in msg.status:
             values = {kv.key: kv.value for kv in status.values}
             values["_level"] = int.from_bytes(status.level, "little") if isinstance(status.level, bytes) \

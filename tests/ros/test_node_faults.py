@@ -47,31 +47,49 @@ ALIAS_BOMB = ("effects: {gent: {}}\nanchors:\n" + "".join(
     for k in range(9)) + "device: {mass: *a8}\n")
 
 
-@pytest.mark.parametrize("case", ["missing_dir", "non_empty_dir", "no_equilibrium", "alias_bomb"])
+START_UP_FAILURES = ["missing_dir", "non_empty_dir", "not_a_bag_overwrite", "existing_mcap",
+                     "no_equilibrium", "alias_bomb", "clock_conflict", "status_period", "limits"]
+
+
+@pytest.mark.parametrize("case", START_UP_FAILURES)
 def test_start_up_failures_are_one_line_and_exit_2(ros_domain, tmp_path, case):
-    """A record_path in a missing or non-empty directory, a scene with no
-    static equilibrium, a 330-byte alias bomb: one line, exit code 2, no
-    traceback, nothing created, no rosout noise."""
+    """A record_path in a missing or non-empty directory (with
+    record_overwrite too, when it holds more than a bag), an existing
+    recording without record_overwrite, a scene with no static equilibrium,
+    a 330-byte alias bomb, use_sim_time with free_run, a status period of
+    1 ms, v_max below v_min: one line, exit code 2, no traceback, nothing
+    created or changed, no rosout noise."""
     (tmp_path / "full").mkdir()
     (tmp_path / "full" / "keep.txt").write_text("mine")
+    (tmp_path / "old.mcap").write_bytes(b"an old recording")
     scene = tmp_path / "scene.yaml"
     scene.write_text(NO_EQUILIBRIUM if case == "no_equilibrium" else ALIAS_BOMB)
     params = {"missing_dir": {"record_path": str(tmp_path / "nodir" / "run.mcap")},
               "non_empty_dir": {"record_path": str(tmp_path / "full")},
+              "not_a_bag_overwrite": {"record_path": str(tmp_path / "full"),
+                                      "record_overwrite": "true"},
+              "existing_mcap": {"record_path": str(tmp_path / "old.mcap")},
               "no_equilibrium": {"scene": str(scene)},
-              "alias_bomb": {"scene": str(scene)}}[case]
+              "alias_bomb": {"scene": str(scene)},
+              "clock_conflict": {"use_sim_time": "true", "clock_mode": "free_run"},
+              "status_period": {"status_period": "0.001"},
+              "limits": {"v_min": "100.0", "v_max": "50.0"}}[case]
     before = sorted(p.name for p in tmp_path.rglob("*"))
     code, lines = run_to_exit(params, tmp_path)
     problems = _problems(lines)
     assert code == 2, lines
     assert len(problems) == 1 and problems[0].startswith("error: "), lines
     expected = {"missing_dir": "does not exist", "non_empty_dir": "not an empty directory",
-                "no_equilibrium": "device.prestretch = 10.0", "alias_bomb": "aliases expanded"}
+                "not_a_bag_overwrite": "never replaced", "existing_mcap": "record_overwrite:=true",
+                "no_equilibrium": "device.prestretch = 10.0", "alias_bomb": "aliases expanded",
+                "clock_conflict": "contradict", "status_period": "at least 0.5 s",
+                "limits": "v_max = 50.0 must be a finite number above v_min = 100.0"}
     assert expected[case] in problems[0], problems
     assert len(problems[0]) < 400
     assert sorted(p.name for p in tmp_path.rglob("*") if p.name != "ros_log"
                   and "ros_log" not in p.parts) == [n for n in before if n != "ros_log"]
     assert (tmp_path / "full" / "keep.txt").read_text() == "mine"
+    assert (tmp_path / "old.mcap").read_bytes() == b"an old recording"
 
 
 def test_ctrl_c_while_compiling_exits_cleanly(nodes, tmp_path, monkeypatch):

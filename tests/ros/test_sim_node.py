@@ -235,6 +235,10 @@ def test_free_run_publishes_clock_and_stamps_on_it(nodes, probe):
     recent = stamps[stamps >= clock0]
     assert len(recent) > 100 and recent[-1] > clock1 - max(500, rtf * 200) * MS
     assert np.all(np.isfinite(values))
+    # /diagnostics on the same timeline as /clock and the readings (not the wall clock)
+    diag = np.array(probe.diag_stamps)
+    assert len(diag) >= 1
+    assert np.all(diag <= clock[-1] + rtf * 1000 * MS) and np.all(diag >= 0), (diag, clock[-1])
 
 
 def test_drive_node_follows_sim_time(nodes, probe):
