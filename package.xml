@@ -8,15 +8,25 @@
   <license>Apache-2.0</license>
 
   <exec_depend>rclpy</exec_depend>
+  <exec_depend>rcl_interfaces</exec_depend>
+  <exec_depend>lifecycle_msgs</exec_depend>
   <exec_depend>std_msgs</exec_depend>
+  <exec_depend>std_srvs</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>
   <exec_depend>diagnostic_msgs</exec_depend>
   <exec_depend>rosgraph_msgs</exec_depend>
   <exec_depend>builtin_interfaces</exec_depend>
+  <!-- launch/mcdea.launch.py -->
+  <exec_depend>launch</exec_depend>
+  <exec_depend>launch_ros</exec_depend>
+  <exec_depend>ament_index_python</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-numba</exec_depend>
+  <!-- From pip, with no rosdep key: mcap, mcap-ros2-support (recordings and
+       their reader) and rerun-sdk (the Rerun views); setup.py's
+       install_requires lists them with their versions (docs/ros.md). -->
 
   <test_depend>python3-pytest</test_depend>
 

@@ -1,6 +1,6 @@
 """``colcon build`` of a copy of the package in a temporary workspace puts the
 executables where ``ros2 run`` looks (``lib/mcdea_ros``) and package.xml,
-scenes and config under ``share/mcdea_ros``; the built ``mcdea_sim_node``
+scenes, config, launch files and the URDF under ``share/mcdea_ros``; the built ``mcdea_sim_node``
 starts with its defaults, publishes readings and exits cleanly on SIGINT."""
 
 from __future__ import annotations
@@ -21,8 +21,10 @@ pytestmark = pytest.mark.ros
 REPO = Path(__file__).resolve().parents[1]
 VENV_BIN = Path(sys.executable).parent
 PACKAGE_ITEMS = ("package.xml", "setup.py", "setup.cfg", "resource", "mcdea_sim", "mcdea_ros",
-                 "scenes", "config")
+                 "scenes", "config", "launch", "urdf")
 EXECUTABLES = ("mcdea_sim_node", "mcdea_drive_node", "mcdea_amplitude_controller")
+#: executables that share another's parameter file
+MORE_EXECUTABLES = ("mcdea_sim_lifecycle_node", "mcdea_replay_node")
 
 
 @pytest.fixture(scope="module")
@@ -50,7 +52,7 @@ def built(tmp_path_factory):
 
 def test_layout(built):
     lib = built / "lib" / "mcdea_ros"
-    for name in EXECUTABLES:
+    for name in EXECUTABLES + MORE_EXECUTABLES:
         exe = lib / name
         assert exe.is_file(), f"{exe} missing; lib/mcdea_ros has {sorted(os.listdir(lib))}"
         assert os.access(exe, os.X_OK)
@@ -62,6 +64,10 @@ def test_layout(built):
     assert {f"{name}.yaml" for name in EXECUTABLES} <= configs
     assert configs <= {p.name for p in (share / "config").glob("*.yaml")}
     assert (built / "share" / "ament_index" / "resource_index" / "packages" / "mcdea_ros").is_file()
+    # the launch files, as `ros2 launch mcdea_ros NAME` finds them, and the URDF
+    launch_files = {p.name for p in (REPO / "launch").glob("*.launch.py")}
+    assert launch_files and launch_files <= {p.name for p in (share / "launch").iterdir()}
+    assert (share / "urdf" / "mcdea.urdf").read_text() == (REPO / "urdf" / "mcdea.urdf").read_text()
 
 
 def _built_env(built: Path, tmp_path: Path) -> dict:
