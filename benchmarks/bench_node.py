@@ -13,6 +13,12 @@ process (another DDS participant):
   as baseline the core alone (``Simulator.advance`` in this process, same
   scene and step, no ROS) measured in the same run.
 
+Both for each reading QoS: the node's default (reliable, system default
+depth, REP 2003) read by a best-effort subscriber (sensor data QoS, as a
+driver's consumers subscribe) and by a reliable one (depth 10, a plain
+``create_subscription(Range, topic, cb, 10)``), and the node's
+``reading_reliability:=best_effort`` (depth 100) read best effort.
+
 Each number is the median of ``--runs`` runs. Usage::
 
     source scripts/env.sh
@@ -29,7 +35,7 @@ import sys
 import time
 
 import numpy as np
-from node_session import Session
+from node_session import RELIABLE_SUB_QOS, SUB_QOS, Session
 from std_msgs.msg import Float64
 
 MS = 1_000_000
@@ -62,8 +68,19 @@ def sleep_loop_baseline(duration: float) -> float:
     return float(out.stdout)
 
 
-def realtime_run(duration: float) -> dict:
-    s = Session({"clock_mode": "realtime", "command_timeout": 0.0, "diagnostics_period": 0.5})
+#: (label, node parameters, subscriber QoS) of the rows
+RELIABLE_NODE = {}
+BEST_EFFORT_NODE = {"reading_reliability": "best_effort", "reading_depth": 100}
+SETTINGS = [
+    ("reliable node (default), best-effort subscriber", RELIABLE_NODE, SUB_QOS),
+    ("reliable node (default), reliable subscriber (depth 10)", RELIABLE_NODE, RELIABLE_SUB_QOS),
+    ("best-effort node (depth 100), best-effort subscriber", BEST_EFFORT_NODE, SUB_QOS),
+]
+
+
+def realtime_run(duration: float, node_params: dict, sub_qos) -> dict:
+    s = Session({"clock_mode": "realtime", "command_timeout": 0.0, "diagnostics_period": 0.5,
+                 **node_params}, sub_qos=sub_qos)
     try:
         s.spin_until(lambda: s.readings[0] and s.readings[1] and s.diag, 120.0)
         s.spin_for(1.0)
@@ -102,8 +119,9 @@ def realtime_run(duration: float) -> dict:
         s.close()
 
 
-def free_run(duration: float, subscribe: bool) -> float:
-    s = Session({"clock_mode": "free_run"}, subscribe_lasers=subscribe)
+def free_run(duration: float, subscribe: bool, node_params: dict, sub_qos=SUB_QOS) -> float:
+    s = Session({"clock_mode": "free_run", **node_params}, subscribe_lasers=subscribe,
+                sub_qos=sub_qos)
     try:
         s.spin_until(lambda: len(s.clock) > 10, 120.0)
         s.spin_for(0.5)
@@ -132,37 +150,51 @@ def main() -> None:
     parser.add_argument("--runs", type=int, default=3)
     parser.add_argument("--duration", type=float, default=10.0, help="s per realtime run")
     args = parser.parse_args()
-    rt, sleep_late = [], []
-    for _ in range(args.runs):
-        sleep_late.append(sleep_loop_baseline(5.0))
-        rt.append(realtime_run(args.duration))
-    fr_sub, fr, base = [], [], []
+    loads = [os.getloadavg()[0]]
+    rt = {label: [] for label, _, _ in SETTINGS}
+    sleep_late = []
     for _ in range(args.runs):    # interleaved: the machine's load changes by the minute
+        sleep_late.append(sleep_loop_baseline(5.0))
+        for label, params, qos in SETTINGS:
+            rt[label].append(realtime_run(args.duration, params, qos))
+    loads.append(os.getloadavg()[0])
+    free_rows = [("reliable node (default), no subscriber", RELIABLE_NODE, False, SUB_QOS),
+                 ("reliable node, depth 100, no subscriber", {"reading_depth": 100}, False,
+                  SUB_QOS),
+                 ("best-effort node (depth 100), no subscriber", BEST_EFFORT_NODE, False, SUB_QOS),
+                 *((label, params, True, qos) for label, params, qos in SETTINGS)]
+    fr = {label: [] for label, *_ in free_rows}
+    base = []
+    for _ in range(args.runs):
         base.append(core_baseline(2.0))
-        fr.append(free_run(4.0, False))
-        fr_sub.append(free_run(4.0, True))
+        for label, params, subscribe, qos in free_rows:
+            fr[label].append(free_run(4.0, subscribe, params, qos))
+    loads.append(os.getloadavg()[0])
 
-    def med(key):
-        return statistics.median(r[key] for r in rt)
-
-    def each(key):
-        return ", ".join(f"{r[key]:.5f}" for r in rt)
     print(f"runs: {args.runs}, realtime window {args.duration:g} s each; load average "
-          f"{os.getloadavg()[0]:.2f} on {os.cpu_count()} cores")
-    print("realtime, 2 lasers at 1 kHz, subscriber in another process:")
-    print(f"  delivered fraction      {med('delivered'):.5f}   (loss {100 * (1 - med('delivered')):.3f} %; "
-          f"runs: {each('delivered')})")
-    print(f"  late-tick fraction      {med('late_fraction'):.5f}   (runs: "
-          f"{each('late_fraction')}; slips: {[r['slips'] for r in rt]})")
-    print(f"  baseline: bare 1 kHz sleep loop, late fraction {statistics.median(sleep_late):.5f} "
-          f"(runs: {', '.join(f'{x:.5f}' for x in sleep_late)})")
-    print(f"  command->reading        median {med('latency_median_ms'):.2f} ms, worst "
-          f"{max(r['latency_max_ms'] for r in rt):.2f} ms (0 <-> {STEP_VOLTS:g} V steps)")
-    print("free run, 1 kHz output:")
-    print(f"  real-time factor        {statistics.median(fr):.1f}x without subscribers, "
-          f"{statistics.median(fr_sub):.1f}x with a subscriber on both lasers")
-    print(f"  baseline: core alone    {statistics.median(base):.1f}x (node/core = "
-          f"{statistics.median(fr) / statistics.median(base):.3f})")
+          f"{', '.join(f'{x:.2f}' for x in loads)} (start, middle, end) on {os.cpu_count()} cores")
+    print("realtime, 2 lasers at 1 kHz, subscriber in another process (medians; runs in brackets):")
+    print(f"  {'reading QoS':56s} {'delivered':>10s} {'late ticks':>11s} {'cmd->reading':>13s} "
+          f"{'worst':>8s} slips")
+    for label, runs in rt.items():
+        def med(key, runs=runs):
+            return statistics.median(r[key] for r in runs)
+        print(f"  {label:56s} {100 * med('delivered'):9.3f}% {100 * med('late_fraction'):10.2f}% "
+              f"{med('latency_median_ms'):10.2f} ms {max(r['latency_max_ms'] for r in runs):5.1f} ms "
+              f"{[r['slips'] for r in runs]}")
+        delivered = ", ".join(f"{100 * r['delivered']:.3f}" for r in runs)
+        late = ", ".join(f"{100 * r['late_fraction']:.2f}" for r in runs)
+        print(f"  {'':56s} [delivered {delivered}; late {late}]")
+    print(f"  baseline: bare 1 kHz sleep loop, late fraction "
+          f"{100 * statistics.median(sleep_late):.2f}% "
+          f"(runs: {', '.join(f'{100 * x:.2f}' for x in sleep_late)})")
+    print("free run, 1 kHz output, real-time factor (medians; runs in brackets):")
+    core = statistics.median(base)
+    for label, runs in fr.items():
+        print(f"  {label:56s} {statistics.median(runs):7.1f}x  "
+              f"[{', '.join(f'{x:.1f}' for x in runs)}]")
+    print(f"  baseline: core alone {core:.1f}x (reliable node, no subscriber / core = "
+          f"{statistics.median(fr[free_rows[0][0]]) / core:.3f})")
 
 
 if __name__ == "__main__":

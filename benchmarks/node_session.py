@@ -26,12 +26,15 @@ VENV_BIN = Path(sys.executable).parent
 #: the subscriber keeps a deep queue so this process's own scheduling does not count as loss
 SUB_QOS = QoSProfile(reliability=ReliabilityPolicy.BEST_EFFORT, history=HistoryPolicy.KEEP_LAST,
                      depth=1000)
+#: a reliable subscriber as a user's node makes one: create_subscription(Range, topic, cb, 10)
+RELIABLE_SUB_QOS = QoSProfile(depth=10)
 
 
 class Session:
     """A sim node process plus this process's rclpy node, on a fresh domain."""
 
-    def __init__(self, params: dict, subscribe_lasers: bool = True) -> None:
+    def __init__(self, params: dict, subscribe_lasers: bool = True,
+                 sub_qos: QoSProfile = SUB_QOS) -> None:
         domain = random.SystemRandom().randint(1, 100)
         env = os.environ.copy()
         env.update(ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
@@ -53,7 +56,7 @@ class Session:
                     Range, f"laser_{name}/range",
                     lambda m, side=side: self.readings[side].append(
                         (m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec, m.range,
-                         time.monotonic())), SUB_QOS)
+                         time.monotonic())), sub_qos)
         self.clock: list[tuple[int, float]] = []
         self.node.create_subscription(
             Clock, "/clock",
