@@ -38,6 +38,7 @@ validation:
 nav:
   - Home: index.md
   - The model: model.md
+  - The device on ROS 2: ros.md
   - Fitting and calibration: calibration.md
   - Reference:
       - Command line: reference/cli.md
