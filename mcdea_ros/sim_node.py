@@ -461,6 +461,7 @@ class DeviceNode:
         self._set_sensor(self.sensor)
         self.applied_pubs = [self._keep(ri.publisher(self, topic, lifecycle=managed))
                              for topic in interface.APPLIED_VOLTAGES]
+        self.applied_msgs = [Float64(), Float64()]
         self.command_qos = dataclasses.replace(interface.COMMAND_QOS,
                                                reliability=p["command_reliability"],
                                                depth=p["command_depth"])
@@ -852,7 +853,9 @@ class DeviceNode:
     def _publish_applied(self, side: int) -> None:
         """The voltage membrane ``side`` holds (nothing while the scene's drive runs)."""
         if self.held[side] is not None:
-            self.applied_pubs[side].publish(Float64(data=float(self.held[side])))
+            msg = self.applied_msgs[side]
+            msg.data = float(self.held[side])
+            self.applied_pubs[side].publish(msg)
 
     # ---- output -----------------------------------------------------------------
     def _emit(self, samples: Samples) -> None:
