@@ -101,6 +101,9 @@ class Probe:
         self.diagnostics: dict[str, dict[str, str]] = {}
         #: header stamps of the /diagnostics messages, ns
         self.diag_stamps: list[int] = []
+        #: every status received, in order (values as diagnostics holds them, plus
+        #: "_name" and "_received", the monotonic time of arrival)
+        self.diag_history: list[dict[str, str]] = []
         self.node.create_subscription(DiagnosticArray, "/diagnostics", self._on_diag, 50)
 
     def _on_diag(self, msg: DiagnosticArray) -> None:
@@ -111,6 +114,8 @@ class Probe:
                 else int(status.level)
             values["_message"] = status.message
             self.diagnostics[status.name] = values
+            self.diag_history.append({**values, "_name": status.name,
+                                      "_received": time.monotonic()})
 
     def ranges(self, topic: str) -> Readings:
         """Readings ``(stamp_ns, range_m, frame_id)`` appended as they arrive."""

@@ -179,11 +179,22 @@ def test_realtime_relocks_to_the_clock_after_a_stall(nodes, probe, tmp_path):
     assert np.all(stamps % MS == 0) and np.all(np.diff(stamps) > 0)
     gap = np.diff(stamps).max() / 1e9
     assert 2.5 < gap < 3.6, gap      # the skipped span is a gap in the stamps
-    probe.spin_until(lambda: (probe.diag_of("/mcdea_sim_node") or {}).get("slips", "0") != "0",
-                     10.0, "the slip in the diagnostics", nodes)
+    probe.spin_until(lambda: float((probe.diag_of("/mcdea_sim_node") or {}).get(
+        "slipped_time", "0")) > 2.5, 10.0, "the slip in the diagnostics", nodes)
     diag = probe.diag_of("/mcdea_sim_node")
     assert int(diag["slips"]) >= 1 and 2.5 < float(diag["slipped_time"]) < 3.6, diag
-    assert "cannot keep up" in diag["_message"]
+    # WARN from the first status that counts the stall's slip; once the node
+    # keeps up again it clears within SLIP_WARN_HOLD (the counters keep it)
+    from mcdea_ros.sim_node import SLIP_WARN_HOLD
+    ours = [d for d in probe.diag_history if d["_name"].startswith("/mcdea_sim_node:")]
+    first = next(d for d in ours if float(d["slipped_time"]) > 2.5)
+    assert first["_level"] == 1 and "cannot keep up" in first["_message"], first
+    probe.spin_until(lambda: probe.diag_of("/mcdea_sim_node")["_message"] == "running",
+                     SLIP_WARN_HOLD + 5.0, "the WARN to clear", nodes)
+    calm = next(d for d in probe.diag_history if d["_name"] == first["_name"]
+                and d["_received"] > first["_received"] and d["_message"] == "running")
+    assert calm["_level"] == 0 and calm["slips"] == diag["slips"], calm
+    assert calm["_received"] - first["_received"] >= SLIP_WARN_HOLD - 0.5
     assert nodes.stop(proc) == 0
     from mcap.reader import make_reader
     from mcap_ros2.decoder import DecoderFactory
