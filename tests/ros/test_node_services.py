@@ -167,9 +167,12 @@ def test_pause_step_resume_and_reset(nodes, probe):
 
     answer = probe.call(Trigger, f"{NODE}/reset", Trigger.Request(), procs=nodes)
     assert answer.success, answer.message
+    answered_ns = time.time_ns()    # the reset came before its answer; stamps are ROS time
     n_reset = len(laser_I)
     probe.spin_until(lambda: len(laser_I) >= n_reset + 300, 10.0, "readings after the reset", nodes)
-    after = d_from_range_I(laser_I.arrays()[1][n_reset + 20:])
+    stamps, values = laser_I.arrays()
+    after = d_from_range_I(values[stamps > answered_ns])
+    assert len(after) > 100
     np.testing.assert_allclose(after, d_rest, atol=2e-8)   # exactly at rest: no transient
     probe.spin_until(lambda: probe.diag_of(NODE)["reset_requests"] == "1", 5.0, "the count", nodes)
     assert float(probe.diag_of(NODE)["voltage_I"]) == 0.0
