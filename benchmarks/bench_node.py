@@ -9,8 +9,10 @@ process (another DDS participant):
   command-to-reading latency (wall time from publishing a 0 <-> 3 kV step to
   receiving the first reading that moved);
 - free run as fast as possible at 1 kHz output: real-time factor from
-  /clock over wall time, with and without a subscriber on the lasers, and
-  as baseline the core alone (``Simulator.advance`` in this process, same
+  /clock over wall time and the node's CPU time per simulated second (from
+  /proc: what each reading costs, less dependent on the machine's load
+  than the factor), with and without a subscriber on the lasers, and as
+  baseline the core alone (``Simulator.advance`` in this process, same
   scene and step, no ROS) measured in the same run.
 
 Both for each reading QoS: the node's default (reliable, system default
@@ -119,16 +121,29 @@ def realtime_run(duration: float, node_params: dict, sub_qos) -> dict:
         s.close()
 
 
-def free_run(duration: float, subscribe: bool, node_params: dict, sub_qos=SUB_QOS) -> float:
+def cpu_seconds(pid: int) -> float:
+    """User + system CPU time of a process so far, s."""
+    with open(f"/proc/{pid}/stat") as f:
+        fields = f.read().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def free_run(duration: float, subscribe: bool, node_params: dict, sub_qos=SUB_QOS) -> dict:
+    """Real-time factor from /clock, and the node's CPU time per simulated
+    second (1000 readings on each laser): less sensitive to the machine's
+    load than the factor, which is what CPU the node gets."""
     s = Session({"clock_mode": "free_run", **node_params}, subscribe_lasers=subscribe,
                 sub_qos=sub_qos)
     try:
         s.spin_until(lambda: len(s.clock) > 10, 120.0)
         s.spin_for(0.5)
         c0, w0 = s.clock[-1]
+        cpu0 = cpu_seconds(s.proc.pid)
         s.spin_for(duration)
         c1, w1 = s.clock[-1]
-        return (c1 - c0) * 1e-9 / (w1 - w0)
+        cpu1 = cpu_seconds(s.proc.pid)
+        simulated = (c1 - c0) * 1e-9
+        return {"rtf": simulated / (w1 - w0), "cpu_ms_per_s": 1e3 * (cpu1 - cpu0) / simulated}
     finally:
         s.close()
 
@@ -190,11 +205,15 @@ def main() -> None:
           f"(runs: {', '.join(f'{100 * x:.2f}' for x in sleep_late)})")
     print("free run, 1 kHz output, real-time factor (medians; runs in brackets):")
     core = statistics.median(base)
+    print(f"  {'':56s} {'factor':>8s}  {'node CPU per simulated s':>26s}")
     for label, runs in fr.items():
-        print(f"  {label:56s} {statistics.median(runs):7.1f}x  "
-              f"[{', '.join(f'{x:.1f}' for x in runs)}]")
-    print(f"  baseline: core alone {core:.1f}x (reliable node, no subscriber / core = "
-          f"{statistics.median(fr[free_rows[0][0]]) / core:.3f})")
+        rtf = statistics.median(r["rtf"] for r in runs)
+        cpu = statistics.median(r["cpu_ms_per_s"] for r in runs)
+        each = ", ".join(f"{r['rtf']:.1f}x {r['cpu_ms_per_s']:.0f} ms" for r in runs)
+        print(f"  {label:56s} {rtf:7.1f}x  {cpu:10.1f} ms (2000 readings)  [{each}]")
+    print(f"  baseline: core alone {core:.1f}x, {1e3 / core:.1f} ms CPU per simulated s "
+          f"(reliable node, no subscriber / core = "
+          f"{statistics.median(r['rtf'] for r in fr[free_rows[0][0]]) / core:.3f})")
 
 
 if __name__ == "__main__":
