@@ -87,6 +87,7 @@ def realtime_run(duration: float, node_params: dict, sub_qos) -> dict:
         s.spin_until(lambda: s.readings[0] and s.readings[1] and s.diag, 120.0)
         s.spin_for(1.0)
         diag0 = dict(s.diag)
+        cpu0, wall0 = cpu_seconds(s.proc.pid), time.monotonic()
         start = [len(r) for r in s.readings]
         latencies = []
         volts = 0.0
@@ -106,6 +107,7 @@ def realtime_run(duration: float, node_params: dict, sub_qos) -> dict:
             latencies.append(first[2] - sent)
         s.spin_for(0.6)
         diag1 = dict(s.diag)
+        cpu_share = (cpu_seconds(s.proc.pid) - cpu0) / (time.monotonic() - wall0)
         delivered = []
         for side in (0, 1):
             stamps = np.unique([r[0] for r in s.readings[side][start[side]:]])
@@ -113,7 +115,7 @@ def realtime_run(duration: float, node_params: dict, sub_qos) -> dict:
             delivered.append(len(stamps) / due)
         ticks = int(diag1["ticks"]) - int(diag0["ticks"])
         late = int(diag1["late_ticks"]) - int(diag0["late_ticks"])
-        return {"delivered": min(delivered), "late_fraction": late / ticks,
+        return {"delivered": min(delivered), "late_fraction": late / ticks, "cpu": cpu_share,
                 "latency_median_ms": 1e3 * statistics.median(latencies),
                 "latency_max_ms": 1e3 * max(latencies), "slips": int(diag1["slips"]),
                 "ticks": ticks}
@@ -189,14 +191,14 @@ def main() -> None:
     print(f"runs: {args.runs}, realtime window {args.duration:g} s each; load average "
           f"{', '.join(f'{x:.2f}' for x in loads)} (start, middle, end) on {os.cpu_count()} cores")
     print("realtime, 2 lasers at 1 kHz, subscriber in another process (medians; runs in brackets):")
-    print(f"  {'reading QoS':56s} {'delivered':>10s} {'late ticks':>11s} {'cmd->reading':>13s} "
-          f"{'worst':>8s} slips")
+    print(f"  {'reading QoS':56s} {'delivered':>10s} {'late ticks':>11s} {'node CPU':>9s} "
+          f"{'cmd->reading':>13s} {'worst':>8s} slips")
     for label, runs in rt.items():
         def med(key, runs=runs):
             return statistics.median(r[key] for r in runs)
         print(f"  {label:56s} {100 * med('delivered'):9.3f}% {100 * med('late_fraction'):10.2f}% "
-              f"{med('latency_median_ms'):10.2f} ms {max(r['latency_max_ms'] for r in runs):5.1f} ms "
-              f"{[r['slips'] for r in runs]}")
+              f"{100 * med('cpu'):8.1f}% {med('latency_median_ms'):10.2f} ms "
+              f"{max(r['latency_max_ms'] for r in runs):5.1f} ms {[r['slips'] for r in runs]}")
         delivered = ", ".join(f"{100 * r['delivered']:.3f}" for r in runs)
         late = ", ".join(f"{100 * r['late_fraction']:.2f}" for r in runs)
         print(f"  {'':56s} [delivered {delivered}; late {late}]")
