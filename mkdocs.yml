@@ -39,6 +39,7 @@ nav:
   - Home: index.md
   - The model: model.md
   - The device on ROS 2: ros.md
+  - "Tutorial: your first controller": tutorial-controller.md
   - Fitting and calibration: calibration.md
   - "Results, limits and outputs": cli.md
   - Reference:
