@@ -19,6 +19,7 @@ import pytest
 import yaml
 
 from mcdea_sim import cli, scenes
+from mcdea_sim.params import ConfigError
 from mcdea_sim.recording import (
     APPLIED_TOPIC,
     Recorder,
@@ -286,7 +287,7 @@ def test_replay_and_recover_outputs_are_never_overwritten_silently_nor_left_part
     monkeypatch.setattr(mcap_writer.McapWriter, "add_records", full_disk)
     before = sorted(p.name for p in tmp_path.iterdir())
     for out in (tmp_path / "z.mcap", tmp_path / "zbag"):
-        with pytest.raises(OSError, match="No space"):
+        with pytest.raises(ConfigError, match="No space"):
             recover(rec, out)
     assert sorted(p.name for p in tmp_path.iterdir()) == before
 

@@ -26,7 +26,7 @@ import numpy as np
 import yaml
 
 from ..interface import Qos
-from ..outputs import replacing
+from ..outputs import Output
 from . import bag, cdr
 from .bag import RecordingError
 from .contents import Contents, contents
@@ -116,7 +116,7 @@ def recover(src: str | Path, dst: str | Path, force: bool = False) -> dict:
     pool = _Pool()
     try:
         # written under a temporary name, renamed when complete: never a partial output
-        with replacing(out_mcap, force=force, option="recover: output") as partial:
+        with Output("recover: output", out_mcap, (".mcap",), force).writing() as partial:
             try:
                 f = open(partial, "wb")  # noqa: SIM115 - closed below
             except OSError as exc:
@@ -165,7 +165,7 @@ def recover(src: str | Path, dst: str | Path, force: bool = False) -> dict:
                 writer.add_metadata("rosbag2", {"serialized_metadata": text})
                 writer.finish()
         if out_dir is not None:
-            with replacing(out_dir / "metadata.yaml", force=True) as partial:
+            with Output("recover: output", out_dir / "metadata.yaml", force=True).writing() as partial:
                 partial.write_text(text)
     except BaseException:
         if made_dir:

@@ -39,9 +39,10 @@ the logger keeps only the windows of its derived views (envelope 2 s,
 spectrum 1 s) and sends each block's series and spectra as columns. Why
 our scan and not the ``mcap`` library's stream reader: it builds a Python
 object per message and stops at the first damaged byte
-(``benchmarks/bench_recovery.py`` measures both). The ``.rrd`` is written
-under a temporary name and renamed when complete (an existing one is
-refused unless ``force``).
+(``benchmarks/bench_recovery.py`` measures both). ``mcdea-sim
+rerun-convert`` writes the ``.rrd`` under a temporary name and renames it
+when complete (an existing one is refused unless ``--force``:
+:class:`mcdea_sim.outputs.Output`).
 """
 
 from __future__ import annotations
@@ -57,7 +58,6 @@ import yaml
 
 from ..interface import CHANNELS, channels
 from ..model import SAMPLE_COLUMNS
-from ..outputs import check_output_path
 from ..params import ConfigError
 from ..sensor import LaserParams, range_to_displacement
 
@@ -492,45 +492,41 @@ def _stream(source: Source, rows: SampleRows, logger) -> float:
     return 0.0 if first is None else first
 
 
-def convert(mcap_in: str | Path, rrd_out: str | Path, force: bool = False) -> dict:
+def convert(mcap_in: str | Path, rrd_out: str | Path) -> dict:
     """Write the .rrd ``rrd_out`` from the recording ``mcap_in``, streaming;
-    returns a summary (samples, topics, sensor source). The file is written
-    under a temporary name and renamed when complete; an existing
-    ``rrd_out`` is refused unless ``force``."""
-    from ..outputs import replacing
+    returns a summary (samples, topics, sensor source). ``mcdea-sim
+    rerun-convert`` gives it a temporary path and renames it when complete
+    (:class:`mcdea_sim.outputs.Output`: an existing output only with
+    ``--force``, nothing left after a failure)."""
     from . import rerun_log
 
     if Path(rrd_out).suffix != ".rrd":
         raise ConfigError(f"{rrd_out}: the output file must end in .rrd")
-    check_output_path("OUT.rrd", rrd_out)
-    if Path(rrd_out).exists() and not force:
-        raise ConfigError(f"{rrd_out}: exists; give --force to replace it")
     source = open_source(mcap_in)
     sensor, sensor_source = sensor_of(source.info)
     rows = SampleRows(source, sensor)
-    with replacing(rrd_out, force=force, option="OUT.rrd") as partial:
-        rec = rerun_log.open_recording(partial, span=source.span)
-        try:
-            logger = rerun_log.RunLogger(rec, lookahead_s=LOOKAHEAD_S)
-            first = _stream(source, rows, logger)
-            name = (source.info or {}).get("scene_name", "unknown scene")
-            topics = "\n".join(f"- `{topic}`: {n} messages" for topic, n in source.topics.items())
-            voltage = "applied commands (mcdea/applied_command)" if source.applied is not None \
-                else "commands as received (membrane_*/voltage)"
-            late = (f"- {rows.late} readings out of time order by more than {HOLDBACK_S:g} s left "
-                    "out\n" if rows.late else "")
-            rerun_log.log_notes(rec, f"# Recording {Path(mcap_in).name} ({name})\n\n{topics}\n\n"
-                                     f"- displacement from the laser readings with the {sensor_source} "
-                                     f"sensor (standoff {sensor.standoff} m)\n- voltage: {voltage}, "
-                                     f"held\n- velocity: numerical derivative of the displacement\n"
-                                     f"- samples: {rows.rows_out}, spectra: {logger.spectra_logged}\n"
-                                     f"{late}")
-            rec.set_time(rerun_log.TIMELINE, duration=first)
-            rec.log(rerun_log.EVENTS, rerun_log.rr.TextLog(
-                "guard events are not recorded in MCAP recordings (the node counts them in "
-                "/diagnostics)", level=rerun_log.rr.TextLogLevel.INFO))
-            rec.reset_time()
-        finally:   # closed on an error too: the partial file is removed after this
-            rerun_log.close_recording(rec)
+    rec = rerun_log.open_recording(rrd_out, span=source.span)
+    try:
+        logger = rerun_log.RunLogger(rec, lookahead_s=LOOKAHEAD_S)
+        first = _stream(source, rows, logger)
+        name = (source.info or {}).get("scene_name", "unknown scene")
+        topics = "\n".join(f"- `{topic}`: {n} messages" for topic, n in source.topics.items())
+        voltage = "applied commands (mcdea/applied_command)" if source.applied is not None \
+            else "commands as received (membrane_*/voltage)"
+        late = (f"- {rows.late} readings out of time order by more than {HOLDBACK_S:g} s left "
+                "out\n" if rows.late else "")
+        rerun_log.log_notes(rec, f"# Recording {Path(mcap_in).name} ({name})\n\n{topics}\n\n"
+                                 f"- displacement from the laser readings with the {sensor_source} "
+                                 f"sensor (standoff {sensor.standoff} m)\n- voltage: {voltage}, "
+                                 f"held\n- velocity: numerical derivative of the displacement\n"
+                                 f"- samples: {rows.rows_out}, spectra: {logger.spectra_logged}\n"
+                                 f"{late}")
+        rec.set_time(rerun_log.TIMELINE, duration=first)
+        rec.log(rerun_log.EVENTS, rerun_log.rr.TextLog(
+            "guard events are not recorded in MCAP recordings (the node counts them in "
+            "/diagnostics)", level=rerun_log.rr.TextLogLevel.INFO))
+        rec.reset_time()
+    finally:   # closed on an error too (the command removes the partial file then)
+        rerun_log.close_recording(rec)
     return {"samples": rows.rows_out, "topics": source.topics, "sensor": sensor_source,
             "late_readings": rows.late, "spectra": logger.spectra_logged}

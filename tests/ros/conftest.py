@@ -23,7 +23,7 @@ from sensor_msgs.msg import Range
 from std_msgs.msg import Float64
 
 from mcdea_ros.ros_interface import qos_profile
-from mcdea_sim.interface import COMMAND_QOS, READING_QOS
+from mcdea_sim.interface import COMMAND_QOS, READING_SUBSCRIPTION_QOS
 
 VENV_BIN = Path(sys.executable).parent
 #: node start includes compiling the model (several seconds on a busy machine)
@@ -99,15 +99,23 @@ class Probe:
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
         self.diagnostics: dict[str, dict[str, str]] = {}
+        #: header stamps of the /diagnostics messages, ns
+        self.diag_stamps: list[int] = []
+        #: every status received, in order (values as diagnostics holds them, plus
+        #: "_name" and "_received", the monotonic time of arrival)
+        self.diag_history: list[dict[str, str]] = []
         self.node.create_subscription(DiagnosticArray, "/diagnostics", self._on_diag, 50)
 
     def _on_diag(self, msg: DiagnosticArray) -> None:
+        self.diag_stamps.append(msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec)
         for status in msg.status:
             values = {kv.key: kv.value for kv in status.values}
             values["_level"] = int.from_bytes(status.level, "little") if isinstance(status.level, bytes) \
                 else int(status.level)
             values["_message"] = status.message
             self.diagnostics[status.name] = values
+            self.diag_history.append({**values, "_name": status.name,
+                                      "_received": time.monotonic()})
 
     def ranges(self, topic: str) -> Readings:
         """Readings ``(stamp_ns, range_m, frame_id)`` appended as they arrive."""
@@ -117,7 +125,7 @@ class Probe:
             out.last = msg
             out.append((msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec,
                         float(msg.range), msg.header.frame_id))
-        self.node.create_subscription(Range, topic, cb, qos_profile(READING_QOS))
+        self.node.create_subscription(Range, topic, cb, qos_profile(READING_SUBSCRIPTION_QOS))
         return out
 
     def clock(self) -> list[int]:
@@ -141,6 +149,31 @@ class Probe:
                 logs = procs.logs() if procs is not None else ""
                 raise AssertionError(f"timed out after {timeout:g} s waiting for {what}\n{logs}")
             self.executor.spin_once(timeout_sec=0.02)
+
+    def call(self, srv_type, name: str, request, timeout: float = 30.0, procs=None):
+        """Call service ``name`` and wait for the response (discovery included)."""
+        client = self.node.create_client(srv_type, name)
+        try:
+            self.spin_until(client.service_is_ready, timeout, f"service {name}", procs)
+            future = client.call_async(request)
+            self.spin_until(future.done, timeout, f"the answer of {name}", procs)
+            return future.result()
+        finally:
+            self.node.destroy_client(client)
+
+    def set_parameters(self, node_name: str, values: dict, procs=None,
+                       atomically: bool = False) -> list:
+        """Set parameters of ``node_name`` through its parameter service, as
+        ``ros2 param set`` does (one by one; ``atomically``: all or none, one
+        result); the ``SetParametersResult`` of each."""
+        from rcl_interfaces.srv import SetParameters, SetParametersAtomically
+        from rclpy.parameter import Parameter
+        srv = SetParametersAtomically if atomically else SetParameters
+        name = "set_parameters_atomically" if atomically else "set_parameters"
+        request = srv.Request(
+            parameters=[Parameter(k, value=v).to_parameter_msg() for k, v in values.items()])
+        response = self.call(srv, f"{node_name}/{name}", request, procs=procs)
+        return [response.result] if atomically else list(response.results)
 
     def diag_of(self, node_name: str) -> dict[str, str] | None:
         for name, values in self.diagnostics.items():
