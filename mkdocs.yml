@@ -40,6 +40,7 @@ nav:
   - The model: model.md
   - The device on ROS 2: ros.md
   - "Tutorial: your first controller": tutorial-controller.md
+  - "Recording, replay and viewing": recording.md
   - Fitting and calibration: calibration.md
   - "Results, limits and outputs": cli.md
   - Reference:

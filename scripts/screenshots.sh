@@ -1,13 +1,13 @@
 #!/usr/bin/env bash
 # Screenshots of a Rerun recording as the installed viewer draws it:
-#   bash scripts/screenshots.sh FILE.rrd OUT_DIR [--window 1600x1000]
+#   bash scripts/screenshots.sh FILE.rrd OUT_DIR [--window 1600x1000] [--wait SECONDS]
 # Writes OUT_DIR/viewer.png (the whole window), one PNG per view and
 # views.json. The native viewer runs under Xvfb with Mesa's software Vulkan
 # (lavapipe; the gl renderer fails there), and the viewer saves the images
 # itself (a grab of the X window would be black).
 set -euo pipefail
 if [ $# -lt 2 ]; then
-  echo "usage: bash scripts/screenshots.sh FILE.rrd OUT_DIR [--window WxH]" >&2
+  echo "usage: bash scripts/screenshots.sh FILE.rrd OUT_DIR [--window WxH] [--wait SECONDS]" >&2
   exit 2
 fi
 ROOT="$(cd "$(dirname "$0")/.." && pwd)"

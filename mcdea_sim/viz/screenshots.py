@@ -76,9 +76,13 @@ def _retry(call, *args, tries: int = 4, **kwargs):
 
 
 def capture(rrd: str | Path, out_dir: str | Path, *, window: tuple[int, int] = WINDOW,
-            executable: str | None = None, log_path: str | Path | None = None) -> dict:
+            executable: str | None = None, log_path: str | Path | None = None,
+            wait_s: float = NOTICES_S) -> dict:
     """Open ``rrd`` in a new native viewer and save its screenshots in
-    ``out_dir``; returns the manifest also written to ``views.json``."""
+    ``out_dir``; returns the manifest also written to ``views.json``.
+    ``wait_s``: seconds between the file having loaded and the first
+    screenshot (a long recording takes the software renderer a while to
+    draw every view)."""
     from rerun.experimental import ViewerClient
 
     rrd = Path(rrd).resolve()
@@ -124,7 +128,7 @@ def capture(rrd: str | Path, out_dir: str | Path, *, window: tuple[int, int] = W
             client.set_time(timeline.name, sequence=int(timeline.end), play_state="paused")
         else:
             client.set_time(timeline.name, duration=int(timeline.end) * 1e-9, play_state="paused")
-        time.sleep(NOTICES_S)
+        time.sleep(max(wait_s, NOTICES_S))
         state = client.get_state()
         _retry(client.save_screenshot, str(out_dir / "viewer.png"))
         views = []
@@ -183,6 +187,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("rrd", help="the .rrd file")
     parser.add_argument("out_dir", help="where to write the PNGs and views.json")
     parser.add_argument("--window", default=f"{WINDOW[0]}x{WINDOW[1]}", help="viewer window, WxH points")
+    parser.add_argument("--wait", type=float, default=NOTICES_S,
+                        help="seconds to let the viewer draw before the first screenshot "
+                             "(more for a long recording on a software renderer)")
     args = parser.parse_args(argv)
     try:
         width, height = (int(v) for v in args.window.lower().split("x"))
@@ -192,7 +199,7 @@ def main(argv: list[str] | None = None) -> int:
     if not Path(args.rrd).is_file():
         print(f"{args.rrd}: no such file", file=sys.stderr)
         return 2
-    manifest = capture(args.rrd, args.out_dir, window=(width, height))
+    manifest = capture(args.rrd, args.out_dir, window=(width, height), wait_s=args.wait)
     for view in manifest["views"]:
         problems = f"  ({'; '.join(view['reports'])})" if view["reports"] else ""
         print(f"{view['file']}: {view['name']}{problems}")
