@@ -10,7 +10,7 @@ classes); no ROS import here.
 
 Recorded channels (:data:`CHANNELS`): topic (relative to the recording
 node's namespace), schema name, message encoding, role (``command``,
-``reading``, ``applied``) and side. The recorder writes them in this order
+``reading``, ``applied``, ``change``) and side. The recorder writes them in this order
 (which is the order of the channel ids), the reader and the Rerun converter
 find them by these names.
 
@@ -117,7 +117,7 @@ class Channel:
     """One channel of a recording."""
     topic: str                 # relative to the recording node's namespace, leading /
     schema: str                # schema name (ros2msg definition of this type)
-    role: str                  # command | reading | applied
+    role: str                  # command | reading | applied | change
     side: int | None = None    # 0 = I, 1 = II
     encoding: str = "cdr"      # message encoding
 
@@ -128,11 +128,16 @@ class Channel:
 
 
 #: every channel the recorder writes, in channel-id order: the commands as
-#: received, the readings of every sample, the applied voltage changes
+#: received, the readings of every sample, the applied voltage changes, and
+#: (only when the scene schedules changes) the parameter changes: one
+#: message per change, ``layout.dim[0].label`` the key (``device.gap``),
+#: ``data = [sim_time_s, value]`` (float64 sim time, SI value), logged at
+#: the time of the change
 CHANNELS = (
     *(Channel("/" + t.name, t.msgtype, "command", t.side_index) for t in COMMANDS),
     *(Channel("/" + t.name, t.msgtype, "reading", t.side_index) for t in READINGS),
     Channel("/mcdea/applied_command", FLOAT64_MULTI_ARRAY, "applied"),
+    Channel("/mcdea/parameter_change", FLOAT64_MULTI_ARRAY, "change"),
 )
 #: schema encoding of every channel
 SCHEMA_ENCODING = "ros2msg"
@@ -155,3 +160,6 @@ def channel_of(topic: str, schema: str) -> Channel | None:
 READING_TOPICS = tuple(c.topic for c in channels("reading"))
 COMMAND_TOPICS = tuple(c.topic for c in channels("command"))
 APPLIED_TOPIC = channels("applied")[0].topic
+PARAMETER_CHANGE_TOPIC = channels("change")[0].topic
+#: the fields of a parameter change message's data
+PARAMETER_CHANGE_FIELDS = ("sim_time_s", "value")

@@ -71,6 +71,28 @@ def device_parameters(sides: Sequence[Side], gap: float) -> dict[str, float]:
     return values
 
 
+def parameter_values(device: DeviceParams, effects: Sequence[Effect],
+                     sides: Sequence[Side] | None = None) -> dict[str, float]:
+    """Generated names and values (SI) of every parameter the code of
+    ``effects`` on ``device`` reads from ``u``, in their order there (see
+    :attr:`Model.parameter_names`); ``sides``: the sides as the effects
+    adjust them (default: derived here). No code is generated: a new value
+    of the same effects is this and nothing else."""
+    effects = sorted(effects, key=lambda e: (e.priority, e.name))
+    if sides is None:
+        sides = [Side.from_device(device), Side.from_device(device)]
+        for effect in effects:
+            sides = effect.adjust_sides(sides)
+    values = device_parameters(sides, device.gap)
+    for effect in effects:
+        for name, value in effect.parameters(sides).items():
+            if isinstance(value, tuple):
+                values |= {effect.p(name, k): float(value[k]) for k in (0, 1)}
+            else:
+                values[effect.p(name)] = float(value)
+    return values
+
+
 def check_contract(effect: Effect, slot: str, lines: list[str], k: int | None) -> None:
     """Raise ``ValueError`` if ``lines`` (``effect``'s code for ``slot``) read or
     write a name the effect has not declared (see ``effects.base``)."""
@@ -148,13 +170,7 @@ class Model:
         self.n_states = n_states
         self.state_names = tuple(names)
         self.state_scale = np.array(scale)
-        values = device_parameters(self.sides, device.gap)
-        for effect in self.effects:
-            for name, value in effect.parameters(self.sides).items():
-                if isinstance(value, tuple):
-                    values |= {effect.p(name, k): float(value[k]) for k in (0, 1)}
-                else:
-                    values[effect.p(name)] = float(value)
+        values = parameter_values(device, self.effects, self.sides)
         #: generated names of the parameters, in their order in ``u``
         self.parameter_names: tuple[str, ...] = tuple(values)
         #: their values (SI units)

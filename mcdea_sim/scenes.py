@@ -24,6 +24,10 @@ Top-level fields:
     ``duration`` (s) and ``sample_rate`` (Hz) of an offline run
 ``sensor``
     laser sensor model, :class:`mcdea_sim.sensor.LaserParams` fields
+``changes``
+    parameter steps and ramps during the run (:mod:`mcdea_sim.changes`):
+    ``[{at: 10.0, set: {effects.viscosity.eta: 450}},
+    {at: 20.0, ramp: {to: 30.0, set: {device.gap: 1.5e-3}}}]``
 """
 
 from __future__ import annotations
@@ -39,6 +43,7 @@ from typing import Any
 import numpy as np
 import yaml
 
+from . import changes as change_schedule
 from . import effects as effect_registry
 from .device import DeviceParams
 from .integrators import IntegratorSpec
@@ -57,7 +62,7 @@ from .signals import Constant, Signal, signal_from_mapping
 from .simulator import Simulator
 
 TOP_LEVEL = ("name", "description", "device", "effects", "drive", "integrator", "initial",
-             "run", "sensor")
+             "run", "sensor", "changes")
 SIDES = ("I", "II")
 INITIAL_CHOICES = ("rest", "drive_equilibrium")
 
@@ -81,6 +86,8 @@ class Scene:
     run: RunParams
     sensor: LaserParams
     source: dict
+    #: scheduled parameter changes, in time order (:mod:`mcdea_sim.changes`)
+    changes: tuple[change_schedule.Change, ...] = ()
 
     def model(self) -> Model:
         """The compiled model of this scene (cached per process by effect set)."""
@@ -92,7 +99,7 @@ class Scene:
         model = model or self.model()
         period = 1.0 / self.run.sample_rate if sample_period is None else sample_period
         sim = Simulator(model, self.integrator, self.drive, sample_period=period,
-                        y0=self.initial_state(model))
+                        y0=self.initial_state(model), changes=self.changes)
         return sim
 
     def initial_state(self, model: Model) -> np.ndarray:
@@ -390,9 +397,10 @@ def from_mapping(data: Mapping[str, Any]) -> Scene:
     initial = _initial(data.get("initial", "rest"))
     run = RunParams.from_mapping(data.get("run"), "run")
     sensor = LaserParams.from_mapping(data.get("sensor"), "sensor")
+    changes = change_schedule.parse(data.get("changes"), device, effects)
     return Scene(name=name, description=description, device=device, effects=effects,
                  drive=drive, integrator=integrator, initial=initial, run=run, sensor=sensor,
-                 source=dict(data))
+                 source=dict(data), changes=changes)
 
 
 def _effects(block: Any) -> tuple[effect_registry.Effect, ...]:

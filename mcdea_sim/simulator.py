@@ -16,6 +16,7 @@ from collections.abc import Generator, Sequence
 
 import numpy as np
 
+from .changes import Change, ParameterChange, ParameterSlots, Schedule
 from .integrators import (
     METHODS,
     Adaptive,
@@ -32,6 +33,7 @@ from .signals import (
     U_ENABLED,
     U_FLAGS,
     U_KIND,
+    U_PARAMETERS,
     U_PARAMS,
     U_SIDE,
     Constant,
@@ -108,12 +110,18 @@ class Simulator:
         ``stability.CHECK_INTERVAL`` s and split it into substeps, or switch to
         ``rosenbrock23`` when the scene is stiff (events ``step_reduced``,
         ``stiff_switch``); see :mod:`mcdea_sim.integrators.stability`.
+    changes:
+        Scheduled parameter changes (:mod:`mcdea_sim.changes`): the
+        integration cuts exactly at each time a value changes and goes on
+        with the new values (no compile); each is logged in
+        :attr:`parameter_changes`.
     """
 
     def __init__(self, model: Model, integrator: IntegratorSpec,
                  signals: Sequence[Signal] = (Constant(), Constant()),
                  sample_period: float = 1e-3, y0: np.ndarray | None = None,
-                 t0: float = 0.0, stability_guard: bool = True) -> None:
+                 t0: float = 0.0, stability_guard: bool = True,
+                 changes: Sequence[Change] = ()) -> None:
         self.model = model
         self.spec = integrator
         self.signals = list(signals)
@@ -134,6 +142,14 @@ class Simulator:
         self._next_check = -math.inf
         if self._guard_stability:
             self._check_stability()
+        #: the parameter changes applied so far, in time order
+        self.parameter_changes: list[ParameterChange] = []
+        self.schedule = Schedule(changes) if changes else None
+        self._schedule_slots = (ParameterSlots(model.device, model.effects, self.schedule.keys,
+                                               "changes") if self.schedule else None)
+        self._changes_until = -math.inf   # changes due up to this time are applied
+        self._held_values: dict[str, float] = (
+            dict(zip(self.schedule.keys, self._schedule_slots.base.tolist())) if self.schedule else {})
 
     # ---- state --------------------------------------------------------------
     @property
@@ -169,13 +185,31 @@ class Simulator:
     # ---- inputs ---------------------------------------------------------------
     def set_signal(self, side: int, signal: Signal) -> None:
         """Replace membrane ``side``'s drive from the current time on
-        (latched faults and flags are kept)."""
+        (latched faults and flags are kept, and so are parameter values
+        changed during the run)."""
         self.signals[side] = signal
         latched = self.inputs[:2 * U_SIDE].copy()
+        n = len(self.model.parameter_names)
+        parameters = self.inputs[U_PARAMETERS:U_PARAMETERS + n].copy()
         self.inputs = self.model.make_inputs(self.signals)
         for k in (0, 1):
             keep = slice(k * U_SIDE + U_ENABLED, (k + 1) * U_SIDE)
             self.inputs[keep] = latched[keep]
+        self.inputs[U_PARAMETERS:U_PARAMETERS + n] = parameters
+        self.integrator.invalidate()
+
+    def parameter_block(self) -> np.ndarray:
+        """The model's parameter values in use now (a copy; names:
+        ``model.parameter_names``)."""
+        n = len(self.model.parameter_names)
+        return self.inputs[U_PARAMETERS:U_PARAMETERS + n].copy()
+
+    def set_parameter_values(self, index: np.ndarray, values: np.ndarray) -> None:
+        """Use ``values`` for the model parameters ``index`` (positions in
+        ``model.parameter_names``) from the current time on; compiles
+        nothing (:class:`mcdea_sim.changes.ParameterSlots` gives both for
+        scene keys)."""
+        self.inputs[U_PARAMETERS + np.asarray(index, dtype=np.int64)] = values
         self.integrator.invalidate()
 
     def set_command(self, side: int, volts: float, at_time: float | None = None) -> Samples:
@@ -228,6 +262,41 @@ class Simulator:
         if not math.isfinite(to_time):
             # NaN compares false with every time: the stepping loop would never end
             raise ConfigError(f"advance to t = {to_time!r}: the time must be a finite number (s)")
+        if self.schedule is None:
+            return (yield from self._advance_guarded(to_time, exact))
+        # a change is an exact cut at its time, whatever the split into calls
+        parts: list[Samples] = []
+        while True:
+            due = self.schedule.next_time(self._changes_until)
+            if due is None or due > to_time:
+                break
+            if due > self.t:
+                parts.append((yield from self._advance_guarded(due, exact=True)))
+            self._apply_changes(max(due, self.t))
+        parts.append((yield from self._advance_guarded(to_time, exact)))
+        return Samples.concat(parts)
+
+    def _apply_changes(self, at: float) -> None:
+        """Write the scheduled values due at ``at`` into the inputs and log
+        the ones that changed."""
+        values = self.schedule.values_at(at)
+        self._changes_until = at
+        slots = self._schedule_slots
+        row = np.array([values.get(k, slots.base[i]) for i, k in enumerate(slots.keys)])
+        new = slots.slot_values(row)[0]
+        old = self.inputs[U_PARAMETERS + slots.index]
+        if np.array_equal(new, old):
+            return
+        self.set_parameter_values(slots.index, new)
+        for i, key in enumerate(slots.keys):
+            if key in values and self._held_values.get(key) != row[i]:
+                self._held_values[key] = float(row[i])
+                self.parameter_changes.append(ParameterChange(at, key, float(row[i])))
+
+    def _advance_guarded(self, to_time: float, exact: bool
+                         ) -> Generator[KernelRequest, tuple, Samples]:
+        """:meth:`advance_plan` between changes: the stability guard's
+        checks, then the compiled calls."""
         if not self._guard_stability:
             return (yield from self._advance_part(to_time, exact))
         parts: list[Samples] = []

@@ -103,6 +103,29 @@ class MultiArrayPacker:
         return self._values.unpack_from(data, len(self.prefix))
 
 
+def unpack_labelled(data: bytes) -> tuple[str, tuple[float, ...]]:
+    """Label and values of a ``std_msgs/msg/Float64MultiArray`` with one
+    dimension (as :class:`MultiArrayPacker` writes it, or any CDR writer)."""
+    if data[:4] != ENCAPSULATION:
+        raise ValueError("not little-endian CDR")
+    (dims,) = struct.unpack_from("<I", data, 4)
+    if dims != 1:
+        raise ValueError(f"{dims} dimensions; expected 1")
+    (n,) = struct.unpack_from("<I", data, 8)
+    if n < 1 or 12 + n > len(data):
+        raise ValueError("label length past the end")
+    label = data[12:12 + n - 1].decode()
+    off = 12 + n
+    off += (-(off - 4)) % 4
+    off += 12                                        # size, stride, data_offset
+    (count,) = struct.unpack_from("<I", data, off)
+    off += 4
+    off += (-(off - 4)) % 8
+    if off + 8 * count != len(data):
+        raise ValueError("data length does not match the message size")
+    return label, struct.unpack_from(f"<{count}d", data, off)
+
+
 def range_payload_dtype(frame_id: str) -> np.dtype:
     """Packed numpy dtype of the CDR bytes of a ``sensor_msgs/msg/Range``
     (Jazzy/Kilted, with ``variance``) whose header has ``frame_id``."""

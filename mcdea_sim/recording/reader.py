@@ -27,6 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..changes import ParameterChange
 from ..interface import APPLIED_FIELDS, AppliedField, channel_of
 from . import bag, cdr
 from .bag import CRC_KEY, RecordingError, metadata_crc
@@ -51,6 +52,8 @@ class Recording:
     log_offset_ns: int = 0
     damage: list = dataclasses.field(default_factory=list)
     reading_channels: dict = dataclasses.field(default_factory=dict)   # channel id -> side
+    #: the parameter changes the recording side applied (``/mcdea/parameter_change``)
+    parameter_changes: list[ParameterChange] = dataclasses.field(default_factory=list)
     _readings: list | None = None
 
     @property
@@ -135,7 +138,7 @@ def read(path: str | Path, allow_truncated: bool = False) -> Recording:
                     continue
                 decoders[cid] = kind
             kind = decoders[cid][0]
-            if kind in ("command", "applied"):
+            if kind in ("command", "applied", "change"):
                 rows = np.flatnonzero(chunk.channel == cid)
                 collected.setdefault(cid, []).extend(
                     (int(chunk.log_time[r]), chunk.data(r)) for r in rows.tolist())
@@ -150,9 +153,10 @@ def read(path: str | Path, allow_truncated: bool = False) -> Recording:
     if not found.end.complete and not allow_truncated:
         raise RecordingError(f"{mcap_path}: truncated or corrupt MCAP file (reading stopped: "
                              f"{found.end.reason or 'no footer'}); " + RECOVER_HINT.format(path=path))
-    if late & {cid for cid in found.channels if kind_of(found, cid)[0] in ("command", "applied")}:
+    collected_kinds = ("command", "applied", "change")
+    if late & {cid for cid in found.channels if kind_of(found, cid)[0] in collected_kinds}:
         # commands recorded before their channel's definition (a foreign or repaired file)
-        wanted = {cid for cid in found.channels if kind_of(found, cid)[0] in ("command", "applied")}
+        wanted = {cid for cid in found.channels if kind_of(found, cid)[0] in collected_kinds}
         collected.clear()
         for event in walk(mcap_path):
             if isinstance(event, Chunk):
@@ -180,6 +184,7 @@ def read(path: str | Path, allow_truncated: bool = False) -> Recording:
     commands = [(np.zeros(0, np.int64), np.zeros(0)) for _ in range(2)]
     applied = np.zeros((0, len(APPLIED_FIELDS)))
     reading_channels = {}
+    changes: list[ParameterChange] = []
     span = [(0, 0, 0), (0, 0, 0)]
     try:
         for cid, (kind, side) in decoders.items():
@@ -194,12 +199,19 @@ def read(path: str | Path, allow_truncated: bool = False) -> Recording:
                 packer = applied_packer()
                 applied = np.array([packer.unpack(d) for _, d in items]).reshape(
                     -1, len(APPLIED_FIELDS))
+            elif kind == "change" and items:
+                for _, d in items:
+                    key, values = cdr.unpack_labelled(d)
+                    if len(values) != 2:
+                        raise ValueError(f"parameter change with {len(values)} values; expected 2")
+                    changes.append(ParameterChange(float(values[0]), key, float(values[1])))
     except (struct.error, ValueError) as exc:
         raise RecordingError(f"{mcap_path}: a command message does not decode as its type "
                              f"({exc})") from exc
+    changes.sort(key=lambda c: c.time)
     return Recording(Path(path), mcap_path, found.end.complete, found.header.profile, topics,
                      info, commands, applied, not found.unordered, span, offset,
-                     found.damage, reading_channels)
+                     found.damage, reading_channels, parameter_changes=changes)
 
 
 def range_layout(chunk: Chunk, rows: np.ndarray) -> np.dtype | None:

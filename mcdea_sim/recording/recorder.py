@@ -14,6 +14,11 @@ internal rate, not its publish rate), computed by
 volts_applied, accepted]`` (side 0 = I, 1 = II; accepted 1/0) with the
 float64 sim time at which the simulator changed the voltage: a time in
 integer ns is not exact enough to re-drive the integrator bit for bit.
+When the scene schedules parameter changes (:mod:`mcdea_sim.changes`), each
+change the simulator applies is a ``/mcdea/parameter_change`` message
+(``layout.dim[0].label`` the key, ``data = [sim_time_s, value]``), written
+between the readings before and after it; replay re-applies them from the
+recorded scene.
 A Metadata record ``mcdea_sim`` holds the resolved scene YAML, the
 integrator, the sensor, the sample period and the initial state, so
 :mod:`mcdea_sim.recording.replay` can re-simulate.
@@ -165,7 +170,13 @@ class Recorder:
         self.stamp_origin = stamp_origin
         prefix = "/" + namespace.strip("/") if namespace.strip("/") else ""
         # the offered QoS of each role's channels: the applied changes go with the commands
-        qos_of = {"reading": reading_qos, "command": command_qos, "applied": command_qos}
+        qos_of = {"reading": reading_qos, "command": command_qos, "applied": command_qos,
+                  "change": command_qos}
+        #: the simulator whose parameter changes are recorded (None: it schedules none)
+        self._sim = sim if getattr(sim, "schedule", None) else None
+        self._changes_submitted = 0
+        self._change_packers: dict[str, cdr.MultiArrayPacker] = {}
+        self.changes_written = 0
         self._writer = McapWriter(self._file, profile="ros2", library="mcdea_sim recorder",
                                   compression=compression)
         w = self._writer
@@ -175,6 +186,8 @@ class Recorder:
         #: channel ids by role, per side (the applied role has one channel)
         self._channel_ids: dict[str, list[int]] = {}
         for c in CHANNELS:   # in the table's order: the channel ids follow it
+            if c.role == "change" and self._sim is None:
+                continue
             qos = qos_of[c.role]
             cid = w.add_channel(prefix + c.topic, c.encoding, schemas[c.schema],
                                 {"offered_qos_profiles": qos.yaml_text(),
@@ -184,6 +197,7 @@ class Recorder:
         self._cmd_ch = self._channel_ids["command"]
         self._read_ch = self._channel_ids["reading"]
         (self._applied_ch,) = self._channel_ids["applied"]
+        self._change_ch = self._channel_ids.get("change", [None])[0]
         self._templates = [cdr.range_template(fid, self.sensor.field_of_view,
                                               self.sensor.min_range, self.sensor.max_range)
                            for fid in frame_ids]
@@ -233,10 +247,30 @@ class Recorder:
 
     # ---- sinks (called from the stepping loop) --------------------------------
     def on_samples(self, samples) -> None:
-        """Sample sink: record readings of every row of ``samples``."""
+        """Sample sink: record readings of every row of ``samples`` (and the
+        parameter changes the simulator applied among them, in time order)."""
         data, valid = samples.data, np.asarray(samples.valid, dtype=bool)
+        start = 0
+        if self._sim is not None and len(data):
+            times = data[:, 0]
+            pending = self._sim.parameter_changes
+            while (self._changes_submitted < len(pending)
+                   and pending[self._changes_submitted].time <= times[-1]):
+                change = pending[self._changes_submitted]
+                cut = int(np.searchsorted(times, change.time, side="right"))
+                self._on_batches(data[start:cut], valid[start:cut])
+                self._submit_change(change)
+                start = max(start, cut)
+        self._on_batches(data[start:], valid[start:])
+
+    def _on_batches(self, data: np.ndarray, valid: np.ndarray) -> None:
         for lo in range(0, len(data), BATCH_SAMPLES):   # bounds the writer's working memory
             self._on_rows(data[lo:lo + BATCH_SAMPLES], valid[lo:lo + BATCH_SAMPLES])
+
+    def _submit_change(self, change) -> None:
+        self._changes_submitted += 1
+        if not self._closed:
+            self._submit(("p", float(change.time), change.key, float(change.value)))
 
     def _on_rows(self, data: np.ndarray, valid: np.ndarray) -> None:
         n = len(data)
@@ -351,6 +385,8 @@ class Recorder:
                     self._write_command(*it[1:])
                 else:
                     self.dropped_commands += 1
+            elif it[0] == "p" and self.error is None:
+                self._write_change(*it[1:])
         if batch:
             t = np.concatenate([b[1] for b in batch])
             d = (np.concatenate([b[2] for b in batch]), np.concatenate([b[3] for b in batch]))
@@ -379,6 +415,14 @@ class Recorder:
         self._writer.add_message(self._applied_ch, ns, _APPLIED.pack(
             (side, sim_time, received, applied, 1.0 if accepted else 0.0)))
         self.commands_written += 1
+
+    def _write_change(self, sim_time: float, key: str, value: float) -> None:
+        packer = self._change_packers.get(key)
+        if packer is None:
+            packer = self._change_packers[key] = cdr.MultiArrayPacker(key, 2)
+        ns = cdr.seconds_to_ns(sim_time) + self.log_offset
+        self._writer.add_message(self._change_ch, ns, packer.pack((sim_time, value)))
+        self.changes_written += 1
 
     def _maybe_flush(self, force: bool = False) -> None:
         if self.error is not None:   # nothing more is written after a write error
@@ -412,6 +456,9 @@ class Recorder:
         :class:`RecordingError` says which."""
         if self._closed:
             return
+        if self._sim is not None:   # changes after the last sample written
+            for change in self._sim.parameter_changes[self._changes_submitted:]:
+                self._submit_change(change)
         self._closed = True
         if self._thread is not None:
             self._queue.put(_STOP)
@@ -482,6 +529,7 @@ class Recorder:
 
     def stats(self) -> dict:
         return {"samples_written": self.samples_written, "commands_written": self.commands_written,
+                **({"changes_written": self.changes_written} if self._sim is not None else {}),
                 "dropped_samples": self.dropped_samples, "dropped_commands": self.dropped_commands,
                 "write_error": "" if self.error is None else _describe(self.error), "chunks": self._writer.chunk_count,
                 "max_backlog_samples": self.max_backlog_seen}

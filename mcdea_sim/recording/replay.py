@@ -128,7 +128,8 @@ def replay_simulator(recording: Recording, overrides: dict | None = None):
     only_integrator = all(k.startswith("integrator.") for k in (overrides or {}))
     if not only_integrator or y0.shape != (model.n_states,) or not np.all(np.isfinite(y0)):
         y0 = scene.initial_state(model)
-    sim = Simulator(model, scene.integrator, scene.drive, sample_period=period, y0=y0, t0=t0)
+    sim = Simulator(model, scene.integrator, scene.drive, sample_period=period, y0=y0, t0=t0,
+                    changes=scene.changes)
     rows = recording.applied
     if len(rows):
         at, side = rows[:, AppliedField.SIM_TIME_S], rows[:, AppliedField.SIDE]
