@@ -33,6 +33,7 @@ setup(
         "mcap>=1.2,<2",
         "mcap-ros2-support>=0.5,<1",   # ROS 2 message decoder for rerun-convert
         "rerun-sdk[catalog]>=0.41,<0.42",
+        "threadpoolctl>=3",            # the twin's small matrix algebra on one BLAS thread
     ],
     extras_require={
         "ros": [
@@ -76,6 +77,7 @@ setup(
             "mcdea_drive_node = mcdea_ros.drive_node:main",
             "mcdea_amplitude_controller = mcdea_ros.amplitude_controller:main",
             "mcdea_replay_node = mcdea_ros.replay_node:main",
+            "mcdea_twin_node = mcdea_ros.twin_node:main",
         ],
     },
 )

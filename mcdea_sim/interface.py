@@ -94,7 +94,27 @@ CLOCK = Topic("/clock", "rosgraph_msgs/msg/Clock", DEFAULT_QOS)
 CONTROLLER_AMPLITUDE = Topic("~/amplitude", FLOAT64, DEFAULT_QOS)
 CONTROLLER_AC = Topic("~/ac", FLOAT64, DEFAULT_QOS)
 
-TOPICS = (*COMMANDS, *READINGS, DIAGNOSTICS, CLOCK, CONTROLLER_AMPLITUDE, CONTROLLER_AC)
+#: the twin node's estimates (relative: under the twin's namespace): one
+#: Float64MultiArray per update, one dimension labelled with its fields
+#: (:data:`twin_estimate_fields`)
+TWIN_ESTIMATES = Topic("estimates", FLOAT64_MULTI_ARRAY, DEFAULT_QOS)
+#: the twin's prediction of each laser's last reading of every update
+#: (``range`` the mean prediction, ``variance`` the ensemble's variance of it)
+TWIN_PREDICTED = tuple(Topic(f"predicted/laser_{s}/range", RANGE, READING_QOS, s) for s in SIDES)
+
+TOPICS = (*COMMANDS, *READINGS, DIAGNOSTICS, CLOCK, CONTROLLER_AMPLITUDE, CONTROLLER_AC,
+          TWIN_ESTIMATES, *TWIN_PREDICTED)
+
+
+def twin_estimate_fields(keys) -> tuple[str, ...]:
+    """The fields of a twin estimates message: the update's time (stamp, s
+    of ROS time), the innovations over the health window divided by their
+    chi-square bound, the health level (0 OK, 1 WARN, 2 ERROR), then each
+    estimated parameter's mean and standard deviation (SI)."""
+    fields = ["stamp_s", "innovation_ratio", "level"]
+    for key in keys:
+        fields += [key, f"{key}_std"]
+    return tuple(fields)
 
 #: header frame ids of laser I and II (the node prefixes them with ``frame_prefix``)
 FRAME_IDS = tuple(f"laser_{s}" for s in SIDES)

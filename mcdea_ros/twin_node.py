@@ -1,0 +1,350 @@
+"""``mcdea_twin_node``: the digital twin of a running device.
+
+Subscribes to a device's topics under ``device_namespace`` (a real device,
+``mcdea_sim_node`` or a replayed bag: ``laser_I/range``, ``laser_II/range``
+and ``membrane_I/voltage``, ``membrane_II/voltage``, the interface table of
+:mod:`mcdea_sim.interface`) and follows it with
+:class:`mcdea_sim.twin.Twin`, an ensemble Kalman filter over the lanes of
+one ensemble. Publishes under its own namespace:
+
+``estimates`` (``std_msgs/Float64MultiArray``)
+    one message per update; ``layout.dim[0].label`` names the fields
+    (``stamp_s,innovation_ratio,level,<key>,<key>_std,...``, see
+    :func:`mcdea_sim.interface.twin_estimate_fields`), ``data`` holds them.
+``predicted/laser_I/range``, ``predicted/laser_II/range`` (``sensor_msgs/Range``)
+    the prediction of each laser's last reading of every update, stamped
+    as that reading; ``variance`` is the ensemble's variance of it.
+``/diagnostics``
+    OK while the device matches its twin, WARN when the innovations exceed
+    their chi-square bound for longer than ``warn_after`` (the message says
+    which estimate moved: "effects.viscosity.eta moved from 550 Pa s to
+    470 Pa s in 1.2 s") or no usable readings come, ERROR on a fault most
+    members share (breakdown) or a lost device; estimates, innovation
+    statistics, counters (late, missing, out-of-order, NaN readings), lag,
+    update time and CPU.
+
+Time: the twin's time is the readings' stamps (ROS time of the device) from
+the first reading on; a command is placed at the ROS time it arrives (a
+``std_msgs/Float64`` carries no stamp). The filter runs on its own thread:
+the update of a window waits ``latency`` for its readings, then runs with
+what has come; a reading that comes later is counted as late. When the
+twin falls more than ``max_lag`` behind, it assimilates everything up to
+now in one longer window (counted in ``catchups``).
+
+The node only wires ROS to the core: the filter is :mod:`mcdea_sim.twin`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import math
+import threading
+import time
+
+import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from rclpy.clock import Clock, ClockType
+from rclpy.node import Node
+from sensor_msgs.msg import Range
+from std_msgs.msg import Float64MultiArray, MultiArrayDimension
+
+from mcdea_sim import interface, scenes
+from mcdea_sim.params import ConfigError
+from mcdea_sim.twin import LEVEL_NAMES, Twin, TwinSettings, describe_value, parse_keys
+
+from . import conversions as conv
+from . import diagnostics as diag
+from . import ros_interface as ri
+from .node_main import run_node
+from .parameters import declare
+
+#: the filter thread looks for due updates this often, s
+POLL = 0.002
+#: diagnostics: lag and update times over the last this many updates
+STATS_WINDOW = 200
+#: DiagnosticStatus levels by twin level
+LEVELS = {0: DiagnosticStatus.OK, 1: DiagnosticStatus.WARN, 2: DiagnosticStatus.ERROR}
+
+
+def _device_topic(namespace: str, name: str) -> str:
+    ns = "/" + namespace.strip("/") if namespace.strip("/") else ""
+    return f"{ns}/{name}"
+
+
+class TwinNode(Node):
+    """The twin node (see the module docstring)."""
+
+    def __init__(self, **kwargs) -> None:
+        super().__init__("mcdea_twin_node", **kwargs)
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        try:
+            self._setup()
+        except BaseException:
+            self.destroy_node()
+            raise
+
+    # ---- set-up -----------------------------------------------------------------
+    def _declare_parameters(self) -> dict:
+        d = functools.partial(declare, self)
+        p = {
+            "device_namespace": d("device_namespace", "/", "namespace of the device's topics "
+                                  "(laser_I/range, membrane_I/voltage, ...)"),
+            "scene": d("scene", "paper_case_a", "the device's scene: shipped name or YAML path"),
+            "set": d("set", "", "scene fields to change, 'key=value;key=value' (also the start "
+                                "value of an estimated parameter)"),
+            "params": d("params", "device.gap,effects.viscosity.eta",
+                        "parameters to estimate, comma-separated (device.FIELD, "
+                        "effects.EFFECT.FIELD)"),
+            "param_walk": d("param_walk", "", "random walk per parameter, 'key=value;...' "
+                                              "(relative std per sqrt(s); default: walk)"),
+            "use_scene_drive": d("use_scene_drive", False, "the scene's drive until the first "
+                                 "command (default: 0 V, as the device node)"),
+            "sensor_rate": d("sensor_rate", 1000.0, "expected readings per laser, Hz (members "
+                                                    "sample at this rate)", 1.0, 100000.0),
+            "latency": d("latency", 0.02, "an update waits this long for its readings, s",
+                         0.0, 10.0),
+            "max_lag": d("max_lag", 0.5, "behind by more than this, catch up in one window, s",
+                         0.01, 100.0),
+            "diagnostics_period": d("diagnostics_period", 1.0, "s", 0.01, 3600.0),
+            "status_period": d("status_period", 0.0, "log a status line this often, s (0: off)",
+                               0.0, 3600.0),
+            "frame_prefix": d("frame_prefix", "", "prefix of the predicted readings' frame ids"),
+        }
+        for f in dataclasses.fields(TwinSettings):   # every filter setting, as in docs/twin.md
+            meta = f.metadata
+            low = meta.get("low") if meta.get("low") is not None else -1e300
+            high = meta.get("high") if meta.get("high") is not None else 1e300
+            p[f.name] = d(f.name, f.default, f"{meta['doc']} ({meta['unit']})", low, high)
+        return p
+
+    def _setup(self) -> None:
+        p = self._declare_parameters()
+        self.device_namespace = p["device_namespace"]
+        overrides = dict(scenes.parse_override(item) for item in p["set"].split(";") if item.strip())
+        if not p["use_scene_drive"]:
+            overrides["drive.I"] = {"kind": "constant", "value": 0.0}
+            overrides["drive.II"] = {"kind": "constant", "value": 0.0}
+        scene = scenes.load(p["scene"], overrides)
+        keys = parse_keys(p["params"])
+        settings = TwinSettings.from_mapping({f.name: p[f.name] for f in dataclasses.fields(TwinSettings)},
+                                             "parameter")
+        walk = {}
+        for item in p["param_walk"].split(";"):
+            if item.strip():
+                key, value = scenes.parse_override(item)
+                if key not in keys:
+                    raise ConfigError(f"parameter param_walk: {key} is not among params ({', '.join(keys)})")
+                walk[key] = float(value)
+        self.keys = keys
+        self.settings = settings
+        self.update_ns = round(settings.update_period * 1e9)
+        self.latency = p["latency"]
+        self.max_lag = p["max_lag"]
+        self.get_logger().info(
+            f"twin of {self.device_namespace} (scene {scene.name!r}): {', '.join(keys)}, "
+            f"{settings.members} members, updates every {settings.update_period:g} s; compiling...")
+        self.twin = Twin(scene, keys, settings, walk=walk, sample_period=1.0 / p["sensor_rate"])
+        self.twin.ensemble.advance(0.002, exact=True)   # compile now, not at the first update
+        self.twin = Twin(scene, keys, settings, walk=walk, sample_period=1.0 / p["sensor_rate"])
+        self.fields = interface.twin_estimate_fields(keys)
+        self.lock = threading.Lock()
+        self.pending_readings: list[list[tuple[int, float]]] = [[], []]
+        self.pending_commands: list[tuple[int, int, float]] = []
+        self.origin_ns: int | None = None
+        self.received = [0, 0]
+        self.counts = {"updates_published": 0, "catchups": 0, "commands_received": 0}
+        self.lags: list[float] = []
+        self.update_times: list[float] = []
+        self.reading_topics = [_device_topic(self.device_namespace, t.name) for t in interface.READINGS]
+        self.command_topics = [_device_topic(self.device_namespace, t.name) for t in interface.COMMANDS]
+        for side, topic in enumerate(interface.READINGS):
+            self.create_subscription(Range, self.reading_topics[side],
+                                     lambda msg, side=side: self._on_reading(side, msg),
+                                     ri.qos_profile(topic.qos))
+        for side, topic in enumerate(interface.COMMANDS):
+            self.create_subscription(ri.message_class(topic.msgtype), self.command_topics[side],
+                                     lambda msg, side=side: self._on_command(side, msg),
+                                     ri.qos_profile(topic.qos))
+        self.estimates_pub = ri.publisher(self, interface.TWIN_ESTIMATES)
+        self.predicted_pubs = [ri.publisher(self, t) for t in interface.TWIN_PREDICTED]
+        self.predicted_msgs = [conv.range_template(scene.sensor, p["frame_prefix"] + f)
+                               for f in interface.FRAME_IDS]
+        self.diag_pub = ri.publisher(self, interface.DIAGNOSTICS)
+        self.estimates_msg = Float64MultiArray()
+        self.estimates_msg.layout.dim = [MultiArrayDimension(
+            label=",".join(self.fields), size=len(self.fields), stride=len(self.fields))]
+        self.steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self.started_wall = time.monotonic()
+        self._cpu_mark = (time.monotonic(), time.process_time())
+        self.cpu_fraction = 0.0
+        self.diag_timer = self.create_timer(p["diagnostics_period"], self._publish_diagnostics,
+                                            clock=self.steady)
+        if p["status_period"] > 0:
+            self.status_timer = self.create_timer(p["status_period"], self._log_status,
+                                                  clock=self.steady)
+        self._thread = threading.Thread(target=self._loop, name="mcdea_twin_loop", daemon=True)
+        self._thread.start()
+        self.get_logger().info(f"ready: listening on {', '.join(self.reading_topics)}")
+
+    # ---- callbacks (executor thread) ----------------------------------------------
+    def _on_reading(self, side: int, msg: Range) -> None:
+        stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+        with self.lock:
+            self.pending_readings[side].append((stamp, float(msg.range)))
+            self.received[side] += 1
+
+    def _on_command(self, side: int, msg) -> None:
+        now = self.get_clock().now().nanoseconds
+        with self.lock:
+            self.pending_commands.append((now, side, conv.volts_from_command(msg)))
+            self.counts["commands_received"] += 1
+
+    # ---- the filter (its own thread) ----------------------------------------------
+    def _loop(self) -> None:
+        while not self._stop.is_set():
+            try:
+                if not self._step():
+                    time.sleep(POLL)
+            except Exception as exc:  # noqa: BLE001 - logged, counted; the twin goes on
+                self.get_logger().error(f"twin update failed: {type(exc).__name__}: {exc}",
+                                        throttle_duration_sec=2.0)
+                time.sleep(0.1)
+
+    def _t(self, ns: int) -> float:
+        return (ns - self.origin_ns) * 1e-9
+
+    def _step(self) -> bool:
+        """Feed what came and run the updates that are due; whether one ran."""
+        with self.lock:
+            readings, self.pending_readings = self.pending_readings, [[], []]
+            commands, self.pending_commands = self.pending_commands, []
+        twin = self.twin
+        if self.origin_ns is None:
+            firsts = [r[0][0] for r in readings if r]
+            if not firsts:
+                return False
+            # the twin's time 0 is one update period before the first reading
+            self.origin_ns = min(firsts) - self.update_ns
+        for side, rows in enumerate(readings):
+            if rows:
+                data = np.array(rows, dtype=np.float64)
+                stamps = np.array([r[0] for r in rows], dtype=np.int64)
+                twin.add_readings((stamps - self.origin_ns) * 1e-9, side, data[:, 1])
+        for ns, side, volts in commands:
+            twin.add_command(self._t(ns), side, volts)
+        now = self._t(self.get_clock().now().nanoseconds)
+        ran = False
+        while True:
+            t_next = twin.t + self.settings.update_period
+            newest = twin.newest_reading
+            if not (newest >= t_next + self.latency or now >= t_next + self.latency + 2 * self.latency
+                    + self.settings.update_period):
+                break
+            if now - t_next > self.max_lag:   # behind: everything up to now in one window
+                t_next = max(t_next, now - self.latency)
+                self.counts["catchups"] += 1
+            began = time.perf_counter()
+            update = twin.update(t_next)
+            self.update_times.append(time.perf_counter() - began)
+            self._publish(update)
+            ran = True
+            now = self._t(self.get_clock().now().nanoseconds)
+            self.lags.append(now - update.t)
+            del self.lags[:-STATS_WINDOW], self.update_times[:-STATS_WINDOW]
+            if self._stop.is_set():
+                break
+        return ran
+
+    def _publish(self, update) -> None:
+        stamp_s = (self.origin_ns + round(update.t * 1e9)) * 1e-9
+        values = [stamp_s, update.window_ratio, float(update.level)]
+        for m, s in zip(update.mean, update.std):
+            values += [float(m), float(s)]
+        self.estimates_msg.data = values
+        self.estimates_pub.publish(self.estimates_msg)
+        for side in (0, 1):
+            predicted = update.predicted[side]
+            if predicted is None:
+                continue
+            t, mean, std = predicted
+            msg = conv.fill_range(self.predicted_msgs[side], mean,
+                                  self.origin_ns + round(t * 1e9))
+            msg.variance = float(std * std)
+            self.predicted_pubs[side].publish(msg)
+        self.counts["updates_published"] += 1
+
+    # ---- diagnostics ---------------------------------------------------------------
+    def diagnostics(self) -> DiagnosticStatus:
+        twin = self.twin
+        now = time.monotonic()
+        wall, cpu = now - self._cpu_mark[0], time.process_time() - self._cpu_mark[1]
+        if wall > 0.2:
+            self.cpu_fraction = cpu / wall
+            self._cpu_mark = (now, time.process_time())
+        last = twin.last
+        if self.origin_ns is None:
+            waited = now - self.started_wall
+            level = DiagnosticStatus.WARN if waited > self.settings.silence_after else DiagnosticStatus.OK
+            message = (f"waiting for readings on {', '.join(self.reading_topics)} (none in "
+                       f"{waited:.1f} s; device_namespace = {self.device_namespace})")
+        elif last is None:
+            level, message = DiagnosticStatus.OK, "starting"
+        else:
+            level, message = LEVELS[last.level], last.message
+        values = {"device_namespace": self.device_namespace, "members": self.settings.members,
+                  "update_period": self.settings.update_period}
+        if last is not None:
+            values |= {"twin_time": f"{last.t:.6f}", "health": LEVEL_NAMES[last.level],
+                       "innovation_ratio": f"{last.window_ratio:.4g}", "nis": f"{last.nis:.4g}",
+                       "nis_dof": last.dof, "nis_bound": f"{last.bound:.4g}",
+                       "rms_innovation_um": f"{last.rms_innovation * 1e6:.3f}"}
+            for key, m, s in zip(self.keys, last.mean, last.std):
+                values[key] = f"{m:.8g}"
+                values[f"{key}_std"] = f"{s:.3g}"
+        lags = sorted(self.lags)
+        times = sorted(self.update_times)
+        values |= {"lag_ms": f"{lags[len(lags) // 2] * 1e3:.2f}" if lags else "",
+                   "max_lag_ms": f"{lags[-1] * 1e3:.2f}" if lags else "",
+                   "update_ms": f"{times[len(times) // 2] * 1e3:.2f}" if times else "",
+                   "cpu": f"{self.cpu_fraction:.3f}",
+                   "readings_received_I": self.received[0], "readings_received_II": self.received[1],
+                   **self.counts, **dict(twin.counts),
+                   **{f"member_event_{k}": v for k, v in sorted(twin.event_counts.items())}}
+        return diag.device_status(f"{self.get_fully_qualified_name()}: twin",
+                                  f"mcdea_twin:{self.device_namespace}", level, message, values)
+
+    def _publish_diagnostics(self) -> None:
+        msg = DiagnosticArray()
+        msg.header.stamp = self.get_clock().now().to_msg()
+        msg.status = [self.diagnostics()]
+        self.diag_pub.publish(msg)
+
+    def status_line(self) -> str:
+        last = self.twin.last
+        if last is None:
+            return f"waiting for readings on {', '.join(self.reading_topics)}"
+        estimates = ", ".join(f"{k} = {describe_value(k, m)} +- {describe_value(k, s)}"
+                              for k, m, s in zip(self.keys, last.mean, last.std))
+        lag = sorted(self.lags)[len(self.lags) // 2] * 1e3 if self.lags else math.nan
+        return (f"t = {last.t:.3f} s, {LEVEL_NAMES[last.level]}: {estimates}; innovations "
+                f"{last.window_ratio:.2f} of their bound; lag {lag:.1f} ms, CPU "
+                f"{self.cpu_fraction:.2f}")
+
+    def _log_status(self) -> None:
+        self.get_logger().info(self.status_line())
+
+    def destroy_node(self) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=5.0)
+        super().destroy_node()
+
+
+def main(args: list[str] | None = None) -> None:
+    raise SystemExit(run_node(TwinNode, args))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,344 @@
+"""``mcdea-sim twin``: run the digital twin over a recording, faster than real time.
+
+The recording is read as ``mcdea-sim fit`` reads it
+(:func:`mcdea_sim.fit.read_measurements`: any rosbag2 MCAP; ours is
+re-driven with its scene and the float64 times of its applied commands, a
+foreign one needs ``--scene`` and starts at rest at 0 V). The twin
+(:class:`mcdea_sim.twin.Twin`) then goes through it window by window, as
+the node does live: the commands of each window, then its readings.
+
+Readings of our recordings are noise-free (the recorder writes what the
+simulator computed); the twin adds white noise of ``--noise`` (default: the
+recorded scene's ``sensor.noise_std``) so it sees what the node published.
+When the recording knows the true parameters (ours: the recorded scene and
+its ``/mcdea/parameter_change`` messages), they are reported beside the
+estimates, and in the Rerun view.
+
+Exit codes: 0 the twin followed the recording; 1 it did not (it ended in
+ERROR, or no reading could be assimilated); 2 bad input (one line).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import time
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+
+from . import scenes
+from .changes import ParameterChange, Schedule, current_value
+from .params import ConfigError
+from .twin import LEVEL_NAMES, OK, Twin, TwinSettings, parse_keys, parse_per_key
+
+#: readings are taken at most at this rate by default, Hz (a 40 kHz recording
+#: is decimated to it: the twin needs the motion, not every sample)
+DEFAULT_RATE = 1000.0
+#: the twin is fed this far of the recording at a time, s
+FEED_S = 1.0
+
+
+@dataclasses.dataclass
+class TwinRun:
+    """The twin over a recording: every update's estimates (arrays over updates)."""
+    keys: list[str]
+    t: np.ndarray                  # (K,) update times, s
+    mean: np.ndarray               # (K, P)
+    std: np.ndarray                # (K, P)
+    ratio: np.ndarray              # (K,) innovations over the window / their bound
+    nis: np.ndarray                # (K,)
+    dof: np.ndarray                # (K,)
+    level: np.ndarray              # (K,) OK 0, WARN 1, ERROR 2
+    predicted: list[np.ndarray]    # per laser: (K, 3) t, mean, std of the last reading (NaN: none)
+    measured: list[np.ndarray]     # per laser: (K, 2) t, value
+    transitions: list[tuple[float, int, str]]   # (t, level, message) at every change of level
+    counts: dict
+    truth: np.ndarray | None       # (K, P) true values at the update times, when known
+    true_changes: list[ParameterChange]
+    start: dict[str, float]
+    wall_s: float
+    cpu_s: float
+    duration_s: float
+    settings: TwinSettings
+    source: dict
+    final_message: str
+
+    def as_dict(self) -> dict:
+        last = len(self.t) - 1
+        estimates = {}
+        for i, key in enumerate(self.keys):
+            entry = {"start": self.start[key], "mean": float(self.mean[last, i]),
+                     "std": float(self.std[last, i])}
+            if self.truth is not None:
+                true = float(self.truth[last, i])
+                entry |= {"true": true, "relative_error": float(self.mean[last, i] / true - 1.0),
+                          "within_2_std": bool(abs(self.mean[last, i] - true)
+                                               <= 2.0 * self.std[last, i])}
+            estimates[key] = entry
+        return {"estimates": estimates, "t_end_s": float(self.t[last]), "updates": len(self.t),
+                "level": LEVEL_NAMES[int(self.level[last])], "message": self.final_message,
+                "transitions": [{"t": t, "level": LEVEL_NAMES[lv], "message": m}
+                                for t, lv, m in self.transitions],
+                "true_changes": [c.as_dict() for c in self.true_changes],
+                "counts": self.counts, "duration_s": self.duration_s, "wall_s": self.wall_s,
+                "cpu_s": self.cpu_s,
+                "x_real_time": self.duration_s / self.wall_s if self.wall_s > 0 else math.inf,
+                "settings": dataclasses.asdict(self.settings), **self.source}
+
+
+def _decimate(t: np.ndarray, values: np.ndarray, rate: float) -> tuple[np.ndarray, np.ndarray]:
+    """Every k-th reading, so that they come at most at ``rate`` Hz."""
+    if len(t) < 3 or rate <= 0:
+        return t, values
+    interval = float(np.median(np.diff(t)))
+    k = max(1, round(1.0 / (rate * interval))) if interval > 0 else 1
+    return t[::k], values[::k]
+
+
+def true_parameters(path, keys: Sequence[str]) -> tuple[list[float], list[ParameterChange]] | None:
+    """The true start values of ``keys`` and the changes a recording of ours
+    says it applied (``/mcdea/parameter_change``; for a recording without
+    that channel, the recorded scene's schedule), or None (a foreign one)."""
+    from .recording import read
+    from .recording.replay import replay_scene
+    recording = read(path)
+    if recording.info is None or "scene_yaml" not in recording.info:
+        return None
+    scene = replay_scene(recording)
+    try:
+        base = [current_value(k, scene.device, scene.effects) for k in keys]
+    except (StopIteration, AttributeError):
+        return None
+    changes = [c for c in recording.parameter_changes if c.key in keys]
+    if not recording.parameter_changes and scene.changes:
+        schedule = Schedule(scene.changes)
+        t, end = -math.inf, recording.reading_span
+        last = max(span[1] for span in end) / 1e9 if end else 0.0
+        while (t := schedule.next_time(t)) is not None and t <= last:
+            changes += [ParameterChange(t, k, v) for k, v in schedule.values_at(t).items()
+                        if k in keys]
+    return base, changes
+
+
+def truth_at(times: np.ndarray, keys: Sequence[str], base: Sequence[float],
+             changes: Sequence[ParameterChange]) -> np.ndarray:
+    """True values ``(K, P)`` at ``times`` (each change holds from its time on)."""
+    out = np.tile(np.asarray(base, dtype=float), (len(times), 1))
+    for change in sorted(changes, key=lambda c: c.time):
+        i = list(keys).index(change.key)
+        out[times >= change.time, i] = change.value
+    return out
+
+
+def run(path, keys: Sequence[str], settings: TwinSettings | None = None, *,
+        scene: str | None = None, overrides: dict | None = None, topics: dict | None = None,
+        window: tuple[float, float] | None = None, noise: float | None = None,
+        rate: float = DEFAULT_RATE, walk: dict | None = None, spread: dict | None = None,
+        progress=None) -> TwinRun:
+    """The twin over the recording ``path`` (see the module docstring)."""
+    from .fit import FitError, read_measurements
+    settings = settings or TwinSettings()
+    keys = parse_keys(keys)
+    overrides = dict(overrides or {})
+    try:
+        data = read_measurements(path, scene, overrides, topics, window)
+    except FitError as exc:
+        raise ConfigError(str(exc)) from None
+    model_scene = data.scene
+    for key in keys:   # one line naming the key before anything runs
+        from .changes import check_key
+        check_key(key, model_scene.device, model_scene.effects, "--params")
+    start = {k: current_value(k, model_scene.device, model_scene.effects) for k in keys}
+    ours = data.source == "mcdea_sim"
+    if noise is None:
+        noise = data.scene.sensor.noise_std if ours else 0.0
+    if not (math.isfinite(noise) and noise >= 0):
+        raise ConfigError(f"--noise {noise!r}: expected a standard deviation >= 0 (m)")
+    rng = np.random.default_rng(settings.seed + 1)
+    readings = []
+    for side, (t, r) in enumerate(data.readings):
+        t, r = _decimate(t, r, rate)
+        if noise > 0:
+            r = r + rng.normal(0.0, noise, size=r.shape)
+        readings.append((t, r))
+    intervals = [float(np.median(np.diff(t))) for t, _ in readings if len(t) > 2]
+    period = min(intervals) if intervals else data.sample_period
+    if noise > 0 and settings.noise_std == 0 and data.scene.sensor.noise_std != noise:
+        settings = dataclasses.replace(settings, noise_std=noise)
+    t0 = data.t0
+    t_end = data.t_end
+    twin = Twin(model_scene, keys, settings, walk=walk, spread=spread, sample_period=period, t0=t0)
+    truth = true_parameters(path, keys) if ours else None
+    commands = sorted(data.commands, key=lambda c: c[0])
+    n_updates = math.floor((t_end - t0) / settings.update_period + 1e-9)
+    if n_updates < 1:
+        raise ConfigError(f"{path}: {t_end - t0:.6g} s of readings; the twin needs at least one "
+                          f"update period ({settings.update_period:g} s)")
+    P = len(keys)
+    out_t = np.zeros(n_updates)
+    mean, std = np.zeros((n_updates, P)), np.zeros((n_updates, P))
+    ratio, nis, dof, level = (np.zeros(n_updates), np.zeros(n_updates),
+                              np.zeros(n_updates, np.int64), np.zeros(n_updates, np.int64))
+    predicted = [np.full((n_updates, 3), np.nan) for _ in range(2)]
+    measured = [np.full((n_updates, 2), np.nan) for _ in range(2)]
+    transitions: list[tuple[float, int, str]] = []
+    fed_until = t0
+    next_command = 0
+    wall0, cpu0 = time.perf_counter(), time.process_time()
+    update = None
+    for k in range(n_updates):
+        t_k = t0 + (k + 1) * settings.update_period
+        if t_k > fed_until:   # readings of the next stretch
+            upto = min(t_end, fed_until + FEED_S)
+            for side, (t, r) in enumerate(readings):
+                lo, hi = np.searchsorted(t, [fed_until, upto], side="right")
+                if hi > lo:
+                    twin.add_readings(t[lo:hi], side, r[lo:hi])
+            fed_until = upto
+        while next_command < len(commands) and commands[next_command][0] <= t_k:
+            at, side, volts = commands[next_command]
+            twin.add_command(at, side, volts)
+            next_command += 1
+        update = twin.update(t_k)
+        out_t[k] = update.t
+        mean[k], std[k] = update.mean, update.std
+        ratio[k], nis[k], dof[k], level[k] = (update.window_ratio, update.nis, update.dof,
+                                              update.level)
+        for side in (0, 1):
+            if update.predicted[side] is not None:
+                predicted[side][k] = update.predicted[side]
+                measured[side][k] = update.measured[side]
+        if not transitions or transitions[-1][1] != update.level:
+            transitions.append((update.t, update.level, update.message))
+        if progress is not None and k % 100 == 0:
+            progress((k + 1) / n_updates)
+    if progress is not None:
+        progress(1.0)
+    wall, cpu = time.perf_counter() - wall0, time.process_time() - cpu0
+    true_values, true_changes = None, []
+    if truth is not None:
+        base, true_changes = truth
+        true_values = truth_at(out_t, keys, base, true_changes)
+    source = {"recording": str(path), "source": data.source, "scene": model_scene.name,
+              "time_base": data.time_base, "readings_period_s": period, "noise_added_m": noise,
+              "skipped": data.skipped, "topics": data.topics, "members": settings.members}
+    return TwinRun(keys, out_t, mean, std, ratio, nis, dof, level, predicted, measured,
+                   transitions, dict(twin.counts), true_values, true_changes, start, wall, cpu,
+                   float(out_t[-1] - t0), settings, source, update.message if update else "")
+
+
+# ---- the subcommand ---------------------------------------------------------------
+def add_parser(sub) -> None:
+    """Add ``twin`` to the ``mcdea-sim`` subcommands."""
+    p = sub.add_parser(
+        "twin", help="run the digital twin over a recording (estimates with uncertainty)",
+        description="Follow a recorded device with the digital twin (an ensemble Kalman filter "
+                    "whose members are the lanes of one ensemble): estimate its state and the "
+                    "--params with their standard deviations at every update, and say when the "
+                    "device stops matching its model. Exit 0: followed; 1: lost it (ERROR at "
+                    "the end) or nothing to assimilate; 2: bad input.")
+    p.add_argument("recording", help="NAME.mcap or a bag directory")
+    p.add_argument("--params", required=True, metavar="KEY[,KEY...]",
+                   help="parameters to estimate, e.g. device.gap,effects.viscosity.eta")
+    p.add_argument("--scene", help="scene of the device (required for a recording not made by "
+                                   "mcdea-sim)")
+    p.add_argument("--set", action="append", metavar="KEY=VALUE",
+                   help="change a scene field (also the start value of an estimated one)")
+    p.add_argument("--twin", action="append", metavar="FIELD=VALUE",
+                   help="a filter setting (members, update_period, walk, spread, boost, noise_std, "
+                        "alpha, window, warn_after, clear_after, seed, threads, ...); see docs/twin.md")
+    p.add_argument("--walk", action="append", metavar="KEY=VALUE",
+                   help="random walk of one parameter, relative std per sqrt(s)")
+    p.add_argument("--spread", action="append", metavar="KEY=VALUE",
+                   help="initial relative std of one parameter")
+    p.add_argument("--noise", type=float, help="white noise added to the readings, m (default: "
+                                               "the recorded scene's sensor.noise_std for our "
+                                               "noise-free recordings, 0 for others)")
+    p.add_argument("--rate", type=float, default=DEFAULT_RATE,
+                   help="readings used per laser at most, Hz (default %(default)g)")
+    p.add_argument("--topics", action="append", metavar="ROLE=TOPIC",
+                   help="topic of laser_I, laser_II, membrane_I or membrane_II (default: ours)")
+    p.add_argument("--window", metavar="T0:T1", help="only this stretch of the recording, s")
+    p.add_argument("--json", action="store_true", help="print JSON")
+    p.add_argument("--rerun", metavar="OUT.rrd", help="write the estimates and their bands as a "
+                                                      "Rerun recording")
+    p.set_defaults(func=cmd_twin)
+
+
+def settings_from(items: Sequence[str] | None) -> TwinSettings:
+    """``FIELD=VALUE`` items (``--twin``) -> settings (an error names the field)."""
+    values = {}
+    for item in items or []:
+        key, value = scenes.parse_override(item)
+        values[key] = value
+    return TwinSettings.from_mapping(values, "--twin")
+
+
+def cmd_twin(args) -> int:
+    from . import fit
+    from .cli import Progress
+    from .outputs import check_output_path
+    if args.rerun:
+        if Path(args.rerun).suffix != ".rrd":
+            raise ConfigError(f"--rerun {args.rerun}: the file must end in .rrd")
+        check_output_path("--rerun", args.rerun, (".rrd",))
+    keys = parse_keys(args.params)
+    settings = settings_from(args.twin)
+    overrides = dict(scenes.parse_override(item) for item in (args.set or []))
+    result = run(args.recording, keys, settings, scene=args.scene, overrides=overrides,
+                 topics=fit.parse_topics(args.topics), window=fit.parse_window(args.window),
+                 noise=args.noise, rate=args.rate,
+                 walk=parse_per_key(args.walk, keys, "--walk"),
+                 spread=parse_per_key(args.spread, keys, "--spread"),
+                 progress=Progress("twin", not args.json).callback())
+    if args.rerun:
+        from .viz import twin_view
+        twin_view.record(args.rerun, result)
+    report = result.as_dict()
+    if args.json:
+        print(json.dumps(report, indent=2, default=float))
+    else:
+        print(format_report(result))
+    followed = result.counts.get("readings_used", 0) > 0 and int(result.level[-1]) <= 1
+    return 0 if followed else 1
+
+
+def format_report(result: TwinRun) -> str:
+    """The twin's findings for a person."""
+    from .twin import describe_value
+    report = result.as_dict()
+    lines = [(f"{report['recording']}: {report['source']} recording, scene {report['scene']}, "
+             f"{report['duration_s']:.3f} s in {report['updates']} updates of "
+             f"{result.settings.update_period:g} s, {result.settings.members} members, "
+             f"{report['x_real_time']:.1f}x real time")]
+    header = f"{'parameter':28s} {'start':>12s} {'estimate':>12s} {'std':>10s}"
+    if result.truth is not None:
+        header += f" {'true':>12s} {'error':>8s}  in 2 std"
+    lines.append(header)
+    for key, e in report["estimates"].items():
+        row = f"{key:28s} {e['start']:12.6g} {e['mean']:12.6g} {e['std']:10.3g}"
+        if "true" in e:
+            row += (f" {e['true']:12.6g} {100 * e['relative_error']:+7.3f}%  "
+                    f"{'yes' if e['within_2_std'] else 'NO'}")
+        lines.append(row)
+    for change in result.true_changes[:10]:
+        lines.append(f"  recorded change at t = {change.time:.3f} s: {change.key} = "
+                     f"{describe_value(change.key, change.value)}")
+    if len(result.true_changes) > 10:
+        lines.append(f"  ... {len(result.true_changes) - 10} more recorded changes")
+    for t, lv, message in result.transitions:
+        if lv != OK or t != result.t[0]:
+            lines.append(f"  t = {t:9.3f} s  {LEVEL_NAMES[lv]:5s} {message}")
+    c = result.counts
+    lines.append(f"status {report['level']}: {report['message']}")
+    lines.append(f"readings {c['readings_received']} received, {c['readings_used']} used, "
+                 f"{c['readings_late']} late, {c['readings_nan']} NaN, {c['readings_out_of_range']} "
+                 f"out of range, {c['readings_missing']} missing; commands {c['commands']}; "
+                 f"member resets {c['member_resets']}")
+    return "\n".join(lines)
+
+
+__all__ = ["TwinRun", "add_parser", "run", "true_parameters", "truth_at"]
