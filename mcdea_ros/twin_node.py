@@ -39,6 +39,7 @@ from __future__ import annotations
 import dataclasses
 import functools
 import math
+import struct
 import threading
 import time
 
@@ -51,6 +52,7 @@ from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
 from mcdea_sim import interface, scenes
 from mcdea_sim.params import ConfigError
+from mcdea_sim.recording import cdr
 from mcdea_sim.twin import LEVEL_NAMES, Twin, TwinSettings, describe_value, parse_keys
 
 from . import conversions as conv
@@ -63,6 +65,12 @@ from .parameters import declare
 POLL = 0.002
 #: diagnostics: lag and update times over the last this many updates
 STATS_WINDOW = 200
+#: filter settings whose node default differs from the core's: commands over
+#: DDS are timed by their arrival here, not by the device's, so a command
+#: stream's timing jitter (a fraction of a millisecond) is model error of
+#: some micrometres at the device's resonances; updates every 20 ms leave
+#: room for the node's callbacks on a shared core
+NODE_DEFAULTS = {"model_error_std": 1e-5, "update_period": 0.02}
 #: DiagnosticStatus levels by twin level
 LEVELS = {0: DiagnosticStatus.OK, 1: DiagnosticStatus.WARN, 2: DiagnosticStatus.ERROR}
 
@@ -116,7 +124,8 @@ class TwinNode(Node):
             meta = f.metadata
             low = meta.get("low") if meta.get("low") is not None else -1e300
             high = meta.get("high") if meta.get("high") is not None else 1e300
-            p[f.name] = d(f.name, f.default, f"{meta['doc']} ({meta['unit']})", low, high)
+            default = NODE_DEFAULTS.get(f.name, f.default)
+            p[f.name] = d(f.name, default, f"{meta['doc']} ({meta['unit']})", low, high)
         return p
 
     def _setup(self) -> None:
@@ -154,19 +163,22 @@ class TwinNode(Node):
         self.pending_commands: list[tuple[int, int, float]] = []
         self.origin_ns: int | None = None
         self.received = [0, 0]
-        self.counts = {"updates_published": 0, "catchups": 0, "commands_received": 0}
+        self.counts = {"updates_published": 0, "catchups": 0, "clock_updates": 0,
+                       "commands_received": 0, "undecodable_messages": 0}
         self.lags: list[float] = []
         self.update_times: list[float] = []
         self.reading_topics = [_device_topic(self.device_namespace, t.name) for t in interface.READINGS]
         self.command_topics = [_device_topic(self.device_namespace, t.name) for t in interface.COMMANDS]
+        # serialized messages, decoded here: a fraction of what rclpy's
+        # deserialisation costs per message, at 4000 messages per second
         for side, topic in enumerate(interface.READINGS):
             self.create_subscription(Range, self.reading_topics[side],
-                                     lambda msg, side=side: self._on_reading(side, msg),
-                                     ri.qos_profile(topic.qos))
+                                     lambda data, side=side: self._on_reading(side, data),
+                                     ri.qos_profile(topic.qos), raw=True)
         for side, topic in enumerate(interface.COMMANDS):
             self.create_subscription(ri.message_class(topic.msgtype), self.command_topics[side],
-                                     lambda msg, side=side: self._on_command(side, msg),
-                                     ri.qos_profile(topic.qos))
+                                     lambda data, side=side: self._on_command(side, data),
+                                     ri.qos_profile(topic.qos), raw=True)
         self.estimates_pub = ri.publisher(self, interface.TWIN_ESTIMATES)
         self.predicted_pubs = [ri.publisher(self, t) for t in interface.TWIN_PREDICTED]
         self.predicted_msgs = [conv.range_template(scene.sensor, p["frame_prefix"] + f)
@@ -189,16 +201,25 @@ class TwinNode(Node):
         self.get_logger().info(f"ready: listening on {', '.join(self.reading_topics)}")
 
     # ---- callbacks (executor thread) ----------------------------------------------
-    def _on_reading(self, side: int, msg: Range) -> None:
-        stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+    def _on_reading(self, side: int, data: bytes) -> None:
+        try:
+            stamp, _, value = cdr.unpack_range(data)
+        except (struct.error, ValueError, UnicodeDecodeError):
+            self.counts["undecodable_messages"] += 1
+            return
         with self.lock:
-            self.pending_readings[side].append((stamp, float(msg.range)))
+            self.pending_readings[side].append((stamp, value))
             self.received[side] += 1
 
-    def _on_command(self, side: int, msg) -> None:
+    def _on_command(self, side: int, data: bytes) -> None:
         now = self.get_clock().now().nanoseconds
+        try:
+            volts = cdr.unpack_float64(data)
+        except struct.error:
+            self.counts["undecodable_messages"] += 1
+            return
         with self.lock:
-            self.pending_commands.append((now, side, conv.volts_from_command(msg)))
+            self.pending_commands.append((now, side, volts))
             self.counts["commands_received"] += 1
 
     # ---- the filter (its own thread) ----------------------------------------------
@@ -215,47 +236,56 @@ class TwinNode(Node):
     def _t(self, ns: int) -> float:
         return (ns - self.origin_ns) * 1e-9
 
-    def _step(self) -> bool:
-        """Feed what came and run the updates that are due; whether one ran."""
+    def _feed(self) -> None:
+        """Give the twin what came since the last call."""
         with self.lock:
             readings, self.pending_readings = self.pending_readings, [[], []]
             commands, self.pending_commands = self.pending_commands, []
-        twin = self.twin
         if self.origin_ns is None:
             firsts = [r[0][0] for r in readings if r]
             if not firsts:
-                return False
+                return
             # the twin's time 0 is one update period before the first reading
             self.origin_ns = min(firsts) - self.update_ns
         for side, rows in enumerate(readings):
             if rows:
-                data = np.array(rows, dtype=np.float64)
-                stamps = np.array([r[0] for r in rows], dtype=np.int64)
-                twin.add_readings((stamps - self.origin_ns) * 1e-9, side, data[:, 1])
+                stamps = np.fromiter((r[0] for r in rows), dtype=np.int64, count=len(rows))
+                values = np.fromiter((r[1] for r in rows), dtype=np.float64, count=len(rows))
+                self.twin.add_readings((stamps - self.origin_ns) * 1e-9, side, values)
         for ns, side, volts in commands:
-            twin.add_command(self._t(ns), side, volts)
-        now = self._t(self.get_clock().now().nanoseconds)
-        ran = False
-        while True:
-            t_next = twin.t + self.settings.update_period
-            newest = twin.newest_reading
-            if not (newest >= t_next + self.latency or now >= t_next + self.latency + 2 * self.latency
-                    + self.settings.update_period):
-                break
-            if now - t_next > self.max_lag:   # behind: everything up to now in one window
-                t_next = max(t_next, now - self.latency)
+            self.twin.add_command(self._t(ns), side, volts)
+
+    def _step(self) -> bool:
+        """Feed what came and run the next update if it is due; whether one ran.
+
+        An update is due when a reading past its end plus ``latency`` came
+        (the device's own clock), or, without readings, when the ROS clock
+        is ``silence_after`` past it (the twin goes on predicting and says
+        the readings stopped). Behind by more than ``max_lag``, the update
+        takes everything up to the newest reading in one window."""
+        self._feed()
+        if self.origin_ns is None:
+            return False
+        twin = self.twin
+        period = self.settings.update_period
+        t_next = twin.t + period
+        newest = twin.newest_reading
+        if newest >= t_next + self.latency:
+            if newest - t_next > self.max_lag:
+                t_next = newest - self.latency
                 self.counts["catchups"] += 1
-            began = time.perf_counter()
-            update = twin.update(t_next)
-            self.update_times.append(time.perf_counter() - began)
-            self._publish(update)
-            ran = True
+        else:
             now = self._t(self.get_clock().now().nanoseconds)
-            self.lags.append(now - update.t)
-            del self.lags[:-STATS_WINDOW], self.update_times[:-STATS_WINDOW]
-            if self._stop.is_set():
-                break
-        return ran
+            if now < t_next + max(self.latency, self.settings.silence_after):
+                return False
+            self.counts["clock_updates"] += 1
+        began = time.perf_counter()
+        update = twin.update(t_next)
+        self.update_times.append(time.perf_counter() - began)
+        self._publish(update)
+        self.lags.append(self._t(self.get_clock().now().nanoseconds) - update.t)
+        del self.lags[:-STATS_WINDOW], self.update_times[:-STATS_WINDOW]
+        return True
 
     def _publish(self, update) -> None:
         stamp_s = (self.origin_ns + round(update.t * 1e9)) * 1e-9

@@ -60,7 +60,7 @@ from .integrators import guards
 from .params import ConfigError, Params, param
 from .scenes import Scene
 from .sensor import SIGN
-from .signals import Piecewise
+from .signals import Constant, Piecewise
 
 #: laser noise assumed at least this, m (a noise-free recording would make
 #: the laser covariance singular)
@@ -70,6 +70,11 @@ MIN_NOISE_STD = 1e-7
 BOUND_FACTOR = 3.0
 #: guard events of members that mean the device failed (ERROR)
 FAULT_EVENTS = ("breakdown", "step_failed", "gent_lock", "magnet_contact")
+#: a step command becomes a ramp this short, s (the members' input stays
+#: continuous; the adaptive step shrinks over it as over a jump)
+JUMP_S = 1e-6
+#: the scene's drive before the first command is sampled this often, s
+DRIVE_KNOT_S = 1e-4
 #: health levels (diagnostic_msgs/DiagnosticStatus values)
 OK, WARN, ERROR = 0, 1, 2
 LEVEL_NAMES = {OK: "OK", WARN: "WARN", ERROR: "ERROR"}
@@ -114,6 +119,14 @@ class TwinSettings(Params):
     seed: int = param(0, "-", "random seed of the ensemble", 0, 2**32 - 1)
     threads: int = param(1, "-", "threads of the ensemble's compiled loop (0: numba's default, "
                                  "one per core)", 0, 1024)
+    dense_interval: float = param(0.005, "s", "a command this soon after the previous one is "
+                                              "a sample of a stream (else a step)", 0.0, 10.0)
+    model_error_std: float = param(0.0, "m", "model error added to the laser noise (commands "
+                                             "timed by their arrival: DDS jitter)", 0.0, 0.01)
+    rtol: float = param(1e-6, "-", "relative tolerance of the members' adaptive steps (0: the "
+                                   "scene's)", 0.0, 1.0)
+    atol: float = param(1e-9, "m", "absolute tolerance of the members' adaptive steps (0: the "
+                                    "scene's)", 0.0, 1.0)
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -422,6 +435,11 @@ class Twin:
         data = dict(scene.source)
         data.pop("changes", None)
         model_scene = scenes.from_mapping(data)
+        if model_scene.integrator.is_adaptive:   # the members need not be more exact than the laser
+            tolerances = {f"integrator.{k}": getattr(settings, k) for k in ("rtol", "atol")
+                          if getattr(settings, k) > 0}
+            if tolerances:
+                model_scene = scenes.with_overrides(model_scene, tolerances)
         for key in self.keys:
             check_key(key, model_scene.device, model_scene.effects, "--params")
         start = dict(start or {})
@@ -458,10 +476,14 @@ class Twin:
         #: member states at ``t`` (columns), written into the lanes at the next update
         self.states = states
         self._blas = threadpoolctl.ThreadpoolController()
-        self.noise_std = max(settings.noise_std or model_scene.sensor.noise_std, MIN_NOISE_STD)
-        #: the voltage each membrane holds (the scene's drive until the first command: None)
-        self.held: list[float | None] = [None, None]
-        self._commands: list[tuple[float, int, float]] = []
+        laser = max(settings.noise_std or model_scene.sensor.noise_std, MIN_NOISE_STD)
+        #: the standard deviation of a reading about the model's prediction, m
+        self.noise_std = math.hypot(laser, settings.model_error_std)
+        #: the command model: per membrane, the knots (t, V) of the piecewise-linear
+        #: voltage the members get (None: the scene's drive, until the first command)
+        self._knots: list[list[tuple[float, float]] | None] = [None, None]
+        self._last_command: list[tuple[float, float] | None] = [None, None]
+        self._knots_changed = [False, False]
         self._readings: list[tuple[np.ndarray, int, np.ndarray]] = []
         self._last_reading_t = [-math.inf, -math.inf]
         self._last_seen = [-math.inf, -math.inf]   # newest reading time per side (any window)
@@ -480,14 +502,51 @@ class Twin:
 
     # ---- inputs -----------------------------------------------------------------
     def add_command(self, t: float, side: int, volts: float) -> None:
-        """A voltage command on membrane ``side`` (0 = I) from ``t`` on (s)."""
+        """A voltage command on membrane ``side`` (0 = I) from ``t`` on (s);
+        commands come in time order (one arriving before the last is applied
+        at the last one's time, counted as late).
+
+        The members get the commands as a piecewise-linear voltage (one
+        compiled call per update, however many commands): a command that
+        follows the previous one within ``dense_interval`` is a sample of a
+        stream (a knot at the middle of its hold interval, the interval
+        estimated from the previous one), any other a step (a jump within
+        :data:`JUMP_S`). The device holds each command (zero-order hold);
+        on a stream the two differ by the hold's ripple."""
         if side not in (0, 1) or not math.isfinite(volts) or not math.isfinite(t):
             return
         self.counts["commands"] += 1
-        if t < self.t:   # its window is assimilated: from now on
+        floor = self.t
+        last = self._last_command[side]
+        if last is not None:
+            floor = max(floor, last[0])
+        if t < floor:   # its window is assimilated (or it is older than the last command)
             self.counts["commands_late"] += 1
-            t = self.t
-        self._commands.append((float(t), int(side), float(volts)))
+            t = floor
+        knots = self._knots[side]
+        if knots is None:
+            knots = self._knots[side] = self._drive_knots(side, t)
+        start = max(self.t, knots[-1][0])
+        if last is not None and 0.0 < t - last[0] <= self.settings.dense_interval:
+            at = max(t + 0.5 * (t - last[0]), math.nextafter(start, math.inf))
+            knots.append((at, float(volts)))
+        else:
+            before = knots[-1][1]
+            at = max(t, math.nextafter(start, math.inf))
+            knots.append((at, before))
+            knots.append((at + JUMP_S, float(volts)))
+        self._last_command[side] = (float(t), float(volts))
+        self._knots_changed[side] = True
+
+    def _drive_knots(self, side: int, t: float) -> list[tuple[float, float]]:
+        """Knots of the scene's drive from the twin's time to ``t`` (the first
+        command on ``side``), every :data:`DRIVE_KNOT_S` (one when it is constant)."""
+        signal = self.ensemble.lanes[0].signals[side]
+        times = [self.t]
+        if not isinstance(signal, Constant) and t > self.t:
+            times = list(np.arange(self.t, t, DRIVE_KNOT_S))
+        values = signal.at(np.array(times))
+        return [(float(a), float(b)) for a, b in zip(times, values)]
 
     def add_readings(self, t: np.ndarray | float, side: int, ranges: np.ndarray | float) -> None:
         """Laser ``side`` readings (m, REP 117 values allowed) at times ``t`` (s)."""
@@ -539,34 +598,29 @@ class Twin:
         for lane, row in zip(self.ensemble.lanes, values):
             lane.set_parameter_values(self.slots.index, row)
 
-    def _apply_commands(self, t_end: float) -> None:
-        """The window's commands as one zero-order-hold table per membrane."""
-        due = [c for c in self._commands if c[0] <= t_end]
-        if not due:
-            return
-        self._commands = [c for c in self._commands if c[0] > t_end]
-        due.sort(key=lambda c: c[0])
+    def _apply_commands(self) -> None:
+        """Give every lane the command model's knots from the twin's time on
+        (one table per membrane, only when commands came)."""
         for side in (0, 1):
-            mine = [(t, v) for t, s, v in due if s == side]
-            if not mine:
+            knots = self._knots[side]
+            if knots is None or not self._knots_changed[side]:
                 continue
-            times, values = [], []
-            lane = self.ensemble.lanes[0]
-            held = self.held[side]
-            if held is None:
-                held = float(lane.signals[side].at(np.array([self.t]))[0])
-            times.append(self.t)
-            values.append(held)
-            for t, v in mine:
-                if t == times[-1]:
-                    values[-1] = v
-                else:
-                    times.append(t)
-                    values.append(v)
-            signal = Piecewise(times=tuple(times), values=tuple(values), hold=True)
+            times = np.array([k[0] for k in knots])
+            values = np.array([k[1] for k in knots])
+            first = max(int(np.searchsorted(times, self.t, side="right")) - 1, 0)
+            times, values = times[first:], values[first:]
+            if times[0] < self.t:   # the value now, as the first knot
+                values[0] = np.interp(self.t, times, values) if len(times) > 1 else values[0]
+                times[0] = self.t
+            self._knots[side] = list(zip(times.tolist(), values.tolist()))
+            if len(times) == 1:
+                signal = Constant(value=float(values[0]))
+            else:
+                signal = Piecewise(times=tuple(times.tolist()), values=tuple(values.tolist()),
+                                   hold=False)
             for lane in self.ensemble.lanes:
                 lane.set_signal(side, signal)
-            self.held[side] = values[-1]
+            self._knots_changed[side] = False
 
     def _take_readings(self, t_end: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Readings of the window ``(self.t, t_end]``: times, sides, values (sorted)."""
@@ -629,7 +683,7 @@ class Twin:
             lane.integrator.reset(self.t, self.states[:, i])
         self._write_parameters()
         t_start, start_states = self.t, self.states
-        self._apply_commands(t_end)
+        self._apply_commands()
         samples = self.ensemble.advance(t_end, exact=True)
         self.t = t_end
         times, sides, values = self._take_readings(t_end)
@@ -724,7 +778,8 @@ class Twin:
                 if event.kind in FAULT_EVENTS:
                     faulted[name] += 1
             self._events_seen[i] = len(lane.events)
-        latched = [sum(lane.faults()[k] for lane in self.ensemble.lanes) for k in (0, 1)]
+        faults = [lane.faults() for lane in self.ensemble.lanes]
+        latched = [sum(f[k] for f in faults) for k in (0, 1)]
         for k in (0, 1):
             if latched[k] > n // 2:
                 return (f"breakdown of membrane {guards.SIDES[k]}: the field is removed in "
