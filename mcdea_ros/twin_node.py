@@ -69,8 +69,9 @@ STATS_WINDOW = 200
 #: DDS are timed by their arrival here, not by the device's, so a command
 #: stream's timing jitter (a fraction of a millisecond) is model error of
 #: some micrometres at the device's resonances; updates every 20 ms leave
-#: room for the node's callbacks on a shared core
-NODE_DEFAULTS = {"model_error_std": 1e-5, "update_period": 0.02}
+#: room for the node's callbacks on a shared core; a device is usually
+#: moving when the twin starts (join: the state from the first readings)
+NODE_DEFAULTS = {"model_error_std": 1e-5, "update_period": 0.02, "join": True}
 #: DiagnosticStatus levels by twin level
 LEVELS = {0: DiagnosticStatus.OK, 1: DiagnosticStatus.WARN, 2: DiagnosticStatus.ERROR}
 

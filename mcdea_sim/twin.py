@@ -73,6 +73,12 @@ FAULT_EVENTS = ("breakdown", "step_failed", "gent_lock", "magnet_contact")
 #: a step command becomes a ramp this short, s (the members' input stays
 #: continuous; the adaptive step shrinks over it as over a jump)
 JUMP_S = 1e-6
+#: the laser noise is estimated from at least this many third differences
+NOISE_SAMPLES = 40
+#: joining a moving device: its state from this many last readings of a laser
+JOIN_READINGS = 6
+#: and the members' velocities spread this much about the fit, m/s
+JOIN_VELOCITY_SPREAD = 0.02
 #: the scene's drive before the first command is sampled this often, s
 DRIVE_KNOT_S = 1e-4
 #: health levels (diagnostic_msgs/DiagnosticStatus values)
@@ -106,7 +112,7 @@ class TwinSettings(Params):
                              0.0, 0.01)
     inflation: float = param(1.0, "-", "multiplicative inflation of the prior covariance",
                              1.0, 10.0)
-    alpha: float = param(1e-3, "-", "false-alarm probability of each chi-square bound",
+    alpha: float = param(1e-5, "-", "false-alarm probability of each chi-square bound",
                          0.0, 0.5, low_open=True)
     window: float = param(0.5, "s", "innovation statistics are summed over this long", 0.0, 100.0,
                           low_open=True)
@@ -114,11 +120,15 @@ class TwinSettings(Params):
                               0.0, 1e4)
     clear_after: float = param(2.0, "s", "innovations within their bound this long: OK again",
                                0.0, 1e4)
+    start_grace: float = param(1.0, "s", "the health is not judged this long after the start "
+                                         "(the filter converging)", 0.0, 1e4)
     silence_after: float = param(1.0, "s", "no readings for this long: WARN", 0.0, 1e4,
                                  low_open=True)
     seed: int = param(0, "-", "random seed of the ensemble", 0, 2**32 - 1)
     threads: int = param(1, "-", "threads of the ensemble's compiled loop (0: numba's default, "
                                  "one per core)", 0, 1024)
+    join: bool = param(False, None, "start the members' state from the first readings (a "
+                                    "device already moving) instead of the scene's initial state")
     dense_interval: float = param(0.005, "s", "a command this soon after the previous one is "
                                               "a sample of a stream (else a step)", 0.0, 10.0)
     model_error_std: float = param(0.0, "m", "model error added to the laser noise (commands "
@@ -130,6 +140,8 @@ class TwinSettings(Params):
 
     def __post_init__(self) -> None:
         super().__post_init__()
+        if not isinstance(self.join, bool):
+            raise ConfigError(f"twin.join = {self.join!r}: allowed values are true, false")
         for name in ("members", "seed", "threads"):
             value = getattr(self, name)
             if value != int(value):
@@ -320,6 +332,7 @@ class Health:
         self.errors = 0
         self.exceeding = False
         self.reference: tuple[float, np.ndarray, np.ndarray] | None = None
+        self.start: float | None = None
 
     def ratio(self) -> float:
         nis = sum(h[1] for h in self.history)
@@ -335,6 +348,15 @@ class Health:
         while self.history and self.history[0][0] <= t - s.window:
             self.history.popleft()
         ratio = self.ratio()
+        if self.start is None:
+            self.start = t
+        if t - self.start < s.start_grace:   # converging: not judged yet
+            self.history.clear()
+            self.reference = (t, mean.copy(), std.copy())
+            self.level, self.message = OK, f"converging ({t - self.start:.2f} s)"
+            if fault:
+                self.level, self.message = ERROR, fault
+            return self.level, self.message
         self.exceeding = ratio > 1.0
         if self.exceeding:
             if self.exceed_since is None:
@@ -476,14 +498,19 @@ class Twin:
         #: member states at ``t`` (columns), written into the lanes at the next update
         self.states = states
         self._blas = threadpoolctl.ThreadpoolController()
-        laser = max(settings.noise_std or model_scene.sensor.noise_std, MIN_NOISE_STD)
+        laser = settings.noise_std or model_scene.sensor.noise_std
+        #: whether the laser noise is still to be estimated from the readings
+        self.estimate_noise = laser == 0.0
+        self.laser_noise = max(laser, model_scene.sensor.resolution / math.sqrt(12.0),
+                               MIN_NOISE_STD)
         #: the standard deviation of a reading about the model's prediction, m
-        self.noise_std = math.hypot(laser, settings.model_error_std)
+        self.noise_std = math.hypot(self.laser_noise, settings.model_error_std)
         #: the command model: per membrane, the knots (t, V) of the piecewise-linear
         #: voltage the members get (None: the scene's drive, until the first command)
         self._knots: list[list[tuple[float, float]] | None] = [None, None]
         self._last_command: list[tuple[float, float] | None] = [None, None]
         self._knots_changed = [False, False]
+        self._joined = False
         self._readings: list[tuple[np.ndarray, int, np.ndarray]] = []
         self._last_reading_t = [-math.inf, -math.inf]
         self._last_seen = [-math.inf, -math.inf]   # newest reading time per side (any window)
@@ -498,7 +525,8 @@ class Twin:
         self._failed_seen = [0] * n
         self.health = Health(settings, self.keys)
         self.last: TwinUpdate | None = None
-        self._reading_period: list[float | None] = [None, None]
+        #: the readings' period, s (gaps count readings missing)
+        self.reading_period = float(sample_period)
 
     # ---- inputs -----------------------------------------------------------------
     def add_command(self, t: float, side: int, volts: float) -> None:
@@ -645,22 +673,15 @@ class Twin:
         same = np.concatenate([[False], (np.diff(t) == 0) & (np.diff(sides) == 0)])
         self.counts["readings_duplicate"] += int(same.sum())
         t, sides, values = t[~same], sides[~same], values[~same]
-        for side in (0, 1):
+        for side in (0, 1):   # gaps of more than a reading period: readings missing
             mine = t[sides == side]
             if not len(mine):
                 continue
             previous = self._last_reading_t[side]
-            steps = np.diff(np.concatenate([[previous], mine])) if math.isfinite(previous) else np.diff(mine)
-            if len(steps):
-                positive = steps[steps > 0]
-                if len(positive):
-                    period = float(np.median(positive))
-                    old = self._reading_period[side]
-                    self._reading_period[side] = period if old is None else min(old, period) \
-                        if period > 0.5 * old else period
-                    gaps = np.rint(steps / self._reading_period[side]) - 1
-                    self.counts["readings_missing"] += int(np.clip(gaps, 0, None).sum())
-            self._last_reading_t[side] = float(mine[-1])
+            steps = np.diff(np.concatenate([[previous], mine]) if math.isfinite(previous) else mine)
+            gaps = np.rint(steps / self.reading_period) - 1
+            self.counts["readings_missing"] += int(np.clip(gaps, 0, None).sum())
+            self._last_reading_t[side] = max(previous, float(mine[-1]))
         return t, sides, values
 
     def update(self, t_end: float | None = None) -> TwinUpdate:
@@ -692,9 +713,15 @@ class Twin:
         predicted = self._predict(t_start, start_states, samples, end_states, times, sides)
         good = np.array([len(x) == 0 or bool(x.valid.all()) for x in samples])
         good &= np.isfinite(end_states).all(axis=0) & np.isfinite(predicted).all(axis=0)
+        assimilate = len(times) > 0
+        if self.estimate_noise and len(times):
+            self._estimate_noise(times, sides, values)
+        if s.join and not self._joined and len(times):
+            end_states = self._join(end_states, times, sides, values)
+            assimilate = not self._joined
         X = np.vstack([end_states, self.z])
         nis, dof, rms = 0.0, 0, 0.0
-        if len(times) and good.sum() >= 2:
+        if assimilate and good.sum() >= 2:
             with self._blas.limit(limits=1, user_api="blas"):
                 result = etkf(X[:, good], predicted[:, good], values, self.noise_std ** 2,
                               s.inflation)
@@ -727,6 +754,47 @@ class Twin:
                             pred_last, meas_last, rms, level, message, dict(self.event_counts))
         self.last = update
         return update
+
+    def _estimate_noise(self, times, sides, values) -> None:
+        """The laser noise from a window's readings, when neither the settings
+        nor the scene give it: the third differences of readings one period
+        apart are the noise's (``20 sigma^2``) and hardly the motion's (about
+        ``(2 pi f h)^3`` of the amplitude: 2e-3 of it at 63 Hz and 1 kHz)."""
+        parts = []
+        for side in (0, 1):
+            t, r = times[sides == side], values[sides == side]
+            if len(t) < 8:
+                continue
+            even = np.abs(np.diff(t) - self.reading_period) < 0.1 * self.reading_period
+            run = even[:-2] & even[1:-1] & even[2:]
+            third = np.diff(r, 3)[run]
+            parts.append(third)
+        third = np.concatenate(parts) if parts else np.zeros(0)
+        if len(third) < NOISE_SAMPLES:
+            return
+        sigma = 1.4826 * float(np.median(np.abs(third - np.median(third)))) / math.sqrt(20.0)
+        self.laser_noise = max(sigma, self.laser_noise)
+        self.noise_std = math.hypot(self.laser_noise, self.settings.model_error_std)
+        self.estimate_noise = False
+
+    def _join(self, states: np.ndarray, times, sides, values) -> np.ndarray:
+        """Members' positions and velocities at the twin's time from the
+        window's readings (a quadratic through each laser's last
+        :data:`JOIN_READINGS`), spread by the laser noise and
+        :data:`JOIN_VELOCITY_SPREAD`; a laser without readings leaves its
+        magnet as it was."""
+        n = self.settings.members
+        for side in (0, 1):
+            rows = np.flatnonzero(sides == side)[-JOIN_READINGS:]
+            if len(rows) < 3:
+                continue
+            d = (values[rows] - self.sensor.standoff) * SIGN[side]
+            tau = times[rows] - self.t
+            c = np.polyfit(tau, d, 2)
+            states[side] = c[2] + self.noise_std * self.rng.standard_normal(n)
+            states[2 + side] = c[1] + JOIN_VELOCITY_SPREAD * self.rng.standard_normal(n)
+            self._joined = True
+        return states
 
     def _predict(self, t_start: float, start_states: np.ndarray, samples, end_states: np.ndarray,
                  times: np.ndarray, sides: np.ndarray) -> np.ndarray:

@@ -223,6 +223,7 @@ def run(path, keys: Sequence[str], settings: TwinSettings | None = None, *,
         base, true_changes = truth
         true_values = truth_at(out_t, keys, base, true_changes)
     source = {"recording": str(path), "source": data.source, "scene": model_scene.name,
+              "laser_noise_m": twin.laser_noise, "model_error_m": settings.model_error_std,
               "time_base": data.time_base, "readings_period_s": period, "noise_added_m": noise,
               "skipped": data.skipped, "topics": data.topics, "members": settings.members}
     return TwinRun(keys, out_t, mean, std, ratio, nis, dof, level, predicted, measured,
@@ -334,10 +335,12 @@ def format_report(result: TwinRun) -> str:
             lines.append(f"  t = {t:9.3f} s  {LEVEL_NAMES[lv]:5s} {message}")
     c = result.counts
     lines.append(f"status {report['level']}: {report['message']}")
+    skipped = result.source.get("skipped", {}).get("nonfinite_readings", 0)
     lines.append(f"readings {c['readings_received']} received, {c['readings_used']} used, "
-                 f"{c['readings_late']} late, {c['readings_nan']} NaN, {c['readings_out_of_range']} "
-                 f"out of range, {c['readings_missing']} missing; commands {c['commands']}; "
-                 f"member resets {c['member_resets']}")
+                 f"{c['readings_late']} late, {c['readings_nan'] + skipped} not finite (NaN, "
+                 f"+-Inf), {c['readings_out_of_range']} out of range, {c['readings_missing']} "
+                 f"missing; commands {c['commands']}; member resets {c['member_resets']}; "
+                 f"laser noise {result.source.get('laser_noise_m', 0.0) * 1e6:.3g} um")
     return "\n".join(lines)
 
 
