@@ -172,7 +172,7 @@ def device_readings(scene, duration, seed=5):
 def follow(twin, t, readings, duration, period):
     updates = []
     fed = 0.0
-    for k in range(int(round(duration / period))):
+    for k in range(round(duration / period)):
         t_end = (k + 1) * period
         if t_end > fed:
             lo, hi = np.searchsorted(t, [fed, fed + 0.5], side="right")
