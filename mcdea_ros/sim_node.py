@@ -63,6 +63,7 @@ from mcdea_sim.simulator import Samples, Simulator
 from . import conversions as conv
 from . import diagnostics as diag
 from . import ros_interface as ri
+from .applied_publisher import AppliedPublisher
 from .command_limits import CLAMPED, REJECTED_NONFINITE, CommandLimits
 from .node_main import run_node
 from .parameters import declare
@@ -145,6 +146,7 @@ class SimNode(Node):
         # side 0 = I, 1 = II, sim_time in s of simulation time (where the
         # command took effect, or would have).
         self.command_sinks: list[CommandSink] = []
+        self.command_sinks.append(AppliedPublisher(self))   # applied_command, for a twin
 
         # ---- commands ---------------------------------------------------------
         self.limits = CommandLimits(p["v_min"], p["v_max"], p["reject_margin"])

@@ -24,8 +24,14 @@ one ensemble. Publishes under its own namespace:
     update time and CPU.
 
 Time: the twin's time is the readings' stamps (ROS time of the device) from
-the first reading on; a command is placed at the ROS time it arrives (a
-``std_msgs/Float64`` carries no stamp). The filter runs on its own thread:
+the first reading on. Commands: when the device publishes what it applied
+(``applied_command``, as ``mcdea_sim_node`` does for a subscriber: the ROS
+time of each change and the clamped volts), the twin takes those; otherwise
+the command topics, each command (a ``std_msgs/Float64`` carries no stamp)
+placed at its publisher's send time, the DDS source timestamp (at the ROS
+time it arrives when the node runs on ``use_sim_time``): then the device's
+own delay in applying it, and its jitter, are model error
+(``model_error_std``). The filter runs on its own thread:
 the update of a window waits ``latency`` for its readings, then runs with
 what has come; a reading that comes later is counted as late. When the
 twin falls more than ``max_lag`` behind, it assimilates everything up to
@@ -65,10 +71,11 @@ from .parameters import declare
 POLL = 0.002
 #: diagnostics: lag and update times over the last this many updates
 STATS_WINDOW = 200
-#: filter settings whose node default differs from the core's: commands over
-#: DDS are timed by their arrival here, not by the device's, so a command
-#: stream's timing jitter (a fraction of a millisecond) is model error of
-#: some micrometres at the device's resonances; updates every 20 ms leave
+#: filter settings whose node default differs from the core's: commands from
+#: the command topics are timed by their send time, not by when the device
+#: applied them, so the device's delay and its jitter (milliseconds on a
+#: loaded machine) are model error of micrometres and more (dropped when
+#: the device publishes applied_command); updates every 20 ms leave
 #: room for the node's callbacks on a shared core; a device is usually
 #: moving when the twin starts (join: the state from the first readings)
 NODE_DEFAULTS = {"model_error_std": 1e-5, "update_period": 0.02, "join": True}
@@ -165,7 +172,7 @@ class TwinNode(Node):
         self.origin_ns: int | None = None
         self.received = [0, 0]
         self.counts = {"updates_published": 0, "catchups": 0, "clock_updates": 0,
-                       "commands_received": 0, "undecodable_messages": 0}
+                       "commands_received": 0, "applied_received": 0, "undecodable_messages": 0}
         self.lags: list[float] = []
         self.update_times: list[float] = []
         self.reading_topics = [_device_topic(self.device_namespace, t.name) for t in interface.READINGS]
@@ -178,8 +185,21 @@ class TwinNode(Node):
                                      ri.qos_profile(topic.qos), raw=True)
         for side, topic in enumerate(interface.COMMANDS):
             self.create_subscription(ri.message_class(topic.msgtype), self.command_topics[side],
-                                     lambda data, side=side: self._on_command(side, data),
+                                     lambda data, info, side=side: self._on_command(side, data, info),
                                      ri.qos_profile(topic.qos), raw=True)
+        # the device's own record of what it applied and when (our device node
+        # publishes it to a subscriber): exact times and clamped values; when
+        # it comes, the command topics are only counted
+        self.create_subscription(Float64MultiArray, _device_topic(self.device_namespace,
+                                                                  interface.DEVICE_APPLIED.name),
+                                 self._on_applied, ri.qos_profile(interface.DEVICE_APPLIED.qos))
+        self.applied_mode = False
+        #: commands are timed by their publisher's send time (the DDS source
+        #: timestamp, system clock), not by when this node's executor got to
+        #: them: that waits for the filter thread, by milliseconds. On a
+        #: simulated clock (use_sim_time) the send time is on another clock:
+        #: then by the ROS time of arrival.
+        self.sim_time = bool(self.get_parameter("use_sim_time").value)
         self.estimates_pub = ri.publisher(self, interface.TWIN_ESTIMATES)
         self.predicted_pubs = [ri.publisher(self, t) for t in interface.TWIN_PREDICTED]
         self.predicted_msgs = [conv.range_template(scene.sensor, p["frame_prefix"] + f)
@@ -212,16 +232,31 @@ class TwinNode(Node):
             self.pending_readings[side].append((stamp, value))
             self.received[side] += 1
 
-    def _on_command(self, side: int, data: bytes) -> None:
-        now = self.get_clock().now().nanoseconds
+    def _on_applied(self, msg) -> None:
+        fields = dict(zip(interface.DEVICE_APPLIED_FIELDS, msg.data))
+        if len(fields) < len(interface.DEVICE_APPLIED_FIELDS) or not fields["accepted"]:
+            return
+        side = int(fields["side"])
+        with self.lock:
+            if not self.applied_mode:
+                self.applied_mode = True
+                self.pending_commands.clear()   # from now on the device's record
+            self.pending_commands.append((round(fields["stamp_s"] * 1e9), side,
+                                          float(fields["volts_applied"])))
+            self.counts["applied_received"] += 1
+
+    def _on_command(self, side: int, data: bytes, info) -> None:
+        sent = info.get("source_timestamp") if not self.sim_time else None
+        now = int(sent) if sent else self.get_clock().now().nanoseconds
         try:
             volts = cdr.unpack_float64(data)
         except struct.error:
             self.counts["undecodable_messages"] += 1
             return
         with self.lock:
-            self.pending_commands.append((now, side, volts))
             self.counts["commands_received"] += 1
+            if not self.applied_mode:
+                self.pending_commands.append((now, side, volts))
 
     # ---- the filter (its own thread) ----------------------------------------------
     def _loop(self) -> None:
@@ -253,6 +288,10 @@ class TwinNode(Node):
                 stamps = np.fromiter((r[0] for r in rows), dtype=np.int64, count=len(rows))
                 values = np.fromiter((r[1] for r in rows), dtype=np.float64, count=len(rows))
                 self.twin.add_readings((stamps - self.origin_ns) * 1e-9, side, values)
+        if self.applied_mode and self.twin.model_error_std:
+            self.twin.set_model_error(0.0)   # exact command times: the laser noise alone
+            self.get_logger().info("the device publishes applied_command: commands at their "
+                                   "applied times, model error 0")
         for ns, side, volts in commands:
             self.twin.add_command(self._t(ns), side, volts)
 
@@ -325,7 +364,9 @@ class TwinNode(Node):
         else:
             level, message = LEVELS[last.level], last.message
         values = {"device_namespace": self.device_namespace, "members": self.settings.members,
-                  "update_period": self.settings.update_period}
+                  "update_period": self.settings.update_period,
+                  "command_times": "the device's applied_command" if self.applied_mode
+                  else "send times of the command topics"}
         if last is not None:
             values |= {"twin_time": f"{last.t:.6f}", "health": LEVEL_NAMES[last.level],
                        "innovation_ratio": f"{last.window_ratio:.4g}", "nis": f"{last.nis:.4g}",

@@ -102,8 +102,15 @@ TWIN_ESTIMATES = Topic("estimates", FLOAT64_MULTI_ARRAY, DEFAULT_QOS)
 #: (``range`` the mean prediction, ``variance`` the ensemble's variance of it)
 TWIN_PREDICTED = tuple(Topic(f"predicted/laser_{s}/range", RANGE, READING_QOS, s) for s in SIDES)
 
+#: the device node's applied commands (published while someone subscribes:
+#: a twin), one Float64MultiArray per command taken, fields
+#: :data:`DEVICE_APPLIED_FIELDS`; ``stamp_s`` is the ROS time at which the
+#: voltage changed, on the readings' time base
+DEVICE_APPLIED = Topic("applied_command", FLOAT64_MULTI_ARRAY, COMMAND_QOS)
+DEVICE_APPLIED_FIELDS = ("side", "stamp_s", "volts_received", "volts_applied", "accepted")
+
 TOPICS = (*COMMANDS, *READINGS, DIAGNOSTICS, CLOCK, CONTROLLER_AMPLITUDE, CONTROLLER_AC,
-          TWIN_ESTIMATES, *TWIN_PREDICTED)
+          TWIN_ESTIMATES, *TWIN_PREDICTED, DEVICE_APPLIED)
 
 
 def twin_estimate_fields(keys) -> tuple[str, ...]:

@@ -118,8 +118,10 @@ class TwinSettings(Params):
                           low_open=True)
     warn_after: float = param(0.25, "s", "innovations above their bound this long: WARN",
                               0.0, 1e4)
-    clear_after: float = param(2.0, "s", "innovations within their bound this long: OK again",
-                               0.0, 1e4)
+    clear_after: float = param(2.0, "s", "innovations within their bound and estimates steady "
+                                         "this long: OK again", 0.0, 1e4)
+    drift: float = param(0.05, "-", "an estimate this far (relative) from where it settled is a "
+                                    "WARN (0: only the innovations)", 0.0, 10.0)
     start_grace: float = param(1.0, "s", "the health is not judged this long after the start "
                                          "(the filter converging)", 0.0, 1e4)
     silence_after: float = param(1.0, "s", "no readings for this long: WARN", 0.0, 1e4,
@@ -309,30 +311,44 @@ def describe_value(key: str, value: float) -> str:
 class Health:
     """OK / WARN / ERROR of a twin from its updates.
 
-    WARN when the innovations summed over ``window`` exceed their chi-square
-    bound for longer than ``warn_after`` (the message says which estimates
-    moved since it began: "effects.viscosity.eta moved from 550 to 470 Pa s
-    in 1.2 s"), or when no readings came for ``silence_after``; ERROR when
-    most members report a fault event (breakdown, failed step) or the
-    innovations exceed :data:`LOST_RATIO` times their bound as long; OK
-    again after ``clear_after`` within the bound."""
+    WARN (an episode) when the innovations summed over ``window`` exceed
+    their chi-square bound for longer than ``warn_after``, or when an
+    estimate has moved by more than ``drift`` (relative, and three standard
+    deviations) from where it settled; the message says which estimates
+    moved since the episode began ("effects.viscosity.eta moved from
+    550 Pa s to 470 Pa s in 1.2 s"). The episode ends, OK again, once the
+    innovations have been within their bound and every estimate steady
+    (within ``drift`` / 4) for ``clear_after``; where they settled is then
+    the new reference. WARN too when no usable readings came for
+    ``silence_after``. ERROR when most members report a fault event
+    (breakdown, failed step) or the innovations exceed :data:`LOST_RATIO`
+    times their bound for ``warn_after``. Nothing is judged during
+    ``start_grace`` (the filter converging)."""
 
     def __init__(self, settings: TwinSettings, keys: Sequence[str]) -> None:
         self.settings = settings
         self.keys = list(keys)
         self.history: collections.deque = collections.deque()   # (t, nis, dof)
+        self.means: collections.deque = collections.deque()     # (t, mean) over clear_after
         self.exceed_since: float | None = None
         self.within_since: float | None = None
         self.lost_since: float | None = None
-        self.episode: tuple[float, np.ndarray, np.ndarray] | None = None   # start t, mean, std
+        #: the estimates where the device last settled: (t, mean, std)
+        self.reference: tuple[float, np.ndarray, np.ndarray] | None = None
+        #: the WARN episode under way: its start and the reference it began from
+        self.episode: tuple[float, tuple[float, np.ndarray, np.ndarray]] | None = None
         self.level = OK
         self.message = "starting"
         self.last_change = ""
         self.warnings = 0
         self.errors = 0
         self.exceeding = False
-        self.reference: tuple[float, np.ndarray, np.ndarray] | None = None
         self.start: float | None = None
+
+    @property
+    def boosting(self) -> bool:
+        """Whether the device looks changed (the parameters' walk is boosted)."""
+        return self.exceeding or self.episode is not None
 
     def ratio(self) -> float:
         nis = sum(h[1] for h in self.history)
@@ -347,47 +363,56 @@ class Health:
             self.history.append((t, nis, dof))
         while self.history and self.history[0][0] <= t - s.window:
             self.history.popleft()
+        self.means.append((t, mean.copy()))
+        while self.means and self.means[0][0] < t - s.clear_after:
+            self.means.popleft()
         ratio = self.ratio()
         if self.start is None:
             self.start = t
         if t - self.start < s.start_grace:   # converging: not judged yet
             self.history.clear()
             self.reference = (t, mean.copy(), std.copy())
-            self.level, self.message = OK, f"converging ({t - self.start:.2f} s)"
-            if fault:
-                self.level, self.message = ERROR, fault
+            self.level, self.message = (ERROR, fault) if fault else (
+                OK, f"converging ({t - self.start:.2f} s)")
             return self.level, self.message
         self.exceeding = ratio > 1.0
         if self.exceeding:
-            if self.exceed_since is None:
-                self.exceed_since = t
-                self.episode = self.reference or (t, mean.copy(), std.copy())
+            self.exceed_since = t if self.exceed_since is None else self.exceed_since
             self.within_since = None
         else:
-            if self.within_since is None:
-                self.within_since = t
-            if self.exceed_since is not None and t - self.within_since >= s.clear_after:
-                self.exceed_since = None
-        if not self.exceeding and self.exceed_since is None:
-            self.reference = (t, mean.copy(), std.copy())
+            self.exceed_since = None
+            self.within_since = t if self.within_since is None else self.within_since
+        innovations = self.exceed_since is not None and t - self.exceed_since >= s.warn_after
+        drifted = self._drifted(mean, std)
+        if self.episode is None and (innovations or drifted):
+            self.episode = (t, self.reference or (t, mean.copy(), std.copy()))
+        level, message = OK, f"matching (innovations {ratio:.2f} of their bound)"
+        if self.episode is not None:
+            moved = self.moved(t, mean, std)
+            if "moved from" in moved:
+                self.last_change = moved
+            steady = (not self.exceeding and self.within_since is not None
+                      and t - self.within_since >= s.clear_after and self._steady(t))
+            if steady:
+                self.episode = None
+                self.reference = (t, mean.copy(), std.copy())
+            else:
+                level = WARN
+                if self.exceeding:
+                    message = (f"innovations above their bound for {t - self.exceed_since:.2f} s "
+                               f"({ratio:.1f} of it): {moved}")
+                elif drifted:
+                    message = f"estimates moved: {moved}"
+                else:
+                    message = f"settling after a change: {moved}"
+        if level == OK and self.last_change:
+            message += f"; last change: {self.last_change}"
+        if silent_for >= s.silence_after:
+            level, message = WARN, f"no usable readings for {silent_for:.1f} s"
         if ratio > LOST_RATIO:
             self.lost_since = t if self.lost_since is None else self.lost_since
         else:
             self.lost_since = None
-        level, message = OK, f"matching (innovations {ratio:.2f} of their bound)"
-        if self.last_change:
-            message += f"; {self.last_change}"
-        if self.exceed_since is not None and (t - self.exceed_since >= s.warn_after
-                                              or self.level == WARN):
-            moved = self.moved(t, mean, std)
-            level = WARN
-            message = (f"innovations above their bound for {t - self.exceed_since:.2f} s "
-                       f"({ratio:.1f} of it): " + moved)
-            if not self.exceeding:
-                message = f"settling after a change: {moved}"
-            self.last_change = moved if "moved" in moved else self.last_change
-        if silent_for >= s.silence_after:
-            level, message = WARN, f"no usable readings for {silent_for:.1f} s"
         if self.lost_since is not None and t - self.lost_since >= s.warn_after:
             level, message = ERROR, (f"lost the device: innovations {ratio:.0f} times their "
                                      "bound")
@@ -400,12 +425,29 @@ class Health:
         self.level, self.message = level, message
         return level, message
 
+    def _drifted(self, mean: np.ndarray, std: np.ndarray) -> bool:
+        """An estimate more than ``drift`` (and 3 std) from the reference."""
+        if self.reference is None or self.settings.drift <= 0:
+            return False
+        _, ref, ref_std = self.reference
+        change = np.abs(mean - ref)
+        return bool(np.any((change > self.settings.drift * np.abs(ref))
+                           & (change > 3.0 * np.hypot(std, ref_std))))
+
+    def _steady(self, t: float) -> bool:
+        """Every estimate within ``drift`` / 4 of where it is now over ``clear_after``."""
+        if not self.means or t - self.means[0][0] < 0.9 * self.settings.clear_after:
+            return False
+        now = self.means[-1][1]
+        spread = np.max(np.abs(np.array([m for _, m in self.means]) - now), axis=0)
+        return bool(np.all(spread <= max(self.settings.drift, 1e-3) / 4 * np.abs(now)))
+
     def moved(self, t: float, mean: np.ndarray, std: np.ndarray) -> str:
         """Which estimates moved since the episode began (more than three
         combined standard deviations)."""
         if self.episode is None:
             return "no estimate has moved"
-        t0, mean0, std0 = self.episode
+        _, (t0, mean0, std0) = self.episode
         parts = []
         for i, key in enumerate(self.keys):
             change = mean[i] - mean0[i]
@@ -503,6 +545,7 @@ class Twin:
         self.estimate_noise = laser == 0.0
         self.laser_noise = max(laser, model_scene.sensor.resolution / math.sqrt(12.0),
                                MIN_NOISE_STD)
+        self.model_error_std = settings.model_error_std
         #: the standard deviation of a reading about the model's prediction, m
         self.noise_std = math.hypot(self.laser_noise, settings.model_error_std)
         #: the command model: per membrane, the knots (t, V) of the piecewise-linear
@@ -575,6 +618,12 @@ class Twin:
             times = list(np.arange(self.t, t, DRIVE_KNOT_S))
         values = signal.at(np.array(times))
         return [(float(a), float(b)) for a, b in zip(times, values)]
+
+    def set_model_error(self, std: float) -> None:
+        """Model error added to the laser noise from now on, m (the node
+        drops it once the device says when it applied its commands)."""
+        self.noise_std = math.hypot(self.laser_noise, float(std))
+        self.model_error_std = float(std)
 
     def add_readings(self, t: np.ndarray | float, side: int, ranges: np.ndarray | float) -> None:
         """Laser ``side`` readings (m, REP 117 values allowed) at times ``t`` (s)."""
@@ -695,7 +744,7 @@ class Twin:
         n = s.members
         lanes = self.ensemble.lanes
         # forecast: the random walks of this window, then the commands, one ensemble call
-        walk = self.walk * (s.boost if self.health.exceed_since is not None else 1.0)
+        walk = self.walk * (s.boost if self.health.boosting else 1.0)
         self.z += (walk * math.sqrt(dt))[:, None] * self.rng.standard_normal(self.z.shape)
         self.z = np.clip(self.z, self.bounds[0][:, None], self.bounds[1][:, None])
         if s.velocity_noise > 0:
@@ -774,7 +823,7 @@ class Twin:
             return
         sigma = 1.4826 * float(np.median(np.abs(third - np.median(third)))) / math.sqrt(20.0)
         self.laser_noise = max(sigma, self.laser_noise)
-        self.noise_std = math.hypot(self.laser_noise, self.settings.model_error_std)
+        self.noise_std = math.hypot(self.laser_noise, self.model_error_std)
         self.estimate_noise = False
 
     def _join(self, states: np.ndarray, times, sides, values) -> np.ndarray:

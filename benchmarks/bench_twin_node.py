@@ -1,0 +1,186 @@
+"""Benchmark of the twin node beside the device node, in real time over DDS
+(prints numbers; not a test).
+
+``mcdea_sim_node`` (realtime, both lasers at 1 kHz, 2 um noise) and
+``mcdea_twin_node`` run as separate processes on this machine; this
+process drives the device (``--drive steps``: a new voltage on each
+membrane every 0.4 s; ``--drive stream``: ``mcdea_drive_node``, case (a) at
+1 kHz) and reads both nodes' /diagnostics and the twin's estimates. After
+``--warmup`` s it measures for ``--duration`` s:
+
+- the twin: updates per second (estimates messages), the lag of its
+  estimates behind the ROS clock (median and largest, the node's
+  ``lag_ms``), the time one update takes (``update_ms``), its CPU (cores),
+  catch-ups (windows lengthened because it fell behind ``max_lag``), and
+  the readings it received against those the device published;
+- the device: its late ticks over the window, and the same without the twin
+  (a run of the device alone, in the same benchmark) as the baseline.
+
+Usage::
+
+    source scripts/env.sh
+    .venv/bin/python benchmarks/bench_twin_node.py [--members 32 64] [--duration 30]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import random
+import signal
+import statistics
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray
+from rclpy.executors import SingleThreadedExecutor
+from std_msgs.msg import Float64, Float64MultiArray
+
+from mcdea_ros.ros_interface import qos_profile
+from mcdea_sim.interface import COMMAND_QOS
+
+VENV_BIN = Path(sys.executable).parent
+STEPS = ((2000.0, 600.0, 1800.0, 0.0, 2500.0, 1200.0), (0.0, 1500.0, 0.0, 800.0, 0.0, 2000.0))
+STEP_S = 0.4
+
+
+class Run:
+    """Node processes on a fresh domain and this process's probe node."""
+
+    def __init__(self) -> None:
+        domain = random.SystemRandom().randint(1, 100)
+        self.env = os.environ.copy()
+        self.env.update(ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+        self.env.setdefault("ROS_LOG_DIR", "/tmp/mcdea_bench_logs")
+        os.environ.update(ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+        self.procs: list[subprocess.Popen] = []
+        self.context = rclpy.Context()
+        rclpy.init(context=self.context, domain_id=domain)
+        self.node = rclpy.create_node("bench_twin_probe", context=self.context)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        self.diag: dict[str, dict[str, str]] = {}
+        self.node.create_subscription(DiagnosticArray, "/diagnostics", self._on_diag, 50)
+        self.estimates = 0
+        self.node.create_subscription(Float64MultiArray, "/twin/estimates", self._on_estimate, 50)
+        self.pubs = [self.node.create_publisher(Float64, f"membrane_{s}/voltage",
+                                                qos_profile(COMMAND_QOS)) for s in ("I", "II")]
+        self.step, self.next_step = 0, time.monotonic()
+
+    def _on_diag(self, msg) -> None:
+        for s in msg.status:
+            self.diag[s.name] = {kv.key: kv.value for kv in s.values}
+
+    def _on_estimate(self, msg) -> None:
+        self.estimates += 1
+
+    def start(self, executable: str, args: list[str]) -> None:
+        cmd = [str(VENV_BIN / executable), "--ros-args", *args]
+        self.procs.append(subprocess.Popen(cmd, env=self.env, stdout=subprocess.DEVNULL,
+                                           stderr=subprocess.DEVNULL))
+
+    def of(self, prefix: str) -> dict[str, str] | None:
+        return next((v for k, v in self.diag.items() if k.startswith(prefix)), None)
+
+    def spin(self, seconds: float, steps: bool) -> None:
+        end = time.monotonic() + seconds
+        msg = Float64()
+        while time.monotonic() < end:
+            if steps and time.monotonic() >= self.next_step:
+                for pub, values in zip(self.pubs, STEPS):
+                    msg.data = values[self.step % len(values)]
+                    pub.publish(msg)
+                self.step += 1
+                self.next_step += STEP_S
+            self.executor.spin_once(timeout_sec=0.01)
+
+    def wait_for(self, predicate, timeout: float, steps: bool) -> None:
+        end = time.monotonic() + timeout
+        while not predicate():
+            if time.monotonic() > end:
+                raise SystemExit("timed out waiting for the nodes")
+            self.spin(0.1, steps)
+
+    def close(self) -> None:
+        for p in self.procs:
+            p.send_signal(signal.SIGINT)
+        for p in self.procs:
+            try:
+                p.wait(15)
+            except subprocess.TimeoutExpired:
+                p.kill()
+        self.executor.shutdown()
+        self.node.destroy_node()
+        rclpy.try_shutdown(context=self.context)
+
+
+def measure(members: int | None, drive: str, warmup: float, duration: float) -> dict:
+    run = Run()
+    steps = drive == "steps"
+    try:
+        run.start("mcdea_sim_node", ["-p", "noise_std:=2e-6", "-p", "command_timeout:=0.0"])
+        if not steps:
+            run.start("mcdea_drive_node", [])
+        if members:
+            run.start("mcdea_twin_node", ["-r", "__ns:=/twin", "-p", f"members:={members}"])
+        run.wait_for(lambda: run.of("/mcdea_sim_node") is not None
+                     and (not members or run.of("/twin/") is not None), 120.0, steps)
+        run.spin(warmup, steps)
+        device0 = dict(run.of("/mcdea_sim_node"))
+        twin0 = dict(run.of("/twin/") or {})
+        estimates0, wall0 = run.estimates, time.monotonic()
+        lags, update_ms, cpu = [], [], []
+        end = wall0 + duration
+        while time.monotonic() < end:
+            run.spin(1.0, steps)
+            twin = run.of("/twin/")
+            if members and twin and twin.get("lag_ms"):
+                lags.append(float(twin["lag_ms"]))
+                update_ms.append(float(twin["update_ms"]))
+                cpu.append(float(twin["cpu"]))
+        wall = time.monotonic() - wall0
+        device1 = run.of("/mcdea_sim_node")
+        ticks = int(device1["ticks"]) - int(device0["ticks"])
+        out = {"late_ticks": (int(device1["late_ticks"]) - int(device0["late_ticks"])) / max(ticks, 1),
+               "published": int(device1["samples_published"]) - int(device0["samples_published"])}
+        if members:
+            twin1 = run.of("/twin/")
+            out |= {"updates_per_s": (run.estimates - estimates0) / wall,
+                    "lag_ms": statistics.median(lags), "max_lag_ms": float(twin1["max_lag_ms"]),
+                    "update_ms": statistics.median(update_ms), "cpu": statistics.median(cpu),
+                    "catchups": int(twin1["catchups"]) - int(twin0.get("catchups", 0)),
+                    "received": int(twin1["readings_received_I"])
+                    - int(twin0.get("readings_received_I", 0)),
+                    "level": twin1.get("health"), "gap": float(twin1["device.gap"]),
+                    "eta": float(twin1["effects.viscosity.eta"])}
+        return out
+    finally:
+        run.close()
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--members", type=int, nargs="+", default=[32])
+    parser.add_argument("--drive", choices=("steps", "stream"), default="steps")
+    parser.add_argument("--warmup", type=float, default=10.0)
+    parser.add_argument("--duration", type=float, default=30.0)
+    args = parser.parse_args()
+    print(f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores; drive: {args.drive}")
+    alone = measure(None, args.drive, args.warmup, args.duration)
+    print(f"device alone: late ticks {100 * alone['late_ticks']:.2f} %")
+    for members in args.members:
+        r = measure(members, args.drive, args.warmup, args.duration)
+        print(f"twin with {members} members beside the device: {r['updates_per_s']:.1f} updates/s, "
+              f"lag median {r['lag_ms']:.0f} ms (largest {r['max_lag_ms']:.0f} ms), update "
+              f"{r['update_ms']:.1f} ms, CPU {r['cpu']:.2f} core, {r['catchups']} catch-ups, "
+              f"readings received {r['received']} of {r['published']} published (laser I), "
+              f"device late ticks {100 * r['late_ticks']:.2f} % (alone "
+              f"{100 * alone['late_ticks']:.2f} %); health {r['level']}, gap "
+              f"{r['gap'] * 1e3:.4f} mm, viscosity {r['eta']:.1f} Pa s")
+
+
+if __name__ == "__main__":
+    main()
