@@ -34,8 +34,10 @@ own delay in applying it, and its jitter, are model error
 (``model_error_std``). The filter runs on its own thread:
 the update of a window waits ``latency`` for its readings, then runs with
 what has come; a reading that comes later is counted as late. When the
-twin falls more than ``max_lag`` behind, it assimilates everything up to
-now in one longer window (counted in ``catchups``).
+twin falls behind, its windows grow, up to :data:`CATCHUP_S` (one compiled
+call and one analysis each: it catches up; counted in ``catchups``); more than ``max_lag``
+behind, it skips ahead (the readings in between dropped, counted in
+``readings_skipped`` and ``skips``).
 
 The node only wires ROS to the core: the filter is :mod:`mcdea_sim.twin`.
 """
@@ -46,6 +48,7 @@ import dataclasses
 import functools
 import math
 import struct
+import sys
 import threading
 import time
 
@@ -57,6 +60,7 @@ from sensor_msgs.msg import Range
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
 from mcdea_sim import interface, scenes
+from mcdea_sim.changes import check_key
 from mcdea_sim.params import ConfigError
 from mcdea_sim.recording import cdr
 from mcdea_sim.twin import LEVEL_NAMES, Twin, TwinSettings, describe_value, parse_keys
@@ -69,16 +73,25 @@ from .parameters import declare
 
 #: the filter thread looks for due updates this often, s
 POLL = 0.002
+#: keep-last depth of the laser subscriptions (2 s at 1 kHz)
+READING_DEPTH = 2000
+#: GIL switch interval of the node process, s
+GIL_SWITCH_INTERVAL = 0.0005
+#: behind, an update takes up to this long a window of readings, s (one
+#: compiled call and one analysis: it catches up; much longer windows are
+#: far from linear for the filter)
+CATCHUP_S = 0.1
 #: diagnostics: lag and update times over the last this many updates
 STATS_WINDOW = 200
 #: filter settings whose node default differs from the core's: commands from
 #: the command topics are timed by their send time, not by when the device
 #: applied them, so the device's delay and its jitter (milliseconds on a
 #: loaded machine) are model error of micrometres and more (dropped when
-#: the device publishes applied_command); updates every 20 ms leave
-#: room for the node's callbacks on a shared core; a device is usually
+#: the device publishes applied_command); updates every 50 ms (one compiled
+#: call and one analysis each) leave room for the node's callbacks on a
+#: shared core; a device is usually
 #: moving when the twin starts (join: the state from the first readings)
-NODE_DEFAULTS = {"model_error_std": 1e-5, "update_period": 0.02, "join": True}
+NODE_DEFAULTS = {"model_error_std": 1e-5, "update_period": 0.05, "join": True}
 #: DiagnosticStatus levels by twin level
 LEVELS = {0: DiagnosticStatus.OK, 1: DiagnosticStatus.WARN, 2: DiagnosticStatus.ERROR}
 
@@ -121,8 +134,9 @@ class TwinNode(Node):
                                                     "sample at this rate)", 1.0, 100000.0),
             "latency": d("latency", 0.02, "an update waits this long for its readings, s",
                          0.0, 10.0),
-            "max_lag": d("max_lag", 0.5, "behind by more than this, catch up in one window, s",
-                         0.01, 100.0),
+            "max_lag": d("max_lag", 5.0, "behind the newest reading by more than this, skip "
+                                         "ahead to it (readings in between skipped, counted), s",
+                         0.01, 1000.0),
             "diagnostics_period": d("diagnostics_period", 1.0, "s", 0.01, 3600.0),
             "status_period": d("status_period", 0.0, "log a status line this often, s (0: off)",
                                0.0, 3600.0),
@@ -154,6 +168,8 @@ class TwinNode(Node):
                 if key not in keys:
                     raise ConfigError(f"parameter param_walk: {key} is not among params ({', '.join(keys)})")
                 walk[key] = float(value)
+        for key in keys:   # one line before anything is built
+            check_key(key, scene.device, scene.effects, "parameter params:")
         self.keys = keys
         self.settings = settings
         self.update_ns = round(settings.update_period * 1e9)
@@ -162,16 +178,18 @@ class TwinNode(Node):
         self.get_logger().info(
             f"twin of {self.device_namespace} (scene {scene.name!r}): {', '.join(keys)}, "
             f"{settings.members} members, updates every {settings.update_period:g} s; compiling...")
-        self.twin = Twin(scene, keys, settings, walk=walk, sample_period=1.0 / p["sensor_rate"])
-        self.twin.ensemble.advance(0.002, exact=True)   # compile now, not at the first update
-        self.twin = Twin(scene, keys, settings, walk=walk, sample_period=1.0 / p["sensor_rate"])
+        period = 1.0 / p["sensor_rate"]
+        warm = Twin(scene, keys, settings, walk=walk, sample_period=period)
+        warm_up(warm, period)   # compiles and imports now, not at the first updates
+        self.twin = Twin(scene, keys, settings, walk=walk, sample_period=period)
         self.fields = interface.twin_estimate_fields(keys)
         self.lock = threading.Lock()
         self.pending_readings: list[list[tuple[int, float]]] = [[], []]
         self.pending_commands: list[tuple[int, int, float]] = []
         self.origin_ns: int | None = None
         self.received = [0, 0]
-        self.counts = {"updates_published": 0, "catchups": 0, "clock_updates": 0,
+        self.last_arrival = -math.inf   # monotonic s of the last reading received
+        self.counts = {"updates_published": 0, "catchups": 0, "skips": 0, "clock_updates": 0,
                        "commands_received": 0, "applied_received": 0, "undecodable_messages": 0}
         self.lags: list[float] = []
         self.update_times: list[float] = []
@@ -179,10 +197,14 @@ class TwinNode(Node):
         self.command_topics = [_device_topic(self.device_namespace, t.name) for t in interface.COMMANDS]
         # serialized messages, decoded here: a fraction of what rclpy's
         # deserialisation costs per message, at 4000 messages per second
-        for side, topic in enumerate(interface.READINGS):
+        # a deep queue: while the filter thread holds the interpreter the
+        # readings wait in DDS instead of being dropped (best effort)
+        reading_qos = dataclasses.replace(interface.READINGS[0].qos, depth=READING_DEPTH)
+        self.reading_subs = [
             self.create_subscription(Range, self.reading_topics[side],
                                      lambda data, side=side: self._on_reading(side, data),
-                                     ri.qos_profile(topic.qos), raw=True)
+                                     ri.qos_profile(reading_qos), raw=True)
+            for side in range(2)]
         for side, topic in enumerate(interface.COMMANDS):
             self.create_subscription(ri.message_class(topic.msgtype), self.command_topics[side],
                                      lambda data, info, side=side: self._on_command(side, data, info),
@@ -217,6 +239,9 @@ class TwinNode(Node):
         if p["status_period"] > 0:
             self.status_timer = self.create_timer(p["status_period"], self._log_status,
                                                   clock=self.steady)
+        # the executor thread (readings, commands) gets the interpreter back
+        # within this, not the default 5 ms, from the filter thread
+        sys.setswitchinterval(min(sys.getswitchinterval(), GIL_SWITCH_INTERVAL))
         self._thread = threading.Thread(target=self._loop, name="mcdea_twin_loop", daemon=True)
         self._thread.start()
         self.get_logger().info(f"ready: listening on {', '.join(self.reading_topics)}")
@@ -231,6 +256,7 @@ class TwinNode(Node):
         with self.lock:
             self.pending_readings[side].append((stamp, value))
             self.received[side] += 1
+            self.last_arrival = time.monotonic()
 
     def _on_applied(self, msg) -> None:
         fields = dict(zip(interface.DEVICE_APPLIED_FIELDS, msg.data))
@@ -272,8 +298,36 @@ class TwinNode(Node):
     def _t(self, ns: int) -> float:
         return (ns - self.origin_ns) * 1e-9
 
+    def _drain_readings(self) -> None:
+        """Take every reading waiting in the laser subscriptions at once (the
+        executor takes one message per wake-up, with a coroutine each: at
+        2000 readings a second that alone fell seconds behind on a shared
+        core); what the executor takes meanwhile comes through the callback."""
+        for side, sub in enumerate(self.reading_subs):
+            rows = []
+            try:
+                with sub.handle:
+                    while (taken := sub.handle.take_message(Range, True)) is not None:
+                        rows.append(taken[0])
+            except Exception:  # noqa: BLE001 - a destroyed handle at shutdown
+                return
+            if rows:
+                decoded = []
+                for data in rows:
+                    try:
+                        stamp, _, value = cdr.unpack_range(data)
+                    except (struct.error, ValueError, UnicodeDecodeError):
+                        self.counts["undecodable_messages"] += 1
+                        continue
+                    decoded.append((stamp, value))
+                with self.lock:
+                    self.pending_readings[side].extend(decoded)
+                    self.received[side] += len(decoded)
+                    self.last_arrival = time.monotonic()
+
     def _feed(self) -> None:
         """Give the twin what came since the last call."""
+        self._drain_readings()
         with self.lock:
             readings, self.pending_readings = self.pending_readings, [[], []]
             commands, self.pending_commands = self.pending_commands, []
@@ -289,7 +343,9 @@ class TwinNode(Node):
                 values = np.fromiter((r[1] for r in rows), dtype=np.float64, count=len(rows))
                 self.twin.add_readings((stamps - self.origin_ns) * 1e-9, side, values)
         if self.applied_mode and self.twin.model_error_std:
-            self.twin.set_model_error(0.0)   # exact command times: the laser noise alone
+            # exact command times: the laser noise alone, and what was learnt
+            # from the roughly timed commands before held less sure
+            self.twin.set_model_error(0.0, respread=self.twin.counts["commands"] > 0)
             self.get_logger().info("the device publishes applied_command: commands at their "
                                    "applied times, model error 0")
         for ns, side, volts in commands:
@@ -299,9 +355,9 @@ class TwinNode(Node):
         """Feed what came and run the next update if it is due; whether one ran.
 
         An update is due when a reading past its end plus ``latency`` came
-        (the device's own clock), or, without readings, when the ROS clock
-        is ``silence_after`` past it (the twin goes on predicting and says
-        the readings stopped). Behind by more than ``max_lag``, the update
+        (the device's own clock), or, when no reading has come for
+        ``silence_after``, when the ROS clock is past it (the twin goes on
+        predicting and says the readings stopped). Behind by more than ``max_lag``, the update
         takes everything up to the newest reading in one window."""
         self._feed()
         if self.origin_ns is None:
@@ -311,12 +367,20 @@ class TwinNode(Node):
         t_next = twin.t + period
         newest = twin.newest_reading
         if newest >= t_next + self.latency:
-            if newest - t_next > self.max_lag:
-                t_next = newest - self.latency
+            behind = newest - self.latency - t_next
+            if behind > self.max_lag:   # far behind: skip to the newest readings
+                t_next = newest - self.latency - max(CATCHUP_S, period)
+                twin.drop_readings(t_next)
+                self.counts["skips"] += 1
+            if behind > period:   # behind: longer windows until it has caught up
+                t_next = min(newest - self.latency, twin.t + max(CATCHUP_S, period))
                 self.counts["catchups"] += 1
         else:
+            # no reading past the window: wait, unless none has come for
+            # silence_after (the device stopped): then the ROS clock moves it
             now = self._t(self.get_clock().now().nanoseconds)
-            if now < t_next + max(self.latency, self.settings.silence_after):
+            silent = time.monotonic() - self.last_arrival
+            if silent < self.settings.silence_after or now < t_next + self.latency:
                 return False
             self.counts["clock_updates"] += 1
         began = time.perf_counter()
@@ -412,6 +476,19 @@ class TwinNode(Node):
         if self._thread is not None:
             self._thread.join(timeout=5.0)
         super().destroy_node()
+
+
+def warm_up(twin: Twin, period: float) -> None:
+    """Two updates of a throwaway twin on readings of the device at rest
+    with a command step: the compiled calls, the command tables and the
+    filter's imports are ready before the first reading."""
+    t = np.arange(1, round(0.05 / period) + 1) * period
+    for side in (0, 1):
+        rest = twin.sensor.standoff + (1 - 2 * side) * -float(twin.states[side].mean())
+        twin.add_readings(t, side, np.full(len(t), rest))
+    twin.add_command(0.01, 0, 100.0)
+    twin.update(0.02)
+    twin.update(0.05)
 
 
 def main(args: list[str] | None = None) -> None:

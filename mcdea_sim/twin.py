@@ -73,8 +73,19 @@ FAULT_EVENTS = ("breakdown", "step_failed", "gent_lock", "magnet_contact")
 #: a step command becomes a ramp this short, s (the members' input stays
 #: continuous; the adaptive step shrinks over it as over a jump)
 JUMP_S = 1e-6
-#: the laser noise is estimated from at least this many third differences
-NOISE_SAMPLES = 40
+#: the estimates steady (within drift / 4) this long while the device
+#: matches are the new reference a drift is measured from, s
+REFERENCE_S = 10.0
+#: an update whose NIS exceeds this many times its degrees of freedom (the
+#: readings far outside what the ensemble predicts: a change, a bad start)
+#: is damped: the laser variance scaled up so the NIS would be this, so the
+#: linear update does not overshoot (the NIS reported is the undamped one)
+ROBUST_NIS = 4.0
+#: the laser noise is estimated from third differences: a first estimate
+#: from this many, the final one from NOISE_SAMPLES (about 0.5 s of both
+#: lasers at 1 kHz: a 3 % standard error)
+MIN_NOISE_SAMPLES = 40
+NOISE_SAMPLES = 1000
 #: joining a moving device: its state from this many last readings of a laser
 JOIN_READINGS = 6
 #: and the members' velocities spread this much about the fit, m/s
@@ -347,8 +358,9 @@ class Health:
 
     @property
     def boosting(self) -> bool:
-        """Whether the device looks changed (the parameters' walk is boosted)."""
-        return self.exceeding or self.episode is not None
+        """Whether the parameters' walk is boosted: while the innovations
+        exceed their bound (the device no longer matches)."""
+        return self.exceeding
 
     def ratio(self) -> float:
         nis = sum(h[1] for h in self.history)
@@ -363,8 +375,8 @@ class Health:
             self.history.append((t, nis, dof))
         while self.history and self.history[0][0] <= t - s.window:
             self.history.popleft()
-        self.means.append((t, mean.copy()))
-        while self.means and self.means[0][0] < t - s.clear_after:
+        self.means.append((t, mean.copy(), std.copy()))
+        while self.means and self.means[0][0] < t - max(s.clear_after, REFERENCE_S):
             self.means.popleft()
         ratio = self.ratio()
         if self.start is None:
@@ -392,7 +404,8 @@ class Health:
             if "moved from" in moved:
                 self.last_change = moved
             steady = (not self.exceeding and self.within_since is not None
-                      and t - self.within_since >= s.clear_after and self._steady(t))
+                      and t - self.within_since >= s.clear_after
+                      and self._steady(t, s.clear_after))
             if steady:
                 self.episode = None
                 self.reference = (t, mean.copy(), std.copy())
@@ -405,6 +418,9 @@ class Health:
                     message = f"estimates moved: {moved}"
                 else:
                     message = f"settling after a change: {moved}"
+        if self.episode is None and not self.exceeding and self._steady(t, REFERENCE_S):
+            # settled for a while: where the estimates are is the reference
+            self.reference = (t, mean.copy(), std.copy())
         if level == OK and self.last_change:
             message += f"; last change: {self.last_change}"
         if silent_for >= s.silence_after:
@@ -434,12 +450,14 @@ class Health:
         return bool(np.any((change > self.settings.drift * np.abs(ref))
                            & (change > 3.0 * np.hypot(std, ref_std))))
 
-    def _steady(self, t: float) -> bool:
-        """Every estimate within ``drift`` / 4 of where it is now over ``clear_after``."""
-        if not self.means or t - self.means[0][0] < 0.9 * self.settings.clear_after:
+    def _steady(self, t: float, span: float) -> bool:
+        """Every estimate within ``drift`` / 4 of where it is now over the
+        last ``span`` s."""
+        if not self.means or t - self.means[0][0] < 0.9 * span:
             return False
         now = self.means[-1][1]
-        spread = np.max(np.abs(np.array([m for _, m in self.means]) - now), axis=0)
+        recent = np.array([m for when, m, _ in self.means if when >= t - span])
+        spread = np.max(np.abs(recent - now), axis=0)
         return bool(np.all(spread <= max(self.settings.drift, 1e-3) / 4 * np.abs(now)))
 
     def moved(self, t: float, mean: np.ndarray, std: np.ndarray) -> str:
@@ -447,13 +465,13 @@ class Health:
         combined standard deviations)."""
         if self.episode is None:
             return "no estimate has moved"
-        _, (t0, mean0, std0) = self.episode
+        began, (_, mean0, std0) = self.episode
         parts = []
         for i, key in enumerate(self.keys):
             change = mean[i] - mean0[i]
             if abs(change) > 3.0 * math.hypot(std[i], std0[i]):
                 parts.append(f"{key} moved from {describe_value(key, mean0[i])} to "
-                             f"{describe_value(key, mean[i])} in {t - t0:.1f} s")
+                             f"{describe_value(key, mean[i])} in {t - began:.1f} s")
         if not parts:
             return ("no estimated parameter has moved (" + ", ".join(self.keys)
                     + "): the change is elsewhere")
@@ -521,7 +539,8 @@ class Twin:
                               "estimates positive parameters (in log space)")
         self.start = base
         self.walk = np.array([(walk or {}).get(k, settings.walk) for k in self.keys])
-        spread_of = np.array([(spread or {}).get(k, settings.spread) for k in self.keys])
+        self.spread_of = spread_of = np.array([(spread or {}).get(k, settings.spread)
+                                               for k in self.keys])
         self.bounds = self._bounds(bounds or {})
         model = model_scene.model()
         self.slots = ParameterSlots(model.device, model.effects, self.keys)
@@ -543,8 +562,9 @@ class Twin:
         laser = settings.noise_std or model_scene.sensor.noise_std
         #: whether the laser noise is still to be estimated from the readings
         self.estimate_noise = laser == 0.0
-        self.laser_noise = max(laser, model_scene.sensor.resolution / math.sqrt(12.0),
-                               MIN_NOISE_STD)
+        self._noise_floor = max(model_scene.sensor.resolution / math.sqrt(12.0), MIN_NOISE_STD)
+        self.laser_noise = max(laser, self._noise_floor)
+        self._thirds: list[np.ndarray] = []
         self.model_error_std = settings.model_error_std
         #: the standard deviation of a reading about the model's prediction, m
         self.noise_std = math.hypot(self.laser_noise, settings.model_error_std)
@@ -561,10 +581,14 @@ class Twin:
         self.counts = collections.Counter(
             {k: 0 for k in ("updates", "readings_received", "readings_used", "readings_late",
                             "readings_out_of_order", "readings_duplicate", "readings_nan",
+                            "readings_skipped", "damped_updates",
                             "readings_out_of_range", "readings_missing", "commands",
                             "commands_late", "member_resets")})
         self.event_counts: collections.Counter = collections.Counter()
         self._events_seen = [0] * n
+        self._failed_total = 0
+        #: only the breakdown effect latches a fault
+        self._can_latch = model.effect("breakdown") is not None
         self._failed_seen = [0] * n
         self.health = Health(settings, self.keys)
         self.last: TwinUpdate | None = None
@@ -619,11 +643,17 @@ class Twin:
         values = signal.at(np.array(times))
         return [(float(a), float(b)) for a, b in zip(times, values)]
 
-    def set_model_error(self, std: float) -> None:
+    def set_model_error(self, std: float, respread: bool = False) -> None:
         """Model error added to the laser noise from now on, m (the node
-        drops it once the device says when it applied its commands)."""
+        drops it once the device says when it applied its commands);
+        ``respread``: the parameters' spread back to the initial one about
+        their means (what was learnt with the larger error is less sure)."""
         self.noise_std = math.hypot(self.laser_noise, float(std))
         self.model_error_std = float(std)
+        if respread:
+            centre = self.z.mean(axis=1, keepdims=True)
+            self.z = centre + self.spread_of[:, None] * self.rng.standard_normal(self.z.shape)
+            self.z = np.clip(self.z, self.bounds[0][:, None], self.bounds[1][:, None])
 
     def add_readings(self, t: np.ndarray | float, side: int, ranges: np.ndarray | float) -> None:
         """Laser ``side`` readings (m, REP 117 values allowed) at times ``t`` (s)."""
@@ -650,6 +680,19 @@ class Twin:
     def add_reading(self, t: float, side: int, value: float) -> None:
         """One reading (the node's callback)."""
         self.add_readings(np.array([t]), side, np.array([value]))
+
+    def drop_readings(self, before: float) -> int:
+        """Drop the buffered readings older than ``before`` (s): a twin that
+        fell behind skips them (the count, also in ``readings_skipped``)."""
+        kept, dropped = [], 0
+        for t, side, r in self._readings:
+            old = t < before
+            dropped += int(old.sum())
+            if not old.all():
+                kept.append((t[~old], side, r[~old]))
+        self._readings = kept
+        self.counts["readings_skipped"] += dropped
+        return dropped
 
     @property
     def newest_reading(self) -> float:
@@ -760,8 +803,10 @@ class Twin:
         end_states = np.stack([lane.y for lane in lanes], axis=1)
         fault = self._member_events()
         predicted = self._predict(t_start, start_states, samples, end_states, times, sides)
-        good = np.array([len(x) == 0 or bool(x.valid.all()) for x in samples])
-        good &= np.isfinite(end_states).all(axis=0) & np.isfinite(predicted).all(axis=0)
+        # a member whose step failed has invalid samples: NaN predictions or state
+        good = np.isfinite(end_states).all(axis=0) & np.isfinite(predicted).all(axis=0)
+        if self._failed_steps():
+            good &= np.array([len(x) == 0 or bool(x.valid.all()) for x in samples])
         assimilate = len(times) > 0
         if self.estimate_noise and len(times):
             self._estimate_noise(times, sides, values)
@@ -774,6 +819,13 @@ class Twin:
             with self._blas.limit(limits=1, user_api="blas"):
                 result = etkf(X[:, good], predicted[:, good], values, self.noise_std ** 2,
                               s.inflation)
+                excess = result.nis / (result.dof * ROBUST_NIS)
+                if excess > 1.0:   # far from linear-Gaussian: a smaller step (R inflated)
+                    nis = result.nis
+                    result = etkf(X[:, good], predicted[:, good], values,
+                                  excess * self.noise_std ** 2, s.inflation)
+                    result.nis = nis
+                    self.counts["damped_updates"] += 1
             X[:, good] = result.ensemble
             nis, dof = result.nis, result.dof
             rms = float(np.sqrt(np.mean(result.innovation ** 2)))
@@ -818,13 +870,20 @@ class Twin:
             run = even[:-2] & even[1:-1] & even[2:]
             third = np.diff(r, 3)[run]
             parts.append(third)
-        third = np.concatenate(parts) if parts else np.zeros(0)
-        if len(third) < NOISE_SAMPLES:
+        self._thirds.extend(parts)
+        third = np.concatenate(self._thirds) if self._thirds else np.zeros(0)
+        if len(third) < MIN_NOISE_SAMPLES:
             return
-        sigma = 1.4826 * float(np.median(np.abs(third - np.median(third)))) / math.sqrt(20.0)
-        self.laser_noise = max(sigma, self.laser_noise)
+        # the standard deviation of the differences within 5 robust deviations
+        # (a step of a command is not noise)
+        mad = 1.4826 * float(np.median(np.abs(third - np.median(third))))
+        inside = third[np.abs(third - np.median(third)) <= 5.0 * max(mad, 1e-300)]
+        sigma = float(np.std(inside)) / math.sqrt(20.0)
+        self.laser_noise = max(sigma, self._noise_floor)
         self.noise_std = math.hypot(self.laser_noise, self.model_error_std)
-        self.estimate_noise = False
+        if len(third) >= NOISE_SAMPLES:
+            self.estimate_noise = False
+            self._thirds = []
 
     def _join(self, states: np.ndarray, times, sides, values) -> np.ndarray:
         """Members' positions and velocities at the twin's time from the
@@ -883,6 +942,13 @@ class Twin:
                     out[rows, i] = self.sensor.standoff + SIGN[side] * d
         return out
 
+    def _failed_steps(self) -> bool:
+        """Whether a member's step failed since the last update (its samples
+        are then invalid)."""
+        failed = sum(lane.failed_steps for lane in self.ensemble.lanes)
+        new, self._failed_total = failed > self._failed_total, failed
+        return new
+
     def _member_events(self) -> str | None:
         """Count the members' new guard events; the fault message when most
         members report a fault event or hold a latched breakdown."""
@@ -895,8 +961,11 @@ class Twin:
                 if event.kind in FAULT_EVENTS:
                     faulted[name] += 1
             self._events_seen[i] = len(lane.events)
-        faults = [lane.faults() for lane in self.ensemble.lanes]
-        latched = [sum(f[k] for f in faults) for k in (0, 1)]
+        if not self._can_latch:
+            latched = [0, 0]
+        else:
+            faults = [lane.faults() for lane in self.ensemble.lanes]
+            latched = [sum(f[k] for f in faults) for k in (0, 1)]
         for k in (0, 1):
             if latched[k] > n // 2:
                 return (f"breakdown of membrane {guards.SIDES[k]}: the field is removed in "

@@ -37,8 +37,6 @@ from .twin import LEVEL_NAMES, OK, Twin, TwinSettings, parse_keys, parse_per_key
 #: readings are taken at most at this rate by default, Hz (a 40 kHz recording
 #: is decimated to it: the twin needs the motion, not every sample)
 DEFAULT_RATE = 1000.0
-#: the twin is fed this far of the recording at a time, s
-FEED_S = 1.0
 
 
 @dataclasses.dataclass
@@ -191,13 +189,11 @@ def run(path, keys: Sequence[str], settings: TwinSettings | None = None, *,
     update = None
     for k in range(n_updates):
         t_k = t0 + (k + 1) * settings.update_period
-        if t_k > fed_until:   # readings of the next stretch
-            upto = min(t_end, fed_until + FEED_S)
-            for side, (t, r) in enumerate(readings):
-                lo, hi = np.searchsorted(t, [fed_until, upto], side="right")
-                if hi > lo:
-                    twin.add_readings(t[lo:hi], side, r[lo:hi])
-            fed_until = upto
+        for side, (t, r) in enumerate(readings):   # the window's readings, as they come live
+            lo, hi = np.searchsorted(t, [fed_until, t_k], side="right")
+            if hi > lo:
+                twin.add_readings(t[lo:hi], side, r[lo:hi])
+        fed_until = t_k
         while next_command < len(commands) and commands[next_command][0] <= t_k:
             at, side, volts = commands[next_command]
             twin.add_command(at, side, volts)

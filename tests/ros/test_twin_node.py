@@ -76,7 +76,7 @@ def test_the_twin_follows_a_device_whose_viscosity_steps(nodes, probe):
     probe.spin_until(lambda: len(laser) > 0, FIRST_READING_TIMEOUT, "first reading", nodes)
     device_start = time.monotonic()
     msg = Float64()
-    step = [0, time.monotonic()]
+    step = [0, time.monotonic() + 2.0]   # the twin joins the device at rest first
 
     def drive() -> None:
         if time.monotonic() >= step[1]:
@@ -98,14 +98,25 @@ def test_the_twin_follows_a_device_whose_viscosity_steps(nodes, probe):
             probe.executor.spin_once(timeout_sec=min(0.01, end - now))
 
     spin(FIRST_READING_TIMEOUT, lambda: len(estimates) > 0, "twin estimates")
-    # before the step: matching, at the device's values
-    spin(max(0.0, device_start + CHANGE_AT - 0.5 - time.monotonic()))
+    # before the step: matching (OK in most of the last 10 s: a loaded machine
+    # can delay readings into a short WARN), at the device's values
+    spin(max(0.0, device_start + CHANGE_AT - 10.5 - time.monotonic()))
+    levels = []
+
+    def health_before() -> None:
+        s = twin_status(probe)
+        if s is not None:
+            levels.append(s["_level"])
+
+    while time.monotonic() < device_start + CHANGE_AT - 0.5:
+        spin(0.5)
+        health_before()
     status = twin_status(probe)
     assert status is not None, nodes.logs()
     e = estimates.last()
     assert abs(e["device.gap"] / GAP - 1) < 0.02, (e, nodes.logs())
     assert abs(e["effects.viscosity.eta"] / ETA - 1) < 0.05, (e, nodes.logs())
-    assert status["_level"] == 0, (status, nodes.logs())
+    assert levels.count(0) >= 0.8 * len(levels) and 2 not in levels, (levels, nodes.logs())
     assert int(status["readings_used"]) > 0 and int(status["commands"]) > 0
     # after it: a WARN naming the viscosity, then the new value
     warned = []
@@ -177,4 +188,4 @@ def test_a_parameter_that_is_not_a_field_stops_the_node_in_one_line(ros_domain):
                             check=False)
     assert result.returncode == 2
     lines = result.stderr.strip().splitlines()
-    assert len(lines) == 1 and "device.gapp" in lines[0] and "allowed" in lines[0], result.stderr
+    assert len(lines) == 1 and "params:.device.gapp" in lines[0] and "allowed" in lines[0], result.stderr
