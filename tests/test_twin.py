@@ -379,4 +379,5 @@ def test_the_rerun_view_holds_estimates_bands_and_truth(tmp_path, capsys):
     np.testing.assert_allclose(true, GAP * 1e3)        # mm
     _, ratio = view.scalars("/twin/innovations/ratio")
     assert len(ratio) == len(times)
-    assert "/twin/readings/predicted_I" in view.entities
+    _, innovation = view.scalars("/twin/readings/innovation_I")
+    assert len(innovation) == len(times) and np.sqrt(np.mean(innovation ** 2)) < 5 * NOISE * 1e6

@@ -8,8 +8,8 @@ On the ``sim_time`` timeline (s of the recording):
 - the innovation statistics: the normalised innovation squared summed over
   the health window divided by its chi-square bound (above 1: the device
   no longer matches), and the health level (0 OK, 1 WARN, 2 ERROR);
-- each laser's last reading of every update against the twin's prediction
-  of it (mm);
+- each laser's last reading of every update minus the twin's prediction
+  of it (um), against two standard deviations of the laser noise;
 - the health transitions as a text log and the run's summary as notes.
 """
 
@@ -33,7 +33,7 @@ LOG = f"{ROOT}/health"
 NOTES = f"{ROOT}/notes"
 COLOURS = [(31, 119, 180), (214, 39, 40), (44, 160, 44), (148, 103, 189), (255, 127, 14),
            (140, 86, 75)]
-TRUE_COLOUR = (20, 20, 20)
+TRUE_COLOUR = (255, 191, 0)   # amber: visible on the viewer's dark background
 BOUND_COLOUR = (120, 120, 120)
 SIDE_COLOURS = ((31, 119, 180), (214, 39, 40))
 
@@ -63,7 +63,8 @@ def blueprint(keys, span: tuple[float, float]) -> rrb.Blueprint:
         rrb.TimeSeriesView(origin=HEALTH, name="Innovations over the window / chi-square bound; "
                                                "health (0 OK, 1 WARN, 2 ERROR)",
                            axis_x=axis, plot_legend=legend),
-        rrb.TimeSeriesView(origin=READINGS, name="Laser readings (mm): measured and predicted",
+        rrb.TimeSeriesView(origin=READINGS, name="Laser readings minus the twin's prediction "
+                                                 "(um), and the laser noise (2 std)",
                            axis_x=axis, plot_legend=legend),
         rrb.Tabs(rrb.TextDocumentView(origin=NOTES, name="Twin"),
                  rrb.TextLogView(origin=LOG, name="Health")),
@@ -105,12 +106,15 @@ def record(path: str | Path, run) -> None:
     _series(rec, f"{HEALTH}/bound", t, np.ones_like(t), "bound", BOUND_COLOUR, 1.0)
     _series(rec, f"{HEALTH}/level", t, run.level.astype(float), "health level", (44, 160, 44), 1.5)
     for side, name in enumerate(("I", "II")):
-        colour = SIDE_COLOURS[side]
         measured, predicted = run.measured[side], run.predicted[side]
-        _series(rec, f"{READINGS}/measured_{name}", measured[:, 0], measured[:, 1] * 1e3,
-                f"laser {name} measured", _lighter(colour, 0.4), 1.0)
-        _series(rec, f"{READINGS}/predicted_{name}", predicted[:, 0], predicted[:, 1] * 1e3,
-                f"laser {name} predicted", colour, 1.5)
+        _series(rec, f"{READINGS}/innovation_{name}", predicted[:, 0],
+                (measured[:, 1] - predicted[:, 1]) * 1e6, f"laser {name}: measured - predicted",
+                SIDE_COLOURS[side], 1.0)
+    noise = run.source.get("laser_noise_m", 0.0) * 1e6
+    if noise > 0:
+        for sign, label in ((1, "+2 std of the laser"), (-1, "-2 std of the laser")):
+            _series(rec, f"{READINGS}/noise_{'upper' if sign > 0 else 'lower'}", t,
+                    np.full_like(t, 2 * sign * noise), label, BOUND_COLOUR, 1.0)
     levels = {0: rr.TextLogLevel.INFO, 1: rr.TextLogLevel.WARN, 2: rr.TextLogLevel.ERROR}
     for when, level, message in run.transitions:
         rec.set_time(TIMELINE, duration=float(when))
