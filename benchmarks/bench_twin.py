@@ -106,14 +106,14 @@ def step(path: Path, runs: int, at_s: float = 10.0, new: float = ETA * 1.15) -> 
           "(goal 5 s)")
 
 
-def speed(path: Path, runs: int, duration: float) -> None:
-    for period in (0.01, 0.02, 0.05):
+def speed(path: Path, runs: int, duration: float, members: int = 32) -> None:
+    for period in (0.02, 0.05, 0.1):
         wall, cpu = [], []
         for seed in range(runs):
-            r = twin(path, seed, update_period=period)
+            r = twin(path, seed, update_period=period, members=members)
             wall.append(duration / r.wall_s)
             cpu.append(duration / r.cpu_s)
-        print(f"speed, 32 members, updates every {period * 1e3:g} ms: "
+        print(f"speed, {members} members, updates every {period * 1e3:g} ms: "
               f"{statistics.median(wall):.1f}x real time (wall, median of {runs}; worst "
               f"{min(wall):.1f}x), {statistics.median(cpu):.1f}x per CPU second (goal 20x)")
 
@@ -144,6 +144,7 @@ def main() -> None:
         accuracy(plain, args.runs)
         step(stepped, args.runs)
         speed(plain, args.runs, 10.0)
+        speed(plain, args.runs, 10.0, members=16)
         if args.long:
             long_run(record(tmp / "long.mcap", 600.0))
 

@@ -87,11 +87,9 @@ STATS_WINDOW = 200
 #: the command topics are timed by their send time, not by when the device
 #: applied them, so the device's delay and its jitter (milliseconds on a
 #: loaded machine) are model error of micrometres and more (dropped when
-#: the device publishes applied_command); updates every 50 ms (one compiled
-#: call and one analysis each) leave room for the node's callbacks on a
-#: shared core; a device is usually
+#: the device publishes applied_command); a device is usually
 #: moving when the twin starts (join: the state from the first readings)
-NODE_DEFAULTS = {"model_error_std": 1e-5, "update_period": 0.05, "join": True}
+NODE_DEFAULTS = {"model_error_std": 1e-5, "join": True}
 #: DiagnosticStatus levels by twin level
 LEVELS = {0: DiagnosticStatus.OK, 1: DiagnosticStatus.WARN, 2: DiagnosticStatus.ERROR}
 

@@ -108,7 +108,7 @@ class TwinSettings(Params):
     """How the twin filters (every field checked when built)."""
     section = "twin"
     members: int = param(32, "-", "ensemble members (lanes of one ensemble)", 2, 4096)
-    update_period: float = param(0.01, "s", "time between filter updates", 1e-4, 1.0)
+    update_period: float = param(0.05, "s", "time between filter updates", 1e-4, 1.0)
     spread: float = param(0.1, "-", "initial relative standard deviation of each parameter",
                           0.0, 2.0)
     walk: float = param(0.002, "1/sqrt(s)",
@@ -355,6 +355,9 @@ class Health:
         self.errors = 0
         self.exceeding = False
         self.start: float | None = None
+        self._next_reference = -math.inf
+        self._nis_sum = 0.0
+        self._dof_sum = 0
 
     @property
     def boosting(self) -> bool:
@@ -363,18 +366,23 @@ class Health:
         return self.exceeding
 
     def ratio(self) -> float:
-        nis = sum(h[1] for h in self.history)
-        dof = sum(h[2] for h in self.history)
-        bound = chi2_bound(dof, self.settings.alpha) if dof else 0.0
-        return nis / bound if bound > 0 else 0.0
+        """The NIS summed over the window divided by its chi-square bound."""
+        bound = chi2_bound(self._dof_sum, self.settings.alpha) if self._dof_sum else 0.0
+        return self._nis_sum / bound if bound > 0 else 0.0
 
     def observe(self, t: float, nis: float, dof: int, mean: np.ndarray, std: np.ndarray,
                 fault: str | None, silent_for: float) -> tuple[int, str]:
         s = self.settings
         if dof:
             self.history.append((t, nis, dof))
+            self._nis_sum += nis
+            self._dof_sum += dof
         while self.history and self.history[0][0] <= t - s.window:
-            self.history.popleft()
+            _, old_nis, old_dof = self.history.popleft()
+            self._nis_sum -= old_nis
+            self._dof_sum -= old_dof
+        if not self.history:
+            self._nis_sum, self._dof_sum = 0.0, 0
         self.means.append((t, mean.copy(), std.copy()))
         while self.means and self.means[0][0] < t - max(s.clear_after, REFERENCE_S):
             self.means.popleft()
@@ -383,6 +391,7 @@ class Health:
             self.start = t
         if t - self.start < s.start_grace:   # converging: not judged yet
             self.history.clear()
+            self._nis_sum, self._dof_sum = 0.0, 0
             self.reference = (t, mean.copy(), std.copy())
             self.level, self.message = (ERROR, fault) if fault else (
                 OK, f"converging ({t - self.start:.2f} s)")
@@ -418,9 +427,11 @@ class Health:
                     message = f"estimates moved: {moved}"
                 else:
                     message = f"settling after a change: {moved}"
-        if self.episode is None and not self.exceeding and self._steady(t, REFERENCE_S):
+        if (self.episode is None and not self.exceeding and t >= self._next_reference
+                and self._steady(t, REFERENCE_S)):
             # settled for a while: where the estimates are is the reference
             self.reference = (t, mean.copy(), std.copy())
+            self._next_reference = t + 1.0
         if level == OK and self.last_change:
             message += f"; last change: {self.last_change}"
         if silent_for >= s.silence_after:
