@@ -25,6 +25,7 @@ Usage::
 from __future__ import annotations
 
 import argparse
+import itertools
 import os
 import random
 import signal
@@ -117,7 +118,8 @@ class Run:
         rclpy.try_shutdown(context=self.context)
 
 
-def measure(members: int | None, drive: str, warmup: float, duration: float) -> dict:
+def measure(members: int | None, drive: str, warmup: float, duration: float,
+            niceness: int = 0) -> dict:
     run = Run()
     steps = drive == "steps"
     try:
@@ -125,7 +127,8 @@ def measure(members: int | None, drive: str, warmup: float, duration: float) -> 
         if not steps:
             run.start("mcdea_drive_node", [])
         if members:
-            run.start("mcdea_twin_node", ["-r", "__ns:=/twin", "-p", f"members:={members}"])
+            run.start("mcdea_twin_node", ["-r", "__ns:=/twin", "-p", f"members:={members}",
+                                          "-p", f"niceness:={niceness}"])
         run.wait_for(lambda: run.of("/mcdea_sim_node") is not None
                      and (not members or run.of("/twin/") is not None), 120.0, steps)
         run.spin(warmup, steps)
@@ -164,6 +167,8 @@ def measure(members: int | None, drive: str, warmup: float, duration: float) -> 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--members", type=int, nargs="+", default=[32])
+    parser.add_argument("--niceness", type=int, nargs="+", default=[10],
+                        help="the twin node's niceness parameter (default 10; 0: as the device)")
     parser.add_argument("--drive", choices=("steps", "stream"), default="steps")
     parser.add_argument("--warmup", type=float, default=10.0)
     parser.add_argument("--duration", type=float, default=30.0)
@@ -171,9 +176,10 @@ def main() -> None:
     print(f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores; drive: {args.drive}")
     alone = measure(None, args.drive, args.warmup, args.duration)
     print(f"device alone: late ticks {100 * alone['late_ticks']:.2f} %")
-    for members in args.members:
-        r = measure(members, args.drive, args.warmup, args.duration)
-        print(f"twin with {members} members beside the device: {r['updates_per_s']:.1f} updates/s, "
+    for members, niceness in itertools.product(args.members, args.niceness):
+        r = measure(members, args.drive, args.warmup, args.duration, niceness)
+        print(f"twin with {members} members (niceness +{niceness}) beside the device: "
+              f"{r['updates_per_s']:.1f} updates/s, "
               f"lag median {r['lag_ms']:.0f} ms (largest {r['max_lag_ms']:.0f} ms), update "
               f"{r['update_ms']:.1f} ms, CPU {r['cpu']:.2f} core, {r['catchups']} catch-ups, "
               f"readings received {r['received']} of {r['published']} published (laser I), "

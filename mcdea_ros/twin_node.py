@@ -47,6 +47,7 @@ from __future__ import annotations
 import dataclasses
 import functools
 import math
+import os
 import struct
 import sys
 import threading
@@ -139,6 +140,8 @@ class TwinNode(Node):
             "status_period": d("status_period", 0.0, "log a status line this often, s (0: off)",
                                0.0, 3600.0),
             "frame_prefix": d("frame_prefix", "", "prefix of the predicted readings' frame ids"),
+            "niceness": d("niceness", 10, "raise the process's niceness by this (a twin beside "
+                                         "the device on one machine gives way to it)", 0, 19),
         }
         for f in dataclasses.fields(TwinSettings):   # every filter setting, as in docs/twin.md
             meta = f.metadata
@@ -150,6 +153,8 @@ class TwinNode(Node):
 
     def _setup(self) -> None:
         p = self._declare_parameters()
+        if p["niceness"]:
+            os.nice(p["niceness"])
         self.device_namespace = p["device_namespace"]
         overrides = dict(scenes.parse_override(item) for item in p["set"].split(";") if item.strip())
         if not p["use_scene_drive"]:
