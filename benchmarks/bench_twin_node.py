@@ -167,8 +167,8 @@ def measure(members: int | None, drive: str, warmup: float, duration: float,
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--members", type=int, nargs="+", default=[32])
-    parser.add_argument("--niceness", type=int, nargs="+", default=[10],
-                        help="the twin node's niceness parameter (default 10; 0: as the device)")
+    parser.add_argument("--niceness", type=int, nargs="+", default=[0, 10],
+                        help="the twin node's niceness parameter (0: as the device)")
     parser.add_argument("--drive", choices=("steps", "stream"), default="steps")
     parser.add_argument("--warmup", type=float, default=10.0)
     parser.add_argument("--duration", type=float, default=30.0)

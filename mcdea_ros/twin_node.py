@@ -74,6 +74,10 @@ from .parameters import declare
 
 #: the filter thread looks for due updates this often, s
 POLL = 0.002
+#: model error of a command stream at its applied times: the difference of
+#: the twin's piecewise-linear command model from the device's held
+#: commands (3 um RMS at case (a), 63 Hz, 1 kHz commands), m
+STREAM_MODEL_ERROR = 3e-6
 #: keep-last depth of the laser subscriptions (2 s at 1 kHz)
 READING_DEPTH = 2000
 #: GIL switch interval of the node process, s
@@ -140,7 +144,7 @@ class TwinNode(Node):
             "status_period": d("status_period", 0.0, "log a status line this often, s (0: off)",
                                0.0, 3600.0),
             "frame_prefix": d("frame_prefix", "", "prefix of the predicted readings' frame ids"),
-            "niceness": d("niceness", 10, "raise the process's niceness by this (a twin beside "
+            "niceness": d("niceness", 0, "raise the process's niceness by this (a twin beside "
                                          "the device on one machine gives way to it)", 0, 19),
         }
         for f in dataclasses.fields(TwinSettings):   # every filter setting, as in docs/twin.md
@@ -208,16 +212,19 @@ class TwinNode(Node):
                                      lambda data, side=side: self._on_reading(side, data),
                                      ri.qos_profile(reading_qos), raw=True)
             for side in range(2)]
-        for side, topic in enumerate(interface.COMMANDS):
+        self.command_subs = [
             self.create_subscription(ri.message_class(topic.msgtype), self.command_topics[side],
                                      lambda data, info, side=side: self._on_command(side, data, info),
                                      ri.qos_profile(topic.qos), raw=True)
+            for side, topic in enumerate(interface.COMMANDS)]
         # the device's own record of what it applied and when (our device node
         # publishes it to a subscriber): exact times and clamped values; when
-        # it comes, the command topics are only counted
-        self.create_subscription(Float64MultiArray, _device_topic(self.device_namespace,
-                                                                  interface.DEVICE_APPLIED.name),
-                                 self._on_applied, ri.qos_profile(interface.DEVICE_APPLIED.qos))
+        # it comes, the command topics are only counted. Taken in bulk by the
+        # filter thread, as the readings.
+        applied_qos = dataclasses.replace(interface.DEVICE_APPLIED.qos, depth=READING_DEPTH)
+        self.applied_sub = self.create_subscription(
+            Float64MultiArray, _device_topic(self.device_namespace, interface.DEVICE_APPLIED.name),
+            self._on_applied, ri.qos_profile(applied_qos), raw=True)
         self.applied_mode = False
         #: commands are timed by their publisher's send time (the DDS source
         #: timestamp, system clock), not by when this node's executor got to
@@ -261,18 +268,29 @@ class TwinNode(Node):
             self.received[side] += 1
             self.last_arrival = time.monotonic()
 
-    def _on_applied(self, msg) -> None:
-        fields = dict(zip(interface.DEVICE_APPLIED_FIELDS, msg.data))
-        if len(fields) < len(interface.DEVICE_APPLIED_FIELDS) or not fields["accepted"]:
+    def _on_applied(self, data: bytes) -> None:
+        self._take_applied([data])
+
+    def _take_applied(self, messages: list[bytes]) -> None:
+        rows = []
+        for data in messages:
+            try:
+                _, values = cdr.unpack_labelled(data)
+            except (struct.error, ValueError, UnicodeDecodeError):
+                self.counts["undecodable_messages"] += 1
+                continue
+            fields = dict(zip(interface.DEVICE_APPLIED_FIELDS, values))
+            if len(fields) == len(interface.DEVICE_APPLIED_FIELDS) and fields["accepted"]:
+                rows.append((round(fields["stamp_s"] * 1e9), int(fields["side"]),
+                             float(fields["volts_applied"])))
+        if not rows:
             return
-        side = int(fields["side"])
         with self.lock:
             if not self.applied_mode:
                 self.applied_mode = True
                 self.pending_commands.clear()   # from now on the device's record
-            self.pending_commands.append((round(fields["stamp_s"] * 1e9), side,
-                                          float(fields["volts_applied"])))
-            self.counts["applied_received"] += 1
+            self.pending_commands.extend(rows)
+            self.counts["applied_received"] += len(rows)
 
     def _on_command(self, side: int, data: bytes, info) -> None:
         sent = info.get("source_timestamp") if not self.sim_time else None
@@ -328,9 +346,23 @@ class TwinNode(Node):
                     self.received[side] += len(decoded)
                     self.last_arrival = time.monotonic()
 
+    def _drain_applied(self) -> None:
+        """Take every applied_command waiting at once (see _drain_readings)."""
+        messages = []
+        try:
+            with self.applied_sub.handle:
+                while (taken := self.applied_sub.handle.take_message(Float64MultiArray, True)) \
+                        is not None:
+                    messages.append(taken[0])
+        except Exception:  # noqa: BLE001 - a destroyed handle at shutdown
+            return
+        if messages:
+            self._take_applied(messages)
+
     def _feed(self) -> None:
         """Give the twin what came since the last call."""
         self._drain_readings()
+        self._drain_applied()
         with self.lock:
             readings, self.pending_readings = self.pending_readings, [[], []]
             commands, self.pending_commands = self.pending_commands, []
@@ -345,12 +377,19 @@ class TwinNode(Node):
                 stamps = np.fromiter((r[0] for r in rows), dtype=np.int64, count=len(rows))
                 values = np.fromiter((r[1] for r in rows), dtype=np.float64, count=len(rows))
                 self.twin.add_readings((stamps - self.origin_ns) * 1e-9, side, values)
-        if self.applied_mode and self.twin.model_error_std:
-            # exact command times: the laser noise alone, and what was learnt
-            # from the roughly timed commands before held less sure
-            self.twin.set_model_error(0.0, respread=self.twin.counts["commands"] > 0)
+        if self.applied_mode and self.command_subs:
+            # exact command times: the laser noise alone (and a stream's ripple),
+            # and what was learnt from the roughly timed commands before held
+            # less sure; the command topics are no longer needed
+            self.twin.set_model_error(STREAM_MODEL_ERROR if self.twin.streaming else 0.0,
+                                      respread=self.twin.counts["commands"] > 0)
+            self.command_subs = []   # their callbacks now only count
             self.get_logger().info("the device publishes applied_command: commands at their "
-                                   "applied times, model error 0")
+                                   "applied times")
+        elif self.applied_mode:
+            wanted = STREAM_MODEL_ERROR if self.twin.streaming else 0.0
+            if wanted != self.twin.model_error_std:
+                self.twin.set_model_error(wanted)
         for ns, side, volts in commands:
             self.twin.add_command(self._t(ns), side, volts)
 

@@ -584,6 +584,7 @@ class Twin:
         self._knots: list[list[tuple[float, float]] | None] = [None, None]
         self._last_command: list[tuple[float, float] | None] = [None, None]
         self._knots_changed = [False, False]
+        self._streaming = [False, False]
         self._joined = False
         self._readings: list[tuple[np.ndarray, int, np.ndarray]] = []
         self._last_reading_t = [-math.inf, -math.inf]
@@ -633,7 +634,8 @@ class Twin:
         if knots is None:
             knots = self._knots[side] = self._drive_knots(side, t)
         start = max(self.t, knots[-1][0])
-        if last is not None and 0.0 < t - last[0] <= self.settings.dense_interval:
+        self._streaming[side] = last is not None and 0.0 < t - last[0] <= self.settings.dense_interval
+        if self._streaming[side]:
             at = max(t + 0.5 * (t - last[0]), math.nextafter(start, math.inf))
             knots.append((at, float(volts)))
         else:
@@ -653,6 +655,12 @@ class Twin:
             times = list(np.arange(self.t, t, DRIVE_KNOT_S))
         values = signal.at(np.array(times))
         return [(float(a), float(b)) for a, b in zip(times, values)]
+
+    @property
+    def streaming(self) -> bool:
+        """Whether the last commands on a membrane came as a stream (within
+        ``dense_interval`` of each other)."""
+        return any(self._streaming)
 
     def set_model_error(self, std: float, respread: bool = False) -> None:
         """Model error added to the laser noise from now on, m (the node
