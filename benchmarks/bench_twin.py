@@ -66,17 +66,18 @@ def at(result, t: float) -> int:
     return int(np.searchsorted(result.t, t - 1e-9))
 
 
-def accuracy(path: Path, runs: int) -> None:
+def accuracy(path: Path, runs: int, members: int = 32, period: float = 0.02) -> None:
     rows = []
     for seed in range(runs):
-        r = twin(path, seed, update_period=0.02)
+        r = twin(path, seed, update_period=period, members=members)
         k = at(r, 5.0)
         err = r.mean[k] / r.truth[k] - 1.0
         covered = np.abs(r.mean[k] - r.truth[k]) <= 2 * r.std[k]
         rows.append((err[0], err[1], bool(covered.all()), r.std[k][0] / GAP, r.std[k][1] / ETA))
     gap = [abs(x[0]) for x in rows]
     eta = [abs(x[1]) for x in rows]
-    print(f"accuracy after 5 s (start 10 % off, 2 um noise, {runs} runs): |gap error| median "
+    print(f"accuracy after 5 s ({members} members, updates every {period * 1e3:g} ms, start 10 % "
+          f"off, 2 um noise, {runs} runs): |gap error| median "
           f"{100 * statistics.median(gap):.3f} %, worst {100 * max(gap):.3f} % (goal 1 %); "
           f"|viscosity error| median {100 * statistics.median(eta):.3f} %, worst "
           f"{100 * max(eta):.3f} % (goal 5 %); truth within 2 std in {sum(x[2] for x in rows)} "
@@ -142,6 +143,7 @@ def main() -> None:
                          [{"at": 10.0, "set": {"effects.viscosity.eta": ETA * 1.15}}])
         print(f"recordings made in {time.perf_counter() - began:.1f} s")
         accuracy(plain, args.runs)
+        accuracy(plain, args.runs, members=16, period=0.1)
         step(stepped, args.runs)
         speed(plain, args.runs, 10.0)
         speed(plain, args.runs, 10.0, members=16)
