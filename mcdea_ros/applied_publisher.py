@@ -31,11 +31,13 @@ LOOK_EVERY = 0.5
 
 
 class AppliedPublisher:
-    """``sink(side, sim_time, volts_received, volts_applied, accepted)`` of a device node."""
+    """``sink(side, sim_time, volts_received, volts_applied, accepted)`` of a
+    device node (``publisher``: the node's own, e.g. a lifecycle one; default
+    a plain publisher of :data:`mcdea_sim.interface.DEVICE_APPLIED`)."""
 
-    def __init__(self, node) -> None:
+    def __init__(self, node, publisher=None) -> None:
         self.node = node
-        self.pub = ri.publisher(node, interface.DEVICE_APPLIED)
+        self.pub = publisher if publisher is not None else ri.publisher(node, interface.DEVICE_APPLIED)
         self.msg = Float64MultiArray()
         fields = interface.DEVICE_APPLIED_FIELDS
         self.msg.layout.dim = [MultiArrayDimension(label=",".join(fields), size=len(fields),

@@ -206,7 +206,7 @@ class TwinNode(Node):
         # deserialisation costs per message, at 4000 messages per second
         # a deep queue: while the filter thread holds the interpreter the
         # readings wait in DDS instead of being dropped (best effort)
-        reading_qos = dataclasses.replace(interface.READINGS[0].qos, depth=READING_DEPTH)
+        reading_qos = dataclasses.replace(interface.READING_SUBSCRIPTION_QOS, depth=READING_DEPTH)
         self.reading_subs = [
             self.create_subscription(Range, self.reading_topics[side],
                                      lambda data, side=side: self._on_reading(side, data),

@@ -15,7 +15,7 @@ from sensor_msgs.msg import Range
 from std_msgs.msg import Float64, Float64MultiArray
 
 from mcdea_ros.ros_interface import qos_profile
-from mcdea_sim.interface import READING_QOS
+from mcdea_sim.interface import READING_QOS, READING_SUBSCRIPTION_QOS
 
 from .conftest import FIRST_READING_TIMEOUT, REALTIME_RERUNS, VENV_BIN
 
@@ -63,7 +63,7 @@ def test_the_twin_follows_a_device_whose_viscosity_steps(nodes, probe):
     estimates = Estimates(probe, "/twin/estimates")
     predicted = []
     probe.node.create_subscription(Range, "/twin/predicted/laser_I/range",
-                                   lambda m: predicted.append(m), qos_profile(READING_QOS))
+                                   lambda m: predicted.append(m), qos_profile(READING_SUBSCRIPTION_QOS))
     laser = probe.ranges("laser_I/range")
     commands = [probe.voltage_publisher(f"membrane_{s}/voltage") for s in ("I", "II")]
     # the twin first (it compiles), then the device: the twin sees it from its start
