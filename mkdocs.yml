@@ -41,6 +41,7 @@ nav:
   - The device on ROS 2: ros.md
   - "Tutorial: your first controller": tutorial-controller.md
   - Fitting and calibration: calibration.md
+  - "The digital twin": twin.md
   - "Results, limits and outputs": cli.md
   - Reference:
       - Command line: reference/cli.md

@@ -84,6 +84,16 @@ def scene_fields() -> str:
         out += [f"### `{kind}`", "", _cell(doc), ""]
         table = field_table(cls)
         out += (table if len(table) > 2 else ["No fields."]) + [""]
+    from mcdea_sim.changes import ENTRY_FIELDS, RAMP_FIELDS, RAMP_STEP
+    out += ["## `changes`", "",
+            (f"Parameter steps and ramps during the run ([the digital twin](../twin.md)): a list "
+             f"of entries with fields {', '.join(f'`{f}`' for f in ENTRY_FIELDS)}: "
+             "`{at: T, set: {KEY: VALUE}}` is a step at `T` s; `{at: T, ramp: {to: T1, set: "
+             "{KEY: VALUE}, step: DT}}` moves KEY linearly from the value it holds at `T` to "
+             f"VALUE at `T1`, in steps of `DT` s (default {RAMP_STEP:g} s; ramp fields "
+             f"{', '.join(f'`{f}`' for f in RAMP_FIELDS)}). KEY is `device.FIELD` or "
+             "`effects.EFFECT.FIELD` of the tables above (numeric fields of enabled effects; not "
+             "options that choose code)."), ""]
     return "\n".join(out)
 
 
