@@ -10,9 +10,9 @@ A twin that reads it knows when the device changed each voltage, which the
 command topics cannot tell it (a command carries no stamp, and the device
 applies it when its executor gets to it).
 
-Published only while someone subscribes (looked up at every command while
-nobody does, then every :data:`LOOK_EVERY` s), so a device nobody twins
-pays one lookup per command.
+Published only while someone subscribes (looked up at most every
+:data:`LOOK_EVERY` s: a twin that starts gets the commands from the next
+lookup on), so a device nobody twins pays nothing but that lookup.
 """
 
 from __future__ import annotations
@@ -47,9 +47,9 @@ class AppliedPublisher:
 
     def __call__(self, side: int, sim_time: float, received: float, applied, accepted: bool) -> None:
         now = time.monotonic()
-        # until someone listens, at every command (a twin starting must not
-        # miss the first ones); then every LOOK_EVERY
-        if not self._listened or now - self._looked > LOOK_EVERY:
+        # not at every command: at a 1 kHz stream on both membranes the lookups
+        # alone cost the device node's executor readings in time
+        if now - self._looked > LOOK_EVERY:
             self._listened = self.pub.get_subscription_count() > 0
             self._looked = now
         origin = self.node.pacer.origin_ns
