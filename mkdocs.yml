@@ -42,6 +42,7 @@ nav:
   - "Tutorial: your first controller": tutorial-controller.md
   - "Recording, replay and viewing": recording.md
   - Fitting and calibration: calibration.md
+  - "The digital twin": twin.md
   - "Results, limits and outputs": cli.md
   - Reference:
       - Command line: reference/cli.md

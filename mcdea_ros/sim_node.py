@@ -80,6 +80,7 @@ from mcdea_sim.simulator import Samples, Simulator
 from . import conversions as conv
 from . import diagnostics as diag
 from . import ros_interface as ri
+from .applied_publisher import AppliedPublisher
 from .command_limits import CLAMPED, REJECTED_NONFINITE, CommandLimits
 from .node_main import run_node
 from .parameters import declare
@@ -462,6 +463,9 @@ class DeviceNode:
         self.applied_pubs = [self._keep(ri.publisher(self, topic, lifecycle=managed))
                              for topic in interface.APPLIED_VOLTAGES]
         self.applied_msgs = [Float64(), Float64()]
+        # each command as applied, with its time, while someone (a twin) listens
+        self.command_sinks.append(AppliedPublisher(self, self._keep(ri.publisher(
+            self, interface.DEVICE_APPLIED, lifecycle=managed))))
         self.command_qos = dataclasses.replace(interface.COMMAND_QOS,
                                                reliability=p["command_reliability"],
                                                depth=p["command_depth"])

@@ -10,7 +10,7 @@ classes); no ROS import here.
 
 Recorded channels (:data:`CHANNELS`): topic (relative to the recording
 node's namespace), schema name, message encoding, role (``command``,
-``reading``, ``applied``) and side. The recorder writes them in this order
+``reading``, ``applied``, ``change``) and side. The recorder writes them in this order
 (which is the order of the channel ids), the reader and the Rerun converter
 find them by these names.
 
@@ -113,8 +113,34 @@ CLOCK = Topic("/clock", "rosgraph_msgs/msg/Clock", DEFAULT_QOS)
 CONTROLLER_AMPLITUDE = Topic("~/amplitude", FLOAT64, DEFAULT_QOS)
 CONTROLLER_AC = Topic("~/ac", FLOAT64, DEFAULT_QOS)
 
+#: the twin node's estimates (relative: under the twin's namespace): one
+#: Float64MultiArray per update, one dimension labelled with its fields
+#: (:data:`twin_estimate_fields`)
+TWIN_ESTIMATES = Topic("estimates", FLOAT64_MULTI_ARRAY, DEFAULT_QOS)
+#: the twin's prediction of each laser's last reading of every update
+#: (``range`` the mean prediction, ``variance`` the ensemble's variance of it)
+TWIN_PREDICTED = tuple(Topic(f"predicted/laser_{s}/range", RANGE, READING_QOS, s) for s in SIDES)
+
+#: the device node's applied commands (published while someone subscribes:
+#: a twin), one Float64MultiArray per command taken, fields
+#: :data:`DEVICE_APPLIED_FIELDS`; ``stamp_s`` is the ROS time at which the
+#: voltage changed, on the readings' time base
+DEVICE_APPLIED = Topic("applied_command", FLOAT64_MULTI_ARRAY, COMMAND_QOS)
+DEVICE_APPLIED_FIELDS = ("side", "stamp_s", "volts_received", "volts_applied", "accepted")
+
 TOPICS = (*COMMANDS, *READINGS, *APPLIED_VOLTAGES, DIAGNOSTICS, CLOCK, CONTROLLER_AMPLITUDE,
-          CONTROLLER_AC)
+          CONTROLLER_AC, TWIN_ESTIMATES, *TWIN_PREDICTED, DEVICE_APPLIED)
+
+
+def twin_estimate_fields(keys) -> tuple[str, ...]:
+    """The fields of a twin estimates message: the update's time (stamp, s
+    of ROS time), the innovations over the health window divided by their
+    chi-square bound, the health level (0 OK, 1 WARN, 2 ERROR), then each
+    estimated parameter's mean and standard deviation (SI)."""
+    fields = ["stamp_s", "innovation_ratio", "level"]
+    for key in keys:
+        fields += [key, f"{key}_std"]
+    return tuple(fields)
 
 #: header frame ids of laser I and II (the node prefixes them with ``frame_prefix``)
 FRAME_IDS = tuple(f"laser_{s}" for s in SIDES)
@@ -159,7 +185,7 @@ class Channel:
     """One channel of a recording."""
     topic: str                 # relative to the recording node's namespace, leading /
     schema: str                # schema name (ros2msg definition of this type)
-    role: str                  # command | reading | applied
+    role: str                  # command | reading | applied | change
     side: int | None = None    # 0 = I, 1 = II
     encoding: str = "cdr"      # message encoding
 
@@ -170,11 +196,16 @@ class Channel:
 
 
 #: every channel the recorder writes, in channel-id order: the commands as
-#: received, the readings of every sample, the applied voltage changes
+#: received, the readings of every sample, the applied voltage changes, and
+#: (only when the scene schedules changes) the parameter changes: one
+#: message per change, ``layout.dim[0].label`` the key (``device.gap``),
+#: ``data = [sim_time_s, value]`` (float64 sim time, SI value), logged at
+#: the time of the change
 CHANNELS = (
     *(Channel("/" + t.name, t.msgtype, "command", t.side_index) for t in COMMANDS),
     *(Channel("/" + t.name, t.msgtype, "reading", t.side_index) for t in READINGS),
     Channel("/mcdea/applied_command", FLOAT64_MULTI_ARRAY, "applied"),
+    Channel("/mcdea/parameter_change", FLOAT64_MULTI_ARRAY, "change"),
 )
 #: schema encoding of every channel
 SCHEMA_ENCODING = "ros2msg"
@@ -197,3 +228,6 @@ def channel_of(topic: str, schema: str) -> Channel | None:
 READING_TOPICS = tuple(c.topic for c in channels("reading"))
 COMMAND_TOPICS = tuple(c.topic for c in channels("command"))
 APPLIED_TOPIC = channels("applied")[0].topic
+PARAMETER_CHANGE_TOPIC = channels("change")[0].topic
+#: the fields of a parameter change message's data
+PARAMETER_CHANGE_FIELDS = ("sim_time_s", "value")
