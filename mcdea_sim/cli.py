@@ -490,6 +490,8 @@ def build_parser() -> argparse.ArgumentParser:
     from .recording.subcommands import add_parsers as add_recording_parsers
     add_recording_parsers(sub)
     add_fit_parser(sub)
+    from .calibrate import add_parser as add_calibrate_parser
+    add_calibrate_parser(sub)
     return parser
 
 

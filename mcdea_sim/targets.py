@@ -541,11 +541,12 @@ class Evaluation:
     ----------
     values:
         Scene keys -> values set on every target's scene (the calibrated
-        parameters).
+        parameters, and ``--set`` values).
     """
 
     def __init__(self, values: Mapping[str, float] | None = None) -> None:
-        self.values = {k: float(v) for k, v in (values or {}).items()}
+        self.values = {k: float(v) if is_finite_number(v) else v
+                       for k, v in (values or {}).items()}
         self._cache: dict[tuple, Any] = {}
 
     def overrides(self, target: Target) -> dict[str, Any]:
