@@ -895,12 +895,36 @@ def measure_onset_time(ev: Evaluation, target: Target) -> Measurement:
     freq, (times, amp) = ev.cached(_key(target, ev, "onset", o), compute)
     onset, found, detail = onset_of(times, amp, o)
     detail["drive_hz"] = freq
+    floquet = ev.cached(_key(target, ev, "floquet"), lambda: floquet_growth(target, ev, freq))
+    detail["growth_per_s_floquet"] = floquet
+    if floquet > 0:
+        # the seed (scaled like the settled amplitude) that would set in at the published time
+        final = detail["final_m"] if detail["settled"] else o.reference_m
+        detail["seed_for_published_m"] = o.level * final * math.exp(-floquet * target.value)
     if not found:
         sigma = detail["growth_per_s"]
         gap = -sigma if math.isfinite(sigma) else 1.0
         return Measurement(onset, False, max(gap, 0.0) + 1e-12, GROWTH_GAP_SCALE, detail,
                            failure="the subharmonic does not grow")
     return Measurement(onset, True, detail=detail)
+
+
+def floquet_growth(target: Target, ev: Evaluation, freq: float) -> float:
+    """Growth rate (1/s) of the fastest-growing perturbation of the
+    period-one orbit at the drive frequency, ``f ln|mu|`` of its largest
+    multiplier (negative when the orbit is stable): the rate a subharmonic
+    grows at from any seed, by continuation's shooting (independent of the
+    run's round-off)."""
+    space = orbits.ParameterSpace(target.scene, ev.overrides(target))
+    result = orbits.compute(space, "drive.freq", freq, freq * 1.0001,
+                            orbits.Options(switch=False, max_points=2))
+    if not result.branches or not result.branches[0].points:
+        raise orbits.OrbitFailure("no period-one orbit at the drive frequency")
+    start = result.branches[0].points[0]
+    if result.branches[0].period_multiple != 1:
+        raise orbits.OrbitFailure("the run settles to a period-two orbit: no period-one orbit "
+                                  "to grow from")
+    return float(freq * math.log(np.max(np.abs(start.multipliers))))
 
 
 def command_onset(target: Target, values: Mapping[str, float]) -> str:

@@ -152,10 +152,15 @@ targets:
     source: "Fig. 15: 124 Hz, theta = 0, from t = 0: the drive frequency until about 8 s, then half of it, settled by about 11 s"
     value: 8.0
     tolerance: 2.0
+    weight: 0.0
     scene: paper_case_c
     set: {drive.II.phase: 0.0, drive.freq: 124.0}
     measure: {duration: 30, coordinate: in_phase, window_periods: 16, level: 0.5}
     note: >-
-      No seed: at theta = 0 the drive and the device are symmetric, so the
-      in-phase subharmonic grows only from the round-off of the start state;
-      the onset moves by ln(10) / growth rate for every factor 10 of that seed.
+      Measured, not fitted (weight 0). No seed: at theta = 0 the drive and the
+      device are symmetric, so the in-phase subharmonic grows only from the
+      round-off of the start state (about 1e-19 m, or none at all when the
+      rest state comes out exactly symmetric); the onset moves by
+      ln(10) / growth rate for every factor 10 of that seed. The measurement
+      reports the growth rate from the orbit's Floquet multiplier and the seed
+      that would set in at 8 s.
