@@ -457,7 +457,9 @@ def _check_scene(target: Target, keys: Sequence[str]) -> None:
         try:
             parameter_value(scene, key)
         except ConfigError as exc:
-            raise ConfigError(f"{where}: {exc}") from None
+            detail = str(exc).split(": ", 1)[-1]
+            raise ConfigError(f"parameters.{key}: not a field of {target.name}'s scene "
+                              f"{target.scene} ({detail})") from None
     options = target.measure
     if isinstance(options, (BranchOptions, BranchExistsOptions, ThresholdOptions)):
         for field in ("param", "param2"):
