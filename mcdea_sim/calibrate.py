@@ -59,6 +59,10 @@ MAX_EVALUATIONS = 30
 REFINE = 2
 #: worker processes (0: this process)
 DEFAULT_WORKERS = 2
+#: modules and subpackages no measurement runs (not in the cache's
+#: fingerprint: the residuals and the report are computed afresh)
+UNRELATED_CODE = ("calibrate.py", "cli.py", "campaign.py", "fit.py", "orbits_view.py", "viz",
+                  "recording", "pacing.py", "interface.py")
 
 
 # ---- one point -------------------------------------------------------------------------
@@ -103,7 +107,10 @@ def fingerprint(tfile: targets.TargetFile) -> str:
         digest.update(scenes.resolve(name).read_bytes())
     package = Path(__file__).resolve().parent
     for source in sorted(package.rglob("*.py")):
-        digest.update(source.relative_to(package).as_posix().encode())
+        name = source.relative_to(package).as_posix()
+        if name in UNRELATED_CODE or name.split("/")[0] in UNRELATED_CODE:
+            continue
+        digest.update(name.encode())
         digest.update(source.read_bytes())
     return digest.hexdigest()[:16]
 
@@ -223,7 +230,8 @@ def target_rows(tfile: targets.TargetFile, found: Mapping[str, targets.Measureme
         m = found[t.name]
         r_value, r_exist = targets.residuals(t, m)
         rows.append({"name": t.name, "kind": t.kind, "source": t.source, "published": t.value,
-                     "tolerance": t.tolerance, "measured": t.measured, "ours": m.value,
+                     "tolerance": t.tolerance, "weight": t.weight, "measured": t.measured,
+                     "ours": m.value,
                      "exists": m.exists, "gap": m.gap, "residual": r_value,
                      "existence_residual": r_exist, "met": targets.met(t, m),
                      "failure": m.failure,
@@ -394,6 +402,7 @@ def analyse(tfile: targets.TargetFile, keys: Sequence[str], best: Mapping[str, f
 
     ``r`` and ``jac``: residuals (two per target, in tolerances) and their
     derivatives in the logarithms of the parameters."""
+    from scipy.optimize import lsq_linear
     p = len(keys)
     names = [t.name for t in tfile.targets]
     x = np.log([best[k] for k in keys])
@@ -419,8 +428,7 @@ def analyse(tfile: targets.TargetFile, keys: Sequence[str], best: Mapping[str, f
     for i, name in enumerate(names):
         keep = np.ones(len(r), dtype=bool)
         keep[2 * i:2 * i + 2] = False
-        dx, *_ = np.linalg.lstsq(jac[keep], -r[keep], rcond=None)
-        dx = np.clip(x + dx, lo, hi) - x
+        dx = lsq_linear(jac[keep], -r[keep], bounds=(lo - x - 1e-12, hi - x + 1e-12)).x
         r_new = r + jac @ dx
         others_now = float(r[keep] @ r[keep])
         others_then = float(r_new[keep] @ r_new[keep])
@@ -463,6 +471,8 @@ def table_text(rows: Sequence[dict]) -> str:
     for row in rows:
         ours = _fmt(row["ours"], row["published"])
         flag = "yes" if row["met"] else "no"
+        if row.get("weight", 1.0) == 0.0:
+            flag += " (not fitted)"
         note = "" if row["exists"] else f"  ({row['failure']}"
         if not row["exists"] and row["gap"]:
             note += f", gap {row['gap']:.3g}"

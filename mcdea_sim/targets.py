@@ -31,7 +31,7 @@ the multiplier nearest -1; the second parameter's start value; a capped
 onset time) and a ``gap``: how far it is from existing (``1 - |mu|``, or
 minus the growth rate). :func:`residuals` turns both into numbers a least
 squares fit can use: ``(value - published) / tolerance`` and
-``gap / gap_scale``.
+``gap`` over the scale of its unit.
 
 To add a kind: a :class:`~mcdea_sim.params.Params` subclass for its
 ``measure`` options, a function ``measure(evaluation, target) ->
@@ -66,10 +66,15 @@ from .params import (
 #: peak of that kind, no fold) or failed, in tolerances
 MISSING_RESIDUAL = 3.0
 #: gap (``1 - |mu|`` of the multiplier nearest -1) counted as one
-#: tolerance in the existence residual of a period doubling
-MULTIPLIER_GAP_SCALE = 0.01
+#: tolerance in the existence residual of a period doubling: a period
+#: doubling that is missing is a qualitative miss, so a multiplier 0.3 %
+#: short of -1 already costs :data:`MISSING_RESIDUAL`
+MULTIPLIER_GAP_SCALE = 0.001
 #: a growth rate (1/s) this far below zero counts one tolerance (onset)
 GROWTH_GAP_SCALE = 0.5
+#: unit of a measurement's gap -> the gap counted as one tolerance ("flag":
+#: present or not, the gap is 1)
+GAP_SCALES = {"multiplier": MULTIPLIER_GAP_SCALE, "growth": GROWTH_GAP_SCALE, "flag": 1.0}
 #: a real multiplier: imaginary part below this fraction of its modulus
 REAL_TOL = 1e-9
 #: largest target file read, characters (untrusted input, as a scene)
@@ -504,30 +509,32 @@ class Measurement:
     value: float | None
     exists: bool
     gap: float = 0.0
-    gap_scale: float = 1.0
+    gap_unit: str = "flag"     # a key of GAP_SCALES
     detail: dict = dataclasses.field(default_factory=dict)
     failure: str = ""
 
     def as_dict(self) -> dict:
         return {"value": self.value, "exists": self.exists, "gap": self.gap,
-                "gap_scale": self.gap_scale, "detail": self.detail, "failure": self.failure}
+                "gap_unit": self.gap_unit, "detail": self.detail, "failure": self.failure}
 
     @classmethod
     def from_dict(cls, d: Mapping) -> Measurement:
-        return cls(d["value"], d["exists"], d.get("gap", 0.0), d.get("gap_scale", 1.0),
+        return cls(d["value"], d["exists"], d.get("gap", 0.0), d.get("gap_unit", "flag"),
                    dict(d.get("detail", {})), d.get("failure", ""))
 
 
 def residuals(target: Target, m: Measurement) -> tuple[float, float]:
     """``(value residual, existence residual)`` of a measurement, in
     tolerances and weighted: ``(value - published) / tolerance`` and
-    ``gap / gap_scale`` (:data:`MISSING_RESIDUAL` where there is nothing
+    ``gap`` over its unit's scale (:data:`GAP_SCALES`; at most
+    :data:`MISSING_RESIDUAL`, and that where there is nothing
     to measure)."""
     w = math.sqrt(target.weight)
     if m.value is None:
         return 0.0, w * MISSING_RESIDUAL
     r_value = (m.value - target.value) / target.tolerance
-    r_exist = 0.0 if m.exists else min(MISSING_RESIDUAL, max(m.gap, 0.0) / m.gap_scale)
+    r_exist = 0.0 if m.exists else min(MISSING_RESIDUAL,
+                                                   max(m.gap, 0.0) / GAP_SCALES[m.gap_unit])
     return w * r_value, w * r_exist
 
 
@@ -709,7 +716,7 @@ def measure_period_doubling(ev: Evaluation, target: Target) -> Measurement:
         return Measurement(_pick(pds, o.pick, target.value), True, detail=detail)
     if math.isnan(where):
         return Measurement(None, False, detail=detail, failure="no real negative multiplier")
-    return Measurement(where, False, max(0.0, 1.0 - modulus), MULTIPLIER_GAP_SCALE, detail,
+    return Measurement(where, False, max(0.0, 1.0 - modulus), "multiplier", detail,
                        failure="no period doubling in the range")
 
 
@@ -752,10 +759,10 @@ def measure_period_doubled_branch(ev: Evaluation, target: Target) -> Measurement
     if pds:
         # period-two branches but none stable: stand in with the doubling nearest
         near = _pick(pds, "nearest", at)
-        return Measurement(near, False, 1.0, 1.0, detail, failure="no stable period-two orbit")
+        return Measurement(near, False, 1.0, "flag", detail, failure="no stable period-two orbit")
     if math.isnan(where):
         return Measurement(None, False, detail=detail, failure="no real negative multiplier")
-    return Measurement(where, False, max(0.0, 1.0 - modulus), MULTIPLIER_GAP_SCALE, detail,
+    return Measurement(where, False, max(0.0, 1.0 - modulus), "multiplier", detail,
                        failure="no period doubling in the range")
 
 
@@ -775,7 +782,7 @@ def measure_threshold(ev: Evaluation, target: Target) -> Measurement:
             detail["nearest_minus_one"] = [where, modulus]
             if not math.isnan(where):
                 return Measurement(p2_start, False, max(0.0, 1.0 - modulus),
-                                   MULTIPLIER_GAP_SCALE, detail,
+                                   "multiplier", detail,
                                    failure="no period doubling at the start")
         return Measurement(None, False, detail=detail, failure=f"no {o.bifurcation} at the start")
     p1 = _pick(found, o.pick, target.value)
@@ -800,7 +807,7 @@ def measure_threshold(ev: Evaluation, target: Target) -> Measurement:
         # no turn between the start and to2: the bifurcation exists all the way
         return Measurement(value, True, detail=detail)
     if not turned:
-        return Measurement(value, False, 1.0, 1.0, detail,
+        return Measurement(value, False, 1.0, "flag", detail,
                            failure=f"the curve stopped before it turned: {curve['stopped']}")
     return Measurement(value, True, detail=detail)
 
@@ -906,7 +913,7 @@ def measure_onset_time(ev: Evaluation, target: Target) -> Measurement:
     if not found:
         sigma = detail["growth_per_s"]
         gap = -sigma if math.isfinite(sigma) else 1.0
-        return Measurement(onset, False, max(gap, 0.0) + 1e-12, GROWTH_GAP_SCALE, detail,
+        return Measurement(onset, False, max(gap, 0.0) + 1e-12, "growth", detail,
                            failure="the subharmonic does not grow")
     return Measurement(onset, True, detail=detail)
 
