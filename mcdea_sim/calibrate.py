@@ -552,6 +552,9 @@ def add_parser(sub) -> None:
     p.add_argument("--fit", action="store_true", help="fit the parameters to the targets")
     p.add_argument("--params", metavar="KEY[,KEY...]",
                    help="parameters to fit (default: those of the file with fit: true)")
+    p.add_argument("--bounds", action="append", metavar="KEY=LO:HI",
+                   help="replace a parameter's bounds from the file (to see what lies beyond "
+                        "its physical bounds)")
     p.add_argument("--starts", type=int, help="use the first N starting points of the file")
     p.add_argument("--start", action="append", metavar="KEY=V[,KEY=V...]",
                    help="a starting point instead of the file's (repeat for more)")
@@ -578,6 +581,29 @@ def _names(text: str | None, option: str, tfile: targets.TargetFile) -> list[str
         if n not in known:
             raise ConfigError(f"{option} {n}: no such target; allowed: {', '.join(known)}")
     return names
+
+
+def _with_bounds(tfile: targets.TargetFile, items: Sequence[str], keys: Sequence[str]
+                 ) -> targets.TargetFile:
+    """The file with ``KEY=LO:HI`` bounds replacing its own (KEY fitted)."""
+    params = {p.key: p for p in tfile.parameters}
+    for item in items:
+        key, sep, span = item.partition("=")
+        key = key.strip()
+        if not sep or key not in keys:
+            raise ConfigError(f"--bounds {item!r}: expected KEY=LO:HI with KEY one of the fitted "
+                              f"parameters ({', '.join(keys)})")
+        try:
+            low, high = (float(x) for x in span.split(":"))
+        except ValueError:
+            raise ConfigError(f"--bounds {item!r}: expected KEY=LO:HI (two numbers)") from None
+        if not 0.0 < low < high or not math.isfinite(high):
+            raise ConfigError(f"--bounds {item!r}: need 0 < LO < HI (the fit works in the "
+                              "logarithm of the parameter)")
+        params[key] = dataclasses.replace(params[key], low=low, high=high,
+                                          why=f"--bounds {low:g}:{high:g} (the file: "
+                                              f"{params[key].low:g}:{params[key].high:g})")
+    return dataclasses.replace(tfile, parameters=tuple(params.values()))
 
 
 def _start(text: str, keys: Sequence[str]) -> dict[str, float]:
@@ -650,6 +676,7 @@ def run(args) -> int:
                                   "starts at the file's starting points")
         if len(set(keys)) != len(keys):
             raise ConfigError(f"--params {args.params}: a parameter is named twice")
+        tfile = _with_bounds(tfile, args.bounds or [], keys)
         given = [_start(text, keys) for text in (args.start or [])]
         result = fit(tfile, keys, evaluator, args.starts, args.refine, args.max_evaluations,
                      progress=say, given=given)
