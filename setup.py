@@ -19,6 +19,8 @@ setup(
         (f"share/{PACKAGE}", ["package.xml"]),
         (f"share/{PACKAGE}/scenes", glob("scenes/*.yaml")),
         (f"share/{PACKAGE}/scenes/hard", glob("scenes/hard/*.yaml")),
+        (f"share/{PACKAGE}/scenes/published_g1.35", glob("scenes/published_g1.35/*.yaml")),
+        (f"share/{PACKAGE}/targets", glob("targets/*.yaml")),
         (f"share/{PACKAGE}/config", glob("config/*.yaml")),
     ],
     python_requires=">=3.10",

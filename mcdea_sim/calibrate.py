@@ -149,6 +149,7 @@ class Evaluator:
         self.reused = 0
         self._lock = threading.Lock()
         self._pool: concurrent.futures.ProcessPoolExecutor | None = None
+        self.closed = False
         if self.cache_path is not None and self.cache_path.exists():
             self._read_cache()
 
@@ -186,6 +187,8 @@ class Evaluator:
     def evaluate(self, points: Sequence[Mapping[str, float]]
                  ) -> list[dict[str, targets.Measurement]]:
         """Every target at every point (parameter key -> value)."""
+        if self.closed:
+            raise RuntimeError("the evaluator was closed (interrupted)")
         full = [{**self.fixed, **{k: float(v) for k, v in p.items()}} for p in points]
         keys = [_point_key(p) for p in full]
         missing = {}
@@ -206,9 +209,11 @@ class Evaluator:
                 self._store(key, values, evaluate_point(str(self.tfile.path), self.names, values))
         return [self.known[k] for k in keys]
 
-    def close(self) -> None:
+    def close(self, wait: bool = True) -> None:
+        """Stop the workers (``wait=False``: do not wait for the points in flight)."""
+        self.closed = True
         if self._pool is not None:
-            self._pool.shutdown(wait=True, cancel_futures=True)
+            self._pool.shutdown(wait=wait, cancel_futures=True)
             self._pool = None
 
 
@@ -373,8 +378,12 @@ def fit(tfile: targets.TargetFile, keys: Sequence[str], evaluator: Evaluator,
             f"{res.message})")
         return res.x
 
-    with concurrent.futures.ThreadPoolExecutor(max_workers=len(order)) as threads:
+    threads = concurrent.futures.ThreadPoolExecutor(max_workers=len(order))
+    try:
         optima = dict(zip(order, threads.map(refine_one, order)))
+    finally:
+        # interrupted: the refining threads stop at their next evaluation
+        threads.shutdown(wait=False, cancel_futures=True)
     candidates = [i for i in order if optima[i] is not None]
     if not candidates:
         raise ConfigError("the fit could not run from any start: "
@@ -630,7 +639,22 @@ def _positive(value: int | None, option: str, allow_zero: bool = False) -> None:
                           f"{0 if allow_zero else 1}")
 
 
+def _interrupt(signum, frame) -> None:
+    raise KeyboardInterrupt
+
+
 def run(args) -> int:
+    """The subcommand: a SIGTERM or Ctrl-C stops the workers and says where
+    the evaluated points are (exit 130)."""
+    import signal
+    previous = signal.signal(signal.SIGTERM, _interrupt)
+    try:
+        return _run(args)
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
+def _run(args) -> int:
     tfile = targets.load(args.targets)
     only = _names(args.only, "--only", tfile)
     skip = _names(args.skip, "--skip", tfile)
@@ -694,6 +718,12 @@ def run(args) -> int:
             write_json(args.out, report)
         print(json.dumps(_json_safe(report), indent=2) if args.json else fit_text(result, rows))
         return 0 if result.converged else 1
+    except KeyboardInterrupt:
+        evaluator.close(wait=False)
+        where = (f"; the {evaluator.computed} points evaluated are in {cache}: the same command "
+                 "again reuses them") if cache else ""
+        print(f"mcdea-sim calibrate: interrupted{where}", file=sys.stderr)
+        return 130
     finally:
         evaluator.close()
 

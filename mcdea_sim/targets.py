@@ -44,7 +44,6 @@ from __future__ import annotations
 import dataclasses
 import itertools
 import math
-import sys
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -242,13 +241,9 @@ class TargetFile:
 
 
 def targets_dir() -> Path:
-    """Directory of the shipped target files (source tree or installed share dir)."""
-    here = Path(__file__).resolve().parent
-    candidates = [here.parent / "targets", Path(sys.prefix) / "share" / "mcdea_ros" / "targets"]
-    for path in candidates:
-        if path.is_dir():
-            return path
-    return candidates[0]
+    """Directory of the shipped target files: beside the shipped scenes
+    (source tree or installed share dir)."""
+    return scenes.scenes_dir().parent / "targets"
 
 
 def resolve(name_or_path: str | Path) -> Path:

@@ -21,7 +21,7 @@ pytestmark = pytest.mark.ros
 REPO = Path(__file__).resolve().parents[1]
 VENV_BIN = Path(sys.executable).parent
 PACKAGE_ITEMS = ("package.xml", "setup.py", "setup.cfg", "resource", "mcdea_sim", "mcdea_ros",
-                 "scenes", "config")
+                 "scenes", "config", "targets")
 EXECUTABLES = ("mcdea_sim_node", "mcdea_drive_node", "mcdea_amplitude_controller")
 
 
@@ -58,6 +58,9 @@ def test_layout(built):
     assert (share / "package.xml").read_text() == (REPO / "package.xml").read_text()
     shipped = {p.name for p in (REPO / "scenes").glob("*.yaml")}
     assert shipped and shipped <= {p.name for p in (share / "scenes").glob("*.yaml")}
+    for sub in ("scenes/hard", "scenes/published_g1.35", "targets"):
+        files = {p.name for p in (REPO / sub).glob("*.yaml")}
+        assert files and files <= {p.name for p in (share / sub).glob("*.yaml")}
     configs = {p.name for p in (REPO / "config").glob("*.yaml")}
     assert {f"{name}.yaml" for name in EXECUTABLES} <= configs
     assert configs <= {p.name for p in (share / "config").glob("*.yaml")}
