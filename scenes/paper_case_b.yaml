@@ -3,8 +3,9 @@ description: >-
   Paper case (b): membrane I at a fixed mean square voltage Ea = dc^2 + ac^2/2
   (that of case a, sqrt(Ea) = 2131 V) with AC/DC ratio 0.5; vary the ratio from
   0 to 1 with --set drive.I.ratio=...
-device: {}
-effects: {gent: {}, viscosity: {}, maxwell: {}, magnets: {}}
+# g, m and eta calibrated as in paper_case_a (docs/calibration.md)
+device: {gap: 1.11e-3, mass: 1.41e-3}
+effects: {gent: {}, viscosity: {eta: 420.0}, maxwell: {}, magnets: {}}
 drive:
   I: {kind: fixed_power, rms: 2131.1, ratio: 0.5, freq: 63.0}
   II: {kind: constant, value: 0.0}

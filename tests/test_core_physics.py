@@ -28,9 +28,16 @@ def case_a():
     return scenes.load("paper_case_a")
 
 
+def _scene_values(scene) -> dict:
+    """The published parameters with the scene's calibrated mass and viscosity."""
+    eta = next(e.params.eta for e in scene.effects if e.name == "viscosity")
+    return {**PUBLISHED, "m": scene.device.mass, "eta": eta}
+
+
 def test_rhs_matches_reference_equations(case_a):
     model = case_a.model()
     gap = case_a.device.gap
+    values = _scene_values(case_a)
     rng = np.random.default_rng(1)
     for _ in range(50):
         y = np.array([rng.uniform(0.5e-3, 4e-3), rng.uniform(-4e-3, -0.5e-3),
@@ -39,7 +46,7 @@ def test_rhs_matches_reference_equations(case_a):
         u = model.make_inputs([Constant(value=phi[0]), Constant(value=phi[1])])
         dy, status = model.derivative(0.0, y, u)
         assert status == 0
-        np.testing.assert_allclose(dy, accelerations(y, phi, PUBLISHED, gap), rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(dy, accelerations(y, phi, values, gap), rtol=1e-12, atol=1e-12)
 
 
 def test_symmetric_rest_state_matches_independent_root(case_a):
