@@ -809,8 +809,11 @@ def measure_threshold(ev: Evaluation, target: Target) -> Measurement:
 
 def command_branch(target: Target, values: Mapping[str, float]) -> str:
     o = target.measure
+    step = min(orbits.DS_START, o.max_step)
     text = (f"mcdea-sim orbits {target.scene} --param {o.param} --from {o.start:g} "
-            f"--to {o.end:g} --max-step {o.max_step:g}")
+            f"--to {o.end:g} --step {step:g} --max-step {o.max_step:g}")
+    if o.settle != 4.0:
+        text += f" --settle {o.settle:g}"
     if target.kind in ("fold", "period_doubling", "threshold"):
         text += " --no-switch"
     if target.kind == "threshold":
@@ -935,7 +938,8 @@ def command_onset(target: Target, values: Mapping[str, float]) -> str:
     o: OnsetOptions = target.measure
     return (f"mcdea-sim run {target.scene} --duration {o.duration:g} --out onset.npz"
             + _set_args({**target.overrides, **values})
-            + f"  # then the amplitude at half the drive frequency of {o.coordinate}")
+            + f" (then the amplitude of {o.coordinate} at half the drive frequency in windows "
+              f"of {o.window_periods} periods)")
 
 
 @dataclasses.dataclass(frozen=True)

@@ -108,7 +108,10 @@ def test_steady_point_is_the_scene_run_alone():
                 (f_resp, harmonic, mode)
             assert got["drive_hz"][i, j] == 63.0
             assert got["finite"][i, j] and got["guard_events"][i, j] == 0
-            assert got["period"][i, j, 0] >= 1
+            # 0.5 s after 0.3 s of settling: the lightly damped start transient
+            # may not have died out yet (more than 8 clusters: stored as 0)
+            clusters = analysis.period_multiple(t, d_i, samples.column("v_I")[keep], 63.0)
+            assert got["period"][i, j, 0] == (clusters if clusters <= 8 else 0)
 
 
 def test_sweep_point_is_the_sweep_command():

@@ -178,7 +178,7 @@ def test_bad_input_one_line_exit_2_nothing_written(tmp_path, capsys):
         "does not enable the effect": ["fit", str(good), "--scene", "paper_case_a", "--params",
                                "effects.contact.stiffness"],
         "exclude the start": ["fit", str(good), "--scene", "paper_case_a", "--params", "device.gap",
-                              "--bounds", "device.gap=1e-3:1.3e-3"],
+                              "--bounds", "device.gap=1.2e-3:1.3e-3"],
         "allows device.prestretch only within": [
             "fit", str(good), "--scene", "paper_case_a", "--params", "device.prestretch",
             "--bounds", "device.prestretch=0.5:2"],
@@ -206,7 +206,7 @@ def test_default_bounds_stay_inside_what_the_scene_allows():
     start = [fit.parameter_value(scene, k) for k in keys]
     lo, hi = fit.parse_bounds(None, keys, start, [fit.parameter_range(scene, k) for k in keys])
     assert lo[0] == 1.0 and hi[0] == pytest.approx(3.6)        # prestretch >= 1
-    assert lo[1] == pytest.approx(0.45e-3) and hi[1] == pytest.approx(4.05e-3)
+    assert lo[1] == pytest.approx(start[1] / 3) and hi[1] == pytest.approx(3 * start[1])
 
 
 def test_a_fit_that_does_not_converge_is_an_error(tmp_path):

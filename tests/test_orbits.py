@@ -259,7 +259,9 @@ def test_cli_json_plot_and_rerun(tmp_path, capsys):
     for point in branch["points"]:
         assert set(point) >= {"param", "amplitude_m", "stable", "multipliers"}
         assert len(point["amplitude_m"]) == 2 and len(point["multipliers"]) == 4
-        assert point["stable"] == (max(math.hypot(*m) for m in point["multipliers"]) < 1.0)
+        # a located fold has a multiplier at 1 within the margin: not stable
+        assert point["stable"] == (max(math.hypot(*m) for m in point["multipliers"])
+                                   < 1.0 - orbits.STABILITY_MARGIN)
     kinds = [b["kind"] for b in report["bifurcations"]]
     assert kinds.count("fold") == 2
     for bif in report["bifurcations"]:
@@ -431,7 +433,7 @@ def test_test_functions_tell_the_kinds_apart(before, after, tangent_after, kinds
 
 
 def test_follow_in_the_command_line_and_a_bad_second_parameter(capsys):
-    code = cli.main(["orbits", "paper_case_b", "--set", "drive.I.ratio=1", "--from", "80", "--to", "87",
+    code = cli.main(["orbits", "paper_case_b", "--set", "drive.I.ratio=1", "--from", "80", "--to", "90",
                      "--no-switch", "--follow", "fold", "--param2", "drive.I.ratio", "--to2", "0.9",
                      "--json"])
     assert code == 0

@@ -247,8 +247,9 @@ def test_sweep_recording_labels_the_peaks_of_the_json(tmp_path):
             # a label names the peak's frequency, harmonic and mode
             text = next(x for x in texts if f"{direction} {peak['drive_hz']:.2f} Hz" in x)
             assert peak["mode"] in text and {"super": "superharmonic", "primary": "primary"}[peak["harmonic"]] in text
-            # the marker sits on the plotted curve: largest amplitude within 2 Hz
-            near = np.abs(curve[:, 0] - peak["drive_hz"]) < 2.0
+            # the marker sits on the plotted curve: largest amplitude within 0.75 Hz
+            # (the backward sweep rings after its jump: secondary peaks 1.4 Hz apart)
+            near = np.abs(curve[:, 0] - peak["drive_hz"]) < 0.75
             assert curve[near, 1].max() == pytest.approx(peak["amplitude_m"] * 1e3, rel=0.15)
     # every label above its peak, inside the plot's y range
     from mcdea_sim.viz import plot2d
