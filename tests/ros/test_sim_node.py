@@ -51,11 +51,20 @@ def wait_readings(probe, nodes, readings, n=1, timeout=FIRST_READING_TIMEOUT):
     probe.spin_until(lambda: len(readings) >= n, timeout, f"{n} readings", nodes)
 
 
+#: drive frequency of the real-time case (a) test, Hz (its docstring says why)
+DRIVE_HZ = 61.5
+
+
 @REALTIME_RERUNS
 def test_rest_then_paper_case_a_drive(nodes, probe):
     """No command: the rest position; then the drive node's case (a) drive
-    (1.74 kV + 1.74 kV cos(2 pi 63 t) on membrane I) gives a large in-phase
-    63 Hz oscillation on both lasers. Both nodes exit cleanly on SIGINT."""
+    (1.74 kV + 1.74 kV cos(2 pi 61.5 t) on membrane I) gives a large in-phase
+    61.5 Hz oscillation on both lasers. Both nodes exit cleanly on SIGINT.
+    (The scene's own 63 Hz sits on the in-phase primary peak's fold, 63.000 to
+    63.007 Hz with the calibrated device, where the response falls from 2.8
+    to 1.7 mm within 0.2 Hz: a drive delivered with gaps by another process
+    could not match the offline run there. On its rising flank at 61.5 Hz
+    the amplitude changes 4 % per 0.1 Hz.)"""
     laser_I, laser_II = probe.ranges("laser_I/range"), probe.ranges("laser_II/range")
     sim = nodes.start("mcdea_sim_node")
     wait_readings(probe, nodes, laser_I)
@@ -75,7 +84,7 @@ def test_rest_then_paper_case_a_drive(nodes, probe):
     np.testing.assert_allclose(d_from_range_II(r2), d_rest[1], atol=2e-8)
 
     n_rest = len(laser_I)
-    drive = nodes.start("mcdea_drive_node")
+    drive = nodes.start("mcdea_drive_node", {"overrides": [f"drive.I.freq={DRIVE_HZ}"]})
     # the drive has started once readings leave the rest position
     moving = lambda: np.any(np.abs(d_from_range_I(laser_I.arrays()[1][n_rest:]) - d_rest[0]) > 1e-5)
     probe.spin_until(moving, FIRST_READING_TIMEOUT, "the drive to move magnet I", nodes)
@@ -100,6 +109,7 @@ def test_rest_then_paper_case_a_drive(nodes, probe):
 
     # offline reference: the same scene (scene drive, continuous signal), tight tolerance
     ref_scene = scenes.load("paper_case_a", overrides={
+        "drive.I.freq": DRIVE_HZ,
         "integrator.method": "dopri5", "integrator.rtol": 1e-10, "integrator.atol": 1e-13})
     ref = ref_scene.simulator(sample_period=1e-3).run(2.0)
     late = ref.t >= 1.0
@@ -119,7 +129,7 @@ def test_rest_then_paper_case_a_drive(nodes, probe):
     ref_corr = np.corrcoef(ref.column("d_I")[late], ref.column("d_II")[late])[0, 1]
     assert ref_corr > 0.8
     assert corr > 0.8
-    assert dominant_frequency(t, d1) == pytest.approx(63.0, abs=2.0)
+    assert dominant_frequency(t, d1) == pytest.approx(DRIVE_HZ, abs=2.0)
 
     assert nodes.stop(drive) == 0, nodes.logs()
     assert nodes.stop(sim) == 0, nodes.logs()
