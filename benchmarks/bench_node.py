@@ -9,9 +9,17 @@ process (another DDS participant):
   command-to-reading latency (wall time from publishing a 0 <-> 3 kV step to
   receiving the first reading that moved);
 - free run as fast as possible at 1 kHz output: real-time factor from
-  /clock over wall time, with and without a subscriber on the lasers, and
-  as baseline the core alone (``Simulator.advance`` in this process, same
+  /clock over wall time and the node's CPU time per simulated second (from
+  /proc: what each reading costs, less dependent on the machine's load
+  than the factor), with and without a subscriber on the lasers, and as
+  baseline the core alone (``Simulator.advance`` in this process, same
   scene and step, no ROS) measured in the same run.
+
+Both for each reading QoS: the node's default (reliable, system default
+depth, REP 2003) read by a best-effort subscriber (sensor data QoS, as a
+driver's consumers subscribe) and by a reliable one (depth 10, a plain
+``create_subscription(Range, topic, cb, 10)``), and the node's
+``reading_reliability:=best_effort`` (depth 100) read best effort.
 
 Each number is the median of ``--runs`` runs. Usage::
 
@@ -29,7 +37,7 @@ import sys
 import time
 
 import numpy as np
-from node_session import Session
+from node_session import RELIABLE_SUB_QOS, SUB_QOS, Session
 from std_msgs.msg import Float64
 
 MS = 1_000_000
@@ -62,12 +70,24 @@ def sleep_loop_baseline(duration: float) -> float:
     return float(out.stdout)
 
 
-def realtime_run(duration: float) -> dict:
-    s = Session({"clock_mode": "realtime", "command_timeout": 0.0, "diagnostics_period": 0.5})
+#: (label, node parameters, subscriber QoS) of the rows
+RELIABLE_NODE = {}
+BEST_EFFORT_NODE = {"reading_reliability": "best_effort", "reading_depth": 100}
+SETTINGS = [
+    ("reliable node (default), best-effort subscriber", RELIABLE_NODE, SUB_QOS),
+    ("reliable node (default), reliable subscriber (depth 10)", RELIABLE_NODE, RELIABLE_SUB_QOS),
+    ("best-effort node (depth 100), best-effort subscriber", BEST_EFFORT_NODE, SUB_QOS),
+]
+
+
+def realtime_run(duration: float, node_params: dict, sub_qos) -> dict:
+    s = Session({"clock_mode": "realtime", "command_timeout": 0.0, "diagnostics_period": 0.5,
+                 **node_params}, sub_qos=sub_qos)
     try:
         s.spin_until(lambda: s.readings[0] and s.readings[1] and s.diag, 120.0)
         s.spin_for(1.0)
         diag0 = dict(s.diag)
+        cpu0, wall0 = cpu_seconds(s.proc.pid), time.monotonic()
         start = [len(r) for r in s.readings]
         latencies = []
         volts = 0.0
@@ -87,6 +107,7 @@ def realtime_run(duration: float) -> dict:
             latencies.append(first[2] - sent)
         s.spin_for(0.6)
         diag1 = dict(s.diag)
+        cpu_share = (cpu_seconds(s.proc.pid) - cpu0) / (time.monotonic() - wall0)
         delivered = []
         for side in (0, 1):
             stamps = np.unique([r[0] for r in s.readings[side][start[side]:]])
@@ -94,7 +115,7 @@ def realtime_run(duration: float) -> dict:
             delivered.append(len(stamps) / due)
         ticks = int(diag1["ticks"]) - int(diag0["ticks"])
         late = int(diag1["late_ticks"]) - int(diag0["late_ticks"])
-        return {"delivered": min(delivered), "late_fraction": late / ticks,
+        return {"delivered": min(delivered), "late_fraction": late / ticks, "cpu": cpu_share,
                 "latency_median_ms": 1e3 * statistics.median(latencies),
                 "latency_max_ms": 1e3 * max(latencies), "slips": int(diag1["slips"]),
                 "ticks": ticks}
@@ -102,15 +123,29 @@ def realtime_run(duration: float) -> dict:
         s.close()
 
 
-def free_run(duration: float, subscribe: bool) -> float:
-    s = Session({"clock_mode": "free_run"}, subscribe_lasers=subscribe)
+def cpu_seconds(pid: int) -> float:
+    """User + system CPU time of a process so far, s."""
+    with open(f"/proc/{pid}/stat") as f:
+        fields = f.read().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def free_run(duration: float, subscribe: bool, node_params: dict, sub_qos=SUB_QOS) -> dict:
+    """Real-time factor from /clock, and the node's CPU time per simulated
+    second (1000 readings on each laser): less sensitive to the machine's
+    load than the factor, which is what CPU the node gets."""
+    s = Session({"clock_mode": "free_run", **node_params}, subscribe_lasers=subscribe,
+                sub_qos=sub_qos)
     try:
         s.spin_until(lambda: len(s.clock) > 10, 120.0)
         s.spin_for(0.5)
         c0, w0 = s.clock[-1]
+        cpu0 = cpu_seconds(s.proc.pid)
         s.spin_for(duration)
         c1, w1 = s.clock[-1]
-        return (c1 - c0) * 1e-9 / (w1 - w0)
+        cpu1 = cpu_seconds(s.proc.pid)
+        simulated = (c1 - c0) * 1e-9
+        return {"rtf": simulated / (w1 - w0), "cpu_ms_per_s": 1e3 * (cpu1 - cpu0) / simulated}
     finally:
         s.close()
 
@@ -132,37 +167,55 @@ def main() -> None:
     parser.add_argument("--runs", type=int, default=3)
     parser.add_argument("--duration", type=float, default=10.0, help="s per realtime run")
     args = parser.parse_args()
-    rt, sleep_late = [], []
-    for _ in range(args.runs):
-        sleep_late.append(sleep_loop_baseline(5.0))
-        rt.append(realtime_run(args.duration))
-    fr_sub, fr, base = [], [], []
+    loads = [os.getloadavg()[0]]
+    rt = {label: [] for label, _, _ in SETTINGS}
+    sleep_late = []
     for _ in range(args.runs):    # interleaved: the machine's load changes by the minute
+        sleep_late.append(sleep_loop_baseline(5.0))
+        for label, params, qos in SETTINGS:
+            rt[label].append(realtime_run(args.duration, params, qos))
+    loads.append(os.getloadavg()[0])
+    free_rows = [("reliable node (default), no subscriber", RELIABLE_NODE, False, SUB_QOS),
+                 ("reliable node, depth 100, no subscriber", {"reading_depth": 100}, False,
+                  SUB_QOS),
+                 ("best-effort node (depth 100), no subscriber", BEST_EFFORT_NODE, False, SUB_QOS),
+                 *((label, params, True, qos) for label, params, qos in SETTINGS)]
+    fr = {label: [] for label, *_ in free_rows}
+    base = []
+    for _ in range(args.runs):
         base.append(core_baseline(2.0))
-        fr.append(free_run(4.0, False))
-        fr_sub.append(free_run(4.0, True))
+        for label, params, subscribe, qos in free_rows:
+            fr[label].append(free_run(4.0, subscribe, params, qos))
+    loads.append(os.getloadavg()[0])
 
-    def med(key):
-        return statistics.median(r[key] for r in rt)
-
-    def each(key):
-        return ", ".join(f"{r[key]:.5f}" for r in rt)
     print(f"runs: {args.runs}, realtime window {args.duration:g} s each; load average "
-          f"{os.getloadavg()[0]:.2f} on {os.cpu_count()} cores")
-    print("realtime, 2 lasers at 1 kHz, subscriber in another process:")
-    print(f"  delivered fraction      {med('delivered'):.5f}   (loss {100 * (1 - med('delivered')):.3f} %; "
-          f"runs: {each('delivered')})")
-    print(f"  late-tick fraction      {med('late_fraction'):.5f}   (runs: "
-          f"{each('late_fraction')}; slips: {[r['slips'] for r in rt]})")
-    print(f"  baseline: bare 1 kHz sleep loop, late fraction {statistics.median(sleep_late):.5f} "
-          f"(runs: {', '.join(f'{x:.5f}' for x in sleep_late)})")
-    print(f"  command->reading        median {med('latency_median_ms'):.2f} ms, worst "
-          f"{max(r['latency_max_ms'] for r in rt):.2f} ms (0 <-> {STEP_VOLTS:g} V steps)")
-    print("free run, 1 kHz output:")
-    print(f"  real-time factor        {statistics.median(fr):.1f}x without subscribers, "
-          f"{statistics.median(fr_sub):.1f}x with a subscriber on both lasers")
-    print(f"  baseline: core alone    {statistics.median(base):.1f}x (node/core = "
-          f"{statistics.median(fr) / statistics.median(base):.3f})")
+          f"{', '.join(f'{x:.2f}' for x in loads)} (start, middle, end) on {os.cpu_count()} cores")
+    print("realtime, 2 lasers at 1 kHz, subscriber in another process (medians; runs in brackets):")
+    print(f"  {'reading QoS':56s} {'delivered':>10s} {'late ticks':>11s} {'node CPU':>9s} "
+          f"{'cmd->reading':>13s} {'worst':>8s} slips")
+    for label, runs in rt.items():
+        def med(key, runs=runs):
+            return statistics.median(r[key] for r in runs)
+        print(f"  {label:56s} {100 * med('delivered'):9.3f}% {100 * med('late_fraction'):10.2f}% "
+              f"{100 * med('cpu'):8.1f}% {med('latency_median_ms'):10.2f} ms "
+              f"{max(r['latency_max_ms'] for r in runs):5.1f} ms {[r['slips'] for r in runs]}")
+        delivered = ", ".join(f"{100 * r['delivered']:.3f}" for r in runs)
+        late = ", ".join(f"{100 * r['late_fraction']:.2f}" for r in runs)
+        print(f"  {'':56s} [delivered {delivered}; late {late}]")
+    print(f"  baseline: bare 1 kHz sleep loop, late fraction "
+          f"{100 * statistics.median(sleep_late):.2f}% "
+          f"(runs: {', '.join(f'{100 * x:.2f}' for x in sleep_late)})")
+    print("free run, 1 kHz output, real-time factor (medians; runs in brackets):")
+    core = statistics.median(base)
+    print(f"  {'':56s} {'factor':>8s}  {'node CPU per simulated s':>26s}")
+    for label, runs in fr.items():
+        rtf = statistics.median(r["rtf"] for r in runs)
+        cpu = statistics.median(r["cpu_ms_per_s"] for r in runs)
+        each = ", ".join(f"{r['rtf']:.1f}x {r['cpu_ms_per_s']:.0f} ms" for r in runs)
+        print(f"  {label:56s} {rtf:7.1f}x  {cpu:10.1f} ms (2000 readings)  [{each}]")
+    print(f"  baseline: core alone {core:.1f}x, {1e3 / core:.1f} ms CPU per simulated s "
+          f"(reliable node, no subscriber / core = "
+          f"{statistics.median(r['rtf'] for r in fr[free_rows[0][0]]) / core:.3f})")
 
 
 if __name__ == "__main__":

@@ -36,7 +36,6 @@ import hashlib
 import json
 import math
 import multiprocessing
-import os
 import sys
 import threading
 import time
@@ -46,7 +45,8 @@ from typing import Any
 
 import numpy as np
 
-from . import scenes, targets
+from . import checks, scenes, status, targets
+from .outputs import Output
 from .params import ConfigError
 
 #: step of the forward-difference Jacobian in the logarithm of a parameter
@@ -59,6 +59,8 @@ MAX_EVALUATIONS = 30
 REFINE = 2
 #: worker processes (0: this process)
 DEFAULT_WORKERS = 2
+#: a fitted value within this (in the logarithm) of a bound is at the bound
+AT_BOUND = 1e-3
 #: modules and subpackages no measurement runs (not in the cache's
 #: fingerprint: the residuals and the report are computed afresh)
 UNRELATED_CODE = ("calibrate.py", "cli.py", "campaign.py", "fit.py", "orbits_view.py", "viz",
@@ -508,7 +510,7 @@ def fit_text(result: CalibrationResult, rows: Sequence[dict]) -> str:
                  f"{'bounds':>22s}")
     for k, lo, hi in zip(result.keys, result.lower, result.upper):
         at_bound = " (at a bound)" if min(abs(math.log(result.best[k] / lo)),
-                                          abs(math.log(result.best[k] / hi))) < 1e-3 else ""
+                                          abs(math.log(result.best[k] / hi))) < AT_BOUND else ""
         lines.append(f"{k:24s} {result.best[k]:12.5g} {a['stderr'][k]:10.3g} "
                      f"{a['stderr_scaled'][k]:10.3g} {lo:10.4g}:{hi:<10.4g}{at_bound}")
     if len(result.keys) > 1:
@@ -535,12 +537,27 @@ def fit_text(result: CalibrationResult, rows: Sequence[dict]) -> str:
     return "\n".join(lines)
 
 
-def write_json(path: str | Path, report: dict) -> None:
-    """Write ``report`` to ``path`` whole or not at all."""
-    path = Path(path)
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(json.dumps(_json_safe(report), indent=2) + "\n", encoding="utf-8")
-    os.replace(tmp, path)
+def _write(out: Output | None, report: dict) -> None:
+    """The report as strict JSON, written whole or not at all."""
+    if out is None:
+        return
+    with out.writing() as tmp:
+        tmp.write_text(status.dumps(report) + "\n", encoding="utf-8")
+
+
+def fit_status(result: CalibrationResult) -> status.Status:
+    """The problems of a calibration fit: not converged, a parameter at a bound."""
+    found = status.Status("calibrate")
+    if not result.converged:
+        found.add("not_converged", f"the fit did not converge: {result.message} (raise "
+                  "--max-evaluations, or start from the best point with --start)")
+    for key, lo, hi in zip(result.keys, result.lower, result.upper):
+        value = result.best[key]
+        if min(abs(math.log(value / lo)), abs(math.log(value / hi))) < AT_BOUND:
+            side = "lower" if abs(math.log(value / lo)) < AT_BOUND else "upper"
+            found.add("at_bound", f"{key} ended at its {side} bound {lo if side == 'lower' else hi:g}: "
+                      "the best value may lie beyond the physical bounds (--bounds to see)")
+    return found
 
 
 # ---- command line --------------------------------------------------------------------
@@ -551,7 +568,8 @@ def add_parser(sub) -> None:
         description="Measure every target of a target file (default: the paper's) at the "
                     "scenes' values and print each residual; with --fit, fit the file's "
                     "parameters within their physical bounds from its starting points. Exit "
-                    "0 when done, 1 when the fit did not converge, 2 for bad input.")
+                    "0 when done, 3 when the fit did not converge or ended at a bound, 2 for "
+                    "bad input, 130 when interrupted.")
     p.add_argument("targets", nargs="?", default="paper",
                    help="shipped target file name (paper) or a path to one")
     p.add_argument("--set", action="append", metavar="KEY=VALUE",
@@ -564,20 +582,26 @@ def add_parser(sub) -> None:
     p.add_argument("--bounds", action="append", metavar="KEY=LO:HI",
                    help="replace a parameter's bounds from the file (to see what lies beyond "
                         "its physical bounds)")
-    p.add_argument("--starts", type=int, help="use the first N starting points of the file")
+    p.add_argument("--starts", type=checks.whole("--starts", "starting points used", 1, 1000),
+                   help="use the first N starting points of the file")
     p.add_argument("--start", action="append", metavar="KEY=V[,KEY=V...]",
                    help="a starting point instead of the file's (repeat for more)")
-    p.add_argument("--refine", type=int, default=REFINE,
+    p.add_argument("--refine", type=checks.whole("--refine", "starts refined", 1, 1000),
+                   default=REFINE,
                    help=f"starts refined by least squares after screening (default {REFINE})")
-    p.add_argument("--max-evaluations", type=int, default=MAX_EVALUATIONS,
+    p.add_argument("--max-evaluations",
+                   type=checks.whole("--max-evaluations", "evaluations per start", 1, 100000),
+                   default=MAX_EVALUATIONS,
                    help=f"evaluations per refined start (default {MAX_EVALUATIONS})")
-    p.add_argument("--workers", type=int, default=DEFAULT_WORKERS,
+    p.add_argument("--workers", type=checks.whole("--workers", "worker processes", 0, 256),
+                   default=DEFAULT_WORKERS,
                    help=f"worker processes (default {DEFAULT_WORKERS}; 0: this process)")
     p.add_argument("--cache", metavar="FILE.jsonl",
                    help="evaluated points are appended here and reused (default with --out: "
                         "OUT.evaluations.jsonl)")
     p.add_argument("--out", metavar="RESULT.json", help="write the JSON report here")
-    p.add_argument("--json", action="store_true", help="print the JSON report")
+    p.add_argument("--force", action="store_true", help="replace an existing --out")
+    p.add_argument("--json", action="store_true", help="print the JSON report (strict JSON)")
     p.set_defaults(func=run)
 
 
@@ -631,14 +655,6 @@ def _start(text: str, keys: Sequence[str]) -> dict[str, float]:
     return point
 
 
-def _positive(value: int | None, option: str, allow_zero: bool = False) -> None:
-    if value is None:
-        return
-    if value < 0 or (value == 0 and not allow_zero):
-        raise ConfigError(f"{option} = {value}: allowed values are integers >= "
-                          f"{0 if allow_zero else 1}")
-
-
 def _interrupt(signum, frame) -> None:
     raise KeyboardInterrupt
 
@@ -668,10 +684,7 @@ def _run(args) -> int:
     fixed = dict(scenes.parse_override(item) for item in (args.set or []))
     for t in tfile.targets:
         scenes.load(t.scene, {**t.overrides, **fixed})      # a bad --set: one line, exit 2
-    for option, value, zero in (("--starts", args.starts, False), ("--refine", args.refine, False),
-                                ("--max-evaluations", args.max_evaluations, False),
-                                ("--workers", args.workers, True)):
-        _positive(value, option, zero)
+    out = Output("--out", args.out, (".json",), args.force) if args.out else None
     cache = args.cache or (f"{args.out}.evaluations.jsonl" if args.out else None)
     say = (lambda text: print(text, file=sys.stderr, flush=True)) if not args.json else None
     evaluator = Evaluator(tfile, fixed, args.workers if args.fit else 0, cache)
@@ -679,11 +692,11 @@ def _run(args) -> int:
         if not args.fit:
             found = evaluator.evaluate([{}])[0]
             rows = target_rows(tfile, found, fixed)
-            report = {"targets": str(tfile.path), "values": fixed, "rows": rows}
-            if args.out:
-                write_json(args.out, report)
-            print(json.dumps(_json_safe(report), indent=2) if args.json else table_text(rows))
-            return 0
+            report = {"targets": str(tfile.path), "values": fixed, "rows": rows,
+                      "status": status.Status("calibrate").as_dict()}
+            _write(out, report)
+            print(status.dumps(report) if args.json else table_text(rows))
+            return status.EXIT_OK
         known = {p.key: p for p in tfile.parameters}
         if args.params:
             keys = [k.strip() for k in args.params.split(",") if k.strip()]
@@ -705,6 +718,7 @@ def _run(args) -> int:
         result = fit(tfile, keys, evaluator, args.starts, args.refine, args.max_evaluations,
                      progress=say, given=given)
         rows = target_rows(tfile, result.found, {**fixed, **result.best})
+        found = fit_status(result)
         report = {"targets": str(tfile.path), "fixed": fixed, "parameters": keys,
                   "bounds": {k: [float(lo), float(hi)] for k, lo, hi in
                              zip(keys, result.lower, result.upper)},
@@ -713,20 +727,19 @@ def _run(args) -> int:
                   "points_computed": evaluator.computed, "points_reused": evaluator.reused,
                   "wall_s": result.wall_s,
                   "starts": [dataclasses.asdict(s) for s in result.starts],
-                  **result.analysis, "rows": rows}
-        if args.out:
-            write_json(args.out, report)
-        print(json.dumps(_json_safe(report), indent=2) if args.json else fit_text(result, rows))
-        return 0 if result.converged else 1
+                  **result.analysis, "rows": rows, "status": found.as_dict()}
+        _write(out, report)
+        print(status.dumps(report) if args.json else fit_text(result, rows))
+        return found.warn()
     except KeyboardInterrupt:
         evaluator.close(wait=False)
         where = (f"; the {evaluator.computed} points evaluated are in {cache}: the same command "
                  "again reuses them") if cache else ""
         print(f"mcdea-sim calibrate: interrupted{where}", file=sys.stderr)
-        return 130
+        return status.EXIT_INTERRUPTED
     finally:
         evaluator.close()
 
 
 __all__ = ["CalibrationResult", "Evaluator", "add_parser", "analyse", "evaluate_point", "fit",
-           "residual_vector", "run", "target_rows"]
+           "fit_status", "residual_vector", "run", "target_rows"]

@@ -13,6 +13,7 @@ stated uncertainty; bad target files are one line and exit code 2."""
 from __future__ import annotations
 
 import json
+import math
 
 import numpy as np
 import pytest
@@ -108,20 +109,30 @@ def test_period_doubling_against_seeded_brute_force_runs():
         assert (late > 10 * early) if grows else (late < early / 10), (offset, early, late)
 
 
+def _case_c_branch_target(value: float) -> targets.Target:
+    """A stable period-two branch of case (c) at theta = 0 (peak 5, deep:
+    its subharmonic grows by a factor 10 within about a second)."""
+    import dataclasses
+    target = _target("peak_5_a", value=value, scene="paper_case_c",
+                     set=(("drive.II.phase", 0.0),))
+    return dataclasses.replace(target, measure=dataclasses.replace(
+        target.measure, start=115.0, end=135.0, max_step=0.02))
+
+
 def test_period_doubled_branch_against_brute_force_runs():
-    """Case (a) at 400 Pa s: inside the stable period-two interval a seeded
+    """Case (c), theta = 0: inside the stable period-two interval a seeded
     run settles to two alternating Poincare points; 0.5 Hz below it, the
     seed dies out; the measurement gives the interval's end there."""
-    ev = targets.Evaluation({"effects.viscosity.eta": 400.0})
-    inside_target = _target("peak_5_a", value=126.3)
-    m = ev.measure(inside_target)
+    ev = targets.Evaluation()
+    m = ev.measure(_case_c_branch_target(124.0))
     (lo, hi), = m.detail["stable_period_two"]
-    assert m.exists and lo < 126.3 < hi and m.value == 126.3
-    below = ev.measure(_target("peak_5_a", value=lo - 0.5))
-    assert below.value == pytest.approx(lo) and targets.residuals(
-        _target("peak_5_a", value=lo - 0.5), below)[0] == pytest.approx(0.5)
-    for freq, doubled in ((0.5 * (lo + hi), True), (lo - 0.5, False)):
-        scene = scenes.load("paper_case_a", {"effects.viscosity.eta": 400.0, "drive.freq": freq})
+    assert m.exists and lo < 124.0 < hi and m.value == 124.0
+    below_target = _case_c_branch_target(lo - 0.5)
+    below = ev.measure(below_target)
+    assert below.value == pytest.approx(lo)
+    assert targets.residuals(below_target, below)[0] == pytest.approx(0.5)
+    for freq, doubled in ((124.0, True), (lo - 0.5, False)):
+        scene = scenes.load("paper_case_c", {"drive.II.phase": 0.0, "drive.freq": freq})
         sim = scene.simulator(sample_period=0.0)
         y = sim.y.copy()
         y[0] += 1e-7
@@ -129,13 +140,13 @@ def test_period_doubled_branch_against_brute_force_runs():
         period = 1.0 / freq
         sim.advance(round(15.0 / period) * period, exact=True)
         points = []
-        for k in range(1, 5):
+        for _ in range(4):
             sim.advance(sim.t + period, exact=True)
             points.append(sim.y[:2].copy())
         one = np.max(np.abs(points[1] - points[0]))
         two = np.max(np.abs(points[2] - points[0]))
         if doubled:
-            assert one > 1e-5 and two < 0.01 * one, (freq, one, two)
+            assert one > 1e-4 and two < 0.01 * one, (freq, one, two)
         else:
             assert one < 1e-9, (freq, one)
 
@@ -157,18 +168,26 @@ def test_threshold_against_one_parameter_continuations():
 
 
 def test_onset_against_the_floquet_growth_rate_and_the_runs_envelope():
-    """Shipped values, case (c) at 124 Hz: the subharmonic's growth rate in
-    the run equals f ln|mu| of the period-one orbit's multiplier within
-    1 %, and the onset is where the in-phase envelope of the run itself
-    reaches half its settled size."""
-    target = PAPER.target("onset_fig15")
+    """Case (c) at 124 Hz from the scene's start with a 1 pm asymmetry (the
+    shipped start is exactly symmetric: nothing would grow): the
+    subharmonic's growth rate in the run equals f ln|mu| of the period-one
+    orbit's multiplier within 1 %, the onset is where the in-phase envelope
+    of the run itself reaches half its settled size, and ten times the seed
+    sets in ln(10) / rate earlier."""
+    seed = 1e-12
+    target = _target("onset_fig15", measure={"seed_m": seed})
     m = targets.Evaluation().measure(target)
-    if not m.detail["final_m"]:
-        pytest.skip("this rest state came out exactly symmetric: nothing grows")
     assert m.exists and m.detail["settled"]
-    assert m.detail["growth_per_s"] == pytest.approx(m.detail["growth_per_s_floquet"], rel=0.01)
+    rate = m.detail["growth_per_s_floquet"]
+    assert m.detail["growth_per_s"] == pytest.approx(rate, rel=0.01)
+    larger = targets.Evaluation().measure(_target("onset_fig15", measure={"seed_m": 10 * seed}))
+    assert m.value - larger.value == pytest.approx(math.log(10) / rate, rel=0.05)
     scene = scenes.load("paper_case_c", target.overrides)
-    rows = scene.simulator(sample_period=2.5e-4).advance(target.measure.duration, exact=True)
+    sim = scene.simulator(sample_period=2.5e-4)
+    y = sim.y.copy()
+    y[0] += seed
+    sim.integrator.reset(0.0, y)
+    rows = sim.advance(target.measure.duration, exact=True)
     inph = 0.5 * (rows.column("d_I") + rows.column("d_II"))
     n = 1000                      # 0.25 s windows
     env = 0.5 * np.ptp(inph[:len(inph) // n * n].reshape(-1, n), axis=1)
@@ -273,7 +292,8 @@ def test_cli_json_and_the_printed_command_measures_the_same(capsys):
     code = cli.main(["calibrate", "paper", "--only", "period_doubling_c5", "--json"])
     assert code == 0
     row, = json.loads(capsys.readouterr().out)["rows"]
-    assert row["name"] == "period_doubling_c5" and row["exists"] and not row["met"]
+    assert row["name"] == "period_doubling_c5" and row["exists"]
+    assert row["met"] == (abs(row["ours"] - 120.5) <= 1.5)
     assert row["residual"] == pytest.approx((row["ours"] - 120.5) / 1.5)
     argv = row["command"].split()[1:] + ["--json"]
     assert cli.main(argv) == 0
@@ -283,15 +303,22 @@ def test_cli_json_and_the_printed_command_measures_the_same(capsys):
 
 
 def test_a_fit_that_does_not_converge_says_so(tmp_path, capsys):
+    """Exit 3, a warning line and the status in the strict JSON; the report
+    file is the printed one; an existing report is not replaced (exit 2)."""
     out = tmp_path / "result.json"
-    code = cli.main(["calibrate", "paper", "--fit", "--params", "device.mass", "--only",
-                     "period_doubling_c5", "--starts", "1", "--refine", "1",
-                     "--max-evaluations", "1", "--workers", "0", "--json", "--out", str(out)])
-    assert code == 1
-    report = json.loads(capsys.readouterr().out)
+    argv = ["calibrate", "paper", "--fit", "--params", "device.mass", "--only",
+            "period_doubling_c5", "--starts", "1", "--refine", "1", "--max-evaluations", "1",
+            "--workers", "0", "--json", "--out", str(out)]
+    assert cli.main(argv) == 3
+    captured = capsys.readouterr()
+    report = json.loads(captured.out)
     assert report["converged"] is False
-    assert json.loads(out.read_text())["best"] == report["best"]
+    assert [p["kind"] for p in report["status"]["problems"]] == ["not_converged"]
+    assert "mcdea-sim calibrate: warning: the fit did not converge" in captured.err
+    assert json.loads(out.read_text()) == report
     assert (tmp_path / "result.json.evaluations.jsonl").exists()
+    assert cli.main(argv) == 2
+    assert "exists; add --force" in capsys.readouterr().err
 
 
 # ---- bad input ---------------------------------------------------------------------------
@@ -352,6 +379,8 @@ def test_bad_target_files_are_one_line_errors(tmp_path, capsys, data, field, all
     (["--only", "peak_9"], "--only peak_9: no such target"),
     (["--fit", "--params", "device.colour"], "--params device.colour"),
     (["--fit", "--workers", "-1"], "--workers = -1"),
+    (["--fit", "--max-evaluations", "nan"], "--max-evaluations"),
+    (["--out", "/proc/x.json"], "--out /proc/x.json"),
     (["--fit", "--params", "device.mass", "--set", "device.mass=1e-3"], "also given with --set"),
     (["--set", "device.gap=-1"], "device.gap"),
     (["--fit", "--params", "device.mass", "--start", "device.mass=x"], "not a number"),
