@@ -67,6 +67,26 @@ def test_the_paper_file_has_every_published_number():
     assert bounds["device.mass"][0] < 0.675e-3 and bounds["device.mass"][1] > 1.35e-3
 
 
+#: the targets the shipped paper scenes meet (docs/calibration.md, README)
+MET_BY_THE_SHIPPED_SCENES = {"peak_1", "peak_3", "peak_4", "peak_5_a", "fold_cusp_b",
+                             "period_doubling_c5"}
+
+
+@pytest.mark.slow
+def test_the_shipped_scenes_meet_what_the_docs_say():
+    """Every target of the paper at the shipped values: met exactly where
+    docs/calibration.md says, and the previous values (published_g1.35)
+    meet only peak 4 and the cusp."""
+    found = calibrate.Evaluator(PAPER, workers=0).evaluate([{}])[0]
+    met = {t.name for t in PAPER.targets if t.weight > 0 and targets.met(t, found[t.name])}
+    assert met == MET_BY_THE_SHIPPED_SCENES
+    before = calibrate.Evaluator(PAPER, {"device.gap": 1.35e-3, "device.mass": 1.35e-3,
+                                         "effects.viscosity.eta": 550.0}, workers=0)
+    found = before.evaluate([{}])[0]
+    assert {t.name for t in PAPER.targets if t.weight > 0
+            and targets.met(t, found[t.name])} == {"peak_4", "fold_cusp_b"}
+
+
 # ---- each kind against an independent measurement -------------------------------------
 def test_sweep_peak_against_steady_runs():
     """The primary in-phase peak of the 1 Hz/s sweep lies just above (the

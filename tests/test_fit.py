@@ -264,8 +264,7 @@ def test_scene_with_our_recording_keeps_its_drive(tmp_path, capsys, recorded, ov
     """``fit --scene`` on a recording of ours: the scene's device and effect
     values replace the recorded ones (the start of the fit), the recording
     keeps its drive (a cosine, no commands), integrator and sensor, and the
-    fit finds the recorded gap from the scene's 1.35 mm (float32 readings:
-    to 1e-5). Before, the drive was replaced by 0 V: 1.3348 mm "fitted" for
+    fit finds the recorded gap from the scene's (float32 readings: to 1e-5). Before, the drive was replaced by 0 V: 1.3348 mm "fitted" for
     case (a) with the residual unchanged, 1.107 mm for case (d)."""
     path = tmp_path / "x.mcap"
     assert _cli(capsys, ["run", recorded, "--duration", "0.5", *overrides, "--record", path])[0] == 0
@@ -274,12 +273,14 @@ def test_scene_with_our_recording_keeps_its_drive(tmp_path, capsys, recorded, ov
     assert yaml.safe_load(read(path).info["scene_yaml"])["device"]["gap"] == truth
     assert data.scene.drive == scenes.load(recorded).drive and len(data.commands) == 0
     assert data.scene.integrator == scenes.load(recorded).integrator
-    assert data.scene.device.gap == 1.35e-3          # the scene's value: the start of the fit
+    start = scenes.load("paper_case_a").device.gap
+    assert start != truth
+    assert data.scene.device.gap == start          # the scene's value: the start of the fit
     code, out, err = _cli(capsys, ["fit", path, "--params", "device.gap", "--scene", "paper_case_a",
                                    "--json"])
     assert code == 0, err
     assert len(err) == 1 and "--scene paper_case_a replaces its device and effect parameters" in err[0]
-    assert f"device.gap {truth:g} -> 0.00135" in err[0] and "0 commands" in err[0], err
+    assert f"device.gap {truth:g} -> {start:g}" in err[0] and "0 commands" in err[0], err
     report = json.loads(out, parse_constant=_refuse)
     gap = report["parameters"]["device.gap"]
     assert abs(gap["fitted"] / truth - 1) < 1e-5, gap
@@ -323,9 +324,9 @@ def test_a_fit_on_pure_noise_says_it_did_not_fit(tmp_path, capsys):
 
 def test_stiff_damping_recording_fitted_as_case_a_says_it_did_not_fit(tmp_path, capsys):
     """A hard/stiff_damping recording (viscosity 5.5 MPa s) fitted as
-    paper_case_a (550 Pa s, default bounds up to 1650): the viscosity ends at
-    its bound with the residual far above the float32 rounding the
-    recording allows; both are problems, exit code 3."""
+    paper_case_a (its viscosity, default bounds up to 3 times it): the
+    viscosity ends at its bound with the residual far above the float32
+    rounding the recording allows; both are problems, exit code 3."""
     path = tmp_path / "stiff.mcap"
     assert _cli(capsys, ["run", "hard/stiff_damping", "--duration", "0.2", "--record", path])[0] == 0
     code, out, err = _cli(capsys, ["fit", path, "--scene", "paper_case_a", "--params",
@@ -334,7 +335,8 @@ def test_stiff_damping_recording_fitted_as_case_a_says_it_did_not_fit(tmp_path, 
     kinds = [p["kind"] for p in report["status"]["problems"]]
     assert code == 3 and "at_bound" in kinds and "residual_too_large" in kinds, (kinds, err)
     assert report["parameters"]["effects.viscosity.eta"]["at_bound"] is True
-    assert err[0].startswith("mcdea-sim fit: ") and "eta 5.5e+06 -> 550" in err[0], err
+    eta = next(e.params.eta for e in scenes.load("paper_case_a").effects if e.name == "viscosity")
+    assert err[0].startswith("mcdea-sim fit: ") and f"eta 5.5e+06 -> {eta:g}" in err[0], err
 
 
 MULTIARRAY_DEF = """std_msgs/MultiArrayLayout layout

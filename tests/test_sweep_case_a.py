@@ -6,11 +6,12 @@ import pytest
 
 from mcdea_sim import experiments, scenes
 
-PAPER = [(31.0, "super", "in-phase"), (41.8, "super", "antiphase"),
-         (62.3, "primary", "in-phase"), (87.0, "primary", "antiphase")]
-#: The issue asks for 3 %; with g the only free parameter the best possible
-#: largest error is 3.03 % (docs/calibration.md), so this checks 3.5 %.
-TOLERANCE = 0.035
+#: the paper's model peaks and the relative error allowed: the calibration's
+#: goal of 2 %, met by the calibrated paper scenes for three peaks; the
+#: superharmonic antiphase peak is 3.2 % low and no magnet distance within
+#: the physical bounds brings it closer (docs/calibration.md), so 3.5 %
+PAPER = [(31.0, "super", "in-phase", 0.02), (41.8, "super", "antiphase", 0.035),
+         (62.3, "primary", "in-phase", 0.02), (87.0, "primary", "antiphase", 0.02)]
 
 
 @pytest.fixture(scope="module")
@@ -22,10 +23,11 @@ def sweep():
 def test_four_peaks_classified_and_near_the_paper(sweep):
     peaks = sweep.peaks
     assert len(peaks) == 4, [p.as_dict() for p in peaks]
-    for peak, (ref_hz, harmonic, mode) in zip(sorted(peaks, key=lambda p: p.drive_hz), PAPER):
+    for peak, (ref_hz, harmonic, mode, tolerance) in zip(sorted(peaks, key=lambda p: p.drive_hz),
+                                                         PAPER):
         assert peak.harmonic == harmonic
         assert peak.mode == mode
-        assert peak.drive_hz == pytest.approx(ref_hz, rel=TOLERANCE)
+        assert peak.drive_hz == pytest.approx(ref_hz, rel=tolerance)
 
 
 def test_response_frequency_is_the_harmonic_of_the_drive(sweep):

@@ -179,6 +179,12 @@ def test_pause_step_resume_and_reset(nodes, probe):
     assert applied[-1] == 0.0 and 3000.0 in applied
 
 
+#: time for a step to ring down below 0.2 um, s: the calibrated paper scene's
+#: in-phase ringing decays at about 3.7 /s (1.2 um left after 1.5 s of a
+#: 1-kV step's 0.3 mm)
+SETTLE_S = 3.0
+
+
 def test_live_parameters_checked_as_at_start_up(nodes, probe):
     """A new device value through ``set`` moves the readings to the
     MODEL.md equilibrium of that value; a lower v_max clamps the held
@@ -193,7 +199,7 @@ def test_live_parameters_checked_as_at_start_up(nodes, probe):
 
     result = probe.set_parameters(NODE, {"set": "device.gap=1.2e-3"}, procs=nodes)
     assert result[0].successful, result[0].reason
-    probe.spin_for(1.5)
+    probe.spin_for(SETTLE_S)
     changed = scenes.with_overrides(SCENE, {"device.gap": 1.2e-3})
     d_changed = static_equilibrium(changed, 0.0, 0.0)[0]
     assert abs(d_changed - static_equilibrium(SCENE, 0.0, 0.0)[0]) > 1e-5
@@ -224,7 +230,7 @@ def test_live_parameters_checked_as_at_start_up(nodes, probe):
     result = probe.set_parameters(NODE, {"v_max": 2000.0}, procs=nodes)
     assert result[0].successful, result[0].reason
     probe.spin_until(lambda: applied[-1] == 2000.0, 10.0, "the held voltage clamped", nodes)
-    probe.spin_for(1.5)
+    probe.spin_for(SETTLE_S)
     d_2kv = static_equilibrium(changed, 2000.0, 0.0)[0]
     assert d_from_range_I(laser_I.arrays()[1][-50:]) == pytest.approx(d_2kv, abs=2e-7)
 

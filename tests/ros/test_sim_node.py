@@ -253,12 +253,14 @@ def test_free_run_publishes_clock_and_stamps_on_it(nodes, probe):
 
 def test_drive_node_follows_sim_time(nodes, probe):
     """Free run at 2x real time and the drive node on use_sim_time: the
-    response oscillates at 63 Hz of simulated time (31.5 Hz if the drive were
-    paced by the wall clock)."""
+    response oscillates at the drive's 61.5 Hz of simulated time (30.75 Hz
+    if the drive were paced by the wall clock; 61.5 Hz, not the scene's
+    63 Hz, for the reason of test_rest_then_paper_case_a_drive)."""
     laser_I = probe.ranges("laser_I/range")
     nodes.start("mcdea_sim_node", {"clock_mode": "free_run", "real_time_factor": 2.0})
     wait_readings(probe, nodes, laser_I)
-    nodes.start("mcdea_drive_node", {"use_sim_time": True})
+    nodes.start("mcdea_drive_node", {"use_sim_time": True,
+                                     "overrides": [f"drive.I.freq={DRIVE_HZ}"]})
     d_rest = static_equilibrium(SCENE, 0.0, 0.0)[0]
     n0 = len(laser_I)
     moving = lambda: np.any(np.abs(d_from_range_I(laser_I.arrays()[1][n0:]) - d_rest) > 1e-5)
@@ -271,7 +273,7 @@ def test_drive_node_follows_sim_time(nodes, probe):
     # a real oscillation; its size varies when a loaded machine makes the
     # drive node miss ticks (held voltage), so the frequency is the criterion
     assert np.ptp(d) / 2 > 0.5e-3
-    assert dominant_frequency(stamps * 1e-9, d) == pytest.approx(63.0, abs=2.0)
+    assert dominant_frequency(stamps * 1e-9, d) == pytest.approx(DRIVE_HZ, abs=2.0)
 
 
 def test_bad_commands_refused_or_clamped_and_timeout(nodes, probe):
