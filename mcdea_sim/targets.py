@@ -905,9 +905,13 @@ def measure_onset_time(ev: Evaluation, target: Target) -> Measurement:
     floquet = ev.cached(_key(target, ev, "floquet"), lambda: floquet_growth(target, ev, freq))
     detail["growth_per_s_floquet"] = floquet
     if floquet > 0:
-        # the seed (scaled like the settled amplitude) that would set in at the published time
-        final = detail["final_m"] if detail["settled"] else o.reference_m
-        detail["seed_for_published_m"] = o.level * final * math.exp(-floquet * target.value)
+        # the seed that would set in at the published time: this run's seed
+        # moved by the growth, or (no seed) the subharmonic amplitude at t = 0
+        if o.seed_m and found:
+            detail["seed_for_published_m"] = o.seed_m * math.exp(floquet * (onset - target.value))
+        else:
+            final = detail["final_m"] if detail["settled"] else o.reference_m
+            detail["seed_for_published_m"] = o.level * final * math.exp(-floquet * target.value)
     if not found:
         sigma = detail["growth_per_s"]
         gap = -sigma if math.isfinite(sigma) else 1.0
@@ -939,7 +943,7 @@ def command_onset(target: Target, values: Mapping[str, float]) -> str:
     return (f"mcdea-sim run {target.scene} --duration {o.duration:g} --out onset.npz"
             + _set_args({**target.overrides, **values})
             + f" (then the amplitude of {o.coordinate} at half the drive frequency in windows "
-              f"of {o.window_periods} periods)")
+              f"of {o.window_periods:g} periods)")
 
 
 @dataclasses.dataclass(frozen=True)
