@@ -179,9 +179,9 @@ def test_pause_step_resume_and_reset(nodes, probe):
     assert applied[-1] == 0.0 and 3000.0 in applied
 
 
-#: time for a step to ring down below 0.2 um, s: the calibrated paper scene's
-#: in-phase ringing decays at about 3.7 /s (1.2 um left after 1.5 s of a
-#: 1-kV step's 0.3 mm)
+#: time for a step to ring down below 0.2 um, s: the calibrated paper scene
+#: is less damped (offline, a 0 -> 3 kV step leaves 0.6 um after 1.5 s, 0.1 um
+#: after 2 s; the previous values 0.1 um after 1.5 s)
 SETTLE_S = 3.0
 
 
