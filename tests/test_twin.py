@@ -20,7 +20,10 @@ from mcdea_sim.sensor import displacement_to_range
 from mcdea_sim.twin import Twin, TwinSettings, chi2_bound, etkf, hermite
 
 NOISE = 2e-6
-GAP, ETA = 1.35e-3, 550.0
+#: the truth: the shipped case (a) device's gap and viscosity (the readings are its)
+_CASE_A = scenes.load("paper_case_a")
+GAP = _CASE_A.device.gap
+ETA = next(e.params.eta for e in _CASE_A.effects if e.name == "viscosity")
 KEYS = ["device.gap", "effects.viscosity.eta"]
 #: 10 % off, as the goals say
 START = {"device.gap": GAP * 1.1, "effects.viscosity.eta": ETA * 0.9}
