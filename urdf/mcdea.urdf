@@ -2,7 +2,7 @@
 <!--
   The simulated MCDEA (mcdea_sim_node) with its default device: the paper's
   prototype (scene paper_case_a: flat-state magnet centre distance
-  device.gap = 1.35 mm, laser stand-off sensor.standoff = 30 mm).
+  device.gap = 1.11 mm, laser stand-off sensor.standoff = 30 mm).
 
   Frame mcdea: z up, origin midway between the two magnet centres when both
   membranes are flat. Membrane I (magnet I) is the upper one, membrane II
@@ -37,7 +37,7 @@
   <joint name="magnet_I_displacement" type="prismatic">
     <parent link="mcdea"/>
     <child link="magnet_I"/>
-    <origin xyz="0 0 0.000675" rpy="0 0 0"/>
+    <origin xyz="0 0 0.000555" rpy="0 0 0"/>
     <axis xyz="0 0 1"/>
     <limit lower="-0.010" upper="0.010" effort="10.0" velocity="10.0"/>
   </joint>
@@ -51,7 +51,7 @@
   <joint name="magnet_II_displacement" type="prismatic">
     <parent link="mcdea"/>
     <child link="magnet_II"/>
-    <origin xyz="0 0 -0.000675" rpy="0 0 0"/>
+    <origin xyz="0 0 -0.000555" rpy="0 0 0"/>
     <axis xyz="0 0 1"/>
     <limit lower="-0.010" upper="0.010" effort="10.0" velocity="10.0"/>
   </joint>
@@ -68,7 +68,7 @@
   <joint name="laser_I_mount" type="fixed">
     <parent link="mcdea"/>
     <child link="laser_I"/>
-    <origin xyz="0 0 0.030675" rpy="0 1.5707963267948966 0"/>
+    <origin xyz="0 0 0.030555" rpy="0 1.5707963267948966 0"/>
   </joint>
 
   <link name="laser_II">
@@ -81,6 +81,6 @@
   <joint name="laser_II_mount" type="fixed">
     <parent link="mcdea"/>
     <child link="laser_II"/>
-    <origin xyz="0 0 -0.030675" rpy="0 -1.5707963267948966 0"/>
+    <origin xyz="0 0 -0.030555" rpy="0 -1.5707963267948966 0"/>
   </joint>
 </robot>
