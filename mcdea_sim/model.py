@@ -47,7 +47,8 @@ SAMPLE_COLUMNS = ("t", "d_I", "d_II", "v_I", "v_II", "phi_I", "phi_II")
 
 #: shared names of the generated code (see ``effects.base``), by side
 SHARED_SIDE_NAMES = ("cmd", "phi", "d", "v", "r", "l1_", "l2_", "l1dot", "H", "E", "sig", "f",
-                     "m", "L", "Lsq", "lp", "Href", "fa")
+                     "m", "L", "Lsq", "lp", "Href", "fa", "r2_", "ir2_", "l1sq", "l2sq", "l3sq",
+                     "strain_rate", "Esq")
 SHARED_NAMES = frozenset({"t", "y", "u", "dy", "s", "fm", "gap", "event", "math", "abs", "min",
                           "max", "U_SIDE"}
                          | {f"{n}{k}" for n in SHARED_SIDE_NAMES for k in (0, 1)}
@@ -62,12 +63,19 @@ SLOT_ARRAYS = {"voltage": ("dy",), "post_step": ("u",)}
 def device_parameters(sides: Sequence[Side], gap: float) -> dict[str, float]:
     """Generated names and values of the device's own parameters (see
     ``SHARED_SIDE_NAMES``): per side annulus width ``L``, its square, the
-    prestretch, the thickness ``H0``, the mass and the force factor 2 pi a."""
+    prestretch, the thickness ``H0``, the mass and the force factor 2 pi a;
+    and the constants that let the right-hand side go without a square root
+    and with two divisions a side (``_side_lines``): ``l1^2 = cl1{k} r^2``,
+    ``(l1 l2)^-2 = cl3{k} / r^2``, ``E^2 = cE{k} phi^2 l1^2``, the force
+    ``f = -cf{k} sig d / r^2`` and the inverse mass ``im{k}``."""
     values = {"gap": gap}
     for k, side in enumerate(sides):
-        values |= {f"L{k}": side.annulus_width, f"Lsq{k}": side.annulus_width ** 2,
-                   f"lp{k}": side.prestretch, f"Href{k}": side.thickness, f"m{k}": side.mass,
-                   f"fa{k}": side.force_area_factor}
+        L, lp, h0 = side.annulus_width, side.prestretch, side.thickness
+        values |= {f"L{k}": L, f"Lsq{k}": L ** 2, f"lp{k}": lp, f"Href{k}": h0,
+                   f"m{k}": side.mass, f"fa{k}": side.force_area_factor,
+                   f"cl1{k}": lp ** 2 / L ** 2, f"cl3{k}": L ** 2 / lp ** 4,
+                   f"l2sq{k}": lp ** 2, f"cE{k}": lp ** 2 / h0 ** 2,
+                   f"cf{k}": side.force_area_factor * h0 * L / lp ** 2, f"im{k}": 1.0 / side.mass}
     return values
 
 
@@ -188,13 +196,23 @@ class Model:
         return lines
 
     def _side_lines(self, k: int, through: str) -> list[str]:
+        # The squares of the stretches, the field and the force's geometry
+        # come from r^2 and 1 / r^2 (no square root, one division); r, l1,
+        # H, E and l1dot are there for effects that read them (and are
+        # compiled away where none does).
         lines = [
             f"d{k} = y[{k}]",
             f"v{k} = y[{2 + k}]",
+            f"r2_{k} = d{k} * d{k} + Lsq{k}",
+            f"ir2_{k} = 1.0 / r2_{k}",
             f"r{k}, l1_{k} = membrane_stretch(d{k}, L{k}, Lsq{k}, lp{k})",
             f"l2_{k} = lp{k}",
+            f"l1sq{k} = cl1{k} * r2_{k}",
+            f"l3sq{k} = cl3{k} * ir2_{k}",
             f"H{k} = Href{k} / (l1_{k} * l2_{k})",
             f"l1dot{k} = lp{k} * d{k} * v{k} / (L{k} * r{k})",
+            f"dr2_{k} = d{k} * ir2_{k}",
+            f"strain_rate{k} = v{k} * dr2_{k}",
             f"cmd{k} = signal_value(t, u, {k})",
             f"phi{k} = cmd{k}",
         ]
@@ -202,11 +220,13 @@ class Model:
             lines += self._emit(effect, "voltage", k)
         if through == "voltage":
             return lines
-        lines += [f"E{k} = phi{k} / H{k}", f"sig{k} = 0.0"]
+        lines += [f"E{k} = phi{k} / H{k}", f"Esq{k} = cE{k} * (phi{k} * phi{k}) * l1sq{k}",
+                  f"sig{k} = 0.0"]
         for slot in ("stress", "stress_limit"):
             for effect in self.effects:
                 lines += self._emit(effect, slot, k)
-        lines.append(f"f{k} = -fa{k} * H{k} * sig{k} * d{k} / r{k}")
+        # -2 pi a H sig d / r with H / r = H0 L / (lp^2 r^2)
+        lines.append(f"f{k} = -cf{k} * sig{k} * dr2_{k}")
         for effect in self.effects:
             lines += self._emit(effect, "force", k)
         return lines
@@ -221,8 +241,8 @@ class Model:
         for effect in self.effects:
             pair += self._emit(effect, "pair", None)
         rates = ["dy[0] = v0", "dy[1] = v1",
-                 "dy[2] = f0 / m0",
-                 "dy[3] = f1 / m1",
+                 "dy[2] = f0 * im0",
+                 "dy[3] = f1 * im1",
                  f"for i in range({self.n_states}):",
                  "    if not math.isfinite(dy[i]):",
                  "        return NONFINITE",

@@ -18,6 +18,11 @@ it writes only the outputs of the slot it fills and its own locals. No
 effect can see another effect's locals, so each can be built and tested
 on its own (``tests/test_effects.py``).
 
+Prefer the squared and reciprocal names (``l1sq``, ``l3sq``, ``Esq``,
+``strain_rate``) to ``r``, ``l1_``, ``H``, ``E`` and ``l1dot``: they cost no
+square root and no division, and the ``taylor`` method turns each
+operation into a series (a product or quotient costs order squared).
+
 Shared names, for side ``k`` (0 = I, 1 = II):
 
 =============  ==========================================================
@@ -29,10 +34,12 @@ Shared names, for side ``k`` (0 = I, 1 = II):
 ``cmd{k}``     commanded voltage, V
 ``phi{k}``     voltage across the membrane, V (voltage slot may redefine it)
 ``d{k}``       magnet position, m; ``v{k}`` its velocity, m/s
-``r{k}``       sqrt(d^2 + L^2), m (membrane slant length)
+``r{k}``       sqrt(d^2 + L^2), m (membrane slant length); ``r2_{k}`` its square,
+               m^2, ``ir2_{k}`` = 1 / r2_{k}
 ``l1_{k}``     radial stretch; ``l2_{k}`` circumferential stretch (= prestretch)
-``l1dot{k}``   radial stretch rate, 1/s
-``H{k}``       current thickness, m; ``E{k}`` electric field, V/m
+``l1sq{k}``    l1^2; ``l2sq{k}`` l2^2; ``l3sq{k}`` (l1 l2)^-2, the thickness stretch squared
+``l1dot{k}``   radial stretch rate, 1/s; ``strain_rate{k}`` = l1dot / l1, 1/s
+``H{k}``       current thickness, m; ``E{k}`` electric field, V/m; ``Esq{k}`` E^2
 ``sig{k}``     radial true stress of the membrane, Pa (stress slots add to it)
 ``f{k}``       vertical force on magnet k, N (force and pair slots add to it)
 ``s``          magnet centre distance, m (pair slot); ``fm`` repulsion, N

@@ -36,6 +36,16 @@ def gent_stress(l1: float, l2: float, mu: float, locking: float) -> tuple[float,
     return mu * (l1 * l1 - inv) / margin, margin
 
 
+@njit(cache=True, error_model="numpy")
+def gent_stress_sq(l1sq: float, l2sq: float, l3sq: float, mu: float, inv_locking: float
+                   ) -> tuple[float, float]:
+    """:func:`gent_stress` from the squared stretches ``l1^2``, ``l2^2`` and
+    ``(l1 l2)^-2`` and ``1 / J`` (what the right-hand side has: no division
+    but the one by the margin)."""
+    margin = 1.0 - (l1sq + l2sq + l3sq - 3.0) * inv_locking
+    return mu * (l1sq - l3sq) / margin, margin
+
+
 @njit(cache=True)
 def neo_hookean_stress(l1: float, l2: float, mu: float) -> float:
     """Radial true stress of a neo-Hookean membrane, Pa."""
@@ -71,7 +81,7 @@ class Gent(Effect):
 
     def parameters(self, sides):
         p = self.params
-        return {"mu": p.shear_modulus, "locking": p.locking,
+        return {"mu": p.shear_modulus, "locking": p.locking, "inv_locking": 1.0 / p.locking,
                 "warn": p.lock_warning, "rearm": 2.0 * p.lock_warning}
 
     def variant(self):
@@ -79,14 +89,15 @@ class Gent(Effect):
         return (self.params.law, self.params.lock_warning > 0.0)
 
     def kernels(self):
-        return {"gent_stress": gent_stress, "neo_hookean_stress": neo_hookean_stress}
+        return {"gent_stress_sq": gent_stress_sq}
 
     def stress(self, k, side):
         if self.params.law == "neo_hookean":
-            return [f"sig{k} += neo_hookean_stress(l1_{k}, l2_{k}, {self.p('mu')})"]
+            return [f"sig{k} += {self.p('mu')} * (l1sq{k} - l3sq{k})"]
         el, margin = self.local("stress", k), self.local("margin", k)
         return [
-            f"{el}, {margin} = gent_stress(l1_{k}, l2_{k}, {self.p('mu')}, {self.p('locking')})",
+            (f"{el}, {margin} = gent_stress_sq(l1sq{k}, l2sq{k}, l3sq{k}, {self.p('mu')}, "
+             f"{self.p('inv_locking')})"),
             f"if {margin} <= 0.0:",
             "    return GENT_LOCK",
             f"sig{k} += {el}",

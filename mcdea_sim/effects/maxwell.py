@@ -29,4 +29,4 @@ class Maxwell(Effect):
         return {"eps": EPS0 * self.params.permittivity}   # absolute permittivity, F/m
 
     def stress(self, k, side):
-        return [f"sig{k} -= {self.p('eps')} * E{k} * E{k}"]
+        return [f"sig{k} -= {self.p('eps')} * Esq{k}"]

@@ -26,4 +26,4 @@ class Viscosity(Effect):
         return {"eta": self.params.eta}
 
     def stress(self, k, side):
-        return [f"sig{k} += {self.p('eta')} * l1dot{k} / l1_{k}"]
+        return [f"sig{k} += {self.p('eta')} * strain_rate{k}"]

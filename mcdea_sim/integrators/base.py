@@ -105,7 +105,7 @@ class Integrator:
         self.state[K.S_HCUR] = self.state[K.S_H]
         self.ctrl[K.C_ERR_ORDER] = max(self.method.error_order, 1)
         self.ctrl[K.C_HAS_DENSE] = 1.0 if self.method.has_dense else 0.0
-        self._stages, self._work, self._mat = K.workspace(self.method, n)
+        self._stages, self._work, self._mat = K.workspace(self.method, n, model)
         self._info = np.zeros(5)
         #: the compiled model and loop for this method (generated, cached on disk)
         self.kernels = K.build(model, self.method)

@@ -28,6 +28,10 @@ Generated function signatures (a method's source defines the first five)
 ``error_norm(err, y, y_new, scale, atol, rtol, K, h) -> float`` (1: at tolerance)
 ``dense_prepare(t, y, y_new, h, u, K, work) -> (status, rhs_calls)``
 ``dense_eval(y, y_new, h, K, theta, out)``
+``choose(t, y, h, u, K, work, scale, ctrl) -> (status, h, rhs_calls)``: the step the method
+takes when the controller proposes ``h`` (a method that sizes its own steps replaces it,
+keeping the controller's largest step and its shrinking after a guard; the others keep
+it, :data:`KEEP_STEP_SOURCE`)
 ``<kind>_start``, ``<kind>_propose``, ... of each controller (see ``control``)
 ``advance_loop_<kind>(y, state, ctrl, scale, u, t_end, exact, sample_dt, out, K, work, mat,
 info)``: the stepping loop with controller ``<kind>``
@@ -132,6 +136,17 @@ def advance_loop_CONTROLLER(y, state, ctrl, scale, u, t_end, exact, sample_dt, o
         t_sample = math.inf
     while True:
         t_new, h_proposed = CONTROLLER_propose(t, state, ctrl, memory)
+        if CHOOSES_STEP:
+            status, h_own, calls = choose(t, y, t_new - t, u, K, work, scale, ctrl)
+            state[S_CALLS] += calls
+            if status != 0:
+                # the state itself is past a limit (after a restart or new inputs)
+                info[0] = FAILED
+                info[3] = status
+                info[4] = t
+                break
+            t_new = t + h_own
+            h_proposed = h_own
         if not HAS_DENSE and t_sample < t_new - TIME_EPS:
             t_new = t_sample
         if t_new > t_end - TIME_EPS:
@@ -228,6 +243,14 @@ accepted step; an event it reports ends the call (status ``EVENT``).
 """
 
 
+#: ``choose`` of a method that takes the step the controller proposes
+KEEP_STEP_SOURCE = """
+@jit_kernel
+def choose(t, y, h, u, K, work, scale, ctrl):
+    return 0, h, 0
+"""
+
+
 def _model_namespace(model) -> dict:
     """Names the generated model source refers to."""
     namespace = getattr(model, "namespace", None)
@@ -251,11 +274,15 @@ def module_source(model, method, cache: bool) -> str:
         lines.append(f"{name} = {value!r}")
     lines += [f"N_STATES = {n}",
               f"HAS_DENSE = {bool(method.has_dense)!r}",
-              f"HAS_ERROR = {bool(method.error_order > 0)!r}"]
+              f"HAS_ERROR = {bool(method.error_order > 0)!r}",
+              f"CHOOSES_STEP = {bool(method.chooses_step)!r}"]
     lines += kernel_cache.jit_header(cache, method.inline_rhs)
     lines.append(model.source)
     lines += ["rhs = jit_rhs(rhs)", "post = jit_loop(post)", "voltages = jit_loop(voltages)", ""]
-    lines.append(method.source(n))
+    own = method.model_source(model) if method.model_source is not None else method.source(n)
+    lines.append(own)
+    if "def choose(" not in own:
+        lines.append(KEEP_STEP_SOURCE)
     lines.append(HELPER_SOURCE)
     for controller in CONTROLLERS:
         lines.append(controller.source())
@@ -278,9 +305,11 @@ def build(model, method, use_disk_cache: bool = True) -> types.ModuleType:
                               f"kernel {method.name}", namespace, use_disk_cache, memo_key=memo)
 
 
-def workspace(method, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def workspace(method, n: int, model=None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Stage rows ``K``, scratch rows ``work`` and matrices ``mat`` for one integrator."""
-    return (np.zeros((method.stage_rows, n)), np.zeros((WORK_ROWS, n)),
+    shape = (method.workspace_shape(model) if method.workspace_shape is not None
+             else (method.stage_rows, n))
+    return (np.zeros(shape), np.zeros((WORK_ROWS, n)),
             np.zeros((2, n, n)) if method.needs_matrix else np.zeros((2, 1, 1)))
 
 

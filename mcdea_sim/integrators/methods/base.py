@@ -9,6 +9,13 @@ functions the stepping loop calls (see ``integrators.kernels``)::
     error_norm(err, y, y_new, scale, atol, rtol, K, h) -> float
     dense_prepare(t, y, y_new, h, u, K, work) -> (status, rhs_calls)
     dense_eval(y, y_new, h, K, theta, out)
+
+A method that chooses its own step size (``taylor``: from the size of its
+series) also defines ``choose`` (see ``kernels``); the others get one that
+keeps the controller's step. A method whose code depends on the model's
+right-hand side (not only on the number of states) gives ``model_source``
+and ``workspace_shape`` instead of relying on ``source(n)`` and
+``stage_rows``.
 """
 
 from __future__ import annotations
@@ -45,6 +52,13 @@ class Method:
     #: order of the dense output's global error (0: no dense output)
     dense_order: int = 0
     summary: str = ""
+    #: ``model_source(model)`` -> the source of the five functions (and
+    #: ``choose``) for that model; None: ``source(n)``
+    model_source: Callable | None = None
+    #: ``workspace_shape(model)`` -> shape of ``K``; None: ``(stage_rows, n)``
+    workspace_shape: Callable | None = None
+    #: sizes its own steps (its ``choose`` may shorten the controller's step)
+    chooses_step: bool = False
 
     @property
     def adaptive_capable(self) -> bool:

@@ -1,0 +1,183 @@
+"""Taylor's method generated from the effects: the solution's own series.
+
+At every step the Taylor coefficients of the solution through the current
+point are computed to order ``p`` by automatic differentiation of the
+right-hand side (``integrators.taylor_series``: each effect's code, read
+from the model's generated source, becomes the recurrences of its series);
+the step is the series summed at ``h``. No stages: one pass over the
+right-hand side's operations per order.
+
+- Order: ``p = ceil(-ln(rtol) / 2 + 1)`` (between :data:`MIN_ORDER` and
+  :data:`MAX_ORDER`), as Jorba and Zou (2005) and heyoka choose it; with
+  fixed steps :data:`FIXED_ORDER`.
+- Step size (adaptive): ``h = SAFETY * min_j (1 / |x_j|_w)^(1/j)`` over the
+  last two orders ``j = p - 1, p``, in the controller's weighted norm
+  ``|x|_w = max_m |x_m| / (atol scale_m + rtol |y_m|)``: the last terms of
+  the series at ``h`` are at the tolerance. The step is also cut at the next
+  break of a drive signal (a step, a ramp's corner: a series does not cross
+  it) and by the controller's ``max_step``; the adaptive controller only
+  bounds it. The error estimate reported is the last term of the series.
+- Guards: a step whose end state trips a guard of the right-hand side is
+  rejected and shrunk, as for the Runge-Kutta methods.
+- Dense output: the series itself, at every sample inside a step (no extra
+  evaluations).
+
+Effects that are not smooth functions of the state (``contact``,
+``tension_only``, ``amplifier``) have no series: ``taylor`` refuses a scene
+that enables one (use ``dop853``).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .. import taylor_series
+from .base import RMS_ERROR_NORM, Method
+
+#: lowest and highest order of the series
+MIN_ORDER = 4
+MAX_ORDER = 24
+UNROLL = False
+#: order of fixed-step Taylor integration
+FIXED_ORDER = 8
+#: step safety factor on the radius the last two terms give
+SAFETY = 0.9
+
+
+def order_for(rtol: float) -> int:
+    """The series order for relative tolerance ``rtol`` (Jorba and Zou)."""
+    return max(MIN_ORDER, min(MAX_ORDER, math.ceil(-math.log(rtol) / 2.0 + 1.0)))
+
+
+def _program(model):
+    try:
+        return taylor_series.program(model)
+    except taylor_series.TaylorUnsupported as exc:
+        names = ", ".join(getattr(model, "effect_names", ()) or ())
+        raise taylor_series.TaylorUnsupported(
+            f"integrator.method = 'taylor': the right-hand side has no Taylor series ({exc}); "
+            f"effects {names}; use dop853 for scenes with contact, tension_only or "
+            "amplifier") from None
+
+
+def workspace_shape(model) -> tuple[int, int]:
+    """Rows of the series (and one of bookkeeping: order, h) by orders 0..MAX_ORDER."""
+    return (_program(model).n_rows + 1, MAX_ORDER + 1)
+
+
+def model_source(model) -> str:
+    prog = _program(model)
+    info = prog.n_rows           # row of bookkeeping: [order, ...]
+    lines = [("from mcdea_sim.integrators.taylor_series import fma, signal_next_break, "
+             "signal_series"), "", (taylor_series.series_source_unrolled(prog, MAX_ORDER) if UNROLL else taylor_series.series_source(prog)), ""]
+    lines.append(f'''
+@jit_kernel
+def taylor_order(rtol):
+    if rtol <= 0.0:
+        return {FIXED_ORDER}
+    return max({MIN_ORDER}, min({MAX_ORDER}, math.ceil(-math.log(rtol) / 2.0 + 1.0)))
+
+
+@jit_kernel
+def choose(t, y, h, u, K, work, scale, ctrl):
+    rtol = ctrl[C_RTOL]
+    order = taylor_order(rtol)
+    K[{info}, 0] = order
+    status = taylor_coefficients(t, y, u, K, order)
+    if status != 0:
+        return status, h, 1
+    for m in range(N_STATES):
+        if not math.isfinite(K[m, 1]):
+            return NONFINITE, h, 1
+    if rtol <= 0.0:
+        return 0, h, 1
+    atol = ctrl[C_ATOL]
+    own = ctrl[C_H_MAX]
+    for j in range(order - 1, order + 1):
+        norm = 0.0
+        for m in range(N_STATES):
+            w = abs(K[m, j]) / (atol * scale[m] + rtol * abs(y[m]))
+            if w > norm:
+                norm = w
+        if norm > 0.0:
+            radius = {SAFETY!r} * norm ** (-1.0 / j)
+            if radius < own:
+                own = radius
+    if K[{info}, 1] != 0.0 and h < own:
+        # the last step tried here met a guard: the controller's shrunk step
+        own = h
+    for side in range(2):
+        brk = signal_next_break(t, u, side)
+        if brk - t < own and brk - t > TIME_EPS:
+            own = brk - t
+    return 0, own, 1
+
+
+@jit_kernel
+def step(t, y, h, u, y_new, err, K, fsal_valid, work, mat):
+    order = int(K[{info}, 0])
+    hp = h ** order
+    for m in range(N_STATES):
+        acc = K[m, order]
+        for k in range(order - 1, 0, -1):
+            acc = fma(acc, h, K[m, k])
+        y_new[m] = fma(acc, h, y[m])
+        # the last term of the series: the size of what was left out
+        err[m] = K[m, order] * hp
+    # the guards at the end of the step (as a Runge-Kutta stage would meet them)
+    status = rhs(t + h, y_new, u, work[0])
+    K[{info}, 1] = 1.0 if status != 0 else 0.0
+    return status, 1
+
+
+@jit_kernel
+def after(K):
+    return 0.0
+
+
+{RMS_ERROR_NORM}
+
+@jit_kernel
+def dense_prepare(t, y, y_new, h, u, K, work):
+    return 0, 0
+
+
+@jit_kernel
+def dense_eval(y, y_new, h, K, theta, out):
+    order = int(K[{info}, 0])
+    tau = theta * h
+    for m in range(N_STATES):
+        acc = K[m, order]
+        for k in range(order - 1, 0, -1):
+            acc = fma(acc, tau, K[m, k])
+        out[m] = fma(acc, tau, y[m])
+''')
+    return "\n".join(lines)
+
+
+def _linear_tableau(order: int) -> tuple:
+    """An explicit Runge-Kutta table with the stability function of a Taylor
+    method of ``order``, ``sum_k z^k / k!`` (what ``stability`` reads): stage
+    ``i`` feeds stage ``i + 1`` with weight ``1 / (order - i + 1)``."""
+    A = np.zeros((order, order))
+    for i in range(1, order):
+        A[i, i - 1] = 1.0 / (order - i + 1)
+    B = np.zeros(order)
+    B[-1] = 1.0
+    C = np.zeros(order)
+    return (A, B, C, np.zeros(order + 1), np.zeros((order + 1, 1)), np.array([0.0, 1.0]))
+
+
+def _no_source(n: int) -> str:
+    raise NotImplementedError("taylor's code depends on the model: model_source(model)")
+
+
+TAYLOR = Method(
+    name="taylor", order=FIXED_ORDER, error_order=FIXED_ORDER, has_dense=True, stage_rows=0,
+    source=_no_source, evaluations=1, tableau=_linear_tableau(FIXED_ORDER),
+    dense_order=FIXED_ORDER, model_source=model_source, workspace_shape=workspace_shape,
+    chooses_step=True, inline_rhs=False,
+    summary="Taylor series of the solution by automatic differentiation of the effects' "
+            "code; order from rtol, step from the series; dense output from the series")
