@@ -76,12 +76,18 @@ def import_lines(namespace: dict) -> tuple[list[str], bool]:
 
 
 def jit_header(cache: bool, inline_rhs: bool) -> list[str]:
-    """The decorators generated modules compile their functions with."""
+    """The decorators generated modules compile their functions with.
+
+    The right-hand side, the methods' steps and the stepping loops create no
+    arrays (views of the caller's only), so they are compiled without
+    numba's reference counting (``_nrt=False``): its atomic increments and
+    decrements on every view were an eighth of a step's time, and each is a
+    full memory barrier. The parallel ensemble keeps it (its threads)."""
     return [f"CACHE = {bool(cache)!r}",
-            'jit_rhs = njit(cache=CACHE, error_model="numpy"'
+            'jit_rhs = njit(cache=CACHE, error_model="numpy", _nrt=False'
             + (', inline="always")' if inline_rhs else ")"),
-            "jit_loop = njit(cache=CACHE)",
-            'jit_kernel = njit(cache=CACHE, error_model="numpy")',
+            "jit_loop = njit(cache=CACHE, _nrt=False)",
+            'jit_kernel = njit(cache=CACHE, error_model="numpy", _nrt=False)',
             "jit_parallel = njit(cache=CACHE, parallel=True)", ""]
 
 

@@ -41,11 +41,16 @@ class IntegratorSpec(Params):
     rtol: float = param(1e-9, "-", "relative tolerance (adaptive)", 1e-15, 1.0)
     atol: float = param(1e-11, "m", "absolute tolerance on positions (adaptive)", 1e-18, 1.0)
     max_step: float = param(2e-3, "s", "largest adaptive step", 1e-9, 10.0)
+    order: float = param(0.0, "-", "series order of the taylor method (0: from rtol, or 8 "
+                         "with fixed steps)", 0.0, 20.0)
 
     def __post_init__(self):
         super().__post_init__()
         if self.adaptive not in (None, True, False):
             raise ConfigError(f"{self.section}.adaptive = {self.adaptive!r}: allowed values are true, false")
+        if self.order != int(self.order):
+            raise ConfigError(f"{self.section}.order = {self.order!r}: a whole number (0: the "
+                              "method's own)")
         if self.adaptive and not METHODS[self.method].adaptive_capable:
             raise ConfigError(f"{self.section}.adaptive = true: method {self.method!r} has no error "
                               f"estimate; adaptive methods: "
@@ -60,13 +65,14 @@ class IntegratorSpec(Params):
     def controller(self) -> Controller:
         if self.is_adaptive:
             return Adaptive(rtol=self.rtol, atol=self.atol, max_step=self.max_step,
-                            first_step=min(1e-5, self.max_step))
-        return FixedStep(step=self.step)
+                            first_step=min(1e-5, self.max_step), order=self.order)
+        return FixedStep(step=self.step, order=self.order)
 
     def label(self) -> str:
+        order = f" order={int(self.order)}" if self.order else ""
         if self.is_adaptive:
-            return f"{self.method} rtol={self.rtol:g} atol={self.atol:g}"
-        return f"{self.method} h={self.step:g}"
+            return f"{self.method} rtol={self.rtol:g} atol={self.atol:g}{order}"
+        return f"{self.method} h={self.step:g}{order}"
 
 
 @dataclasses.dataclass
@@ -104,6 +110,14 @@ class Integrator:
         self.state[K.S_H] = self.ctrl[K.C_H_FIXED]
         self.state[K.S_HCUR] = self.state[K.S_H]
         self.ctrl[K.C_ERR_ORDER] = max(self.method.error_order, 1)
+        if self.method.chooses_step:
+            # the method sizes its steps: the controller's next step only bounds it
+            self.ctrl[K.C_ERR_SMALL] = 1.0
+        elif self.ctrl[K.C_SAFETY] > 0.0:
+            # error norms at or below this give the largest growth (no pow)
+            exponent = -1.0 / (self.ctrl[K.C_ERR_ORDER] + 1.0)
+            self.ctrl[K.C_ERR_SMALL] = 0.5 * (self.ctrl[K.C_FAC_MAX]
+                                              / self.ctrl[K.C_SAFETY]) ** (1.0 / exponent)
         self.ctrl[K.C_HAS_DENSE] = 1.0 if self.method.has_dense else 0.0
         self._stages, self._work, self._mat = K.workspace(self.method, n, model)
         self._info = np.zeros(5)

@@ -49,6 +49,8 @@ MIN_FACTOR = 0.2
 MAX_FACTOR = 5.0
 #: Shrink of an adaptive step whose right-hand side reported a guard.
 GUARD_FACTOR = 0.25
+#: Highest series order a controller passes on (``order``).
+ORDER_LIMIT = 20.0
 
 
 @dataclasses.dataclass(frozen=True)
@@ -81,9 +83,12 @@ class FixedStep(Controller):
 
     kind: ClassVar[str] = "fixed_step"
     step: float = param(1e-4, "s", "fixed step", 1e-9, 1.0)
+    order: float = param(0.0, "-", "series order of a method that takes one (taylor); "
+                         "0: the method's own", 0.0, ORDER_LIMIT)
 
     def to_array(self) -> np.ndarray:
         ctrl = np.zeros(K.N_CTRL)
+        ctrl[K.C_ORDER] = self.order
         ctrl[K.C_H_FIXED] = self.step
         ctrl[K.C_H_MIN] = self.step / 2**K.MAX_HALVINGS
         ctrl[K.C_H_MAX] = self.step
@@ -163,6 +168,8 @@ class Adaptive(Controller):
     min_step: float = param(1e-12, "s", "smallest step before the integrator gives up",
                             1e-16, 1.0)
     max_step: float = param(1e-2, "s", "largest step", 1e-9, 10.0)
+    order: float = param(0.0, "-", "series order of a method that takes one (taylor); "
+                         "0: from rtol", 0.0, ORDER_LIMIT)
 
     def __post_init__(self):
         super().__post_init__()
@@ -179,6 +186,7 @@ class Adaptive(Controller):
         ctrl[K.C_H_MIN] = self.min_step
         ctrl[K.C_H_MAX] = self.max_step
         ctrl[K.C_H_FIXED] = self.first_step
+        ctrl[K.C_ORDER] = self.order
         return ctrl
 
     @classmethod
@@ -216,7 +224,8 @@ def adaptive_judge(status, err_norm, h, h_proposed, state, ctrl, exponent):
         if state[S_H] < ctrl[C_H_MIN]:
             return GIVE_UP, status if status != 0 else ERROR_ESTIMATE, exponent
         return RETRY, 0, exponent
-    if err_norm == 0.0:
+    if err_norm <= ctrl[C_ERR_SMALL]:
+        # safety * err_norm ** exponent would be at least fac_max (no pow)
         factor = ctrl[C_FAC_MAX]
     else:
         factor = min(ctrl[C_FAC_MAX], ctrl[C_SAFETY] * err_norm ** exponent)

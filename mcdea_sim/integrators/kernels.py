@@ -18,7 +18,9 @@ Array conventions
 ``state``  ``[t, h, fsal_valid, steps, rejected, rhs_calls, next_sample_k,
            h_fixed_current, last_error_norm]``
 ``ctrl``   ``[rtol, atol, safety, fac_min, fac_max, h_min, h_max, h_fixed,
-           err_order, has_dense, max_steps]`` (filled by the controller, see ``control``)
+           err_order, has_dense, max_steps, order, err_small]`` (filled by the controller,
+           see ``control``; ``order``: the series order a method that takes one uses, 0:
+           its own choice; ``err_small``: error norms below it grow the step by fac_max)
 ``info``   ``[status, rows_written, event_code, fail_reason, fail_time]``
 
 Generated function signatures (a method's source defines the first five)
@@ -28,7 +30,7 @@ Generated function signatures (a method's source defines the first five)
 ``error_norm(err, y, y_new, scale, atol, rtol, K, h) -> float`` (1: at tolerance)
 ``dense_prepare(t, y, y_new, h, u, K, work) -> (status, rhs_calls)``
 ``dense_eval(y, y_new, h, K, theta, out)``
-``choose(t, y, h, u, K, work, scale, ctrl) -> (status, h, rhs_calls)``: the step the method
+``choose(t, y, h, u, K, fsal_valid, work, scale, ctrl) -> (status, h, rhs_calls)``: the step the method
 takes when the controller proposes ``h`` (a method that sizes its own steps replaces it,
 keeping the controller's largest step and its shrinking after a guard; the others keep
 it, :data:`KEEP_STEP_SOURCE`)
@@ -57,6 +59,7 @@ from .guards import DONE, EVENT, FAILED, MAX_STEPS, OUT_FULL  # noqa: F401 (K.DO
 from .layout import (  # noqa: F401 (K.S_T, ...; and the generated module's constants)
     C_ATOL,
     C_ERR_ORDER,
+    C_ERR_SMALL,
     C_FAC_MAX,
     C_FAC_MIN,
     C_H_FIXED,
@@ -64,6 +67,7 @@ from .layout import (  # noqa: F401 (K.S_T, ...; and the generated module's cons
     C_H_MIN,
     C_HAS_DENSE,
     C_MAX_STEPS,
+    C_ORDER,
     C_RTOL,
     C_SAFETY,
     MAX_HALVINGS,
@@ -137,7 +141,7 @@ def advance_loop_CONTROLLER(y, state, ctrl, scale, u, t_end, exact, sample_dt, o
     while True:
         t_new, h_proposed = CONTROLLER_propose(t, state, ctrl, memory)
         if CHOOSES_STEP:
-            status, h_own, calls = choose(t, y, t_new - t, u, K, work, scale, ctrl)
+            status, h_own, calls = choose(t, y, t_new - t, u, K, state[S_FSAL], work, scale, ctrl)
             state[S_CALLS] += calls
             if status != 0:
                 # the state itself is past a limit (after a restart or new inputs)
@@ -246,7 +250,7 @@ accepted step; an event it reports ends the call (status ``EVENT``).
 #: ``choose`` of a method that takes the step the controller proposes
 KEEP_STEP_SOURCE = """
 @jit_kernel
-def choose(t, y, h, u, K, work, scale, ctrl):
+def choose(t, y, h, u, K, fsal_valid, work, scale, ctrl):
     return 0, h, 0
 """
 

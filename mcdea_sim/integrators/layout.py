@@ -9,8 +9,8 @@ S_T, S_H, S_FSAL, S_STEPS, S_REJECTED, S_CALLS, S_SAMPLE_K, S_HCUR, S_ERR = rang
 N_STATE = 9
 # ctrl indices
 C_RTOL, C_ATOL, C_SAFETY, C_FAC_MIN, C_FAC_MAX, C_H_MIN, C_H_MAX, C_H_FIXED, \
-    C_ERR_ORDER, C_HAS_DENSE, C_MAX_STEPS = range(11)
-N_CTRL = 11
+    C_ERR_ORDER, C_HAS_DENSE, C_MAX_STEPS, C_ORDER, C_ERR_SMALL = range(13)
+N_CTRL = 13
 #: fixed-step integration halves a failing step at most this many times
 MAX_HALVINGS = 10
 #: a step shorter than this fraction of the time is treated as no step (s)

@@ -3,11 +3,12 @@
 The model's right-hand side (``Model.source``) is straight-line code of
 elementary operations written by the effects. :func:`program` reads it
 (its ``rhs`` function, with the compiled helpers it calls inlined from their
-own Python source) and :func:`series_source` turns it into code that
-computes the Taylor coefficients of the solution through a point by
-automatic differentiation in Taylor mode: every intermediate value of the
-right-hand side becomes a truncated power series in the time offset
-``tau``, computed order by order with the recurrences of Moore's
+own Python source) into a :class:`Program`: the code that computes every
+value at the point (order 0, :func:`order0_source`, compiled by numba) and
+the series operations of the orders above (``taylor_ir`` writes them out as
+LLVM IR). This is automatic differentiation in Taylor mode: every
+intermediate value of the right-hand side becomes a truncated power series
+in the time offset ``tau``, computed order by order with the recurrences of Moore's
 "Methods and applications of interval analysis" (1979), chapter 3 (as in
 Jorba and Zou, "A software package for the numerical integration of ODEs
 by means of high-order Taylor methods", Exp. Math. 14, 2005, and heyoka):
@@ -82,25 +83,28 @@ def fma(typingctx, a, b, c):
 
 
 # ---- the drive signals as series of time -------------------------------------------
+#: 1 / k (a multiplication where the recurrences divide by the order)
+RECIPROCALS = np.array([0.0] + [1.0 / k for k in range(1, 65)])
+
+
 @njit(cache=True, error_model="numpy")
 def _cos_of_quadratic(theta0: float, theta1: float, theta2: float, amp: float, T, row: int,
                       order: int) -> None:
-    """``T[row, 1:order+1]`` += the coefficients of ``amp cos(theta0 + theta1 tau
-    + theta2 tau^2)`` (order 0 is the caller's)."""
-    # s_k, c_k of sin/cos of the phase series a = (theta0, theta1, theta2)
-    s = np.empty(order + 1)
-    c = np.empty(order + 1)
-    s[0] = math.sin(theta0)
-    c[0] = math.cos(theta0)
+    """``T[row, 1:order+1]`` = the coefficients of ``amp cos(theta0 + theta1 tau
+    + theta2 tau^2)`` (order 0 is the caller's): the sine and cosine series of
+    the phase, of which only the last two orders are needed at each step."""
+    s_2, c_2 = 0.0, 0.0                 # orders k - 2 and k - 1
+    s_1, c_1 = math.sin(theta0), math.cos(theta0)
     for k in range(1, order + 1):
-        acc_s = theta1 * c[k - 1]
-        acc_c = -theta1 * s[k - 1]
+        acc_s = theta1 * c_1
+        acc_c = -theta1 * s_1
         if k >= 2:
-            acc_s += 2.0 * theta2 * c[k - 2]
-            acc_c -= 2.0 * theta2 * s[k - 2]
-        s[k] = acc_s / k
-        c[k] = acc_c / k
-        T[row, k] = amp * c[k]
+            acc_s += 2.0 * theta2 * c_2
+            acc_c -= 2.0 * theta2 * s_2
+        s_k = acc_s * RECIPROCALS[k]
+        c_k = acc_c * RECIPROCALS[k]
+        T[row, k] = amp * c_k
+        s_2, c_2, s_1, c_1 = s_1, c_1, s_k, c_k
 
 
 @njit(cache=True, error_model="numpy")
@@ -119,21 +123,23 @@ def signal_series(t: float, u, side: int, T, row: int, order: int) -> None:
         w = TWO_PI * u[p + 2]
         theta = w * t + u[p + 3]
         ac = u[p + 1]
-        T[row, 0] = u[p] + ac * math.cos(theta)
-        sn = math.sin(theta)
         cs = math.cos(theta)
+        sn = math.sin(theta)
+        T[row, 0] = u[p] + ac * cs
+        # d^k/dt^k cos(theta) = w^k cos(theta + k pi / 2)
         f = ac
-        for k in range(1, order + 1):
-            f = f * w / k
-            q = k % 4
-            if q == 0:
-                T[row, k] = f * cs
-            elif q == 1:
-                T[row, k] = -f * sn
-            elif q == 2:
-                T[row, k] = -f * cs
-            else:
-                T[row, k] = f * sn
+        for k in range(1, order + 1, 4):
+            f = f * w * RECIPROCALS[k]
+            T[row, k] = -f * sn
+            if k + 1 <= order:
+                f = f * w * RECIPROCALS[k + 1]
+                T[row, k + 1] = -f * cs
+            if k + 2 <= order:
+                f = f * w * RECIPROCALS[k + 2]
+                T[row, k + 2] = f * sn
+            if k + 3 <= order:
+                f = f * w * RECIPROCALS[k + 3]
+                T[row, k + 3] = f * cs
     elif kind == CHIRP:
         T[row, 0] = _other_signal_value(t, u, side)
         f0 = u[p + 2]
@@ -573,236 +579,22 @@ def program(model) -> Program:
                    reader.time.row if reader.time is not None else -1, reader.rows)
 
 
-# ---- generating the series code -------------------------------------------------------
-def _coef(v: Value, index: str) -> str:
-    """Coefficient ``index`` (>= 1) of series ``v`` from ``T``."""
-    return f"T[{v.row}, {index}]" if v.scale is None else f"{v.scale} * T[{v.row}, {index}]"
-
-
-def _now(v: Value) -> str:
-    """Coefficient ``k`` of series ``v`` (the local of this order's pass)."""
-    return f"x{v.row}" if v.scale is None else f"{v.scale} * x{v.row}"
-
-
-def _scale(v: Value) -> str:
-    return "1.0" if v.scale is None else v.scale
-
-
-def _sum_term(op: Op) -> str | None:
-    """The term ``j`` (1 <= j < k) of the sum over lower orders that
-    coefficient ``k`` of ``op`` needs (None: a linear operation, no sum).
-    All of them run over the same ``j``, in one loop: they are independent
-    of each other and of order ``k``'s values."""
-    c = op.out.row
-    kind = op.kind
-    if kind == "mul":
-        a, b = op.args
-        return f"T[{a.row}, j], T[{b.row}, k - j]"
-    if kind == "square":
-        (a,) = op.args
-        return f"T[{a.row}, j], T[{a.row}, k - j]"
-    if kind in ("recip", "div"):
-        b = op.args[-2]
-        return f"T[{b.row}, j], T[{c}, k - j]"
-    if kind == "pow":
-        a, e, _ = op.args
-        return f"({e} * (k - j) - j) * T[{a.row}, k - j], T[{c}, j]"
-    if kind == "sqrt":
-        return f"T[{c}, j], T[{c}, k - j]"
-    if kind == "exp":
-        (a,) = op.args
-        return f"j * T[{a.row}, j], T[{c}, k - j]"
-    if kind == "log":
-        a, _ = op.args
-        return f"j * T[{c}, j], T[{a.row}, k - j]"
-    if kind == "sincos":
-        (a,) = op.args
-        return f"j * T[{a.row}, j], T[{op.out2.row}, k - j]"
-    return None
-
-
-def _finish(op: Op, acc: str, acc2: str) -> list[str]:
-    """Lines giving coefficient ``k`` of ``op`` (the local ``x<row>``) from its
-    sum over lower orders (``acc``; ``acc2``: the second sum of ``sincos``)
-    and this order's coefficients of its operands (locals: this pass's
-    chain of dependent values stays in registers)."""
-    c = op.out.row
-    kind = op.kind
-    if kind in ("add", "sub"):
-        a, b = op.args
-        sign = "+" if kind == "add" else "-"
-        return [f"x{c} = {_now(a)} {sign} {_now(b)}"]
-    if kind == "mul":
-        a, b = op.args
-        sab = "" if a.scale is None and b.scale is None else f"{_scale(a)} * {_scale(b)} * "
-        return [f"x{c} = fma({_now(a)}, {b.name}, fma({a.name}, {_now(b)}, {sab}{acc}))"]
-    if kind == "square":
-        (a,) = op.args
-        saa = "" if a.scale is None else f"{a.scale} * {a.scale} * "
-        return [f"x{c} = fma(2.0 * {a.name}, {_now(a)}, {saa}{acc})"]
-    if kind in ("recip", "div"):
-        # c_k = (a_k - sum_(j=1..k) b_j c_(k-j)) / b_0, c_0 the local
-        b, inv = op.args[-2:]
-        first = f"{_now(op.args[0])} - " if kind == "div" else "-"
-        return [f"x{c} = ({first}{_scale(b)} * fma(x{b.row}, {op.out.name}, {acc})) * {inv}"]
-    if kind == "pow":
-        a, e, inv = op.args
-        # c_k = sum_(j<k) (e (k - j) - j) a_(k-j) c_j / (k a_0)
-        return [f"x{c} = fma({e} * k * x{a.row}, {op.out.name}, {acc}) * ({_scale(a)} * {inv}) * rk"]
-    if kind == "sqrt":
-        a, half = op.args
-        return [f"x{c} = ({_now(a)} - {acc}) * {half}"]
-    if kind == "exp":
-        (a,) = op.args
-        return [f"x{c} = fma(k * x{a.row}, {op.out.name}, {acc}) * {_scale(a)} * rk"]
-    if kind == "log":
-        a, inv = op.args
-        return [f"x{c} = {_scale(a)} * (x{a.row} - {acc} * rk) * {inv}"]
-    if kind == "sincos":
-        (a,) = op.args
-        s, co = op.out, op.out2
-        return [f"w = k * x{a.row}",
-                f"x{s.row} = fma(w, {co.name}, {acc}) * {_scale(a)} * rk",
-                f"x{co.row} = -fma(w, {s.name}, {acc2}) * {_scale(a)} * rk"]
-    raise AssertionError(kind)
-
-
-#: sums accumulated in one loop over j (their accumulators stay in registers)
-SUMS_PER_LOOP = 8
-
-
-def series_source(prog: Program, name: str = "taylor_coefficients") -> str:
-    """Source of ``name(t, y, u, T, order) -> status``: the Taylor coefficients
-    of the solution through ``(t, y)``, orders 1..order, into ``T[m, k]`` for
-    state ``m`` (order 0 is ``y``; the other rows hold the intermediate
-    series). Status: the guard code of the right-hand side at the point
-    (then nothing else is valid), else 0.
-
-    Each order ``k``: the states' coefficient from the derivative's of order
-    ``k - 1``; then one loop over ``j`` accumulates every operation's sum
-    over lower orders (independent sums, so they proceed in parallel); then
-    each operation's coefficient ``k`` in the right-hand side's order."""
-    lines = ["@jit_kernel", f"def {name}(t, y, u, T, order):"]
-    body = []
-    for row, side in prog.signals:
-        body.append(f"signal_series(t, u, {side}, T, {row}, order)")
-    if prog.time_row >= 0:
-        r = prog.time_row
-        body += ["for k in range(order + 1):", f"    T[{r}, k] = 0.0", f"T[{r}, 1] = 1.0"]
+# ---- the numba side: order 0 ---------------------------------------------------------
+def order0_source(prog: Program, name: str, z_targets: list[tuple[str, str]]) -> str:
+    """Source of ``name(t, y, u, T, order) -> status``: the signals' series,
+    every value at order 0 (returning a guard's code where one trips, or
+    ``NONFINITE`` for a derivative that is not finite, as the right-hand side
+    does), and the order-0 numbers the higher orders need into ``T``
+    (``z_targets``: ``(target, local)``)."""
+    body = [f"signal_series(t, u, {side}, T, {row}, order)" for row, side in prog.signals]
     body += prog.order0
-    # g<m>: coefficient k - 1 of the derivative of state m (order 0 first)
-    body += [f"g{m} = {out.name}" for m, out in enumerate(prog.outputs)]
-    body += ["for k in range(1, order + 1):", "    rk = 1.0 / k"]
-    for m in range(prog.n_states):
-        body += [f"    x{m} = g{m} * rk", f"    T[{m}, k] = x{m}"]
-    body.append("    if k == order:")
-    body.append("        break")
-    fixed = [row for row, _ in prog.signals] + ([prog.time_row] if prog.time_row >= 0 else [])
-    body += [f"    x{row} = T[{row}, k]" for row in fixed]
-    sums = []
-    for i, op in enumerate(prog.ops):
-        term = _sum_term(op)
-        if term is not None:
-            sums.append((i, op, term))
-    for first in range(0, len(sums), SUMS_PER_LOOP):
-        group = sums[first:first + SUMS_PER_LOOP]
-        body += [f"    s{i} = 0.0" for i, _, _ in group]
-        body += [f"    q{i} = 0.0" for i, op, _ in group if op.kind == "sincos"]
-        body.append("    for j in range(1, k):")
-        for i, op, term in group:
-            body.append(f"        s{i} = fma({term}, s{i})")
-            if op.kind == "sincos":
-                a = op.args[0]
-                body.append(f"        q{i} = fma(j * T[{a.row}, j], T[{op.out.row}, k - j], q{i})")
-    for i, op in enumerate(prog.ops):
-        body += [f"    {line}" for line in _finish(op, f"s{i}", f"q{i}")]
-        body.append(f"    T[{op.out.row}, k] = x{op.out.row}")
-        if op.out2 is not None:
-            body.append(f"    T[{op.out2.row}, k] = x{op.out2.row}")
-    for m, out in enumerate(prog.outputs):
-        body.append(f"    g{m} = {_now(out)}" if out.series else f"    g{m} = 0.0")
+    for out in prog.outputs:
+        body += [f"if not math.isfinite({out.name}):", "    return NONFINITE"]
+    body += [f"{target} = {local}" for target, local in z_targets]
     body.append("return 0")
-    lines += [f"    {line}" for line in body]
-    return "\n".join(lines) + "\n"
+    return "\n".join(["@jit_kernel", f"def {name}(t, y, u, T, order):"]
+                     + [f"    {line}" for line in body]) + "\n"
 
 
-
-def _term_k(op: Op, j: int, k: int) -> str | None:
-    """Term ``j`` of the sum of coefficient ``k`` of ``op`` as ``a, b`` (see _sum_term)."""
-    c = op.out.row
-    kind = op.kind
-    if kind in ("mul",):
-        a, b = op.args
-        return f"T[{a.row}, {j}], T[{b.row}, {k - j}]"
-    if kind == "square":
-        (a,) = op.args
-        return f"T[{a.row}, {j}], T[{a.row}, {k - j}]"
-    if kind in ("recip", "div"):
-        b = op.args[-2]
-        return f"T[{b.row}, {j}], T[{c}, {k - j}]"
-    if kind == "pow":
-        a, e, _ = op.args
-        return f"({e} * {float(k - j)!r} - {float(j)!r}) * T[{a.row}, {k - j}], T[{c}, {j}]"
-    if kind == "sqrt":
-        return f"T[{c}, {j}], T[{c}, {k - j}]"
-    if kind == "exp":
-        (a,) = op.args
-        return f"{float(j)!r} * T[{a.row}, {j}], T[{c}, {k - j}]"
-    if kind == "log":
-        a, _ = op.args
-        return f"{float(j)!r} * T[{c}, {j}], T[{a.row}, {k - j}]"
-    if kind == "sincos":
-        (a,) = op.args
-        return f"{float(j)!r} * T[{a.row}, {j}], T[{op.out2.row}, {k - j}]"
-    return None
-
-
-def series_source_unrolled(prog: Program, max_order: int, name: str = "taylor_coefficients") -> str:
-    """As :func:`series_source`, every order written out (up to ``max_order``)."""
-    lines = ["@jit_kernel", f"def {name}(t, y, u, T, order):"]
-    body = []
-    for row, side in prog.signals:
-        body.append(f"signal_series(t, u, {side}, T, {row}, order)")
-    if prog.time_row >= 0:
-        r = prog.time_row
-        body += ["for k in range(order + 1):", f"    T[{r}, k] = 0.0", f"T[{r}, 1] = 1.0"]
-    body += prog.order0
-    body += [f"g{m} = {out.name}" for m, out in enumerate(prog.outputs)]
-    fixed = [row for row, _ in prog.signals] + ([prog.time_row] if prog.time_row >= 0 else [])
-    for k in range(1, max_order + 1):
-        body.append(f"# order {k}")
-        body.append(f"k = {float(k)!r}")
-        body.append(f"rk = {1.0 / k!r}")
-        for m in range(prog.n_states):
-            body += [f"x{m} = g{m} * rk", f"T[{m}, {k}] = x{m}"]
-        body.append(f"if order == {k}:")
-        body.append("    return 0")
-        if k == max_order:
-            break
-        body += [f"x{row} = T[{row}, {k}]" for row in fixed]
-        for i, op in enumerate(prog.ops):
-            terms = [_term_k(op, j, k) for j in range(1, k)]
-            if terms and terms[0] is not None:
-                body.append("s = 0.0")
-                for term in terms:
-                    body.append(f"s = fma({term}, s)")
-                if op.kind == "sincos":
-                    a = op.args[0]
-                    body.append("q = 0.0")
-                    for j in range(1, k):
-                        body.append(f"q = fma({float(j)!r} * T[{a.row}, {j}], T[{op.out.row}, {k - j}], q)")
-                body += [line.replace(", k - j]", f", {k - 1}]") for line in _finish(op, "s", "q")]
-            else:
-                body += _finish(op, "0.0", "0.0")
-            body.append(f"T[{op.out.row}, {k}] = x{op.out.row}")
-            if op.out2 is not None:
-                body.append(f"T[{op.out2.row}, {k}] = x{op.out2.row}")
-        for m, out in enumerate(prog.outputs):
-            body.append(f"g{m} = {_now(out)}" if out.series else f"g{m} = 0.0")
-    body.append("return 0")
-    lines += [f"    {line}" for line in body]
-    return "\n".join(lines) + "\n"
-
-
-__all__ = ["Program", "TaylorUnsupported", "fma", "program", "series_source", "signal_next_break",
+__all__ = ["Program", "TaylorUnsupported", "fma", "order0_source", "program", "signal_next_break",
            "signal_series"]

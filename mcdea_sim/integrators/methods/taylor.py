@@ -33,13 +33,12 @@ import math
 
 import numpy as np
 
-from .. import taylor_series
+from .. import taylor_ir, taylor_series
 from .base import RMS_ERROR_NORM, Method
 
 #: lowest and highest order of the series
 MIN_ORDER = 4
-MAX_ORDER = 24
-UNROLL = False
+MAX_ORDER = 20
 #: order of fixed-step Taylor integration
 FIXED_ORDER = 8
 #: step safety factor on the radius the last two terms give
@@ -62,63 +61,110 @@ def _program(model):
             "amplifier") from None
 
 
+def _layout(model):
+    """(program, IR spec, names of its order-0 numbers, rows of K)."""
+    prog = _program(model)
+    spec, names = taylor_ir.spec_of(prog)
+    z_rows = -(-len(names) // (MAX_ORDER + 1))
+    return prog, spec, names, prog.n_rows + 1 + z_rows
+
+
 def workspace_shape(model) -> tuple[int, int]:
-    """Rows of the series (and one of bookkeeping: order, h) by orders 0..MAX_ORDER."""
-    return (_program(model).n_rows + 1, MAX_ORDER + 1)
+    """``K``: rows of the series (only the states' are written), one of
+    bookkeeping (order, guard met) and the order-0 numbers of the higher
+    orders, by orders 0..MAX_ORDER."""
+    return (_layout(model)[3], MAX_ORDER + 1)
 
 
 def model_source(model) -> str:
-    prog = _program(model)
-    info = prog.n_rows           # row of bookkeeping: [order, ...]
+    prog, spec, names, _ = _layout(model)
+    info = prog.n_rows           # bookkeeping: [order, guard met, t of order 0, its order]
+    z_row = info + 1
+    targets = []
+    for i, name in enumerate(names):
+        row, col = taylor_ir.z_slot(i, MAX_ORDER + 1, z_row)
+        targets.append((f"T[{row}, {col}]", name))
     lines = [("from mcdea_sim.integrators.taylor_series import fma, signal_next_break, "
-             "signal_series"), "", (taylor_series.series_source_unrolled(prog, MAX_ORDER) if UNROLL else taylor_series.series_source(prog)), ""]
-    lines.append(f'''
-@jit_kernel
-def taylor_order(rtol):
-    if rtol <= 0.0:
-        return {FIXED_ORDER}
-    return max({MIN_ORDER}, min({MAX_ORDER}, math.ceil(-math.log(rtol) / 2.0 + 1.0)))
+             "signal_series"),
+             "from mcdea_sim.integrators.taylor_ir import make_series", "",
+             f"TAYLOR_SPEC = {spec!r}",
+             f"taylor_series_ir = make_series(TAYLOR_SPEC, {MAX_ORDER}, {z_row})", "",
+             taylor_series.order0_source(prog, "taylor_order0", targets), "",
+             _STEP_SOURCE.replace("INFO", str(info)).replace("FIXED_ORDER", str(FIXED_ORDER))
+             .replace("MIN_ORDER", str(MIN_ORDER)).replace("MAX_ORDER", str(MAX_ORDER))
+             .replace("SAFETY", repr(SAFETY)).replace("RMS_ERROR_NORM_SOURCE", RMS_ERROR_NORM)]
+    return "\n".join(lines)
 
 
+#: the method's functions around the series (INFO: row of bookkeeping in K:
+#: order, guard met at the last end point, time and order of the order-0
+#: values in K)
+_STEP_SOURCE = '''
 @jit_kernel
-def choose(t, y, h, u, K, work, scale, ctrl):
+def taylor_order(ctrl):
+    if ctrl[C_ORDER] > 0.0:
+        return max(2, min(MAX_ORDER, int(ctrl[C_ORDER])))
     rtol = ctrl[C_RTOL]
-    order = taylor_order(rtol)
-    K[{info}, 0] = order
-    status = taylor_coefficients(t, y, u, K, order)
-    if status != 0:
-        return status, h, 1
-    for m in range(N_STATES):
-        if not math.isfinite(K[m, 1]):
-            return NONFINITE, h, 1
     if rtol <= 0.0:
-        return 0, h, 1
+        return FIXED_ORDER
+    return max(MIN_ORDER, min(MAX_ORDER, math.ceil(-math.log(rtol) / 2.0 + 1.0)))
+
+
+@jit_kernel
+def taylor_point(t, y, u, K, order):
+    """Order 0 at (t, y): the guards there, and what the series needs."""
+    status = taylor_order0(t, y, u, K, order)
+    K[INFO, 2] = t if status == 0 else math.nan
+    K[INFO, 3] = order
+    return status
+
+
+@jit_kernel
+def choose(t, y, h, u, K, fsal_valid, work, scale, ctrl):
+    rtol = ctrl[C_RTOL]
+    order = taylor_order(ctrl)
+    K[INFO, 0] = order
+    calls = 0
+    if fsal_valid == 0.0 or K[INFO, 2] != t or K[INFO, 3] != order:
+        calls = 1
+        status = taylor_point(t, y, u, K, order)
+        if status != 0:
+            return status, h, calls
+    taylor_series_ir(K, order)
+    if rtol <= 0.0:
+        return 0, h, calls
     atol = ctrl[C_ATOL]
-    own = ctrl[C_H_MAX]
+    for m in range(N_STATES):
+        work[1, m] = 1.0 / (atol * scale[m] + rtol * abs(y[m]))
+    # log of the radius the last two terms allow: min_j -log(|x_j|_w) / j
+    log_radius = math.inf
     for j in range(order - 1, order + 1):
         norm = 0.0
         for m in range(N_STATES):
-            w = abs(K[m, j]) / (atol * scale[m] + rtol * abs(y[m]))
+            w = abs(K[m, j]) * work[1, m]
             if w > norm:
                 norm = w
         if norm > 0.0:
-            radius = {SAFETY!r} * norm ** (-1.0 / j)
-            if radius < own:
-                own = radius
-    if K[{info}, 1] != 0.0 and h < own:
+            log_radius = min(log_radius, -math.log(norm) / j)
+    own = ctrl[C_H_MAX]
+    if log_radius < math.inf:
+        own = min(own, SAFETY * math.exp(log_radius))
+    if K[INFO, 1] != 0.0 and h < own:
         # the last step tried here met a guard: the controller's shrunk step
         own = h
     for side in range(2):
         brk = signal_next_break(t, u, side)
         if brk - t < own and brk - t > TIME_EPS:
             own = brk - t
-    return 0, own, 1
+    return 0, own, calls
 
 
 @jit_kernel
 def step(t, y, h, u, y_new, err, K, fsal_valid, work, mat):
-    order = int(K[{info}, 0])
-    hp = h ** order
+    order = int(K[INFO, 0])
+    hp = h
+    for k in range(1, order):
+        hp *= h
     for m in range(N_STATES):
         acc = K[m, order]
         for k in range(order - 1, 0, -1):
@@ -126,18 +172,18 @@ def step(t, y, h, u, y_new, err, K, fsal_valid, work, mat):
         y_new[m] = fma(acc, h, y[m])
         # the last term of the series: the size of what was left out
         err[m] = K[m, order] * hp
-    # the guards at the end of the step (as a Runge-Kutta stage would meet them)
-    status = rhs(t + h, y_new, u, work[0])
-    K[{info}, 1] = 1.0 if status != 0 else 0.0
+    # order 0 at the end of the step: its guards (as a Runge-Kutta stage
+    # would meet them), and the next step's start if this one is accepted
+    status = taylor_point(t + h, y_new, u, K, order)
+    K[INFO, 1] = 1.0 if status != 0 else 0.0
     return status, 1
 
 
 @jit_kernel
 def after(K):
-    return 0.0
+    return 1.0
 
-
-{RMS_ERROR_NORM}
+RMS_ERROR_NORM_SOURCE
 
 @jit_kernel
 def dense_prepare(t, y, y_new, h, u, K, work):
@@ -146,15 +192,14 @@ def dense_prepare(t, y, y_new, h, u, K, work):
 
 @jit_kernel
 def dense_eval(y, y_new, h, K, theta, out):
-    order = int(K[{info}, 0])
+    order = int(K[INFO, 0])
     tau = theta * h
     for m in range(N_STATES):
         acc = K[m, order]
         for k in range(order - 1, 0, -1):
             acc = fma(acc, tau, K[m, k])
         out[m] = fma(acc, tau, y[m])
-''')
-    return "\n".join(lines)
+'''
 
 
 def _linear_tableau(order: int) -> tuple:
