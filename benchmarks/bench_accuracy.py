@@ -72,48 +72,70 @@ ATOL_PER_RTOL = 1e-2
 #: error at which the goal is stated, m
 TARGET_ERROR = 1e-9
 
+def decades(high: float, low: float, per_decade: int) -> tuple[float, ...]:
+    """Tolerances from ``high`` down to ``low``, ``per_decade`` to a decade
+    (1, 0.56, 0.32, 0.18 ... for 4), rounded to three digits."""
+    first, last = round(-math.log10(high) * per_decade), round(-math.log10(low) * per_decade)
+    return tuple(float(f"{10.0 ** (-i / per_decade):.3g}") for i in range(first, last + 1))
+
+
 #: our settings: (method, "h" fixed step s | "rtol" adaptive tolerance, values,
-#: stability guard of fixed steps on). Fixed steps run as users get them
-#: (Simulator's stability guard on) and, for a few, without the guard to show
-#: the integrator alone.
-OUR_SETTINGS: tuple[tuple[str, str, tuple[float, ...], bool], ...] = (
+#: stability guard of fixed steps on[, taylor's series order]). Fixed steps
+#: run as users get them (Simulator's stability guard on) and, for a few,
+#: without the guard to show the integrator alone; the adaptive methods
+#: sweep the tolerance as the peers do.
+OUR_SETTINGS: tuple[tuple, ...] = (
     ("rk4", "h", (4e-4, 2e-4, 1e-4, 5e-5), True),
     ("rk4", "h", (2e-4, 1e-4, 5e-5), False),
     ("dopri5", "rtol", (1e-6, 1e-7, 1e-8, 1e-9, 1e-10, 1e-11), True),
     ("dop853", "h", (4e-3, 2e-3, 1e-3), True),
     ("dop853", "h", (3e-3, 2e-3, 1e-3, 5e-4), False),
-    ("dop853", "rtol", (1e-6, 1e-7, 1e-8, 1e-9, 1e-10, 1e-11, 1e-12), True),
+    ("dop853", "rtol", decades(1e-6, 1e-12, 3), True),
+    ("taylor", "rtol", decades(1e-3, 1e-12, 3), True),
+    ("taylor", "rtol", decades(1e-4, 1e-9, 3), True, 10),
+    ("taylor", "rtol", decades(1e-4, 1e-9, 3), True, 12),
+    ("taylor", "rtol", decades(1e-5, 1e-10, 2), True, 14),
+    ("taylor", "rtol", decades(1e-5, 1e-10, 2), True, 16),
     ("rosenbrock23", "rtol", (1e-3, 1e-4, 1e-5), True),
 )
 SCIPY_SETTINGS: tuple[tuple[str, tuple[float, ...]], ...] = (
-    ("RK45", (1e-6, 1e-8, 1e-9)),
-    ("DOP853", (1e-7, 1e-9, 1e-11)),
-    ("LSODA", (1e-7, 1e-9, 1e-10)),
+    ("RK45", (1e-6, 1e-7, 1e-8, 1e-9)),
+    ("DOP853", decades(1e-6, 1e-11, 1)),
+    ("LSODA", decades(1e-6, 1e-10, 1)),
     ("Radau", (1e-5, 1e-6)),
 )
 #: --quick: a short run, fewer settings, no sweep for scipy (CI smoke run)
 QUICK = {
     "duration": 0.2, "repeats": 5,
     "ours": (("rk4", "h", (2e-4, 1e-4, 5e-5), True), ("dop853", "h", (2e-3, 1e-3), False),
-             ("dop853", "rtol", (1e-7, 1e-9, 1e-11), True)),
+             ("dop853", "rtol", (1e-7, 1e-9, 1e-11), True),
+             ("taylor", "rtol", (1e-5, 1e-7, 1e-9), True)),
     "scipy": (("DOP853", (1e-7, 1e-9)), ("LSODA", (1e-7, 1e-9))),
     "reference_rtols": (1e-12, 1e-11),
-    "heyoka": (1e-9,), "heyoka_batch": (1e-9,),
+    "heyoka": ((1e-9,), ((1e-9,), (1e-5,)), ((4, (1e-9,)),)),
     "numbalsoda": (("dop853", (1e-9,)),),
-    "ensemble_lanes": (4,), "ensemble_rtols": (1e-9,),
+    "ensemble_lanes": (4,), "ensemble": (("dop853", (1e-9,)), ("taylor", (1e-7,))),
 }
-#: heyoka: tolerances of one trajectory, of its SIMD batch mode, and the batch size
-HEYOKA_TOLS = (1e-6, 1e-7, 1e-8, 1e-9, 1e-11, 1e-13)
-HEYOKA_BATCH_TOLS = (1e-7, 1e-8, 1e-9, 1e-11)
+#: heyoka, each setting with the state in SI units and with velocities scaled
+#: (``accuracy_peers.HeyokaSetting``): (tolerances of one trajectory with the
+#: default options; (tolerances of compact_mode, of high_accuracy); per batch
+#: size of its SIMD batch mode, its tolerances). Its order is
+#: ceil(-ln(tol) / 2 + 1): 4 tolerances a decade meet every order.
+HEYOKA_SETTINGS = (decades(1e-3, 1e-14, 4), (decades(1e-3, 1e-12, 1), decades(1e-3, 1e-12, 1)),
+                   ((2, decades(1e-3, 1e-12, 2)), (4, decades(1e-3, 1e-12, 2)),
+                    (8, decades(1e-3, 1e-12, 2))))
+#: the batch size the CLI's older readers expect a row of (and the tests)
 HEYOKA_BATCH = 4
-#: numbalsoda: (method, relative tolerances)
+#: numbalsoda: (method, relative tolerances), each with the state in SI units and scaled
 NUMBALSODA_SETTINGS: tuple[tuple[str, tuple[float, ...]], ...] = (
-    ("dop853", (1e-7, 1e-8, 1e-9, 1e-10)),
-    ("lsoda", (1e-8, 1e-9, 1e-10)),
+    ("dop853", decades(1e-3, 1e-12, 2)),
+    ("lsoda", decades(1e-3, 1e-11, 2)),
 )
-#: our ensembles: trajectories per call, and dop853 relative tolerances
+#: our ensembles: trajectories per call, and (method, relative tolerances[, order])
 ENSEMBLE_LANES = (4, 8, 32)
-ENSEMBLE_RTOLS = (1e-8, 1e-9)
+ENSEMBLE_SETTINGS: tuple[tuple, ...] = (("dop853", (1e-8, 1e-9)),
+                                        ("taylor", decades(1e-5, 1e-8, 2)),
+                                        ("taylor", decades(1e-5, 1e-8, 2), 10))
 #: set to hide the peers (as if not installed): the benchmark's own test of that case
 NO_PEERS_ENV = "MCDEA_BENCH_NO_PEERS"
 #: the long sweep of the second error measure: case (a) 0 -> 120 Hz at 1 Hz/s
@@ -123,6 +145,8 @@ LONG_SWEEP_REFERENCE_RTOL = 1e-12
 LONG_SWEEP_CHECK_RTOL = 1e-13
 #: scipy methods too slow for the 120 s sweep in a benchmark run (minutes each)
 LONG_SWEEP_SKIP = ("scipy-RK45", "scipy-Radau")
+#: a peer's row runs the 120 s sweep only on its front and at most this error, m
+LONG_SWEEP_MAX_ERROR = 1e-6
 #: the default integrator: IntegratorSpec's defaults, the one default block (the
 #: shipped scenes carry none), chosen from this table: see README "Accuracy and cost"
 DEFAULT_INTEGRATOR = {name: getattr(IntegratorSpec(), name)
@@ -174,6 +198,11 @@ class Row:
     peer: bool = False
     #: error over the case-(a) sweep (0 -> 120 Hz at 1 Hz/s, 120 s), m; None: not run
     sweep_error_m: float | None = None
+    #: series order asked of taylor (0: from the tolerance)
+    order: int = 0
+    #: a peer's configuration (heyoka: accuracy_peers.HeyokaSetting as a mapping;
+    #: numbalsoda: {"scaled": ...})
+    options: dict | None = None
 
     def as_dict(self) -> dict:
         return dataclasses.asdict(self)
@@ -193,11 +222,12 @@ def scene_with(scene: Scene, integrator: dict | None = None, effects: dict | Non
     return new
 
 
-def integrator_block(method: str, kind: str, value: float) -> dict:
+def integrator_block(method: str, kind: str, value: float, order: int = 0) -> dict:
+    extra = {"order": order} if order else {}
     if kind == "h":
-        return {"method": method, "adaptive": False, "step": value}
+        return {"method": method, "adaptive": False, "step": value, **extra}
     return {"method": method, "adaptive": True, "rtol": value, "atol": ATOL_PER_RTOL * value,
-            "max_step": 0.01}
+            "max_step": 0.01, **extra}
 
 
 def _median_time(run: Callable[[], object], repeats: int) -> float:
@@ -243,16 +273,20 @@ def our_stepping_time(scene: Scene, y0: np.ndarray, duration: float, guard: bool
 
 
 def our_row(scene: Scene, y0: np.ndarray, duration: float, reference: np.ndarray,
-            method: str, kind: str, value: float, guard: bool, repeats: int) -> Row:
-    configured = scene_with(scene, integrator_block(method, kind, value))
+            method: str, kind: str, value: float, guard: bool, repeats: int,
+            order: int = 0) -> Row:
+    configured = scene_with(scene, integrator_block(method, kind, value, order))
     data, sim = our_run(configured, y0, duration, guard)          # compiles (not timed)
     wall, setup = our_stepping_time(configured, y0, duration, guard, repeats)
     setting = f"h={value:g}" if kind == "h" else f"rtol={value:g}"
+    if order:
+        setting += f" order={order}"
     if kind == "h" and not guard:
         setting += " unguarded"
     return Row(method, setting, trajectory_error(data, reference), wall / duration,
                duration / wall, steps=sim.integrator.steps, rhs_calls=sim.integrator.rhs_calls,
-               setting_kind=kind, setting_value=value, stability_guard=guard, setup_s=setup)
+               setting_kind=kind, setting_value=value, stability_guard=guard, setup_s=setup,
+               order=order)
 
 
 def trajectory_error(data: np.ndarray, reference: np.ndarray) -> float:
@@ -326,11 +360,48 @@ def scipy_row(scene: Scene, y0: np.ndarray, duration: float, reference: np.ndarr
 
 
 # ---- the compiled peers and our ensembles ------------------------------------------------
+def heyoka_settings(tolerances: Sequence[float], option_tols: Sequence[Sequence[float]],
+                    batches: Sequence[tuple[int, Sequence[float]]]
+                    ) -> list[accuracy_peers.HeyokaSetting]:
+    """Every heyoka configuration the benchmark runs, each with both state
+    scalings (see :data:`HEYOKA_SETTINGS`)."""
+    Setting = accuracy_peers.HeyokaSetting
+    out = []
+    for scaled in (False, True):
+        out += [Setting(tol, 1, scaled) for tol in tolerances]
+        out += [Setting(tol, 1, scaled, compact_mode=True) for tol in option_tols[0]]
+        out += [Setting(tol, 1, scaled, high_accuracy=True) for tol in option_tols[1]]
+        for batch, tols in batches:
+            out += [Setting(tol, batch, scaled) for tol in tols]
+    return out
+
+
+def heyoka_row(model, scene: Scene, y0: np.ndarray, grid: np.ndarray, duration: float,
+               reference: np.ndarray, setting, repeats: int) -> Row:
+    """One heyoka configuration: built twice (the first compiles; heyoka keeps
+    compiled code in memory, so the second build is the set-up a long run
+    sees), then timed (per trajectory in batch mode)."""
+    accuracy_peers.heyoka_integrator(model, scene.drive, y0, setting.tol, setting=setting)
+    start = time.perf_counter()
+    ta = accuracy_peers.heyoka_integrator(model, scene.drive, y0, setting.tol, setting=setting)
+    setup = time.perf_counter() - start
+    batch = setting.batch
+    data, steps = accuracy_peers.heyoka_run(ta, y0, grid, batch, setting.scaled)
+    wall = _median_time(lambda: accuracy_peers.heyoka_run(ta, y0, grid, batch, setting.scaled),
+                        repeats) / batch
+    return Row("heyoka" + ("-batch" if batch > 1 else ""), setting.label(),
+               trajectory_error(data, reference), wall / duration, duration / wall, steps=steps,
+               kind="peer", setting_kind="tol", setting_value=setting.tol,
+               setup_s=setup / batch, batch=batch, peer=True,
+               options=dataclasses.asdict(setting))
+
+
 def peer_rows(scene: Scene, y0: np.ndarray, duration: float, reference: np.ndarray,
-              repeats: int, heyoka_tols: Sequence[float], heyoka_batch_tols: Sequence[float],
+              repeats: int, heyoka: tuple,
               numbalsoda_settings: Sequence[tuple[str, Sequence[float]]],
               say: Callable[[str], None]) -> tuple[list[Row], list[str]]:
-    """heyoka and numbalsoda rows (see ``accuracy_peers``) and notes on what ran."""
+    """heyoka and numbalsoda rows (see ``accuracy_peers``) and notes on what ran.
+    ``heyoka``: as :data:`HEYOKA_SETTINGS`."""
     import os
     rows: list[Row] = []
     notes: list[str] = []
@@ -349,64 +420,62 @@ def peer_rows(scene: Scene, y0: np.ndarray, duration: float, reference: np.ndarr
             notes.append(f"{exc}: no heyoka rows")
         else:
             notes.append(f"heyoka {versions['heyoka']}: its system equals our right-hand side to "
-                         f"{worst:.1g} (relative) at {accuracy_peers.CHECK_STATES} states")
-            for batch, tols in ((1, heyoka_tols), (HEYOKA_BATCH, heyoka_batch_tols)):
-                for tol in tols:
-                    say(f"heyoka batch {batch} tol={tol:g}")
-                    accuracy_peers.heyoka_integrator(model, scene.drive, y0, tol, batch)  # JIT cache
-                    start = time.perf_counter()
-                    ta = accuracy_peers.heyoka_integrator(model, scene.drive, y0, tol, batch)
-                    setup = time.perf_counter() - start
-                    data, steps = accuracy_peers.heyoka_run(ta, y0, grid, batch)
-                    wall = _median_time(lambda ta=ta, batch=batch:
-                                        accuracy_peers.heyoka_run(ta, y0, grid, batch),
-                                        repeats) / batch
-                    rows.append(Row("heyoka" + ("-batch" if batch > 1 else ""), f"tol={tol:g}",
-                                    trajectory_error(data, reference), wall / duration,
-                                    duration / wall, steps=steps, kind="peer",
-                                    setting_kind="tol", setting_value=tol, setup_s=setup,
-                                    batch=batch, peer=True))
+                         f"{worst:.1g} (relative) at {accuracy_peers.CHECK_STATES} states, in SI "
+                         "units and with velocities scaled by 1/OMEGA_REF; swept: tolerance, "
+                         "state scaling, compact_mode, high_accuracy, batch size")
+            for setting in heyoka_settings(*heyoka):
+                say(f"heyoka batch {setting.batch} {setting.label()}")
+                rows.append(heyoka_row(model, scene, y0, grid, duration, reference, setting,
+                                       repeats))
     if versions["numbalsoda"] is None:
         notes.append("numbalsoda not installed (bash scripts/setup.sh --bench): no numbalsoda rows")
     else:
         worst = accuracy_peers.check_numbalsoda(model, scene.drive, rng, y0)
         notes.append(f"numbalsoda {versions['numbalsoda']}: calls our compiled right-hand side "
-                     f"(equal to {worst:.1g} at {accuracy_peers.CHECK_STATES} states)")
+                     f"(equal to {worst:.1g} at {accuracy_peers.CHECK_STATES} states), state in "
+                     "SI units and scaled")
         for method, tolerances in numbalsoda_settings:
-            for rtol in tolerances:
-                say(f"numbalsoda {method} rtol={rtol:g}")
+            for scaled in (False, True):
+                for rtol in tolerances:
+                    label = f"rtol={rtol:g} {'scaled' if scaled else 'SI'}"
+                    say(f"numbalsoda {method} {label}")
 
-                def run(method=method, rtol=rtol):
-                    return accuracy_peers.numbalsoda_run(model, scene.drive, y0, grid, method, rtol,
-                                                      ATOL_PER_RTOL)
-                data, _ = run()
-                start = time.perf_counter()
-                accuracy_peers.numbalsoda_function(model)
-                model.make_inputs(list(scene.drive))
-                setup = time.perf_counter() - start
-                wall = _median_time(run, repeats)
-                rows.append(Row(f"numbalsoda-{method}", f"rtol={rtol:g}",
-                                trajectory_error(data, reference), wall / duration,
-                                duration / wall, kind="peer", setting_kind="rtol",
-                                setting_value=rtol, setup_s=setup, peer=True))
+                    def run(method=method, rtol=rtol, scaled=scaled):
+                        return accuracy_peers.numbalsoda_run(model, scene.drive, y0, grid, method,
+                                                             rtol, ATOL_PER_RTOL, scaled)
+                    data, _ = run()
+                    start = time.perf_counter()
+                    accuracy_peers.numbalsoda_function(model, scaled)
+                    model.make_inputs(list(scene.drive))
+                    setup = time.perf_counter() - start
+                    wall = _median_time(run, repeats)
+                    rows.append(Row(f"numbalsoda-{method}", label,
+                                    trajectory_error(data, reference), wall / duration,
+                                    duration / wall, kind="peer", setting_kind="rtol",
+                                    setting_value=rtol, setup_s=setup, peer=True,
+                                    options={"scaled": scaled}))
     return rows, notes
 
 
 def ensemble_rows(scene: Scene, y0: np.ndarray, duration: float, reference: np.ndarray,
-                  repeats: int, lanes_list: Sequence[int], rtols: Sequence[float],
+                  repeats: int, lanes_list: Sequence[int], settings: Sequence[tuple],
                   say: Callable[[str], None]) -> list[Row]:
     """Our ensembles: ``lanes`` copies of the benchmark trajectory in one call,
-    on one core and on all; wall time and set-up per trajectory."""
+    on one core and on all; wall time and set-up per trajectory.
+    ``settings``: (method, relative tolerances[, order])."""
     import numba
 
     from mcdea_sim.ensemble import Ensemble
     rows = []
     all_cores = numba.config.NUMBA_NUM_THREADS
-    for rtol in rtols:
-        configured = scene_with(scene, integrator_block("dop853", "rtol", rtol))
+    cases = [(method, rtol, order[0] if order else 0)
+             for method, rtols, *order in settings for rtol in rtols]
+    for method, rtol, order in cases:
+        configured = scene_with(scene, integrator_block(method, "rtol", rtol, order))
+        setting = f"rtol={rtol:g}" + (f" order={order}" if order else "")
         for lanes in lanes_list:
             for cores in sorted({1, all_cores}):
-                say(f"ensemble dop853 rtol={rtol:g} lanes={lanes} cores={cores}")
+                say(f"ensemble {method} {setting} lanes={lanes} cores={cores}")
 
                 def make(cores=cores, lanes=lanes, configured=configured):
                     return Ensemble([our_simulator(configured, y0) for _ in range(lanes)],
@@ -424,11 +493,11 @@ def ensemble_rows(scene: Scene, y0: np.ndarray, duration: float, reference: np.n
                     setup.append(made - start)
                 wall = statistics.median(stepping) / lanes
                 lane = ensemble.lanes[0].integrator
-                rows.append(Row("dop853-ensemble", f"rtol={rtol:g}", error, wall / duration,
+                rows.append(Row(f"{method}-ensemble", setting, error, wall / duration,
                                 duration / wall, steps=lane.steps, rhs_calls=lane.rhs_calls,
                                 setting_kind="rtol", setting_value=rtol,
                                 setup_s=statistics.median(setup) / lanes, batch=lanes,
-                                cores=cores))
+                                cores=cores, order=order))
     return rows
 
 
@@ -449,24 +518,31 @@ def long_sweep_errors(scene: Scene, y0: np.ndarray, rows: Sequence[Row],
     agreement = trajectory_error(our_run(check, y0, duration)[0], reference)
     grid = sample_grid(duration, SAMPLE_PERIOD)
     model = scene.model()
+    # the peers' rows on their fronts (the others are slower at the same error)
+    fronts = {id(r) for r in pareto_rows([r for r in rows if r.peer])}
     for row in rows:
         if row.batch != 1 or row.method in LONG_SWEEP_SKIP:
+            continue
+        if row.peer and (id(row) not in fronts or not row.error_m <= LONG_SWEEP_MAX_ERROR):
             continue
         say(f"long sweep {row.method} {row.setting}")
         if row.kind == "ours":
             configured = scene_with(swept, integrator_block(row.method, row.setting_kind,
-                                                            row.setting_value), drive=drive)
+                                                            row.setting_value, row.order),
+                                    drive=drive)
             data, _ = our_run(configured, y0, duration, row.stability_guard)
         elif row.method.startswith("scipy-"):
             data, _ = scipy_solve(swept, y0, duration, row.method.removeprefix("scipy-"),
                                   row.setting_value, drive=drive)
         elif row.method == "heyoka":
-            ta = accuracy_peers.heyoka_integrator(model, drive, y0, row.setting_value)
-            data, _ = accuracy_peers.heyoka_run(ta, y0, grid)
+            setting = accuracy_peers.HeyokaSetting(**row.options)
+            ta = accuracy_peers.heyoka_integrator(model, drive, y0, setting.tol, setting=setting)
+            data, _ = accuracy_peers.heyoka_run(ta, y0, grid, 1, setting.scaled)
         else:
             data, _ = accuracy_peers.numbalsoda_run(model, drive, y0, grid,
-                                                 row.method.removeprefix("numbalsoda-"),
-                                                 row.setting_value, ATOL_PER_RTOL)
+                                                    row.method.removeprefix("numbalsoda-"),
+                                                    row.setting_value, ATOL_PER_RTOL,
+                                                    row.options["scaled"])
         row.sweep_error_m = trajectory_error(data, reference)
     return {"from_hz": f_from, "to_hz": f_to, "rate_hz_per_s": rate, "duration_s": duration,
             "reference": f"scipy DOP853 rtol {LONG_SWEEP_REFERENCE_RTOL:g}",
@@ -494,9 +570,9 @@ def largest_peak_hz(data: np.ndarray, drive: Sequence) -> float:
 
 
 def our_sweep_peak(scene: Scene, y0: np.ndarray, method: str, kind: str, value: float,
-                   guard: bool = True) -> float:
+                   guard: bool = True, order: int = 0) -> float:
     drive, duration = sweep_drive(scene)
-    configured = scene_with(scene, integrator_block(method, kind, value), drive=drive)
+    configured = scene_with(scene, integrator_block(method, kind, value, order), drive=drive)
     sim = Simulator(configured.model(), configured.integrator, drive,
                     sample_period=SWEEP_SAMPLE_PERIOD, y0=y0, stability_guard=guard)
     samples = sim.advance(duration, exact=True)
@@ -624,18 +700,17 @@ def accuracy(scene_name: str = "paper_case_a", quick: bool = False,
     agreement = trajectory_error(check, reference)
 
     rows: list[Row] = []
-    for method, kind, values, guard in ours:
+    for method, kind, values, guard, *order in ours:
         for value in values:
-            say(f"{method} {kind}={value:g}")
+            say(f"{method} {kind}={value:g} {order}")
             rows.append(our_row(scene, y0, duration, reference, method, kind, value, guard,
-                                repeats))
+                                repeats, order[0] if order else 0))
     n_ours = len(rows)
     rows += ensemble_rows(scene, y0, duration, reference, repeats,
                           QUICK["ensemble_lanes"] if quick else ENSEMBLE_LANES,
-                          QUICK["ensemble_rtols"] if quick else ENSEMBLE_RTOLS, say)
+                          QUICK["ensemble"] if quick else ENSEMBLE_SETTINGS, say)
     peers, notes = peer_rows(scene, y0, duration, reference, repeats,
-                             QUICK["heyoka"] if quick else HEYOKA_TOLS,
-                             QUICK["heyoka_batch"] if quick else HEYOKA_BATCH_TOLS,
+                             QUICK["heyoka"] if quick else HEYOKA_SETTINGS,
                              QUICK["numbalsoda"] if quick else NUMBALSODA_SETTINGS, say)
     rows += peers
     for method, tolerances in theirs:
@@ -652,7 +727,7 @@ def accuracy(scene_name: str = "paper_case_a", quick: bool = False,
         for row in rows[:n_ours]:
             say(f"sweep {row.method} {row.setting}")
             peak = our_sweep_peak(scene, y0, row.method, row.setting_kind, row.setting_value,
-                                  row.stability_guard)
+                                  row.stability_guard, row.order)
             row.peak_hz_error = abs(peak - ref_peak)
         if not quick:
             for row in [r for r in rows if r.kind == "scipy"]:
@@ -714,6 +789,31 @@ def time_budget(scene: Scene, rows: Sequence[Row], summary: dict, duration: floa
             "other_share": 1.0 - rhs_s / per_sim_s}
 
 
+def family(row) -> tuple:
+    """What a front is drawn over: a method (all its settings) at one batch
+    size and core count (rows or their dicts)."""
+    get = row.get if isinstance(row, dict) else lambda k: getattr(row, k)
+    return (get("method"), get("batch"), get("cores"))
+
+
+def pareto_rows(rows: Sequence) -> list:
+    """Each family's best at each error: a row is kept when no faster row of
+    its family has a smaller error (rows or their dicts)."""
+    get = (lambda r, k: r[k]) if rows and isinstance(rows[0], dict) else getattr
+    groups: dict[tuple, list] = {}
+    for row in rows:
+        if math.isfinite(get(row, "error_m")):
+            groups.setdefault(family(row), []).append(row)
+    kept = []
+    for members in groups.values():
+        best = math.inf
+        for row in sorted(members, key=lambda r: (get(r, "wall_s_per_sim_s"), get(r, "error_m"))):
+            if get(row, "error_m") < best:
+                kept.append(row)
+                best = get(row, "error_m")
+    return kept
+
+
 def _cores() -> int:
     import numba
     return int(numba.config.NUMBA_NUM_THREADS)
@@ -732,6 +832,7 @@ def summarise(rows: Sequence[Row], agreement: float) -> dict:
         "ours_ensemble_one_core": fastest(lambda r: r.kind == "ours" and r.batch > 1
                                           and r.cores == 1),
         "heyoka": fastest(lambda r: r.method == "heyoka"),
+        # heyoka's batch mode runs on one core
         "heyoka_batch": fastest(lambda r: r.method == "heyoka-batch"),
         "numbalsoda": fastest(lambda r: r.method.startswith("numbalsoda")),
         "scipy": fastest(lambda r: r.method.startswith("scipy")),
@@ -765,15 +866,20 @@ def format_table(result: dict) -> str:
              (f"reference: {ref['method']} rtol {ref['rtol']:g}; it agrees with rtol "
               f"{ref['check_rtol']:g} to {ref['reference_agreement_m']:.2g} m"),
              "",
-             (f"{'method':>18} {'setting':>11} {'batch':>5} {'cores':>5} {'error m':>9} "
+             (f"each method's best at each error (its front over all its settings; "
+              f"{len(result['rows'])} rows in --json):"),
+             (f"{'method':>18} {'setting':>24} {'batch':>5} {'cores':>5} {'error m':>9} "
               f"{'sweep err m':>11} {'peak Hz err':>11} {'us/sim s':>10} {'x realtime':>10} "
               f"{'setup ms':>8} {'steps':>7} {'rhs calls':>9}")]
-    for r in result["rows"]:
+    front = pareto_rows(result["rows"])
+    order = {key: i for i, key in enumerate(dict.fromkeys(family(r) for r in result["rows"]))}
+    front.sort(key=lambda r: (order[family(r)], r["wall_s_per_sim_s"]))
+    for r in front:
         peak = "" if r["peak_hz_error"] is None else f"{r['peak_hz_error']:.2g}"
         swept = "" if r["sweep_error_m"] is None else f"{r['sweep_error_m']:.2g}"
         calls = f"{r['rhs_calls']:9d}" if r["rhs_calls"] > 0 else f"{'':>9}"
         steps = f"{r['steps']:7d}" if r["steps"] > 0 else f"{'':>7}"
-        lines.append(f"{r['method']:>18} {r['setting']:>11} {r['batch']:5d} {r['cores']:5d} "
+        lines.append(f"{r['method']:>18} {r['setting']:>24} {r['batch']:5d} {r['cores']:5d} "
                      f"{r['error_m']:9.2g} {swept:>11} {peak:>11} "
                      f"{r['wall_s_per_sim_s'] * 1e6:10.0f} {r['realtime_factor']:10.0f} "
                      f"{r['setup_s'] * 1e3:8.2f} {steps} {calls}")
@@ -833,16 +939,18 @@ def plot(result: dict, path: str) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(9.5, 5.5))
+    fig, ax = plt.subplots(figsize=(10.5, 6.0))
     groups: dict[str, list[dict]] = {}
-    largest = max((r["batch"] for r in result["rows"] if r["method"] == "dop853-ensemble"),
-                  default=0)
+    largest: dict[str, int] = {}
+    for r in result["rows"]:
+        if r["method"].endswith("-ensemble"):
+            largest[r["method"]] = max(largest.get(r["method"], 0), r["batch"])
     for r in result["rows"]:
         key = r["method"]
         if r["setting_kind"] == "h":
             key += " fixed" + ("" if r["stability_guard"] else " unguarded")
-        if r["method"] == "dop853-ensemble":
-            if r["batch"] != largest:
+        if r["method"].endswith("-ensemble"):
+            if r["batch"] != largest[r["method"]]:
                 continue            # the plot shows the largest ensemble; the table all
             key += f" {r['batch']} lanes, {r['cores']} core{'s' if r['cores'] > 1 else ''}"
         if r["method"] == "heyoka-batch":
@@ -850,8 +958,8 @@ def plot(result: dict, path: str) -> None:
         groups.setdefault(key, []).append(r)
     colours = plt.get_cmap("tab20").colors
     for k, (key, rows) in enumerate(groups.items()):
-        rows = sorted(rows, key=lambda r: r["wall_s_per_sim_s"])
-        rows = [r for r in rows if math.isfinite(r["error_m"])]
+        # each curve is the group's best at each error (its front over its settings)
+        rows = sorted(pareto_rows(rows), key=lambda r: r["wall_s_per_sim_s"])
         if not rows:
             continue
         theirs = key.startswith(("scipy", "heyoka", "numbalsoda"))
@@ -869,7 +977,8 @@ def plot(result: dict, path: str) -> None:
                label="reference agreement")
     ax.set_xlabel("wall time per simulated second (per trajectory for batches), s")
     ax.set_ylabel("trajectory error max |d - d_ref|, m")
-    ax.set_title(f"work-precision, {result['scene']} ({result['duration_s']:g} s simulated)")
+    ax.set_title(f"work-precision, {result['scene']} ({result['duration_s']:g} s simulated; "
+                 "each curve a method's best over its settings)")
     ax.legend(fontsize=8, loc="center left", bbox_to_anchor=(1.01, 0.5))
     ax.grid(True, which="both", alpha=0.3)
     fig.tight_layout()

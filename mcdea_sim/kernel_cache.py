@@ -116,20 +116,27 @@ def _private(path: Path) -> bool:
             and os.access(path, os.W_OK))
 
 
+#: the directory found for each value of the environment variable (checked once)
+_CACHE_DIRS: dict[str | None, Path | None] = {}
+
+
 def cache_dir() -> Path | None:
     """This user's private directory for generated modules, or None."""
-    if os.environ.get(CACHE_ENV):
-        candidates = [Path(os.environ[CACHE_ENV])]
-    else:
-        candidates = [Path.home() / ".cache" / "mcdea_sim" / "kernels"]
+    env = os.environ.get(CACHE_ENV)
+    if env in _CACHE_DIRS and (_CACHE_DIRS[env] is None or _CACHE_DIRS[env].is_dir()):
+        return _CACHE_DIRS[env]
+    candidates = [Path(env)] if env else [Path.home() / ".cache" / "mcdea_sim" / "kernels"]
+    found = None
     for path in candidates:
         try:
             path.mkdir(mode=0o700, parents=True, exist_ok=True)
             if _private(path):
-                return path
+                found = path
+                break
         except OSError:
             continue
-    return None
+    _CACHE_DIRS[env] = found
+    return found
 
 
 #: modules by the caller's own key (its generated source and choices), so a
@@ -185,21 +192,41 @@ def _result_path(module_key: str, kind: str, inputs: bytes) -> Path | None:
     return directory / "results" / f"{kind}_{digest}.npy"
 
 
+#: results loaded or stored in this process (a campaign asks for the same
+#: equilibrium at every point of a drive axis), by (module key, kind, inputs)
+_RESULTS: dict[tuple[str, str, bytes], object] = {}
+#: most results kept in memory
+RESULTS_KEPT = 4096
+
+
 def load_result(module_key: str, kind: str, inputs: bytes):
     """A result computed earlier by the compiled module ``module_key`` from
-    exactly ``inputs`` (an equilibrium, say), or None."""
+    exactly ``inputs`` (an equilibrium, say), or None (a copy: the caller may
+    change it)."""
+    memo = _RESULTS.get((module_key, kind, inputs))
+    if memo is not None:
+        return memo.copy()
     path = _result_path(module_key, kind, inputs)
     if path is None or not path.exists():
         return None
     try:
         import numpy as np
-        return np.load(path, allow_pickle=False)
+        value = np.load(path, allow_pickle=False)
     except (OSError, ValueError):
         return None
+    _remember(module_key, kind, inputs, value)
+    return value.copy()
+
+
+def _remember(module_key: str, kind: str, inputs: bytes, value) -> None:
+    if len(_RESULTS) >= RESULTS_KEPT:
+        _RESULTS.pop(next(iter(_RESULTS)))
+    _RESULTS[(module_key, kind, inputs)] = value.copy()
 
 
 def store_result(module_key: str, kind: str, inputs: bytes, value) -> None:
     """Keep ``value`` (a numpy array) for :func:`load_result`; best effort."""
+    _remember(module_key, kind, inputs, value)
     path = _result_path(module_key, kind, inputs)
     if path is None:
         return

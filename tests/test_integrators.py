@@ -315,7 +315,7 @@ def test_bench_accuracy_quick_json():
     groups: dict = {}
     for row in rows:
         key = (row["method"], row["setting_kind"], row["stability_guard"], row["batch"],
-               row["cores"])
+               row["cores"], row["order"], json.dumps(row["options"]))
         groups.setdefault(key, []).append((row["setting_value"], row["error_m"]))
     for (method, key, *_), entries in groups.items():
         entries.sort(reverse=True)             # loosest first

@@ -48,6 +48,7 @@ from llvmlite import ir
 from numba import njit, types
 from numba.extending import intrinsic
 
+from ..params import ConfigError
 from ..signals import (
     CHIRP,
     CONSTANT,
@@ -64,7 +65,7 @@ from ..signals import (
 )
 
 
-class TaylorUnsupported(ValueError):
+class TaylorUnsupported(ConfigError):
     """The right-hand side has something that is not a smooth function."""
 
 
@@ -328,7 +329,7 @@ class _Reader:
             self.statement(stmt, where)
 
     def statement(self, stmt: ast.stmt, where: str) -> None:
-        text = ast.unparse(stmt)
+        text = " ".join(ast.unparse(stmt).split())
         if isinstance(stmt, ast.Assign) and len(stmt.targets) == 1:
             target = stmt.targets[0]
             if isinstance(target, ast.Name):

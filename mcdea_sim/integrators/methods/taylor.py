@@ -61,12 +61,22 @@ def _program(model):
             "amplifier") from None
 
 
+#: layouts by the model's source and the helpers it calls (reading the source
+#: takes milliseconds; a campaign makes thousands of integrators of one model)
+_LAYOUTS: dict[tuple, tuple] = {}
+
+
 def _layout(model):
     """(program, IR spec, names of its order-0 numbers, rows of K)."""
-    prog = _program(model)
-    spec, names = taylor_ir.spec_of(prog)
-    z_rows = -(-len(names) // (MAX_ORDER + 1))
-    return prog, spec, names, prog.n_rows + 1 + z_rows
+    namespace = getattr(model, "namespace", None) or {}
+    key = (model.source, int(model.n_states),
+           tuple(sorted((k, id(v)) for k, v in namespace.items())))
+    if key not in _LAYOUTS:
+        prog = _program(model)
+        spec, names = taylor_ir.spec_of(prog)
+        z_rows = -(-len(names) // (MAX_ORDER + 1))
+        _LAYOUTS[key] = (prog, spec, names, prog.n_rows + 1 + z_rows)
+    return _LAYOUTS[key]
 
 
 def workspace_shape(model) -> tuple[int, int]:
