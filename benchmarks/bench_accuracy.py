@@ -463,11 +463,10 @@ def ensemble_rows(scene: Scene, y0: np.ndarray, duration: float, reference: np.n
     """Our ensembles: ``lanes`` copies of the benchmark trajectory in one call,
     on one core and on all; wall time and set-up per trajectory.
     ``settings``: (method, relative tolerances[, order])."""
-    import numba
-
     from mcdea_sim.ensemble import Ensemble
+    from mcdea_sim.integrators.lanes import default_threads
     rows = []
-    all_cores = numba.config.NUMBA_NUM_THREADS
+    all_cores = default_threads()
     cases = [(method, rtol, order[0] if order else 0)
              for method, rtols, *order in settings for rtol in rtols]
     for method, rtol, order in cases:
@@ -815,8 +814,8 @@ def pareto_rows(rows: Sequence) -> list:
 
 
 def _cores() -> int:
-    import numba
-    return int(numba.config.NUMBA_NUM_THREADS)
+    from mcdea_sim.integrators.lanes import default_threads
+    return default_threads()
 
 
 def summarise(rows: Sequence[Row], agreement: float) -> dict:

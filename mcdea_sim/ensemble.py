@@ -4,9 +4,10 @@ An :class:`Ensemble` holds N :class:`~mcdea_sim.simulator.Simulator` lanes
 of the same set of effects (so one compiled module serves them all), each
 with its own parameter values, drive, initial state and step size. Each
 round gathers the lanes' next call of the compiled loop into arrays (row
-``i`` is lane ``i``), runs them in parallel over numba's threads
-(``integrators.lanes``: a ``prange`` over lanes of the same loop a single
-simulator runs) and hands each lane its result, so guard events, failed
+``i`` is lane ``i``), runs them on several threads (``integrators.lanes``:
+ranges of lanes of the same loop a single simulator runs; ``taylor`` steps
+groups of lanes in lockstep, their series on vectors) and hands each lane
+its result, so guard events, failed
 steps, resets, the stability guard and switches to ``rosenbrock23`` happen
 per lane exactly as they would alone: each lane's samples are bit for bit
 those of the same simulator run alone (``tests/test_ensemble.py``).
@@ -21,7 +22,6 @@ from __future__ import annotations
 from collections.abc import Mapping, Sequence
 from typing import Any
 
-import numba
 import numpy as np
 
 from .integrators import lanes
@@ -37,7 +37,7 @@ class Ensemble:
         The simulators (each keeps its own state, events and counters;
         ``lanes[i].events`` are lane i's guard events).
     threads:
-        numba threads for the parallel loop (default: numba's, one per core).
+        threads the lanes run on (default: one per core this process may use).
     """
 
     def __init__(self, lanes: Sequence[Simulator], threads: int | None = None) -> None:
@@ -78,23 +78,17 @@ class Ensemble:
         pending: dict[int, KernelRequest] = {}
         for i, plan in enumerate(plans):
             self._start(i, plan, pending, results)
-        saved_threads = numba.get_num_threads()
-        if self.threads is not None:
-            numba.set_num_threads(min(self.threads, numba.config.NUMBA_NUM_THREADS))
-        try:
-            while pending:
-                # one group per compiled loop: lanes that switched method
-                # (stiff_switch) or have another controller run in their own
-                groups: dict[int, list[int]] = {}
-                for i in pending:
-                    groups.setdefault(id(self.lanes[i].integrator.loop_lanes), []).append(i)
-                for members in groups.values():
-                    replies = self._run_group(members, pending)
-                    for i, reply in zip(members, replies):
-                        del pending[i]
-                        self._send(i, plans[i], reply, pending, results)
-        finally:
-            numba.set_num_threads(saved_threads)
+        while pending:
+            # one group per compiled loop: lanes that switched method
+            # (stiff_switch) or have another controller run in their own
+            groups: dict[int, list[int]] = {}
+            for i in pending:
+                groups.setdefault(id(self.lanes[i].integrator.loop_lanes), []).append(i)
+            for members in groups.values():
+                replies = self._run_group(members, pending)
+                for i, reply in zip(members, replies):
+                    del pending[i]
+                    self._send(i, plans[i], reply, pending, results)
         return results  # type: ignore[return-value]
 
     @staticmethod
@@ -117,7 +111,7 @@ class Ensemble:
         requests = [pending[i] for i in members]
         return lanes.run_lanes([s.integrator for s in sims], [s.inputs for s in sims],
                                [r.t_end for r in requests], [r.exact for r in requests],
-                               max(r.rows for r in requests))
+                               max(r.rows for r in requests), threads=self.threads)
 
 
 __all__ = ["Ensemble"]

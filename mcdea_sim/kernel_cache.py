@@ -82,13 +82,15 @@ def jit_header(cache: bool, inline_rhs: bool) -> list[str]:
     arrays (views of the caller's only), so they are compiled without
     numba's reference counting (``_nrt=False``): its atomic increments and
     decrements on every view were an eighth of a step's time, and each is a
-    full memory barrier. The parallel ensemble keeps it (its threads)."""
+    full memory barrier. The loops release the GIL (``nogil``): an ensemble
+    runs its lanes on several Python threads (``integrators.lanes``; numba's
+    ``prange`` compiled the loop again with reference counting, at half the
+    speed)."""
     return [f"CACHE = {bool(cache)!r}",
             'jit_rhs = njit(cache=CACHE, error_model="numpy", _nrt=False'
             + (', inline="always")' if inline_rhs else ")"),
-            "jit_loop = njit(cache=CACHE, _nrt=False)",
-            'jit_kernel = njit(cache=CACHE, error_model="numpy", _nrt=False)',
-            "jit_parallel = njit(cache=CACHE, parallel=True)", ""]
+            "jit_loop = njit(cache=CACHE, _nrt=False, nogil=True)",
+            'jit_kernel = njit(cache=CACHE, error_model="numpy", _nrt=False)', ""]
 
 
 def dependency_digest(text: str) -> str:

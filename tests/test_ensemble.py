@@ -5,7 +5,9 @@
 - each lane of an ensemble gives bit for bit the samples, events and
   counters of the same simulator run alone, with guards firing in some
   lanes and not others, and a lane whose step fails does not stop the
-  others; lanes run on every thread.
+  others; lanes run on every thread. For ``taylor`` the lanes of a group
+  advance in lockstep with their series computed on vectors: the same
+  holds (lane counts that leave a group part full, lanes that stop early).
 """
 
 from __future__ import annotations
@@ -49,10 +51,11 @@ def _alone(scene, overrides, duration):
     return sim, sim.run(duration)
 
 
+@pytest.mark.parametrize("method,lanes", [("dop853", 5), ("taylor", 9)])
 @pytest.mark.parametrize("threads", [1, 2])
-def test_lanes_equal_single_runs(threads):
-    scene = scenes.load("paper_case_a")
-    overrides = _lane_overrides(5)
+def test_lanes_equal_single_runs(method, lanes, threads):
+    scene = scenes.with_overrides(scenes.load("paper_case_a"), {"integrator.method": method})
+    overrides = _lane_overrides(lanes)
     ensemble = Ensemble.from_scene(scene, overrides, threads=threads)
     results = ensemble.run(0.3)
     for lane, over, got in zip(ensemble.lanes, overrides, results):
@@ -90,6 +93,42 @@ def test_guards_per_lane_and_a_failing_lane_does_not_stop_the_others():
     assert failed[0] >= 1 and failed[1] == 0
     assert not got[0].valid.all() and got[1].valid.all()
     assert np.isfinite(got[1].data).all()
+    for o, g in zip(speeds, got):
+        _, want = _alone(collide, o, 0.05)
+        np.testing.assert_array_equal(g.data, want.data)
+
+
+def test_taylor_lanes_with_guards_events_and_a_failing_lane():
+    """taylor's lockstep groups: breakdown events in some lanes of a group and
+    not others, a lane whose magnets collide (its step fails, it is held and
+    restarted) beside lanes that go on, lanes ending at different times: each
+    lane as alone, bit for bit."""
+    breakdown = scenes.with_overrides(scenes.load("hard/breakdown"),
+                                      {"integrator.method": "taylor", "integrator.adaptive": True})
+    over = [{"drive.I.dc": 3000.0, "drive.I.ac": 3000.0}, {"drive.I.dc": 1000.0, "drive.I.ac": 1000.0},
+            {"effects.breakdown.field": 200e6}, {}, {"drive.I.freq": 40.0},
+            {"drive.I.dc": 2500.0, "drive.I.ac": 2800.0}]
+    ensemble = Ensemble.from_scene(breakdown, over)
+    ends = [0.3, 0.5, 0.41, 0.5, 0.2, 0.5]
+    results = ensemble.advance(ends, exact=True)
+    kinds = [[e.kind for e in lane.events] for lane in ensemble.lanes]
+    assert "breakdown" in kinds[0] and "breakdown" not in kinds[1]
+    for lane, o, end, got in zip(ensemble.lanes, over, ends, results):
+        sim, want = _alone(breakdown, o, end)
+        np.testing.assert_array_equal(got.data, want.data)
+        assert [(e.time, e.kind, e.side) for e in lane.events] == \
+            [(e.time, e.kind, e.side) for e in sim.events]
+        assert lane.integrator.steps == sim.integrator.steps
+
+    collide = scenes.with_overrides(scenes.load("hard/magnets_collide"),
+                                    {"integrator.method": "taylor"})
+    if not isinstance(collide.initial, tuple):
+        pytest.skip("hard/magnets_collide no longer starts from an explicit state")
+    speeds = [{"initial.v_I": -v, "initial.v_II": v} for v in (4.0, 1.0, 0.5, 3.0, 2.0)]
+    lanes = Ensemble.from_scene(collide, speeds)
+    got = lanes.run(0.05)
+    failed = [lane.failed_steps for lane in lanes.lanes]
+    assert failed[0] >= 1 and failed[1] == 0
     for o, g in zip(speeds, got):
         _, want = _alone(collide, o, 0.05)
         np.testing.assert_array_equal(g.data, want.data)

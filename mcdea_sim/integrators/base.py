@@ -125,7 +125,9 @@ class Integrator:
         self.kernels = K.build(model, self.method)
         #: the compiled loop of this controller, one trajectory and many
         self.loop = getattr(self.kernels, f"advance_loop_{controller.kind}")
-        self.loop_lanes = getattr(self.kernels, f"advance_ensemble_{controller.kind}")
+        self.loop_lanes = getattr(self.kernels, f"advance_lanes_{controller.kind}"
+                                  if self.method.lanes_width > 1
+                                  else f"advance_ensemble_{controller.kind}")
         self.sample_period = 0.0
 
     @property

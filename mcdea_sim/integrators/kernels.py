@@ -37,9 +37,12 @@ it, :data:`KEEP_STEP_SOURCE`)
 ``<kind>_start``, ``<kind>_propose``, ... of each controller (see ``control``)
 ``advance_loop_<kind>(y, state, ctrl, scale, u, t_end, exact, sample_dt, out, K, work, mat,
 info)``: the stepping loop with controller ``<kind>``
-``advance_ensemble_<kind>(Y, STATE, CTRL, scale, U, T_END, EXACT, SAMPLE_DT, OUT, KS, WORK,
-MAT, INFO, ACTIVE)``: ``advance_loop_<kind>`` on row i of each for every active lane, in
-parallel
+``advance_ensemble_<kind>(first, last, Y, STATE, CTRL, scale, U, T_END, EXACT, SAMPLE_DT, OUT,
+KS, WORK, MAT, INFO, ACTIVE)``: ``advance_loop_<kind>`` on row i of each for every active
+lane i in first..last-1 (``integrators.lanes`` runs ranges on several threads)
+``advance_lanes_<kind>(first, last, ..., ACTIVE, TV, MEMO)`` (methods with ``lanes_width`` >
+1): the same, the lanes of each group of ``LANES`` in lockstep, the method's ``lanes_series``
+computing their steps' series together
 
 Every controller's loop is in every module; numba compiles a function the
 first time it is called, so a module compiles only the loops it runs.
@@ -144,7 +147,7 @@ def advance_loop_CONTROLLER(y, state, ctrl, scale, u, t_end, exact, sample_dt, o
             status, h_own, calls = choose(t, y, t_new - t, u, K, state[S_FSAL], work, scale, ctrl)
             state[S_CALLS] += calls
             if status != 0:
-                # the state itself is past a limit (after a restart or new inputs)
+                # past a limit (after a restart or new inputs), or no step possible
                 info[0] = FAILED
                 info[3] = status
                 info[4] = t
@@ -221,17 +224,215 @@ def advance_loop_CONTROLLER(y, state, ctrl, scale, u, t_end, exact, sample_dt, o
 
 # The ensemble: the same loop for N trajectories (lanes), each with its own
 # state, step size, controller, inputs (parameters and drive), end time and
-# sample grid, in parallel over numba's threads. Row i of every array is lane i.
+# sample grid; lanes first..last-1 of the arrays (row i is lane i), one after
+# the other; ``integrators.lanes`` runs ranges of lanes on several threads.
 ENSEMBLE_SOURCE = '''
-@jit_parallel
-def advance_ensemble_CONTROLLER(Y, STATE, CTRL, scale, U, T_END, EXACT, SAMPLE_DT, OUT, KS,
-                                WORK, MAT, INFO, ACTIVE):
-    for i in prange(Y.shape[0]):
+@jit_loop
+def advance_ensemble_CONTROLLER(first, last, Y, STATE, CTRL, scale, U, T_END, EXACT, SAMPLE_DT,
+                                OUT, KS, WORK, MAT, INFO, ACTIVE):
+    for i in range(first, last):
         if ACTIVE[i] != 0:
             advance_loop_CONTROLLER(Y[i], STATE[i], CTRL[i], scale, U[i], T_END[i],
                                     EXACT[i] != 0, SAMPLE_DT[i], OUT[i], KS[i], WORK[i], MAT[i],
                                     INFO[i])
 '''
+
+# Ensembles of a method that computes its step for many lanes at once (taylor:
+# its series on vectors of LANES lanes): the lanes of a group advance in
+# lockstep, one iteration of advance_loop_CONTROLLER each, with the series of
+# all of them computed together (lanes_series) between the iteration's head
+# (up to the series) and its tail (the rest). Each lane does exactly what it
+# does alone: the head and tail are the scalar loop's code on the lane's
+# slice of the group's workspace, the series the same operations on every
+# lane of a vector. A lane whose call ends waits for the others.
+LANES_SOURCE = '''
+@jit_loop
+def lane_head_CONTROLLER(y, state, ctrl, u, K, info, memo):
+    t = state[S_T]
+    t_new, h_proposed = CONTROLLER_propose(t, state, ctrl, memo[0])
+    status, order, calls = choose_begin(t, y, u, K, state[S_FSAL], ctrl)
+    state[S_CALLS] += calls
+    if status != 0:
+        info[0] = FAILED
+        info[3] = status
+        info[4] = t
+        info[1] = memo[1]
+        return 0
+    memo[4] = t_new
+    memo[5] = h_proposed
+    memo[6] = order
+    return 1
+
+
+@jit_loop
+def lane_tail_CONTROLLER(y, state, ctrl, scale, u, t_end, exact, sample_dt, out, K, work, mat,
+                         info, memo):
+    max_steps = ctrl[C_MAX_STEPS]
+    y_new = work[3]
+    err = work[4]
+    scratch = work[5]
+    phi = work[6]
+    t = state[S_T]
+    memory = memo[0]
+    rows = int(memo[1])
+    taken = int(memo[2])
+    t_new = memo[4]
+    order = int(memo[6])
+    if sample_dt > 0.0:
+        t_sample = state[S_SAMPLE_K] * sample_dt
+    else:
+        t_sample = math.inf
+    go_on = 1
+    status, h_own = choose_end(t, y, t_new - t, u, K, work, scale, ctrl, order)
+    t_new = t + h_own
+    h_proposed = h_own
+    while True:
+        if status != 0:
+            info[0] = FAILED
+            info[3] = status
+            info[4] = t
+            go_on = 0
+            break
+        if not HAS_DENSE and t_sample < t_new - TIME_EPS:
+            t_new = t_sample
+        if t_new > t_end - TIME_EPS:
+            if exact or t_new <= t_end:
+                t_new = t_end
+            else:
+                go_on = 0
+                break
+        h = t_new - t
+        if h <= TIME_EPS:
+            go_on = 0
+            break
+        if sample_dt > 0.0:
+            due = math.floor((t_new + TIME_EPS) / sample_dt) - state[S_SAMPLE_K] + 1.0
+            if due > 0.0 and rows + due > out.shape[0]:
+                info[0] = OUT_FULL
+                go_on = 0
+                break
+        status, calls = step(t, y, h, u, y_new, err, K, state[S_FSAL], work, mat)
+        state[S_CALLS] += calls
+        if status == 0 and not all_finite(y_new):
+            status = NONFINITE
+        err_norm = 0.0
+        if status == 0 and HAS_ERROR:
+            err_norm = error_norm(err, y, y_new, scale, ctrl[C_ATOL], ctrl[C_RTOL], K, h)
+        if status == 0 and HAS_DENSE and t_sample < t_new - TIME_EPS:
+            if CONTROLLER_accepts(err_norm):
+                status, calls = dense_prepare(t, y, y_new, h, u, K, work)
+                state[S_CALLS] += calls
+        verdict, reason, memory = CONTROLLER_judge(status, err_norm, h, h_proposed, state, ctrl,
+                                                   memory)
+        if verdict == RETRY:
+            break
+        if verdict == GIVE_UP:
+            info[0] = FAILED
+            info[3] = reason
+            info[4] = t
+            go_on = 0
+            break
+        state[S_ERR] = err_norm
+        while t_sample <= t_new + TIME_EPS:
+            if abs(t_sample - t_new) <= TIME_EPS:
+                write_row(t_sample, y_new, u, scratch, phi, out, rows)
+            else:
+                dense_eval(y, y_new, h, K, (t_sample - t) / h, scratch)
+                write_row(t_sample, scratch, u, work[7], phi, out, rows)
+            rows += 1
+            state[S_SAMPLE_K] += 1.0
+            t_sample = state[S_SAMPLE_K] * sample_dt
+        for m in range(N_STATES):
+            y[m] = y_new[m]
+        t = t_new
+        state[S_T] = t
+        state[S_STEPS] += 1
+        taken += 1
+        state[S_FSAL] = after(K)
+        memory = CONTROLLER_accepted(t, state, ctrl, memory)
+        event = post(t, y, u, scratch)
+        if event != 0:
+            state[S_FSAL] = 0.0
+            info[0] = EVENT
+            info[2] = event
+            go_on = 0
+            break
+        if max_steps > 0 and taken >= max_steps:
+            info[0] = MAX_STEPS
+            go_on = 0
+        break
+    memo[0] = memory
+    memo[1] = rows
+    memo[2] = taken
+    if go_on == 0:
+        state[S_T] = t
+        info[1] = rows
+    return go_on
+
+
+@jit_loop
+def lanes_group_CONTROLLER(first, last, Y, STATE, CTRL, scale, U, T_END, EXACT, SAMPLE_DT, OUT,
+                           KS, WORK, MAT, INFO, ACTIVE, TV, MEMO):
+    running = 0
+    for i in range(first, last):
+        MEMO[i, 3] = 0.0
+        if ACTIVE[i] != 0:
+            INFO[i, 0] = DONE
+            INFO[i, 2] = 0.0
+            MEMO[i, 0] = CONTROLLER_start(STATE[i], CTRL[i])
+            MEMO[i, 1] = 0.0
+            MEMO[i, 2] = 0.0
+            MEMO[i, 3] = 1.0
+            running += 1
+    # lane i's workspace is TV[:, :, i - first] (its K while the group runs: the
+    # series of all lanes are computed in place, nothing is copied per step)
+    while running > 0:
+        order = 0
+        for i in range(first, last):
+            if MEMO[i, 3] != 0.0:
+                if lane_head_CONTROLLER(Y[i], STATE[i], CTRL[i], U[i], TV[:, :, i - first],
+                                        INFO[i], MEMO[i]) == 0:
+                    MEMO[i, 3] = 0.0
+                else:
+                    order = max(order, int(MEMO[i, 6]))
+        if order > 0:
+            lanes_series(TV, order)
+        running = 0
+        for i in range(first, last):
+            if MEMO[i, 3] != 0.0:
+                if lane_tail_CONTROLLER(Y[i], STATE[i], CTRL[i], scale, U[i], T_END[i],
+                                        EXACT[i] != 0, SAMPLE_DT[i], OUT[i], TV[:, :, i - first],
+                                        WORK[i], MAT[i], INFO[i], MEMO[i]) == 0:
+                    MEMO[i, 3] = 0.0
+                else:
+                    running += 1
+
+
+@jit_loop
+def advance_lanes_CONTROLLER(first, last, Y, STATE, CTRL, scale, U, T_END, EXACT, SAMPLE_DT, OUT,
+                             KS, WORK, MAT, INFO, ACTIVE, TV, MEMO):
+    """Lanes first..last-1 (first a multiple of LANES), a group of LANES at a time;
+    each lane's K is moved into its group's TV for the call and back after."""
+    n = Y.shape[0]
+    for start in range(first, last, LANES):
+        stop = min(last, n, start + LANES)
+        group = TV[start // LANES]
+        for i in range(start, stop):
+            for r in range(KS.shape[1]):
+                for c in range(KS.shape[2]):
+                    group[r, c, i - start] = KS[i, r, c]
+        lanes_group_CONTROLLER(start, stop, Y, STATE, CTRL, scale, U, T_END, EXACT, SAMPLE_DT,
+                               OUT, KS, WORK, MAT, INFO, ACTIVE, group, MEMO)
+        for i in range(start, stop):
+            for r in range(KS.shape[1]):
+                for c in range(KS.shape[2]):
+                    KS[i, r, c] = group[r, c, i - start]
+'''
+
+#: per-lane numbers the lanes loop keeps between iterations: controller memory,
+#: rows written, steps taken, running, proposed end, proposed step, order
+N_LANE_MEMO = 8
+
 
 advance_loop_doc = """Integrate from ``state[S_T]`` towards ``t_end``.
 
@@ -273,7 +474,7 @@ def module_source(model, method, cache: bool) -> str:
     n = int(model.n_states)
     lines = ["# Generated by mcdea_sim.integrators.kernels (format 4): the compiled model and",
              f"# stepping loop of one set of effects ({n} states) with method {method.name!r}.",
-             "import math", "", "from numba import njit, prange", ""]
+             "import math", "", "from numba import njit", ""]
     for name, value in sorted(_CONSTANTS.items()):
         lines.append(f"{name} = {value!r}")
     lines += [f"N_STATES = {n}",
@@ -288,9 +489,13 @@ def module_source(model, method, cache: bool) -> str:
     if "def choose(" not in own:
         lines.append(KEEP_STEP_SOURCE)
     lines.append(HELPER_SOURCE)
+    templates = (LOOP_SOURCE, ENSEMBLE_SOURCE)
+    if method.lanes_width > 1:
+        lines.append(f"LANES = {int(method.lanes_width)}")
+        templates += (LANES_SOURCE,)
     for controller in CONTROLLERS:
         lines.append(controller.source())
-        for template in (LOOP_SOURCE, ENSEMBLE_SOURCE):
+        for template in templates:
             lines.append(template.replace("CONTROLLER", controller.kind))
     return "\n".join(lines) + "\n"
 

@@ -1,16 +1,22 @@
-"""Many integrators advanced in one compiled call (the ensemble's engine).
+"""Many integrators advanced in compiled calls (the ensemble's engine).
 
 :func:`run_lanes` gathers the arrays of integrators that share one compiled
 loop (same kernel module, same controller kind) into rows (row ``i`` is
-lane ``i``), runs ``advance_ensemble_<kind>`` (numba ``prange`` over the
-lanes of the loop a single integrator runs) and writes each lane's state,
-workspace and latched inputs back, so each lane ends exactly as the same
-call of :meth:`Integrator.run_kernel` would leave it.
+lane ``i``), runs ``advance_ensemble_<kind>`` on ranges of lanes (the loop
+a single integrator runs, lane after lane; for a method that computes many
+lanes' steps at once, ``advance_lanes_<kind>``: groups of lanes in
+lockstep, see ``kernels.LANES_SOURCE``) on ``threads`` threads (the
+compiled loops release the GIL), and writes each lane's state, workspace
+and latched inputs back, so each lane ends exactly as the same call of
+:meth:`Integrator.run_kernel` would leave it.
 """
 
 from __future__ import annotations
 
+import os
+import threading
 from collections.abc import Sequence
+from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 
@@ -18,14 +24,46 @@ from ..model import SAMPLE_COLUMNS
 from . import kernels as K
 from .base import AdvanceResult, Integrator
 
+#: pools of worker threads by size (made once: an ensemble advances in many calls)
+_POOLS: dict[int, ThreadPoolExecutor] = {}
+_POOLS_LOCK = threading.Lock()
+#: lanes (rounded to whole groups) one task of a threaded call runs at least
+LANES_PER_TASK = 4
+
+
+def default_threads() -> int:
+    """Threads of an ensemble by default: one per core this process may use."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:      # not on Linux
+        return max(1, os.cpu_count() or 1)
+
+
+def _pool(threads: int) -> ThreadPoolExecutor:
+    with _POOLS_LOCK:
+        if threads not in _POOLS:
+            _POOLS[threads] = ThreadPoolExecutor(threads, thread_name_prefix="mcdea-lanes")
+        return _POOLS[threads]
+
+
+def _ranges(n: int, group: int, threads: int) -> list[tuple[int, int]]:
+    """Lanes 0..n-1 cut into about ``4 threads`` ranges of whole groups (so
+    that threads that finish early take more)."""
+    groups = -(-n // group)
+    tasks = max(1, min(groups, 4 * threads, -(-n // max(LANES_PER_TASK, group))))
+    per = -(-groups // tasks)
+    return [(g * group, min(n, (g + per) * group)) for g in range(0, groups, per)]
+
 
 def run_lanes(integrators: Sequence[Integrator], inputs: Sequence[np.ndarray],
-              t_end: Sequence[float], exact: Sequence[bool], rows: int
-              ) -> list[tuple[AdvanceResult, np.ndarray]]:
+              t_end: Sequence[float], exact: Sequence[bool], rows: int,
+              threads: int | None = None) -> list[tuple[AdvanceResult, np.ndarray]]:
     """One compiled call of every integrator (all with the same ``loop_lanes``)
     towards its own ``t_end``; ``inputs[i]`` is lane i's input array (the
     latched flags the loop changes are written back into it); ``rows``:
-    room for samples per lane. Returns each lane's result and sample rows."""
+    room for samples per lane; ``threads``: threads to run the lanes on
+    (default: :func:`default_threads`). Returns each lane's result and
+    sample rows."""
     n = len(integrators)
     first = integrators[0]
     y = _rows([g.y for g in integrators])
@@ -42,8 +80,24 @@ def run_lanes(integrators: Sequence[Integrator], inputs: Sequence[np.ndarray],
     mat = np.stack([g.workspace[2] for g in integrators])
     info = _rows([np.zeros(5)] * n)
     active = np.ones(n, dtype=np.int64)
-    first.loop_lanes(y, state, ctrl, first.model.state_scale, u, ends, exacts, sample_dt, out,
-                     stages, work, mat, info, active)
+    width = first.method.lanes_width
+    arrays = (y, state, ctrl, first.model.state_scale, u, ends, exacts, sample_dt, out, stages,
+              work, mat, info, active)
+    if width > 1:
+        # groups of `width` lanes in lockstep: each group's series workspace, and
+        # what each lane keeps between iterations
+        groups = -(-n // width)
+        arrays += (np.zeros((groups, *stages.shape[1:], width)), np.zeros((n, K.N_LANE_MEMO)))
+    threads = default_threads() if threads is None else max(1, int(threads))
+    ranges = _ranges(n, width, threads)
+    if threads == 1 or len(ranges) == 1:
+        for lo, hi in ranges:
+            first.loop_lanes(lo, hi, *arrays)
+    else:
+        # each range writes only its own rows of the arrays
+        for future in [_pool(threads).submit(first.loop_lanes, lo, hi, *arrays)
+                       for lo, hi in ranges]:
+            future.result()
     replies = []
     for row, (g, lane_inputs) in enumerate(zip(integrators, inputs)):
         g.y[:] = y[row, :g.y.shape[0]]

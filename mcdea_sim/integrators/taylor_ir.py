@@ -333,8 +333,10 @@ def make_series(spec: tuple, max_order: int, z_row: int, width: int = 1):
                                    ir.Constant(ir.IntType(64), width))
             double = ir.DoubleType()
             vtype = double if width == 1 else ir.VectorType(double, width)
-            fma_fn = builder.module.declare_intrinsic("llvm.fma", [vtype],
-                                                      ir.FunctionType(vtype, [vtype] * 3))
+            name = "llvm.fma.f64" if width == 1 else f"llvm.fma.v{width}f64"
+            fma_fn = builder.module.globals.get(name)
+            if fma_fn is None:
+                fma_fn = ir.Function(builder.module, ir.FunctionType(vtype, [vtype] * 3), name)
             order_value = builder.sext(args[1], ir.IntType(64)) \
                 if args[1].type.width < 64 else args[1]
             emitter = _Emitter(builder, width, t_arr.data, z_row, order_value, t_stride,

@@ -59,6 +59,10 @@ class Method:
     workspace_shape: Callable | None = None
     #: sizes its own steps (its ``choose`` may shorten the controller's step)
     chooses_step: bool = False
+    #: lanes an ensemble advances in lockstep (> 1: the method's source has
+    #: ``choose_begin``, ``choose_end`` and ``lanes_series``, see
+    #: ``kernels.LANES_SOURCE``)
+    lanes_width: int = 1
 
     @property
     def adaptive_capable(self) -> bool:

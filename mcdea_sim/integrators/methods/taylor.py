@@ -43,6 +43,8 @@ MAX_ORDER = 20
 FIXED_ORDER = 8
 #: step safety factor on the radius the last two terms give
 SAFETY = 0.9
+#: lanes of an ensemble whose series are computed together (AVX2: 4 doubles)
+LANES_WIDTH = 4
 
 
 def order_for(rtol: float) -> int:
@@ -98,7 +100,8 @@ def model_source(model) -> str:
              "signal_series"),
              "from mcdea_sim.integrators.taylor_ir import make_series", "",
              f"TAYLOR_SPEC = {spec!r}",
-             f"taylor_series_ir = make_series(TAYLOR_SPEC, {MAX_ORDER}, {z_row})", "",
+             f"taylor_series_ir = make_series(TAYLOR_SPEC, {MAX_ORDER}, {z_row})",
+             f"lanes_series = make_series(TAYLOR_SPEC, {MAX_ORDER}, {z_row}, {LANES_WIDTH})", "",
              taylor_series.order0_source(prog, "taylor_order0", targets), "",
              _STEP_SOURCE.replace("INFO", str(info)).replace("FIXED_ORDER", str(FIXED_ORDER))
              .replace("MIN_ORDER", str(MIN_ORDER)).replace("MAX_ORDER", str(MAX_ORDER))
@@ -130,19 +133,24 @@ def taylor_point(t, y, u, K, order):
 
 
 @jit_kernel
-def choose(t, y, h, u, K, fsal_valid, work, scale, ctrl):
-    rtol = ctrl[C_RTOL]
+def choose_begin(t, y, u, K, fsal_valid, ctrl):
+    """The first part of ``choose``: the order, and order 0 at (t, y) unless
+    the last step's end left it. Returns (status, order, calls)."""
     order = taylor_order(ctrl)
     K[INFO, 0] = order
-    calls = 0
     if fsal_valid == 0.0 or K[INFO, 2] != t or K[INFO, 3] != order:
-        calls = 1
-        status = taylor_point(t, y, u, K, order)
-        if status != 0:
-            return status, h, calls
-    taylor_series_ir(K, order)
+        return taylor_point(t, y, u, K, order), order, 1
+    return 0, order, 0
+
+
+@jit_kernel
+def choose_end(t, y, h, u, K, work, scale, ctrl, order):
+    """The last part of ``choose``, once the series is in K: (status, step);
+    status ERROR_ESTIMATE when the series allows no step of at least the
+    controller's smallest (a singularity ahead: magnets about to collide)."""
+    rtol = ctrl[C_RTOL]
     if rtol <= 0.0:
-        return 0, h, calls
+        return 0, h
     atol = ctrl[C_ATOL]
     for m in range(N_STATES):
         work[1, m] = 1.0 / (atol * scale[m] + rtol * abs(y[m]))
@@ -162,11 +170,23 @@ def choose(t, y, h, u, K, fsal_valid, work, scale, ctrl):
     if K[INFO, 1] != 0.0 and h < own:
         # the last step tried here met a guard: the controller's shrunk step
         own = h
+    if not own >= ctrl[C_H_MIN]:
+        return ERROR_ESTIMATE, own
     for side in range(2):
         brk = signal_next_break(t, u, side)
         if brk - t < own and brk - t > TIME_EPS:
             own = brk - t
-    return 0, own, calls
+    return 0, own
+
+
+@jit_kernel
+def choose(t, y, h, u, K, fsal_valid, work, scale, ctrl):
+    status, order, calls = choose_begin(t, y, u, K, fsal_valid, ctrl)
+    if status != 0:
+        return status, h, calls
+    taylor_series_ir(K, order)
+    status, own = choose_end(t, y, h, u, K, work, scale, ctrl, order)
+    return status, own, calls
 
 
 @jit_kernel
@@ -233,6 +253,6 @@ TAYLOR = Method(
     name="taylor", order=FIXED_ORDER, error_order=FIXED_ORDER, has_dense=True, stage_rows=0,
     source=_no_source, evaluations=1, tableau=_linear_tableau(FIXED_ORDER),
     dense_order=FIXED_ORDER, model_source=model_source, workspace_shape=workspace_shape,
-    chooses_step=True, inline_rhs=False,
+    chooses_step=True, inline_rhs=False, lanes_width=LANES_WIDTH,
     summary="Taylor series of the solution by automatic differentiation of the effects' "
             "code; order from rtol, step from the series; dense output from the series")
