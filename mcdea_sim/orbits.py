@@ -22,8 +22,8 @@ continued the same way.
 
 Everything integrates through :func:`period_map`, the one function that
 steps the compiled model: the monodromy comes from central differences of
-its fixed-step map (an ensemble of ``2 n + 1`` trajectories), shown as
-accurate as the variational equations in ``tests/test_orbits.py``.
+its fixed-step map (an ensemble of ``2 n + 1`` trajectories in one call),
+shown as accurate as the variational equations in ``tests/test_orbits.py``.
 """
 
 from __future__ import annotations
@@ -35,7 +35,7 @@ from collections.abc import Callable, Sequence
 import numpy as np
 
 from . import scenes
-from .integrators import FixedStep, Integrator, guards, stability
+from .integrators import FixedStep, guards, lanes, stability
 from .model import Model
 from .params import ConfigError
 from .signals import U_SIDE, Signal
@@ -243,30 +243,33 @@ class Flow:
     samples: np.ndarray | None         # rows t, d_I, d_II, v_I, v_II, phi_I, phi_II
 
 
-_INTEGRATORS: dict[int, Integrator] = {}      # id(model.rhs) -> integrator
+_BLOCKS: dict[tuple[int, int], lanes.LaneBlock] = {}   # (id(model.rhs), lanes) -> block
 #: trajectories integrated by :func:`period_map` in this process (benchmarks)
 TRAJECTORIES = [0]
 
 
-def _integrator(model: Model) -> Integrator:
-    """One fixed-step dop853 integrator per compiled model (set of effects):
-    the parameter values come with each call's input array."""
-    integ = _INTEGRATORS.get(id(model.rhs))
-    if integ is None or integ.model.rhs is not model.rhs:
-        integ = Integrator(model, "dop853", FixedStep(step=MAX_STEP), 0.0, None)
-        _INTEGRATORS[id(model.rhs)] = integ
-    return integ
+def _block(model: Model, count: int) -> lanes.LaneBlock:
+    """``count`` fixed-step dop853 integrators of the compiled model (set of
+    effects) as one block of lanes, kept between calls: the parameter values
+    come with each call's input arrays."""
+    key = (id(model.rhs), count)
+    block = _BLOCKS.get(key)
+    if block is None or block.integrators[0].model.rhs is not model.rhs:
+        block = lanes.LaneBlock(model, "dop853", FixedStep(step=MAX_STEP), count)
+        _BLOCKS[key] = block
+    return block
 
 
 def period_map(setup: Setup, y0: np.ndarray, t0: float, duration: float, steps: int,
                monodromy: bool = True, samples_per_period: int = 0) -> Flow:
     """Integrate the device from ``y(t0) = y0`` for ``duration`` seconds.
 
-    The one function that steps the compiled model (an ensemble call will
-    replace its loop): dop853 with ``steps`` fixed steps, so the map
-    ``y0 -> y(t0 + duration)`` is a smooth function of ``y0`` and of the
-    parameters, and its Jacobian (the monodromy matrix over a period) is
-    taken by central differences of ``2 n`` perturbed trajectories.
+    The one function that steps the compiled model: dop853 with ``steps``
+    fixed steps, so the map ``y0 -> y(t0 + duration)`` is a smooth function
+    of ``y0`` and of the parameters, and its Jacobian (the monodromy matrix
+    over a period) is taken by central differences of ``2 n`` perturbed
+    trajectories, all ``2 n + 1`` in one ensemble call
+    (``integrators.lanes``: each lane exactly as alone).
 
     Parameters
     ----------
@@ -302,37 +305,41 @@ def period_map(setup: Setup, y0: np.ndarray, t0: float, duration: float, steps: 
                 y = y0.copy()
                 y[j] += sign * delta[j]
                 starts.append(y)
-    integ = _integrator(model)
-    ends = np.zeros((len(starts), n))
+    block = _block(model, len(starts))
+    integs = block.integrators
+    inputs = np.repeat(setup.inputs[None, :], len(starts), axis=0)
     TRAJECTORIES[0] += len(starts)
-    sampled = None
-    for i, start in enumerate(starts):
-        u = setup.inputs.copy()
+    for i, (integ, start) in enumerate(zip(integs, starts)):
         # the step is set per call (the fixed grid j * h from t = 0)
         integ.set_fixed_step(h)
         integ.set_sample_period(0.0)
         integ.reset(t0, start)
         if i == 0 and samples_per_period > 0:
             integ.set_sample_period(setup.period / samples_per_period)
-        t_end = t0 + duration
-        parts = []
-        while True:
-            out = integ.sample_buffer(t_end) if integ.sample_period > 0 else np.zeros((2, 7))
-            result = integ.run_kernel(t_end, u, True, out)
-            if result.rows:
-                parts.append(out[:result.rows].copy())
+    t_end = t0 + duration
+    parts = []
+    active = np.ones(len(starts), dtype=np.int64)
+    while active.any():
+        rows = integs[0].sample_rows(t_end) if active[0] and integs[0].sample_period > 0 else 2
+        results, out = block.run(inputs, t_end, True, rows, active)
+        for i in np.flatnonzero(active):
+            result = results[i]
+            if result.rows and i == 0 and samples_per_period > 0:
+                parts.append(out[0, :result.rows].copy())
             if result.status in (guards.EVENT, guards.OUT_FULL):
-                integ.invalidate()
-                continue
-            break
-        if result.status == guards.FAILED:
-            raise OrbitFailure(f"integration failed ({guards.NAMES.get(result.fail_reason, 'error')}) "
-                               f"at t = {result.fail_time:.6g} s")
-        if not np.array_equal(u[:2 * U_SIDE], setup.inputs[:2 * U_SIDE]):
-            raise OrbitFailure("a latched fault (breakdown) fired on the orbit")
-        ends[i] = integ.y
-        if i == 0 and samples_per_period > 0:
-            sampled = np.concatenate(parts) if parts else np.zeros((0, 7))
+                integs[i].invalidate()
+            elif result.status == guards.FAILED:
+                raise OrbitFailure("integration failed "
+                                   f"({guards.NAMES.get(result.fail_reason, 'error')}) "
+                                   f"at t = {result.fail_time:.6g} s")
+            else:
+                active[i] = 0
+    if not (inputs[:, :2 * U_SIDE] == setup.inputs[None, :2 * U_SIDE]).all():
+        raise OrbitFailure("a latched fault (breakdown) fired on the orbit")
+    ends = np.array([integ.y for integ in integs])
+    sampled = None
+    if samples_per_period > 0:
+        sampled = np.concatenate(parts) if parts else np.zeros((0, 7))
     jac = None
     if monodromy:
         jac = np.zeros((n, n))

@@ -259,7 +259,10 @@ def test_cli_json_plot_and_rerun(tmp_path, capsys):
     for point in branch["points"]:
         assert set(point) >= {"param", "amplitude_m", "stable", "multipliers"}
         assert len(point["amplitude_m"]) == 2 and len(point["multipliers"]) == 4
-        assert point["stable"] == (max(math.hypot(*m) for m in point["multipliers"]) < 1.0)
+        # stable: every multiplier inside the unit circle by the margin (a point
+        # located at a fold has one at 1 within round-off)
+        largest = max(math.hypot(*m) for m in point["multipliers"])
+        assert point["stable"] == (largest < 1.0 - orbits.STABILITY_MARGIN)
     kinds = [b["kind"] for b in report["bifurcations"]]
     assert kinds.count("fold") == 2
     for bif in report["bifurcations"]:

@@ -113,6 +113,50 @@ def run_lanes(integrators: Sequence[Integrator], inputs: Sequence[np.ndarray],
     return replies
 
 
+class LaneBlock:
+    """``count`` integrators of one model, method and controller whose arrays
+    are the rows of shared arrays: one compiled call advances any of them
+    with nothing gathered or written back (many short calls of the same
+    lanes: the period map's ``2 n + 1`` trajectories). Each integrator keeps
+    its methods (``reset``, ``set_fixed_step``, ...); they act on its rows."""
+
+    def __init__(self, model, method, controller, count: int) -> None:
+        self.integrators = [Integrator(model, method, controller, 0.0, None)
+                            for _ in range(count)]
+        first = self.integrators[0]
+        self.y = np.stack([g.y for g in self.integrators])
+        self.state = np.stack([g.state for g in self.integrators])
+        self.ctrl = np.stack([g.ctrl for g in self.integrators])
+        self.stages = np.stack([g.workspace[0] for g in self.integrators])
+        self.work = np.stack([g.workspace[1] for g in self.integrators])
+        self.mat = np.stack([g.workspace[2] for g in self.integrators])
+        self.info = np.zeros((count, 5))
+        for i, g in enumerate(self.integrators):
+            g.y, g.state, g.ctrl = self.y[i], self.state[i], self.ctrl[i]
+            g._stages, g._work, g._mat, g._info = (self.stages[i], self.work[i], self.mat[i],
+                                                   self.info[i])
+        self.loop = first.loop_lanes
+        self.scale = first.model.state_scale
+        self.width = first.method.lanes_width
+        self.vectors = (np.zeros((-(-count // self.width), *self.stages.shape[1:], self.width)),
+                        np.zeros((count, K.N_LANE_MEMO))) if self.width > 1 else ()
+
+    def run(self, inputs: np.ndarray, t_end: float, exact: bool, rows: int,
+            active: np.ndarray) -> tuple[list[AdvanceResult], np.ndarray]:
+        """One call of the lanes with ``active[i] != 0`` towards ``t_end``;
+        ``inputs``: one row per lane (the latched flags the loop changes stay
+        in it); returns each lane's result and the sample rows (lanes,
+        rows, columns)."""
+        n = len(self.integrators)
+        self.ctrl[:, K.C_MAX_STEPS] = 0.0
+        out = np.zeros((n, rows, len(SAMPLE_COLUMNS)))
+        sample_dt = np.array([g.sample_period for g in self.integrators])
+        self.loop(0, n, self.y, self.state, self.ctrl, self.scale, inputs, np.full(n, t_end),
+                  np.full(n, 1 if exact else 0, dtype=np.int64), sample_dt, out, self.stages,
+                  self.work, self.mat, self.info, active, *self.vectors)
+        return [Integrator.result_of(self.info[i]) for i in range(n)], out
+
+
 def _rows(vectors: list[np.ndarray]) -> np.ndarray:
     """One row per lane, zero-padded to the longest (the loop reads only the
     first entries of its row: inputs differ in length with piecewise drives)."""
@@ -122,4 +166,4 @@ def _rows(vectors: list[np.ndarray]) -> np.ndarray:
     return out
 
 
-__all__ = ["run_lanes"]
+__all__ = ["LaneBlock", "run_lanes"]
