@@ -242,26 +242,32 @@ def poincare(t: np.ndarray, x: np.ndarray, v: np.ndarray, drive_hz: float | None
 
 
 def period_multiple(t: np.ndarray, x: np.ndarray, v: np.ndarray, drive_hz: float,
-                    skip_s: float = 0.0, rel_tol: float = 0.02) -> int:
+                    skip_s: float = 0.0, rel_tol: float = 0.02, limit: int | None = None) -> int:
     """How many drive periods the response takes to repeat (1: periodic, 2:
     period doubling, large: not periodic), from its Poincare points clustered
-    at ``rel_tol`` of the trajectory's range in x and v."""
+    at ``rel_tol`` of the trajectory's range in x and v; with ``limit``, any
+    count above it is ``limit + 1``."""
     _, points = poincare(t, x, v, drive_hz, skip_s)
     keep = t >= t[0] + skip_s
     scale = np.array([np.ptp(x[keep]), np.ptp(v[keep])])
-    return count_clusters(points, scale, rel_tol)
+    return count_clusters(points, scale, rel_tol, limit)
 
 
-def count_clusters(points: np.ndarray, scale: np.ndarray, rel_tol: float = 0.02) -> int:
+def count_clusters(points: np.ndarray, scale: np.ndarray, rel_tol: float = 0.02,
+                   limit: int | None = None) -> int:
     """Number of distinct points in a Poincare set: greedy clustering with a
     radius of ``rel_tol`` times ``scale`` (one value per coordinate, in its
     unit). One: periodic at the drive period; two: period doubling; many:
-    quasi-periodic or chaotic."""
+    quasi-periodic or chaotic. With ``limit``, counting stops at ``limit + 1``."""
     if len(points) == 0:
         return 0
     scale = np.where(np.asarray(scale, dtype=float) > 0, scale, 1.0)
-    centres: list[np.ndarray] = []
-    for p in points / scale:
-        if not any(np.max(np.abs(p - c)) < rel_tol for c in centres):
+    # plain floats: a numpy call per pair of points cost a millisecond a point
+    # of a campaign
+    centres: list[list[float]] = []
+    for p in (np.asarray(points, dtype=float) / scale).tolist():
+        if not any(max(abs(a - b) for a, b in zip(p, c)) < rel_tol for c in centres):
             centres.append(p)
+            if limit is not None and len(centres) > limit:
+                break
     return len(centres)

@@ -160,7 +160,8 @@ def _steady_point(samples, sim, scene, options: SteadyOptions, out: dict, j: int
             out["response_hz"][j, m] = analysis.dominant_frequency(t, x)[0]
             continue
         f_resp, harmonic, mode = analysis.classify(t, x, other, drive_hz)
-        clusters = analysis.period_multiple(t, x, v[:, m], drive_hz, rel_tol=options.rel_tol)
+        clusters = analysis.period_multiple(t, x, v[:, m], drive_hz, rel_tol=options.rel_tol,
+                                            limit=int(options.max_period))
         out["response_hz"][j, m] = f_resp
         out["harmonic"][j, m] = harmonic
         out["mode"][j, m] = mode
