@@ -9,7 +9,7 @@
     use_scene_drive: false       # false: both membranes held at 0 V until commanded
     sensor_rate: 1000.0          # Hz, published laser readings
     internal_rate: 0.0           # Hz, samples seen by recorders; 0: sensor_rate
-    integrator: ""               # rk4 | dopri5 | dop853 | rosenbrock23; empty: the scene's
+    integrator: ""               # rk4 | dopri5 | dop853 | rosenbrock23 | taylor; empty: the scene's
     step: 0.0                    # s, fixed step; 0: the scene's
     max_step: 0.0                # s, adaptive methods; 0: the scene's, capped at 1/4 sensor period unless free_run
     clock_mode: realtime         # realtime | sim_time | free_run

@@ -197,7 +197,7 @@ def test_stiff_damping_default_integrator_matches_implicit_reference():
     assert "integrator" not in scenes.load("paper_case_a").source
     assert scenes.load("paper_case_a").integrator == scene.integrator
     assert (scene.integrator.rtol, scene.integrator.atol, scene.integrator.max_step) == (
-        1e-9, 1e-11, 2e-3)
+        5e-10, 5e-12, 2e-3)
     sim = scene.simulator()
     s = sim.run(0.2)
     assert_finite(sim, s)

@@ -28,8 +28,8 @@ class IntegratorSpec(Params):
     ``step`` is used by fixed-step integration (``rk4``, or ``dopri5`` with
     ``adaptive: false``); the tolerances by adaptive integration. The
     defaults are the one default integrator, the benchmarked choice
-    (adaptive ``dop853``, rtol 1e-9, atol 1e-11 m, max_step 2 ms; README,
-    Accuracy and cost): the shipped scenes outside ``hard/`` carry no
+    (adaptive ``dop853``, rtol 5e-10, atol 5e-12 m, max_step 2 ms: 5e-10 m
+    over the 120 s case-(a) sweep; docs/performance.md): the shipped scenes outside ``hard/`` carry no
     ``integrator`` block and use them; ``step`` is the default for a
     fixed-step method.
     """
@@ -38,8 +38,8 @@ class IntegratorSpec(Params):
     method: str = param("dop853", "", "integration method", choices=tuple(METHODS))
     adaptive: bool = param(None, None, "error-controlled steps (default: when the method has an error estimate)")
     step: float = param(1e-4, "s", "fixed step", 1e-9, 1.0)
-    rtol: float = param(1e-9, "-", "relative tolerance (adaptive)", 1e-15, 1.0)
-    atol: float = param(1e-11, "m", "absolute tolerance on positions (adaptive)", 1e-18, 1.0)
+    rtol: float = param(5e-10, "-", "relative tolerance (adaptive)", 1e-15, 1.0)
+    atol: float = param(5e-12, "m", "absolute tolerance on positions (adaptive)", 1e-18, 1.0)
     max_step: float = param(2e-3, "s", "largest adaptive step", 1e-9, 10.0)
     order: float = param(0.0, "-", "series order of the taylor method (0: from rtol, or 8 "
                          "with fixed steps)", 0.0, 20.0)
