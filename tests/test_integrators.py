@@ -214,7 +214,8 @@ def test_adaptive_global_error_follows_tolerance(name):
 # ---- stepping semantics on the real model --------------------------------------
 SPECS = [("rk4", FixedStep(step=2e-4)), ("dopri5", Adaptive(rtol=1e-8, atol=1e-10)),
          ("dop853", Adaptive(rtol=1e-8, atol=1e-10)), ("dop853", FixedStep(step=1e-3)),
-         ("rosenbrock23", Adaptive(rtol=1e-5, atol=1e-7))]
+         ("rosenbrock23", Adaptive(rtol=1e-5, atol=1e-7)),
+         ("taylor", Adaptive(rtol=1e-9, atol=1e-11)), ("taylor", FixedStep(step=1e-3))]
 
 
 @pytest.fixture(scope="module")
@@ -265,6 +266,8 @@ def test_exact_advance_lands_and_samples_sit_on_the_grid(case_a, method, control
     _, tight_rows = _run_chunks(model, y0, inputs, "dop853", Adaptive(rtol=1e-12, atol=1e-14),
                                 [0.05], exact_last=True, period=period)
     tol = {"rosenbrock23": 5e-5}.get(method, 1e-8)
+    if method == "taylor" and isinstance(controller, FixedStep):
+        tol = 1e-7       # order 8 at 1 ms
     assert np.max(np.abs(rows[:, 1:3] - tight_rows[:, 1:3])) < tol
 
 
