@@ -265,8 +265,56 @@ def lane_head_CONTROLLER(y, state, ctrl, u, K, info, memo):
 
 
 @jit_loop
-def lane_tail_CONTROLLER(y, state, ctrl, scale, u, t_end, exact, sample_dt, out, K, work, mat,
-                         info, memo):
+def lane_tail_a_CONTROLLER(y, state, ctrl, scale, u, t_end, sample_dt, out, K, work, info,
+                           memo, exact):
+    """The iteration from the series to the step's end state (step_start):
+    2 when order 0 is needed there, 0 when the lane's call ends."""
+    t = state[S_T]
+    rows = int(memo[1])
+    t_new = memo[4]
+    order = int(memo[6])
+    if sample_dt > 0.0:
+        t_sample = state[S_SAMPLE_K] * sample_dt
+    else:
+        t_sample = math.inf
+    status, h_own = choose_end(t, y, t_new - t, u, K, work, scale, ctrl, order)
+    if status != 0:
+        info[0] = FAILED
+        info[3] = status
+        info[4] = t
+        info[1] = rows
+        return 0
+    t_new = t + h_own
+    memo[5] = h_own
+    if not HAS_DENSE and t_sample < t_new - TIME_EPS:
+        t_new = t_sample
+    if t_new > t_end - TIME_EPS:
+        if exact or t_new <= t_end:
+            t_new = t_end
+        else:
+            info[1] = rows
+            return 0
+    h = t_new - t
+    if h <= TIME_EPS:
+        info[1] = rows
+        return 0
+    if sample_dt > 0.0:
+        due = math.floor((t_new + TIME_EPS) / sample_dt) - state[S_SAMPLE_K] + 1.0
+        if due > 0.0 and rows + due > out.shape[0]:
+            info[0] = OUT_FULL
+            info[1] = rows
+            return 0
+    memo[4] = t_new
+    memo[7] = h
+    step_start(y, h, work[3], work[4], K)
+    return 2
+
+
+@jit_loop
+def lane_tail_b_CONTROLLER(y, state, ctrl, scale, u, sample_dt, out, K, work, mat, info, memo,
+                           status):
+    """The iteration from order 0 at the step's end (its guard code
+    ``status``) to its end: 1 to go on, 0 when the lane's call ends."""
     max_steps = ctrl[C_MAX_STEPS]
     y_new = work[3]
     err = work[4]
@@ -277,42 +325,17 @@ def lane_tail_CONTROLLER(y, state, ctrl, scale, u, t_end, exact, sample_dt, out,
     rows = int(memo[1])
     taken = int(memo[2])
     t_new = memo[4]
+    h_proposed = memo[5]
+    h = memo[7]
     order = int(memo[6])
     if sample_dt > 0.0:
         t_sample = state[S_SAMPLE_K] * sample_dt
     else:
         t_sample = math.inf
+    step_finish(t + h, K, status, order)
+    state[S_CALLS] += 1
     go_on = 1
-    status, h_own = choose_end(t, y, t_new - t, u, K, work, scale, ctrl, order)
-    t_new = t + h_own
-    h_proposed = h_own
     while True:
-        if status != 0:
-            info[0] = FAILED
-            info[3] = status
-            info[4] = t
-            go_on = 0
-            break
-        if not HAS_DENSE and t_sample < t_new - TIME_EPS:
-            t_new = t_sample
-        if t_new > t_end - TIME_EPS:
-            if exact or t_new <= t_end:
-                t_new = t_end
-            else:
-                go_on = 0
-                break
-        h = t_new - t
-        if h <= TIME_EPS:
-            go_on = 0
-            break
-        if sample_dt > 0.0:
-            due = math.floor((t_new + TIME_EPS) / sample_dt) - state[S_SAMPLE_K] + 1.0
-            if due > 0.0 and rows + due > out.shape[0]:
-                info[0] = OUT_FULL
-                go_on = 0
-                break
-        status, calls = step(t, y, h, u, y_new, err, K, state[S_FSAL], work, mat)
-        state[S_CALLS] += calls
         if status == 0 and not all_finite(y_new):
             status = NONFINITE
         err_norm = 0.0
@@ -373,6 +396,7 @@ def lane_tail_CONTROLLER(y, state, ctrl, scale, u, t_end, exact, sample_dt, out,
 @jit_loop
 def lanes_group_CONTROLLER(first, last, Y, STATE, CTRL, scale, U, T_END, EXACT, SAMPLE_DT, OUT,
                            KS, WORK, MAT, INFO, ACTIVE, TV, MEMO):
+    POINT = MEMO[:, 8]
     running = 0
     for i in range(first, last):
         MEMO[i, 3] = 0.0
@@ -397,15 +421,32 @@ def lanes_group_CONTROLLER(first, last, Y, STATE, CTRL, scale, U, T_END, EXACT, 
                     order = max(order, int(MEMO[i, 6]))
         if order > 0:
             lanes_series(TV, order)
+        points = 0
+        for i in range(first, last):
+            if MEMO[i, 3] != 0.0:
+                K = TV[:, :, i - first]
+                if lane_tail_a_CONTROLLER(Y[i], STATE[i], CTRL[i], scale, U[i], T_END[i],
+                                          SAMPLE_DT[i], OUT[i], K, WORK[i], INFO[i], MEMO[i],
+                                          EXACT[i] != 0) == 0:
+                    MEMO[i, 3] = 0.0
+                else:
+                    taylor_signals(STATE[i, S_T] + MEMO[i, 7], U[i], K, int(MEMO[i, 6]))
+                    points += 1
+        if points > 0:
+            # order 0 at every lane's step end at once (the lanes that stopped
+            # get theirs too: marked stale below, they compute it again)
+            lanes_point(TV, WORK[:, 3, :], U, first, last, POINT)
         running = 0
         for i in range(first, last):
             if MEMO[i, 3] != 0.0:
-                if lane_tail_CONTROLLER(Y[i], STATE[i], CTRL[i], scale, U[i], T_END[i],
-                                        EXACT[i] != 0, SAMPLE_DT[i], OUT[i], TV[:, :, i - first],
-                                        WORK[i], MAT[i], INFO[i], MEMO[i]) == 0:
+                if lane_tail_b_CONTROLLER(Y[i], STATE[i], CTRL[i], scale, U[i], SAMPLE_DT[i],
+                                          OUT[i], TV[:, :, i - first], WORK[i], MAT[i],
+                                          INFO[i], MEMO[i], int(POINT[i])) == 0:
                     MEMO[i, 3] = 0.0
                 else:
                     running += 1
+            elif points > 0:
+                TV[INFO_ROW, 2, i - first] = math.nan
 
 
 @jit_loop
@@ -430,8 +471,9 @@ def advance_lanes_CONTROLLER(first, last, Y, STATE, CTRL, scale, U, T_END, EXACT
 '''
 
 #: per-lane numbers the lanes loop keeps between iterations: controller memory,
-#: rows written, steps taken, running, proposed end, proposed step, order
-N_LANE_MEMO = 8
+#: rows written, steps taken, running, step end, proposed step, order, step,
+#: guard code at the step's end
+N_LANE_MEMO = 9
 
 
 advance_loop_doc = """Integrate from ``state[S_T]`` towards ``t_end``.

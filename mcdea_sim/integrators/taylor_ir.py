@@ -20,6 +20,9 @@ kernel module can rebuild the intrinsic by name (numba's disk cache).
 
 from __future__ import annotations
 
+import ast
+import math
+
 from llvmlite import ir
 from numba import types
 from numba.core import cgutils
@@ -349,4 +352,256 @@ def make_series(spec: tuple, max_order: int, z_row: int, width: int = 1):
     return series
 
 
-__all__ = ["make_series", "spec_of", "z_slot"]
+
+
+# ---- order 0 on vectors ------------------------------------------------------------------
+#: LLVM intrinsics of the math functions the right-hand side may call (numba
+#: lowers math.* and ** to the same, so one lane equals the scalar code)
+_MATH_INTRINSICS = {"sqrt": "llvm.sqrt", "exp": "llvm.exp", "log": "llvm.log",
+                    "sin": "llvm.sin", "cos": "llvm.cos"}
+
+
+class _PointEmitter:
+    """IR of the order-0 lines of a Taylor program (``Program.order0``) on
+    vectors of ``width`` lanes: guards become per-lane codes (the first that
+    trips, as the scalar code returns at it), then the derivatives' check for
+    finite values, then the order-0 numbers of the higher orders into ``T``."""
+
+    def __init__(self, builder, width: int, load_u, load_y, load_t, t_address, codes: dict):
+        self.b = builder
+        self.width = width
+        self.double = ir.DoubleType()
+        self.vtype = self.double if width == 1 else ir.VectorType(self.double, width)
+        self.load_u, self.load_y, self.load_t, self.t_address = load_u, load_y, load_t, t_address
+        self.codes = codes
+        self.values: dict[str, ir.Value] = {}
+        self.status = self.const(0.0)
+
+    def const(self, x: float):
+        if self.width == 1:
+            return ir.Constant(self.double, x)
+        return ir.Constant(self.vtype, [ir.Constant(self.double, x)] * self.width)
+
+    def intrinsic(self, name: str, args):
+        module = self.b.module
+        suffix = "f64" if self.width == 1 else f"v{self.width}f64"
+        full = f"{name}.{suffix}"
+        fn = module.globals.get(full)
+        if fn is None:
+            fn = ir.Function(module, ir.FunctionType(self.vtype, [self.vtype] * len(args)), full)
+        return self.b.call(fn, args)
+
+    def expr(self, node):
+        b = self.b
+        if isinstance(node, ast.Constant):
+            return self.const(float(node.value))
+        if isinstance(node, ast.Name):
+            if node.id in self.values:
+                return self.values[node.id]
+            if node.id in self.codes:
+                return self.const(float(self.codes[node.id]))
+            raise TaylorIRError(f"order 0: unknown name {node.id!r}")
+        if isinstance(node, ast.Subscript) and isinstance(node.value, ast.Name):
+            index = node.slice
+            if node.value.id == "u":
+                return self.load_u(index.value)
+            if node.value.id == "y":
+                return self.load_y(index.value)
+            if node.value.id == "T":
+                row, col = (e.value for e in index.elts)
+                return b.load(self.t_address(row, col), align=8)
+        if isinstance(node, ast.UnaryOp) and isinstance(node.op, ast.USub):
+            return b.fneg(self.expr(node.operand))
+        if isinstance(node, ast.BinOp):
+            x, y = self.expr(node.left), self.expr(node.right)
+            if isinstance(node.op, ast.Add):
+                return b.fadd(x, y)
+            if isinstance(node.op, ast.Sub):
+                return b.fsub(x, y)
+            if isinstance(node.op, ast.Mult):
+                return b.fmul(x, y)
+            if isinstance(node.op, ast.Div):
+                return b.fdiv(x, y)
+            if isinstance(node.op, ast.Pow):
+                return self.intrinsic("llvm.pow", [x, y])
+        if isinstance(node, ast.Call) and isinstance(node.func, ast.Attribute) \
+                and node.func.attr in _MATH_INTRINSICS and len(node.args) == 1:
+            return self.intrinsic(_MATH_INTRINSICS[node.func.attr], [self.expr(node.args[0])])
+        raise TaylorIRError(f"order 0: {ast.unparse(node)!r} not written as IR")
+
+    def condition(self, node):
+        """A guard's test as a per-lane mask (i1 or <width x i1>)."""
+        b = self.b
+        if isinstance(node, ast.Compare) and len(node.ops) == 1:
+            ops = {ast.Lt: "<", ast.LtE: "<=", ast.Gt: ">", ast.GtE: ">=", ast.Eq: "==",
+                   ast.NotEq: "!="}
+            op = ops[type(node.ops[0])]
+            # ordered predicates, as Python's: a NaN compares false (but != true)
+            cmp = b.fcmp_unordered if op == "!=" else b.fcmp_ordered
+            return cmp(op, self.expr(node.left), self.expr(node.comparators[0]))
+        if isinstance(node, ast.BoolOp):
+            masks = [self.condition(v) for v in node.values]
+            out = masks[0]
+            for m in masks[1:]:
+                out = b.and_(out, m) if isinstance(node.op, ast.And) else b.or_(out, m)
+            return out
+        if isinstance(node, ast.UnaryOp) and isinstance(node.op, ast.Not):
+            return b.not_(self.condition(node.operand))
+        raise TaylorIRError(f"order 0: guard {ast.unparse(node)!r} not written as IR")
+
+    def trip(self, mask, code: float) -> None:
+        """Lanes where ``mask`` holds and nothing has tripped yet get ``code``."""
+        b = self.b
+        clear = b.fcmp_ordered("==", self.status, self.const(0.0))
+        self.status = b.select(b.and_(mask, clear), self.const(code), self.status)
+
+    def run(self, lines: list[str]) -> None:
+        tree = ast.parse("\n".join(lines))
+        for stmt in tree.body:
+            if isinstance(stmt, ast.Assign):
+                self.values[stmt.targets[0].id] = self.expr(stmt.value)
+            elif isinstance(stmt, ast.If):
+                value = stmt.body[0].value
+                code = (self.codes[value.id] if isinstance(value, ast.Name)
+                        else ast.literal_eval(value))
+                self.trip(self.condition(stmt.test), float(code))
+            else:
+                raise TaylorIRError(f"order 0: {ast.unparse(stmt)!r} not written as IR")
+
+    def finite(self, name: str) -> None:
+        """NONFINITE where the derivative ``name`` is not finite."""
+        b = self.b
+        x = self.values[name] if name in self.values else self.expr(ast.parse(name, mode="eval").body)
+        magnitude = self.intrinsic("llvm.fabs", [x])
+        ok = b.fcmp_ordered("<", magnitude, self.const(math.inf))
+        self.trip(b.not_(ok), float(self.codes["NONFINITE"]))
+
+
+class TaylorIRError(RuntimeError):
+    """A line of order 0 the IR writer does not know (the method then runs it in numba)."""
+
+
+def make_point(order0: list[str], outputs: list[str], z_names: list[str], z_row: int,
+               max_order: int, codes: dict, width: int = 1, t_row: int = -1):
+    """The intrinsic of order 0 (``Program.order0``) at given states, on
+    ``width`` lanes:
+
+    - ``width`` 1: ``point(T, y, u) -> status`` (float): the values at
+      ``(t, y)`` (``t`` through the signals' rows of ``T``, which the caller
+      fills, and ``T[t_row, 0]``), the guard code where one trips, else NONFINITE where a
+      derivative (``outputs``: names) is not finite, else 0; the order-0
+      numbers ``z_names`` into ``T`` from row ``z_row`` (see :func:`z_slot`).
+    - ``width`` > 1: ``point(TV, Y, U, first, last, status)``: the same for
+      the lanes ``first..first+width-1`` of the rows of ``Y`` and ``U``
+      (rows past ``last - 1`` repeat that one), lane ``w`` in
+      ``TV[..., w]``, the codes into ``status[first + w]``.
+
+    Every operation is the scalar code's on each lane (``math`` functions
+    and ``**`` as the LLVM intrinsics numba calls), so a lane of a vector
+    gets what one lane alone gets.
+    """
+    columns = max_order + 1
+    i64 = ir.IntType(64)
+
+    def element(builder, arr, ty, *indices):
+        """Pointer to a double of a numba array from its strides (any layout)."""
+        strides = cgutils.unpack_tuple(builder, arr.strides)
+        offset = ir.Constant(i64, 0)
+        for index, stride in zip(indices, strides):
+            offset = builder.add(offset, builder.mul(index, stride))
+        raw = builder.ptrtoint(arr.data, i64)
+        return builder.inttoptr(builder.add(raw, offset), ir.DoubleType().as_pointer())
+
+    def typing(args):
+        T = args[0]
+        # one lane: any layout (a lane's slice of a group's workspace); vectors: C
+        if not isinstance(T, types.Array) or T.ndim != (2 if width == 1 else 3) \
+                or (width > 1 and T.layout != "C"):
+            raise TypingError(f"taylor point: T must be a {2 if width == 1 else 3}-d "
+                              f"(C-contiguous for lanes) array, not {T}")
+        if width == 1:
+            return types.float64(*args)
+        return types.void(*args)
+
+    def codegen(context, builder, signature, cargs):
+        t_arr = context.make_array(signature.args[0])(context, builder, cargs[0])
+        t_stride = builder.mul(cgutils.unpack_tuple(builder, t_arr.shape)[1],
+                               ir.Constant(i64, width))
+        double = ir.DoubleType()
+        vtype = double if width == 1 else ir.VectorType(double, width)
+
+        def t_address(row, col):
+            if width == 1:
+                return element(builder, t_arr, double, ir.Constant(i64, row),
+                               ir.Constant(i64, col))
+            offset = builder.add(builder.mul(ir.Constant(i64, row), t_stride),
+                                 ir.Constant(i64, col * width))
+            return builder.bitcast(builder.gep(t_arr.data, [offset]), vtype.as_pointer())
+
+        if width == 1:
+            y_arr = context.make_array(signature.args[1])(context, builder, cargs[1])
+            u_arr = context.make_array(signature.args[2])(context, builder, cargs[2])
+
+            def load_y(i):
+                return builder.load(element(builder, y_arr, double, ir.Constant(i64, i)))
+
+            def load_u(i):
+                return builder.load(element(builder, u_arr, double, ir.Constant(i64, i)))
+        else:
+            y_arr = context.make_array(signature.args[1])(context, builder, cargs[1])
+            u_arr = context.make_array(signature.args[2])(context, builder, cargs[2])
+            first = builder.sext(cargs[3], i64) if cargs[3].type.width < 64 else cargs[3]
+            last = builder.sext(cargs[4], i64) if cargs[4].type.width < 64 else cargs[4]
+            rows = []
+            for w in range(width):
+                r = builder.add(first, ir.Constant(i64, w))
+                past = builder.icmp_signed(">=", r, last)
+                rows.append(builder.select(past, builder.sub(last, ir.Constant(i64, 1)), r))
+
+            def gather(arr, i):
+                vec = ir.Constant(vtype, ir.Undefined)
+                for w, r in enumerate(rows):
+                    x = builder.load(element(builder, arr, double, r, ir.Constant(i64, i)))
+                    vec = builder.insert_element(vec, x, ir.Constant(ir.IntType(32), w))
+                return vec
+
+            def load_y(i):
+                return gather(y_arr, i)
+
+            def load_u(i):
+                return gather(u_arr, i)
+
+        emitter = _PointEmitter(builder, width, load_u, load_y, None, t_address, codes)
+        if t_row >= 0:
+            emitter.values["t"] = builder.load(t_address(t_row, 0), align=8)
+        emitter.run(order0)
+        for name in outputs:
+            emitter.finite(name)
+        for i, name in enumerate(z_names):
+            row, col = z_slot(i, columns, z_row)
+            value = emitter.values[name] if name in emitter.values else \
+                emitter.expr(ast.parse(name, mode="eval").body)
+            builder.store(value, t_address(row, col), align=8)
+        if width == 1:
+            return emitter.status
+        s_arr = context.make_array(signature.args[5])(context, builder, cargs[5])
+        for w, r in enumerate(rows[:width]):
+            lane = builder.extract_element(emitter.status, ir.Constant(ir.IntType(32), w))
+            real = builder.add(first, ir.Constant(i64, w))
+            inside = builder.icmp_signed("<", real, last)
+            with builder.if_then(inside):
+                builder.store(lane, element(builder, s_arr, double, real))
+        return context.get_dummy_value()
+
+    if width == 1:
+        @intrinsic
+        def point(typingctx, T, y, u):
+            return typing((T, y, u)), codegen
+    else:
+        @intrinsic
+        def point(typingctx, T, Y, U, first, last, status):
+            return typing((T, Y, U, first, last, status)), codegen
+    return point
+
+
+__all__ = ["TaylorIRError", "make_point", "make_series", "spec_of", "z_slot"]

@@ -60,8 +60,9 @@ class Method:
     #: sizes its own steps (its ``choose`` may shorten the controller's step)
     chooses_step: bool = False
     #: lanes an ensemble advances in lockstep (> 1: the method's source has
-    #: ``choose_begin``, ``choose_end`` and ``lanes_series``, see
-    #: ``kernels.LANES_SOURCE``)
+    #: ``choose_begin``, ``choose_end``, ``lanes_series``, ``step_start``,
+    #: ``taylor_signals``, ``lanes_point``, ``step_finish`` and ``INFO_ROW``,
+    #: see ``kernels.LANES_SOURCE``)
     lanes_width: int = 1
 
     @property

@@ -33,7 +33,7 @@ import math
 
 import numpy as np
 
-from .. import taylor_ir, taylor_series
+from .. import guards, taylor_ir, taylor_series
 from .base import RMS_ERROR_NORM, Method
 
 #: lowest and highest order of the series
@@ -92,17 +92,32 @@ def model_source(model) -> str:
     prog, spec, names, _ = _layout(model)
     info = prog.n_rows           # bookkeeping: [order, guard met, t of order 0, its order]
     z_row = info + 1
-    targets = []
-    for i, name in enumerate(names):
-        row, col = taylor_ir.z_slot(i, MAX_ORDER + 1, z_row)
-        targets.append((f"T[{row}, {col}]", name))
+    codes = {name.upper(): code for code, name in guards.NAMES.items()}
+    outputs = [out.name for out in prog.outputs]
+    point = (f"make_point({prog.order0!r}, {outputs!r}, {names!r}, {z_row}, {MAX_ORDER}, "
+             f"CODES, {{width}}, {prog.time_row})")
+    signals = [f"signal_series(t, u, {side}, T, {row}, order)" for row, side in prog.signals]
+    if prog.time_row >= 0:
+        signals.append(f"T[{prog.time_row}, 0] = t")
     lines = [("from mcdea_sim.integrators.taylor_series import fma, signal_next_break, "
-             "signal_series"),
-             "from mcdea_sim.integrators.taylor_ir import make_series", "",
+              "signal_series"),
+             "from mcdea_sim.integrators.taylor_ir import make_point, make_series", "",
+             f"CODES = {codes!r}",
+             f"INFO_ROW = {info}",
              f"TAYLOR_SPEC = {spec!r}",
              f"taylor_series_ir = make_series(TAYLOR_SPEC, {MAX_ORDER}, {z_row})",
-             f"lanes_series = make_series(TAYLOR_SPEC, {MAX_ORDER}, {z_row}, {LANES_WIDTH})", "",
-             taylor_series.order0_source(prog, "taylor_order0", targets), "",
+             f"lanes_series = make_series(TAYLOR_SPEC, {MAX_ORDER}, {z_row}, {LANES_WIDTH})",
+             f"taylor_point_ir = {point.format(width=1)}",
+             f"lanes_point = {point.format(width=LANES_WIDTH)}", "",
+             "@jit_kernel",
+             "def taylor_signals(t, u, T, order):",
+             "    \"\"\"The signals' series (and the time) at t into their rows of T.\"\"\"",
+             *[f"    {line}" for line in signals or ["pass"]], "",
+             "",
+             "@jit_kernel",
+             "def taylor_order0(t, y, u, T, order):",
+             "    taylor_signals(t, u, T, order)",
+             "    return int(taylor_point_ir(T, y, u))", "",
              _STEP_SOURCE.replace("INFO", str(info)).replace("FIXED_ORDER", str(FIXED_ORDER))
              .replace("MIN_ORDER", str(MIN_ORDER)).replace("MAX_ORDER", str(MAX_ORDER))
              .replace("SAFETY", repr(SAFETY)).replace("RMS_ERROR_NORM_SOURCE", RMS_ERROR_NORM)]
@@ -190,7 +205,8 @@ def choose(t, y, h, u, K, fsal_valid, work, scale, ctrl):
 
 
 @jit_kernel
-def step(t, y, h, u, y_new, err, K, fsal_valid, work, mat):
+def step_start(y, h, y_new, err, K):
+    """The series summed at h (and its last term, the error estimate)."""
     order = int(K[INFO, 0])
     hp = h
     for k in range(1, order):
@@ -202,10 +218,24 @@ def step(t, y, h, u, y_new, err, K, fsal_valid, work, mat):
         y_new[m] = fma(acc, h, y[m])
         # the last term of the series: the size of what was left out
         err[m] = K[m, order] * hp
+    return order
+
+
+@jit_kernel
+def step_finish(t_end, K, status, order):
+    """Book-keeping of order 0 at the end of a step (see taylor_point)."""
+    K[INFO, 2] = t_end if status == 0 else math.nan
+    K[INFO, 3] = order
+    K[INFO, 1] = 1.0 if status != 0 else 0.0
+
+
+@jit_kernel
+def step(t, y, h, u, y_new, err, K, fsal_valid, work, mat):
+    order = step_start(y, h, y_new, err, K)
     # order 0 at the end of the step: its guards (as a Runge-Kutta stage
     # would meet them), and the next step's start if this one is accepted
-    status = taylor_point(t + h, y_new, u, K, order)
-    K[INFO, 1] = 1.0 if status != 0 else 0.0
+    status = taylor_order0(t + h, y_new, u, K, order)
+    step_finish(t + h, K, status, order)
     return status, 1
 
 
