@@ -462,6 +462,7 @@ def advance_lanes_CONTROLLER(first, last, Y, STATE, CTRL, scale, U, T_END, EXACT
             for r in range(KS.shape[1]):
                 for c in range(KS.shape[2]):
                     group[r, c, i - start] = KS[i, r, c]
+            lanes_inputs(group, U[i], i - start)
         lanes_group_CONTROLLER(start, stop, Y, STATE, CTRL, scale, U, T_END, EXACT, SAMPLE_DT,
                                OUT, KS, WORK, MAT, INFO, ACTIVE, group, MEMO)
         for i in range(start, stop):

@@ -482,7 +482,8 @@ class TaylorIRError(RuntimeError):
 
 
 def make_point(order0: list[str], outputs: list[str], z_names: list[str], z_row: int,
-               max_order: int, codes: dict, width: int = 1, t_row: int = -1):
+               max_order: int, codes: dict, width: int = 1, t_row: int = -1,
+               u_slots: dict | None = None):
     """The intrinsic of order 0 (``Program.order0``) at given states, on
     ``width`` lanes:
 
@@ -494,7 +495,9 @@ def make_point(order0: list[str], outputs: list[str], z_names: list[str], z_row:
     - ``width`` > 1: ``point(TV, Y, U, first, last, status)``: the same for
       the lanes ``first..first+width-1`` of the rows of ``Y`` and ``U``
       (rows past ``last - 1`` repeat that one), lane ``w`` in
-      ``TV[..., w]``, the codes into ``status[first + w]``.
+      ``TV[..., w]``, the codes into ``status[first + w]``; with ``u_slots``
+      (index of ``u`` -> (row, column) of ``TV``) the inputs are read from
+      there, where the caller put each lane's once a call (``U`` unread).
 
     Every operation is the scalar code's on each lane (``math`` functions
     and ``**`` as the LLVM intrinsics numba calls), so a lane of a vector
@@ -569,6 +572,8 @@ def make_point(order0: list[str], outputs: list[str], z_names: list[str], z_row:
                 return gather(y_arr, i)
 
             def load_u(i):
+                if u_slots is not None:
+                    return builder.load(t_address(*u_slots[i]), align=8)
                 return gather(u_arr, i)
 
         emitter = _PointEmitter(builder, width, load_u, load_y, None, t_address, codes)

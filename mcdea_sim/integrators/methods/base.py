@@ -61,7 +61,8 @@ class Method:
     chooses_step: bool = False
     #: lanes an ensemble advances in lockstep (> 1: the method's source has
     #: ``choose_begin``, ``choose_end``, ``lanes_series``, ``step_start``,
-    #: ``taylor_signals``, ``lanes_point``, ``step_finish`` and ``INFO_ROW``,
+    #: ``taylor_signals``, ``lanes_point``, ``lanes_inputs``, ``step_finish`` and
+    #: ``INFO_ROW``,
     #: see ``kernels.LANES_SOURCE``)
     lanes_width: int = 1
 

@@ -30,6 +30,7 @@ that enables one (use ``dop853``).
 from __future__ import annotations
 
 import math
+import re
 
 import numpy as np
 
@@ -69,15 +70,20 @@ _LAYOUTS: dict[tuple, tuple] = {}
 
 
 def _layout(model):
-    """(program, IR spec, names of its order-0 numbers, rows of K)."""
+    """(program, IR spec, names of its order-0 numbers, rows of K, the inputs
+    order 0 reads): K's rows are the series, one of bookkeeping, the order-0
+    numbers, and (for lanes) the inputs read by order 0."""
     namespace = getattr(model, "namespace", None) or {}
     key = (model.source, int(model.n_states),
            tuple(sorted((k, id(v)) for k, v in namespace.items())))
     if key not in _LAYOUTS:
         prog = _program(model)
         spec, names = taylor_ir.spec_of(prog)
-        z_rows = -(-len(names) // (MAX_ORDER + 1))
-        _LAYOUTS[key] = (prog, spec, names, prog.n_rows + 1 + z_rows)
+        columns = MAX_ORDER + 1
+        z_rows = -(-len(names) // columns)
+        inputs = sorted({int(i) for i in re.findall(r"\bu\[(\d+)\]", "\n".join(prog.order0))})
+        u_rows = -(-len(inputs) // columns)
+        _LAYOUTS[key] = (prog, spec, names, prog.n_rows + 1 + z_rows + u_rows, inputs)
     return _LAYOUTS[key]
 
 
@@ -89,13 +95,17 @@ def workspace_shape(model) -> tuple[int, int]:
 
 
 def model_source(model) -> str:
-    prog, spec, names, _ = _layout(model)
+    prog, spec, names, _rows, inputs = _layout(model)
     info = prog.n_rows           # bookkeeping: [order, guard met, t of order 0, its order]
     z_row = info + 1
+    columns = MAX_ORDER + 1
+    u_row = z_row + -(-len(names) // columns)
+    u_slots = {index: divmod(j, columns) for j, index in enumerate(inputs)}
+    u_slots = {index: (u_row + r, c) for index, (r, c) in u_slots.items()}
     codes = {name.upper(): code for code, name in guards.NAMES.items()}
     outputs = [out.name for out in prog.outputs]
     point = (f"make_point({prog.order0!r}, {outputs!r}, {names!r}, {z_row}, {MAX_ORDER}, "
-             f"CODES, {{width}}, {prog.time_row})")
+             f"CODES, {{width}}, {prog.time_row}, {{slots}})")
     signals = [f"signal_series(t, u, {side}, T, {row}, order)" for row, side in prog.signals]
     if prog.time_row >= 0:
         signals.append(f"T[{prog.time_row}, 0] = t")
@@ -107,8 +117,13 @@ def model_source(model) -> str:
              f"TAYLOR_SPEC = {spec!r}",
              f"taylor_series_ir = make_series(TAYLOR_SPEC, {MAX_ORDER}, {z_row})",
              f"lanes_series = make_series(TAYLOR_SPEC, {MAX_ORDER}, {z_row}, {LANES_WIDTH})",
-             f"taylor_point_ir = {point.format(width=1)}",
-             f"lanes_point = {point.format(width=LANES_WIDTH)}", "",
+             f"taylor_point_ir = {point.format(width=1, slots=None)}",
+             f"lanes_point = {point.format(width=LANES_WIDTH, slots=u_slots)}", "",
+             "@jit_kernel",
+             "def lanes_inputs(TV, u, w):",
+             "    \"\"\"The inputs order 0 reads, of lane w, into the group's TV.\"\"\"",
+             *[f"    TV[{r}, {c}, w] = u[{index}]" for index, (r, c) in u_slots.items()],
+             "    return 0", "",
              "@jit_kernel",
              "def taylor_signals(t, u, T, order):",
              "    \"\"\"The signals' series (and the time) at t into their rows of T.\"\"\"",
