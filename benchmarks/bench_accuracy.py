@@ -766,19 +766,32 @@ def accuracy(scene_name: str = "paper_case_a", quick: bool = False,
 def time_budget(scene: Scene, rows: Sequence[Row], summary: dict, duration: float,
                 repeats: int) -> dict:
     """Where the fastest single trajectory of ours at the target spends its
-    time: right-hand side calls (counted, times the bare cost of one call in
-    a compiled loop), of which the dense output's (3 per dop853 step with a
-    sample in it: nearly every step at 1 kHz), and the rest (stage sums,
-    error norm, step control, dense evaluation, writing samples)."""
+    time. Runge-Kutta: right-hand side calls (counted, times the bare cost
+    of one call in a compiled loop), of which the dense output's (3 per
+    dop853 step with a sample in it: nearly every step at 1 kHz), and the
+    rest (stage sums, error norm, step control, dense evaluation, writing
+    samples). taylor: its steps, each one order 0 at the step's end (the
+    right-hand side with its pow and the drive's sine and cosine) and the
+    series to its order (both timed bare in a compiled loop), and the rest
+    (the step size from the series: two logs and an exp; summing the series;
+    dense output and the samples, one cos each for the voltage; the loop)."""
     best = summary.get("ours")
     if best is None:
         return {}
     row = next(r for r in rows if r.kind == "ours" and r.batch == 1
                and r.method == best["method"] and r.setting == best["setting"])
-    bare_ns = rhs_cost_ns(scene, repeats)
     per_sim_s = row.wall_s_per_sim_s
-    calls = row.rhs_calls / duration
     steps = row.steps / duration
+    if row.method == "taylor":
+        order = row.order or taylor_order_of(row.setting_value)
+        point_ns, series_ns = taylor_cost_ns(scene, order, repeats)
+        return {"method": row.method, "setting": row.setting, "steps_per_sim_s": steps,
+                "order": order, "point_ns": point_ns, "series_ns": series_ns,
+                "point_share": steps * point_ns * 1e-9 / per_sim_s,
+                "series_share": steps * series_ns * 1e-9 / per_sim_s,
+                "other_share": 1.0 - steps * (point_ns + series_ns) * 1e-9 / per_sim_s}
+    bare_ns = rhs_cost_ns(scene, repeats)
+    calls = row.rhs_calls / duration
     rhs_s = calls * bare_ns * 1e-9
     dense_calls = 3.0 * steps if row.method == "dop853" else 0.0
     return {"method": row.method, "setting": row.setting, "steps_per_sim_s": steps,
@@ -786,6 +799,53 @@ def time_budget(scene: Scene, rows: Sequence[Row], summary: dict, duration: floa
             "rhs_share": rhs_s / per_sim_s,
             "dense_output_rhs_share": dense_calls * bare_ns * 1e-9 / per_sim_s,
             "other_share": 1.0 - rhs_s / per_sim_s}
+
+
+def taylor_order_of(rtol: float) -> int:
+    from mcdea_sim.integrators.methods import taylor
+    return taylor.order_for(rtol)
+
+
+#: calls per timing of taylor_cost_ns
+TAYLOR_CALLS = 20_000
+
+
+def taylor_cost_ns(scene: Scene, order: int, repeats: int) -> tuple[float, float]:
+    """(order 0 at a point, the series from it to ``order``), ns each: the
+    scene's compiled taylor functions in a compiled loop at its initial
+    state (moved a little each call)."""
+    import numba
+
+    from mcdea_sim.integrators import METHODS, Adaptive, Integrator
+    model = scene.model()
+    y = np.array(scene.initial_state(model), dtype=float)
+    u = model.make_inputs(scene.drive)
+    integ = Integrator(model, METHODS["taylor"], Adaptive(rtol=1e-8, atol=1e-10), 0.0, y)
+    point = integ.kernels.taylor_order0
+    series = integ.kernels.taylor_series_ir
+    K = integ.workspace[0]
+
+    @numba.njit
+    def points(n, y, u, K, order):
+        total = 0.0
+        y0 = y[0]
+        for i in range(n):
+            y[0] = y0 + 1e-9 * (i & 7)
+            total += point(1e-6 * i, y, u, K, order)
+        y[0] = y0
+        return total
+
+    @numba.njit
+    def serieses(n, K, order):
+        for _ in range(n):
+            series(K, order)
+        return K[0, order]
+
+    points(10, y, u, K, order)
+    serieses(10, K, order)
+    point_ns = 1e9 * _median_time(lambda: points(TAYLOR_CALLS, y, u, K, order), repeats) / TAYLOR_CALLS
+    series_ns = 1e9 * _median_time(lambda: serieses(TAYLOR_CALLS, K, order), repeats) / TAYLOR_CALLS
+    return point_ns, series_ns
 
 
 def family(row) -> tuple:
@@ -908,7 +968,15 @@ def format_table(result: dict) -> str:
         if key in s:
             lines.append(f"  speed ratio {label}: {s[key]:.2f}")
     budget = s.get("time_budget")
-    if budget:
+    if budget and "series_ns" in budget:
+        lines.append(f"  where ours ({budget['method']} {budget['setting']}) spends its time: "
+                     f"{budget['steps_per_sim_s']:.0f} steps per simulated s of order "
+                     f"{budget['order']}: order 0 at each step's end {budget['point_ns']:.0f} ns "
+                     f"({100 * budget['point_share']:.0f} %), the series "
+                     f"{budget['series_ns']:.0f} ns ({100 * budget['series_share']:.0f} %), "
+                     f"the rest (step size, summing, samples, loop) "
+                     f"{100 * budget['other_share']:.0f} %")
+    elif budget:
         lines.append(f"  where ours ({budget['method']} {budget['setting']}) spends its time: "
                      f"{budget['steps_per_sim_s']:.0f} steps and {budget['rhs_calls_per_sim_s']:.0f}"
                      f" rhs calls per simulated s at {budget['bare_rhs_ns']:.0f} ns each: rhs "
