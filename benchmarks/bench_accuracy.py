@@ -133,8 +133,9 @@ NUMBALSODA_SETTINGS: tuple[tuple[str, tuple[float, ...]], ...] = (
 #: our ensembles: trajectories per call, and (method, relative tolerances[, order])
 ENSEMBLE_LANES = (4, 8, 32)
 ENSEMBLE_SETTINGS: tuple[tuple, ...] = (("dop853", (1e-8, 1e-9)),
-                                        ("taylor", decades(1e-5, 1e-8, 2)),
-                                        ("taylor", decades(1e-5, 1e-8, 2), 10))
+                                        ("taylor", decades(1e-5, 1e-8, 3)),
+                                        ("taylor", decades(1e-5, 1e-8, 3), 10),
+                                        ("taylor", decades(1e-5, 1e-8, 3), 12))
 #: set to hide the peers (as if not installed): the benchmark's own test of that case
 NO_PEERS_ENV = "MCDEA_BENCH_NO_PEERS"
 #: the long sweep of the second error measure: case (a) 0 -> 120 Hz at 1 Hz/s

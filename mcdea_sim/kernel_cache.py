@@ -90,6 +90,9 @@ def jit_header(cache: bool, inline_rhs: bool) -> list[str]:
             'jit_rhs = njit(cache=CACHE, error_model="numpy", _nrt=False'
             + (', inline="always")' if inline_rhs else ")"),
             "jit_loop = njit(cache=CACHE, _nrt=False, nogil=True)",
+            # the pieces of a lanes loop's iteration, one call site each
+            'jit_lane = njit(cache=CACHE, _nrt=False, inline="always")',
+
             'jit_kernel = njit(cache=CACHE, error_model="numpy", _nrt=False)', ""]
 
 

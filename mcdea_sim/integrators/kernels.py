@@ -246,7 +246,7 @@ def advance_ensemble_CONTROLLER(first, last, Y, STATE, CTRL, scale, U, T_END, EX
 # slice of the group's workspace, the series the same operations on every
 # lane of a vector. A lane whose call ends waits for the others.
 LANES_SOURCE = '''
-@jit_loop
+@jit_lane
 def lane_head_CONTROLLER(y, state, ctrl, u, K, info, memo):
     t = state[S_T]
     t_new, h_proposed = CONTROLLER_propose(t, state, ctrl, memo[0])
@@ -264,7 +264,7 @@ def lane_head_CONTROLLER(y, state, ctrl, u, K, info, memo):
     return 1
 
 
-@jit_loop
+@jit_lane
 def lane_tail_a_CONTROLLER(y, state, ctrl, scale, u, t_end, sample_dt, out, K, work, info,
                            memo, exact):
     """The iteration from the series to the step's end state (step_start):
@@ -310,7 +310,7 @@ def lane_tail_a_CONTROLLER(y, state, ctrl, scale, u, t_end, sample_dt, out, K, w
     return 2
 
 
-@jit_loop
+@jit_lane
 def lane_tail_b_CONTROLLER(y, state, ctrl, scale, u, sample_dt, out, K, work, mat, info, memo,
                            status):
     """The iteration from order 0 at the step's end (its guard code
