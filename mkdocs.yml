@@ -42,6 +42,7 @@ nav:
   - "Tutorial: your first controller": tutorial-controller.md
   - Fitting and calibration: calibration.md
   - "Results, limits and outputs": cli.md
+  - "Accuracy and speed": performance.md
   - Reference:
       - Command line: reference/cli.md
       - Scene files: reference/scene-fields.md

@@ -543,7 +543,11 @@ def long_sweep_errors(scene: Scene, y0: np.ndarray, rows: Sequence[Row],
                                                     row.setting_value, ATOL_PER_RTOL,
                                                     row.options["scaled"])
         row.sweep_error_m = trajectory_error(data, reference)
+    say("long sweep default integrator")
+    default = scene_with(swept, DEFAULT_INTEGRATOR, drive=drive)
+    default_error = trajectory_error(our_run(default, y0, duration)[0], reference)
     return {"from_hz": f_from, "to_hz": f_to, "rate_hz_per_s": rate, "duration_s": duration,
+            "default_integrator_error_m": default_error,
             "reference": f"scipy DOP853 rtol {LONG_SWEEP_REFERENCE_RTOL:g}",
             "check": f"dop853 rtol {LONG_SWEEP_CHECK_RTOL:g}", "reference_agreement_m": agreement,
             "skipped": list(LONG_SWEEP_SKIP)}
@@ -735,6 +739,12 @@ def accuracy(scene_name: str = "paper_case_a", quick: bool = False,
                                         row.setting_value)
                 row.peak_hz_error = abs(peak - ref_peak)
 
+    say("default integrator")
+    default = scene_with(scene, DEFAULT_INTEGRATOR)
+    data, sim = our_run(default, y0, duration)
+    wall, _ = our_stepping_time(default, y0, duration, True, repeats)
+    default_check = {"error_m": trajectory_error(data, reference), "realtime_factor": duration / wall,
+                     "steps": sim.integrator.steps}
     long_sweep = None if quick else long_sweep_errors(scene, y0, rows, say)
     say("where the time goes")
     summary = summarise(rows, agreement)
@@ -758,6 +768,7 @@ def accuracy(scene_name: str = "paper_case_a", quick: bool = False,
         "cores": _cores(),
         "cost_by_scene": by_scene,
         "default_integrator": DEFAULT_INTEGRATOR,
+        "default_integrator_check": default_check,
         "fixed_reference_integrator": FIXED_REFERENCE_INTEGRATOR,
         "wall_s": time.perf_counter() - started,
     }
@@ -946,6 +957,13 @@ def format_table(result: dict) -> str:
                  "simulator or integrator, timed apart)")
     for note in result.get("peer_notes", []):
         lines.append(f"note: {note}")
+    check = result.get("default_integrator_check")
+    if check:
+        swept = (result.get("long_sweep") or {}).get("default_integrator_error_m")
+        lines.append(f"default integrator ({_label(result['default_integrator'])}): error "
+                     f"{check['error_m']:.2g} m over {result['duration_s']:g} s"
+                     + (f", {swept:.2g} m over the sweep" if swept is not None else "")
+                     + f", {check['realtime_factor']:.0f}x real time")
     if result.get("long_sweep"):
         ls = result["long_sweep"]
         lines.append(f"sweep err: {ls['from_hz']:g} -> {ls['to_hz']:g} Hz at "

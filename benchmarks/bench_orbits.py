@@ -1,5 +1,5 @@
 """Periodic-orbit benchmark: a 200-point continuation of peak 4 of case (a)
-with Floquet multipliers at every point (goal: under 10 s).
+with Floquet multipliers at every point (goal: under 1 s).
 
 Measured in one run, medians of ``--runs``:
 
@@ -67,7 +67,7 @@ def main() -> None:
           f"({branch.points[0].param:.2f} .. {branch.points[-1].param:.2f} Hz, folds at "
           f"{', '.join(folds)} Hz), multipliers at every point")
     print(f"  wall: median {median:.3f} s of {args.runs} runs "
-          f"({', '.join(f'{t:.3f}' for t in times)}); goal < 10 s")
+          f"({', '.join(f'{t:.3f}' for t in times)}); goal < 1 s")
     print(f"  per point: {1e3 * median / len(branch.points):.2f} ms, "
           f"{trajectories / len(branch.points):.0f} one-period trajectories "
           f"({1e6 * median / trajectories:.1f} us each)")
