@@ -44,6 +44,7 @@ nav:
   - Fitting and calibration: calibration.md
   - "The digital twin": twin.md
   - "Results, limits and outputs": cli.md
+  - "Accuracy and speed": performance.md
   - Reference:
       - Command line: reference/cli.md
       - Scene files: reference/scene-fields.md

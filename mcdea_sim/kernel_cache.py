@@ -76,13 +76,24 @@ def import_lines(namespace: dict) -> tuple[list[str], bool]:
 
 
 def jit_header(cache: bool, inline_rhs: bool) -> list[str]:
-    """The decorators generated modules compile their functions with."""
+    """The decorators generated modules compile their functions with.
+
+    The right-hand side, the methods' steps and the stepping loops create no
+    arrays (views of the caller's only), so they are compiled without
+    numba's reference counting (``_nrt=False``): its atomic increments and
+    decrements on every view were an eighth of a step's time, and each is a
+    full memory barrier. The loops release the GIL (``nogil``): an ensemble
+    runs its lanes on several Python threads (``integrators.lanes``; numba's
+    ``prange`` compiled the loop again with reference counting, at half the
+    speed)."""
     return [f"CACHE = {bool(cache)!r}",
-            'jit_rhs = njit(cache=CACHE, error_model="numpy"'
+            'jit_rhs = njit(cache=CACHE, error_model="numpy", _nrt=False'
             + (', inline="always")' if inline_rhs else ")"),
-            "jit_loop = njit(cache=CACHE)",
-            'jit_kernel = njit(cache=CACHE, error_model="numpy")',
-            "jit_parallel = njit(cache=CACHE, parallel=True)", ""]
+            "jit_loop = njit(cache=CACHE, _nrt=False, nogil=True)",
+            # the pieces of a lanes loop's iteration, one call site each
+            'jit_lane = njit(cache=CACHE, _nrt=False, inline="always")',
+
+            'jit_kernel = njit(cache=CACHE, error_model="numpy", _nrt=False)', ""]
 
 
 def dependency_digest(text: str) -> str:
@@ -110,20 +121,27 @@ def _private(path: Path) -> bool:
             and os.access(path, os.W_OK))
 
 
+#: the directory found for each value of the environment variable (checked once)
+_CACHE_DIRS: dict[str | None, Path | None] = {}
+
+
 def cache_dir() -> Path | None:
     """This user's private directory for generated modules, or None."""
-    if os.environ.get(CACHE_ENV):
-        candidates = [Path(os.environ[CACHE_ENV])]
-    else:
-        candidates = [Path.home() / ".cache" / "mcdea_sim" / "kernels"]
+    env = os.environ.get(CACHE_ENV)
+    if env in _CACHE_DIRS and (_CACHE_DIRS[env] is None or _CACHE_DIRS[env].is_dir()):
+        return _CACHE_DIRS[env]
+    candidates = [Path(env)] if env else [Path.home() / ".cache" / "mcdea_sim" / "kernels"]
+    found = None
     for path in candidates:
         try:
             path.mkdir(mode=0o700, parents=True, exist_ok=True)
             if _private(path):
-                return path
+                found = path
+                break
         except OSError:
             continue
-    return None
+    _CACHE_DIRS[env] = found
+    return found
 
 
 #: modules by the caller's own key (its generated source and choices), so a
@@ -179,21 +197,41 @@ def _result_path(module_key: str, kind: str, inputs: bytes) -> Path | None:
     return directory / "results" / f"{kind}_{digest}.npy"
 
 
+#: results loaded or stored in this process (a campaign asks for the same
+#: equilibrium at every point of a drive axis), by (module key, kind, inputs)
+_RESULTS: dict[tuple[str, str, bytes], object] = {}
+#: most results kept in memory
+RESULTS_KEPT = 4096
+
+
 def load_result(module_key: str, kind: str, inputs: bytes):
     """A result computed earlier by the compiled module ``module_key`` from
-    exactly ``inputs`` (an equilibrium, say), or None."""
+    exactly ``inputs`` (an equilibrium, say), or None (a copy: the caller may
+    change it)."""
+    memo = _RESULTS.get((module_key, kind, inputs))
+    if memo is not None:
+        return memo.copy()
     path = _result_path(module_key, kind, inputs)
     if path is None or not path.exists():
         return None
     try:
         import numpy as np
-        return np.load(path, allow_pickle=False)
+        value = np.load(path, allow_pickle=False)
     except (OSError, ValueError):
         return None
+    _remember(module_key, kind, inputs, value)
+    return value.copy()
+
+
+def _remember(module_key: str, kind: str, inputs: bytes, value) -> None:
+    if len(_RESULTS) >= RESULTS_KEPT:
+        _RESULTS.pop(next(iter(_RESULTS)))
+    _RESULTS[(module_key, kind, inputs)] = value.copy()
 
 
 def store_result(module_key: str, kind: str, inputs: bytes, value) -> None:
     """Keep ``value`` (a numpy array) for :func:`load_result`; best effort."""
+    _remember(module_key, kind, inputs, value)
     path = _result_path(module_key, kind, inputs)
     if path is None:
         return

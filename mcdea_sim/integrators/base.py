@@ -28,8 +28,8 @@ class IntegratorSpec(Params):
     ``step`` is used by fixed-step integration (``rk4``, or ``dopri5`` with
     ``adaptive: false``); the tolerances by adaptive integration. The
     defaults are the one default integrator, the benchmarked choice
-    (adaptive ``dop853``, rtol 1e-9, atol 1e-11 m, max_step 2 ms; README,
-    Accuracy and cost): the shipped scenes outside ``hard/`` carry no
+    (adaptive ``dop853``, rtol 5e-10, atol 5e-12 m, max_step 2 ms: 5e-10 m
+    over the 120 s case-(a) sweep; docs/performance.md): the shipped scenes outside ``hard/`` carry no
     ``integrator`` block and use them; ``step`` is the default for a
     fixed-step method.
     """
@@ -38,14 +38,19 @@ class IntegratorSpec(Params):
     method: str = param("dop853", "", "integration method", choices=tuple(METHODS))
     adaptive: bool = param(None, None, "error-controlled steps (default: when the method has an error estimate)")
     step: float = param(1e-4, "s", "fixed step", 1e-9, 1.0)
-    rtol: float = param(1e-9, "-", "relative tolerance (adaptive)", 1e-15, 1.0)
-    atol: float = param(1e-11, "m", "absolute tolerance on positions (adaptive)", 1e-18, 1.0)
+    rtol: float = param(5e-10, "-", "relative tolerance (adaptive)", 1e-15, 1.0)
+    atol: float = param(5e-12, "m", "absolute tolerance on positions (adaptive)", 1e-18, 1.0)
     max_step: float = param(2e-3, "s", "largest adaptive step", 1e-9, 10.0)
+    order: float = param(0.0, "-", "series order of the taylor method (0: from rtol, or 8 "
+                         "with fixed steps)", 0.0, 20.0)
 
     def __post_init__(self):
         super().__post_init__()
         if self.adaptive not in (None, True, False):
             raise ConfigError(f"{self.section}.adaptive = {self.adaptive!r}: allowed values are true, false")
+        if self.order != int(self.order):
+            raise ConfigError(f"{self.section}.order = {self.order!r}: a whole number (0: the "
+                              "method's own)")
         if self.adaptive and not METHODS[self.method].adaptive_capable:
             raise ConfigError(f"{self.section}.adaptive = true: method {self.method!r} has no error "
                               f"estimate; adaptive methods: "
@@ -60,13 +65,14 @@ class IntegratorSpec(Params):
     def controller(self) -> Controller:
         if self.is_adaptive:
             return Adaptive(rtol=self.rtol, atol=self.atol, max_step=self.max_step,
-                            first_step=min(1e-5, self.max_step))
-        return FixedStep(step=self.step)
+                            first_step=min(1e-5, self.max_step), order=self.order)
+        return FixedStep(step=self.step, order=self.order)
 
     def label(self) -> str:
+        order = f" order={int(self.order)}" if self.order else ""
         if self.is_adaptive:
-            return f"{self.method} rtol={self.rtol:g} atol={self.atol:g}"
-        return f"{self.method} h={self.step:g}"
+            return f"{self.method} rtol={self.rtol:g} atol={self.atol:g}{order}"
+        return f"{self.method} h={self.step:g}{order}"
 
 
 @dataclasses.dataclass
@@ -104,14 +110,24 @@ class Integrator:
         self.state[K.S_H] = self.ctrl[K.C_H_FIXED]
         self.state[K.S_HCUR] = self.state[K.S_H]
         self.ctrl[K.C_ERR_ORDER] = max(self.method.error_order, 1)
+        if self.method.chooses_step:
+            # the method sizes its steps: the controller's next step only bounds it
+            self.ctrl[K.C_ERR_SMALL] = 1.0
+        elif self.ctrl[K.C_SAFETY] > 0.0:
+            # error norms at or below this give the largest growth (no pow)
+            exponent = -1.0 / (self.ctrl[K.C_ERR_ORDER] + 1.0)
+            self.ctrl[K.C_ERR_SMALL] = 0.5 * (self.ctrl[K.C_FAC_MAX]
+                                              / self.ctrl[K.C_SAFETY]) ** (1.0 / exponent)
         self.ctrl[K.C_HAS_DENSE] = 1.0 if self.method.has_dense else 0.0
-        self._stages, self._work, self._mat = K.workspace(self.method, n)
+        self._stages, self._work, self._mat = K.workspace(self.method, n, model)
         self._info = np.zeros(5)
         #: the compiled model and loop for this method (generated, cached on disk)
         self.kernels = K.build(model, self.method)
         #: the compiled loop of this controller, one trajectory and many
         self.loop = getattr(self.kernels, f"advance_loop_{controller.kind}")
-        self.loop_lanes = getattr(self.kernels, f"advance_ensemble_{controller.kind}")
+        self.loop_lanes = getattr(self.kernels, f"advance_lanes_{controller.kind}"
+                                  if self.method.lanes_width > 1
+                                  else f"advance_ensemble_{controller.kind}")
         self.sample_period = 0.0
 
     @property
