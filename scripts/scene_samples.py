@@ -16,7 +16,9 @@ Usage, e.g. before and after a change::
     git stash pop; .venv/bin/python scripts/scene_samples.py compare /tmp/before.npz
 
 Exit code 1 when a scene's positions differ by more than ``--tolerance`` m
-(default 1e-8) or its events are not the same kinds in the same order.
+(default 1e-8) or its events are not the same kinds in the same order;
+with ``--exact``, also when any column or event time differs in any bit
+(a change that only moves code).
 """
 
 from __future__ import annotations
@@ -43,7 +45,7 @@ def run_all() -> dict[str, np.ndarray]:
     return out
 
 
-def compare(now: dict[str, np.ndarray], before, tolerance: float) -> bool:
+def compare(now: dict[str, np.ndarray], before, tolerance: float, exact: bool = False) -> bool:
     ok = True
     for name in [k for k in now if not k.endswith(":events")]:
         a, b = now[name], before[name]
@@ -64,6 +66,11 @@ def compare(now: dict[str, np.ndarray], before, tolerance: float) -> bool:
               f"{'same kinds and order' if same_kinds else 'OTHER KINDS'}"
               + (f", times moved by at most {moved:.2g} s" if same_kinds and ev_now else ""))
         ok &= diff <= tolerance and same_invalid and same_kinds
+        if exact:
+            identical = (np.array_equal(a, b, equal_nan=True)
+                         and list(now[name + ":events"]) == list(before[name + ":events"]))
+            print(f"{'':24s} every column and event time {'bit for bit the same' if identical else 'NOT IDENTICAL'}")
+            ok &= identical
     return ok
 
 
@@ -72,12 +79,14 @@ def main() -> int:
     parser.add_argument("mode", choices=("save", "compare"))
     parser.add_argument("path")
     parser.add_argument("--tolerance", type=float, default=1e-8, help="m (compare)")
+    parser.add_argument("--exact", action="store_true",
+                        help="compare: every column and every event time bit for bit")
     args = parser.parse_args()
     now = run_all()
     if args.mode == "save":
         np.savez(args.path, **now)
         return 0
-    return 0 if compare(now, np.load(args.path), args.tolerance) else 1
+    return 0 if compare(now, np.load(args.path), args.tolerance, args.exact) else 1
 
 
 if __name__ == "__main__":
