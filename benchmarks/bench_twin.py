@@ -37,7 +37,7 @@ import numpy as np
 
 from mcdea_sim import cli
 from mcdea_sim.twin import TwinSettings
-from mcdea_sim.twin_cli import run
+from mcdea_sim.twin_offline import run
 
 GAP, ETA = 1.35e-3, 550.0
 START = {"device.gap": GAP * 1.1, "effects.viscosity.eta": ETA * 0.9}

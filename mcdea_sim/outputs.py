@@ -1,8 +1,7 @@
 """Output files of the command line: where they may go, and the sample files.
 
-Shared by ``mcdea-sim`` (:mod:`mcdea_sim.cli`), its recording subcommands
-(:mod:`mcdea_sim.recording.subcommands`) and the device node's
-``record_path`` check.
+Shared by the subcommands of ``mcdea-sim`` (:mod:`mcdea_sim.commands`) and
+the device node's ``record_path`` check.
 """
 
 from __future__ import annotations

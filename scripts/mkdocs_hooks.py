@@ -16,7 +16,7 @@ from mkdocs.structure.files import File, Files
 
 
 def cli_reference() -> str:
-    from mcdea_sim.cli import build_parser
+    from mcdea_sim.commands import build_parser
 
     parser = build_parser()
     lines = ["# Command line reference", "",

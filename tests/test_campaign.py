@@ -31,6 +31,7 @@ pytest.importorskip("xarray")
 zarr = pytest.importorskip("zarr")
 
 from mcdea_sim import analysis, campaign, cli, experiments, scenes
+from mcdea_sim.commands.campaign import from_command
 
 BIN = Path(sys.executable).parent
 #: steady points short enough for tests (0.3 s settle, 0.5 s window)
@@ -135,7 +136,7 @@ def test_spec_file_is_the_same_campaign(tmp_path):
                     "grid: {drive.I.ratio: '0.2:1.0:3', drive.freq: [40, 63]}\n"
                     "experiment: {name: steady, settle: 0.3, window: 0.5}\n"
                     f"out: {tmp_path / 'x.zarr'}\nchunk: 2\n")
-    spec, where = campaign.from_command(str(path))
+    spec, where = from_command(str(path))
     assert spec.fingerprint() == _small().fingerprint()
     assert where["out"] == str(tmp_path / "x.zarr")
 
@@ -273,8 +274,8 @@ def test_killed_command_runs_the_rest_when_run_again(tmp_path):
     report = json.loads(second.stdout)
     assert report["points_stored_before"] >= done.sum()
     assert report["points_stored_before"] + report["points_computed"] == 24
-    spec, _ = campaign.from_command("paper_case_b", ["drive.I.ratio=0.1:1.0:6", "drive.freq=40:70:4"],
-                                    options={"settle": 2.0, "window": 1.0}, out="x.zarr", chunk=2)
+    spec, _ = from_command("paper_case_b", ["drive.I.ratio=0.1:1.0:6", "drive.freq=40:70:4"],
+                           options={"settle": 2.0, "window": 1.0}, out="x.zarr", chunk=2)
     assert_same_dataset(campaign.open_result(tmp_path / "k.zarr"), _serial(spec, tmp_path))
 
 

@@ -86,7 +86,7 @@ def _series(rec, path: str, t: np.ndarray, values: np.ndarray, name: str, colour
 
 
 def record(path: str | Path, run) -> None:
-    """Write a :class:`mcdea_sim.twin_cli.TwinRun` to the .rrd file ``path``."""
+    """Write a :class:`mcdea_sim.twin_offline.TwinRun` to the .rrd file ``path``."""
     t = run.t
     span = (float(t[0]) - run.settings.update_period, float(t[-1]))
     rec = rr.RecordingStream(APP_ID, recording_id=f"mcdea-twin-{Path(path).stem}")
@@ -125,7 +125,7 @@ def record(path: str | Path, run) -> None:
 
 
 def notes(run) -> str:
-    from ..twin_cli import format_report
+    from ..twin_offline import format_report
     report = run.as_dict()
     lines = [f"## Twin of {Path(report['recording']).name}", "",
              (f"- scene `{report['scene']}`, {report['source']} recording, {report['members']} "

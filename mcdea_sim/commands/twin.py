@@ -1,0 +1,92 @@
+"""``mcdea-sim twin``: the digital twin over a recording, faster than real time.
+
+The twin's run over the recording is :mod:`mcdea_sim.twin_offline`; exit
+codes: 0 the twin followed the recording; 1 it did not (it ended in ERROR,
+or no reading could be assimilated); 2 bad input (one line).
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Sequence
+from pathlib import Path
+
+from .. import scenes, twin_offline
+from ..outputs import check_output_path
+from ..params import ConfigError
+from ..twin import TwinSettings, parse_keys, parse_per_key
+from .base import Command, Progress
+
+
+class TwinCommand(Command):
+    name = "twin"
+    position = 130
+    help = "run the digital twin over a recording (estimates with uncertainty)"
+    description = ("Follow a recorded device with the digital twin (an ensemble Kalman filter "
+                   "whose members are the lanes of one ensemble): estimate its state and the "
+                   "--params with their standard deviations at every update, and say when the "
+                   "device stops matching its model. Exit 0: followed; 1: lost it (ERROR at "
+                   "the end) or nothing to assimilate; 2: bad input.")
+
+    def add_arguments(self, p) -> None:
+        p.add_argument("recording", help="NAME.mcap or a bag directory")
+        p.add_argument("--params", required=True, metavar="KEY[,KEY...]",
+                       help="parameters to estimate, e.g. device.gap,effects.viscosity.eta")
+        p.add_argument("--scene", help="scene of the device (required for a recording not made by "
+                                       "mcdea-sim)")
+        p.add_argument("--set", action="append", metavar="KEY=VALUE",
+                       help="change a scene field (also the start value of an estimated one)")
+        p.add_argument("--twin", action="append", metavar="FIELD=VALUE",
+                       help="a filter setting (members, update_period, walk, spread, boost, noise_std, "
+                            "alpha, window, warn_after, clear_after, seed, threads, ...); see docs/twin.md")
+        p.add_argument("--walk", action="append", metavar="KEY=VALUE",
+                       help="random walk of one parameter, relative std per sqrt(s)")
+        p.add_argument("--spread", action="append", metavar="KEY=VALUE",
+                       help="initial relative std of one parameter")
+        p.add_argument("--noise", type=float, help="white noise added to the readings, m (default: "
+                                                   "the recorded scene's sensor.noise_std for our "
+                                                   "noise-free recordings, 0 for others)")
+        p.add_argument("--rate", type=float, default=twin_offline.DEFAULT_RATE,
+                       help="readings used per laser at most, Hz (default %(default)g)")
+        p.add_argument("--topics", action="append", metavar="ROLE=TOPIC",
+                       help="topic of laser_I, laser_II, membrane_I or membrane_II (default: ours)")
+        p.add_argument("--window", metavar="T0:T1", help="only this stretch of the recording, s")
+        p.add_argument("--json", action="store_true", help="print JSON")
+        p.add_argument("--rerun", metavar="OUT.rrd", help="write the estimates and their bands as a "
+                                                          "Rerun recording")
+
+    def run(self, args) -> int:
+        from .. import fit
+        if args.rerun:
+            if Path(args.rerun).suffix != ".rrd":
+                raise ConfigError(f"--rerun {args.rerun}: the file must end in .rrd")
+            check_output_path("--rerun", args.rerun, (".rrd",))
+        keys = parse_keys(args.params)
+        settings = settings_from(args.twin)
+        overrides = dict(scenes.parse_override(item) for item in (args.set or []))
+        result = twin_offline.run(args.recording, keys, settings, scene=args.scene,
+                                  overrides=overrides, topics=fit.parse_topics(args.topics),
+                                  window=fit.parse_window(args.window),
+                                  noise=args.noise, rate=args.rate,
+                                  walk=parse_per_key(args.walk, keys, "--walk"),
+                                  spread=parse_per_key(args.spread, keys, "--spread"),
+                                  progress=Progress("twin", not args.json).callback())
+        if args.rerun:
+            from ..viz import twin_view
+            twin_view.record(args.rerun, result)
+        report = result.as_dict()
+        if args.json:
+            print(json.dumps(report, indent=2, default=float))
+        else:
+            print(twin_offline.format_report(result))
+        followed = result.counts.get("readings_used", 0) > 0 and int(result.level[-1]) <= 1
+        return 0 if followed else 1
+
+
+def settings_from(items: Sequence[str] | None) -> TwinSettings:
+    """``FIELD=VALUE`` items (``--twin``) -> settings (an error names the field)."""
+    values = {}
+    for item in items or []:
+        key, value = scenes.parse_override(item)
+        values[key] = value
+    return TwinSettings.from_mapping(values, "--twin")
