@@ -53,8 +53,8 @@ def _grid(points: int) -> list[campaign.Axis]:
 def serial(spec: campaign.Campaign) -> None:
     """One simulator per point, as a loop over single runs would do."""
     opts = spec.options
-    sizes = campaign._extra_sizes(spec.experiment, opts)
-    variables = campaign._variables(spec.experiment, opts)
+    sizes = campaign.spec.extra_sizes(spec.experiment, opts)
+    variables = campaign.result_variables(spec.experiment, opts)
     out = {name: np.full((1, *(sizes[d] for d in dims)), fill, dtype=dtype)
            for name, (dims, dtype, fill, _) in variables.items()}
     for index in np.ndindex(*spec.shape):
@@ -62,7 +62,7 @@ def serial(spec: campaign.Campaign) -> None:
         scene = scenes.with_overrides(spec.scene, overrides)
         sim = scene.simulator(sample_period=1.0 / opts.sample_rate)
         samples = sim.run(opts.settle + opts.window)
-        campaign._steady_point(samples, sim, scene, opts, out, 0)
+        campaign.runner._steady_point(samples, sim, scene, opts, out, 0)
 
 
 def ensemble(spec: campaign.Campaign, threads: int | None) -> None:
