@@ -45,6 +45,10 @@ time it stood (realtime, sim_time), so the stamps are on the clock again.
 
 The device logic is :class:`DeviceNode`, on a plain node here
 (:class:`SimNode`) and on a lifecycle node in :mod:`mcdea_ros.lifecycle_node`.
+The module is longer than most (about 1200 lines) because :class:`DeviceNode`
+is one device's whole ROS wiring (its parameters and their live changes,
+configure in four parts: parameters, commands, clock and sinks; the loop,
+services and diagnostics), all sharing one simulator under one lock.
 """
 
 from __future__ import annotations
@@ -91,7 +95,7 @@ SIDES = interface.SIDES
 #: in realtime and sim_time an adaptive step is capped at this many publish
 #: periods (readings wait for the step that passes them)
 MAX_STEP_PERIODS = 0.25
-#: GIL switch interval of the node process, s (see DeviceNode.configure_device)
+#: GIL switch interval of the node process, s (see DeviceNode._start_loop)
 GIL_SWITCH_INTERVAL = 0.0002
 #: throttle of repeated warnings, s
 WARN_THROTTLE = 2.0
@@ -382,12 +386,21 @@ class DeviceNode:
         """Check, compile and create everything (see the class docstring);
         raises ConfigError (one line) for a parameter or scene refused."""
         p = self.current_parameters()
+        self._configure_parameters(p)
+        self._configure_commands(p)
+        self._configure_clock(p)
+        self._configure_sinks(p)
+        self._configure_diagnostics(p)
+        self._start_loop()
+        self.configured = True
+
+    def _configure_parameters(self, p: dict) -> None:
+        """The parameters checked and read into the core: clock mode, rates,
+        the scene, the compiled simulator (before any ROS endpoint)."""
         check_parameters(p)
         use_sim_time = self.get_parameter("use_sim_time").value
         self.clock_mode = resolve_clock_mode(p["clock_mode"], use_sim_time)
         self.real_time_factor = p["real_time_factor"] if self.clock_mode == "free_run" else 1.0
-
-        # ---- the core ----------------------------------------------------------
         self.publish_rate = p["sensor_rate"]
         internal = p["internal_rate"] or self.publish_rate
         decimation = internal / self.publish_rate
@@ -416,20 +429,9 @@ class DeviceNode:
         #: integrator steps of simulators a live scene change replaced
         self._steps_before = 0
 
-        # ---- extension points -------------------------------------------------
-        # Recording and live views attach here. Every sample the simulator
-        # produces at the internal rate (before decimation to the publish rate)
-        # is passed to each sink as a mcdea_sim.simulator.Samples chunk, in time
-        # order: sink(samples) -> None. Called on the executor thread; keep it fast.
-        self.sample_sinks: list[SampleSink] = []
-        # Every command that arrives, applied or not, and every command-timeout
-        # fallback (reported as volts_received = volts_applied = safe_voltage):
-        # sink(side, sim_time, volts_received, volts_applied | None, accepted) -> None,
-        # side 0 = I, 1 = II, sim_time in s of simulation time (where the
-        # command took effect, or would have).
-        self.command_sinks: list[CommandSink] = []
-
-        # ---- commands ---------------------------------------------------------
+    def _configure_commands(self, p: dict) -> None:
+        """The commands' limits, timeout and held voltages, the counters, the
+        command subscriptions and the services."""
         self.limits = CommandLimits(p["v_min"], p["v_max"], p["reject_margin"])
         self.command_timeout = p["command_timeout"]
         self.safe_voltage = min(max(p["safe_voltage"], self.limits.v_min), self.limits.v_max)
@@ -451,8 +453,50 @@ class DeviceNode:
         self._asked = self.sim.t
         # recent slips (see diagnostics): the count seen, when it last grew, the calm count
         self._slips_seen, self._slips_calm, self._last_slip_wall = 0, 0, -math.inf
+        self.command_qos = dataclasses.replace(interface.COMMAND_QOS,
+                                               reliability=p["command_reliability"],
+                                               depth=p["command_depth"])
+        self.command_subs = [
+            self._keep(ri.subscription(self, topic, lambda msg, side=k: self._on_command(side, msg),
+                                       self.command_qos))
+            for k, topic in enumerate(interface.COMMANDS)]
+        for svc, callback in ((interface.RESET, self._on_reset), (interface.PAUSE, self._on_pause),
+                              (interface.STEP, self._on_step)):
+            self._keep(ri.service(self, svc, callback))
 
-        # ---- ROS interface ----------------------------------------------------
+    def _configure_clock(self, p: dict) -> None:
+        """The lock of simulation time to the clock (:class:`mcdea_sim.pacing.Pacer`)
+        and, in free run, the /clock publisher."""
+        self.clock_pub = None
+        if self.clock_mode == "free_run":
+            self.clock_pub = self._keep(ri.publisher(self, interface.CLOCK,
+                                                     lifecycle=self.MANAGED_PUBLISHERS))
+            self.clock_msg = ClockMsg()
+        self.steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self.free_run_chunk = p["free_run_chunk"]
+        self.publish_period = 1.0 / self.publish_rate
+        #: the lock of simulation time to the clock: ticks, late ticks, slips,
+        #: the stamp origin (ROS time of simulation time 0)
+        self.pacer = pacing.Pacer(publish_period=self.publish_period,
+                                  sample_rate=self.internal_rate, step_bound=self.step_bound,
+                                  max_lag=p["max_lag"], catchup_budget=p["catchup_budget"])
+        # free run: /clock starts at 0, so a recording is logged from the wall-clock date
+        self.start_date_ns = time.time_ns()
+
+    def _configure_sinks(self, p: dict) -> None:
+        """Where the samples and the commands go: the laser readings and
+        applied voltages on their topics, the recording, the live view."""
+        # Recording and live views attach here. Every sample the simulator
+        # produces at the internal rate (before decimation to the publish rate)
+        # is passed to each sink as a mcdea_sim.simulator.Samples chunk, in time
+        # order: sink(samples) -> None. Called on the executor thread; keep it fast.
+        self.sample_sinks: list[SampleSink] = []
+        # Every command that arrives, applied or not, and every command-timeout
+        # fallback (reported as volts_received = volts_applied = safe_voltage):
+        # sink(side, sim_time, volts_received, volts_applied | None, accepted) -> None,
+        # side 0 = I, 1 = II, sim_time in s of simulation time (where the
+        # command took effect, or would have).
+        self.command_sinks: list[CommandSink] = []
         managed = self.MANAGED_PUBLISHERS
         prefix = p["frame_prefix"]
         self.reading_qos = reading_qos(p["reading_reliability"], p["reading_depth"])
@@ -466,31 +510,6 @@ class DeviceNode:
         # each command as applied, with its time, while someone (a twin) listens
         self.command_sinks.append(AppliedPublisher(self, self._keep(ri.publisher(
             self, interface.DEVICE_APPLIED, lifecycle=managed))))
-        self.command_qos = dataclasses.replace(interface.COMMAND_QOS,
-                                               reliability=p["command_reliability"],
-                                               depth=p["command_depth"])
-        self.command_subs = [
-            self._keep(ri.subscription(self, topic, lambda msg, side=k: self._on_command(side, msg),
-                                       self.command_qos))
-            for k, topic in enumerate(interface.COMMANDS)]
-        self.diag_pub = self._keep(ri.publisher(self, interface.DIAGNOSTICS))
-        self.clock_pub = None
-        if self.clock_mode == "free_run":
-            self.clock_pub = self._keep(ri.publisher(self, interface.CLOCK, lifecycle=managed))
-            self.clock_msg = ClockMsg()
-        for svc, callback in ((interface.RESET, self._on_reset), (interface.PAUSE, self._on_pause),
-                              (interface.STEP, self._on_step)):
-            self._keep(ri.service(self, svc, callback))
-        self.steady = Clock(clock_type=ClockType.STEADY_TIME)
-        self.free_run_chunk = p["free_run_chunk"]
-        self.publish_period = 1.0 / self.publish_rate
-        #: the lock of simulation time to the clock: ticks, late ticks, slips,
-        #: the stamp origin (ROS time of simulation time 0)
-        self.pacer = pacing.Pacer(publish_period=self.publish_period,
-                                  sample_rate=self.internal_rate, step_bound=self.step_bound,
-                                  max_lag=p["max_lag"], catchup_budget=p["catchup_budget"])
-        # free run: /clock starts at 0, so a recording is logged from the wall-clock date
-        self.start_date_ns = time.time_ns()
         if p["record_path"]:   # written by a background thread of mcdea_sim.recording, not via DDS
             from mcdea_sim.recording import Recorder
             if p["record_overwrite"]:
@@ -511,12 +530,19 @@ class DeviceNode:
             self.sample_sinks.append(self.rerun_sink)
             self.get_logger().info(f"Rerun live view: {p['rerun_path'] or ''} "
                                    f"{self.rerun_sink.viewer_uri or p['rerun_url']}")
+
+    def _configure_diagnostics(self, p: dict) -> None:
+        """/diagnostics and the status line, each on its timer."""
+        self.diag_pub = self._keep(ri.publisher(self, interface.DIAGNOSTICS))
         self._diag_rate = pacing.RateMeter(self.sim.t)
         self._status_rate = pacing.RateMeter(self.sim.t)
         #: smallest and largest d_I, d_II since the last status line, m
         self._status_span: list[float] | None = None
         self._start_diagnostics_timer(p["diagnostics_period"])
         self._start_status_timer(p["status_period"])
+
+    def _start_loop(self) -> None:
+        """The loop thread (it advances only while active)."""
         # The loop runs on its own thread, paced by time.sleep: an rclpy timer
         # at 1 kHz costs several times more CPU in the executor, and its
         # jitter shows as late ticks. Commands (executor thread) and the loop
@@ -531,7 +557,6 @@ class DeviceNode:
         self._stop.clear()
         self._loop_thread = threading.Thread(target=self._loop, name="mcdea_sim_loop", daemon=True)
         self._loop_thread.start()
-        self.configured = True
 
     def activate_device(self) -> None:
         """Simulation time runs (again): the first time from the clock's now,

@@ -1,5 +1,5 @@
-"""``mcdea-sim calibrate``: measure a device against published targets, or
-fit its open parameters to them.
+"""Calibration (``mcdea-sim calibrate``, :mod:`mcdea_sim.commands.calibrate`):
+measure a device against published targets, or fit its open parameters to them.
 
 A target file (:mod:`mcdea_sim.targets`; the paper's is ``paper``) lists
 published numbers of several kinds and the parameters a calibration may

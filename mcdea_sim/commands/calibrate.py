@@ -101,40 +101,7 @@ def _run(args) -> int:
             _write_report(out, report)
             print(status.dumps(report) if args.json else calibrate.table_text(rows))
             return status.EXIT_OK
-        known = {p.key: p for p in tfile.parameters}
-        if args.params:
-            keys = [k.strip() for k in args.params.split(",") if k.strip()]
-        else:
-            keys = [p.key for p in tfile.parameters if p.fit]
-        if not keys:
-            raise ConfigError("--params: no parameter to fit (the file lists none with fit: true)")
-        for k in keys:
-            if k not in known:
-                raise ConfigError(f"--params {k}: not a parameter of {tfile.path.name}; allowed: "
-                                  f"{', '.join(known) or '(none)'}")
-            if k in fixed:
-                raise ConfigError(f"--params {k}: also given with --set; a fitted parameter "
-                                  "starts at the file's starting points")
-        if len(set(keys)) != len(keys):
-            raise ConfigError(f"--params {args.params}: a parameter is named twice")
-        tfile = _with_bounds(tfile, args.bounds or [], keys)
-        given = [_start(text, keys) for text in (args.start or [])]
-        result = calibrate.fit(tfile, keys, evaluator, args.starts, args.refine, args.max_evaluations,
-                     progress=say, given=given)
-        rows = calibrate.target_rows(tfile, result.found, {**fixed, **result.best})
-        found = calibrate.fit_status(result)
-        report = {"targets": str(tfile.path), "fixed": fixed, "parameters": keys,
-                  "bounds": {k: [float(lo), float(hi)] for k, lo, hi in
-                             zip(keys, result.lower, result.upper)},
-                  "best": result.best, "converged": result.converged,
-                  "message": result.message, "evaluations": result.evaluations,
-                  "points_computed": evaluator.computed, "points_reused": evaluator.reused,
-                  "wall_s": result.wall_s,
-                  "starts": [dataclasses.asdict(s) for s in result.starts],
-                  **result.analysis, "rows": rows, "status": found.as_dict()}
-        _write_report(out, report)
-        print(status.dumps(report) if args.json else calibrate.fit_text(result, rows))
-        return found.warn()
+        return _fit(args, tfile, fixed, evaluator, out, say)
     except KeyboardInterrupt:
         evaluator.close(wait=False)
         where = (f"; the {evaluator.computed} points evaluated are in {cache}: the same command "
@@ -143,6 +110,46 @@ def _run(args) -> int:
         return status.EXIT_INTERRUPTED
     finally:
         evaluator.close()
+
+
+def _fit(args, tfile: targets.TargetFile, fixed: dict, evaluator, out: Output | None,
+         say) -> int:
+    """``--fit``: the parameters checked (fitted ones among the file's, none
+    also set), their bounds and starts, the fit and its report."""
+    known = {p.key: p for p in tfile.parameters}
+    if args.params:
+        keys = [k.strip() for k in args.params.split(",") if k.strip()]
+    else:
+        keys = [p.key for p in tfile.parameters if p.fit]
+    if not keys:
+        raise ConfigError("--params: no parameter to fit (the file lists none with fit: true)")
+    for k in keys:
+        if k not in known:
+            raise ConfigError(f"--params {k}: not a parameter of {tfile.path.name}; allowed: "
+                              f"{', '.join(known) or '(none)'}")
+        if k in fixed:
+            raise ConfigError(f"--params {k}: also given with --set; a fitted parameter "
+                              "starts at the file's starting points")
+    if len(set(keys)) != len(keys):
+        raise ConfigError(f"--params {args.params}: a parameter is named twice")
+    tfile = _with_bounds(tfile, args.bounds or [], keys)
+    given = [_start(text, keys) for text in (args.start or [])]
+    result = calibrate.fit(tfile, keys, evaluator, args.starts, args.refine, args.max_evaluations,
+                 progress=say, given=given)
+    rows = calibrate.target_rows(tfile, result.found, {**fixed, **result.best})
+    found = calibrate.fit_status(result)
+    report = {"targets": str(tfile.path), "fixed": fixed, "parameters": keys,
+              "bounds": {k: [float(lo), float(hi)] for k, lo, hi in
+                         zip(keys, result.lower, result.upper)},
+              "best": result.best, "converged": result.converged,
+              "message": result.message, "evaluations": result.evaluations,
+              "points_computed": evaluator.computed, "points_reused": evaluator.reused,
+              "wall_s": result.wall_s,
+              "starts": [dataclasses.asdict(s) for s in result.starts],
+              **result.analysis, "rows": rows, "status": found.as_dict()}
+    _write_report(out, report)
+    print(status.dumps(report) if args.json else calibrate.fit_text(result, rows))
+    return found.warn()
 
 
 def _names(text: str | None, option: str, tfile: targets.TargetFile) -> list[str]:
