@@ -37,14 +37,27 @@ validation:
   anchors: warn
 nav:
   - Home: index.md
+  - Getting started: getting-started.md
   - The model: model.md
-  - The device on ROS 2: ros.md
-  - "Tutorial: your first controller": tutorial-controller.md
-  - "Recording, replay and viewing": recording.md
-  - Fitting and calibration: calibration.md
-  - "The digital twin": twin.md
+  - Scenes, effects and integrators: scenes.md
+  - Python API: python-api.md
+  - ROS 2:
+      - The device on ROS 2: ros.md
+      - "Tutorial: your first controller": tutorial-controller.md
+      - "Recording, replay and viewing": recording.md
+      - Visualisation in Rerun: visualisation.md
+      - The digital twin: twin.md
+  - Studies:
+      - Periodic orbits and bifurcations: orbits.md
+      - Parameter campaigns: campaigns.md
+      - Fitting to a recording: fit.md
+      - Calibration against the paper: calibration.md
+      - Reproducing the paper: paper.md
+  - Numerics:
+      - Accuracy and speed: performance.md
+      - Hard cases and guards: hard-cases.md
   - "Results, limits and outputs": cli.md
-  - "Accuracy and speed": performance.md
+  - Contributing: contributing.md
   - Reference:
       - Command line: reference/cli.md
       - Scene files: reference/scene-fields.md

@@ -1,4 +1,4 @@
-"""An independent, plain-numpy restatement of ../shared/MODEL.md, written
+"""An independent, plain-numpy restatement of docs/model.md, written
 from the equations and not from the simulator's code, for tests to compare
 against."""
 

@@ -1,6 +1,6 @@
 """The accuracy benchmark's peers on our equations, and its rows.
 
-heyoka's system is written from MODEL.md's equations with the model's
+heyoka's system is written from docs/model.md's equations with the model's
 parameter values, independently of our generated code: at random states
 its derivative equals our right-hand side, and its trajectory equals a
 tight-tolerance solve of ours. numbalsoda calls our compiled right-hand

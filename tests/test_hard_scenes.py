@@ -3,7 +3,7 @@ guard it is about shows in the events, and where a reference makes sense the
 trajectory matches an independent tight-tolerance solve of the same
 right-hand side (scipy's Radau where the scene is stiff, DOP853 elsewhere).
 
-Physical checks use MODEL.md's formulas restated here, not the simulator's.
+Physical checks use docs/model.md's formulas restated here, not the simulator's.
 """
 
 from __future__ import annotations
@@ -286,7 +286,7 @@ def test_period_doubling_subharmonic_grows():
 # ---- energy balance, a short check and the one-hour run -------------------------
 class EnergyBalance:
     """Work-energy balance of a run with gent, viscosity, maxwell and magnets,
-    from MODEL.md's formulas: d/dt (kinetic + elastic + magnetic) = power of
+    from docs/model.md's formulas: d/dt (kinetic + elastic + magnetic) = power of
     the Maxwell stress + power of the viscous stress.
 
     The membrane force ``-2 pi a H sig d / r`` with ``H = H0 / (l1 lp)`` is the

@@ -1,4 +1,4 @@
-"""Independent references for the ROS tests, written from /work/shared/MODEL.md
+"""Independent references for the ROS tests, written from docs/model.md
 (not from mcdea_sim's model code): the static equilibrium of the two magnets
 under constant voltages, solved with scipy."""
 
@@ -14,7 +14,7 @@ EPS0 = 8.8541878128e-12  # F/m
 
 def membrane_force(d: float, phi: float, dev, gent, maxwell) -> float:
     """Vertical force of a membrane on its magnet at displacement ``d`` (m)
-    under voltage ``phi`` (V), static (no dashpot), N (MODEL.md)."""
+    under voltage ``phi`` (V), static (no dashpot), N (docs/model.md)."""
     a, b = dev.magnet_radius, dev.frame_radius
     L = b - a
     lp = dev.prestretch
@@ -29,7 +29,7 @@ def membrane_force(d: float, phi: float, dev, gent, maxwell) -> float:
 
 
 def static_equilibrium(scene, phi_I: float, phi_II: float) -> tuple[float, float]:
-    """(d_I, d_II) in m where membrane and magnet forces balance (MODEL.md)."""
+    """(d_I, d_II) in m where membrane and magnet forces balance (docs/model.md)."""
     effects = {e.name: e.params for e in scene.effects}
     dev, gent, maxwell, magnets = scene.device, effects["gent"], effects["maxwell"], effects["magnets"]
 

@@ -212,7 +212,7 @@ def readings(probe):
 
 def locking_displacement(scene) -> float:
     """|d| (m) at which a membrane reaches the Gent locking stretch,
-    I1 - 3 = J, with l1 = lp sqrt(d^2 + L^2) / L and l2 = lp (MODEL.md): the
+    I1 - 3 = J, with l1 = lp sqrt(d^2 + L^2) / L and l2 = lp (docs/model.md): the
     end of its physical range (the stress goes to infinity)."""
     dev, gent = scene.device, {e.name: e.params for e in scene.effects}["gent"]
     lp, span = dev.prestretch, dev.frame_radius - dev.magnet_radius

@@ -2,7 +2,7 @@
 node in its own process, a step command from this test, the .rrd read back
 with Rerun's own reader (``rerun.chunk.RrdReader``) and compared with the
 laser readings this test received over DDS and with the independent rest
-state of MODEL.md."""
+state of docs/model.md."""
 
 from __future__ import annotations
 

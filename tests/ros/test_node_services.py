@@ -3,7 +3,7 @@ in its own process: a plain reliable subscriber (a user's rclpy node in a
 third process) gets the readings, the applied voltage follows limits and
 timeouts, the services (~/pause, ~/step, ~/reset) and the live parameters
 work and refuse what they cannot do. References: the static equilibrium
-solved from MODEL.md (tests/ros/reference.py), the documented range
+solved from docs/model.md (tests/ros/reference.py), the documented range
 mapping, the bag read back by the lockstep replay."""
 
 from __future__ import annotations
@@ -110,7 +110,7 @@ def test_pause_step_resume_and_reset(nodes, probe):
     """~/pause stops the readings; ~/step while paused publishes step_ticks
     (set live) readings on the sample grid right after the last one; after
     ~/pause false the stamps are on ROS time again, the pause a gap in them;
-    ~/reset brings the magnets to rest at 0 V at once (the MODEL.md
+    ~/reset brings the magnets to rest at 0 V at once (the docs/model.md
     equilibrium) and counts it; ~/step while running is refused."""
     laser_I = probe.ranges("laser_I/range")
     applied = applied_voltages(probe)
@@ -187,7 +187,7 @@ SETTLE_S = 3.0
 
 def test_live_parameters_checked_as_at_start_up(nodes, probe):
     """A new device value through ``set`` moves the readings to the
-    MODEL.md equilibrium of that value; a lower v_max clamps the held
+    docs/model.md equilibrium of that value; a lower v_max clamps the held
     voltage now; what cannot change is refused with its reason, and a
     refused batch changes nothing."""
     from rcl_interfaces.srv import GetParameters

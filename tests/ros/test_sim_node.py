@@ -1,6 +1,6 @@
 """The device node over real DDS: sim node, drive node and this test's
 subscriber in three processes. References are independent of the node: the
-static equilibrium solved from MODEL.md (tests/ros/reference.py), the
+static equilibrium solved from docs/model.md (tests/ros/reference.py), the
 documented range mapping written out here, and offline runs of the core."""
 
 from __future__ import annotations
@@ -310,7 +310,7 @@ def test_bad_commands_refused_or_clamped_and_timeout(nodes, probe):
 
 def test_set_parameter_changes_the_device(nodes, probe):
     """``set:=device.gap=...;effects.viscosity.eta=...``: the node's rest
-    readings are the MODEL.md equilibrium of the changed gap, not the
+    readings are the docs/model.md equilibrium of the changed gap, not the
     scene's (the value reaches the compiled model as data)."""
     laser_I = probe.ranges("laser_I/range")
     nodes.start("mcdea_sim_node", {"set": "device.gap=1.2e-3; effects.viscosity.eta=400"})
