@@ -61,3 +61,4 @@ nav:
   - Reference:
       - Command line: reference/cli.md
       - Scene files: reference/scene-fields.md
+      - ROS interface: reference/ros-interface.md

@@ -109,8 +109,9 @@ APPLIED_VOLTAGES = tuple(Topic(f"membrane_{s}/applied_voltage", FLOAT64, APPLIED
 DIAGNOSTICS = Topic("/diagnostics", "diagnostic_msgs/msg/DiagnosticArray", DEFAULT_QOS)
 #: simulation time (device node in free run, replay node with publish_clock)
 CLOCK = Topic("/clock", "rosgraph_msgs/msg/Clock", DEFAULT_QOS)
-#: the amplitude controller's estimate (m) and AC amplitude (V)
+#: the amplitude controller's estimate of the oscillation amplitude, m
 CONTROLLER_AMPLITUDE = Topic("~/amplitude", FLOAT64, DEFAULT_QOS)
+#: the amplitude controller's AC amplitude command, V
 CONTROLLER_AC = Topic("~/ac", FLOAT64, DEFAULT_QOS)
 
 #: the twin node's estimates (relative: under the twin's namespace): one

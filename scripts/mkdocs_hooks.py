@@ -4,13 +4,17 @@
 parser itself. ``reference/scene-fields.md``: every field a scene file can
 set (device, sensor, run, integrator, each effect, each signal kind) with
 its unit, default, allowed range and meaning, from the parameter
-dataclasses the scene reader checks against.
+dataclasses the scene reader checks against. ``reference/ros-interface.md``:
+every topic, service and recorded channel of the package, from the one
+table the nodes create them from (``mcdea_sim/interface.py``), each
+described by the ``#:`` comment above its entry.
 """
 
 from __future__ import annotations
 
 import argparse
 import dataclasses
+import re
 
 from mkdocs.structure.files import File, Files
 
@@ -97,7 +101,63 @@ def scene_fields() -> str:
     return "\n".join(out)
 
 
+def _comments(module) -> dict[str, str]:
+    """The ``#:`` comment block above each module-level assignment, by name."""
+    import ast
+    import inspect
+
+    source = inspect.getsource(module)
+    lines = source.splitlines()
+    found = {}
+    for node in ast.parse(source).body:
+        if isinstance(node, ast.Assign) and isinstance(node.targets[0], ast.Name):
+            i, text = node.lineno - 2, []
+            while i >= 0 and lines[i].lstrip().startswith("#:"):
+                text.insert(0, lines[i].lstrip()[2:].strip())
+                i -= 1
+            text = re.sub(r":\w+:`([^`]+)`", r"`\1`", " ".join(text)).replace("``", "`")
+            found[node.targets[0].id] = text[:1].upper() + text[1:]
+    return found
+
+
+def _qos(qos) -> str:
+    depth = "system default depth" if qos.history == "system_default" else f"{qos.history} {qos.depth}"
+    return f"{qos.reliability}, {qos.durability}, {depth}".replace("_", " ")
+
+
+def ros_interface() -> str:
+    from mcdea_sim import interface
+
+    notes = _comments(interface)
+    out = ["# ROS interface reference", "",
+           ("Generated from `mcdea_sim/interface.py`, the table every node of the package creates "
+            "its publishers, subscriptions and services from, and the recorder its channels. "
+            "Relative names resolve in the node's namespace (`-r __ns:=/left`), `~/` names under "
+            "the node's name. [The device on ROS 2](../ros.md) explains how to use them."), "",
+           "## Topics", "", "| topic | type | QoS | what |", "|---|---|---|---|"]
+    for name, value in vars(interface).items():
+        group = value if isinstance(value, tuple) else (value,)
+        if name == "TOPICS" or not group or not all(isinstance(t, interface.Topic) for t in group):
+            continue
+        topics = ", ".join(f"`{t.name}`" for t in group)
+        out.append(f"| {topics} | `{group[0].msgtype}` | {_qos(group[0].qos)} | "
+                   f"{_cell(notes.get(name, ''))} |")
+    out += ["", "## Services of the device node", "", "| service | type | what |", "|---|---|---|"]
+    out += [f"| `{s.name}` | `{s.srvtype}` | {_cell(s.what)} |" for s in interface.SERVICES]
+    out += ["", "## Recorded channels", "",
+            _cell(notes.get("CHANNELS", "")), "",
+            "| topic | schema | role | side |", "|---|---|---|---|"]
+    out += [f"| `{c.topic}` | `{c.schema}` | {c.role} | "
+            f"{'' if c.side is None else interface.SIDES[c.side]} |" for c in interface.CHANNELS]
+    out += ["", "The data of an `applied_command` topic message, in order: "
+            + ", ".join(f"`{f}`" for f in interface.DEVICE_APPLIED_FIELDS)
+            + "; of a recorded `/mcdea/applied_command` message: "
+            + ", ".join(f"`{f}`" for f in interface.APPLIED_FIELDS) + ".", ""]
+    return "\n".join(out)
+
+
 def on_files(files: Files, config) -> Files:
+    files.append(File.generated(config, "reference/ros-interface.md", content=ros_interface()))
     files.append(File.generated(config, "reference/cli.md", content=cli_reference()))
     files.append(File.generated(config, "reference/scene-fields.md", content=scene_fields()))
     return files

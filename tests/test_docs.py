@@ -47,6 +47,10 @@ def test_the_site_builds_strictly(tmp_path):
     assert result.returncode == 0, result.stdout + result.stderr
     assert (tmp_path / "site" / "index.html").is_file()
     assert (tmp_path / "site" / "reference" / "cli" / "index.html").is_file()
+    from mcdea_sim import interface
+    page = (tmp_path / "site" / "reference" / "ros-interface" / "index.html").read_text()
+    for name in [t.name for t in interface.TOPICS] + [s.name for s in interface.SERVICES]:
+        assert f"<code>{name}</code>" in page, f"{name} missing from the ROS interface reference"
 
 
 def test_every_marker_is_followed_by_a_block():
