@@ -78,7 +78,8 @@ def test_a_ramp_moves_in_equal_steps_to_its_target():
     sim = scene.simulator(1e-3)
     sim.advance(0.3)
     changes = [(round(c.time, 12), c.value) for c in sim.parameter_changes]
-    want = [(round(0.1 + 0.01 * j, 12), 1.35e-3 + (1.5e-3 - 1.35e-3) * j / 5) for j in range(1, 6)]
+    g0 = scenes.load("paper_case_a").device.gap     # the value the ramp starts from
+    want = [(round(0.1 + 0.01 * j, 12), g0 + (1.5e-3 - g0) * j / 5) for j in range(1, 6)]
     assert len(changes) == 5
     for (t, v), (t_want, v_want) in zip(changes, want):
         assert t == pytest.approx(t_want, abs=1e-12)

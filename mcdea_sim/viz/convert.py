@@ -358,6 +358,25 @@ def held(times: np.ndarray, cmd_t: np.ndarray, cmd_v: np.ndarray, before) -> np.
     return out
 
 
+
+def _gradient(x: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """``numpy.gradient(x, t)`` (second-order central differences inside,
+    first-order at the ends) with its formula for unevenly spaced ``t``
+    always: numpy switches to another formula when a block's spacing happens
+    to be even, which rounds differently, so a row's velocity would depend
+    on the block it was converted in."""
+    out = np.empty(len(x))
+    if len(x) < 2:
+        out[:] = 0.0
+        return out
+    dt = np.diff(t)
+    hd, hs = dt[:-1], dt[1:]
+    out[1:-1] = (-hs / (hd * (hd + hs)) * x[:-2] + (hs - hd) / (hd * hs) * x[1:-1]
+                 + hd / (hs * (hd + hs)) * x[2:])
+    out[0] = (x[1] - x[0]) / dt[0]
+    out[-1] = (x[-1] - x[-2]) / dt[-1]
+    return out
+
 class SampleRows:
     """Sample rows ``t, d_I, d_II, v_I, v_II, phi_I, phi_II`` (SI) on the
     times of laser I (or II if I has none), built as the readings stream in.
@@ -429,7 +448,7 @@ class SampleRows:
         else:
             t_ext, d_ext, first = t, d, 0
         if len(t_ext) > 1:
-            v = [np.gradient(x, t_ext)[first:first + n] for x in d_ext]
+            v = [_gradient(x, t_ext)[first:first + n] for x in d_ext]
         else:
             v = [np.zeros(n), np.zeros(n)]
         t, d = t[:n], [d[0][:n], d[1][:n]]

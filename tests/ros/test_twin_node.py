@@ -15,13 +15,18 @@ from sensor_msgs.msg import Range
 from std_msgs.msg import Float64, Float64MultiArray
 
 from mcdea_ros.ros_interface import qos_profile
+from mcdea_sim import scenes
 from mcdea_sim.interface import READING_QOS, READING_SUBSCRIPTION_QOS
 
 from .conftest import FIRST_READING_TIMEOUT, REALTIME_RERUNS, VENV_BIN
 
 pytestmark = pytest.mark.ros
 
-ETA, NEW_ETA, GAP = 550.0, 632.5, 1.35e-3
+#: the device: the shipped case (a) scene's viscosity and gap, the viscosity then stepped by 15 %
+_CASE_A = scenes.load("paper_case_a")
+ETA = next(e.params.eta for e in _CASE_A.effects if e.name == "viscosity")
+GAP = _CASE_A.device.gap
+NEW_ETA = round(1.15 * ETA, 6)
 #: device sim time of the viscosity step (the device starts when it is ready)
 CHANGE_AT = 20.0
 
