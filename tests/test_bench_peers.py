@@ -23,6 +23,7 @@ import numpy as np
 import pytest
 
 from mcdea_sim import cli, scenes
+from mcdea_sim.commands import bench as bench_command
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
 import accuracy_peers
@@ -109,7 +110,7 @@ def test_bench_without_peers_says_so():
 
 def test_bench_hook_without_the_benchmarks_says_so(tmp_path, monkeypatch, capsys):
     """An installed wheel has no benchmarks/ beside the package: one line, exit code 2."""
-    monkeypatch.setattr(cli, "BENCHMARKS_DIR", tmp_path / "benchmarks")
+    monkeypatch.setattr(bench_command, "BENCHMARKS_DIR", tmp_path / "benchmarks")
     code = cli.main(["bench", "accuracy", "--quick"])
     lines = capsys.readouterr().err.splitlines()
     assert code == 2 and len(lines) == 1 and "source checkout" in lines[0], lines
