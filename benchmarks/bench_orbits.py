@@ -31,8 +31,8 @@ RANGE_HZ = (70.0, 100.0)
 STEP = 0.037
 
 
-def continuation(space) -> tuple[float, orbits.Result, int]:
-    options = orbits.Options(ds=STEP, ds_max=STEP, max_points=POINTS, switch=False)
+def continuation(space) -> tuple[float, orbits.BifurcationDiagram, int]:
+    options = orbits.ContinuationOptions(ds=STEP, ds_max=STEP, max_points=POINTS, switch=False)
     before = orbits.TRAJECTORIES[0]
     t0 = time.perf_counter()
     result = orbits.compute(space, "drive.freq", *RANGE_HZ, options)

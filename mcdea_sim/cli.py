@@ -446,10 +446,10 @@ def _orbits_status(result, param: str, param2: str | None) -> status.Status:
             found.add("branch_stopped", f"branch {branch.id} stopped at "
                       f"{param} = {branch.points[-1].param:.6g}: {branch.stopped} (--max-points)")
     for curve in result.curves:
-        stopped = curve["stopped"]
+        stopped = curve.stopped
         if stopped.startswith(("failed", "reached")):
-            found.add("branch_stopped", f"the {curve['kind']} curve from {param} = "
-                      f"{curve['start']['param']:.6g} stopped before {param2} reached --to2: {stopped}")
+            found.add("branch_stopped", f"the {curve.kind} curve from {param} = "
+                      f"{curve.start['param']:.6g} stopped before {param2} reached --to2: {stopped}")
     return found
 
 
@@ -484,7 +484,7 @@ def cmd_orbits(args) -> int:
         if args.to2 == space.value(args.param2):
             raise ConfigError(f"--to2 = {args.to2!r}: equals the start value of {args.param2}")
     # budgets before work: the shooting's steps per period, the brute-force sweeps' samples
-    steps = orbits._steps_per_period(space, args.param, (args.p_from, args.p_to), {})
+    steps = orbits.steps_per_period(space, args.param, (args.p_from, args.p_to), {})
     if steps > MAX_STEPS_PER_PERIOD:
         raise ConfigError(f"--from/--to: the lowest drive frequency needs {steps} integration steps "
                           f"per period (at most {MAX_STEPS_PER_PERIOD}); start the range at a "
@@ -500,9 +500,9 @@ def cmd_orbits(args) -> int:
     rrd = (Output("--rerun", args.rerun, (".rrd",), args.force,
                   ORBITS_RRD_BYTES_PER_POINT * args.max_points * 4) if args.rerun else None)
     step = args.step
-    options = orbits.Options(ds=step, ds_max=max(step, args.max_step),
-                             max_points=args.max_points, switch=not args.no_switch,
-                             settle_s=args.settle, segments=args.segments)
+    options = orbits.ContinuationOptions(ds=step, ds_max=max(step, args.max_step),
+                                         max_points=args.max_points, switch=not args.no_switch,
+                                         settle_s=args.settle, segments=args.segments)
     result = orbits.compute(space, args.param, args.p_from, args.p_to, options, progress=say)
     if args.follow:
         orbits.follow_bifurcations(result, args.follow, args.param2, args.to2, options, progress=say)
@@ -546,9 +546,9 @@ def cmd_orbits(args) -> int:
             print(f"  {bif.kind:16s} {args.param} = {bif.param:10.5f}  branch {bif.branch}  "
                   f"amplitude d_I {bif.amplitude_m[0] * 1e3:.4f} mm, d_II {bif.amplitude_m[1] * 1e3:.4f} mm")
         for curve in result.curves:
-            print(f"  {curve['kind']} curve from {curve['start']['param']:.6g}: {len(curve['points'])} "
-                  f"points, {args.param2} {curve.get('param2_min', float('nan')):.6g} .. "
-                  f"{curve.get('param2_max', float('nan')):.6g}; {curve['stopped']}")
+            print(f"  {curve.kind} curve from {curve.start['param']:.6g}: {len(curve.points)} "
+                  f"points, {args.param2} {curve.param2_min:.6g} .. "
+                  f"{curve.param2_max:.6g}; {curve.stopped}")
     return result_status.warn()
 
 

@@ -48,7 +48,7 @@ from typing import Any
 
 import numpy as np
 
-from . import experiments, scenes
+from . import experiments, keys, scenes
 from .checks import range_text
 from .ensemble import Ensemble
 from .interface import (
@@ -470,53 +470,24 @@ def _commanded_scene(scene: str | Path, overrides: Mapping[str, Any] | None) -> 
 
 # ---- parameters -------------------------------------------------------------
 def parameter_value(scene: Scene, key: str) -> float:
-    """The value of a numeric scene field ``key`` (``device.gap``,
-    ``effects.viscosity.eta``, ``sensor.standoff``, ``drive.I.dc``); a
-    :class:`FitError` naming what exists when the scene has no such field."""
-    return _parameter_field(scene, key)[0]
+    """The value of a parameter key (:mod:`mcdea_sim.keys`: ``drive.freq``,
+    ``device.gap``, ``effects.viscosity.eta``, ``sensor.standoff``,
+    ``drive.I.dc``); a :class:`FitError` naming what exists when the scene
+    has no such number."""
+    return _parameter(scene, key).value
 
 
 def parameter_range(scene: Scene, key: str) -> tuple[float, float]:
     """The range a scene allows for ``key`` (``-inf``/``inf`` where open-ended;
     an open end moved inside by a relative 1e-9)."""
-    _, meta = _parameter_field(scene, key)
-    low = -math.inf if meta.get("low") is None else float(meta["low"])
-    high = math.inf if meta.get("high") is None else float(meta["high"])
-    if meta.get("low_open") and math.isfinite(low):
-        low += 1e-9 * max(abs(low), 1e-300)
-    if meta.get("high_open") and math.isfinite(high):
-        high -= 1e-9 * max(abs(high), 1e-300)
-    return low, high
+    return _parameter(scene, key).bounds()
 
 
-def _parameter_field(scene: Scene, key: str) -> tuple[float, Mapping[str, Any]]:
-    parts = key.split(".")
-    holder: Any = None
-    if parts[0] == "device" and len(parts) == 2:
-        holder = scene.device
-    elif parts[0] == "sensor" and len(parts) == 2:
-        holder = scene.sensor
-    elif parts[0] == "effects" and len(parts) == 3:
-        by_name = {e.name: e for e in scene.effects}
-        if parts[1] not in by_name:
-            raise FitError(f"--params {key}: scene {scene.name!r} does not enable the effect "
-                           f"{parts[1]!r}; it has {', '.join(by_name)}")
-        holder = by_name[parts[1]].params
-    elif parts[0] == "drive" and len(parts) == 3 and parts[1] in scenes.SIDES:
-        holder = scene.drive[scenes.SIDES.index(parts[1])]
-    if holder is None:
-        raise FitError(f"--params {key}: not a parameter; use device.FIELD, "
-                       "effects.EFFECT.FIELD, sensor.FIELD or drive.I|II.FIELD")
-    names = [f.name for f in dataclasses.fields(holder)]
-    field = parts[-1]
-    value = getattr(holder, field, None) if field in names else None
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-        numeric = [n for n in names if isinstance(getattr(holder, n), (int, float))
-                   and not isinstance(getattr(holder, n), bool)]
-        raise FitError(f"--params {key}: scene {scene.name!r} has no numeric field {field!r} "
-                       f"there; it has {', '.join(numeric)}")
-    meta = next(f.metadata for f in dataclasses.fields(holder) if f.name == field)
-    return float(value), meta
+def _parameter(scene: Scene, key: str) -> keys.Parameter:
+    try:
+        return keys.lookup(scene, key)
+    except ConfigError as exc:
+        raise FitError(f"--params {key}: {exc}") from None
 
 
 def parse_bounds(items: Sequence[str] | None, keys: Sequence[str], start: Sequence[float],

@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 from matplotlib.figure import Figure
 
-from .orbits import Result
+from .orbits import BifurcationDiagram
 from .params import ConfigError
 
 MM = 1e3
@@ -37,7 +37,7 @@ def _runs(stable: np.ndarray):
             start = i
 
 
-def response_figure(result: Result, title: str, sweeps: Mapping[str, tuple] | None = None,
+def response_figure(result: BifurcationDiagram, title: str, sweeps: Mapping[str, tuple] | None = None,
                     side: int = 0, label: str | None = None) -> Figure:
     """Amplitude of magnet ``side`` (0: I, 1: II) along every branch of
     ``result``; ``sweeps`` maps ``forward``/``backward`` to (parameter
@@ -90,7 +90,7 @@ def save_figure(fig: Figure, path: str | Path) -> None:
 STEPS = 10_000
 
 
-def record(path: str | Path, result: Result, title: str,
+def record(path: str | Path, result: BifurcationDiagram, title: str,
            sweeps: Mapping[str, tuple] | None = None) -> None:
     """Write the response diagram to the .rrd file ``path``: each branch's
     amplitude of d_I and d_II (mm) and largest multiplier modulus as series

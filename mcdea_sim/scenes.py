@@ -45,6 +45,7 @@ import yaml
 
 from . import changes as change_schedule
 from . import effects as effect_registry
+from . import keys
 from .device import DeviceParams
 from .integrators import IntegratorSpec
 from .model import Model
@@ -63,7 +64,7 @@ from .simulator import Simulator
 
 TOP_LEVEL = ("name", "description", "device", "effects", "drive", "integrator", "initial",
              "run", "sensor", "changes")
-SIDES = ("I", "II")
+SIDES = keys.SIDES
 INITIAL_CHOICES = ("rest", "drive_equilibrium")
 
 
@@ -350,33 +351,19 @@ def parse_override(text: str) -> tuple[str, Any]:
 
 
 def apply_override(data: dict, dotted: str, value: Any) -> None:
-    """Set ``dotted`` in a scene mapping. ``drive.freq`` sets the frequency
-    of every AC-driven membrane (a drive with a ``freq`` and an ``ac`` that is
-    not zero): they move together."""
-    if dotted == "drive.freq":
-        drive = data.get("drive") if isinstance(data.get("drive"), dict) else {}
-        sides = [side for side in SIDES if isinstance(drive.get(side), dict)
-                 and "freq" in drive[side] and drive[side].get("ac", 1.0) != 0.0]
-        if not sides:
-            raise ConfigError("--set drive.freq: no membrane's drive has a freq field")
-        for side in sides:
-            drive[side]["freq"] = value
-        return
-    parts = dotted.split(".")
-    if not all(parts):
-        raise ConfigError(f"--set {dotted!r}: empty field name")
-    if parts[0] not in TOP_LEVEL:
-        raise ConfigError(f"--set {dotted}: unknown field {parts[0]!r}; allowed: {', '.join(TOP_LEVEL)}")
-    node = data
-    for part in parts[:-1]:
-        child = node.get(part)
-        if child is None:
-            child = {}
-            node[part] = child
-        if not isinstance(child, dict):
-            raise ConfigError(f"--set {dotted}: {part!r} is not a mapping")
-        node = child
-    node[parts[-1]] = value
+    """Set ``dotted`` in a scene mapping (:func:`mcdea_sim.keys.set_in`).
+    ``drive.freq`` sets the frequency of every membrane driven at a
+    frequency (:func:`mcdea_sim.keys.driven_sides`): they move together."""
+    if dotted != keys.DRIVE_FREQ:
+        parts = dotted.split(".")
+        if not all(parts):
+            raise ConfigError(f"--set {dotted!r}: empty field name")
+        if parts[0] not in TOP_LEVEL:
+            raise ConfigError(f"--set {dotted}: unknown field {parts[0]!r}; allowed: {', '.join(TOP_LEVEL)}")
+    try:
+        keys.set_in(data, dotted, value)
+    except ConfigError as exc:
+        raise ConfigError(f"--set {dotted}: {exc}") from None
 
 
 def from_mapping(data: Mapping[str, Any]) -> Scene:

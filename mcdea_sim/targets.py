@@ -623,13 +623,13 @@ def command_sweep_peak(target: Target, values: Mapping[str, float]) -> str:
 
 
 # -- branches
-def _branch(ev: Evaluation, target: Target, switch: bool) -> orbits.Result:
+def _branch(ev: Evaluation, target: Target, switch: bool) -> orbits.BifurcationDiagram:
     o = target.measure
 
     def compute():
         space = orbits.ParameterSpace(target.scene, ev.overrides(target))
-        options = orbits.Options(ds=min(orbits.DS_START, o.max_step), ds_max=o.max_step,
-                                 switch=switch, settle_s=o.settle)
+        options = orbits.ContinuationOptions(ds=min(orbits.DS_START, o.max_step),
+                                             ds_max=o.max_step, switch=switch, settle_s=o.settle)
         result = orbits.compute(space, o.param, o.start, o.end, options)
         if not any(b.points for b in result.branches):
             reason = result.failures[0].reason if result.failures else "no orbit"
@@ -647,7 +647,7 @@ def _pick(params: Sequence[float], pick: str, near: float) -> float:
     return min(params, key=lambda p: abs(p - near))
 
 
-def nearest_to_minus_one(result: orbits.Result, branch: int = 0,
+def nearest_to_minus_one(result: orbits.BifurcationDiagram, branch: int = 0,
                          window: tuple[float, float] = (-math.inf, math.inf)
                          ) -> tuple[float, float]:
     """``(parameter, |mu|)`` where a real negative multiplier of the branch
@@ -680,7 +680,7 @@ def _window(o: Params) -> tuple[float, float]:
     return (-math.inf if low is None else float(low), math.inf if high is None else float(high))
 
 
-def _bifurcations(result: orbits.Result, kind: str, branch: int | None = 0,
+def _bifurcations(result: orbits.BifurcationDiagram, kind: str, branch: int | None = 0,
                   window: tuple[float, float] = (-math.inf, math.inf)) -> list[float]:
     return [float(b.param) for b in result.bifurcations if b.kind == kind
             and (branch is None or b.branch == branch) and window[0] <= b.param <= window[1]]
@@ -715,7 +715,7 @@ def measure_period_doubling(ev: Evaluation, target: Target) -> Measurement:
                        failure="no period doubling in the range")
 
 
-def stable_period_two(result: orbits.Result) -> list[tuple[float, float]]:
+def stable_period_two(result: orbits.BifurcationDiagram) -> list[tuple[float, float]]:
     """Parameter intervals over which a period-two branch of ``result`` is stable."""
     intervals = []
     for branch in result.branches:
@@ -785,25 +785,25 @@ def measure_threshold(ev: Evaluation, target: Target) -> Measurement:
 
     def compute():
         problem = result.branches[bif.branch].problem
-        options = orbits.Options(max_points=o.max_points)
+        options = orbits.ContinuationOptions(max_points=o.max_points)
         return orbits.follow_curve(problem, bif, o.param2, o.to2, options)
     curve = ev.cached(_key(target, ev, "curve", o.param, o.start, o.end, o.settle, o.max_step,
                            o.bifurcation, p1, o.param2, o.to2, o.max_points), compute)
-    values = [pt["param2"] for pt in curve["points"]]
+    values = [pt.param2 for pt in curve.points]
     if not values:
-        return Measurement(None, False, detail={**detail, "stopped": curve["stopped"]},
-                           failure=f"the curve did not start: {curve['stopped']}")
+        return Measurement(None, False, detail={**detail, "stopped": curve.stopped},
+                           failure=f"the curve did not start: {curve.stopped}")
     i = int(np.argmin(values) if o.extreme == "min" else np.argmax(values))
     turned = 0 < i < len(values) - 1
-    detail.update({"curve_points": len(values), "stopped": curve["stopped"],
-                   "at": curve["points"][i]["param"], "turned": turned})
+    detail.update({"curve_points": len(values), "stopped": curve.stopped,
+                   "at": curve.points[i].param, "turned": turned})
     value = float(values[i])
-    if not turned and curve["stopped"].startswith(f"{o.param2} left the range"):
+    if not turned and curve.stopped.startswith(f"{o.param2} left the range"):
         # no turn between the start and to2: the bifurcation exists all the way
         return Measurement(value, True, detail=detail)
     if not turned:
         return Measurement(value, False, 1.0, "flag", detail,
-                           failure=f"the curve stopped before it turned: {curve['stopped']}")
+                           failure=f"the curve stopped before it turned: {curve.stopped}")
     return Measurement(value, True, detail=detail)
 
 
@@ -928,7 +928,7 @@ def floquet_growth(target: Target, ev: Evaluation, freq: float) -> float:
     run's round-off)."""
     space = orbits.ParameterSpace(target.scene, ev.overrides(target))
     result = orbits.compute(space, "drive.freq", freq, freq * 1.0001,
-                            orbits.Options(switch=False, max_points=2))
+                            orbits.ContinuationOptions(switch=False, max_points=2))
     if not result.branches or not result.branches[0].points:
         raise orbits.OrbitFailure("no period-one orbit at the drive frequency")
     start = result.branches[0].points[0]

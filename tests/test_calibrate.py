@@ -183,7 +183,7 @@ def test_threshold_against_one_parameter_continuations():
         space = orbits.ParameterSpace("paper_case_b", {"drive.I.ratio": ratio,
                                                        "effects.viscosity.eta": 400.0})
         result = orbits.compute(space, "drive.freq", 118.0, 132.0,
-                                orbits.Options(switch=False, ds_max=0.01))
+                                orbits.ContinuationOptions(switch=False, ds_max=0.01))
         assert len([b for b in result.bifurcations if b.kind == "period_doubling"]) == count
 
 

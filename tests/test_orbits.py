@@ -25,19 +25,19 @@ FREQ = "drive.freq"
 def case_a():
     """Case (a), 75 -> 100 Hz: peak 4 with its two folds."""
     space = orbits.ParameterSpace("paper_case_a")
-    return space, orbits.compute(space, FREQ, 75.0, 100.0, orbits.Options(switch=False))
+    return space, orbits.compute(space, FREQ, 75.0, 100.0, orbits.ContinuationOptions(switch=False))
 
 
 @pytest.fixture(scope="module")
 def case_c():
     """Case (c) at theta = 0, 118 -> 130 Hz: the period doublings of peak 5."""
     space = orbits.ParameterSpace("paper_case_c", {"drive.II.phase": 0.0})
-    return space, orbits.compute(space, FREQ, 118.0, 130.0, orbits.Options(switch=False))
+    return space, orbits.compute(space, FREQ, 118.0, 130.0, orbits.ContinuationOptions(switch=False))
 
 
 def _problem(space, p_range=(75.0, 100.0)):
-    problem = orbits.Problem(space, FREQ, abs(p_range[1] - p_range[0]))
-    problem.steps_per_period = orbits._steps_per_period(space, FREQ, p_range, {})
+    problem = orbits.ShootingProblem(space, FREQ, abs(p_range[1] - p_range[0]))
+    problem.steps_per_period = orbits.steps_per_period(space, FREQ, p_range, {})
     return problem
 
 
@@ -238,7 +238,7 @@ def test_multiple_shooting_finds_the_same_orbit(case_a):
     assert np.max(np.abs(R)) < 1e-8
     for segments in (2, 3):
         problem.segments = segments
-        X = orbits._resegment(problem, point.X, segments, point.param)
+        X = orbits.resegment(problem, point.X, segments, point.param)
         X2, _, mats, _setup = orbits.newton(problem, X + 1e-4, point.param)
         assert np.max(np.abs(X2[:4] - point.X[:4])) < 1e-7
         mu = orbits.multipliers_of(orbits.monodromy_of(mats))
@@ -283,14 +283,14 @@ def test_failure_to_converge_is_reported_and_the_branch_kept(monkeypatch, capsys
     """A corrector that cannot converge past 82 Hz (stubbed):
     the command reports the reason and where on one line, no traceback,
     and keeps what it found (the start orbit)."""
-    original = orbits.corrector
+    original = orbits.shooting.corrector
 
     def stubborn(problem, z_pred, tangent, chord=None):
         if z_pred[-1] * problem.p_scale > 82.0:
             raise orbits.OrbitFailure("corrector did not converge (test)", z_pred[-1] * problem.p_scale)
         return original(problem, z_pred, tangent, chord)
 
-    monkeypatch.setattr(orbits, "corrector", stubborn)
+    monkeypatch.setattr(orbits.shooting, "corrector", stubborn)
     code = cli.main(["orbits", "paper_case_a", "--from", "80", "--to", "90", "--json"])
     captured = capsys.readouterr()
     assert code == 3        # a branch that stopped early: not all of the result asked for
@@ -328,15 +328,16 @@ def test_a_scene_without_ac_drive_is_refused(capsys):
 
 def _fold_curve(to2: float):
     space = orbits.ParameterSpace("paper_case_b", {"drive.I.ratio": 1.0})
-    result = orbits.compute(space, FREQ, 80.0, 92.0, orbits.Options(switch=False))
+    result = orbits.compute(space, FREQ, 80.0, 92.0, orbits.ContinuationOptions(switch=False))
     upper = max((b for b in result.bifurcations if b.kind == "fold"), key=lambda b: b.param)
     problem = _problem(space, (80.0, 92.0))
-    return orbits.follow_curve(problem, upper, "drive.I.ratio", to2, orbits.Options())
+    return orbits.follow_curve(problem, upper, "drive.I.ratio", to2,
+                               orbits.ContinuationOptions()).as_dict()
 
 
 def _folds_at_ratio(ratio: float) -> list[float]:
     space = orbits.ParameterSpace("paper_case_b", {"drive.I.ratio": ratio})
-    result = orbits.compute(space, FREQ, 78.0, 92.0, orbits.Options(switch=False))
+    result = orbits.compute(space, FREQ, 78.0, 92.0, orbits.ContinuationOptions(switch=False))
     return sorted(b.param for b in result.bifurcations if b.kind == "fold")
 
 
@@ -379,7 +380,8 @@ def test_period_doubling_curve_in_frequency_and_phase_closes(case_c):
     pds = sorted((b for b in result.bifurcations if b.kind == "period_doubling"),
                  key=lambda b: b.param)
     problem = _problem(space, (118.0, 130.0))
-    curve = orbits.follow_curve(problem, pds[0], "drive.II.phase", math.pi, orbits.Options())
+    curve = orbits.follow_curve(problem, pds[0], "drive.II.phase", math.pi,
+                                orbits.ContinuationOptions()).as_dict()
     theta_max = curve["param2_max"]
     assert 0.5 < theta_max < math.pi
     end, before_end = curve["points"][-1], curve["points"][-2]
@@ -388,10 +390,10 @@ def test_period_doubling_curve_in_frequency_and_phase_closes(case_c):
     crossing = before_end["param"] + w * (end["param"] - before_end["param"])
     assert crossing == pytest.approx(pds[1].param, abs=0.02)   # ... at the other one
     beyond = orbits.ParameterSpace("paper_case_c", {"drive.II.phase": theta_max + 0.05})
-    after = orbits.compute(beyond, FREQ, 118.0, 130.0, orbits.Options(switch=False))
+    after = orbits.compute(beyond, FREQ, 118.0, 130.0, orbits.ContinuationOptions(switch=False))
     assert not [b for b in after.bifurcations if b.kind == "period_doubling"]
     within = orbits.ParameterSpace("paper_case_c", {"drive.II.phase": theta_max - 0.05})
-    before = orbits.compute(within, FREQ, 118.0, 130.0, orbits.Options(switch=False))
+    before = orbits.compute(within, FREQ, 118.0, 130.0, orbits.ContinuationOptions(switch=False))
     assert len([b for b in before.bifurcations if b.kind == "period_doubling"]) == 2
 
 
@@ -402,7 +404,7 @@ def test_device_and_effect_parameters_are_continued_too(key, start, end):
     compile): at the end the orbit equals a long run of the scene's own
     integrator at that value within 0.5 %."""
     space = orbits.ParameterSpace("paper_case_a", {"drive.I.freq": 90.0})
-    result = orbits.compute(space, key, start, end, orbits.Options(switch=False))
+    result = orbits.compute(space, key, start, end, orbits.ContinuationOptions(switch=False))
     branch = result.branches[0]
     assert result.failures == [] and len(branch.points) > 5
     last = min(branch.points, key=lambda p: abs(p.param - end))
@@ -418,7 +420,7 @@ def test_device_and_effect_parameters_are_continued_too(key, start, end):
 
 
 def _point(multipliers, tangent_p=1.0):
-    return orbits.Point(param=0.0, X=np.zeros(4), state=np.zeros(4),
+    return orbits.OrbitPoint(param=0.0, X=np.zeros(4), state=np.zeros(4),
                         multipliers=np.array(multipliers, dtype=complex), amplitude_m=(0.0, 0.0),
                         period_s=0.01, tangent=np.array([0.0, 0.0, 0.0, 0.0, tangent_p]))
 
