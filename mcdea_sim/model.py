@@ -17,10 +17,10 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from . import kernel_cache
+from . import codes, kernel_cache
+from .codes import SAMPLE_COLUMNS  # noqa: F401 (the fields of a sample row, named here too)
 from .device import DeviceParams, Side, membrane_stretch
 from .effects import Effect
-from .integrators import guards
 from .signals import (
     N_FLAGS,
     U_PARAMETERS,
@@ -41,8 +41,6 @@ VOLT_SCALE = 1e6
 EQUILIBRIUM_TOLERANCE = 1e-7
 #: Voltage steps when following the equilibrium from zero voltage.
 EQUILIBRIUM_CONTINUATION_STEPS = 8
-#: Fields of one output sample row.
-SAMPLE_COLUMNS = ("t", "d_I", "d_II", "v_I", "v_II", "phi_I", "phi_II")
 
 
 #: shared names of the generated code (see ``effects.base``), by side
@@ -52,7 +50,7 @@ SHARED_SIDE_NAMES = ("cmd", "phi", "d", "v", "r", "l1_", "l2_", "l1dot", "H", "E
 SHARED_NAMES = frozenset({"t", "y", "u", "dy", "s", "fm", "gap", "event", "math", "abs", "min",
                           "max", "U_SIDE"}
                          | {f"{n}{k}" for n in SHARED_SIDE_NAMES for k in (0, 1)}
-                         | {name.upper() for name in guards.NAMES.values()})
+                         | {name.upper() for name in codes.NAMES.values()})
 #: what each slot may write (besides the effect's own locals), for side k
 SLOT_OUTPUTS = {"voltage": ("phi{k}",), "stress": ("sig{k}",), "stress_limit": ("sig{k}",),
                 "force": ("f{k}",), "pair": ("f0", "f1", "fm"), "post_step": ("event",)}
@@ -187,7 +185,7 @@ class Model:
         #: names the generated source refers to besides builtins and ``math``
         self.namespace: dict = {"math": math, "signal_value": signal_value, "U_SIDE": U_SIDE,
                                 "membrane_stretch": membrane_stretch}
-        self.namespace.update({name.upper(): code for code, name in guards.NAMES.items()})
+        self.namespace.update({name.upper(): code for code, name in codes.NAMES.items()})
         for effect in self.effects:
             self.namespace.update(effect.kernels())
         compiled = kernel_cache.build(self._module_source, "model", self.namespace,
@@ -349,7 +347,7 @@ class Model:
         def accelerations(d):
             y = self.initial_state(d, commands=voltages)
             dy, status = self.derivative(0.0, y, inputs)
-            if status != guards.OK:
+            if status != codes.OK:
                 return np.full(2, 1e6)
             return dy[2:4]
 
@@ -369,7 +367,7 @@ class Model:
         def net(d):
             y = self.initial_state((d, -d))
             dy, status = self.derivative(0.0, y, inputs)
-            return dy[2] if status == guards.OK else -1e9
+            return dy[2] if status == codes.OK else -1e9
         grid = np.linspace(1e-6, 0.9 * self.sides[0].annulus_width * 3, 400)
         values = [net(d) for d in grid]
         for a, b, fa, fb in zip(grid, grid[1:], values, values[1:]):

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .model import SAMPLE_COLUMNS
+from .codes import SAMPLE_COLUMNS
 from .params import ConfigError
 
 #: the suffixes --out accepts

@@ -16,16 +16,17 @@ from collections.abc import Generator, Sequence
 
 import numpy as np
 
+from . import codes
 from .changes import Change, ParameterChange, ParameterSlots, Schedule
+from .codes import SAMPLE_COLUMNS
 from .integrators import (
     METHODS,
     Adaptive,
     Integrator,
     IntegratorSpec,
-    guards,
     stability,
 )
-from .model import SAMPLE_COLUMNS, Model
+from .model import Model
 from .params import ConfigError
 from .signals import (
     CONSTANT,
@@ -49,7 +50,7 @@ RESET_AFTER_FAILURE = True
 @dataclasses.dataclass(frozen=True)
 class GuardEvent:
     time: float      # s
-    kind: str        # guards.NAMES value
+    kind: str        # codes.NAMES value
     side: str | None  # "I", "II" or None
     detail: str = ""
 
@@ -328,7 +329,7 @@ class Simulator:
             self.substeps = needed
             h = self.spec.step / needed
             self.integrator.set_fixed_step(h)
-            self._record(guards.STEP_REDUCED, self.t,
+            self._record(codes.STEP_REDUCED, self.t,
                          f"{self.spec.method} step {self.spec.step:g} s unstable or unresolved "
                          f"(fastest eigenvalue {fastest:.4g} 1/s, drive {drive_hz:g} Hz): "
                          f"{needed} substeps of {h:.4g} s")
@@ -340,7 +341,7 @@ class Simulator:
         self.integrator = Integrator(self.model, "rosenbrock23", controller, old.t, old.y)
         self.integrator.continue_samples(old)
         self._guard_stability = False
-        self._record(guards.STIFF_SWITCH, old.t, f"{why}: switched to rosenbrock23 "
+        self._record(codes.STIFF_SWITCH, old.t, f"{why}: switched to rosenbrock23 "
                      f"rtol={self.spec.rtol:g} atol={self.spec.atol:g}")
 
     def _advance_part(self, to_time: float, exact: bool
@@ -351,13 +352,13 @@ class Simulator:
             if result.rows:
                 data = out[:result.rows].copy()
                 parts.append(Samples(data, np.isfinite(data).all(axis=1)))
-            if result.status == guards.EVENT:
+            if result.status == codes.EVENT:
                 self._record(result.event, self.t)
                 self._drain_events()
                 continue
-            if result.status == guards.OUT_FULL:
+            if result.status == codes.OUT_FULL:
                 continue
-            if result.status == guards.FAILED:
+            if result.status == codes.FAILED:
                 parts.append(self._handle_failure(result, to_time))
             break
         return Samples.concat(parts)
@@ -372,13 +373,13 @@ class Simulator:
         scratch = np.zeros(self.model.n_states)
         for _ in range(8):
             code = int(self.model.post(self.t, self.y, self.inputs, scratch))
-            if code == guards.OK:
+            if code == codes.OK:
                 break
             self._record(code, self.t)
         self.integrator.invalidate()
 
     def _record(self, code: int, time: float, detail: str = "") -> None:
-        kind, side = guards.event_name(code)
+        kind, side = codes.event_name(code)
         self.events.append(GuardEvent(time, kind, side, detail))
         key = kind if side is None else f"{kind}_{side}"
         self.event_counts[key] = self.event_counts.get(key, 0) + 1
@@ -387,9 +388,9 @@ class Simulator:
         """Last resort: report, hold the last valid state with invalid readings
         until ``to_time``, then restart from rest."""
         self.failed_steps += 1
-        reason = guards.NAMES.get(result.fail_reason, f"code_{result.fail_reason}")
+        reason = codes.NAMES.get(result.fail_reason, f"code_{result.fail_reason}")
         where = ", ".join(f"{k} {v:.3g}" for k, v in stability.limit_margins(self.model, self.y).items())
-        self._record(guards.STEP_FAILED, result.fail_time,
+        self._record(codes.STEP_FAILED, result.fail_time,
                      f"step could not be completed: {reason} at t={result.fail_time:.9g} s ({where})")
         held = self.y.copy()
         rows = [[t, *held[:4], math.nan, math.nan] for t in self.integrator.skip_samples(to_time)]

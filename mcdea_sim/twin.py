@@ -53,10 +53,9 @@ from collections.abc import Mapping, Sequence
 import numpy as np
 import threadpoolctl
 
-from . import scenes
+from . import codes, scenes
 from .changes import ParameterSlots, check_key, current_value
 from .ensemble import Ensemble
-from .integrators import guards
 from .params import ConfigError, Params, param
 from .scenes import Scene
 from .sensor import SIGN
@@ -987,7 +986,7 @@ class Twin:
             latched = [sum(f[k] for f in faults) for k in (0, 1)]
         for k in (0, 1):
             if latched[k] > n // 2:
-                return (f"breakdown of membrane {guards.SIDES[k]}: the field is removed in "
+                return (f"breakdown of membrane {codes.SIDES[k]}: the field is removed in "
                         f"{latched[k]} of {n} members")
         worst = faulted.most_common(1)
         if worst and worst[0][1] > n // 2:

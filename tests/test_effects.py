@@ -9,10 +9,10 @@ import numpy as np
 import pytest
 from reference import PUBLISHED, membrane_force
 
+from mcdea_sim import codes as guards
 from mcdea_sim import effects
 from mcdea_sim.device import DeviceParams
 from mcdea_sim.effects.base import Effect
-from mcdea_sim.integrators import guards
 from mcdea_sim.model import Model
 from mcdea_sim.signals import Constant
 

@@ -16,7 +16,7 @@ import pytest
 from scipy.integrate import solve_ivp
 
 from mcdea_sim import analysis, scenes
-from mcdea_sim.integrators import guards
+from mcdea_sim import codes as guards
 from mcdea_sim.signals import Constant
 from mcdea_sim.simulator import Simulator
 

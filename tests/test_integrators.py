@@ -28,17 +28,17 @@ import pytest
 from numba import njit
 from scipy.integrate import solve_ivp
 
+from mcdea_sim import codes as guards
 from mcdea_sim import scenes
+from mcdea_sim.codes import SAMPLE_COLUMNS
 from mcdea_sim.integrators import (
     METHODS,
     Adaptive,
     FixedStep,
     Integrator,
     IntegratorSpec,
-    guards,
     stability,
 )
-from mcdea_sim.model import SAMPLE_COLUMNS
 from mcdea_sim.simulator import Simulator
 
 # ---- an ODE with a known solution ------------------------------------------

@@ -25,13 +25,13 @@ import numpy as np
 import pytest
 from numba import njit
 
+from mcdea_sim import codes as guards
 from mcdea_sim import scenes
 from mcdea_sim.integrators import (
     METHODS,
     Adaptive,
     FixedStep,
     Integrator,
-    guards,
     taylor_series,
 )
 from mcdea_sim.integrators.methods import taylor as taylor_method

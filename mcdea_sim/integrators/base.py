@@ -14,7 +14,8 @@ import math
 
 import numpy as np
 
-from ..model import SAMPLE_COLUMNS, Model
+from ..codes import SAMPLE_COLUMNS
+from ..model import Model
 from ..params import ConfigError, Params, param
 from . import kernels as K
 from .control import Adaptive, Controller, FixedStep

@@ -39,8 +39,8 @@ from typing import ClassVar
 
 import numpy as np
 
+from .. import codes
 from ..params import ConfigError, Params, param
-from . import layout as K
 
 #: Safety factor on the optimal step (as scipy's rk.py SAFETY).
 SAFETY = 0.9
@@ -87,11 +87,11 @@ class FixedStep(Controller):
                          "0: the method's own", 0.0, ORDER_LIMIT)
 
     def to_array(self) -> np.ndarray:
-        ctrl = np.zeros(K.N_CTRL)
-        ctrl[K.C_ORDER] = self.order
-        ctrl[K.C_H_FIXED] = self.step
-        ctrl[K.C_H_MIN] = self.step / 2**K.MAX_HALVINGS
-        ctrl[K.C_H_MAX] = self.step
+        ctrl = np.zeros(codes.N_CTRL)
+        ctrl[codes.C_ORDER] = self.order
+        ctrl[codes.C_H_FIXED] = self.step
+        ctrl[codes.C_H_MIN] = self.step / 2**codes.MAX_HALVINGS
+        ctrl[codes.C_H_MAX] = self.step
         return ctrl
 
     def first_step(self) -> float:
@@ -177,16 +177,16 @@ class Adaptive(Controller):
             raise ConfigError(f"{self.section}.min_step must not exceed max_step")
 
     def to_array(self) -> np.ndarray:
-        ctrl = np.zeros(K.N_CTRL)
-        ctrl[K.C_RTOL] = self.rtol
-        ctrl[K.C_ATOL] = self.atol
-        ctrl[K.C_SAFETY] = SAFETY
-        ctrl[K.C_FAC_MIN] = MIN_FACTOR
-        ctrl[K.C_FAC_MAX] = MAX_FACTOR
-        ctrl[K.C_H_MIN] = self.min_step
-        ctrl[K.C_H_MAX] = self.max_step
-        ctrl[K.C_H_FIXED] = self.first_step
-        ctrl[K.C_ORDER] = self.order
+        ctrl = np.zeros(codes.N_CTRL)
+        ctrl[codes.C_RTOL] = self.rtol
+        ctrl[codes.C_ATOL] = self.atol
+        ctrl[codes.C_SAFETY] = SAFETY
+        ctrl[codes.C_FAC_MIN] = MIN_FACTOR
+        ctrl[codes.C_FAC_MAX] = MAX_FACTOR
+        ctrl[codes.C_H_MIN] = self.min_step
+        ctrl[codes.C_H_MAX] = self.max_step
+        ctrl[codes.C_H_FIXED] = self.first_step
+        ctrl[codes.C_ORDER] = self.order
         return ctrl
 
     @classmethod

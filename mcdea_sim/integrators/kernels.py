@@ -54,12 +54,8 @@ import types
 
 import numpy as np
 
-from .. import kernel_cache
-from ..kernel_cache import KernelBuildError, cache_dir
-from . import guards
-from .control import CONTROLLERS
-from .guards import DONE, EVENT, FAILED, MAX_STEPS, OUT_FULL  # noqa: F401 (K.DONE, ...)
-from .layout import (  # noqa: F401 (K.S_T, ...; and the generated module's constants)
+from .. import codes, kernel_cache
+from ..codes import (  # noqa: F401 (K.DONE, K.S_T, ...; and the generated module's constants)
     C_ATOL,
     C_ERR_ORDER,
     C_ERR_SMALL,
@@ -73,9 +69,14 @@ from .layout import (  # noqa: F401 (K.S_T, ...; and the generated module's cons
     C_ORDER,
     C_RTOL,
     C_SAFETY,
+    DONE,
+    EVENT,
+    FAILED,
     MAX_HALVINGS,
+    MAX_STEPS,
     N_CTRL,
     N_STATE,
+    OUT_FULL,
     S_CALLS,
     S_ERR,
     S_FSAL,
@@ -88,10 +89,12 @@ from .layout import (  # noqa: F401 (K.S_T, ...; and the generated module's cons
     TIME_EPS,
     WORK_ROWS,
 )
+from ..kernel_cache import KernelBuildError, cache_dir
+from .control import CONTROLLERS
 
 _CONSTANTS = {name: value for name, value in globals().items()
               if name.isupper() and isinstance(value, (int, float)) and not name.startswith("_")
-              } | guards.LOOP_CODES
+              } | codes.LOOP_CODES
 
 # Helpers of the loop. The loop refers to the generated module's functions
 # (rhs, post, voltages, step, after, error_norm, dense_prepare, dense_eval,

@@ -20,7 +20,7 @@ from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 
-from ..model import SAMPLE_COLUMNS
+from ..codes import SAMPLE_COLUMNS
 from . import kernels as K
 from .base import AdvanceResult, Integrator
 

@@ -34,7 +34,8 @@ import re
 
 import numpy as np
 
-from .. import guards, taylor_ir, taylor_series
+from ... import codes as guard_codes
+from .. import taylor_ir, taylor_series
 from .base import RMS_ERROR_NORM, Method
 
 #: lowest and highest order of the series
@@ -102,7 +103,7 @@ def model_source(model) -> str:
     u_row = z_row + -(-len(names) // columns)
     u_slots = {index: divmod(j, columns) for j, index in enumerate(inputs)}
     u_slots = {index: (u_row + r, c) for index, (r, c) in u_slots.items()}
-    codes = {name.upper(): code for code, name in guards.NAMES.items()}
+    codes = {name.upper(): code for code, name in guard_codes.NAMES.items()}
     outputs = [out.name for out in prog.outputs]
     point = (f"make_point({prog.order0!r}, {outputs!r}, {names!r}, {z_row}, {MAX_ORDER}, "
              f"CODES, {{width}}, {prog.time_row}, {{slots}})")

@@ -1,4 +1,8 @@
-"""Every code of the compiled code, named in one place.
+"""The ground floor: the numbers the compiled code and the Python around it
+share, named in one place. It imports nothing from the package, so the
+model (whose generated right-hand side returns these codes), the
+integrators (whose loop fills the arrays laid out here) and everything
+above can import it.
 
 - Guard codes: the compiled right-hand side returns a status; a non-zero
   status means the state it was asked about is past a physical limit, and
@@ -12,11 +16,14 @@
   (``AdvanceResult.status``).
 - Controller verdicts: what a step-size controller's generated code tells
   the loop about a step it took (``integrators.control``).
+- The layout of the arrays the compiled loop shares with the integrator and
+  the controllers (indices of ``state`` and ``ctrl``, the loop's fixed
+  numbers; ``integrators.kernels`` describes the arrays).
+- :data:`SAMPLE_COLUMNS`: the fields of one output sample row, as the loop
+  writes them.
 
 Codes are small ints so compiled code can return them; :data:`NAMES` gives
-the meaning of guard and event codes. This module imports nothing, so the
-model (whose generated code returns these codes) can import it without
-importing the integrators (see ``integrators/__init__.py``).
+the meaning of guard and event codes.
 """
 
 from __future__ import annotations
@@ -91,6 +98,26 @@ GIVE_UP = 2
 LOOP_CODES = {"NONFINITE": NONFINITE, "ERROR_ESTIMATE": ERROR_ESTIMATE, "DONE": DONE,
               "EVENT": EVENT, "FAILED": FAILED, "OUT_FULL": OUT_FULL, "MAX_STEPS": MAX_STEPS,
               "ACCEPT": ACCEPT, "RETRY": RETRY, "GIVE_UP": GIVE_UP}
+
+
+# The layout of the loop's arrays (see ``integrators.kernels``): indices of
+# ``state`` and ``ctrl``, and the loop's fixed numbers.
+# state indices
+S_T, S_H, S_FSAL, S_STEPS, S_REJECTED, S_CALLS, S_SAMPLE_K, S_HCUR, S_ERR = range(9)
+N_STATE = 9
+# ctrl indices
+C_RTOL, C_ATOL, C_SAFETY, C_FAC_MIN, C_FAC_MAX, C_H_MIN, C_H_MAX, C_H_FIXED, \
+    C_ERR_ORDER, C_HAS_DENSE, C_MAX_STEPS, C_ORDER, C_ERR_SMALL = range(13)
+N_CTRL = 13
+#: fixed-step integration halves a failing step at most this many times
+MAX_HALVINGS = 10
+#: a step shorter than this fraction of the time is treated as no step (s)
+TIME_EPS = 1e-12
+#: rows of the ``work`` scratch array given to the loop (each of length n)
+WORK_ROWS = 8
+
+#: Fields of one output sample row.
+SAMPLE_COLUMNS = ("t", "d_I", "d_II", "v_I", "v_II", "phi_I", "phi_II")
 
 
 def event_name(code: int) -> tuple[str, str | None]:
