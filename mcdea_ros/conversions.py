@@ -28,7 +28,7 @@ from mcdea_sim.sensor import (
 )
 from mcdea_sim.simulator import Samples
 
-#: sample column of the displacement of magnet I and II (see mcdea_sim.model.SAMPLE_COLUMNS)
+#: sample column of the displacement of magnet I and II (see mcdea_sim.codes.SAMPLE_COLUMNS)
 DISPLACEMENT_COLUMN = (1, 2)
 NS_PER_S = 1_000_000_000
 

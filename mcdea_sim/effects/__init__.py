@@ -2,7 +2,8 @@
 
 Every module of this package that defines an :class:`Effect` subclass with a
 ``name`` is an effect: the registry finds them itself, so adding an effect is
-adding its module (and its row in the README's table, and its test). The
+adding its module (and its rows in the effects tables of docs/model.md and
+the README, and its test; see ``effects.base``). The
 registry lists them in the order the model composes them (priority, name).
 """
 

@@ -44,7 +44,7 @@ Shared names, for side ``k`` (0 = I, 1 = II):
 ``f{k}``       vertical force on magnet k, N (force and pair slots add to it)
 ``s``          magnet centre distance, m (pair slot); ``fm`` repulsion, N
 ``m{k}``       moving mass of side k, kg (a device parameter)
-``event``      post-step slot: the event code to report (see ``guards``)
+``event``      post-step slot: the event code to report (see ``codes``)
 =============  ==========================================================
 
 Slots and what each may write: ``voltage`` (``phi{k}``, rows of ``dy``),
@@ -61,10 +61,13 @@ To add a new effect:
    parameter values from ``parameters`` and fills the slots it needs with
    lines that use ``self.p(...)`` and ``self.local(...)``, calling numba
    ``@njit`` kernels defined in the same file (listed in ``kernels``).
-2. Register it in ``mcdea_sim/effects/__init__.py``.
+2. That is all: the registry (``effects.REGISTRY``) finds every
+   :class:`Effect` subclass with a ``name`` in this package's modules itself.
 3. The parametrized tests in ``tests/test_effects.py`` build it alone,
    check its contract and its sign and equilibrium behaviour; add a case
    there if it has a reference value.
+4. Give it a row in the effects tables of ``docs/model.md`` and the
+   README (its fields are listed in the scene reference from its ``Params``).
 """
 
 from __future__ import annotations
@@ -166,6 +169,14 @@ class Effect:
 
     def initial_extra_state(self, k: int, cmd: float) -> list[float]:
         return []
+
+    # ---- what the effect says about a state -------------------------------------
+    def limit_margins(self, k: int, side: Side, y: Sequence[float]) -> dict[str, float]:
+        """How far side ``k`` of state ``y`` is from the physical limits this
+        effect guards, by name (0 at the limit; reported with a step that
+        failed, see ``integrators.stability.limit_margins``). Most effects
+        guard none."""
+        return {}
 
     def __repr__(self) -> str:
         return f"{type(self).__name__}({self.params})"

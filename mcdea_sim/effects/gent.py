@@ -7,6 +7,7 @@ import math
 
 from numba import njit
 
+from ..device import membrane_stretch
 from ..params import Params, param
 from .base import Effect, latched_flag
 
@@ -109,6 +110,16 @@ class Gent(Effect):
         margin = self.local("margin", k)
         return latched_flag(self.flag(k), on=f"{margin} < {self.p('warn')}",
                             off=f"{margin} > {self.p('rearm')}", on_event=f"NEAR_LOCK + {k}")
+
+    def limit_margins(self, k, side, y):
+        """The locking margin ``1 - (I1 - 3)/J`` of the membrane (none for a
+        neo-Hookean one, which does not lock)."""
+        if self.params.law != "gent":
+            return {}
+        L, lp = side.annulus_width, side.prestretch
+        _, l1 = membrane_stretch(float(y[k]), L, L ** 2, lp)
+        i1, _ = first_invariant(l1, lp)
+        return {"locking_margin": float(locking_margin(i1, self.params.locking))}
 
     def energy_density(self, l1: float, l2: float) -> float:
         p = self.params

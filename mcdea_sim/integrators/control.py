@@ -3,7 +3,7 @@ its own code, as a method does.
 
 A controller is a frozen description of how step sizes are chosen. Its
 values go to the compiled loop as an array (:meth:`Controller.to_array`,
-layout ``kernels.C_*``), so a new tolerance or step costs no compile; its
+layout ``codes.C_*``, :mod:`mcdea_sim.codes`), so a new tolerance or step costs no compile; its
 behaviour is source (:meth:`Controller.source`) that ``kernels`` compiles
 with the method's step into every kernel module, one stepping loop per
 controller kind (``advance_loop_<kind>``; numba compiles a loop the first
@@ -23,7 +23,7 @@ is what the controller keeps between steps of one call, a number)::
         (the loop prepares dense output only for such a step)
     judge(status, err_norm, h, h_proposed, state, ctrl, memory) -> (verdict, reason, memory)
         after a step: ACCEPT (the next step size is set), RETRY (the step
-        is shrunk) or GIVE_UP (``reason``: the guard code, see ``guards``)
+        is shrunk) or GIVE_UP (``reason``: the guard code, see :mod:`mcdea_sim.codes`)
     accepted(t, state, ctrl, memory) -> memory
         after an accepted step has moved the time to ``t``
 

@@ -28,8 +28,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from ..device import membrane_stretch
-from ..effects.gent import first_invariant, locking_margin
+from ..codes import SIDES
 from .methods import Method
 
 if TYPE_CHECKING:
@@ -127,15 +126,13 @@ def check(model: Model, method: Method, step: float, t: float, y: np.ndarray,
 
 def limit_margins(model: Model, y: np.ndarray) -> dict[str, float]:
     """How far a state is from the physical limits the guards watch: magnet
-    centre distance, m, and each membrane's Gent locking margin
-    ``1 - (I1 - 3)/J`` (0 at the locking stretch; absent without ``gent``)."""
+    centre distance, m, and what each effect reports of its own limits per
+    membrane (:meth:`Effect.limit_margins <mcdea_sim.effects.base.Effect.limit_margins>`,
+    named ``<margin>_I``, ``<margin>_II``: e.g. ``gent``'s locking margin
+    ``1 - (I1 - 3)/J``, 0 at the locking stretch)."""
     out = {"magnet_distance_m": float(model.device.gap + y[0] - y[1])}
-    gent = model.effect("gent")
-    if gent is not None and gent.params.law == "gent":
-        for k, name in enumerate(("I", "II")):
-            side = model.sides[k]
-            L, lp = side.annulus_width, side.prestretch
-            _, l1 = membrane_stretch(float(y[k]), L, L ** 2, lp)
-            i1, _ = first_invariant(l1, lp)
-            out[f"locking_margin_{name}"] = float(locking_margin(i1, gent.params.locking))
+    for k, name in enumerate(SIDES):
+        for effect in model.effects:
+            for margin, value in effect.limit_margins(k, model.sides[k], y).items():
+                out[f"{margin}_{name}"] = float(value)
     return out

@@ -140,7 +140,7 @@ def blueprint(sweep: bool | Sequence[str] = False, time_window_s: float | None =
 
 
 def orbits_blueprint(param_key: str, steps: int) -> rrb.Blueprint:
-    """The layout of a continuation (:func:`mcdea_sim.orbits_view.record_orbits`):
+    """The layout of a continuation (:func:`mcdea_sim.orbits_view.record`):
     the amplitude of every branch and the largest multiplier against the
     parameter (``steps`` steps of :data:`ORBITS_TIMELINE`), the series open
     on the whole range, and the bifurcations."""
