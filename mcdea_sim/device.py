@@ -25,7 +25,7 @@ def membrane_stretch(d: float, L: float, Lsq: float, lp: float) -> tuple[float, 
     ``l1 = lp r / L`` of a membrane whose magnet sits at ``d``, m (annulus
     width ``L``, m, its square ``Lsq``, prestretch ``lp``). The one place
     this is written: the generated right-hand side calls it (see
-    ``Model``), and so do the diagnostics (``integrators.stability``)."""
+    ``Model``), and so do the diagnostics (``Gent.limit_margins``)."""
     r = math.sqrt(d * d + Lsq)
     return r, lp * r / L
 

@@ -72,6 +72,30 @@ def test_gent_locking_is_a_guard():
     assert status == guards.GENT_LOCK
 
 
+def test_gent_limit_margin_is_zero_where_the_locking_guard_fires():
+    """The locking margin an effect reports for a failed step is the closed
+    form 1 - (I1 - 3)/J, and it crosses zero where the compiled right-hand
+    side starts refusing the state (found by bisection of its guard)."""
+    device = DeviceParams()
+    J, L, lp = 0.5, device.frame_radius - device.magnet_radius, device.prestretch
+    model = Model(device, [effects.create("gent", {"locking": J})])
+    gent, u = model.effect("gent"), model.make_inputs()
+    d = 2e-3
+    l1 = lp * np.hypot(d, L) / L
+    closed_form = 1 - (l1**2 + lp**2 + 1 / (l1 * lp) ** 2 - 3) / J
+    y = np.array([d, 0.0, 0.0, 0.0])
+    assert gent.limit_margins(0, model.sides[0], y) == pytest.approx({"locking_margin": closed_form})
+    low, high = 0.0, 6e-3     # rhs accepts, refuses
+    for _ in range(60):
+        mid = 0.5 * (low + high)
+        ok = model.derivative(0.0, np.array([mid, 0.0, 0.0, 0.0]), u)[1] == guards.OK
+        low, high = (mid, high) if ok else (low, mid)
+    margin = gent.limit_margins(0, model.sides[0], np.array([low, 0.0, 0.0, 0.0]))
+    assert margin["locking_margin"] == pytest.approx(0.0, abs=1e-9)
+    neo = Model(DeviceParams(), [effects.create("gent", {"law": "neo_hookean"})])
+    assert neo.effect("gent").limit_margins(0, neo.sides[0], y) == {}
+
+
 def test_viscosity_opposes_motion():
     model = model_with("viscosity")
     y = np.array([2e-3, -2e-3, 0.0, 0.0])

@@ -13,7 +13,7 @@ from .base import Effect, latched_flag
 
 
 # The invariant and the locking margin are written here once: the stresses,
-# the energy and the diagnostics (``integrators.stability``) call them.
+# the energy and the limit margins (``Gent.limit_margins``) call them.
 @njit(cache=True)
 def first_invariant(l1: float, l2: float) -> tuple[float, float]:
     """``I1 = l1^2 + l2^2 + 1 / (l1 l2)^2`` of an incompressible membrane,
