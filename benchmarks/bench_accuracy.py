@@ -831,7 +831,8 @@ def taylor_cost_ns(scene: Scene, order: int, repeats: int) -> tuple[float, float
     model = scene.model()
     y = np.array(scene.initial_state(model), dtype=float)
     u = model.make_inputs(scene.drive)
-    integ = Integrator(model, METHODS["taylor"], Adaptive(rtol=1e-8, atol=1e-10), 0.0, y)
+    integ = Integrator(model, METHODS["taylor"], Adaptive(rtol=1e-8, atol=1e-10, max_step=1e-2),
+                       0.0, y)
     point = integ.kernels.taylor_order0
     series = integ.kernels.taylor_series_ir
     K = integ.workspace[0]

@@ -110,6 +110,14 @@ def param(
     return dataclasses.field(default=default, metadata=meta)
 
 
+def same_as(params_class: type, name: str) -> Any:
+    """A field declared as field ``name`` of ``params_class`` is (default,
+    unit, meaning, range): for a parameter set that carries another's
+    settings, so that each setting is declared once."""
+    field = {f.name: f for f in dataclasses.fields(params_class)}[name]
+    return dataclasses.field(default=field.default, metadata=field.metadata)
+
+
 def _range_text(meta: Mapping[str, Any]) -> str:
     low, high = meta["low"], meta["high"]
     left = "(" if meta["low_open"] or low is None else "["

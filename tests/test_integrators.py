@@ -174,8 +174,8 @@ ROUND_OFF = 50 * np.finfo(float).eps
 @pytest.mark.parametrize("rtol", [1e-4, 1e-7])
 def test_adaptive_error_estimate_bounds_true_local_error(name, rtol):
     atol = rtol
-    integ = Integrator(MODEL, name, Adaptive(rtol=rtol, atol=atol, first_step=1e-3), 0.0,
-                       exact(0.0))
+    integ = Integrator(MODEL, name, Adaptive(rtol=rtol, atol=atol, first_step=1e-3,
+                                             max_step=1e-2), 0.0, exact(0.0))
     checked = 0
     t = 0.0
     while t < T_END:
@@ -212,10 +212,13 @@ def test_adaptive_global_error_follows_tolerance(name):
 
 
 # ---- stepping semantics on the real model --------------------------------------
-SPECS = [("rk4", FixedStep(step=2e-4)), ("dopri5", Adaptive(rtol=1e-8, atol=1e-10)),
-         ("dop853", Adaptive(rtol=1e-8, atol=1e-10)), ("dop853", FixedStep(step=1e-3)),
-         ("rosenbrock23", Adaptive(rtol=1e-5, atol=1e-7)),
-         ("taylor", Adaptive(rtol=1e-9, atol=1e-11)), ("taylor", FixedStep(step=1e-3))]
+SPECS = [("rk4", FixedStep(step=2e-4)),
+         ("dopri5", Adaptive(rtol=1e-8, atol=1e-10, max_step=1e-2)),
+         ("dop853", Adaptive(rtol=1e-8, atol=1e-10, max_step=1e-2)),
+         ("dop853", FixedStep(step=1e-3)),
+         ("rosenbrock23", Adaptive(rtol=1e-5, atol=1e-7, max_step=1e-2)),
+         ("taylor", Adaptive(rtol=1e-9, atol=1e-11, max_step=1e-2)),
+         ("taylor", FixedStep(step=1e-3))]
 
 
 @pytest.fixture(scope="module")
@@ -263,7 +266,8 @@ def test_exact_advance_lands_and_samples_sit_on_the_grid(case_a, method, control
     assert np.allclose(rows[:, 0], k * period, rtol=0, atol=1e-15)
     assert np.isfinite(rows).all() and rows.shape[1] == len(SAMPLE_COLUMNS)
     # samples agree with a single tight run (dense output or cut steps)
-    _, tight_rows = _run_chunks(model, y0, inputs, "dop853", Adaptive(rtol=1e-12, atol=1e-14),
+    _, tight_rows = _run_chunks(model, y0, inputs, "dop853",
+                                Adaptive(rtol=1e-12, atol=1e-14, max_step=1e-2),
                                 [0.05], exact_last=True, period=period)
     tol = {"rosenbrock23": 5e-5}.get(method, 1e-8)
     if method == "taylor" and isinstance(controller, FixedStep):
@@ -291,7 +295,7 @@ def test_fixed_step_grid_resumes_after_an_exact_landing(case_a):
 
 def test_step_takes_exactly_one_step(case_a):
     model, y0, inputs = case_a
-    integ = Integrator(model, "dop853", Adaptive(rtol=1e-9, atol=1e-11), 0.0, y0)
+    integ = Integrator(model, "dop853", Adaptive(rtol=1e-9, atol=1e-11, max_step=1e-2), 0.0, y0)
     for i in range(1, 4):
         t_before = integ.t
         integ.step(inputs)

@@ -197,7 +197,7 @@ def test_order_zero_is_the_right_hand_side(case_a):
     """The series' order 0 (the derivative) is model.rhs at the point, bit
     for bit, at states and times across a period."""
     _, model, y0, u = case_a
-    integ = Integrator(model, "taylor", Adaptive(rtol=1e-9, atol=1e-11), 0.0, y0)
+    integ = Integrator(model, "taylor", Adaptive(rtol=1e-9, atol=1e-11, max_step=1e-2), 0.0, y0)
     kernels = integ.kernels
     series_ir = kernels.taylor_series_ir
 

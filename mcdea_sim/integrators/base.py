@@ -16,9 +16,9 @@ import numpy as np
 
 from ..codes import SAMPLE_COLUMNS
 from ..model import Model
-from ..params import ConfigError, Params, param
+from ..params import ConfigError, Params, param, same_as
 from . import kernels as K
-from .control import Adaptive, Controller, FixedStep
+from .control import FIRST_STEP, Adaptive, Controller, FixedStep
 from .methods import METHODS, Method
 
 
@@ -26,6 +26,9 @@ from .methods import METHODS, Method
 class IntegratorSpec(Params):
     """What a scene says about integration: method and its controller settings.
 
+    The settings are the controllers' fields, declared once in
+    ``control`` (``step`` and ``order`` of :class:`FixedStep`, the
+    tolerances and ``max_step`` of :class:`Adaptive`, with their defaults).
     ``step`` is used by fixed-step integration (``rk4``, or ``dopri5`` with
     ``adaptive: false``); the tolerances by adaptive integration. The
     defaults are the one default integrator, the benchmarked choice
@@ -38,12 +41,12 @@ class IntegratorSpec(Params):
     section = "integrator"
     method: str = param("dop853", "", "integration method", choices=tuple(METHODS))
     adaptive: bool = param(None, None, "error-controlled steps (default: when the method has an error estimate)")
-    step: float = param(1e-4, "s", "fixed step", 1e-9, 1.0)
-    rtol: float = param(5e-10, "-", "relative tolerance (adaptive)", 1e-15, 1.0)
-    atol: float = param(5e-12, "m", "absolute tolerance on positions (adaptive)", 1e-18, 1.0)
-    max_step: float = param(2e-3, "s", "largest adaptive step", 1e-9, 10.0)
-    order: float = param(0.0, "-", "series order of the taylor method (0: from rtol, or 8 "
-                         "with fixed steps)", 0.0, 20.0)
+    # the controllers' settings, declared (default, unit, range) once, there
+    step: float = same_as(FixedStep, "step")
+    rtol: float = same_as(Adaptive, "rtol")
+    atol: float = same_as(Adaptive, "atol")
+    max_step: float = same_as(Adaptive, "max_step")
+    order: float = same_as(FixedStep, "order")
 
     def __post_init__(self):
         super().__post_init__()
@@ -66,7 +69,7 @@ class IntegratorSpec(Params):
     def controller(self) -> Controller:
         if self.is_adaptive:
             return Adaptive(rtol=self.rtol, atol=self.atol, max_step=self.max_step,
-                            first_step=min(1e-5, self.max_step), order=self.order)
+                            first_step=min(FIRST_STEP, self.max_step), order=self.order)
         return FixedStep(step=self.step, order=self.order)
 
     def label(self) -> str:

@@ -40,7 +40,7 @@ from typing import ClassVar
 import numpy as np
 
 from .. import codes
-from ..params import ConfigError, Params, param
+from ..params import ConfigError, Params, param, same_as
 
 #: Safety factor on the optimal step (as scipy's rk.py SAFETY).
 SAFETY = 0.9
@@ -51,6 +51,8 @@ MAX_FACTOR = 5.0
 GUARD_FACTOR = 0.25
 #: Highest series order a controller passes on (``order``).
 ORDER_LIMIT = 20.0
+#: First step an adaptive integration tries (at most its largest step), s.
+FIRST_STEP = 1e-5
 
 
 @dataclasses.dataclass(frozen=True)
@@ -83,8 +85,8 @@ class FixedStep(Controller):
 
     kind: ClassVar[str] = "fixed_step"
     step: float = param(1e-4, "s", "fixed step", 1e-9, 1.0)
-    order: float = param(0.0, "-", "series order of a method that takes one (taylor); "
-                         "0: the method's own", 0.0, ORDER_LIMIT)
+    order: float = param(0.0, "-", "series order of the taylor method (0: from rtol, or 8 "
+                         "with fixed steps)", 0.0, ORDER_LIMIT)
 
     def to_array(self) -> np.ndarray:
         ctrl = np.zeros(codes.N_CTRL)
@@ -158,18 +160,18 @@ class Adaptive(Controller):
     """Error-controlled step: accept when the scaled RMS error estimate is at
     most 1, with tolerance ``atol * scale + rtol * |y|`` per state
     (``atol`` in metres for positions; the model scales velocities and
-    voltages, see ``Model.state_scale``)."""
+    voltages, see ``Model.state_scale``). The defaults are the default
+    integrator's (``IntegratorSpec``: the benchmarked choice)."""
 
     kind: ClassVar[str] = "adaptive"
     needs_error_estimate: ClassVar[bool] = True
-    rtol: float = param(1e-9, "-", "relative tolerance", 1e-15, 1.0)
-    atol: float = param(1e-11, "m", "absolute tolerance on positions", 1e-18, 1.0)
-    first_step: float = param(1e-5, "s", "first step tried", 1e-12, 1.0)
+    rtol: float = param(5e-10, "-", "relative tolerance (adaptive)", 1e-15, 1.0)
+    atol: float = param(5e-12, "m", "absolute tolerance on positions (adaptive)", 1e-18, 1.0)
+    first_step: float = param(FIRST_STEP, "s", "first step tried", 1e-12, 1.0)
     min_step: float = param(1e-12, "s", "smallest step before the integrator gives up",
                             1e-16, 1.0)
-    max_step: float = param(1e-2, "s", "largest step", 1e-9, 10.0)
-    order: float = param(0.0, "-", "series order of a method that takes one (taylor); "
-                         "0: from rtol", 0.0, ORDER_LIMIT)
+    max_step: float = param(2e-3, "s", "largest adaptive step", 1e-9, 10.0)
+    order: float = same_as(FixedStep, "order")
 
     def __post_init__(self):
         super().__post_init__()
