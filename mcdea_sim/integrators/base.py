@@ -41,7 +41,6 @@ class IntegratorSpec(Params):
     section = "integrator"
     method: str = param("dop853", "", "integration method", choices=tuple(METHODS))
     adaptive: bool = param(None, None, "error-controlled steps (default: when the method has an error estimate)")
-    # the controllers' settings, declared (default, unit, range) once, there
     step: float = same_as(FixedStep, "step")
     rtol: float = same_as(Adaptive, "rtol")
     atol: float = same_as(Adaptive, "atol")

@@ -3,10 +3,10 @@ its own code, as a method does.
 
 A controller is a frozen description of how step sizes are chosen. Its
 values go to the compiled loop as an array (:meth:`Controller.to_array`,
-layout ``codes.C_*``, :mod:`mcdea_sim.codes`), so a new tolerance or step costs no compile; its
-behaviour is source (:meth:`Controller.source`) that ``kernels`` compiles
-with the method's step into every kernel module, one stepping loop per
-controller kind (``advance_loop_<kind>``; numba compiles a loop the first
+layout ``C_*`` in :mod:`mcdea_sim.codes`), so a new tolerance or step
+costs no compile; its behaviour is source (:meth:`Controller.source`)
+that ``kernels`` compiles with the method's step into every kernel
+module, one stepping loop per controller kind (``advance_loop_<kind>``; numba compiles a loop the first
 time it is called, so a module pays only for the controllers it uses). The
 real-time loop can force a step end (a command time) without the method
 knowing.

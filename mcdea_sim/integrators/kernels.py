@@ -15,6 +15,8 @@ Modules are memoised and cached on disk by ``mcdea_sim.kernel_cache``.
 
 Array conventions
 -----------------
+The indices (``S_*``, ``C_*``) and the codes are in :mod:`mcdea_sim.codes`.
+
 ``state``  ``[t, h, fsal_valid, steps, rejected, rhs_calls, next_sample_k,
            h_fixed_current, last_error_norm]``
 ``ctrl``   ``[rtol, atol, safety, fac_min, fac_max, h_min, h_max, h_fixed,
