@@ -14,10 +14,11 @@ import math
 
 import numpy as np
 
+from .. import codes
 from ..codes import SAMPLE_COLUMNS
 from ..model import Model
 from ..params import ConfigError, Params, param, same_as
-from . import kernels as K
+from . import kernels
 from .control import FIRST_STEP, Adaptive, Controller, FixedStep
 from .methods import METHODS, Method
 
@@ -107,25 +108,25 @@ class Integrator:
         self.controller = controller
         n = model.n_states
         self.y = np.zeros(n) if y0 is None else np.array(y0, dtype=float)
-        self.state = np.zeros(K.N_STATE)
-        self.state[K.S_T] = t0
+        self.state = np.zeros(codes.N_STATE)
+        self.state[codes.S_T] = t0
         self.ctrl = controller.to_array()
-        self.state[K.S_H] = self.ctrl[K.C_H_FIXED]
-        self.state[K.S_HCUR] = self.state[K.S_H]
-        self.ctrl[K.C_ERR_ORDER] = max(self.method.error_order, 1)
+        self.state[codes.S_H] = self.ctrl[codes.C_H_FIXED]
+        self.state[codes.S_HCUR] = self.state[codes.S_H]
+        self.ctrl[codes.C_ERR_ORDER] = max(self.method.error_order, 1)
         if self.method.chooses_step:
             # the method sizes its steps: the controller's next step only bounds it
-            self.ctrl[K.C_ERR_SMALL] = 1.0
-        elif self.ctrl[K.C_SAFETY] > 0.0:
+            self.ctrl[codes.C_ERR_SMALL] = 1.0
+        elif self.ctrl[codes.C_SAFETY] > 0.0:
             # error norms at or below this give the largest growth (no pow)
-            exponent = -1.0 / (self.ctrl[K.C_ERR_ORDER] + 1.0)
-            self.ctrl[K.C_ERR_SMALL] = 0.5 * (self.ctrl[K.C_FAC_MAX]
-                                              / self.ctrl[K.C_SAFETY]) ** (1.0 / exponent)
-        self.ctrl[K.C_HAS_DENSE] = 1.0 if self.method.has_dense else 0.0
-        self._stages, self._work, self._mat = K.workspace(self.method, n, model)
+            exponent = -1.0 / (self.ctrl[codes.C_ERR_ORDER] + 1.0)
+            self.ctrl[codes.C_ERR_SMALL] = 0.5 * (self.ctrl[codes.C_FAC_MAX]
+                                              / self.ctrl[codes.C_SAFETY]) ** (1.0 / exponent)
+        self.ctrl[codes.C_HAS_DENSE] = 1.0 if self.method.has_dense else 0.0
+        self._stages, self._work, self._mat = kernels.workspace(self.method, n, model)
         self._info = np.zeros(5)
         #: the compiled model and loop for this method (generated, cached on disk)
-        self.kernels = K.build(model, self.method)
+        self.kernels = kernels.build(model, self.method)
         #: the compiled loop of this controller, one trajectory and many
         self.loop = getattr(self.kernels, f"advance_loop_{controller.kind}")
         self.loop_lanes = getattr(self.kernels, f"advance_lanes_{controller.kind}"
@@ -135,25 +136,25 @@ class Integrator:
 
     @property
     def t(self) -> float:
-        return float(self.state[K.S_T])
+        return float(self.state[codes.S_T])
 
     @property
     def steps(self) -> int:
-        return int(self.state[K.S_STEPS])
+        return int(self.state[codes.S_STEPS])
 
     @property
     def rejected(self) -> int:
-        return int(self.state[K.S_REJECTED])
+        return int(self.state[codes.S_REJECTED])
 
     @property
     def rhs_calls(self) -> int:
-        return int(self.state[K.S_CALLS])
+        return int(self.state[codes.S_CALLS])
 
     @property
     def last_error_norm(self) -> float:
         """Scaled error estimate of the last accepted step (1: at tolerance;
         0 for methods without an estimate)."""
-        return float(self.state[K.S_ERR])
+        return float(self.state[codes.S_ERR])
 
     @property
     def last_error(self) -> np.ndarray:
@@ -163,7 +164,7 @@ class Integrator:
 
     def reset(self, t: float, y: np.ndarray) -> None:
         """Continue from ``(t, y)`` (first stage recomputed, step size kept)."""
-        self.state[K.S_T] = t
+        self.state[codes.S_T] = t
         self.y[:] = y
         self.invalidate()
         self.set_sample_period(self.sample_period)
@@ -173,8 +174,8 @@ class Integrator:
         to the first step (after a failed step it is tiny: adaptive below
         the smallest step, so no step would be taken again)."""
         self.reset(t, y)
-        self.state[K.S_H] = self.ctrl[K.C_H_FIXED]
-        self.state[K.S_HCUR] = self.ctrl[K.C_H_FIXED]
+        self.state[codes.S_H] = self.ctrl[codes.C_H_FIXED]
+        self.state[codes.S_HCUR] = self.ctrl[codes.C_H_FIXED]
 
     def set_fixed_step(self, h: float) -> None:
         """Fixed steps of ``h`` from now on (the grid ``j * h``; halving of a
@@ -182,27 +183,27 @@ class Integrator:
         if not isinstance(self.controller, FixedStep):
             raise TypeError(f"set_fixed_step: the integrator's controller is "
                              f"{type(self.controller).__name__}, not FixedStep")
-        self.ctrl[K.C_H_FIXED] = h
-        self.ctrl[K.C_H_MAX] = h
-        self.ctrl[K.C_H_MIN] = h / 2**K.MAX_HALVINGS
-        self.state[K.S_H] = h
-        self.state[K.S_HCUR] = h
+        self.ctrl[codes.C_H_FIXED] = h
+        self.ctrl[codes.C_H_MAX] = h
+        self.ctrl[codes.C_H_MIN] = h / 2**codes.MAX_HALVINGS
+        self.state[codes.S_H] = h
+        self.state[codes.S_HCUR] = h
 
     def invalidate(self) -> None:
         """Inputs changed: the last stage can no longer serve as the next first."""
-        self.state[K.S_FSAL] = 0.0
+        self.state[codes.S_FSAL] = 0.0
 
     def set_sample_period(self, period: float) -> None:
         """Samples at the times ``k * period`` after the current time."""
         self.sample_period = float(period)
         if period > 0:
-            self.state[K.S_SAMPLE_K] = math.floor(self.t / period + 1e-9) + 1.0
+            self.state[codes.S_SAMPLE_K] = math.floor(self.t / period + 1e-9) + 1.0
 
     def continue_samples(self, other: Integrator) -> None:
         """Take over ``other``'s sample grid where it stands (a switch of
         method: the next sample is the one ``other`` would have written)."""
         self.sample_period = other.sample_period
-        self.state[K.S_SAMPLE_K] = other.state[K.S_SAMPLE_K]
+        self.state[codes.S_SAMPLE_K] = other.state[codes.S_SAMPLE_K]
 
     def skip_samples(self, t_end: float) -> np.ndarray:
         """The sample times from the next one up to ``t_end``, and the grid
@@ -210,17 +211,17 @@ class Integrator:
         times = []
         period = self.sample_period
         if period > 0:
-            k = self.state[K.S_SAMPLE_K]
-            while k * period <= t_end + K.TIME_EPS:
+            k = self.state[codes.S_SAMPLE_K]
+            while k * period <= t_end + codes.TIME_EPS:
                 times.append(k * period)
                 k += 1
-            self.state[K.S_SAMPLE_K] = k
+            self.state[codes.S_SAMPLE_K] = k
         return np.array(times, dtype=float)
 
     def sample_rows(self, t_end: float) -> int:
         """Rows enough for the samples up to ``t_end``."""
         if self.sample_period > 0 and math.isfinite(t_end):
-            return max(2, int(math.floor(t_end / self.sample_period) - self.state[K.S_SAMPLE_K]) + 3)
+            return max(2, int(math.floor(t_end / self.sample_period) - self.state[codes.S_SAMPLE_K]) + 3)
         return 2
 
     def sample_buffer(self, t_end: float) -> np.ndarray:
@@ -243,7 +244,7 @@ class Integrator:
         """One call of the compiled loop (see :data:`kernels.advance_loop_doc`);
         ``max_steps``: stop after that many accepted steps (0: no limit)."""
         u = inputs
-        self.ctrl[K.C_MAX_STEPS] = max_steps
+        self.ctrl[codes.C_MAX_STEPS] = max_steps
         self.loop(self.y, self.state, self.ctrl, self.model.state_scale, u, float(t_end),
                   bool(exact), self.sample_period, out, self._stages, self._work, self._mat,
                   self._info)

@@ -57,7 +57,7 @@ import types
 import numpy as np
 
 from .. import codes, kernel_cache
-from ..codes import (  # noqa: F401 (K.DONE, K.S_T, ...; and the generated module's constants)
+from ..codes import (  # noqa: F401 (the generated module's constants, see _CONSTANTS)
     C_ATOL,
     C_ERR_ORDER,
     C_ERR_SMALL,

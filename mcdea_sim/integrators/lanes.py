@@ -20,8 +20,9 @@ from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 
+from .. import codes
 from ..codes import SAMPLE_COLUMNS
-from . import kernels as K
+from . import kernels
 from .base import AdvanceResult, Integrator
 
 #: pools of worker threads by size (made once: an ensemble advances in many calls)
@@ -69,7 +70,7 @@ def run_lanes(integrators: Sequence[Integrator], inputs: Sequence[np.ndarray],
     y = _rows([g.y for g in integrators])
     state = _rows([g.state for g in integrators])
     ctrl = np.stack([g.ctrl for g in integrators])
-    ctrl[:, K.C_MAX_STEPS] = 0.0
+    ctrl[:, codes.C_MAX_STEPS] = 0.0
     u = _rows(list(inputs))
     ends = np.array([float(t) for t in t_end])
     exacts = np.array([1 if e else 0 for e in exact], dtype=np.int64)
@@ -87,7 +88,7 @@ def run_lanes(integrators: Sequence[Integrator], inputs: Sequence[np.ndarray],
         # groups of `width` lanes in lockstep: each group's series workspace, and
         # what each lane keeps between iterations
         groups = -(-n // width)
-        arrays += (np.zeros((groups, *stages.shape[1:], width)), np.zeros((n, K.N_LANE_MEMO)))
+        arrays += (np.zeros((groups, *stages.shape[1:], width)), np.zeros((n, kernels.N_LANE_MEMO)))
     threads = default_threads() if threads is None else max(1, int(threads))
     ranges = _ranges(n, width, threads)
     if threads == 1 or len(ranges) == 1:
@@ -139,7 +140,7 @@ class LaneBlock:
         self.scale = first.model.state_scale
         self.width = first.method.lanes_width
         self.vectors = (np.zeros((-(-count // self.width), *self.stages.shape[1:], self.width)),
-                        np.zeros((count, K.N_LANE_MEMO))) if self.width > 1 else ()
+                        np.zeros((count, kernels.N_LANE_MEMO))) if self.width > 1 else ()
 
     def run(self, inputs: np.ndarray, t_end: float, exact: bool, rows: int,
             active: np.ndarray) -> tuple[list[AdvanceResult], np.ndarray]:
@@ -148,7 +149,7 @@ class LaneBlock:
         in it); returns each lane's result and the sample rows (lanes,
         rows, columns)."""
         n = len(self.integrators)
-        self.ctrl[:, K.C_MAX_STEPS] = 0.0
+        self.ctrl[:, codes.C_MAX_STEPS] = 0.0
         out = np.zeros((n, rows, len(SAMPLE_COLUMNS)))
         sample_dt = np.array([g.sample_period for g in self.integrators])
         self.loop(0, n, self.y, self.state, self.ctrl, self.scale, inputs, np.full(n, t_end),
