@@ -5,8 +5,9 @@ Every module of ``mcdea_sim`` and ``mcdea_ros`` is parsed (``ast``, nothing
 is imported) and each import becomes an arrow to the modules it runs: the
 module named, and the packages above it whose ``__init__`` runs first (a
 package the importer is inside is already running and adds no arrow).
-Imports inside functions and under ``TYPE_CHECKING`` count: they are
-arrows all the same, only later.
+Imports inside functions count: they are arrows all the same, only later.
+An import under ``if TYPE_CHECKING:`` (for annotations only) may not run up
+a floor either, but it runs nothing, so it closes no cycle.
 """
 
 from __future__ import annotations
@@ -73,42 +74,62 @@ def _ancestors(name: str) -> list[str]:
     return [".".join(parts[:i]) for i in range(1, len(parts))]
 
 
-def imports_of(name: str) -> dict[str, int]:
-    """The modules of the packages that importing ``name`` runs (each with
-    the line of its first import), the package roots left out (see
+def _type_checking_only(tree: ast.Module) -> set[int]:
+    """ids of the import nodes inside ``if TYPE_CHECKING:`` blocks."""
+    inside = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.If) and "TYPE_CHECKING" in ast.unparse(node.test):
+            for statement in node.body:
+                inside |= {id(n) for n in ast.walk(statement)
+                           if isinstance(n, (ast.Import, ast.ImportFrom))}
+    return inside
+
+
+def imports_of(name: str) -> dict[str, tuple[int, bool]]:
+    """The modules of the packages that importing ``name`` runs: each with
+    the line of its first import and whether any import of it runs (is not
+    under ``TYPE_CHECKING``); the package roots left out (see
     :func:`test_the_package_roots_import_nothing`)."""
     path, is_package = MODULES[name]
     here = name if is_package else name.rpartition(".")[0]
     running = set(_ancestors(name)) | {name}
-    arrows: dict[str, int] = {}
+    arrows: dict[str, tuple[int, bool]] = {}
 
-    def add(target: str, line: int) -> None:
+    def add(target: str, line: int, runs: bool) -> None:
         for module in [*_ancestors(target), target]:
             if module in MODULES and module not in running and module not in PACKAGES:
-                arrows.setdefault(module, line)
+                first, ran = arrows.get(module, (line, False))
+                arrows[module] = (first, ran or runs)
 
-    for node in ast.walk(ast.parse(path.read_text(), str(path))):
+    tree = ast.parse(path.read_text(), str(path))
+    annotations_only = _type_checking_only(tree)
+    for node in ast.walk(tree):
+        runs = id(node) not in annotations_only
         if isinstance(node, ast.Import):
             for alias in node.names:
-                add(alias.name, node.lineno)
+                add(alias.name, node.lineno, runs)
         elif isinstance(node, ast.ImportFrom):
             if node.level:
                 base = here.split(".")[:len(here.split(".")) - node.level + 1]
                 source = ".".join(base + ([node.module] if node.module else []))
             else:
                 source = node.module or ""
-            add(source, node.lineno)
+            add(source, node.lineno, runs)
             for alias in node.names:
-                add(f"{source}.{alias.name}", node.lineno)
+                add(f"{source}.{alias.name}", node.lineno, runs)
     return arrows
 
 
-#: every arrow, the known exceptions too
+#: every arrow, the known exceptions too: module -> {target: (line, runs)}
 ALL_ARROWS = {name: imports_of(name) for name in MODULES}
-#: the arrows the rules apply to
-GRAPH = {name: {target: line for target, line in arrows.items()
+#: the arrows the floors apply to: module -> {target: line}
+GRAPH = {name: {target: line for target, (line, _) in arrows.items()
                 if (name, target) not in KNOWN_EXCEPTIONS}
          for name, arrows in ALL_ARROWS.items()}
+#: the arrows that run (a cycle is made of these)
+RUNTIME = {name: {target: line for target, (line, runs) in arrows.items()
+                  if runs and (name, target) not in KNOWN_EXCEPTIONS}
+           for name, arrows in ALL_ARROWS.items()}
 
 
 def floor_of(name: str) -> int | None:
@@ -134,6 +155,9 @@ def test_the_graph_is_read():
         GRAPH["mcdea_sim.simulator"])
     # a package its module is inside adds no arrow
     assert "mcdea_sim.integrators" not in GRAPH["mcdea_sim.integrators.base"]
+    # an import for annotations only is an arrow that does not run
+    assert "mcdea_sim.model" in GRAPH["mcdea_sim.integrators.stability"]
+    assert "mcdea_sim.model" not in RUNTIME["mcdea_sim.integrators.stability"]
 
 
 @pytest.mark.parametrize("arrow", sorted(KNOWN_EXCEPTIONS), ids="->".join)
@@ -220,13 +244,13 @@ def test_strongly_connected_finds_a_cycle():
 
 
 def test_no_import_cycle():
-    cycles = [component for component in strongly_connected(GRAPH) if len(component) > 1]
+    cycles = [component for component in strongly_connected(RUNTIME) if len(component) > 1]
     lines = []
     for component in cycles:
         members = set(component)
         lines.append("cycle: " + ", ".join(
             f"{where(name)}:{line} -> {target}" for name in component
-            for target, line in sorted(GRAPH[name].items()) if target in members))
+            for target, line in sorted(RUNTIME[name].items()) if target in members))
     assert not cycles, "\n".join(lines)
 
 

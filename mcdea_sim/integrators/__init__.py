@@ -11,7 +11,6 @@ integrators.
 
 from __future__ import annotations
 
-from .. import codes as guards  # noqa: F401 (the codes, as ``orbits`` imports them)
 from .base import Integrator, IntegratorSpec
 from .control import Adaptive, Controller, FixedStep
 from .methods import METHODS, Method

@@ -10,7 +10,8 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from ..integrators import FixedStep, guards, lanes, stability
+from .. import codes
+from ..integrators import FixedStep, lanes, stability
 from ..model import Model
 from ..signals import U_SIDE
 from .space import DrivenModel, OrbitFailure, ParameterSpace
@@ -125,11 +126,11 @@ def period_map(setup: DrivenModel, y0: np.ndarray, t0: float, duration: float, s
             result = results[i]
             if result.rows and i == 0 and samples_per_period > 0:
                 parts.append(out[0, :result.rows].copy())
-            if result.status in (guards.EVENT, guards.OUT_FULL):
+            if result.status in (codes.EVENT, codes.OUT_FULL):
                 integs[i].invalidate()
-            elif result.status == guards.FAILED:
+            elif result.status == codes.FAILED:
                 raise OrbitFailure("integration failed "
-                                   f"({guards.NAMES.get(result.fail_reason, 'error')}) "
+                                   f"({codes.NAMES.get(result.fail_reason, 'error')}) "
                                    f"at t = {result.fail_time:.6g} s")
             else:
                 active[i] = 0
