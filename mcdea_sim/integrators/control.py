@@ -3,10 +3,10 @@ its own code, as a method does.
 
 A controller is a frozen description of how step sizes are chosen. Its
 values go to the compiled loop as an array (:meth:`Controller.to_array`,
-layout ``kernels.C_*``), so a new tolerance or step costs no compile; its
-behaviour is source (:meth:`Controller.source`) that ``kernels`` compiles
-with the method's step into every kernel module, one stepping loop per
-controller kind (``advance_loop_<kind>``; numba compiles a loop the first
+layout ``C_*`` in :mod:`mcdea_sim.codes`), so a new tolerance or step
+costs no compile; its behaviour is source (:meth:`Controller.source`)
+that ``kernels`` compiles with the method's step into every kernel
+module, one stepping loop per controller kind (``advance_loop_<kind>``; numba compiles a loop the first
 time it is called, so a module pays only for the controllers it uses). The
 real-time loop can force a step end (a command time) without the method
 knowing.
@@ -23,7 +23,7 @@ is what the controller keeps between steps of one call, a number)::
         (the loop prepares dense output only for such a step)
     judge(status, err_norm, h, h_proposed, state, ctrl, memory) -> (verdict, reason, memory)
         after a step: ACCEPT (the next step size is set), RETRY (the step
-        is shrunk) or GIVE_UP (``reason``: the guard code, see ``guards``)
+        is shrunk) or GIVE_UP (``reason``: the guard code, see :mod:`mcdea_sim.codes`)
     accepted(t, state, ctrl, memory) -> memory
         after an accepted step has moved the time to ``t``
 
@@ -39,8 +39,8 @@ from typing import ClassVar
 
 import numpy as np
 
-from ..params import ConfigError, Params, param
-from . import layout as K
+from .. import codes
+from ..params import ConfigError, Params, param, same_as
 
 #: Safety factor on the optimal step (as scipy's rk.py SAFETY).
 SAFETY = 0.9
@@ -51,6 +51,8 @@ MAX_FACTOR = 5.0
 GUARD_FACTOR = 0.25
 #: Highest series order a controller passes on (``order``).
 ORDER_LIMIT = 20.0
+#: First step an adaptive integration tries (at most its largest step), s.
+FIRST_STEP = 1e-5
 
 
 @dataclasses.dataclass(frozen=True)
@@ -83,15 +85,15 @@ class FixedStep(Controller):
 
     kind: ClassVar[str] = "fixed_step"
     step: float = param(1e-4, "s", "fixed step", 1e-9, 1.0)
-    order: float = param(0.0, "-", "series order of a method that takes one (taylor); "
-                         "0: the method's own", 0.0, ORDER_LIMIT)
+    order: float = param(0.0, "-", "series order of the taylor method (0: from rtol, or 8 "
+                         "with fixed steps)", 0.0, ORDER_LIMIT)
 
     def to_array(self) -> np.ndarray:
-        ctrl = np.zeros(K.N_CTRL)
-        ctrl[K.C_ORDER] = self.order
-        ctrl[K.C_H_FIXED] = self.step
-        ctrl[K.C_H_MIN] = self.step / 2**K.MAX_HALVINGS
-        ctrl[K.C_H_MAX] = self.step
+        ctrl = np.zeros(codes.N_CTRL)
+        ctrl[codes.C_ORDER] = self.order
+        ctrl[codes.C_H_FIXED] = self.step
+        ctrl[codes.C_H_MIN] = self.step / 2**codes.MAX_HALVINGS
+        ctrl[codes.C_H_MAX] = self.step
         return ctrl
 
     def first_step(self) -> float:
@@ -158,18 +160,18 @@ class Adaptive(Controller):
     """Error-controlled step: accept when the scaled RMS error estimate is at
     most 1, with tolerance ``atol * scale + rtol * |y|`` per state
     (``atol`` in metres for positions; the model scales velocities and
-    voltages, see ``Model.state_scale``)."""
+    voltages, see ``Model.state_scale``). The defaults are the default
+    integrator's (``IntegratorSpec``: the benchmarked choice)."""
 
     kind: ClassVar[str] = "adaptive"
     needs_error_estimate: ClassVar[bool] = True
-    rtol: float = param(1e-9, "-", "relative tolerance", 1e-15, 1.0)
-    atol: float = param(1e-11, "m", "absolute tolerance on positions", 1e-18, 1.0)
-    first_step: float = param(1e-5, "s", "first step tried", 1e-12, 1.0)
+    rtol: float = param(5e-10, "-", "relative tolerance (adaptive)", 1e-15, 1.0)
+    atol: float = param(5e-12, "m", "absolute tolerance on positions (adaptive)", 1e-18, 1.0)
+    first_step: float = param(FIRST_STEP, "s", "first step tried", 1e-12, 1.0)
     min_step: float = param(1e-12, "s", "smallest step before the integrator gives up",
                             1e-16, 1.0)
-    max_step: float = param(1e-2, "s", "largest step", 1e-9, 10.0)
-    order: float = param(0.0, "-", "series order of a method that takes one (taylor); "
-                         "0: from rtol", 0.0, ORDER_LIMIT)
+    max_step: float = param(2e-3, "s", "largest adaptive step", 1e-9, 10.0)
+    order: float = same_as(FixedStep, "order")
 
     def __post_init__(self):
         super().__post_init__()
@@ -177,16 +179,16 @@ class Adaptive(Controller):
             raise ConfigError(f"{self.section}.min_step must not exceed max_step")
 
     def to_array(self) -> np.ndarray:
-        ctrl = np.zeros(K.N_CTRL)
-        ctrl[K.C_RTOL] = self.rtol
-        ctrl[K.C_ATOL] = self.atol
-        ctrl[K.C_SAFETY] = SAFETY
-        ctrl[K.C_FAC_MIN] = MIN_FACTOR
-        ctrl[K.C_FAC_MAX] = MAX_FACTOR
-        ctrl[K.C_H_MIN] = self.min_step
-        ctrl[K.C_H_MAX] = self.max_step
-        ctrl[K.C_H_FIXED] = self.first_step
-        ctrl[K.C_ORDER] = self.order
+        ctrl = np.zeros(codes.N_CTRL)
+        ctrl[codes.C_RTOL] = self.rtol
+        ctrl[codes.C_ATOL] = self.atol
+        ctrl[codes.C_SAFETY] = SAFETY
+        ctrl[codes.C_FAC_MIN] = MIN_FACTOR
+        ctrl[codes.C_FAC_MAX] = MAX_FACTOR
+        ctrl[codes.C_H_MIN] = self.min_step
+        ctrl[codes.C_H_MAX] = self.max_step
+        ctrl[codes.C_H_FIXED] = self.first_step
+        ctrl[codes.C_ORDER] = self.order
         return ctrl
 
     @classmethod
