@@ -36,23 +36,16 @@ LAYERS: tuple[tuple[str, tuple[str, ...]], ...] = (
     ("recording", ("mcdea_sim.recording",)),
     ("studies", ("mcdea_sim.analysis", "mcdea_sim.experiments", "mcdea_sim.orbits",
                  "mcdea_sim.campaign", "mcdea_sim.fit", "mcdea_sim.calibrate",
-                 "mcdea_sim.targets", "mcdea_sim.twin")),
+                 "mcdea_sim.targets", "mcdea_sim.twin", "mcdea_sim.twin_offline")),
     ("viz", ("mcdea_sim.viz", "mcdea_sim.orbits_view")),
-    ("commands", ("mcdea_sim.commands", "mcdea_sim.cli", "mcdea_sim.twin_cli",
-                  "mcdea_sim.recording.subcommands")),
+    ("commands", ("mcdea_sim.commands", "mcdea_sim.cli")),
     ("ros", ("mcdea_ros",)),
 )
 
 #: Arrows known to break the rules, each with why it is there. The rules
 #: below hold for every other arrow, and a test fails when one of these is
 #: gone, so the list only shrinks.
-KNOWN_EXCEPTIONS: dict[tuple[str, str], str] = {
-    ("mcdea_sim.viz.twin_view", "mcdea_sim.twin_cli"):
-        "the twin's Rerun notes reuse the text report, which lives in its command",
-    ("mcdea_sim.twin_cli", "mcdea_sim.cli"):
-        "the twin command takes its progress bar from cli (and cli registers the twin "
-        "command): a cycle",
-}
+KNOWN_EXCEPTIONS: dict[tuple[str, str], str] = {}
 
 
 def modules() -> dict[str, tuple[Path, bool]]:
