@@ -19,7 +19,8 @@ membrane every 0.4 s; ``--drive stream``: ``mcdea_drive_node``, case (a) at
 Usage::
 
     source scripts/env.sh
-    .venv/bin/python benchmarks/bench_twin_node.py [--members 32 64] [--duration 30]
+    .venv/bin/python benchmarks/bench_twin_node.py [--members 32 64] [--duration 30] \
+        [--drive stream] [--methods taylor dop853]
 """
 
 from __future__ import annotations
@@ -119,7 +120,7 @@ class Run:
 
 
 def measure(members: int | None, drive: str, warmup: float, duration: float,
-            niceness: int = 0) -> dict:
+            niceness: int = 0, method: str = "auto") -> dict:
     run = Run()
     steps = drive == "steps"
     try:
@@ -128,7 +129,8 @@ def measure(members: int | None, drive: str, warmup: float, duration: float,
             run.start("mcdea_drive_node", [])
         if members:
             run.start("mcdea_twin_node", ["-r", "__ns:=/twin", "-p", f"members:={members}",
-                                          "-p", f"niceness:={niceness}"])
+                                          "-p", f"niceness:={niceness}", "-p",
+                                          f"method:={method}"])
         run.wait_for(lambda: run.of("/mcdea_sim_node") is not None
                      and (not members or run.of("/twin/") is not None), 120.0, steps)
         run.spin(warmup, steps)
@@ -170,15 +172,18 @@ def main() -> None:
     parser.add_argument("--niceness", type=int, nargs="+", default=[0, 10],
                         help="the twin node's niceness parameter (0: as the device)")
     parser.add_argument("--drive", choices=("steps", "stream"), default="steps")
+    parser.add_argument("--methods", nargs="+", default=["auto"],
+                        help="the members' integration methods (the twin's method setting)")
     parser.add_argument("--warmup", type=float, default=10.0)
     parser.add_argument("--duration", type=float, default=30.0)
     args = parser.parse_args()
     print(f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores; drive: {args.drive}")
     alone = measure(None, args.drive, args.warmup, args.duration)
     print(f"device alone: late ticks {100 * alone['late_ticks']:.2f} %")
-    for members, niceness in itertools.product(args.members, args.niceness):
-        r = measure(members, args.drive, args.warmup, args.duration, niceness)
-        print(f"twin with {members} members (niceness +{niceness}) beside the device: "
+    for members, niceness, method in itertools.product(args.members, args.niceness, args.methods):
+        r = measure(members, args.drive, args.warmup, args.duration, niceness, method)
+        print(f"twin with {members} members ({method}, niceness +{niceness}, load average "
+              f"{os.getloadavg()[0]:.1f}) beside the device: "
               f"{r['updates_per_s']:.1f} updates/s, "
               f"lag median {r['lag_ms']:.0f} ms (largest {r['max_lag_ms']:.0f} ms), update "
               f"{r['update_ms']:.1f} ms, CPU {r['cpu']:.2f} core, {r['catchups']} catch-ups, "

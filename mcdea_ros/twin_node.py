@@ -152,7 +152,8 @@ class TwinNode(Node):
             low = meta.get("low") if meta.get("low") is not None else -1e300
             high = meta.get("high") if meta.get("high") is not None else 1e300
             default = NODE_DEFAULTS.get(f.name, f.default)
-            p[f.name] = d(f.name, default, f"{meta['doc']} ({meta['unit']})", low, high)
+            p[f.name] = d(f.name, default, f"{meta['doc']} ({meta['unit']})", low, high,
+                          choices=meta.get("choices"))
         return p
 
     def _setup(self) -> None:

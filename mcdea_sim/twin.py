@@ -60,7 +60,7 @@ from .integrators import guards
 from .params import ConfigError, Params, param
 from .scenes import Scene
 from .sensor import SIGN
-from .signals import Constant, Piecewise
+from .signals import U_ENABLED, U_PARAMETERS, U_SIDE, Constant, Piecewise
 
 #: laser noise assumed at least this, m (a noise-free recording would make
 #: the laser covariance singular)
@@ -97,6 +97,14 @@ OK, WARN, ERROR = 0, 1, 2
 LEVEL_NAMES = {OK: "OK", WARN: "WARN", ERROR: "ERROR"}
 #: innovation ratio above which the twin has lost the device (ERROR)
 LOST_RATIO = 100.0
+
+#: the members' integration methods a twin may choose (``TwinSettings.method``)
+MEMBER_METHODS = ("auto", "taylor", "dop853", "scene")
+
+#: the series order of ``taylor`` members (unless the scene sets one): at the
+#: members' tolerances fewer, longer steps than the order from rtol (8 at
+#: 1e-6) for about the same cost each
+TAYLOR_ORDER = 12
 
 #: units of parameters in messages, by field name (SI)
 UNITS = {"eta": "Pa s", "gap": "m", "mass": "kg", "shear_modulus": "Pa", "k": "N m^z",
@@ -146,6 +154,10 @@ class TwinSettings(Params):
                                               "a sample of a stream (else a step)", 0.0, 10.0)
     model_error_std: float = param(0.0, "m", "model error added to the laser noise (commands "
                                              "timed by their arrival: DDS jitter)", 0.0, 0.01)
+    method: str = param("auto", "", "the members' integration method (auto: taylor when every "
+                                    "effect of the scene is smooth and the scene integrates with "
+                                    "dop853, else the scene's; scene: the scene's own)",
+                        choices=MEMBER_METHODS)
     rtol: float = param(1e-6, "-", "relative tolerance of the members' adaptive steps (0: the "
                                    "scene's)", 0.0, 1.0)
     atol: float = param(1e-9, "m", "absolute tolerance of the members' adaptive steps (0: the "
@@ -490,6 +502,71 @@ class Health:
 
 
 # ---- the twin -------------------------------------------------------------------
+def share_signal(lanes: Sequence, side: int, signal) -> None:
+    """``lane.set_signal(side, signal)`` for every lane of one model: the
+    signal encoded once (by the first lane) and its input array copied to
+    the others, each keeping its own latched flags and parameter values as
+    :meth:`~mcdea_sim.simulator.Simulator.set_signal` keeps them (encoding
+    a command table per lane cost more than the members' integration at a
+    1 kHz command stream)."""
+    first = lanes[0]
+    first.set_signal(side, signal)
+    n = len(first.model.parameter_names)
+    parameters = slice(U_PARAMETERS, U_PARAMETERS + n)
+    for lane in lanes[1:]:
+        if lane.model is not first.model or len(lane.inputs) < U_PARAMETERS + n:
+            lane.set_signal(side, signal)
+            continue
+        lane.signals[side] = signal
+        inputs = first.inputs.copy()
+        for k in (0, 1):
+            keep = slice(k * U_SIDE + U_ENABLED, (k + 1) * U_SIDE)
+            inputs[keep] = lane.inputs[keep]
+        inputs[parameters] = lane.inputs[parameters]
+        lane.inputs = inputs
+        lane.integrator.invalidate()
+
+
+def taylor_capable(scene: Scene) -> bool:
+    """Whether every effect of ``scene`` is a smooth function of the state
+    (the ``taylor`` method has their series: not ``contact``,
+    ``tension_only``, ``amplifier``)."""
+    try:
+        scenes.with_overrides(scene, {"integrator.method": "taylor"}).simulator(1e-3)
+    except ConfigError:
+        return False
+    return True
+
+
+def members_integration(scene: Scene, settings: TwinSettings) -> Scene:
+    """``scene`` with the members' integration method of ``settings.method``:
+    ``taylor``, ``dop853``, the scene's own (``scene``), or ``auto``:
+    ``taylor`` when the scene integrates with adaptive ``dop853`` (the
+    default) and all its effects are smooth, else the scene's own. A
+    ``taylor`` the scene's effects do not allow is one line of error."""
+    method, spec = settings.method, scene.integrator
+    if method == "scene":
+        return scene
+    if method == "auto":
+        if not (spec.method == "dop853" and spec.is_adaptive and taylor_capable(scene)):
+            return scene
+        method = "taylor"
+    overrides: dict[str, object] = {}
+    if method != spec.method or not spec.is_adaptive:
+        overrides = {"integrator.method": method, "integrator.adaptive": True}
+    if method == "taylor" and not spec.order:
+        overrides["integrator.order"] = TAYLOR_ORDER
+    if not overrides:
+        return scene
+    try:
+        out = scenes.with_overrides(scene, overrides)
+        if method == "taylor":
+            out.simulator(1e-3)   # the effects' series, or the error naming what has none
+    except ConfigError as exc:
+        raise ConfigError(f"twin.method = {method!r}: {exc}") from None
+    return out
+
+
 class Twin:
     """An ensemble Kalman filter that follows one device.
 
@@ -527,7 +604,7 @@ class Twin:
         self.keys = parse_keys(keys)
         data = dict(scene.source)
         data.pop("changes", None)
-        model_scene = scenes.from_mapping(data)
+        model_scene = members_integration(scenes.from_mapping(data), settings)
         if model_scene.integrator.is_adaptive:   # the members need not be more exact than the laser
             tolerances = {f"integrator.{k}": getattr(settings, k) for k in ("rtol", "atol")
                           if getattr(settings, k) > 0}
@@ -757,8 +834,7 @@ class Twin:
             else:
                 signal = Piecewise(times=tuple(times.tolist()), values=tuple(values.tolist()),
                                    hold=False)
-            for lane in self.ensemble.lanes:
-                lane.set_signal(side, signal)
+            share_signal(self.ensemble.lanes, side, signal)
             self._knots_changed[side] = False
 
     def _take_readings(self, t_end: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -1016,5 +1092,6 @@ class Twin:
                 zip(self.keys, theta.mean(axis=1), theta.std(axis=1, ddof=1))}
 
 
-__all__ = ["Analysis", "Health", "Twin", "TwinSettings", "TwinUpdate", "chi2_bound", "etkf",
-           "hermite", "parse_keys", "parse_per_key"]
+__all__ = ["MEMBER_METHODS", "Analysis", "Health", "Twin", "TwinSettings", "TwinUpdate",
+           "chi2_bound", "etkf", "hermite", "members_integration", "parse_keys", "parse_per_key",
+           "share_signal", "taylor_capable"]

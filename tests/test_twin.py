@@ -17,7 +17,8 @@ import threadpoolctl
 from mcdea_sim import cli, scenes
 from mcdea_sim.params import ConfigError
 from mcdea_sim.sensor import displacement_to_range
-from mcdea_sim.twin import Twin, TwinSettings, chi2_bound, etkf, hermite
+from mcdea_sim.signals import U_ENABLED, U_FLAGS, U_SIDE, Piecewise
+from mcdea_sim.twin import Twin, TwinSettings, chi2_bound, etkf, hermite, share_signal
 
 NOISE = 2e-6
 #: the truth: the shipped case (a) device's gap and viscosity (the readings are its)
@@ -205,6 +206,82 @@ def test_the_twin_finds_gap_and_viscosity_from_ten_percent_off():
     for side in (0, 1):
         _, predicted, _ = last.predicted[side]
         assert abs(predicted - last.measured[side][1]) < 5 * NOISE
+
+
+@pytest.mark.parametrize("method, scene, overrides, want", [
+    ("auto", "paper_case_a", {}, "taylor"),                 # smooth effects, dop853: taylor
+    ("taylor", "paper_case_a", {}, "taylor"),
+    ("dop853", "paper_case_a", {}, "dop853"),
+    ("scene", "paper_case_a", {}, "dop853"),                # the scene's default integrator
+    ("auto", "paper_case_a", {"integrator.method": "dopri5"}, "dopri5"),   # the scene's choice
+    ("auto", "hard/magnets_contact", {"integrator.method": "dop853"}, "dop853"),   # contact
+    ("dop853", "hard/magnets_contact", {}, "dop853"),
+])
+def test_the_members_integrate_with_the_method_the_setting_says(method, scene, overrides, want):
+    twin = Twin(scenes.load(scene, overrides), ["device.gap"], TwinSettings(members=4, method=method))
+    for lane in twin.ensemble.lanes:
+        assert lane.integrator.method.name == want
+        assert lane.integrator.controller.rtol == 1e-6 and lane.integrator.controller.atol == 1e-9
+    if want == "taylor":   # the twin's order unless the scene sets one
+        assert lane.integrator.controller.order == 12
+        ordered = Twin(scenes.load(scene, {"integrator.order": 9}), ["device.gap"],
+                       TwinSettings(members=4, method=method))
+        assert ordered.ensemble.lanes[0].integrator.controller.order == 9
+
+
+def test_taylor_members_on_a_scene_with_contact_is_one_line():
+    with pytest.raises(ConfigError) as info:
+        Twin(scenes.load("hard/magnets_contact"), ["device.gap"], TwinSettings(members=4, method="taylor"))
+    message = str(info.value)
+    assert message.startswith("twin.method = 'taylor'") and "contact" in message
+    assert "dop853" in message and "\n" not in message
+    with pytest.raises(ConfigError, match="twin.method = 'rk45': allowed values are auto, taylor"):
+        TwinSettings(method="rk45")
+
+
+def test_taylor_and_dop853_members_give_the_same_estimates():
+    """The same filter (seed, readings) with members on taylor and on dop853:
+    the estimates agree within their standard deviations (the integration
+    errors of both are far below the laser noise)."""
+    scene = scenes.load("paper_case_a", {"sensor.noise_std": NOISE})
+    t, readings = device_readings(scene, 1.6)
+    last = {}
+    for method in ("taylor", "dop853"):
+        twin = Twin(scene, KEYS, TwinSettings(update_period=0.05, method=method), start=START,
+                    sample_period=1e-3)
+        assert twin.ensemble.lanes[0].integrator.method.name == method
+        last[method] = follow(twin, t, readings, 1.5, 0.05)[-1]
+    a, b = last["taylor"], last["dop853"]
+    assert np.all(np.abs(a.mean - b.mean) < np.minimum(a.std, b.std))
+    # and both found the device
+    for u in (a, b):
+        assert abs(u.mean[0] / GAP - 1) < 0.01 and abs(u.mean[1] / ETA - 1) < 0.05
+
+
+def test_a_shared_command_table_is_each_lanes_own_set_signal():
+    """The command model given to all members at once (encoded once) leaves
+    every lane's inputs bit for bit as its own ``set_signal`` would, its own
+    parameters and latched flags kept."""
+    scene = scenes.load("paper_case_a", {"effects.breakdown": {}})
+    shared = [scene.simulator(1e-3) for _ in range(3)]
+    alone = [scene.simulator(1e-3) for _ in range(3)]
+    rng = np.random.default_rng(1)
+    for a, b in zip(shared, alone):
+        own = np.array([1.0, 2.0]) + rng.random()
+        for lane in (a, b):   # each pair its own parameter values
+            lane.set_parameter_values(np.array([0, 1]), own)
+    for lane in (shared[1], alone[1]):   # membrane I's field removed, a flag of II latched
+        lane.inputs[U_ENABLED] = 0.0
+        lane.inputs[U_SIDE + U_FLAGS] = 1.0
+    table = Piecewise(times=(0.0, 0.001, 0.002, 0.003), values=(0.0, 100.0, 50.0, 75.0), hold=False)
+    for side in (0, 1):
+        share_signal(shared, side, table)
+        for lane in alone:
+            lane.set_signal(side, table)
+        for a, b in zip(shared, alone):
+            np.testing.assert_array_equal(a.inputs, b.inputs)
+            assert a.signals[side] is table
+    assert not np.array_equal(shared[0].inputs, shared[1].inputs)
 
 
 def test_bad_readings_are_counted_and_dropped():
