@@ -143,7 +143,7 @@ def step(path: Path, runs: int, methods, at_s: float = 10.0, new: float = ETA * 
 
 def speed(path: Path, runs: int, methods, duration: float, members: int = 32) -> None:
     for period in (0.02, 0.05, 0.1):
-        def one(seed, method):
+        def one(seed, method, period=period):
             r = twin(path, seed, update_period=period, members=members, method=method)
             return duration / r.wall_s, duration / r.cpu_s
         results, loads = interleaved(runs, methods, one)

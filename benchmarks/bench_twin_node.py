@@ -74,7 +74,7 @@ class Run:
 
     def _on_diag(self, msg) -> None:
         for s in msg.status:
-            self.diag[s.name] = {kv.key: kv.value for kv in s.values}
+            self.diag[s.name] = {kv.key: kv.value for kv in s.values} | {"message": s.message}
 
     def _on_estimate(self, msg) -> None:
         self.estimates += 1
@@ -120,7 +120,7 @@ class Run:
 
 
 def measure(members: int | None, drive: str, warmup: float, duration: float,
-            niceness: int = 0, method: str = "auto") -> dict:
+            niceness: int = 0, method: str = "auto", extra: tuple[str, ...] = ()) -> dict:
     run = Run()
     steps = drive == "steps"
     try:
@@ -130,7 +130,8 @@ def measure(members: int | None, drive: str, warmup: float, duration: float,
         if members:
             run.start("mcdea_twin_node", ["-r", "__ns:=/twin", "-p", f"members:={members}",
                                           "-p", f"niceness:={niceness}", "-p",
-                                          f"method:={method}"])
+                                          f"method:={method}",
+                                          *(a for item in extra for a in ("-p", item))])
         run.wait_for(lambda: run.of("/mcdea_sim_node") is not None
                      and (not members or run.of("/twin/") is not None), 120.0, steps)
         run.spin(warmup, steps)
@@ -159,7 +160,8 @@ def measure(members: int | None, drive: str, warmup: float, duration: float,
                     "catchups": int(twin1["catchups"]) - int(twin0.get("catchups", 0)),
                     "received": int(twin1["readings_received_I"])
                     - int(twin0.get("readings_received_I", 0)),
-                    "level": twin1.get("health"), "gap": float(twin1["device.gap"]),
+                    "level": twin1.get("health"), "message": twin1.get("message", ""),
+                    "gap": float(twin1["device.gap"]),
                     "eta": float(twin1["effects.viscosity.eta"])}
         return out
     finally:
@@ -174,6 +176,8 @@ def main() -> None:
     parser.add_argument("--drive", choices=("steps", "stream"), default="steps")
     parser.add_argument("--methods", nargs="+", default=["auto"],
                         help="the members' integration methods (the twin's method setting)")
+    parser.add_argument("--twin-param", action="append", default=[], metavar="NAME:=VALUE",
+                        help="another parameter of the twin node (repeatable)")
     parser.add_argument("--warmup", type=float, default=10.0)
     parser.add_argument("--duration", type=float, default=30.0)
     args = parser.parse_args()
@@ -181,7 +185,8 @@ def main() -> None:
     alone = measure(None, args.drive, args.warmup, args.duration)
     print(f"device alone: late ticks {100 * alone['late_ticks']:.2f} %")
     for members, niceness, method in itertools.product(args.members, args.niceness, args.methods):
-        r = measure(members, args.drive, args.warmup, args.duration, niceness, method)
+        r = measure(members, args.drive, args.warmup, args.duration, niceness, method,
+                    tuple(args.twin_param))
         print(f"twin with {members} members ({method}, niceness +{niceness}, load average "
               f"{os.getloadavg()[0]:.1f}) beside the device: "
               f"{r['updates_per_s']:.1f} updates/s, "
@@ -190,7 +195,7 @@ def main() -> None:
               f"readings received {r['received']} of {r['published']} published (laser I), "
               f"device late ticks {100 * r['late_ticks']:.2f} % (alone "
               f"{100 * alone['late_ticks']:.2f} %); health {r['level']}, gap "
-              f"{r['gap'] * 1e3:.4f} mm, viscosity {r['eta']:.1f} Pa s")
+              f"{r['gap'] * 1e3:.4f} mm, viscosity {r['eta']:.1f} Pa s ({r['message']})")
 
 
 if __name__ == "__main__":

@@ -71,7 +71,11 @@ BOUND_FACTOR = 3.0
 #: guard events of members that mean the device failed (ERROR)
 FAULT_EVENTS = ("breakdown", "step_failed", "gent_lock", "magnet_contact")
 #: a step command becomes a ramp this short, s (the members' input stays
-#: continuous; the adaptive step shrinks over it as over a jump)
+#: continuous; the adaptive step shrinks over it as over a jump); knots of
+#: the command model are at least this far apart (a command late or out of
+#: order is put after the last knot by this much: a segment of a few ulp
+#: with a voltage change across it is a slope of 1e20 V/s, whose Taylor
+#: series wrecked the members' state)
 JUMP_S = 1e-6
 #: the estimates steady (within drift / 4) this long while the device
 #: matches are the new reference a drift is measured from, s
@@ -713,11 +717,11 @@ class Twin:
         start = max(self.t, knots[-1][0])
         self._streaming[side] = last is not None and 0.0 < t - last[0] <= self.settings.dense_interval
         if self._streaming[side]:
-            at = max(t + 0.5 * (t - last[0]), math.nextafter(start, math.inf))
+            at = max(t + 0.5 * (t - last[0]), start + JUMP_S)
             knots.append((at, float(volts)))
         else:
             before = knots[-1][1]
-            at = max(t, math.nextafter(start, math.inf))
+            at = max(t, start + JUMP_S)
             knots.append((at, before))
             knots.append((at + JUMP_S, float(volts)))
         self._last_command[side] = (float(t), float(volts))

@@ -18,7 +18,15 @@ from mcdea_sim import cli, scenes
 from mcdea_sim.params import ConfigError
 from mcdea_sim.sensor import displacement_to_range
 from mcdea_sim.signals import U_ENABLED, U_FLAGS, U_SIDE, Piecewise
-from mcdea_sim.twin import Twin, TwinSettings, chi2_bound, etkf, hermite, share_signal
+from mcdea_sim.twin import (
+    JUMP_S,
+    Twin,
+    TwinSettings,
+    chi2_bound,
+    etkf,
+    hermite,
+    share_signal,
+)
 
 NOISE = 2e-6
 #: the truth: the shipped case (a) device's gap and viscosity (the readings are its)
@@ -256,6 +264,31 @@ def test_taylor_and_dop853_members_give_the_same_estimates():
     # and both found the device
     for u in (a, b):
         assert abs(u.mean[0] / GAP - 1) < 0.01 and abs(u.mean[1] / ETA - 1) < 0.05
+
+
+def test_commands_out_of_order_leave_no_knots_closer_than_a_jump():
+    """Commands of a 1 kHz stream with jittered times (out of order: each put
+    just after the last knot): the command model's knots stay at least
+    ``JUMP_S`` apart, and ``taylor`` members follow it as ``dop853`` ones do
+    (a knot a few ulp after the last with another voltage was a slope of
+    1e20 V/s: every taylor member's step failed)."""
+    scene = scenes.load("paper_case_a", {"sensor.noise_std": NOISE,
+                                         "drive.I": {"kind": "constant", "value": 0.0}})
+    rng = np.random.default_rng(0)
+    times = np.arange(0.001, 0.06, 0.001)
+    jittered = times + rng.normal(0.0, 3e-4, len(times))
+    volts = 1740.0 + 1740.0 * np.cos(2 * np.pi * 63.0 * times)
+    ends = {}
+    for method in ("taylor", "dop853"):
+        twin = Twin(scene, KEYS, TwinSettings(members=4, update_period=0.05, method=method))
+        for t, v in zip(jittered, volts):
+            twin.add_command(float(t), 0, float(v))
+        knots = np.array([k[0] for k in twin._knots[0]])
+        assert np.diff(knots).min() >= JUMP_S * (1 - 1e-6)
+        twin.update(0.05)
+        assert twin.event_counts.get("step_failed", 0) == 0 and twin.counts["member_resets"] == 0
+        ends[method] = twin.states
+    np.testing.assert_allclose(ends["taylor"][:2], ends["dop853"][:2], atol=1e-7)
 
 
 def test_a_shared_command_table_is_each_lanes_own_set_signal():
