@@ -17,8 +17,9 @@ Every ``update_period`` seconds (an update window ``(t_prev, t]``):
    exceed their bound, so that a device that changed is followed fast and a
    steady one is estimated tightly) and its velocities one of
    ``velocity_noise`` (model error); the commands of the window are given to
-   every lane as one zero-order-hold table (no cut per command), and the
-   ensemble advances to ``t``;
+   every lane as one piecewise-linear table (no cut per command), and the
+   ensemble advances to ``t`` (the members integrate with ``taylor`` where
+   the scene's effects are smooth, see :func:`members_integration`);
 2. **predicted readings**: each member's laser readings at the times of the
    window's readings (cubic Hermite interpolation of its samples, which
    carry positions and velocities: exact at the sample times, error
