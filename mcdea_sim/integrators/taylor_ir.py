@@ -16,6 +16,10 @@ operations in the same order, each lane rounded as a scalar).
 
 The program comes as a literal (:func:`spec_of`) so that the generated
 kernel module can rebuild the intrinsic by name (numba's disk cache).
+
+One module of about 600 lines because it is one code generator: every
+operation's recurrence is written through the same SSA builder, value
+names and vector width, and apart the pieces would only call each other.
 """
 
 from __future__ import annotations

@@ -1,5 +1,9 @@
 """Taylor coefficients of the model's right-hand side, generated from its source.
 
+(One module of about 600 lines: the reader of the source, the table of
+operations and the code of order 0 share one numbering of the program's
+values; they are one translation.)
+
 The model's right-hand side (``Model.source``) is straight-line code of
 elementary operations written by the effects. :func:`program` reads it
 (its ``rhs`` function, with the compiled helpers it calls inlined from their

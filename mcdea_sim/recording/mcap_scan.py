@@ -1,5 +1,9 @@
 """A streaming, damage-tolerant walk over the records of an MCAP file.
 
+(Over 600 lines as one module: the record layouts, the chunk reader and
+the resynchronisation after damage share one cursor and one way of
+reporting damage, and are tested together by ``tests/test_recording_damage.py``.)
+
 Why not only ``mcap``'s readers: :class:`mcap.stream_reader.StreamReader`
 builds a Python object per message (measured in
 ``benchmarks/bench_recovery.py``: about 2.4 us per message, so 20 minutes
