@@ -41,12 +41,13 @@ from pathlib import Path
 import numpy as np
 from scipy.integrate import solve_ivp
 
-from mcdea_sim import analysis, experiments, scenes, status
+from mcdea_sim import analysis, scenes, status
 from mcdea_sim.integrators import IntegratorSpec
 from mcdea_sim.params import ConfigError
 from mcdea_sim.scenes import Scene
 from mcdea_sim.signals import Chirp
 from mcdea_sim.simulator import Simulator
+from mcdea_sim.studies import experiments
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import accuracy_peers  # beside this file, not in the package

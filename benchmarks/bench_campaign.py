@@ -40,7 +40,8 @@ from pathlib import Path
 
 import numpy as np
 
-from mcdea_sim import campaign, scenes
+from mcdea_sim import scenes
+from mcdea_sim.studies import campaign
 
 
 def _grid(points: int) -> list[campaign.Axis]:

@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """What one evaluation of ``mcdea-sim fit`` costs: the lanes of an ensemble
 advanced command by command (``Ensemble.advance(t, exact=True)``, then each
-lane's ``set_command``: what :func:`mcdea_sim.fit.simulate_lanes` does)
+lane's ``set_command``: what :func:`mcdea_sim.studies.fit.simulate_lanes` does)
 against the same lanes run one by one (``Simulator.set_command(...,
 at_time=t)``, as replay does), measured in the same run, interleaved.
 
@@ -27,7 +27,8 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 import fit_data as fd
 
-from mcdea_sim import fit, scenes
+from mcdea_sim import scenes
+from mcdea_sim.studies import fit
 
 
 def stream_commands(rate: float = 1000.0, duration: float = 1.0):

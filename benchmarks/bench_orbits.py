@@ -21,7 +21,7 @@ import argparse
 import statistics
 import time
 
-from mcdea_sim import orbits
+from mcdea_sim.studies import orbits
 
 POINTS = 200
 SETTLE_S = 4.0

@@ -46,8 +46,8 @@ from mcdea_sim import cli, scenes
 from mcdea_sim.changes import current_value
 from mcdea_sim.sensor import SIGN
 from mcdea_sim.signals import Piecewise
-from mcdea_sim.twin import Twin, TwinSettings
-from mcdea_sim.twin_offline import run
+from mcdea_sim.studies.twin import Twin, TwinSettings
+from mcdea_sim.studies.twin_offline import run
 
 SCENE = "paper_case_a"
 KEYS = ["device.gap", "effects.viscosity.eta"]

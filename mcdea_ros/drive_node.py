@@ -21,8 +21,9 @@ import functools
 
 from rclpy.node import Node
 
-from mcdea_sim import experiments, interface, scenes
+from mcdea_sim import interface, scenes
 from mcdea_sim.params import ConfigError
+from mcdea_sim.studies import experiments
 
 from . import ros_interface as ri
 from .node_main import run_node

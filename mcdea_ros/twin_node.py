@@ -4,7 +4,7 @@ Subscribes to a device's topics under ``device_namespace`` (a real device,
 ``mcdea_sim_node`` or a replayed bag: ``laser_I/range``, ``laser_II/range``
 and ``membrane_I/voltage``, ``membrane_II/voltage``, the interface table of
 :mod:`mcdea_sim.interface`) and follows it with
-:class:`mcdea_sim.twin.Twin`, an ensemble Kalman filter over the lanes of
+:class:`mcdea_sim.studies.twin.Twin`, an ensemble Kalman filter over the lanes of
 one ensemble. Publishes under its own namespace:
 
 ``estimates`` (``std_msgs/Float64MultiArray``)
@@ -39,7 +39,7 @@ call and one analysis each: it catches up; counted in ``catchups``); more than `
 behind, it skips ahead (the readings in between dropped, counted in
 ``readings_skipped`` and ``skips``).
 
-The node only wires ROS to the core: the filter is :mod:`mcdea_sim.twin`.
+The node only wires ROS to the core: the filter is :mod:`mcdea_sim.studies.twin`.
 """
 
 from __future__ import annotations
@@ -64,7 +64,13 @@ from mcdea_sim import interface, scenes
 from mcdea_sim.changes import check_key
 from mcdea_sim.params import ConfigError
 from mcdea_sim.recording import cdr
-from mcdea_sim.twin import LEVEL_NAMES, Twin, TwinSettings, describe_value, parse_keys
+from mcdea_sim.studies.twin import (
+    LEVEL_NAMES,
+    Twin,
+    TwinSettings,
+    describe_value,
+    parse_keys,
+)
 
 from . import conversions as conv
 from . import diagnostics as diag

@@ -32,7 +32,8 @@ sys.path.insert(0, str(ROOT))
 
 import numpy as np
 
-from mcdea_sim import campaign, experiments, scenes
+from mcdea_sim import scenes
+from mcdea_sim.studies import campaign, experiments
 from mcdea_sim.viz import derived, figures, rerun_log
 
 #: the resonances of the paper's model for case (a) (Cao et al. 2019, MODEL.md), Hz

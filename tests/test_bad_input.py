@@ -534,7 +534,7 @@ def test_run_streams_long_runs(tmp_path):
 
 def test_chunked_run_is_one_run():
     """The streamed run's pieces are the samples of one run, bit for bit."""
-    from mcdea_sim import experiments
+    from mcdea_sim.studies import experiments
     scene = scenes.load("paper_case_a")
     whole = scene.simulator().run(0.3)
     pieces = experiments.Samples.concat(list(experiments.run_chunks(

@@ -19,9 +19,10 @@ import numpy as np
 import pytest
 import yaml
 
-from mcdea_sim import calibrate, cli, experiments, orbits, scenes, targets
+from mcdea_sim import cli, scenes
 from mcdea_sim.ensemble import Ensemble
 from mcdea_sim.simulator import Simulator
+from mcdea_sim.studies import calibrate, experiments, orbits, targets
 
 PAPER = targets.load("paper")
 

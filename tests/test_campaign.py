@@ -1,4 +1,4 @@
-"""Parameter campaigns (``mcdea-sim campaign``, ``mcdea_sim.campaign``).
+"""Parameter campaigns (``mcdea-sim campaign``, ``mcdea_sim.studies.campaign``).
 
 - a point's results are those of the scene run alone with its values and
   analysed with ``analysis`` (steady) or of ``experiments.sweep`` (sweep);
@@ -30,8 +30,9 @@ pytest.importorskip("distributed")
 pytest.importorskip("xarray")
 zarr = pytest.importorskip("zarr")
 
-from mcdea_sim import analysis, campaign, cli, experiments, scenes
+from mcdea_sim import analysis, cli, scenes
 from mcdea_sim.commands.campaign import from_command
+from mcdea_sim.studies import campaign, experiments
 
 BIN = Path(sys.executable).parent
 #: steady points short enough for tests (0.3 s settle, 0.5 s window)

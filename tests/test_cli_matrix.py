@@ -78,7 +78,7 @@ def assert_refused(code, err, *names):
 def imported():
     """The libraries the commands import, imported before any memory is
     traced (the traced peak is the command's, not an import's)."""
-    from mcdea_sim import campaign, fit, orbits  # noqa: F401
+    from mcdea_sim.studies import campaign, fit, orbits  # noqa: F401
     campaign.check_installed()
     import dask.array  # noqa: F401
     import distributed.comm  # noqa: F401

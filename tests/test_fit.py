@@ -14,8 +14,9 @@ import fit_data as fd
 import numpy as np
 import pytest
 
-from mcdea_sim import cli, experiments, fit, scenes, status
+from mcdea_sim import cli, scenes, status
 from mcdea_sim.recording import Recorder, read, record_run, resimulate
+from mcdea_sim.studies import experiments, fit
 
 NOISE, RESOLUTION = 3e-6, 2e-6
 

@@ -10,9 +10,10 @@ from __future__ import annotations
 import pytest
 
 from mcdea_ros import sim_node
-from mcdea_sim import campaign, fit, keys, orbits, scenes
+from mcdea_sim import keys, scenes
 from mcdea_sim.ensemble import Ensemble
 from mcdea_sim.params import ConfigError
+from mcdea_sim.studies import campaign, fit, orbits
 
 #: shipped scenes with one common drive frequency (what periodic orbits need)
 SCENES = ("paper_case_a", "paper_case_b", "paper_case_c")

@@ -34,10 +34,8 @@ LAYERS: tuple[tuple[str, tuple[str, ...]], ...] = (
     ("simulator", ("mcdea_sim.changes", "mcdea_sim.simulator", "mcdea_sim.scenes",
                    "mcdea_sim.keys", "mcdea_sim.ensemble", "mcdea_sim.outputs")),
     ("recording", ("mcdea_sim.recording",)),
-    ("studies", ("mcdea_sim.analysis", "mcdea_sim.experiments", "mcdea_sim.orbits",
-                 "mcdea_sim.campaign", "mcdea_sim.fit", "mcdea_sim.calibrate",
-                 "mcdea_sim.targets", "mcdea_sim.twin", "mcdea_sim.twin_offline")),
-    ("viz", ("mcdea_sim.viz", "mcdea_sim.orbits_view")),
+    ("studies", ("mcdea_sim.analysis", "mcdea_sim.studies")),
+    ("viz", ("mcdea_sim.viz",)),
     ("commands", ("mcdea_sim.commands", "mcdea_sim.cli")),
     ("ros", ("mcdea_ros",)),
 )

@@ -1,4 +1,4 @@
-"""Periodic orbits (mcdea_sim.orbits): monodromy against exp(J T) and
+"""Periodic orbits (mcdea_sim.studies.orbits): monodromy against exp(J T) and
 against the variational equations solved by scipy, branch amplitudes
 against long fixed-frequency runs of the scene's own integrator, folds
 against the jumps of brute-force sweeps, a period doubling against a
@@ -14,9 +14,10 @@ import numpy as np
 import pytest
 from scipy import integrate, linalg
 
-from mcdea_sim import analysis, cli, experiments, orbits
+from mcdea_sim import analysis, cli
 from mcdea_sim.integrators import stability
 from mcdea_sim.simulator import Simulator
+from mcdea_sim.studies import experiments, orbits
 
 FREQ = "drive.freq"
 

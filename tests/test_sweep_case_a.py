@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import pytest
 
-from mcdea_sim import experiments, scenes
+from mcdea_sim import scenes
+from mcdea_sim.studies import experiments
 
 #: the paper's model peaks and the relative error allowed: the calibration's
 #: goal of 2 %, met by the calibrated paper scenes for three peaks; the

@@ -1,4 +1,4 @@
-"""The digital twin (``mcdea_sim.twin``) and ``mcdea-sim twin``.
+"""The digital twin (``mcdea_sim.studies.twin``) and ``mcdea-sim twin``.
 
 References: the Kalman filter written out from the textbook (for the
 filter's algebra, for the asynchronous update of a window and for the
@@ -18,7 +18,7 @@ from mcdea_sim import cli, scenes
 from mcdea_sim.params import ConfigError
 from mcdea_sim.sensor import displacement_to_range
 from mcdea_sim.signals import U_ENABLED, U_FLAGS, U_SIDE, Piecewise
-from mcdea_sim.twin import (
+from mcdea_sim.studies.twin import (
     JUMP_S,
     Twin,
     TwinSettings,

@@ -1,6 +1,6 @@
 """``mcdea-sim calibrate``: measure the device against published targets, or fit it to them.
 
-The targets, their measurement and the fit are :mod:`mcdea_sim.calibrate`;
+The targets, their measurement and the fit are :mod:`mcdea_sim.studies.calibrate`;
 this is the command line: which targets, which parameters and bounds,
 where the report and the evaluated points go. A SIGTERM or Ctrl-C stops
 the workers and says where the evaluated points are (exit 130).
@@ -13,9 +13,10 @@ import math
 import sys
 from collections.abc import Sequence
 
-from .. import calibrate, checks, scenes, status, targets
+from .. import checks, scenes, status
 from ..outputs import Output
 from ..params import ConfigError
+from ..studies import calibrate, targets
 from .base import Command
 
 

@@ -1,8 +1,8 @@
 """``mcdea-sim campaign``: a grid of scene values, one experiment per point, on Dask.
 
 The command line (or a spec file, with the flags added to it) becomes a
-checked :class:`~mcdea_sim.campaign.Campaign` (:func:`from_command`), run
-into its zarr store (:func:`mcdea_sim.campaign.run`); the same command
+checked :class:`~mcdea_sim.studies.campaign.Campaign` (:func:`from_command`), run
+into its zarr store (:func:`mcdea_sim.studies.campaign.run`); the same command
 again computes only the points not yet stored. Dask, xarray and zarr (the
 ``campaign`` extra) are imported only when a campaign runs.
 """
@@ -21,7 +21,7 @@ from ..params import ConfigError
 from .base import Command, Progress, check_rrd
 
 if TYPE_CHECKING:
-    from ..campaign import Campaign
+    from ..studies.campaign import Campaign
 
 #: most LocalCluster worker processes (the memory budget may allow fewer)
 MAX_WORKERS = 1024
@@ -70,7 +70,7 @@ class CampaignCommand(Command):
 
     def run(self, args) -> int:
         try:
-            from .. import campaign
+            from ..studies import campaign
             campaign.check_installed()
         except ImportError as exc:
             raise ConfigError(f"campaign needs the 'campaign' extra ({exc.name} is missing): "
@@ -121,7 +121,7 @@ def _campaign_option(option: str, experiment: str, name: str):
     """A campaign option checked with its experiment's declaration (without
     importing Dask to build the parser)."""
     def parse(text: str):
-        from .. import campaign
+        from ..studies import campaign
         return checks.field(option, campaign.EXPERIMENTS[experiment], name)(text)
     parse.__name__ = "number"
     return parse
@@ -134,7 +134,7 @@ def from_command(target: str, grid: Sequence[str] | None = None, fixed: Sequence
     """The campaign of a command line: ``target`` a scene or a spec file
     (``is_spec``); flags add grid axes and fixed overrides to the spec's and
     replace its other values. Returns (campaign, {out, workers, scheduler})."""
-    from .. import campaign
+    from ..studies import campaign
     spec = campaign.load_spec(target) if campaign.is_spec(target) else {
         "scene": target, "set": {}, "axes": [], "experiment": "steady", "options": {},
         "out": None, "chunk": None, "workers": None, "scheduler": None}

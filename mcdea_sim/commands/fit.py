@@ -4,9 +4,10 @@ from __future__ import annotations
 
 import sys
 
-from .. import checks, experiments, scenes, status
+from .. import checks, scenes, status
 from ..outputs import Output
 from ..params import ConfigError
+from ..studies import experiments
 from .base import PLOT_BYTES, Command, scene_overrides
 
 #: bytes held per simulated sample of a fit lane (the samples, their
@@ -45,7 +46,7 @@ class FitCommand(Command):
         p.add_argument("--force", action="store_true", help="replace an existing --plot")
 
     def run(self, args) -> int:
-        from .. import fit
+        from ..studies import fit
         fit.check_plot_path(args.plot)
         plot = Output("--plot", args.plot, fit.PLOT_SUFFIXES, args.force, PLOT_BYTES) if args.plot else None
         keys = args.params.split(",")
@@ -83,7 +84,7 @@ class FitCommand(Command):
 
 
 def fit_status(result) -> status.Status:
-    """A fit's problems (:attr:`mcdea_sim.fit.FitResult.problems`) as a status."""
+    """A fit's problems (:attr:`mcdea_sim.studies.fit.FitResult.problems`) as a status."""
     found = status.Status("fit")
     for kind, message in result.problems:
         found.add(kind, message)

@@ -1,7 +1,7 @@
 """``mcdea-sim orbits``: periodic orbits, their stability and bifurcations.
 
 The orbit found at ``--from`` by shooting, continued to ``--to``
-(:mod:`mcdea_sim.orbits`), optionally each bifurcation of a kind followed
+(:mod:`mcdea_sim.studies.orbits`), optionally each bifurcation of a kind followed
 in a second parameter, drawn (``--plot``, ``--rerun``) over brute-force
 sweeps and reported; exit 3 when no orbit was found or a branch stopped
 before the end of its range.
@@ -12,9 +12,10 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from .. import checks, experiments, status
+from .. import checks, status
 from ..outputs import RRD_FAILURES, Output
 from ..params import ConfigError
+from ..studies import experiments
 from .base import PLOT_BYTES, Command, check_rrd, scene_overrides
 
 #: orbits option limits: points per branch, brute-force settling (s; about 20 s
@@ -91,7 +92,7 @@ class OrbitsCommand(Command):
         p.add_argument("--force", action="store_true", help="replace an existing --plot or --rerun output")
 
     def run(self, args) -> int:
-        from .. import orbits
+        from ..studies import orbits
 
         quiet = args.json
 
@@ -113,11 +114,11 @@ class OrbitsCommand(Command):
         sweeps = _brute_force_sweeps(args, space, say) if draw_sweeps else {}
         title = f"{space.scene.name}: periodic orbits in {args.param}"
         if plot is not None:
-            from .. import orbits_view
+            from ..viz import orbits_view
             with plot.writing() as tmp:
                 orbits_view.save_figure(orbits_view.response_figure(result, title, sweeps), tmp)
         if rrd is not None:
-            from .. import orbits_view
+            from ..viz import orbits_view
             with rrd.writing(RRD_FAILURES) as tmp:
                 orbits_view.record(tmp, result, title, sweeps)
         result_status = _orbits_status(result, args.param, args.param2)
@@ -133,7 +134,7 @@ def _checked_request(args):
     """The parameter space of the scene and whether brute-force sweeps are
     drawn, every option checked (one line) before any work: the values of
     the parameters, the shooting's steps per period, the sweeps' samples."""
-    from .. import orbits
+    from ..studies import orbits
     if args.follow and not (args.param2 and args.to2 is not None):
         raise ConfigError("--follow needs --param2 KEY and --to2 VALUE")
     if args.plot and Path(args.plot).suffix != ".png":
@@ -210,7 +211,7 @@ def _print_report(result, param: str, param2: str | None) -> None:
 
 def _orbit_value(space, key: str, value: float, option: str) -> None:
     """Refuse (one line) a parameter value its field does not allow, before any work."""
-    from ..orbits import OrbitFailure
+    from ..studies.orbits import OrbitFailure
     if key == "drive.freq" and not value > 0:
         raise ConfigError(f"{option} = {value!r}: drive.freq must be above 0 Hz for a periodic orbit")
     try:

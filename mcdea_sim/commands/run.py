@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .. import checks, experiments, scenes, status
+from .. import checks, scenes, status
 from ..model import SAMPLE_COLUMNS
 from ..outputs import (
     RRD_FAILURES,
@@ -33,6 +33,7 @@ from ..params import ConfigError, check_field
 from ..recording.bag import RecordingError
 from ..recording.recorder import Recorder
 from ..recording.replay import record_run
+from ..studies import experiments
 from .base import Command, Progress, check_rrd, rrd_size, scene_overrides
 
 

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .. import checks, experiments, scenes, status
+from .. import checks, scenes, status
 from ..outputs import (
     RRD_FAILURES,
     SAMPLE_SUFFIXES,
@@ -14,6 +14,7 @@ from ..outputs import (
     sample_output_size,
     write_samples,
 )
+from ..studies import experiments
 from .base import Command, Progress, check_rrd, rrd_size, scene_overrides
 
 

@@ -1,6 +1,6 @@
 """``mcdea-sim twin``: the digital twin over a recording, faster than real time.
 
-The twin's run over the recording is :mod:`mcdea_sim.twin_offline`; exit
+The twin's run over the recording is :mod:`mcdea_sim.studies.twin_offline`; exit
 codes: 0 the twin followed the recording; 1 it did not (it ended in ERROR,
 or no reading could be assimilated); 2 bad input (one line).
 """
@@ -11,10 +11,11 @@ import json
 from collections.abc import Sequence
 from pathlib import Path
 
-from .. import scenes, twin_offline
+from .. import scenes
 from ..outputs import check_output_path
 from ..params import ConfigError
-from ..twin import TwinSettings, parse_keys, parse_per_key
+from ..studies import twin_offline
+from ..studies.twin import TwinSettings, parse_keys, parse_per_key
 from .base import Command, Progress
 
 
@@ -56,7 +57,7 @@ class TwinCommand(Command):
                                                           "Rerun recording")
 
     def run(self, args) -> int:
-        from .. import fit
+        from ..studies import fit
         if args.rerun:
             if Path(args.rerun).suffix != ".rrd":
                 raise ConfigError(f"--rerun {args.rerun}: the file must end in .rrd")

@@ -3,7 +3,7 @@ sweep, a continuation or a campaign opens with, where they look (the entity root
 below, which the loggers write to) and how they share the window.
 
 The logging is in :mod:`.rerun_log` (runs, sweeps, converted recordings)
-:mod:`mcdea_sim.orbits_view` (continuations) and :mod:`.campaign_view`
+:mod:`mcdea_sim.viz.orbits_view` (continuations) and :mod:`.campaign_view`
 (campaign maps); each opens its stream
 with the layout from here as the default blueprint. To add a view: add its
 root here, the view to the layout, and the logging of its data under the
@@ -140,7 +140,7 @@ def blueprint(sweep: bool | Sequence[str] = False, time_window_s: float | None =
 
 
 def orbits_blueprint(param_key: str, steps: int) -> rrb.Blueprint:
-    """The layout of a continuation (:func:`mcdea_sim.orbits_view.record`):
+    """The layout of a continuation (:func:`mcdea_sim.viz.orbits_view.record`):
     the amplitude of every branch and the largest multiplier against the
     parameter (``steps`` steps of :data:`ORBITS_TIMELINE`), the series open
     on the whole range, and the bifurcations."""

@@ -504,7 +504,7 @@ def log_samples(rec: rr.RecordingStream, data: np.ndarray, **options) -> RunLogg
 
 def sweep_window_s(rate: float) -> float:
     """Envelope window of a sweep at ``rate`` Hz/s, s: half a hertz of drive
-    change, within 0.1..1 s (the default of :func:`mcdea_sim.experiments.sweep`)."""
+    change, within 0.1..1 s (the default of :func:`mcdea_sim.studies.experiments.sweep`)."""
     return min(1.0, max(0.1, 0.5 / rate))
 
 
@@ -655,7 +655,7 @@ def record_run(path: str | Path, scene, samples, events: Iterable = ()) -> None:
 
 
 def log_sweep_direction(rec: rr.RecordingStream, direction: str, result) -> tuple[np.ndarray, np.ndarray]:
-    """The time series of one sweep direction (:class:`mcdea_sim.experiments.SweepResult`)
+    """The time series of one sweep direction (:class:`mcdea_sim.studies.experiments.SweepResult`)
     under ``/<direction>``; returns its frequency response (drive Hz, amplitude
     of d_I in mm: half peak-to-peak per window of :func:`sweep_window_s`)."""
     if direction not in DIRECTION_COLOURS:
@@ -679,7 +679,7 @@ def record_sweep(path: str | Path, scene, results: dict) -> None:
     """Write sweeps of ``scene`` to the .rrd file ``path``.
 
     ``results`` maps ``"forward"``/``"backward"`` to
-    :class:`mcdea_sim.experiments.SweepResult`: the time series of each
+    :class:`mcdea_sim.studies.experiments.SweepResult`: the time series of each
     (under ``/forward``, ``/backward``), the frequency response of all on
     one plot with every peak labelled, and the peak table."""
     rec = open_recording(path, sweep=list(results),

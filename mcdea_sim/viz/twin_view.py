@@ -21,7 +21,7 @@ import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 
-from ..twin import LEVEL_NAMES
+from ..studies.twin import LEVEL_NAMES
 from .layout import TIMELINE
 from .rerun_log import APP_ID, close_recording
 
@@ -40,7 +40,7 @@ SIDE_COLOURS = ((31, 119, 180), (214, 39, 40))
 
 def display(key: str) -> tuple[float, str]:
     """Scale and unit a parameter is shown in (lengths in mm)."""
-    from ..twin import UNITS
+    from ..studies.twin import UNITS
     unit = UNITS.get(key.rsplit(".", 1)[-1], "")
     return (1e3, "mm") if unit == "m" else (1.0, unit)
 
@@ -86,7 +86,7 @@ def _series(rec, path: str, t: np.ndarray, values: np.ndarray, name: str, colour
 
 
 def record(path: str | Path, run) -> None:
-    """Write a :class:`mcdea_sim.twin_offline.TwinRun` to the .rrd file ``path``."""
+    """Write a :class:`mcdea_sim.studies.twin_offline.TwinRun` to the .rrd file ``path``."""
     t = run.t
     span = (float(t[0]) - run.settings.update_period, float(t[-1]))
     rec = rr.RecordingStream(APP_ID, recording_id=f"mcdea-twin-{Path(path).stem}")
@@ -125,7 +125,7 @@ def record(path: str | Path, run) -> None:
 
 
 def notes(run) -> str:
-    from ..twin_offline import format_report
+    from ..studies.twin_offline import format_report
     report = run.as_dict()
     lines = [f"## Twin of {Path(report['recording']).name}", "",
              (f"- scene `{report['scene']}`, {report['source']} recording, {report['members']} "

@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 from std_msgs.msg import Float64
 
-from mcdea_sim import fit
 from mcdea_sim.recording import Recorder, read, record_run
 from mcdea_sim.recording.replay import replay_scene
+from mcdea_sim.studies import fit
 
 from .conftest import FIRST_READING_TIMEOUT
 

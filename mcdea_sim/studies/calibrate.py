@@ -1,7 +1,7 @@
 """Calibration (``mcdea-sim calibrate``, :mod:`mcdea_sim.commands.calibrate`):
 measure a device against published targets, or fit its open parameters to them.
 
-A target file (:mod:`mcdea_sim.targets`; the paper's is ``paper``) lists
+A target file (:mod:`mcdea_sim.studies.targets`; the paper's is ``paper``) lists
 published numbers of several kinds and the parameters a calibration may
 move, with their physical bounds. Without ``--fit`` the command measures
 every target at the scenes' values (``--set`` moves them) and prints each
@@ -12,7 +12,7 @@ residual. With ``--fit`` it fits the parameters:
 2. from the best ``--refine`` of them, scipy's bounded ``least_squares``
    (trust region reflective) in the logarithms of the parameters, on the
    residuals ``(ours - published) / tolerance`` and the existence
-   residuals of :func:`mcdea_sim.targets.residuals`; each evaluation
+   residuals of :func:`mcdea_sim.studies.targets.residuals`; each evaluation
    computes the trial point and one point per parameter moved by
    :data:`LOG_STEP` (the forward-difference Jacobian) as parallel tasks;
 3. at the best optimum: standard errors and correlations from the
@@ -44,8 +44,9 @@ from typing import Any
 
 import numpy as np
 
-from . import scenes, status, targets
-from .params import ConfigError
+from .. import scenes, status
+from ..params import ConfigError
+from . import targets
 
 #: step of the forward-difference Jacobian in the logarithm of a parameter
 #: (1 %): large against the measurements' noise (a sweep peak moves smoothly
@@ -61,8 +62,8 @@ DEFAULT_WORKERS = 2
 AT_BOUND = 1e-3
 #: modules and subpackages no measurement runs (not in the cache's
 #: fingerprint: the residuals and the report are computed afresh)
-UNRELATED_CODE = ("calibrate.py", "cli.py", "commands", "campaign", "fit.py",
-                  "orbits_view.py", "viz", "recording", "pacing.py", "interface.py")
+UNRELATED_CODE = ("studies/calibrate.py", "cli.py", "commands", "studies/campaign",
+                  "studies/fit.py", "viz", "recording", "pacing.py", "interface.py")
 
 
 # ---- one point -------------------------------------------------------------------------
@@ -105,10 +106,10 @@ def fingerprint(tfile: targets.TargetFile) -> str:
     digest.update(",".join(t.name for t in tfile.targets).encode())
     for name in sorted({t.scene for t in tfile.targets}):
         digest.update(scenes.resolve(name).read_bytes())
-    package = Path(__file__).resolve().parent
+    package = Path(__file__).resolve().parents[1]
     for source in sorted(package.rglob("*.py")):
         name = source.relative_to(package).as_posix()
-        if name in UNRELATED_CODE or name.split("/")[0] in UNRELATED_CODE:
+        if name in UNRELATED_CODE or any(name.startswith(part + "/") for part in UNRELATED_CODE):
             continue
         digest.update(name.encode())
         digest.update(source.read_bytes())

@@ -10,10 +10,10 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from .. import codes
-from ..integrators import FixedStep, lanes, stability
-from ..model import Model
-from ..signals import U_SIDE
+from ... import codes
+from ...integrators import FixedStep, lanes, stability
+from ...model import Model
+from ...signals import U_SIDE
 from .space import DrivenModel, OrbitFailure, ParameterSpace
 
 #: largest fixed step of the period map, s: dop853 at 1 ms has 1.5e-11 m

@@ -22,23 +22,23 @@ continued the same way.
 
 The rooms, from the ground up:
 
-:mod:`~mcdea_sim.orbits.space`
+:mod:`~mcdea_sim.studies.orbits.space`
     the scene's parameters by key and the driven model at one point
-:mod:`~mcdea_sim.orbits.period_map`
+:mod:`~mcdea_sim.studies.orbits.period_map`
     :func:`period_map`, the one function that steps the compiled model: the
     monodromy from central differences of its fixed-step map (the ``2 n +
     1`` trajectories as the lanes of one block), shown as accurate as the
     variational equations in ``tests/test_orbits.py``
-:mod:`~mcdea_sim.orbits.shooting`
+:mod:`~mcdea_sim.studies.orbits.shooting`
     the shooting residual, Newton, the pseudo-arclength corrector, the
     start orbit from a brute-force run
-:mod:`~mcdea_sim.orbits.continuation`
+:mod:`~mcdea_sim.studies.orbits.continuation`
     the one predictor-corrector with step control (:func:`follow`)
-:mod:`~mcdea_sim.orbits.bifurcations`
+:mod:`~mcdea_sim.studies.orbits.bifurcations`
     test functions and the location of a bifurcation
-:mod:`~mcdea_sim.orbits.branches`
+:mod:`~mcdea_sim.studies.orbits.branches`
     branches in one parameter, branch switching, :func:`compute`
-:mod:`~mcdea_sim.orbits.curves`
+:mod:`~mcdea_sim.studies.orbits.curves`
     bifurcation curves in two parameters (a :class:`Curve` is a
     :class:`Branch` too)
 """

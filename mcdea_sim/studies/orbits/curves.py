@@ -11,7 +11,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-from ..params import ConfigError
+from ...params import ConfigError
 from .bifurcations import Bifurcation
 from .branches import BifurcationDiagram
 from .continuation import (

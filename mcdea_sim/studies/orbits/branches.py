@@ -13,7 +13,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from ..params import ConfigError
+from ...params import ConfigError
 from . import shooting
 from .bifurcations import Bifurcation, crossed, locate
 from .continuation import (
@@ -230,7 +230,7 @@ class BifurcationDiagram:
     """What :func:`compute` found in the parameter ``key``: the branches,
     the bifurcations located on them, the failures, and the curves of
     bifurcations followed in a second parameter
-    (:func:`~mcdea_sim.orbits.curves.follow_bifurcations`)."""
+    (:func:`~mcdea_sim.studies.orbits.curves.follow_bifurcations`)."""
     key: str
     branches: list[Branch]
     bifurcations: list[Bifurcation]

@@ -16,8 +16,9 @@ from typing import Any
 
 import numpy as np
 
-from .. import analysis, experiments, scenes
-from ..params import ConfigError
+from ... import analysis, scenes
+from ...params import ConfigError
+from .. import experiments
 from .spec import (
     Campaign,
     SteadyOptions,
@@ -88,7 +89,7 @@ def compute_block(payload: Mapping[str, Any], slices: Sequence[tuple[int, int]],
     workers). Returns variable name -> array of the block's shape (plus
     the variable's extra dims).
     """
-    from ..ensemble import Ensemble
+    from ...ensemble import Ensemble
     base = scenes.from_mapping(payload["scene"])
     experiment = payload["experiment"]
     options = experiment_options(experiment, payload["options"])
@@ -251,7 +252,7 @@ def run(campaign: Campaign, out: str | Path, *, scheduler: str | None = None,
             try:
                 create_store(campaign, out)
             except BaseException:     # a store half made (disk full) is no store: not kept
-                from ..outputs import remove
+                from ...outputs import remove
                 remove(Path(out))
                 raise
         store = Store(out)

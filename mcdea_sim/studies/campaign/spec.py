@@ -19,8 +19,9 @@ from typing import Any
 
 import numpy as np
 
-from .. import checks, experiments, scenes
-from ..params import ConfigError, Params, param
+from ... import checks, scenes
+from ...params import ConfigError, Params, param
+from .. import experiments
 
 #: points per block when no chunk size is given (a few seconds of work on
 #: one core for steady points of 2 s; enough lanes for an ensemble call)

@@ -54,13 +54,13 @@ from collections.abc import Mapping, Sequence
 import numpy as np
 import threadpoolctl
 
-from . import codes, scenes
-from .changes import ParameterSlots, check_key, current_value
-from .ensemble import Ensemble
-from .params import ConfigError, Params, param
-from .scenes import Scene
-from .sensor import SIGN
-from .signals import U_ENABLED, U_PARAMETERS, U_SIDE, Constant, Piecewise
+from .. import codes, scenes
+from ..changes import ParameterSlots, check_key, current_value
+from ..ensemble import Ensemble
+from ..params import ConfigError, Params, param
+from ..scenes import Scene
+from ..sensor import SIGN
+from ..signals import U_ENABLED, U_PARAMETERS, U_SIDE, Constant, Piecewise
 
 #: laser noise assumed at least this, m (a noise-free recording would make
 #: the laser covariance singular)

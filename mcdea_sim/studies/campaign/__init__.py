@@ -12,7 +12,7 @@ moves every AC-driven membrane together) and an experiment:
     :func:`mcdea_sim.analysis.classify`) and the period seen in the
     Poincare section (1, 2, ..., 0 for not periodic).
 ``sweep``
-    a chirp per point and its peaks (:func:`mcdea_sim.experiments.sweep`).
+    a chirp per point and its peaks (:func:`mcdea_sim.studies.experiments.sweep`).
 
 The grid is cut into blocks (one zarr chunk each); a block is one
 :class:`~mcdea_sim.ensemble.Ensemble` call (lanes are bit for bit single
@@ -26,9 +26,9 @@ the blocks not yet done. A block whose worker dies is run again by Dask on
 another worker; every start is logged as a Dask event and the extra starts
 are counted in the ``retries`` attribute.
 
-The package: :mod:`~mcdea_sim.campaign.spec` (what a campaign is and its
-checks), :mod:`~mcdea_sim.campaign.store` (the zarr store) and
-:mod:`~mcdea_sim.campaign.runner` (the blocks, here or on Dask); the
+The package: :mod:`~mcdea_sim.studies.campaign.spec` (what a campaign is and its
+checks), :mod:`~mcdea_sim.studies.campaign.store` (the zarr store) and
+:mod:`~mcdea_sim.studies.campaign.runner` (the blocks, here or on Dask); the
 command line is :mod:`mcdea_sim.commands.campaign`.
 """
 

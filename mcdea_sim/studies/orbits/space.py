@@ -8,10 +8,10 @@ import dataclasses
 
 import numpy as np
 
-from .. import keys, scenes
-from ..model import Model
-from ..params import ConfigError
-from ..signals import Signal
+from ... import keys, scenes
+from ...model import Model
+from ...params import ConfigError
+from ...signals import Signal
 
 #: models (parameter values) a ParameterSpace keeps
 MODELS_KEPT = 16

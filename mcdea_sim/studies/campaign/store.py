@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..params import ConfigError
+from ...params import ConfigError
 from .spec import Campaign, extra_sizes, result_variables
 
 #: attribute that marks a store as a campaign's and holds its fingerprint
@@ -42,7 +42,7 @@ def check_output(campaign: Campaign, out: str | Path) -> bool:
     if out.suffix != ".zarr":
         raise ConfigError(f"--out {out}: the result is a zarr store: the name must end in .zarr")
     if not out.exists():
-        from ..outputs import Output
+        from ...outputs import Output
         # a new store: its directory must exist (none is made) and take it
         Output("--out", out, (".zarr",), False,
                campaign.size * STORE_BYTES_PER_POINT + STORE_BYTES_FIXED)

@@ -8,11 +8,11 @@ from collections.abc import Iterator
 
 import numpy as np
 
-from . import analysis
-from .params import ConfigError, check_number
-from .scenes import Scene
-from .signals import Chirp, Cosine, FixedPower, Signal
-from .simulator import Samples, Simulator
+from .. import analysis
+from ..params import ConfigError, check_number
+from ..scenes import Scene
+from ..signals import Chirp, Cosine, FixedPower, Signal
+from ..simulator import Samples, Simulator
 
 #: most samples an experiment holds in memory at once: 7 float64 columns and
 #: a validity flag, 57 B a sample, so about 0.6 GB. A run whose output needs

@@ -12,7 +12,7 @@ import math
 
 import numpy as np
 
-from ..model import Model
+from ...model import Model
 from .continuation import solve
 from .period_map import (
     MIN_STEPS_PER_PERIOD,

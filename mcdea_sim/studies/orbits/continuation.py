@@ -65,7 +65,7 @@ class StepControl:
 @dataclasses.dataclass
 class Branch:
     """Points followed by one continuation and why it stopped: a branch of
-    periodic orbits in one parameter, or (:class:`~mcdea_sim.orbits.curves.Curve`)
+    periodic orbits in one parameter, or (:class:`~mcdea_sim.studies.orbits.curves.Curve`)
     a bifurcation curve in two."""
     id: int
     period_multiple: int

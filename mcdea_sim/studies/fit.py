@@ -48,22 +48,23 @@ from typing import Any
 
 import numpy as np
 
-from . import experiments, keys, scenes
-from .checks import range_text
-from .ensemble import Ensemble
-from .interface import (
+from .. import keys, scenes
+from ..checks import range_text
+from ..ensemble import Ensemble
+from ..interface import (
     APPLIED_FIELDS,
     APPLIED_TOPIC,
     COMMAND_TOPICS,
     READING_TOPICS,
     AppliedField,
 )
-from .params import ConfigError
-from .recording import bag
-from .recording.recorder import METADATA_NAME
-from .scenes import Scene
-from .sensor import SIGN, LaserParams
-from .simulator import Samples
+from ..params import ConfigError
+from ..recording import bag
+from ..recording.recorder import METADATA_NAME
+from ..scenes import Scene
+from ..sensor import SIGN, LaserParams
+from ..simulator import Samples
+from . import experiments
 
 #: relative parameter step of the forward-difference Jacobian (time series):
 #: large against the integrator's error (rtol 1e-9), small against the phase
@@ -189,8 +190,8 @@ def _intact_metadata(mcap_path: Path) -> dict[str, dict[str, str]]:
     record checked). A damaged or cut file is refused here: the mcap
     library's seeking reader trusts the lengths in the file, and one flipped
     byte made it allocate 1.7 GB (tests/test_recording_damage.py's fuzz test)."""
-    from .recording.bag import RecordingError
-    from .recording.contents import contents
+    from ..recording.bag import RecordingError
+    from ..recording.contents import contents
     try:
         found = contents(mcap_path)
     except RecordingError as exc:
@@ -287,7 +288,7 @@ def _own_read(path: str | Path):
     readings at their log time, which is sim time; our scanner decodes the
     fixed-size Range messages in bulk, 17x faster than decoding each one
     with mcap_ros2, README)."""
-    from .recording import read
+    from ..recording import read
     recording = read(path)
     offset = recording.log_offset_ns    # read() gives sim time: back to log times, as the library
     readings = [(ns + offset, ns + offset, value.astype(float)) for ns, value in recording.readings]
@@ -324,8 +325,8 @@ def read_measurements(path: str | Path, scene: str | Path | None = None,
         Read a recording of ours with the mcap library too (otherwise with
         :func:`mcdea_sim.recording.read`, faster; the same values, tested).
     """
-    from .recording import replay
-    from .recording.reader import Recording
+    from ..recording import replay
+    from ..recording.reader import Recording
     mcap_path, _ = bag.find_mcap(path)
     info = _intact_metadata(mcap_path).get(METADATA_NAME)
     ours = info is not None and "scene_yaml" in info

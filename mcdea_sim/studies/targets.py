@@ -17,7 +17,7 @@ A target file (YAML; the paper's is ``targets/paper.yaml``) lists
     the kind's ``measure`` options.
 
 Every measurement runs through the public functions of
-:mod:`mcdea_sim.experiments` (sweeps), :mod:`mcdea_sim.orbits`
+:mod:`mcdea_sim.studies.experiments` (sweeps), :mod:`mcdea_sim.studies.orbits`
 (continuation, bifurcations, two-parameter curves) and the scene's own
 simulator (brute-force runs). One :class:`Evaluation` holds what was
 computed at one parameter point, so targets measured from the same
@@ -50,8 +50,8 @@ from typing import Any
 
 import numpy as np
 
-from . import experiments, orbits, scenes
-from .params import (
+from .. import scenes
+from ..params import (
     ConfigError,
     Params,
     check_field,
@@ -60,6 +60,7 @@ from .params import (
     param,
     quote,
 )
+from . import experiments, orbits
 
 #: residual of a target whose measurement found nothing to measure (no
 #: peak of that kind, no fold) or failed, in tolerances

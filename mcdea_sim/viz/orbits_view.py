@@ -16,8 +16,8 @@ from pathlib import Path
 import numpy as np
 from matplotlib.figure import Figure
 
-from .orbits import BifurcationDiagram
-from .params import ConfigError
+from ..params import ConfigError
+from ..studies.orbits import BifurcationDiagram
 
 MM = 1e3
 BRANCH_COLOURS = {1: "#1f77b4", 2: "#d62728", 4: "#9467bd"}
@@ -102,7 +102,7 @@ def record(path: str | Path, result: BifurcationDiagram, title: str,
 
     import rerun as rr
 
-    from .viz import layout, rerun_log
+    from . import layout, rerun_log
 
     if Path(path).suffix != ".rrd":
         raise ConfigError(f"--rerun {path}: the file must end in .rrd")

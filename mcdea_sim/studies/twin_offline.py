@@ -1,10 +1,10 @@
 """The digital twin over a recording, faster than real time (``mcdea-sim twin``).
 
 The recording is read as ``mcdea-sim fit`` reads it
-(:func:`mcdea_sim.fit.read_measurements`: any rosbag2 MCAP; ours is
+(:func:`mcdea_sim.studies.fit.read_measurements`: any rosbag2 MCAP; ours is
 re-driven with its scene and the float64 times of its applied commands, a
 foreign one needs ``--scene`` and starts at rest at 0 V). The twin
-(:class:`mcdea_sim.twin.Twin`) then goes through it window by window, as
+(:class:`mcdea_sim.studies.twin.Twin`) then goes through it window by window, as
 the node does live: the commands of each window, then its readings.
 
 Readings of our recordings are noise-free (the recorder writes what the
@@ -26,8 +26,8 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from .changes import ParameterChange, Schedule, current_value
-from .params import ConfigError
+from ..changes import ParameterChange, Schedule, current_value
+from ..params import ConfigError
 from .twin import LEVEL_NAMES, OK, Twin, TwinSettings, parse_keys
 
 #: readings are taken at most at this rate by default, Hz (a 40 kHz recording
@@ -96,8 +96,8 @@ def true_parameters(path, keys: Sequence[str]) -> tuple[list[float], list[Parame
     """The true start values of ``keys`` and the changes a recording of ours
     says it applied (``/mcdea/parameter_change``; for a recording without
     that channel, the recorded scene's schedule), or None (a foreign one)."""
-    from .recording import read
-    from .recording.replay import replay_scene
+    from ..recording import read
+    from ..recording.replay import replay_scene
     recording = read(path)
     if recording.info is None or "scene_yaml" not in recording.info:
         return None
@@ -143,7 +143,7 @@ def run(path, keys: Sequence[str], settings: TwinSettings | None = None, *,
         raise ConfigError(str(exc)) from None
     model_scene = data.scene
     for key in keys:   # one line naming the key before anything runs
-        from .changes import check_key
+        from ..changes import check_key
         check_key(key, model_scene.device, model_scene.effects, "--params")
     start = {k: current_value(k, model_scene.device, model_scene.effects) for k in keys}
     ours = data.source == "mcdea_sim"
