@@ -62,3 +62,4 @@ nav:
       - Command line: reference/cli.md
       - Scene files: reference/scene-fields.md
       - ROS interface: reference/ros-interface.md
+      - Node parameters: reference/node-parameters.md

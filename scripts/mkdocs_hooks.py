@@ -7,7 +7,9 @@ its unit, default, allowed range and meaning, from the parameter
 dataclasses the scene reader checks against. ``reference/ros-interface.md``:
 every topic, service and recorded channel of the package, from the one
 table the nodes create them from (``mcdea_sim/interface.py``), each
-described by the ``#:`` comment above its entry.
+described by the ``#:`` comment above its entry. ``reference/node-parameters.md``:
+every parameter of the device, drive and controller nodes, read from the
+nodes themselves (created, not configured: nothing compiles).
 """
 
 from __future__ import annotations
@@ -156,7 +158,79 @@ def ros_interface() -> str:
     return "\n".join(out)
 
 
+#: the nodes whose parameters the reference lists: built without compiling
+#: anything (the managed device node declares its parameters unconfigured)
+PARAMETER_NODES = (
+    ("mcdea_sim_node", "mcdea_ros.lifecycle_node", "ManagedSimNode", "mcdea_sim_node.yaml"),
+    ("mcdea_drive_node", "mcdea_ros.drive_node", "DriveNode", "mcdea_drive_node.yaml"),
+    ("mcdea_amplitude_controller", "mcdea_ros.amplitude_controller", "AmplitudeController",
+     "mcdea_amplitude_controller.yaml"),
+)
+
+
+def _declared_parameters(module: str, cls: str, ctx) -> list[dict]:
+    import importlib
+
+    node = getattr(importlib.import_module(module), cls)(context=ctx)
+    try:
+        rows = []
+        for name in node._parameters:
+            if name in ("use_sim_time", "start_type_description_service"):
+                continue
+            d = node.describe_parameter(name)
+            allowed = ""
+            if d.floating_point_range:
+                r = d.floating_point_range[0]
+                allowed = f"{r.from_value:g} .. {r.to_value:g}"
+            elif d.integer_range:
+                r = d.integer_range[0]
+                allowed = f"{r.from_value} .. {r.to_value}"
+            if d.additional_constraints:
+                allowed = d.additional_constraints
+            rows.append({"name": name, "default": node.get_parameter(name).value,
+                         "allowed": allowed, "live": not d.read_only,
+                         "description": d.description.replace(" (set at start-up)", "")})
+        return rows
+    finally:
+        node.destroy_node()
+
+
+def node_parameters() -> str:
+    """Every parameter each node declares, read from the nodes themselves."""
+    import os
+    import random
+
+    out = ["# Node parameters reference", "",
+           ("Generated from the nodes themselves when the site is built: each node is created "
+            "(without compiling anything) and every parameter it declares is listed with its "
+            "default, allowed values, whether it changes while the node runs (`ros2 param set`), "
+            "and its description. The files in `config/` list the same parameters with the same "
+            "defaults (`--ros-args --params-file config/NAME.yaml`). How to use them: "
+            "[the device on ROS 2](../ros.md)."), ""]
+    try:
+        import rclpy
+    except ImportError as exc:   # a docs build outside the ROS environment
+        return "\n".join(out + [f"Not generated here: rclpy cannot be imported ({exc}); build "
+                                "the site after `source scripts/env.sh`.", ""])
+    ctx = rclpy.Context()
+    os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    rclpy.init(args=[], context=ctx, domain_id=random.randint(101, 200))
+    try:
+        for executable, module, cls, yaml_name in PARAMETER_NODES:
+            out += [f"## `{executable}`", "", f"Parameter file: `config/{yaml_name}`.", "",
+                    "| parameter | default | allowed | live | description |",
+                    "|---|---|---|---|---|"]
+            for row in _declared_parameters(module, cls, ctx):
+                out.append(f"| `{row['name']}` | `{row['default']!r}` | {_cell(row['allowed'])} | "
+                           f"{'yes' if row['live'] else ''} | {_cell(row['description'])} |")
+            out.append("")
+    finally:
+        rclpy.try_shutdown(context=ctx)
+    return "\n".join(out)
+
+
 def on_files(files: Files, config) -> Files:
+    files.append(File.generated(config, "reference/node-parameters.md", content=node_parameters()))
     files.append(File.generated(config, "reference/ros-interface.md", content=ros_interface()))
     files.append(File.generated(config, "reference/cli.md", content=cli_reference()))
     files.append(File.generated(config, "reference/scene-fields.md", content=scene_fields()))

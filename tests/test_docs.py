@@ -51,6 +51,11 @@ def test_the_site_builds_strictly(tmp_path):
     page = (tmp_path / "site" / "reference" / "ros-interface" / "index.html").read_text()
     for name in [t.name for t in interface.TOPICS] + [s.name for s in interface.SERVICES]:
         assert f"<code>{name}</code>" in page, f"{name} missing from the ROS interface reference"
+    import yaml
+    page = (tmp_path / "site" / "reference" / "node-parameters" / "index.html").read_text()
+    for config in sorted((ROOT / "config").glob("*.yaml")):
+        for name in yaml.safe_load(config.read_text())["/**"]["ros__parameters"]:
+            assert f"<code>{name}</code>" in page, f"{config.name}: {name} missing from the node parameters"
 
 
 def test_every_marker_is_followed_by_a_block():
