@@ -24,7 +24,7 @@ PACKAGES = ("mcdea_sim", "mcdea_ros")
 #: is on the floor of its longest prefix; ``a`` covers ``a`` and ``a.*``). A
 #: module may import from its own floor and the floors below it.
 LAYERS: tuple[tuple[str, tuple[str, ...]], ...] = (
-    ("ground", ("mcdea_sim.codes", "mcdea_sim.params", "mcdea_sim.device",
+    ("ground", ("mcdea_sim.codes", "mcdea_sim.registry", "mcdea_sim.params", "mcdea_sim.device",
                 "mcdea_sim.signals", "mcdea_sim.kernel_cache", "mcdea_sim.interface",
                 "mcdea_sim.sensor", "mcdea_sim.pacing", "mcdea_sim.status",
                 "mcdea_sim.checks")),

@@ -10,28 +10,12 @@ and runs.
 
 from __future__ import annotations
 
-import importlib
-import pkgutil
-
 from .. import checks
+from ..registry import subclasses
 from .base import Command
 
-
-def _discover() -> dict[str, type[Command]]:
-    found: dict[str, type[Command]] = {}
-    for info in pkgutil.iter_modules(__path__):
-        module = importlib.import_module(f"{__name__}.{info.name}")
-        for value in vars(module).values():
-            if (isinstance(value, type) and issubclass(value, Command) and value.name
-                    and value.__module__ == module.__name__):
-                if value.name in found:
-                    raise ImportError(f"commands {found[value.name].__module__} and "
-                                      f"{module.__name__} both are named {value.name!r}")
-                found[value.name] = value
-    return {cls.name: cls for cls in sorted(found.values(), key=lambda c: (c.position, c.name))}
-
-
-REGISTRY: dict[str, type[Command]] = _discover()
+REGISTRY: dict[str, type[Command]] = subclasses(__name__, __path__, Command, "commands",
+                                                 lambda c: (c.position, c.name))
 
 
 def build_parser() -> checks.OneLineParser:

@@ -9,28 +9,12 @@ registry lists them in the order the model composes them (priority, name).
 
 from __future__ import annotations
 
-import importlib
-import pkgutil
-
 from ..params import ConfigError
+from ..registry import subclasses
 from .base import Effect
 
-
-def _discover() -> dict[str, type[Effect]]:
-    found: dict[str, type[Effect]] = {}
-    for info in pkgutil.iter_modules(__path__):
-        module = importlib.import_module(f"{__name__}.{info.name}")
-        for value in vars(module).values():
-            if (isinstance(value, type) and issubclass(value, Effect) and value.name
-                    and value.__module__ == module.__name__):
-                if value.name in found:
-                    raise ImportError(f"effects {found[value.name].__module__} and "
-                                      f"{module.__name__} both are named {value.name!r}")
-                found[value.name] = value
-    return {cls.name: cls for cls in sorted(found.values(), key=lambda c: (c.priority, c.name))}
-
-
-REGISTRY: dict[str, type[Effect]] = _discover()
+REGISTRY: dict[str, type[Effect]] = subclasses(__name__, __path__, Effect, "effects",
+                                                 lambda c: (c.priority, c.name))
 
 
 def create(name: str, params_mapping) -> Effect:
