@@ -210,8 +210,8 @@ def node_parameters() -> str:
     try:
         import rclpy
     except ImportError as exc:   # a docs build outside the ROS environment
-        return "\n".join(out + [f"Not generated here: rclpy cannot be imported ({exc}); build "
-                                "the site after `source scripts/env.sh`.", ""])
+        return "\n".join(out + [(f"Not generated here: rclpy cannot be imported ({exc}); build "
+                                 "the site after `source scripts/env.sh`."), ""])
     ctx = rclpy.Context()
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     rclpy.init(args=[], context=ctx, domain_id=random.randint(101, 200))
