@@ -64,7 +64,7 @@ class FitCommand(Command):
             if data.note:
                 print(f"mcdea-sim fit: {data.note}", file=sys.stderr)
             # the lanes of one evaluation hold the whole simulated record each
-            lanes = len(fit._unique(keys)) + 1
+            lanes = len(fit.unique_keys(keys)) + 1
             samples = (data.t_end - data.t0) / data.sample_period + 1
             checks.check_memory("--params/--window", f"a fit of {lanes - 1} parameters "
                                 f"({lanes} lanes of {samples:.3g} samples)",

@@ -63,7 +63,7 @@ AT_BOUND = 1e-3
 #: modules and subpackages no measurement runs (not in the cache's
 #: fingerprint: the residuals and the report are computed afresh)
 UNRELATED_CODE = ("studies/calibrate.py", "cli.py", "commands", "studies/campaign",
-                  "studies/fit.py", "viz", "recording", "pacing.py", "interface.py")
+                  "studies/fit", "viz", "recording", "pacing.py", "interface.py")
 
 
 # ---- one point -------------------------------------------------------------------------
