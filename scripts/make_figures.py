@@ -34,7 +34,7 @@ import numpy as np
 
 from mcdea_sim import scenes
 from mcdea_sim.studies import campaign, experiments
-from mcdea_sim.viz import derived, figures, rerun_log
+from mcdea_sim.viz import derived, figures, sweep_log
 
 #: the resonances of the paper's model for case (a) (Cao et al. 2019, MODEL.md), Hz
 PAPER_MODEL_PEAKS_HZ = (31.0, 41.8, 62.3, 87.0)
@@ -45,7 +45,7 @@ THETAS = (0.0, math.pi / 4, math.pi / 2, 3 * math.pi / 4, math.pi)
 def case_a(out: Path) -> None:
     scene = scenes.load("paper_case_a")
     f0, f1, rate = SWEEP
-    window = rerun_log.sweep_window_s(rate)
+    window = sweep_log.sweep_window_s(rate)
     runs = {"forward": experiments.sweep(scene, f0, f1, rate),
             "backward": experiments.sweep(scene, f1, f0, rate)}
     curves = {d: figures.sweep_curve(r.samples.t, r.samples.column("d_I"), r.drive_hz, window)
@@ -72,7 +72,7 @@ def case_d(out: Path) -> None:
 
 def case_c(out: Path) -> None:
     f0, f1, rate = SWEEP
-    window = rerun_log.sweep_window_s(rate)
+    window = sweep_log.sweep_window_s(rate)
     curves, peaks = [], []
     for theta in THETAS:
         scene = scenes.load("paper_case_c", {"drive.II.phase": theta})

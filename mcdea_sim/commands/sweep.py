@@ -69,9 +69,9 @@ class SweepCommand(Command):
             with out.writing() as tmp:
                 write_samples(tmp, result.samples)
         if rrd is not None:
-            from ..viz import rerun_log
+            from ..viz import sweep_log
             with rrd.writing(RRD_FAILURES) as tmp:
-                rerun_log.record_sweep(tmp, scene, sweeps)
+                sweep_log.record_sweep(tmp, scene, sweeps)
         result_status = status.Status("sweep")
         for label, swept in sweeps.items():
             sim = swept.simulator

@@ -2,10 +2,9 @@
 sweep, a continuation or a campaign opens with, where they look (the entity roots
 below, which the loggers write to) and how they share the window.
 
-The logging is in :mod:`.rerun_log` (runs, sweeps, converted recordings)
-:mod:`mcdea_sim.viz.orbits_view` (continuations) and :mod:`.campaign_view`
-(campaign maps); each opens its stream
-with the layout from here as the default blueprint. To add a view: add its
+The logging is in :mod:`.rerun_log` (runs, converted recordings),
+:mod:`.sweep_log` (sweeps), :mod:`mcdea_sim.viz.orbits_view` (continuations)
+and :mod:`.campaign_view` (campaign maps); each opens its stream with the layout from here as the default blueprint. To add a view: add its
 root here, the view to the layout, and the logging of its data under the
 root.
 """
