@@ -21,14 +21,17 @@ is; :func:`set_in` writes a key into a scene mapping (what ``--set``,
 ``--each``, campaigns, fits and the node's ``set`` parameter change, through
 :func:`mcdea_sim.scenes.apply_override`). :func:`parameter_keys` lists every
 key of a scene. Errors carry no option name: the caller puts its own
-(``--set KEY: ...``, ``--param KEY: ...``) in front.
+(``--set KEY: ...``, ``--param KEY: ...``) in front. :func:`keyed_items`
+and :func:`span_of` read the per-parameter options (``--walk KEY=V``,
+``--start KEY=V,KEY=V``, ``--bounds KEY=LO:HI``) of the studies that
+estimate parameters.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import math
-from collections.abc import Sequence
+from collections.abc import Iterable, Iterator, Sequence
 from typing import TYPE_CHECKING, Any
 
 from .params import ConfigError
@@ -44,6 +47,32 @@ DRIVE_FREQ = "drive.freq"
 #: the forms of a parameter key, for errors
 FORMS = ("drive.freq", "drive.I.FIELD", "drive.II.FIELD", "device.FIELD",
          "effects.EFFECT.FIELD", "sensor.FIELD")
+
+
+def keyed_items(items: Iterable[str] | None, keys: Sequence[str], option: str, form: str,
+                among: str = "--params", error: type[ConfigError] = ConfigError
+                ) -> Iterator[tuple[str, str, str]]:
+    """Each ``KEY=TEXT`` of ``items`` (an item may hold several, separated by
+    commas) with KEY one of ``keys`` -> ``(part, KEY, TEXT)``; anything else
+    is one line of ``error`` naming the option, the ``form`` and the keys."""
+    for item in items or []:
+        for part in item.split(","):
+            key, sep, text = part.partition("=")
+            key = key.strip()
+            if not sep or key not in keys:
+                raise error(f"{option} {part!r}: expected {form} with KEY one of {among} "
+                            f"({', '.join(keys)})")
+            yield part, key, text
+
+
+def span_of(text: str, option: str, part: str, error: type[ConfigError] = ConfigError
+         ) -> tuple[float, float]:
+    """``LO:HI`` -> the two numbers (one line of ``error`` otherwise)."""
+    try:
+        low, high = (float(x) for x in text.split(":"))
+    except ValueError:
+        raise error(f"{option} {part!r}: expected KEY=LO:HI (two numbers)") from None
+    return low, high
 
 
 def driven_sides(drive: Sequence[Signal]) -> list[int]:

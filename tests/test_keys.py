@@ -106,3 +106,37 @@ def test_drive_freq_moves_the_same_membranes_everywhere():
                  lambda: orbits.ParameterSpace("free_oscillation")):
         with pytest.raises(ConfigError):
             call()
+
+
+# ---- per-parameter options: --walk/--spread (twin), --bounds (fit, calibrate), --start
+
+def _parsers():
+    from mcdea_sim.commands import calibrate as calibrate_command
+    from mcdea_sim.studies.twin.settings import parse_per_key
+    known = ["device.gap", "effects.viscosity.eta"]
+    return {
+        "twin --walk": lambda text: parse_per_key([text], known, "--walk"),
+        "fit --bounds": lambda text: fit.parse_bounds([text], known, [1.35e-3, 420.0]),
+        "calibrate --start": lambda text: calibrate_command._start(text, known),
+    }
+
+
+@pytest.mark.parametrize("option", ["twin --walk", "fit --bounds", "calibrate --start"])
+@pytest.mark.parametrize("text", ["device.colour=1", "=1", "device.gap", "bogus=2,device.gap=1"])
+def test_a_per_parameter_option_refuses_a_key_it_does_not_estimate(option, text):
+    with pytest.raises(ConfigError, match="with KEY one of .*device.gap, effects.viscosity.eta"):
+        _parsers()[option](text)
+
+
+def test_per_parameter_options_read_every_key_they_are_given():
+    parse = _parsers()
+    assert parse["twin --walk"]("device.gap=0.1, effects.viscosity.eta=0.2") == \
+        {"device.gap": 0.1, "effects.viscosity.eta": 0.2}
+    assert parse["calibrate --start"]("device.gap=1.2e-3,effects.viscosity.eta=400") == \
+        {"device.gap": 1.2e-3, "effects.viscosity.eta": 400.0}
+    low, high = parse["fit --bounds"]("device.gap=1e-3:2e-3,effects.viscosity.eta=100:900")
+    assert list(low) == [1e-3, 100.0] and list(high) == [2e-3, 900.0]
+    with pytest.raises(ConfigError, match="two numbers"):
+        parse["fit --bounds"]("device.gap=1e-3")
+    with pytest.raises(ConfigError, match="not a number"):
+        parse["calibrate --start"]("device.gap=wide")

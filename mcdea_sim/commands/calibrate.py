@@ -14,6 +14,7 @@ import sys
 from collections.abc import Sequence
 
 from .. import checks, scenes, status
+from ..keys import keyed_items, span_of
 from ..outputs import Output
 from ..params import ConfigError
 from ..studies import calibrate, targets
@@ -168,16 +169,9 @@ def _with_bounds(tfile: targets.TargetFile, items: Sequence[str], keys: Sequence
                  ) -> targets.TargetFile:
     """The file with ``KEY=LO:HI`` bounds replacing its own (KEY fitted)."""
     params = {p.key: p for p in tfile.parameters}
-    for item in items:
-        key, sep, span = item.partition("=")
-        key = key.strip()
-        if not sep or key not in keys:
-            raise ConfigError(f"--bounds {item!r}: expected KEY=LO:HI with KEY one of the fitted "
-                              f"parameters ({', '.join(keys)})")
-        try:
-            low, high = (float(x) for x in span.split(":"))
-        except ValueError:
-            raise ConfigError(f"--bounds {item!r}: expected KEY=LO:HI (two numbers)") from None
+    for item, key, text in keyed_items(items, keys, "--bounds", "KEY=LO:HI",
+                                              among="the fitted parameters"):
+        low, high = span_of(text, "--bounds", item)
         if not 0.0 < low < high or not math.isfinite(high):
             raise ConfigError(f"--bounds {item!r}: need 0 < LO < HI (the fit works in the "
                               "logarithm of the parameter)")
@@ -190,16 +184,12 @@ def _with_bounds(tfile: targets.TargetFile, items: Sequence[str], keys: Sequence
 def _start(text: str, keys: Sequence[str]) -> dict[str, float]:
     """``KEY=V,KEY=V`` -> a starting point (keys among the fitted ones)."""
     point = {}
-    for item in text.split(","):
-        key, sep, raw = item.partition("=")
-        key = key.strip()
-        if not sep or key not in keys:
-            raise ConfigError(f"--start {text!r}: expected KEY=V[,KEY=V...] with KEY one of the "
-                              f"fitted parameters ({', '.join(keys)})")
+    for item, key, raw in keyed_items([text], keys, "--start", "KEY=V[,KEY=V...]",
+                                             among="the fitted parameters"):
         try:
             point[key] = float(raw)
         except ValueError:
-            raise ConfigError(f"--start {text!r}: {key} = {raw!r} is not a number") from None
+            raise ConfigError(f"--start {item!r}: {raw!r} is not a number") from None
     return point
 
 

@@ -11,6 +11,7 @@ import numpy as np
 
 from ... import keys, scenes
 from ...checks import range_text
+from ...keys import keyed_items, span_of
 from ...params import ConfigError
 from ...scenes import Scene
 from .result import FitError
@@ -51,15 +52,9 @@ def parse_bounds(items: Sequence[str] | None, keys: Sequence[str], start: Sequen
                    for s, a in zip(start, allowed)])
     hi = np.array([min(max(s / DEFAULT_BOUND_FACTOR, s * DEFAULT_BOUND_FACTOR), a[1])
                    for s, a in zip(start, allowed)])
-    for item in items or []:
-        key, sep, span = item.partition("=")
-        if not sep or key not in keys:
-            raise FitError(f"--bounds {item!r}: expected KEY=LO:HI with KEY one of "
-                           f"--params ({', '.join(keys)})")
-        try:
-            low, high = (float(x) for x in span.split(":"))
-        except ValueError:
-            raise FitError(f"--bounds {item!r}: expected KEY=LO:HI (two numbers)") from None
+    for item, key, text in keyed_items(items, keys, "--bounds", "KEY=LO:HI",
+                                              error=FitError):
+        low, high = span_of(text, "--bounds", item, error=FitError)
         if not (math.isfinite(low) and math.isfinite(high)):
             raise FitError(f"--bounds {item!r}: LO and HI must be finite numbers")
         if not low < high:

@@ -7,6 +7,7 @@ import dataclasses
 import math
 from collections.abc import Sequence
 
+from ...keys import keyed_items
 from ...params import ConfigError, Params, param
 
 #: the members' integration methods a twin may choose (``TwinSettings.method``)
@@ -90,18 +91,12 @@ def parse_keys(text: str | Sequence[str]) -> list[str]:
 def parse_per_key(items: Sequence[str] | None, keys: Sequence[str], what: str) -> dict[str, float]:
     """``KEY=VALUE`` items (``--walk``, ``--spread``) -> mapping, keys among ``keys``."""
     out = {}
-    for item in items or []:
-        for part in item.split(","):
-            key, sep, raw = part.partition("=")
-            key = key.strip()
-            if not sep or key not in keys:
-                raise ConfigError(f"{what} {part!r}: expected KEY=VALUE with KEY one of --params "
-                                  f"({', '.join(keys)})")
-            try:
-                value = float(raw)
-            except ValueError:
-                raise ConfigError(f"{what} {part!r}: {raw!r} is not a number") from None
-            if not (math.isfinite(value) and value >= 0):
-                raise ConfigError(f"{what} {part!r}: expected a number >= 0")
-            out[key] = value
+    for part, key, raw in keyed_items(items, keys, what, "KEY=VALUE"):
+        try:
+            value = float(raw)
+        except ValueError:
+            raise ConfigError(f"{what} {part!r}: {raw!r} is not a number") from None
+        if not (math.isfinite(value) and value >= 0):
+            raise ConfigError(f"{what} {part!r}: expected a number >= 0")
+        out[key] = value
     return out
