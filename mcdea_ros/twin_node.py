@@ -117,6 +117,7 @@ class TwinNode(Node):
         super().__init__("mcdea_twin_node", **kwargs)
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
+        self.tap: Node | None = None
         try:
             self._setup()
         except BaseException:
@@ -209,15 +210,22 @@ class TwinNode(Node):
         self.update_times: list[float] = []
         self.reading_topics = [_device_topic(self.device_namespace, t.name) for t in interface.READINGS]
         self.command_topics = [_device_topic(self.device_namespace, t.name) for t in interface.COMMANDS]
-        # serialized messages, decoded here: a fraction of what rclpy's
-        # deserialisation costs per message, at 4000 messages per second
-        # a deep queue: while the filter thread holds the interpreter the
-        # readings wait in DDS instead of being dropped (best effort)
+        # The readings and the device's applied commands are taken only by the
+        # filter thread, in bulk, from subscriptions of a second node that no
+        # executor spins (the tap): an executor that also took them delivered
+        # some after the filter had drained newer ones and updated past them
+        # (at a 1 kHz command stream: 266 of 35 150 applied commands late, 99
+        # readings out of order). Serialized messages, decoded here: a
+        # fraction of what rclpy's deserialisation costs per message, at 4000
+        # messages per second; a deep queue: while the filter thread holds the
+        # interpreter the readings wait in DDS instead of being dropped.
+        self.tap = Node(f"{self.get_name()}_tap", namespace=self.get_namespace(),
+                        context=self.context, use_global_arguments=False,
+                        start_parameter_services=False, enable_rosout=False)
         reading_qos = dataclasses.replace(interface.READING_SUBSCRIPTION_QOS, depth=READING_DEPTH)
         self.reading_subs = [
-            self.create_subscription(Range, self.reading_topics[side],
-                                     lambda data, side=side: self._on_reading(side, data),
-                                     ri.qos_profile(reading_qos), raw=True)
+            self.tap.create_subscription(Range, self.reading_topics[side], _taken_by_the_filter,
+                                         ri.qos_profile(reading_qos), raw=True)
             for side in range(2)]
         self.command_subs = [
             self.create_subscription(ri.message_class(topic.msgtype), self.command_topics[side],
@@ -226,12 +234,12 @@ class TwinNode(Node):
             for side, topic in enumerate(interface.COMMANDS)]
         # the device's own record of what it applied and when (our device node
         # publishes it to a subscriber): exact times and clamped values; when
-        # it comes, the command topics are only counted. Taken in bulk by the
-        # filter thread, as the readings.
+        # it comes, the command topics are only counted. Taken by the filter
+        # thread from the tap, as the readings.
         applied_qos = dataclasses.replace(interface.DEVICE_APPLIED.qos, depth=READING_DEPTH)
-        self.applied_sub = self.create_subscription(
+        self.applied_sub = self.tap.create_subscription(
             Float64MultiArray, _device_topic(self.device_namespace, interface.DEVICE_APPLIED.name),
-            self._on_applied, ri.qos_profile(applied_qos), raw=True)
+            _taken_by_the_filter, ri.qos_profile(applied_qos), raw=True)
         self.applied_mode = False
         #: commands are timed by their publisher's send time (the DDS source
         #: timestamp, system clock), not by when this node's executor got to
@@ -263,21 +271,8 @@ class TwinNode(Node):
         self._thread.start()
         self.get_logger().info(f"ready: listening on {', '.join(self.reading_topics)}")
 
-    # ---- callbacks (executor thread) ----------------------------------------------
-    def _on_reading(self, side: int, data: bytes) -> None:
-        try:
-            stamp, _, value = cdr.unpack_range(data)
-        except (struct.error, ValueError, UnicodeDecodeError):
-            self.counts["undecodable_messages"] += 1
-            return
-        with self.lock:
-            self.pending_readings[side].append((stamp, value))
-            self.received[side] += 1
-            self.last_arrival = time.monotonic()
-
-    def _on_applied(self, data: bytes) -> None:
-        self._take_applied([data])
-
+    # ---- what comes in (the applied commands from the filter thread, the ----------
+    # ---- command topics' callbacks from the executor) ---------------------------------
     def _take_applied(self, messages: list[bytes]) -> None:
         rows = []
         for data in messages:
@@ -327,10 +322,10 @@ class TwinNode(Node):
         return (ns - self.origin_ns) * 1e-9
 
     def _drain_readings(self) -> None:
-        """Take every reading waiting in the laser subscriptions at once (the
+        """Take every reading waiting in the laser subscriptions at once (an
         executor takes one message per wake-up, with a coroutine each: at
         2000 readings a second that alone fell seconds behind on a shared
-        core); what the executor takes meanwhile comes through the callback."""
+        core); nothing else takes them (the tap is not spun)."""
         for side, sub in enumerate(self.reading_subs):
             rows = []
             try:
@@ -524,7 +519,14 @@ class TwinNode(Node):
         self._stop.set()
         if self._thread is not None:
             self._thread.join(timeout=5.0)
+        if self.tap is not None:
+            self.tap.destroy_node()
         super().destroy_node()
+
+
+def _taken_by_the_filter(data) -> None:
+    """The tap's subscriptions' callback, never called: no executor spins the
+    tap; the filter thread takes their messages (rclpy needs a callback)."""
 
 
 def warm_up(twin: Twin, period: float) -> None:
