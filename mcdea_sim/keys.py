@@ -32,13 +32,21 @@ from __future__ import annotations
 import dataclasses
 import math
 from collections.abc import Iterable, Iterator, Sequence
-from typing import TYPE_CHECKING, Any
+from typing import Any, Protocol
 
 from .params import ConfigError
 from .signals import Signal, signal_from_mapping
 
-if TYPE_CHECKING:
-    from .scenes import Scene
+
+class SceneParts(Protocol):
+    """What a key reads of a scene: a :class:`mcdea_sim.scenes.Scene` (the
+    scenes module builds on this one, so it is named by its parts here)."""
+    name: str
+    drive: Sequence[Signal]
+    device: Any
+    sensor: Any
+    effects: Sequence[Any]
+
 
 #: the membranes, in the order of a scene's ``drive``
 SIDES = ("I", "II")
@@ -117,7 +125,7 @@ class Parameter:
         return low, high
 
 
-def _holder(scene: Scene, key: str) -> tuple[Any, str, tuple[int, ...]]:
+def _holder(scene: SceneParts, key: str) -> tuple[Any, str, tuple[int, ...]]:
     """The parameter block ``key`` points into, what to call it, and the drive sides."""
     parts = key.split(".")
     if key == DRIVE_FREQ:
@@ -143,7 +151,7 @@ def _holder(scene: Scene, key: str) -> tuple[Any, str, tuple[int, ...]]:
     raise ConfigError(f"not a parameter; allowed are {', '.join(FORMS)}")
 
 
-def lookup(scene: Scene, key: str) -> Parameter:
+def lookup(scene: SceneParts, key: str) -> Parameter:
     """The number ``key`` names in ``scene``; a :class:`ConfigError` (one
     line, no option name) when it names none."""
     holder, what, sides = _holder(scene, key)
@@ -161,17 +169,17 @@ def lookup(scene: Scene, key: str) -> Parameter:
                      bool(meta.get("high_open")), sides)
 
 
-def value(scene: Scene, key: str) -> float:
+def value(scene: SceneParts, key: str) -> float:
     """The scene's value of ``key``."""
     return lookup(scene, key).value
 
 
-def bounds(scene: Scene, key: str) -> tuple[float, float]:
+def bounds(scene: SceneParts, key: str) -> tuple[float, float]:
     """The range the scene allows for ``key`` (see :meth:`Parameter.bounds`)."""
     return lookup(scene, key).bounds()
 
 
-def parameter_keys(scene: Scene) -> list[str]:
+def parameter_keys(scene: SceneParts) -> list[str]:
     """Every parameter key of ``scene``: ``drive.freq`` when a membrane is
     driven at a frequency, then each numeric field of the drives, the
     device, the enabled effects and the sensor."""

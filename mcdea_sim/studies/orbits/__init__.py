@@ -37,21 +37,17 @@ The rooms, from the ground up:
 :mod:`~mcdea_sim.studies.orbits.bifurcations`
     test functions and the location of a bifurcation
 :mod:`~mcdea_sim.studies.orbits.branches`
-    branches in one parameter, branch switching, :func:`compute`
+    branches in one parameter, branch switching
 :mod:`~mcdea_sim.studies.orbits.curves`
     bifurcation curves in two parameters (a :class:`Curve` is a
     :class:`Branch` too)
+:mod:`~mcdea_sim.studies.orbits.diagram`
+    the bifurcation diagram: :func:`compute` (its branches from a
+    brute-force start) and :func:`follow_bifurcations` (its curves)
 """
 
 from .bifurcations import KINDS, Bifurcation, crossed, locate, test_functions
-from .branches import (
-    BifurcationDiagram,
-    Failure,
-    OrbitBranch,
-    compute,
-    continue_branch,
-    switch_to_period_two,
-)
+from .branches import Failure, OrbitBranch, continue_branch, switch_to_period_two
 from .continuation import (
     DS_MAX,
     DS_MIN,
@@ -62,7 +58,8 @@ from .continuation import (
     follow,
     tangent_of,
 )
-from .curves import BifurcationCurveSystem, Curve, follow_bifurcations, follow_curve
+from .curves import BifurcationCurveSystem, Curve, follow_curve
+from .diagram import BifurcationDiagram, compute, follow_bifurcations
 from .period_map import (
     MAX_STEP,
     MIN_STEPS_PER_PERIOD,

@@ -2,18 +2,15 @@
 continuation engine follows (a chord corrector, test functions at every
 step, re-segmenting as the multipliers grow, a period-two branch stopping
 where it rejoins period one), switching onto the period-two branch at a
-period doubling, and :func:`compute`, the bifurcation diagram from a
-brute-force start."""
+period doubling (the diagram of all of them: :mod:`.diagram`)."""
 
 from __future__ import annotations
 
 import dataclasses
 from collections.abc import Callable, Sequence
-from typing import TYPE_CHECKING
 
 import numpy as np
 
-from ...params import ConfigError
 from . import shooting
 from .bifurcations import Bifurcation, crossed, locate
 from .continuation import (
@@ -24,7 +21,7 @@ from .continuation import (
     follow,
     tangent_of,
 )
-from .period_map import monodromy_of, period_map, steps_per_period
+from .period_map import monodromy_of, period_map
 from .shooting import (
     OrbitPoint,
     ShootingProblem,
@@ -32,12 +29,8 @@ from .shooting import (
     orbit_point,
     resegment,
     segments_for,
-    start_orbit,
 )
-from .space import OrbitFailure, ParameterSpace
-
-if TYPE_CHECKING:
-    from .curves import Curve
+from .space import OrbitFailure
 
 #: a branch's step grows after a corrector that needed at most this many
 #: iterations and shrinks after one that needed more than the second (its
@@ -223,72 +216,3 @@ def switch_to_period_two(problem: ShootingProblem, bif: Bifurcation, p_range, op
     return continue_branch(doubled, first, 0.0, p_range, options, branch_id, t, progress,
                            origin=f"period doubling at {point.param:.6g} on branch {bif.branch}",
                            rejoin_at=rejoin_at)
-
-
-@dataclasses.dataclass
-class BifurcationDiagram:
-    """What :func:`compute` found in the parameter ``key``: the branches,
-    the bifurcations located on them, the failures, and the curves of
-    bifurcations followed in a second parameter
-    (:func:`~mcdea_sim.studies.orbits.curves.follow_bifurcations`)."""
-    key: str
-    branches: list[Branch]
-    bifurcations: list[Bifurcation]
-    failures: list[Failure]
-    curves: list[Curve] = dataclasses.field(default_factory=list)
-
-    def as_dict(self) -> dict:
-        return {"param_key": self.key,
-                "branches": [b.as_dict() for b in self.branches],
-                "bifurcations": [b.as_dict() for b in self.bifurcations],
-                "failures": [f.as_dict() for f in self.failures],
-                "curves": [c.as_dict() for c in self.curves]}
-
-
-def compute(space: ParameterSpace, key: str, p_from: float, p_to: float,
-            options: ContinuationOptions | None = None, fixed: dict | None = None,
-            progress: Callable[[str], None] | None = None) -> BifurcationDiagram:
-    """Branches of periodic orbits in ``key`` over ``[p_from, p_to]``: the
-    orbit a brute-force run settles to at ``p_from``, continued towards
-    ``p_to`` through folds, and the period-two branches born at its period
-    doublings."""
-    options = options or ContinuationOptions()
-    space.value(key)
-    if p_from == p_to:
-        raise ConfigError(f"--from/--to = {p_from!r}: need two different values")
-    scale = abs(p_to - p_from)
-    problem = ShootingProblem(space, key, scale, fixed=dict(fixed or {}))
-    problem.steps_per_period = steps_per_period(space, key, (p_from, p_to), problem.fixed)
-    result = BifurcationDiagram(key, [], [], [])
-    try:
-        start = start_orbit(problem, p_from, options.settle_s, options.segments)
-    except OrbitFailure as exc:
-        result.failures.append(Failure(f"no start orbit: {exc.reason}", p_from, 0))
-        return result
-    if progress:
-        progress(f"start orbit at {p_from:.6g}: period x{problem.multiple}, "
-                 f"amplitude {start.amplitude_m[0] * 1e3:.4f} mm")
-    direction = 1.0 if p_to > p_from else -1.0
-    branch, bifs, fails = continue_branch(problem, start, direction, (p_from, p_to), options, 0,
-                                          progress=progress)
-    result.branches.append(branch)
-    result.bifurcations += bifs
-    result.failures += fails
-    if options.switch:
-        reached: list[float] = []
-        for bif in list(bifs):
-            if bif.kind != "period_doubling" or problem.multiple > 1:
-                continue
-            if any(abs(bif.param - r) < 1e-6 * scale for r in reached):
-                continue       # the other end of a period-two branch already followed
-            doublings = [b.param for b in bifs if b.kind == "period_doubling"]
-            got, bifs2, fails2 = switch_to_period_two(problem, bif, (p_from, p_to), options,
-                                                      len(result.branches), progress, doublings)
-            if got is not None:
-                result.branches.append(got)
-                if got.end_param is not None:
-                    reached.append(got.end_param)
-            result.bifurcations += bifs2
-            result.failures += fails2
-    return result
-

@@ -13,7 +13,6 @@ import numpy as np
 
 from ...params import ConfigError
 from .bifurcations import Bifurcation
-from .branches import BifurcationDiagram
 from .continuation import (
     Branch,
     ContinuationOptions,
@@ -76,25 +75,6 @@ class Curve(Branch):
         if self.start is not None:
             out["start"] = self.start
         return out
-
-
-def follow_bifurcations(result: BifurcationDiagram, kind: str, key2: str, to2: float,
-                        options: ContinuationOptions,
-                        progress: Callable[[str], None] | None = None) -> list[Curve]:
-    """Follow every bifurcation of ``kind`` in ``result`` in ``key2``
-    towards ``to2`` (see :func:`follow_curve`); the curves are added to
-    ``result.curves`` and returned."""
-    curves = []
-    for bif in [b for b in result.bifurcations if b.kind == kind]:
-        problem = result.branches[bif.branch].problem
-        if progress:
-            progress(f"following the {bif.kind} at {bif.param:.6g} in {key2} towards {to2:g}")
-        curve = follow_curve(problem, bif, key2, to2, options, progress)
-        curve.id = len(result.curves) + len(curves)
-        curve.start = {"param": bif.param, "branch": bif.branch}
-        curves.append(curve)
-    result.curves += curves
-    return curves
 
 
 @dataclasses.dataclass

@@ -39,11 +39,13 @@ target) -> Measurement`` and a function giving the command that measures it
 (a module of their own, as :mod:`.sweep`, :mod:`.branches`, :mod:`.onset`),
 and an entry in :data:`KINDS` (:mod:`.kinds`).
 
-One module per job: :mod:`.options` (the measure options), :mod:`.file`
-(the target file's format, reading and checks), :mod:`.measurement` (what a
-measurement found and its residuals), :mod:`.evaluation` (one parameter
-point), :mod:`.sweep`, :mod:`.branches` and :mod:`.onset` (the measurements
-of each kind), :mod:`.kinds` (the kinds).
+One module per job, from the bottom up: :mod:`.options` (the measure
+options) and :mod:`.target` (one target), :mod:`.measurement` (what a
+measurement found, its residuals, and :class:`~.measurement.Point`: what a
+measurement uses of its parameter point), :mod:`.sweep`, :mod:`.branches`
+and :mod:`.onset` (the measurements of each kind), :mod:`.kinds` (the
+kinds), :mod:`.file` (the target file's format, reading and checks) and
+:mod:`.evaluation` (one parameter point, measuring by kind).
 """
 
 from .branches import (
@@ -63,7 +65,6 @@ from .file import (
     TARGET_FIELDS,
     TOP_LEVEL,
     Parameter,
-    Target,
     TargetFile,
     from_mapping,
     load,
@@ -97,6 +98,7 @@ from .options import (
     ThresholdOptions,
 )
 from .sweep import command_sweep_peak, measure_sweep_peak
+from .target import Target
 
 __all__ = [
     "GAP_SCALES", "GROWTH_GAP_SCALE", "KINDS", "MAX_FILE_CHARS", "MISSING_RESIDUAL",

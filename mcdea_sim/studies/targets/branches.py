@@ -7,24 +7,21 @@ from __future__ import annotations
 import itertools
 import math
 from collections.abc import Mapping, Sequence
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 
 from ...params import Params
 from .. import orbits
-from .measurement import Measurement, cache_key, set_args
-
-if TYPE_CHECKING:
-    from .evaluation import Evaluation
-    from .file import Target
-    from .options import BranchOptions, ThresholdOptions
+from .measurement import Measurement, Point, cache_key, set_args
+from .options import BranchOptions, ThresholdOptions
+from .target import Target
 
 #: a real multiplier: imaginary part below this fraction of its modulus
 REAL_TOL = 1e-9
 
 
-def _branch(ev: Evaluation, target: Target, switch: bool) -> orbits.BifurcationDiagram:
+def _branch(ev: Point, target: Target, switch: bool) -> orbits.BifurcationDiagram:
     o = target.measure
 
     def compute():
@@ -87,7 +84,7 @@ def _bifurcations(result: orbits.BifurcationDiagram, kind: str, branch: int | No
             and (branch is None or b.branch == branch) and window[0] <= b.param <= window[1]]
 
 
-def measure_fold(ev: Evaluation, target: Target) -> Measurement:
+def measure_fold(ev: Point, target: Target) -> Measurement:
     """The fold of the continuation picked (highest, lowest or nearest)."""
     o: BranchOptions = target.measure
     result = _branch(ev, target, switch=False)
@@ -98,7 +95,7 @@ def measure_fold(ev: Evaluation, target: Target) -> Measurement:
     return Measurement(_pick(folds, o.pick, target.value), True, detail=detail)
 
 
-def measure_period_doubling(ev: Evaluation, target: Target) -> Measurement:
+def measure_period_doubling(ev: Point, target: Target) -> Measurement:
     """The period doubling of the continuation picked; where there is none,
     the parameter where a multiplier comes nearest -1 (where the period
     doublings are born), with ``gap = 1 - |mu|``."""
@@ -136,7 +133,7 @@ def stable_period_two(result: orbits.BifurcationDiagram) -> list[tuple[float, fl
     return [(lo, hi) for lo, hi in merged]
 
 
-def measure_period_doubled_branch(ev: Evaluation, target: Target) -> Measurement:
+def measure_period_doubled_branch(ev: Point, target: Target) -> Measurement:
     """Whether a stable period-two orbit exists at the published parameter:
     the value is the parameter of the stable period-two set nearest to it
     (itself when inside); with no period-two branch, where a multiplier
@@ -162,7 +159,7 @@ def measure_period_doubled_branch(ev: Evaluation, target: Target) -> Measurement
                        failure="no period doubling in the range")
 
 
-def measure_threshold(ev: Evaluation, target: Target) -> Measurement:
+def measure_threshold(ev: Point, target: Target) -> Measurement:
     """The extreme of the second parameter along the curve of the picked
     bifurcation: where it appears. Without the bifurcation at the start,
     the start value of the second parameter stands in (a period doubling

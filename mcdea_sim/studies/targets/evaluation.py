@@ -5,15 +5,14 @@ from the same computation share it."""
 from __future__ import annotations
 
 from collections.abc import Callable, Mapping, Sequence
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 from ...params import ConfigError, is_finite_number
 from .. import orbits
 from .kinds import KINDS
 from .measurement import Measurement
+from .target import Target
 
-if TYPE_CHECKING:
-    from .file import Target
 
 class Evaluation:
     """Everything computed at one parameter point, shared by the targets.

@@ -10,7 +10,7 @@ from pathlib import Path
 from typing import Any
 
 from ... import scenes
-from ...params import ConfigError, Params, check_field, is_finite_number, name_of, quote
+from ...params import ConfigError, check_field, is_finite_number, name_of, quote
 from .. import orbits
 from .kinds import KINDS
 from .options import (
@@ -20,6 +20,7 @@ from .options import (
     SweepPeakOptions,
     ThresholdOptions,
 )
+from .target import Target
 
 #: largest target file read, characters (untrusted input, as a scene)
 MAX_FILE_CHARS = 1_000_000
@@ -37,26 +38,6 @@ class Parameter:
     high: float
     why: str
     fit: bool = True      # fitted by default (else only when named)
-
-
-@dataclasses.dataclass(frozen=True)
-class Target:
-    """One published number and how it is measured."""
-    name: str
-    kind: str
-    source: str
-    value: float
-    tolerance: float
-    weight: float
-    scene: str
-    set: tuple[tuple[str, Any], ...]
-    measure: Params
-    measured: float | None = None     # the experiment's number, where published (not fitted)
-    note: str = ""
-
-    @property
-    def overrides(self) -> dict[str, Any]:
-        return dict(self.set)
 
 
 @dataclasses.dataclass(frozen=True)

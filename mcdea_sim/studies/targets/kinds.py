@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import dataclasses
 from collections.abc import Callable, Mapping
-from typing import TYPE_CHECKING
 
 from ...params import Params
 from .branches import (
@@ -14,6 +13,7 @@ from .branches import (
     measure_period_doubling,
     measure_threshold,
 )
+from .measurement import Measurement, Point
 from .onset import command_onset, measure_onset_time
 from .options import (
     BranchExistsOptions,
@@ -23,16 +23,13 @@ from .options import (
     ThresholdOptions,
 )
 from .sweep import command_sweep_peak, measure_sweep_peak
+from .target import Target
 
-if TYPE_CHECKING:
-    from .evaluation import Evaluation
-    from .file import Target
-    from .measurement import Measurement
 
 @dataclasses.dataclass(frozen=True)
 class Kind:
     options: type[Params]
-    measure: Callable[[Evaluation, Target], Measurement]
+    measure: Callable[[Point, Target], Measurement]
     command: Callable[[Target, Mapping[str, float]], str]
     unit: str
     doc: str

@@ -7,12 +7,10 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from collections.abc import Mapping
-from typing import TYPE_CHECKING, Any
+from collections.abc import Callable, Mapping
+from typing import Any, Protocol
 
-if TYPE_CHECKING:
-    from .evaluation import Evaluation
-    from .file import Target
+from .target import Target
 
 #: residual of a target whose measurement found nothing to measure (no
 #: peak of that kind, no fold) or failed, in tolerances
@@ -27,6 +25,17 @@ GROWTH_GAP_SCALE = 0.5
 #: unit of a measurement's gap -> the gap counted as one tolerance ("flag":
 #: present or not, the gap is 1)
 GAP_SCALES = {"multiplier": MULTIPLIER_GAP_SCALE, "growth": GROWTH_GAP_SCALE, "flag": 1.0}
+
+
+class Point(Protocol):
+    """What a measurement uses of the parameter point it runs at (an
+    :class:`~.evaluation.Evaluation`, which dispatches to the kinds and so
+    stands above them): the scene overrides of a target there, and the
+    computations shared between targets."""
+
+    def overrides(self, target: Target) -> dict[str, Any]: ...
+
+    def cached(self, key: tuple, compute: Callable[[], Any]) -> Any: ...
 
 
 @dataclasses.dataclass
@@ -74,7 +83,7 @@ def met(target: Target, m: Measurement) -> bool:
     return m.exists and m.value is not None and abs(m.value - target.value) <= target.tolerance
 
 
-def cache_key(target: Target, ev: Evaluation, *extra) -> tuple:
+def cache_key(target: Target, ev: Point, *extra) -> tuple:
     return (target.scene, tuple(sorted((k, repr(v)) for k, v in ev.overrides(target).items())),
             *extra)
 

@@ -5,18 +5,15 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
-from typing import TYPE_CHECKING
 
 import numpy as np
 
 from ... import scenes
 from .. import orbits
-from .measurement import Measurement, cache_key, set_args
+from .measurement import Measurement, Point, cache_key, set_args
 from .options import OnsetOptions
+from .target import Target
 
-if TYPE_CHECKING:
-    from .evaluation import Evaluation
-    from .file import Target
 
 def subharmonic_amplitude(t: np.ndarray, x: np.ndarray, drive_hz: float, window_periods: int
                           ) -> tuple[np.ndarray, np.ndarray]:
@@ -72,7 +69,7 @@ def onset_of(times: np.ndarray, amp: np.ndarray, o: OnsetOptions) -> tuple[float
     return min(onset, o.cap), True, detail
 
 
-def measure_onset_time(ev: Evaluation, target: Target) -> Measurement:
+def measure_onset_time(ev: Point, target: Target) -> Measurement:
     """Time from the start of a brute-force run until the response at half
     the drive frequency reaches ``level`` of its settled amplitude; when
     the run ends first, extrapolated with the measured growth rate to
@@ -116,7 +113,7 @@ def measure_onset_time(ev: Evaluation, target: Target) -> Measurement:
     return Measurement(onset, True, detail=detail)
 
 
-def floquet_growth(target: Target, ev: Evaluation, freq: float) -> float:
+def floquet_growth(target: Target, ev: Point, freq: float) -> float:
     """Growth rate (1/s) of the fastest-growing perturbation of the
     period-one orbit at the drive frequency, ``f ln|mu|`` of its largest
     multiplier (negative when the orbit is stable): the rate a subharmonic

@@ -4,18 +4,15 @@ of one harmonic and mode."""
 from __future__ import annotations
 
 from collections.abc import Mapping
-from typing import TYPE_CHECKING
 
 from ... import scenes
 from .. import experiments
-from .measurement import Measurement, cache_key, set_args
+from .measurement import Measurement, Point, cache_key, set_args
+from .options import SweepPeakOptions
+from .target import Target
 
-if TYPE_CHECKING:
-    from .evaluation import Evaluation
-    from .file import Target
-    from .options import SweepPeakOptions
 
-def _sweep(ev: Evaluation, target: Target):
+def _sweep(ev: Point, target: Target):
     o: SweepPeakOptions = target.measure
 
     def compute():
@@ -24,7 +21,7 @@ def _sweep(ev: Evaluation, target: Target):
     return ev.cached(cache_key(target, ev, "sweep", o.start, o.end, o.rate, o.sample_rate), compute)
 
 
-def measure_sweep_peak(ev: Evaluation, target: Target) -> Measurement:
+def measure_sweep_peak(ev: Point, target: Target) -> Measurement:
     """The drive frequency of the largest peak of the harmonic and mode asked for."""
     o: SweepPeakOptions = target.measure
     peaks = _sweep(ev, target)
