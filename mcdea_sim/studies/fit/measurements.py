@@ -248,8 +248,6 @@ def read_measurements(path: str | Path, scene: str | Path | None = None,
         Read a recording of ours with the mcap library too (otherwise with
         :func:`mcdea_sim.recording.read`, faster; the same values, tested).
     """
-    from ...recording import replay
-    from ...recording.reader import Recording
     mcap_path, _ = bag.find_mcap(path)
     info = _intact_metadata(mcap_path).get(METADATA_NAME)
     ours = info is not None and "scene_yaml" in info
@@ -266,56 +264,101 @@ def read_measurements(path: str | Path, scene: str | Path | None = None,
                        "--topics laser_I=/name)")
 
     if ours:
-        time_base = "log time - log_time_offset_ns (sim time)"
-        t0 = float(info.get("initial_time_s", "0.0"))
-        period = float(info["sample_period_s"])
-        offset = int(info.get("log_time_offset_ns", "0"))   # a node's recording logs ROS time
-        readings_t = [(log - offset) / 1e9 for log, _, _ in raw_readings]
-        recording = Recording(Path(path), mcap_path, True, "ros2", {}, info,
-                              commands=[], applied=np.zeros((0, len(APPLIED_FIELDS))), log_times_ordered=True,
-                              reading_span=[(0, 0, 0), (0, 0, 0)])
-        initial = "the recorded scene's"
-        if len(applied):    # the float64 sim times of /mcdea/applied_command, as replay
-            commands = [(float(r[AppliedField.SIM_TIME_S]), int(r[AppliedField.SIDE]),
-                         float(r[AppliedField.VOLTS_APPLIED])) for r in applied
-                        if r[AppliedField.ACCEPTED]]
-        else:
-            commands = [((log - offset) / 1e9, side, v) for log, side, v in raw_commands]
-        note = ""
-        if scene is None:
-            sim_scene = replay.replay_scene(recording, dict(overrides or {}))
-        else:
-            sim_scene, note = _own_with_scene(mcap_path, replay.replay_scene(recording), scene,
-                                              overrides, len(commands))
+        sim_scene, initial, time_base, t0, period, readings_t, commands, note = _own_time_line(
+            path, mcap_path, info, raw_readings, applied, raw_commands, scene, overrides)
     else:
         if scene is None:
             raise FitError(f"{mcap_path}: not a recording of mcdea-sim (no '{METADATA_NAME}' "
                            "metadata): give the device's scene with --scene")
         sim_scene, initial = _commanded_scene(scene, overrides), "rest at 0 V"
-        lag = np.concatenate([(stamp - log) / 1e9 for log, stamp, _ in raw_readings])
-        use_stamps = bool(np.all(np.abs(lag - np.median(lag)) < STAMP_CLOCK_TOLERANCE)
-                          and abs(np.median(lag)) < STAMP_CLOCK_TOLERANCE)
-        time_base = "header stamps" if use_stamps else "log time (stamps on another clock)"
-        times = [stamp if use_stamps else log for log, stamp, _ in raw_readings]
-        firsts = [int(t.min()) for t in times if len(t)] + [c[0] for c in raw_commands]
-        origin = min(firsts)
-        readings_t = [(t - origin) / 1e9 for t in times]
-        commands = [((log - origin) / 1e9, side, v) for log, side, v in raw_commands]
-        t0 = 0.0
-        intervals = np.concatenate([np.diff(np.sort(t)) for t in readings_t if len(t) > 1] or
-                                   [np.array([MAX_SAMPLE_PERIOD])])
-        intervals = intervals[intervals > 0]
-        typical = float(np.median(intervals)) if len(intervals) else MAX_SAMPLE_PERIOD
-        period = min(typical, MAX_SAMPLE_PERIOD)
+        time_base, t0, period, readings_t, commands = _foreign_time_line(raw_readings,
+                                                                         raw_commands)
+        note = ""
+    good_commands = _finite_commands(commands, t0, skipped)
+    readings = _kept_readings(readings_t, raw_readings, t0, window, skipped)
+    sensor = sim_scene.sensor
+    result = Measurements(Path(path), sim_scene, period, t0, initial, readings, good_commands,
+                          "mcdea_sim" if ours else "foreign", time_base, skipped,
+                          {role: topic for role, topic in found.items() if topic},
+                          note,
+                          ours or sensor.noise_std > 0 or sensor.resolution > 0)
+    if result.n_readings == 0:
+        raise FitError(f"{mcap_path}: no usable readings (all {skipped['nonfinite_readings']} "
+                       f"not finite, {skipped['outside_window']} outside --window)")
+    return result
 
-    good_commands = []
+
+def _own_time_line(path, mcap_path: Path, info: Mapping[str, str], raw_readings, applied,
+                   raw_commands, scene, overrides):
+    """A recording of ours on its simulation's time line: the scene to
+    simulate, its initial state, the time base, t0, the sample period, the
+    readings' times, the commands (the float64 sim times of
+    ``/mcdea/applied_command``, as replay takes them) and what ``--scene``
+    changed."""
+    from ...recording import replay
+    from ...recording.reader import Recording
+    time_base = "log time - log_time_offset_ns (sim time)"
+    t0 = float(info.get("initial_time_s", "0.0"))
+    period = float(info["sample_period_s"])
+    offset = int(info.get("log_time_offset_ns", "0"))   # a node's recording logs ROS time
+    readings_t = [(log - offset) / 1e9 for log, _, _ in raw_readings]
+    recording = Recording(Path(path), mcap_path, True, "ros2", {}, info,
+                          commands=[], applied=np.zeros((0, len(APPLIED_FIELDS))),
+                          log_times_ordered=True, reading_span=[(0, 0, 0), (0, 0, 0)])
+    if len(applied):
+        commands = [(float(r[AppliedField.SIM_TIME_S]), int(r[AppliedField.SIDE]),
+                     float(r[AppliedField.VOLTS_APPLIED])) for r in applied
+                    if r[AppliedField.ACCEPTED]]
+    else:
+        commands = [((log - offset) / 1e9, side, v) for log, side, v in raw_commands]
+    note = ""
+    if scene is None:
+        sim_scene = replay.replay_scene(recording, dict(overrides or {}))
+    else:
+        sim_scene, note = _own_with_scene(mcap_path, replay.replay_scene(recording), scene,
+                                          overrides, len(commands))
+    return (sim_scene, "the recorded scene's", time_base, t0, period, readings_t, commands,
+            note)
+
+
+def _foreign_time_line(raw_readings, raw_commands):
+    """A recording made by anyone else on a time line from its first message:
+    the time base (the readings' header stamps when they are on the log
+    times' clock, else the log times), t0 = 0, the sample period (the
+    readings' typical interval, at most MAX_SAMPLE_PERIOD), the readings'
+    times and the commands at their log times."""
+    lag = np.concatenate([(stamp - log) / 1e9 for log, stamp, _ in raw_readings])
+    use_stamps = bool(np.all(np.abs(lag - np.median(lag)) < STAMP_CLOCK_TOLERANCE)
+                      and abs(np.median(lag)) < STAMP_CLOCK_TOLERANCE)
+    time_base = "header stamps" if use_stamps else "log time (stamps on another clock)"
+    times = [stamp if use_stamps else log for log, stamp, _ in raw_readings]
+    firsts = [int(t.min()) for t in times if len(t)] + [c[0] for c in raw_commands]
+    origin = min(firsts)
+    readings_t = [(t - origin) / 1e9 for t in times]
+    commands = [((log - origin) / 1e9, side, v) for log, side, v in raw_commands]
+    intervals = np.concatenate([np.diff(np.sort(t)) for t in readings_t if len(t) > 1] or
+                               [np.array([MAX_SAMPLE_PERIOD])])
+    intervals = intervals[intervals > 0]
+    typical = float(np.median(intervals)) if len(intervals) else MAX_SAMPLE_PERIOD
+    return time_base, 0.0, min(typical, MAX_SAMPLE_PERIOD), readings_t, commands
+
+
+def _finite_commands(commands, t0: float, skipped: dict[str, int]) -> list[tuple[float, int, float]]:
+    """The finite commands in time order, none before t0 (the others counted)."""
+    good = []
     for at, side, volts in commands:
         if math.isfinite(volts):
-            good_commands.append((max(at, t0), side, volts))
+            good.append((max(at, t0), side, volts))
         else:
             skipped["nonfinite_commands"] += 1
-    good_commands.sort(key=lambda c: c[0])
+    good.sort(key=lambda c: c[0])
+    return good
 
+
+def _kept_readings(readings_t, raw_readings, t0: float, window: tuple[float, float] | None,
+                   skipped: dict[str, int]) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Per laser the finite readings from t0 on inside the window, in time
+    order (the others counted)."""
     readings = []
     for t, (_, _, value) in zip(readings_t, raw_readings):
         finite = np.isfinite(value)
@@ -327,16 +370,7 @@ def read_measurements(path: str | Path, scene: str | Path | None = None,
             keep &= inside
         order = np.argsort(t[keep], kind="stable")
         readings.append((t[keep][order], value[keep][order]))
-    sensor = sim_scene.sensor
-    result = Measurements(Path(path), sim_scene, period, t0, initial, readings, good_commands,
-                          "mcdea_sim" if ours else "foreign", time_base, skipped,
-                          {role: topic for role, topic in found.items() if topic},
-                          note if ours else "",
-                          ours or sensor.noise_std > 0 or sensor.resolution > 0)
-    if result.n_readings == 0:
-        raise FitError(f"{mcap_path}: no usable readings (all {skipped['nonfinite_readings']} "
-                       f"not finite, {skipped['outside_window']} outside --window)")
-    return result
+    return readings
 
 
 def _own_with_scene(mcap_path: Path, recorded: Scene, scene: str | Path,
