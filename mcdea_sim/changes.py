@@ -40,7 +40,14 @@ import numpy as np
 from . import effects as effect_registry
 from .device import DeviceParams
 from .model import parameter_values
-from .params import ConfigError, is_finite_number, name_of, quote, yaml12_number
+from .params import (
+    ConfigError,
+    check_known_fields,
+    is_finite_number,
+    name_of,
+    quote,
+    yaml12_number,
+)
 
 #: default time between the values of a ramp, s (each is an exact cut)
 RAMP_STEP = 1e-3
@@ -217,10 +224,7 @@ def parse(block: Any, device: DeviceParams, effects: Sequence[effect_registry.Ef
         if not isinstance(item, Mapping):
             raise ConfigError(f"{where} = {quote(item)}: expected a mapping with at and set "
                               "(a step) or at and ramp")
-        for key in item:
-            if key not in ENTRY_FIELDS:
-                raise ConfigError(f"{where}.{name_of(key)}: unknown field; allowed: "
-                                  f"{', '.join(ENTRY_FIELDS)}")
+        check_known_fields(where, item, ENTRY_FIELDS)
         if "at" not in item:
             raise ConfigError(f"{where}.at: missing; the time of the change, s")
         at = _time(item["at"], f"{where}.at")
@@ -234,10 +238,7 @@ def parse(block: Any, device: DeviceParams, effects: Sequence[effect_registry.Ef
         if not isinstance(ramp, Mapping):
             raise ConfigError(f"{where}.ramp = {quote(ramp)}: expected a mapping with to, set "
                               "and optionally step")
-        for key in ramp:
-            if key not in RAMP_FIELDS:
-                raise ConfigError(f"{where}.ramp.{name_of(key)}: unknown field; allowed: "
-                                  f"{', '.join(RAMP_FIELDS)}")
+        check_known_fields(f"{where}.ramp", ramp, RAMP_FIELDS)
         for key in ("to", "set"):
             if key not in ramp:
                 raise ConfigError(f"{where}.ramp.{key}: missing")

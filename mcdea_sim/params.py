@@ -13,7 +13,7 @@ import dataclasses
 import math
 import re
 import reprlib
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from typing import Any, ClassVar
 
 
@@ -56,6 +56,16 @@ def name_of(key: Any) -> str:
 #: numbers YAML 1.2 reads as floats and YAML 1.1 (PyYAML) as text: an
 #: exponent without a dot or without a sign (4e4, 1.0e6, 1e-3)
 YAML12_FLOAT = re.compile(r"[-+]?(?:[0-9]+(?:\.[0-9]*)?|\.[0-9]+)[eE][-+]?[0-9]+")
+
+
+def check_known_fields(where: str, mapping: Mapping, allowed: Sequence[str]) -> None:
+    """Refuse a field of ``mapping`` not in ``allowed``, in one line naming it
+    (``where.field``; ``field`` alone for an empty ``where``) and the allowed ones."""
+    for key in mapping:
+        if key not in allowed:
+            prefix = f"{where}." if where else ""
+            raise ConfigError(f"{prefix}{name_of(key)}: unknown field; allowed: "
+                              f"{', '.join(allowed)}")
 
 
 def yaml12_number(value: Any) -> Any:

@@ -52,6 +52,7 @@ from .model import Model
 from .params import (
     ConfigError,
     Params,
+    check_known_fields,
     is_finite_number,
     name_of,
     param,
@@ -425,9 +426,7 @@ def _initial(block: Any):
         raise ConfigError(f"initial = {quote(block)}: allowed values are "
                           f"{', '.join(INITIAL_CHOICES)} or a mapping d_I, d_II, v_I, v_II")
     allowed = ("d_I", "d_II", "v_I", "v_II")
-    for key in block:
-        if key not in allowed:
-            raise ConfigError(f"initial.{name_of(key)}: unknown field; allowed: {', '.join(allowed)}")
+    check_known_fields("initial", block, allowed)
     values = []
     for key in allowed:
         value = block.get(key, 0.0)

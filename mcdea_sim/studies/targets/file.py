@@ -10,7 +10,14 @@ from pathlib import Path
 from typing import Any
 
 from ... import scenes
-from ...params import ConfigError, check_field, is_finite_number, name_of, quote
+from ...params import (
+    ConfigError,
+    check_field,
+    check_known_fields,
+    is_finite_number,
+    name_of,
+    quote,
+)
 from .. import orbits
 from .kinds import KINDS
 from .options import (
@@ -127,9 +134,7 @@ def from_mapping(data: Any, path: Path | str = "<targets>") -> TargetFile:
     """Check a target file's mapping (as read from YAML) and build it."""
     if not isinstance(data, Mapping):
         raise ConfigError(f"expected a mapping with {', '.join(TOP_LEVEL)}, got {quote(data)}")
-    for key in data:
-        if key not in TOP_LEVEL:
-            raise ConfigError(f"{name_of(key)}: unknown field; allowed: {', '.join(TOP_LEVEL)}")
+    check_known_fields("", data, TOP_LEVEL)
     name = _text(data.get("name", Path(path).stem), "name", True)
     description = _text(data.get("description"), "description")
     reference = _text(data.get("reference"), "reference")
@@ -158,10 +163,7 @@ def _parameters(block: Any) -> tuple[Parameter, ...]:
         if not isinstance(spec, Mapping):
             raise ConfigError(f"{where} = {quote(spec)}: expected a mapping with "
                               f"{', '.join(PARAMETER_FIELDS)}")
-        for field in spec:
-            if field not in PARAMETER_FIELDS:
-                raise ConfigError(f"{where}.{name_of(field)}: unknown field; allowed: "
-                                  f"{', '.join(PARAMETER_FIELDS)}")
+        check_known_fields(where, spec, PARAMETER_FIELDS)
         for field in ("low", "high"):
             if field not in spec:
                 raise ConfigError(f"{where}.{field}: missing; a parameter needs its physical "
@@ -216,10 +218,7 @@ def _targets(block: Any) -> tuple[Target, ...]:
         if not isinstance(spec, Mapping):
             raise ConfigError(f"{where} = {quote(spec)}: expected a mapping with "
                               f"{', '.join(TARGET_FIELDS)}")
-        for field in spec:
-            if field not in TARGET_FIELDS:
-                raise ConfigError(f"{where}.{name_of(field)}: unknown field; allowed: "
-                                  f"{', '.join(TARGET_FIELDS)}")
+        check_known_fields(where, spec, TARGET_FIELDS)
         name = _text(spec.get("name"), f"{where}.name", True)
         where = f"targets[{i}] ({name})"
         if name in names:
