@@ -1,6 +1,7 @@
 """Check that the environment holds exactly the versions of requirements/lock.txt.
 
-Run by scripts/setup.sh with the environment's own Python. Exit 0 when every
+Run by scripts/setup.sh with the environment's own Python (argument: the
+lock file, default requirements/lock.txt). Exit 0 when every
 installed distribution is pinned in the lock at the installed version (the
 package itself excepted; a pinned package may be absent, as the optional
 peers are when they could not be installed); otherwise one
@@ -34,7 +35,7 @@ def read_lock(path: Path) -> dict[str, str]:
 
 
 def main(argv: list[str]) -> int:
-    lock = Path(argv[1])
+    lock = Path(argv[1]) if len(argv) > 1 else Path(__file__).resolve().parents[1] / "requirements" / "lock.txt"
     pins = read_lock(lock)
     distributions = list(metadata.distributions())
     # A ROS wheel (ros-rclpy) also installs its package's own egg-info
