@@ -73,12 +73,13 @@ from rclpy.parameter import Parameter
 from rclpy.publisher import Publisher
 from rclpy.subscription import Subscription
 from rosgraph_msgs.msg import Clock as ClockMsg
+from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
 
-from mcdea_sim import interface, pacing, scenes
+from mcdea_sim import interface, pacing, scenes, waveforms
 from mcdea_sim.integrators import METHODS
 from mcdea_sim.params import ConfigError
-from mcdea_sim.signals import Constant
+from mcdea_sim.signals import Constant, Waveform
 from mcdea_sim.simulator import Samples, Simulator
 
 from . import conversions as conv
@@ -117,6 +118,10 @@ SCENE_PARAMETERS = ("set", "noise_std", "resolution")
 
 SampleSink = Callable[[Samples], None]
 CommandSink = Callable[[int, float, float, "float | None", bool], None]
+StateSink = Callable[[int, tuple], None]
+#: the waveform counters of the diagnostics
+WAVEFORM_COUNTS = ("waveforms_received", "waveforms_applied", "waveforms_refreshed",
+                   "waveforms_refused", "waveforms_late", "waveforms_superseded")
 
 
 class DeviceNode:
@@ -344,6 +349,15 @@ class DeviceNode:
             self._start_diagnostics_timer(staged["diagnostics_period"])
         if "status_period" in changed:
             self._start_status_timer(staged["status_period"])
+        # a waveform that leaves the new limits gives way to the safe voltage
+        for side, command in enumerate(self.sim.waveform_commands):
+            if self.segments[side] is not None and command is not None and (
+                    command.dc - command.amplitude < self.limits.v_min
+                    or command.dc + command.amplitude > self.limits.v_max):
+                self.get_logger().warning(
+                    f"membrane_{SIDES[side]}: its waveform leaves the new limits "
+                    f"[{self.limits.v_min:g}, {self.limits.v_max:g}] V; now {self.safe_voltage:g} V")
+                self._apply(side, self.safe_voltage, self.safe_voltage, self._command_time())
         # a voltage held outside new limits goes to the nearest one now
         for side, held in enumerate(self.held):
             if held is not None:
@@ -360,10 +374,12 @@ class DeviceNode:
         only the sensor changes). Counters and events go on."""
         old = self.sim
         if model is not None:
-            signals = [scene.drive[k] if held is None else Constant(value=float(held))
-                       for k, held in enumerate(self.held)]
+            signals = [segment if segment is not None else scene.drive[k] if held is None
+                       else Constant(value=float(held))
+                       for k, (held, segment) in enumerate(zip(self.held, self.segments, strict=True))]
             sim = Simulator(model, scene.integrator, signals, sample_period=old.sample_period,
                             y0=old.y, t0=old.t)
+            sim.waveform_commands = list(old.waveform_commands)
             sim.integrator.continue_samples(old.integrator)
             sim.events, sim.event_counts = old.events, old.event_counts
             sim.failed_steps, sim.resets = old.failed_steps, old.resets
@@ -437,12 +453,22 @@ class DeviceNode:
         self.safe_voltage = min(max(p["safe_voltage"], self.limits.v_min), self.limits.v_max)
         self.step_ticks = p["step_ticks"]
         self.last_command_time = [0.0, 0.0]
-        self.held: list[float | None] = [None, None]   # None: the scene's drive
+        self.held: list[float | None] = [None, None]   # None: the scene's drive or a waveform
         if not p["use_scene_drive"]:
             self.held = [0.0, 0.0]
+        #: the waveform segment each membrane runs (None: a held voltage or the scene's drive)
+        self.segments: list[Waveform | None] = [None, None]
+        #: waveform commands that name a future start
+        self.pending = waveforms.Pending()
+        #: the highest frequency a waveform may have, Hz (half the internal rate)
+        self.max_frequency = 0.5 * self.internal_rate
         self.counts = {"commands_received": 0, "commands_accepted": 0, "commands_clamped": 0,
                        "commands_rejected": 0, "command_timeouts": 0, "samples_published": 0,
-                       "loop_errors": 0, "reset_requests": 0, "step_requests": 0}
+                       "loop_errors": 0, "reset_requests": 0, "step_requests": 0,
+                       **dict.fromkeys(WAVEFORM_COUNTS, 0),
+                       **{f"waveforms_refused_{kind}": 0 for kind in waveforms.REFUSALS}}
+        #: the kinds of refused waveform already logged (each is logged once)
+        self._refusals_logged: set[str] = set()
         self._waiting_for_clock = False
         #: other publishers on our laser topics (another device in this namespace)
         self.other_publishers: dict[str, list[str]] = {}
@@ -460,6 +486,10 @@ class DeviceNode:
             self._keep(ri.subscription(self, topic, lambda msg, side=k: self._on_command(side, msg),
                                        self.command_qos))
             for k, topic in enumerate(interface.COMMANDS)]
+        self.waveform_subs = [
+            self._keep(ri.subscription(self, topic, lambda msg, side=k: self._on_waveform(side, msg),
+                                       self.command_qos))
+            for k, topic in enumerate(interface.WAVEFORMS)]
         for svc, callback in ((interface.RESET, self._on_reset), (interface.PAUSE, self._on_pause),
                               (interface.STEP, self._on_step)):
             self._keep(ri.service(self, svc, callback))
@@ -510,6 +540,16 @@ class DeviceNode:
         # each command as applied, with its time, while someone (a twin) listens
         self.command_sinks.append(AppliedPublisher(self, self._keep(ri.publisher(
             self, interface.DEVICE_APPLIED, lifecycle=managed))))
+        # Every change a membrane makes (a sample held, a waveform segment, a
+        # timeout's safe voltage): sink(side, values) -> None, values of
+        # mcdea_sim.waveforms.APPLIED_STATE_FIELDS (values[1]: the sim time
+        # it took effect).
+        self.state_pubs = [self._keep(ri.publisher(self, topic, lifecycle=managed))
+                           for topic in interface.APPLIED_STATES]
+        self.state_msgs = [JointState(name=list(waveforms.APPLIED_STATE_FIELDS)) for _ in SIDES]
+        for side, msg in enumerate(self.state_msgs):
+            msg.header.frame_id = f"membrane_{SIDES[side]}"
+        self.state_sinks: list[StateSink] = [self._publish_state]
         if p["record_path"]:   # written by a background thread of mcdea_sim.recording, not via DDS
             from mcdea_sim.recording import Recorder
             if p["record_overwrite"]:
@@ -524,6 +564,7 @@ class DeviceNode:
                 wait_when_behind=self.clock_mode == "free_run")
             self.sample_sinks.append(self.recorder.on_samples)
             self.command_sinks.append(self.recorder.on_command)
+            self.state_sinks.append(self.recorder.on_applied_state)
         if p["rerun_path"] or p["rerun_url"]:   # logged by a background thread of mcdea_sim.viz
             from mcdea_sim.viz.live import RerunLiveSink
             self.rerun_sink = RerunLiveSink(p["rerun_path"] or None, url=p["rerun_url"] or None)
@@ -631,6 +672,9 @@ class DeviceNode:
         grid of ROS time."""
         self.pacer.start(origin_ns, align=self.clock_mode == "realtime")
         self._diag_rate.restart(self.pacer.wall0, self.sim.t)
+        for side, held in enumerate(self.held):   # what each membrane holds at the start
+            if held is not None:
+                self._report_state(side, Constant(value=float(held)))
 
     def _log_time_origin(self) -> int | None:
         """Log time of simulation time 0 in a recording: the ROS time of sim
@@ -734,6 +778,7 @@ class DeviceNode:
                 f"{tick.backlog * 1e3:.0f} ms behind the clock: skipping {tick.skipped * 1e3:.0f} ms "
                 f"(slip {self.pacer.slips})", throttle_duration_sec=WARN_THROTTLE)
         self._asked = tick.target
+        self._apply_pending(tick.target)
         self.pacer.catch_up(self.sim, tick.target, self._emit)
         if self.clock_pub is not None:
             self._publish_clock()
@@ -744,6 +789,7 @@ class DeviceNode:
         while time.monotonic() < deadline:
             target = self.sim.t + self.free_run_chunk
             self._check_timeouts(target)
+            self._apply_pending(target)
             samples = self.sim.advance(target)
             self._asked = target
             # /clock first: a reading is never stamped ahead of the clock published
@@ -755,8 +801,8 @@ class DeviceNode:
             return
         for side in (0, 1):
             held = self.held[side]
-            if held is None or held == self.safe_voltage:
-                continue
+            if (held is None and self.segments[side] is None) or held == self.safe_voltage:
+                continue   # the scene's drive, or already safe
             due = self.last_command_time[side] + self.command_timeout
             if now >= due:
                 self.counts["command_timeouts"] += 1
@@ -818,6 +864,7 @@ class DeviceNode:
             target = max(self._asked, self.sim.t) + n * self.publish_period
             published = self.counts["samples_published"]
             self._check_timeouts(target)
+            self._apply_pending(target)
             while self.sim.t < target:
                 before = self.sim.t
                 self._emit(self.sim.advance(min(target, before + STEP_CHUNK)))
@@ -870,14 +917,104 @@ class DeviceNode:
         self._apply(side, volts, applied, at)
 
     def _apply(self, side: int, received: float, applied: float, at: float) -> None:
+        """Hold ``applied`` V on membrane ``side`` from ``at``: the last
+        command wins, so a pending waveform on it is dropped."""
         self._emit(self.sim.set_command(side, applied, at_time=at))
-        changed = self.held[side] != applied
+        changed = self.held[side] != applied or self.segments[side] is not None
         self.held[side] = applied
+        self.segments[side] = None
+        self.counts["waveforms_superseded"] += self.pending.clear(side)
         self.last_command_time[side] = at
         for sink in self.command_sinks:
             sink(side, at, received, applied, True)
         if changed:
             self._publish_applied(side)
+            self._report_state(side, Constant(value=float(applied)))
+
+    # ---- waveform commands ------------------------------------------------------
+    def _on_waveform(self, side: int, msg) -> None:
+        with self.lock:
+            self._waveform(side, msg)
+
+    def _waveform(self, side: int, msg) -> None:
+        """A waveform command: refused (counted by kind, logged once per
+        kind), a refresh of the running or a pending setting (the timeout
+        starts again, nothing else changes), or a new setting: from the next
+        internal sample time (no ``start``), or from its ``start`` (a past
+        one at once, counted as late)."""
+        self.counts["waveforms_received"] += 1
+        try:
+            labels = msg.layout.dim[0].label.split(",") if msg.layout.dim else []
+            command = waveforms.from_fields(labels, list(msg.data))
+            command.check(self.limits.v_min, self.limits.v_max, self.max_frequency)
+        except waveforms.CommandRefused as exc:
+            self._refuse_waveform(side, exc)
+            return
+        now = self._command_time()
+        self.last_command_time[side] = max(self.last_command_time[side], now)
+        if command.same_setting(self.sim.waveform_commands[side]) or any(
+                command.same_setting(other) for other in self.pending.commands(side)):
+            self.counts["waveforms_refreshed"] += 1
+            return
+        if command.start is None:
+            self.counts["waveforms_superseded"] += self.pending.clear(side)
+            period = self.sim.sample_period
+            start = math.ceil(now / period - 1e-9) * period if period > 0 else now
+        elif command.start < self.sim.t:
+            self.counts["waveforms_late"] += 1
+            self.get_logger().warning(
+                f"membrane_{SIDES[side]}/waveform: start {command.start:.6f} s is past (now "
+                f"{self.sim.t:.6f} s); started at once ({self.counts['waveforms_late']} late so far)",
+                throttle_duration_sec=WARN_THROTTLE)
+            start = self.sim.t
+        else:
+            start = command.start
+        if start <= self.sim.t:
+            self._start_waveform(side, command, self.sim.t)
+        else:
+            self.pending.add(side, start, command)
+
+    def _refuse_waveform(self, side: int, exc: waveforms.CommandRefused) -> None:
+        self.counts["waveforms_refused"] += 1
+        self.counts[f"waveforms_refused_{exc.kind}"] += 1
+        if exc.kind not in self._refusals_logged:
+            self._refusals_logged.add(exc.kind)
+            self.get_logger().warning(
+                f"membrane_{SIDES[side]}/{exc}; refused, the membrane keeps its command (further "
+                f"refusals of this kind are counted in the diagnostics: "
+                f"waveforms_refused_{exc.kind})")
+
+    def _apply_pending(self, until: float) -> None:
+        """Start every pending waveform whose start is at or before ``until``."""
+        while (due := self.pending.pop_due(until)) is not None:
+            start, side, command = due
+            self._start_waveform(side, command, max(start, self.sim.t))
+
+    def _start_waveform(self, side: int, command: waveforms.WaveformCommand, at: float) -> None:
+        samples, segment = self.sim.set_waveform(side, command, at_time=at,
+                                                 max_frequency=self.max_frequency)
+        self._emit(samples)
+        self.held[side] = None
+        self.segments[side] = segment
+        self.last_command_time[side] = max(self.last_command_time[side], self.sim.t)
+        self.counts["waveforms_applied"] += 1
+        self._report_state(side, segment)
+
+    def _report_state(self, side: int, signal) -> None:
+        """Membrane ``side`` took ``signal`` now: to every state sink."""
+        values = waveforms.applied_state(signal, self.sim.t)
+        for sink in self.state_sinks:
+            sink(side, values)
+
+    def _publish_state(self, side: int, values: tuple) -> None:
+        """An applied state on ``membrane_*/applied_state``, stamped when it took effect."""
+        origin = self.pacer.origin_ns
+        if origin is None:
+            return
+        msg = self.state_msgs[side]
+        conv.set_stamp(msg.header.stamp, origin + conv.seconds_to_ns(values[1]))
+        msg.position = [float(v) for v in values]
+        self.state_pubs[side].publish(msg)
 
     def _publish_applied(self, side: int) -> None:
         """The voltage membrane ``side`` holds (nothing while the scene's drive runs)."""
@@ -944,7 +1081,10 @@ class DeviceNode:
                                      "commands_rejected", "command_timeouts")},
                 **self.pacer.counts(),
                 "samples_published": c["samples_published"], "loop_errors": c["loop_errors"],
-                "reset_requests": c["reset_requests"], "step_requests": c["step_requests"]}
+                "reset_requests": c["reset_requests"], "step_requests": c["step_requests"],
+                **{k: c[k] for k in WAVEFORM_COUNTS}, "waveforms_pending": len(self.pending),
+                **{f"waveforms_refused_{kind}": c[f"waveforms_refused_{kind}"]
+                   for kind in waveforms.REFUSALS}}
 
     def recent_slips(self, now: float) -> int:
         """Slips of the last :data:`SLIP_WARN_HOLD` s of wall time (``now``,
@@ -977,6 +1117,7 @@ class DeviceNode:
             fault_I=faults[0], fault_II=faults[1],
             failed_steps=self.sim.failed_steps, resets=self.sim.resets,
             voltage_I=self.held[0], voltage_II=self.held[1],
+            drive_I=self._drive_text(0), drive_II=self._drive_text(1),
             other_publishers=max((len(v) - 1 for v in self.other_publishers.values()), default=0),
             **self.all_counts(),
             **{f"event_{k}": v for k, v in sorted(self.sim.event_counts.items())},
@@ -990,7 +1131,7 @@ class DeviceNode:
         since the last line, readings published, commands, displacements."""
         rtf = self._status_rate.rate(self.sim.t)
         c = self.all_counts()
-        held = ", ".join("scene drive" if v is None else f"{v:.0f} V" for v in self.held)
+        held = ", ".join(self._drive_text(side) for side in (0, 1))
         halted = self.halted()
         return (f"t = {self.sim.t:.3f} s, {rtf:.2f}x real time{f' ({halted})' if halted else ''}, "
                 f"{c['samples_published']} readings "
@@ -998,6 +1139,15 @@ class DeviceNode:
                 f"accepted (holding {held}), d_I = {self.sim.y[0] * 1e3:+.3f} mm"
                 f"{self._span_text(0)}, d_II = {self.sim.y[1] * 1e3:+.3f} mm{self._span_text(2)}"
                 + (f", {c['slips']} slips" if c["slips"] else ""))
+
+    def _drive_text(self, side: int) -> str:
+        """What membrane ``side`` is driven with, for people: ``1740 V``, a
+        waveform's dc, amplitude and frequency, or ``scene drive``."""
+        segment, held = self.segments[side], self.held[side]
+        if segment is not None:
+            f = float(segment.frequency(self.sim.t))
+            return f"waveform {segment.dc:.0f} V + {segment.amplitude:.0f} V at {f:.4g} Hz"
+        return "scene drive" if held is None else f"{held:.0f} V"
 
     def _span_text(self, k: int) -> str:
         """`` (a .. b since the last line)`` in mm, then start a new span."""

@@ -10,7 +10,7 @@ classes); no ROS import here.
 
 Recorded channels (:data:`CHANNELS`): topic (relative to the recording
 node's namespace), schema name, message encoding, role (``command``,
-``reading``, ``applied``, ``change``) and side. The recorder writes them in this order
+``reading``, ``applied``, ``change``, ``state``) and side. The recorder writes them in this order
 (which is the order of the channel ids), the reader and the Rerun converter
 find them by these names.
 
@@ -99,6 +99,24 @@ APPLIED_QOS = Qos(reliability="reliable", durability="transient_local", depth=1)
 
 #: voltage commands in, V (the device node subscribes; drive, controller and replay publish)
 COMMANDS = tuple(Topic(f"membrane_{s}/voltage", FLOAT64, COMMAND_QOS, s) for s in SIDES)
+#: waveform commands in, as a function generator is set: one Float64MultiArray
+#: per setting, ``layout.dim[0].label`` naming its fields, comma-separated
+#: (:data:`mcdea_sim.waveforms.FIELDS`: dc, amplitude, frequency, phase,
+#: sweep_rate, sweep_to, ramp_time, start; SI units)
+WAVEFORMS = tuple(Topic(f"membrane_{s}/waveform", FLOAT64_MULTI_ARRAY, COMMAND_QOS, s)
+                  for s in SIDES)
+JOINT_STATE = "sensor_msgs/msg/JointState"
+#: what each membrane applies and from when: every change (a sample, a
+#: waveform segment, a timeout's safe voltage), reliable and transient local
+#: so a late subscriber gets the last ones
+APPLIED_STATE_QOS = Qos(reliability="reliable", durability="transient_local", depth=10)
+#: one JointState per change: ``header.stamp`` the time it took effect on the
+#: readings' time base, ``header.frame_id`` the membrane (``membrane_I``),
+#: ``name`` the fields of :data:`mcdea_sim.waveforms.APPLIED_STATE_FIELDS`
+#: and ``position`` their values (``time`` in s of simulation time, float64:
+#: exact)
+APPLIED_STATES = tuple(Topic(f"membrane_{s}/applied_state", JOINT_STATE, APPLIED_STATE_QOS, s)
+                       for s in SIDES)
 #: laser readings out, one per sample (the device node publishes; the controller subscribes)
 READINGS = tuple(Topic(f"laser_{s}/range", RANGE, READING_QOS, s) for s in SIDES)
 #: the voltage each membrane holds after limits and command timeouts, V
@@ -129,7 +147,7 @@ TWIN_PREDICTED = tuple(Topic(f"predicted/laser_{s}/range", RANGE, READING_QOS, s
 DEVICE_APPLIED = Topic("applied_command", FLOAT64_MULTI_ARRAY, COMMAND_QOS)
 DEVICE_APPLIED_FIELDS = ("side", "stamp_s", "volts_received", "volts_applied", "accepted")
 
-TOPICS = (*COMMANDS, *READINGS, *APPLIED_VOLTAGES, DIAGNOSTICS, CLOCK, CONTROLLER_AMPLITUDE,
+TOPICS = (*COMMANDS, *WAVEFORMS, *APPLIED_STATES, *READINGS, *APPLIED_VOLTAGES, DIAGNOSTICS, CLOCK, CONTROLLER_AMPLITUDE,
           CONTROLLER_AC, TWIN_ESTIMATES, *TWIN_PREDICTED, DEVICE_APPLIED)
 
 
@@ -186,7 +204,7 @@ class Channel:
     """One channel of a recording."""
     topic: str                 # relative to the recording node's namespace, leading /
     schema: str                # schema name (ros2msg definition of this type)
-    role: str                  # command | reading | applied | change
+    role: str                  # command | reading | applied | change | state
     side: int | None = None    # 0 = I, 1 = II
     encoding: str = "cdr"      # message encoding
 
@@ -201,12 +219,16 @@ class Channel:
 #: (only when the scene schedules changes) the parameter changes: one
 #: message per change, ``layout.dim[0].label`` the key (``device.gap``),
 #: ``data = [sim_time_s, value]`` (float64 sim time, SI value), logged at
-#: the time of the change
+#: the time of the change; and every change each membrane applied
+#: (``/mcdea/applied_state``: ``[side, *APPLIED_STATE_FIELDS]``, the
+#: applied-state topics' values with the side first), which a replay
+#: re-applies
 CHANNELS = (
     *(Channel("/" + t.name, t.msgtype, "command", t.side_index) for t in COMMANDS),
     *(Channel("/" + t.name, t.msgtype, "reading", t.side_index) for t in READINGS),
     Channel("/mcdea/applied_command", FLOAT64_MULTI_ARRAY, "applied"),
     Channel("/mcdea/parameter_change", FLOAT64_MULTI_ARRAY, "change"),
+    Channel("/mcdea/applied_state", FLOAT64_MULTI_ARRAY, "state"),
 )
 #: schema encoding of every channel
 SCHEMA_ENCODING = "ros2msg"
@@ -230,5 +252,6 @@ READING_TOPICS = tuple(c.topic for c in channels("reading"))
 COMMAND_TOPICS = tuple(c.topic for c in channels("command"))
 APPLIED_TOPIC = channels("applied")[0].topic
 PARAMETER_CHANGE_TOPIC = channels("change")[0].topic
+APPLIED_STATE_TOPIC = channels("state")[0].topic
 #: the fields of a parameter change message's data
 PARAMETER_CHANGE_FIELDS = ("sim_time_s", "value")

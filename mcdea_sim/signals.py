@@ -25,7 +25,7 @@ from numba import njit
 from .params import ConfigError, Params, is_finite_number, param, quote
 
 # Layout of one side's block in the input array u.
-N_PARAMS = 8
+N_PARAMS = 10
 U_KIND = 0
 U_PARAMS = 1
 U_ENABLED = U_PARAMS + N_PARAMS      # 1.0: field applied; 0.0: removed (breakdown)
@@ -34,7 +34,7 @@ N_FLAGS = 4
 U_SIDE = U_FLAGS + N_FLAGS           # size of one side's block
 U_PARAMETERS = 2 * U_SIDE            # first model parameter (device and effects)
 
-CONSTANT, COSINE, CHIRP, STEP, RAMP, PIECEWISE = range(6)
+CONSTANT, COSINE, CHIRP, STEP, RAMP, PIECEWISE, WAVEFORM = range(7)
 TWO_PI = 2.0 * math.pi
 
 
@@ -62,7 +62,44 @@ def signal_value(t: float, u, side: int) -> float:
         return u[p]
     if kind == COSINE:
         return u[p] + u[p + 1] * math.cos(TWO_PI * u[p + 2] * t + u[p + 3])
+    if kind == WAVEFORM:
+        return waveform_value(t, u, p)
     return _other_signal_value(t, u, side)
+
+
+@njit(cache=True, error_model="numpy")
+def waveform_phase(tau: float, f0: float, rate: float, sweep_end: float) -> float:
+    """Phase (rad, without the segment's start phase) of a waveform segment
+    ``tau`` seconds after its start: the frequency goes from ``f0`` at
+    ``rate`` Hz/s until ``sweep_end`` s, then holds."""
+    if tau <= 0.0:
+        return TWO_PI * f0 * tau
+    if tau <= sweep_end:
+        return TWO_PI * (f0 + 0.5 * rate * tau) * tau
+    return TWO_PI * ((f0 + 0.5 * rate * sweep_end) * sweep_end
+                     + (f0 + rate * sweep_end) * (tau - sweep_end))
+
+
+@njit(cache=True, error_model="numpy")
+def waveform_weight(tau: float, ramp: float) -> float:
+    """How far a waveform segment's dc and amplitude have moved from their
+    previous values to their new ones ``tau`` s after its start (0 to 1)."""
+    if tau >= ramp:
+        return 1.0
+    if tau <= 0.0:
+        return 0.0
+    return tau / ramp
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def waveform_value(t: float, u, p: int) -> float:
+    """A waveform segment's voltage at ``t`` (parameters from ``u[p]``, the
+    order of :meth:`Waveform.encode`)."""
+    tau = t - u[p + 6]
+    w = waveform_weight(tau, u[p + 7])
+    dc = u[p + 4] + (u[p] - u[p + 4]) * w
+    ac = u[p + 5] + (u[p + 1] - u[p + 5]) * w
+    return dc + ac * math.cos(u[p + 3] + waveform_phase(tau, u[p + 2], u[p + 8], u[p + 9]))
 
 
 @njit(cache=True, error_model="numpy")
@@ -320,6 +357,117 @@ class Piecewise(Signal):
         return [float(len(self.times)), linear], np.array(self.times), np.array(self.values)
 
 
+@dataclasses.dataclass(frozen=True)
+class Waveform(Signal):
+    """One segment of a function generator's output, from ``start`` on:
+    ``dc(t) + amplitude(t) cos(phase + 2 pi integral of f)``.
+
+    ``dc`` and ``amplitude`` move linearly from ``dc_from`` and
+    ``amplitude_from`` to their values over ``ramp_time`` (0: at once); the
+    frequency starts at ``freq`` and changes at ``sweep_rate`` Hz/s
+    until it reaches ``sweep_to`` (a linear chirp), then holds. ``phase``
+    is the phase at ``start``. This is what the device applies for a
+    waveform command (:mod:`mcdea_sim.waveforms` makes it continue the
+    running phase and voltage); before ``start`` it is not meant to be used.
+    """
+    kind = "waveform"
+    code = WAVEFORM
+    section = "drive"
+    dc: float = param(0.0, "V", "DC voltage", -1e6, 1e6)
+    amplitude: float = param(0.0, "V", "AC amplitude", 0.0, 1e6)
+    freq: float = param(0.0, "Hz", "frequency at the start", 0.0, 1e6)
+    phase: float = param(0.0, "rad", "phase at the start", -1e3, 1e3)
+    sweep_rate: float = param(0.0, "Hz/s", "rate of the linear frequency sweep", -1e6, 1e6)
+    sweep_to: float | None = param(None, None, "frequency where the sweep stops, Hz (default: "
+                                   "0 Hz down, none up)")
+    ramp_time: float = param(0.0, "s", "time over which dc and amplitude move to their values",
+                             0.0, 1e7)
+    dc_from: float | None = param(None, None, "DC voltage at the start, V (default: dc)")
+    amplitude_from: float | None = param(None, None, "AC amplitude at the start, V (default: "
+                                         "amplitude)")
+    start: float = param(0.0, "s", "start time", -1e7, 1e7)
+
+    #: the ranges of the optional fields (None: the default)
+    OPTIONAL: ClassVar[dict] = {"sweep_to": (0.0, 1e6), "dc_from": (-1e6, 1e6),
+                                "amplitude_from": (0.0, 1e6)}
+
+    def __post_init__(self):
+        super().__post_init__()
+        for name, (low, high) in self.OPTIONAL.items():
+            value = getattr(self, name)
+            if value is None:
+                continue
+            if isinstance(value, bool) or not is_finite_number(value) or not low <= value <= high:
+                raise ConfigError(f"{self.section}.{name} = {quote(value)}: expected a number in "
+                                  f"[{low:g}, {high:g}] or none")
+            object.__setattr__(self, name, float(value))
+        if self.sweep_rate != 0 and self.sweep_to is not None and (
+                (self.sweep_to - self.freq) * self.sweep_rate < 0):
+            raise ConfigError(f"{self.section}.sweep_to = {self.sweep_to!r}: must lie in the "
+                              f"direction of sweep_rate = {self.sweep_rate!r} Hz/s from freq = "
+                              f"{self.freq!r} Hz")
+
+    @property
+    def start_values(self) -> tuple[float, float]:
+        """``(dc, amplitude)`` at the start, V."""
+        return (self.dc if self.dc_from is None else self.dc_from,
+                self.amplitude if self.amplitude_from is None else self.amplitude_from)
+
+    @property
+    def sweep_end(self) -> float:
+        """How long after the start the frequency stops changing, s (inf: never)."""
+        if self.sweep_rate == 0:
+            return math.inf
+        end = self.sweep_to if self.sweep_to is not None else (0.0 if self.sweep_rate < 0
+                                                               else math.inf)
+        return (end - self.freq) / self.sweep_rate
+
+    def _tau(self, t):
+        return np.asarray(t, dtype=float) - self.start
+
+    def weight(self, t) -> np.ndarray:
+        """How far dc and amplitude have moved to their values at ``t`` (0 to 1)."""
+        tau = self._tau(t)
+        if self.ramp_time == 0:
+            return np.where(tau >= 0, 1.0, 0.0)
+        return np.clip(tau / self.ramp_time, 0.0, 1.0)
+
+    def levels(self, t) -> tuple[np.ndarray, np.ndarray]:
+        """``(dc, amplitude)`` at ``t``, V."""
+        w = self.weight(t)
+        dc0, ac0 = self.start_values
+        return dc0 + (self.dc - dc0) * w, ac0 + (self.amplitude - ac0) * w
+
+    def running_phase(self, t) -> np.ndarray:
+        """The cosine's argument at ``t``, rad (``phase`` at the start)."""
+        tau = self._tau(t)
+        end = self.sweep_end
+        f0, rate = self.freq, self.sweep_rate
+        inside = np.clip(tau, 0.0, end) if math.isfinite(end) else np.maximum(tau, 0.0)
+        after = np.maximum(tau - end, 0.0) if math.isfinite(end) else 0.0 * tau
+        f_end = f0 + rate * end if math.isfinite(end) else 0.0
+        return self.phase + TWO_PI * ((f0 + 0.5 * rate * inside) * inside + f_end * after
+                                      + f0 * np.minimum(tau, 0.0))
+
+    def at(self, t):
+        dc, ac = self.levels(t)
+        return dc + ac * np.cos(self.running_phase(t))
+
+    def frequency(self, t):
+        tau = np.clip(self._tau(t), 0.0, self.sweep_end)
+        return self.freq + self.sweep_rate * tau
+
+    def encode(self):
+        dc0, ac0 = self.start_values
+        return [self.dc, self.amplitude, self.freq, self.phase, dc0, ac0, self.start,
+                self.ramp_time, self.sweep_rate, self.sweep_end], None, None
+
+    def ac_frequency(self):
+        if self.amplitude > 0 and self.freq > 0 and self.sweep_rate == 0:
+            return self.freq
+        return None
+
+
 def _float_tuple(path: str, seq: Any) -> tuple[float, ...]:
     if not isinstance(seq, (list, tuple)):
         raise ConfigError(f"{path} = {quote(seq)}: expected a list of numbers")
@@ -332,7 +480,7 @@ def _float_tuple(path: str, seq: Any) -> tuple[float, ...]:
 
 
 SIGNALS: dict[str, type[Signal]] = {
-    cls.kind: cls for cls in (Constant, Cosine, FixedPower, Chirp, Step, Ramp, Piecewise)}
+    cls.kind: cls for cls in (Constant, Cosine, FixedPower, Chirp, Step, Ramp, Piecewise, Waveform)}
 
 
 def signal_from_mapping(data: Mapping[str, Any] | None, section: str) -> Signal:

@@ -38,8 +38,11 @@ from .signals import (
     U_PARAMS,
     U_SIDE,
     Constant,
+    Cosine,
     Signal,
+    Waveform,
 )
+from .waveforms import WaveformCommand, continue_segment
 
 #: after a step the integrator cannot complete, the state is held and the
 #: readings marked invalid until the end of the advance call, then the
@@ -126,6 +129,9 @@ class Simulator:
         self.model = model
         self.spec = integrator
         self.signals = list(signals)
+        #: the waveform command behind each membrane's running segment (None:
+        #: a held voltage or the scene's drive)
+        self.waveform_commands: list[WaveformCommand | None] = [None, None]
         self.inputs = model.make_inputs(self.signals)
         self._rest: np.ndarray | None = None
         if y0 is None:
@@ -223,6 +229,7 @@ class Simulator:
         if at_time is not None and at_time > self.t:
             samples = self.advance(at_time, exact=True)
         base = side * U_SIDE
+        self.waveform_commands[side] = None
         if self.inputs[base + U_KIND] != CONSTANT:
             self.set_signal(side, Constant(value=float(volts)))
         else:
@@ -230,6 +237,42 @@ class Simulator:
             self.inputs[base + U_PARAMS] = volts
             self.signals[side] = Constant(value=float(volts))
             self.integrator.invalidate()
+        return samples
+
+    def set_waveform(self, side: int, command: WaveformCommand, at_time: float | None = None,
+                     max_frequency: float = math.inf) -> tuple[Samples, Waveform]:
+        """Drive membrane ``side`` with a function generator's ``command``
+        from ``at_time`` (default: now; a past time: now), continuing what
+        it does there (:func:`mcdea_sim.waveforms.continue_segment`: the
+        running phase, a ramp from the present levels). ``max_frequency``
+        ends an upward sweep that names no end. Returns the samples up to
+        the start and the segment applied."""
+        samples = Samples.concat([])
+        if at_time is not None and at_time > self.t:
+            samples = self.advance(at_time, exact=True)
+        previous = self.waveform_commands[side]
+        offset = previous.phase if previous is not None else (
+            self.signals[side].phase if isinstance(self.signals[side], Cosine) else 0.0)
+        segment = continue_segment(self.signals[side], offset, command, self.t, max_frequency)
+        self.apply_signal(side, segment)
+        self.waveform_commands[side] = command
+        return samples, segment
+
+    def apply_signal(self, side: int, signal: Signal, at_time: float | None = None) -> Samples:
+        """Membrane ``side`` takes ``signal`` from ``at_time`` (default: now):
+        an exact cut there. A waveform segment also restarts the step-size
+        control (its start is a corner of the voltage: a fresh first step,
+        as an offline run starting with it takes), so a replay of the
+        applied states takes the same steps."""
+        samples = Samples.concat([])
+        if at_time is not None and at_time > self.t:
+            samples = self.advance(at_time, exact=True)
+        if isinstance(signal, Constant):
+            self.set_command(side, signal.value)
+            return samples
+        self.set_signal(side, signal)
+        if isinstance(signal, Waveform):
+            self.integrator.restart(self.t, self.y)
         return samples
 
     # ---- stepping -------------------------------------------------------------

@@ -64,8 +64,12 @@ from ..signals import (
     U_KIND,
     U_PARAMS,
     U_SIDE,
+    WAVEFORM,
     _other_signal_value,
     chirp_phase,
+    waveform_phase,
+    waveform_value,
+    waveform_weight,
 )
 
 
@@ -160,6 +164,8 @@ def signal_series(t: float, u, side: int, T, row: int, order: int) -> None:
         else:
             theta1, theta2 = TWO_PI * f1, 0.0
         _cos_of_quadratic(theta0, theta1, theta2, u[p + 1], T, row, order)
+    elif kind == WAVEFORM:
+        _waveform_series(t, u, p, T, row, order)
     elif kind == STEP:
         T[row, 0] = _other_signal_value(t, u, side)
     elif kind == RAMP:
@@ -186,6 +192,36 @@ def signal_series(t: float, u, side: int, T, row: int, order: int) -> None:
         T[row, 0] = _other_signal_value(t, u, side)
 
 
+@njit(cache=True, error_model="numpy")
+def _waveform_series(t: float, u, p: int, T, row: int, order: int) -> None:
+    """Taylor coefficients of a waveform segment (:class:`~mcdea_sim.signals.Waveform`):
+    ``dc(tau) + ac(tau) cos(theta(tau))`` with ``dc``, ``ac`` linear in a
+    ramp and ``theta`` quadratic in a sweep (valid up to the next break)."""
+    tau = t - u[p + 6]
+    ramp = u[p + 7]
+    w = waveform_weight(tau, ramp)
+    ac = u[p + 5] + (u[p + 1] - u[p + 5]) * w
+    ramping = 0.0 < tau < ramp
+    dc_slope = (u[p] - u[p + 4]) / ramp if ramping else 0.0
+    ac_slope = (u[p + 1] - u[p + 5]) / ramp if ramping else 0.0
+    f0, rate, sweep_end = u[p + 2], u[p + 8], u[p + 9]
+    theta0 = u[p + 3] + waveform_phase(tau, f0, rate, sweep_end)
+    if tau <= 0.0:
+        theta1, theta2 = TWO_PI * f0, 0.0
+    elif tau < sweep_end:
+        theta1, theta2 = TWO_PI * (f0 + rate * tau), math.pi * rate
+    else:
+        theta1, theta2 = TWO_PI * (f0 + rate * sweep_end), 0.0
+    # the coefficients of cos(theta) alone, then times ac + ac_slope * s (from the top down)
+    _cos_of_quadratic(theta0, theta1, theta2, 1.0, T, row, order)
+    T[row, 0] = math.cos(theta0)
+    for k in range(order, 0, -1):
+        T[row, k] = ac * T[row, k] + ac_slope * T[row, k - 1]
+    T[row, 0] = waveform_value(t, u, p)
+    if order >= 1:
+        T[row, 1] += dc_slope
+
+
 #: a break closer than this to the current time is the current one, s
 BREAK_EPS = 1e-12
 
@@ -206,6 +242,13 @@ def signal_next_break(t: float, u, side: int) -> float:
         if after < start + u[p + 5]:
             return start + u[p + 5]
         return math.inf
+    if kind == WAVEFORM:
+        start = u[p + 6]
+        brk = math.inf
+        for end in (start, start + u[p + 7], start + u[p + 9]):
+            if after < end < brk:
+                brk = end
+        return brk
     if kind == STEP:
         return u[p + 2] if after < u[p + 2] else math.inf
     if kind == RAMP:

@@ -33,7 +33,7 @@ from . import bag, cdr
 from .bag import CRC_KEY, RecordingError, metadata_crc
 from .contents import Contents, contents
 from .mcap_scan import Chunk, walk
-from .recorder import METADATA_NAME, applied_packer
+from .recorder import METADATA_NAME, STATE_FIELDS, applied_packer, state_packer
 
 RECOVER_HINT = "recover the readable part with: mcdea-sim recover {path} RECOVERED.mcap"
 @dataclasses.dataclass
@@ -54,6 +54,10 @@ class Recording:
     reading_channels: dict = dataclasses.field(default_factory=dict)   # channel id -> side
     #: the parameter changes the recording side applied (``/mcdea/parameter_change``)
     parameter_changes: list[ParameterChange] = dataclasses.field(default_factory=list)
+    #: every change each membrane applied (``/mcdea/applied_state``), rows of
+    #: ``recorder.STATE_FIELDS`` in the order they were recorded
+    states: np.ndarray = dataclasses.field(
+        default_factory=lambda: np.zeros((0, len(STATE_FIELDS))))
     _readings: list | None = None
 
     @property
@@ -138,7 +142,7 @@ def read(path: str | Path, allow_truncated: bool = False) -> Recording:
                     continue
                 decoders[cid] = kind
             kind = decoders[cid][0]
-            if kind in ("command", "applied", "change"):
+            if kind in ("command", "applied", "change", "state"):
                 rows = np.flatnonzero(chunk.channel == cid)
                 collected.setdefault(cid, []).extend(
                     (int(chunk.log_time[r]), chunk.data(r)) for r in rows.tolist())
@@ -153,7 +157,7 @@ def read(path: str | Path, allow_truncated: bool = False) -> Recording:
     if not found.end.complete and not allow_truncated:
         raise RecordingError(f"{mcap_path}: truncated or corrupt MCAP file (reading stopped: "
                              f"{found.end.reason or 'no footer'}); " + RECOVER_HINT.format(path=path))
-    collected_kinds = ("command", "applied", "change")
+    collected_kinds = ("command", "applied", "change", "state")
     if late & {cid for cid in found.channels if kind_of(found, cid)[0] in collected_kinds}:
         # commands recorded before their channel's definition (a foreign or repaired file)
         wanted = {cid for cid in found.channels if kind_of(found, cid)[0] in collected_kinds}
@@ -185,6 +189,7 @@ def read(path: str | Path, allow_truncated: bool = False) -> Recording:
     applied = np.zeros((0, len(APPLIED_FIELDS)))
     reading_channels = {}
     changes: list[ParameterChange] = []
+    states = np.zeros((0, len(STATE_FIELDS)))
     span = [(0, 0, 0), (0, 0, 0)]
     try:
         for cid, (kind, side) in decoders.items():
@@ -199,6 +204,9 @@ def read(path: str | Path, allow_truncated: bool = False) -> Recording:
                 packer = applied_packer()
                 applied = np.array([packer.unpack(d) for _, d in items]).reshape(
                     -1, len(APPLIED_FIELDS))
+            elif kind == "state" and items:
+                packer = state_packer()
+                states = np.array([packer.unpack(d) for _, d in items]).reshape(-1, len(STATE_FIELDS))
             elif kind == "change" and items:
                 for _, d in items:
                     key, values = cdr.unpack_labelled(d)
@@ -211,7 +219,7 @@ def read(path: str | Path, allow_truncated: bool = False) -> Recording:
     changes.sort(key=lambda c: c.time)
     return Recording(Path(path), mcap_path, found.end.complete, found.header.profile, topics,
                      info, commands, applied, not found.unordered, span, offset,
-                     found.damage, reading_channels, parameter_changes=changes)
+                     found.damage, reading_channels, parameter_changes=changes, states=states)
 
 
 def range_layout(chunk: Chunk, rows: np.ndarray) -> np.dtype | None:

@@ -49,6 +49,7 @@ import yaml
 
 from ..interface import APPLIED_FIELDS, CHANNELS, FRAME_IDS, SCHEMA_ENCODING, Qos
 from ..sensor import LaserParams, displacement_to_range
+from ..waveforms import APPLIED_STATE_FIELDS
 from . import bag, cdr
 from .bag import RecordingError
 from .mcap_writer import McapWriter
@@ -70,6 +71,9 @@ WAIT_STEP = 0.002
 _STOP = object()
 DEFAULT_QOS = Qos()   # reliable, volatile, keep_last 10
 _APPLIED = cdr.MultiArrayPacker(",".join(APPLIED_FIELDS), len(APPLIED_FIELDS))
+#: the fields of an ``/mcdea/applied_state`` message: the side, then the applied state's
+STATE_FIELDS = ("side", *APPLIED_STATE_FIELDS)
+_STATE = cdr.MultiArrayPacker(",".join(STATE_FIELDS), len(STATE_FIELDS))
 
 
 def _describe(exc: BaseException) -> str:
@@ -81,6 +85,11 @@ def _describe(exc: BaseException) -> str:
 def applied_packer() -> cdr.MultiArrayPacker:
     """Packer of ``/mcdea/applied_command`` messages."""
     return _APPLIED
+
+
+def state_packer() -> cdr.MultiArrayPacker:
+    """Packer of ``/mcdea/applied_state`` messages."""
+    return _STATE
 
 
 def _floats(values) -> str:
@@ -171,7 +180,7 @@ class Recorder:
         prefix = "/" + namespace.strip("/") if namespace.strip("/") else ""
         # the offered QoS of each role's channels: the applied changes go with the commands
         qos_of = {"reading": reading_qos, "command": command_qos, "applied": command_qos,
-                  "change": command_qos}
+                  "change": command_qos, "state": command_qos}
         #: the simulator whose parameter changes are recorded (None: it schedules none)
         self._sim = sim if getattr(sim, "schedule", None) else None
         self._changes_submitted = 0
@@ -198,6 +207,7 @@ class Recorder:
         self._read_ch = self._channel_ids["reading"]
         (self._applied_ch,) = self._channel_ids["applied"]
         self._change_ch = self._channel_ids.get("change", [None])[0]
+        (self._state_ch,) = self._channel_ids["state"]
         self._templates = [cdr.range_template(fid, self.sensor.field_of_view,
                                               self.sensor.min_range, self.sensor.max_range)
                            for fid in frame_ids]
@@ -216,6 +226,7 @@ class Recorder:
             "frame_ids": ",".join(frame_ids),
             "readings": "noise-free, every sample (sensor.noise_std is not applied)",
             "applied_command_fields": ",".join(APPLIED_FIELDS),
+            "applied_state_fields": ",".join(STATE_FIELDS),
         }
         self._log_origin = log_time_origin
         self.on_error = on_error
@@ -225,6 +236,7 @@ class Recorder:
         self._file.flush()
         self.samples_written = 0
         self.commands_written = 0
+        self.states_written = 0
         # dropped samples, counted by the thread that drops them (each counter
         # has one writer: ``+=`` from two threads can lose an update)
         self._dropped_by_caller = 0   # backlog full or recording stopped (caller thread)
@@ -299,6 +311,13 @@ class Recorder:
         applied = math.nan if volts_applied is None else float(volts_applied)
         self._submit(("c", int(side), float(sim_time), float(volts_received), applied,
                       bool(accepted)))
+
+    def on_applied_state(self, side: int, values) -> None:
+        """Applied-state sink: membrane ``side`` took the change ``values``
+        (:data:`mcdea_sim.waveforms.APPLIED_STATE_FIELDS`) at ``values[1]`` s."""
+        if self._closed:
+            return
+        self._submit(("a", int(side), tuple(float(v) for v in values)))
 
     def _submit(self, item) -> None:
         if self._thread is None:
@@ -387,6 +406,8 @@ class Recorder:
                     self.dropped_commands += 1
             elif it[0] == "p" and self.error is None:
                 self._write_change(*it[1:])
+            elif it[0] == "a" and self.error is None:
+                self._write_state(*it[1:])
         if batch:
             t = np.concatenate([b[1] for b in batch])
             d = (np.concatenate([b[2] for b in batch]), np.concatenate([b[3] for b in batch]))
@@ -415,6 +436,12 @@ class Recorder:
         self._writer.add_message(self._applied_ch, ns, _APPLIED.pack(
             (side, sim_time, received, applied, 1.0 if accepted else 0.0)))
         self.commands_written += 1
+
+    def _write_state(self, side: int, values: tuple) -> None:
+        sim_time = values[1]
+        ns = (cdr.seconds_to_ns(sim_time) if math.isfinite(sim_time) else 0) + self.log_offset
+        self._writer.add_message(self._state_ch, ns, _STATE.pack((float(side), *values)))
+        self.states_written += 1
 
     def _write_change(self, sim_time: float, key: str, value: float) -> None:
         packer = self._change_packers.get(key)
@@ -529,6 +556,7 @@ class Recorder:
 
     def stats(self) -> dict:
         return {"samples_written": self.samples_written, "commands_written": self.commands_written,
+                "states_written": self.states_written,
                 **({"changes_written": self.changes_written} if self._sim is not None else {}),
                 "dropped_samples": self.dropped_samples, "dropped_commands": self.dropped_commands,
                 "write_error": "" if self.error is None else _describe(self.error), "chunks": self._writer.chunk_count,

@@ -4,8 +4,10 @@
 the scene's drive, plus optional voltage commands at given sim times, with
 every sample recorded. :func:`resimulate` rebuilds the simulator from the
 recording's metadata (scene, integrator, sensor, sample period, initial
-state) and applies every accepted ``/mcdea/applied_command`` at its float64
-sim time with :meth:`Simulator.set_command`, exactly as the recording side
+state) and applies every change the membranes made at its float64 sim
+time (the ``/mcdea/applied_state`` messages: samples held and waveform
+segments, with :meth:`Simulator.apply_signal`; in a recording without them,
+every accepted ``/mcdea/applied_command``), exactly as the recording side
 did; :func:`compare` matches its readings with the recorded ones sample by
 sample (by sim time in ns).
 
@@ -47,7 +49,9 @@ from .. import scenes
 from ..interface import AppliedField
 from ..params import ConfigError
 from ..sensor import displacement_to_range
+from ..signals import Constant, Signal
 from ..simulator import Samples, Simulator
+from ..waveforms import segment_from_state
 from . import cdr
 from .bag import RecordingError
 from .reader import Recording, scene_info
@@ -118,10 +122,36 @@ def _unreadable(recording: Recording, what: str, exc: BaseException) -> Recordin
                           f"{first})")
 
 
+@dataclasses.dataclass(frozen=True)
+class Change:
+    """One change a membrane made: ``signal`` from ``time`` (s of sim time) on."""
+    time: float
+    side: int
+    signal: Signal
+
+
+def recorded_changes(recording: Recording) -> list[Change]:
+    """Every change the recording side applied, in time order: its applied
+    states (samples and waveform segments) or, in a recording without them,
+    its accepted applied commands (held voltages)."""
+    changes = []
+    if len(recording.states):
+        for row in recording.states:
+            side, at = int(row[0]), float(row[2])
+            if side in (0, 1) and math.isfinite(at):
+                changes.append(Change(at, side, segment_from_state(row[1:])))
+    else:
+        for row in recording.applied:
+            at, side = float(row[AppliedField.SIM_TIME_S]), int(row[AppliedField.SIDE])
+            if row[AppliedField.ACCEPTED] != 0 and math.isfinite(at) and side in (0, 1):
+                changes.append(Change(at, side, Constant(value=float(row[AppliedField.VOLTS_APPLIED]))))
+    return sorted(changes, key=lambda c: c.time)   # stable: the recorded order at one time
+
+
 def replay_simulator(recording: Recording, overrides: dict | None = None):
-    """``(scene, simulator, commands)``: the simulator rebuilt from the
-    recording at its initial state, and the accepted commands to apply
-    (rows of ``recording.applied`` sorted by sim time)."""
+    """``(scene, simulator, changes)``: the simulator rebuilt from the
+    recording at its initial state, and the changes to apply
+    (:func:`recorded_changes`)."""
     info = scene_info(recording)
     scene = replay_scene(recording, overrides)
     try:
@@ -138,55 +168,56 @@ def replay_simulator(recording: Recording, overrides: dict | None = None):
         y0 = scene.initial_state(model)
     sim = Simulator(model, scene.integrator, scene.drive, sample_period=period, y0=y0, t0=t0,
                     changes=scene.changes)
-    rows = recording.applied
-    if len(rows):
-        at, side = rows[:, AppliedField.SIM_TIME_S], rows[:, AppliedField.SIDE]
-        order = np.argsort(at, kind="stable")
-        rows, at, side = rows[order], at[order], side[order]
-        rows = rows[(rows[:, AppliedField.ACCEPTED] != 0) & np.isfinite(at) & np.isin(side, (0, 1))]
-    return scene, sim, rows
+    try:
+        changes = recorded_changes(recording)
+    except ConfigError as exc:
+        raise _unreadable(recording, "an applied state does not make a signal", exc) from exc
+    return scene, sim, changes
 
 
 class _Replay:
     """The replayed samples, produced on demand up to a sim time.
 
-    The integrator never steps past a command that is not applied yet:
-    every advance goes no further than the next command's time, and the
-    command is applied there (an exact cut, as the recording side made
-    it). A command whose time the simulator has already passed would take
+    The integrator never steps past a change that is not applied yet:
+    every advance goes no further than the next change's time, and the
+    change is applied there (an exact cut, as the recording side made it).
+    A change whose time the simulator has already passed would take
     effect late (at ``sim.t``, not at its time) and the replay would
-    differ from the recording; such commands are counted in :attr:`late`
-    (none for a recording of ours: its command times never go back)."""
+    differ from the recording; such changes are counted in :attr:`late`
+    (none for a recording of ours: its change times never go back)."""
 
-    def __init__(self, sim: Simulator, commands: np.ndarray) -> None:
+    def __init__(self, sim: Simulator, changes: list[Change]) -> None:
         self.sim = sim
-        self.commands = commands
+        self.commands = changes
         self.next_command = 0
         self.last_t = -math.inf
         self.late = 0
 
+    def next_time(self) -> float:
+        """The time of the next change not applied yet, s (inf: none)."""
+        if self.next_command < len(self.commands):
+            return self.commands[self.next_command].time
+        return math.inf
+
     def _apply_due(self, until: float, parts: list) -> None:
-        """Apply every command at or before ``until`` (s), in time order."""
+        """Apply every change at or before ``until`` (s), in time order."""
         sim = self.sim
-        while (self.next_command < len(self.commands)
-               and self.commands[self.next_command, AppliedField.SIM_TIME_S] <= until):
-            row = self.commands[self.next_command]
-            at = float(row[AppliedField.SIM_TIME_S])
-            if at < sim.t:
+        while self.next_time() <= until:
+            change = self.commands[self.next_command]
+            if change.time < sim.t:
                 self.late += 1
-            parts.append(sim.set_command(int(row[AppliedField.SIDE]),
-                                         float(row[AppliedField.VOLTS_APPLIED]), at_time=at))
+            parts.append(sim.apply_signal(change.side, change.signal, at_time=change.time))
             self.next_command += 1
 
     def until(self, t_last: float) -> list[Samples]:
         """Samples from where the last call stopped until one at or past
-        ``t_last`` - half a period (commands applied on the way)."""
+        ``t_last`` - half a period (changes applied on the way)."""
         sim, parts = self.sim, []
         period = sim.sample_period
         goal = t_last - 0.5 * period
         target = max(sim.t, t_last) + period
         for _ in range(MAX_EXTENSIONS):
-            # an advance never passes a pending command: apply those up to its target first
+            # an advance never passes a pending change: apply those up to its target first
             self._apply_due(target, parts)
             if max(self.last_t, _last_time(parts)) >= goal:
                 break
@@ -202,13 +233,13 @@ class _Replay:
 def resimulate(recording: Recording, overrides: dict | None = None):
     """Re-simulate a recording; ``(scene, simulator, samples)``. The samples
     cover every recorded sample time (all in memory: :func:`compare` streams)."""
-    scene, sim, commands = replay_simulator(recording, overrides)
+    scene, sim, changes = replay_simulator(recording, overrides)
     ends = [span[1] for span in recording.reading_span if span[2]]
     t_last = max(ends) / 1e9 if ends else sim.t
-    replay = _Replay(sim, commands)
+    replay = _Replay(sim, changes)
     parts = replay.until(t_last)
-    while replay.next_command < len(commands):
-        parts += replay.until(float(commands[replay.next_command, AppliedField.SIM_TIME_S]))
+    while replay.next_command < len(changes):
+        parts += replay.until(replay.next_time())
     return scene, sim, Samples.concat(parts)
 
 
