@@ -263,3 +263,51 @@ class Pending:
             return None
         start, _, side, command = self._items.pop(0)
         return start, side, command
+
+
+def schedule(signal: Signal) -> list[tuple[float, WaveformCommand]]:
+    """A scene's drive signal as a function generator's settings: ``(time,
+    command)`` pairs, time in s from the drive's start (the first at 0), so
+    that the segments :func:`continue_segment` makes from them give the
+    signal from its time 0 on (a cosine as dc, amplitude, frequency and
+    phase, a chirp as a sweep, a step, a ramp and held or linear samples as
+    dc steps and ramps)."""
+    from .signals import Chirp, FixedPower, Piecewise, Ramp, Step
+
+    if isinstance(signal, FixedPower):
+        signal = signal.as_cosine()
+    if isinstance(signal, Constant):
+        return [(0.0, WaveformCommand(dc=signal.value))]
+    if isinstance(signal, Cosine):
+        return [(0.0, WaveformCommand(dc=signal.dc, amplitude=signal.ac, frequency=signal.freq,
+                                      phase=signal.phase))]
+    if isinstance(signal, Chirp):
+        # the chirp's phase at time 0 (before its start it runs at f_start)
+        phase = math.remainder(signal.phase - 2.0 * math.pi * signal.f_start * signal.start,
+                               2.0 * math.pi)
+        hold = WaveformCommand(dc=signal.dc, amplitude=signal.ac, frequency=signal.f_start,
+                               phase=phase)
+        sweep = dataclasses.replace(hold, sweep_rate=(signal.f_end - signal.f_start)
+                                    / signal.duration, sweep_to=signal.f_end)
+        return ([(0.0, hold)] if signal.start > 0 else []) + [(signal.start, sweep)]
+    if isinstance(signal, Step):
+        return [(0.0, WaveformCommand(dc=signal.before)),
+                (signal.time, WaveformCommand(dc=signal.after))]
+    if isinstance(signal, Ramp):
+        return [(0.0, WaveformCommand(dc=signal.start_v)),
+                (signal.t_start, WaveformCommand(dc=signal.end_v,
+                                                 ramp_time=signal.t_end - signal.t_start))]
+    if isinstance(signal, Piecewise):
+        times, values = signal.times, signal.values
+        out = [(0.0, WaveformCommand(dc=values[0]))]
+        if signal.hold:
+            return out + [(t, WaveformCommand(dc=v)) for t, v in zip(times[1:], values[1:],
+                                                                     strict=True)]
+        return out + [(times[i], WaveformCommand(dc=values[i + 1],
+                                                 ramp_time=times[i + 1] - times[i]))
+                      for i in range(len(times) - 1)]
+    if isinstance(signal, Waveform):
+        return [(0.0, WaveformCommand(dc=signal.dc, amplitude=signal.amplitude,
+                                      frequency=signal.freq, phase=signal.phase,
+                                      sweep_rate=signal.sweep_rate, sweep_to=signal.sweep_to))]
+    raise ValueError(f"a {signal.kind} signal has no waveform schedule")

@@ -201,12 +201,12 @@ def _waveform_series(t: float, u, p: int, T, row: int, order: int) -> None:
     ramp = u[p + 7]
     w = waveform_weight(tau, ramp)
     ac = u[p + 5] + (u[p + 1] - u[p + 5]) * w
-    ramping = 0.0 < tau < ramp
+    ramping = 0.0 <= tau < ramp   # the series from t on: at the start the ramp begins
     dc_slope = (u[p] - u[p + 4]) / ramp if ramping else 0.0
     ac_slope = (u[p + 1] - u[p + 5]) / ramp if ramping else 0.0
     f0, rate, sweep_end = u[p + 2], u[p + 8], u[p + 9]
     theta0 = u[p + 3] + waveform_phase(tau, f0, rate, sweep_end)
-    if tau <= 0.0:
+    if tau < 0.0:
         theta1, theta2 = TWO_PI * f0, 0.0
     elif tau < sweep_end:
         theta1, theta2 = TWO_PI * (f0 + rate * tau), math.pi * rate
