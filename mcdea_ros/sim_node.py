@@ -956,17 +956,19 @@ class DeviceNode:
                 command.same_setting(other) for other in self.pending.commands(side)):
             self.counts["waveforms_refreshed"] += 1
             return
+        period = self.sim.sample_period
+        # at once: from the next internal sample time (the tick where it arrived)
+        at_once = math.ceil(now / period - 1e-9) * period if period > 0 else now
         if command.start is None:
             self.counts["waveforms_superseded"] += self.pending.clear(side)
-            period = self.sim.sample_period
-            start = math.ceil(now / period - 1e-9) * period if period > 0 else now
+            start = at_once
         elif command.start < self.sim.t:
             self.counts["waveforms_late"] += 1
             self.get_logger().warning(
                 f"membrane_{SIDES[side]}/waveform: start {command.start:.6f} s is past (now "
                 f"{self.sim.t:.6f} s); started at once ({self.counts['waveforms_late']} late so far)",
                 throttle_duration_sec=WARN_THROTTLE)
-            start = self.sim.t
+            start = at_once
         else:
             start = command.start
         if start <= self.sim.t:
