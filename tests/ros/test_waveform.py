@@ -82,8 +82,8 @@ class Lockstep:
             self.now_ns = min(t_ns, self.now_ns + CLOCK_STEP_NS)
             self.publish()
             want = self.now_ns - MS
-            self.probe.spin_until(lambda: bool(self.laser_I) and self.laser_I[-1][0] >= want
-                                  and bool(self.laser_II) and self.laser_II[-1][0] >= want,
+            self.probe.spin_until(lambda want=want: all(r and r[-1][0] >= want
+                                                        for r in (self.laser_I, self.laser_II)),
                                   60.0, f"the readings up to {want} ns", self.nodes)
 
     def counts(self, *keys: str) -> dict[str, int]:
@@ -161,7 +161,7 @@ def test_the_drive_node_live_equals_the_offline_run(nodes, probe, tmp_path):
         assert swing > 1e-4 and rel <= 1e-9, (side, rel)
 
     replay = subprocess.run([str(VENV_BIN / "mcdea-sim"), "replay", str(live), "--compare"],
-                            capture_output=True, text=True, timeout=300)
+                            check=False, capture_output=True, text=True, timeout=300)
     assert replay.returncode == 0 and "bit-identical" in replay.stdout, replay.stdout + replay.stderr
 
 
