@@ -672,9 +672,11 @@ class DeviceNode:
         grid of ROS time."""
         self.pacer.start(origin_ns, align=self.clock_mode == "realtime")
         self._diag_rate.restart(self.pacer.wall0, self.sim.t)
-        for side, held in enumerate(self.held):   # what each membrane holds at the start
+        # what each membrane holds at the start, on the topic (not a change: not recorded)
+        for side, held in enumerate(self.held):
             if held is not None:
-                self._report_state(side, Constant(value=float(held)))
+                self._publish_state(side, waveforms.applied_state(Constant(value=float(held)),
+                                                                  self.sim.t))
 
     def _log_time_origin(self) -> int | None:
         """Log time of simulation time 0 in a recording: the ROS time of sim
@@ -929,7 +931,8 @@ class DeviceNode:
             sink(side, at, received, applied, True)
         if changed:
             self._publish_applied(side)
-            self._report_state(side, Constant(value=float(applied)))
+        # every applied command, changed or not: each is a cut a replay must make too
+        self._report_state(side, Constant(value=float(applied)))
 
     # ---- waveform commands ------------------------------------------------------
     def _on_waveform(self, side: int, msg) -> None:

@@ -31,7 +31,7 @@ LAYERS: tuple[tuple[str, tuple[str, ...]], ...] = (
     ("effects", ("mcdea_sim.effects",)),
     ("model", ("mcdea_sim.model",)),
     ("integrators", ("mcdea_sim.integrators",)),
-    ("simulator", ("mcdea_sim.changes", "mcdea_sim.simulator", "mcdea_sim.scenes",
+    ("simulator", ("mcdea_sim.changes", "mcdea_sim.waveforms", "mcdea_sim.simulator", "mcdea_sim.scenes",
                    "mcdea_sim.keys", "mcdea_sim.ensemble", "mcdea_sim.outputs")),
     ("recording", ("mcdea_sim.recording",)),
     ("studies", ("mcdea_sim.analysis", "mcdea_sim.studies")),

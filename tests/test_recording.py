@@ -19,6 +19,7 @@ import pytest
 import yaml
 
 from mcdea_sim import cli, scenes
+from mcdea_sim.interface import APPLIED_STATE_TOPIC
 from mcdea_sim.params import ConfigError
 from mcdea_sim.recording import (
     APPLIED_TOPIC,
@@ -43,7 +44,8 @@ COMMANDS = [(0.0213, 0, 1200.0), (0.05, 1, 800.0), (0.0871, 0, 0.0), (0.1, 1, 25
 TOPICS = {"/membrane_I/voltage": "std_msgs/msg/Float64",
           "/membrane_II/voltage": "std_msgs/msg/Float64",
           "/laser_I/range": "sensor_msgs/msg/Range", "/laser_II/range": "sensor_msgs/msg/Range",
-          APPLIED_TOPIC: "std_msgs/msg/Float64MultiArray"}
+          APPLIED_TOPIC: "std_msgs/msg/Float64MultiArray",
+          APPLIED_STATE_TOPIC: "std_msgs/msg/Float64MultiArray"}
 
 
 def make_recording(path, duration=0.15, compression="zstd", scene_name="paper_case_a"):

@@ -51,7 +51,7 @@ def test_channels_record_the_topics_types_and_are_found_in_any_namespace():
     by_name = {"/" + t.name: t for t in interface.TOPICS}
     for channel in interface.CHANNELS:
         assert channel.schema in store.types
-        if channel.role not in ("applied", "change"):
+        if channel.role not in ("applied", "change", "state"):
             assert by_name[channel.topic].msgtype == channel.schema
             assert by_name[channel.topic].side_index == channel.side
         assert interface.channel_of("/left" + channel.topic, channel.schema) == channel

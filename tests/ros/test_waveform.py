@@ -133,8 +133,10 @@ def test_the_drive_node_live_equals_the_offline_run(nodes, probe, tmp_path):
     # both reached the device before their start (and maybe a refresh of each)
     step.wait_at_least({"waveforms_received": 2})
     step.advance_to(ORIGIN_NS + round((start + COMPARED_S + 0.01) * 1e9))
+    # the diagnostics come once a second of wall time: wait for the ones of now
+    step.wait_counts({"waveforms_applied": 2, "waveforms_late": 0, "waveforms_refused": 0,
+                      "command_timeouts": 0, "waveforms_pending": 0})
     assert nodes.stop(drive) == 0
-    diag = step.counts("waveforms_applied", "waveforms_late", "waveforms_refused", "command_timeouts")
     assert nodes.stop(nodes.procs[0][1]) == 0
 
     # both membranes took their setting at the drive's start, stamped there
@@ -143,8 +145,6 @@ def test_the_drive_node_live_equals_the_offline_run(nodes, probe, tmp_path):
     for a in applied:
         assert a[0][1][FIELD["time"]] == start and a[0][0] == ORIGIN_NS + round(start * 1e9)
     assert segment_from_state(applied[0][0][1]).freq == 63.0
-    assert diag == {"waveforms_applied": 2, "waveforms_late": 0, "waveforms_refused": 0,
-                    "command_timeouts": 0}
 
     scene, offline = node_scene_offline(COMPARED_S)
     for side, readings in enumerate((step.laser_I, step.laser_II)):
