@@ -10,12 +10,16 @@ import math
 import numpy as np
 import pytest
 from rosgraph_msgs.msg import Clock
-from sensor_msgs.msg import Range
+from sensor_msgs.msg import JointState, Range
 from std_msgs.msg import Float64
 
-from mcdea_sim import scenes
+from mcdea_ros.ros_interface import qos_profile
+from mcdea_sim import interface, scenes
+from mcdea_sim.recording import read
+from mcdea_sim.sensor import displacement_to_range
+from mcdea_sim.waveforms import APPLIED_STATE_FIELDS
 
-from .conftest import FIRST_READING_TIMEOUT, REALTIME_RERUNS
+from .conftest import FIRST_READING_TIMEOUT, REALTIME_RERUNS, Readings
 from .reference import static_equilibrium
 
 pytestmark = pytest.mark.ros
@@ -55,18 +59,30 @@ def wait_readings(probe, nodes, readings, n=1, timeout=FIRST_READING_TIMEOUT):
 DRIVE_HZ = 61.5
 
 
-@REALTIME_RERUNS
-def test_rest_then_paper_case_a_drive(nodes, probe):
-    """No command: the rest position; then the drive node's case (a) drive
-    (1.74 kV + 1.74 kV cos(2 pi 61.5 t) on membrane I) gives a large in-phase
-    61.5 Hz oscillation on both lasers. Both nodes exit cleanly on SIGINT.
-    (The scene's own 63 Hz sits on the in-phase primary peak's fold, 63.000 to
-    63.007 Hz with the calibrated device, where the response falls from 2.8
-    to 1.7 mm within 0.2 Hz: a drive delivered with gaps by another process
-    could not match the offline run there. On its rising flank at 61.5 Hz
-    the amplitude changes 4 % per 0.1 Hz.)"""
-    laser_I, laser_II = probe.ranges("laser_I/range"), probe.ranges("laser_II/range")
-    sim = nodes.start("mcdea_sim_node")
+def test_rest_then_the_drive_node_in_real_time_equals_the_offline_run(nodes, probe, tmp_path):
+    """In real time: no command, the rest position; then the drive node's
+    case (a) drive (waveform commands, as a function generator sets them)
+    gives, from the time it took effect, exactly the readings of the offline
+    run of the scene from rest, however the two processes are scheduled
+    (the device applies each setting at its named time; ``max_lag`` so
+    large that a stall is caught up, never skipped; ``start_lead`` so long
+    that a loaded machine still delivers the settings before their start):
+    the device's recording holds them all, and every reading this
+    subscriber got over DDS is one of them.
+    Both nodes exit cleanly on SIGINT."""
+    laser_I, laser_II = Readings(), Readings()
+    for topic, out in zip(interface.READINGS, (laser_I, laser_II), strict=True):
+        probe.node.create_subscription(
+            Range, topic.name, lambda m, out=out: out.append(
+                (m.header.stamp.sec * 10**9 + m.header.stamp.nanosec, float(m.range),
+                 m.header.frame_id)) or setattr(out, "last", m),
+            qos_profile(interface.Qos(reliability="reliable", depth=1000)))
+    states = []
+    probe.node.create_subscription(
+        JointState, interface.APPLIED_STATES[0].name, lambda m: states.append(m),
+        qos_profile(interface.APPLIED_STATE_QOS))
+    record = tmp_path / "live.mcap"
+    sim = nodes.start("mcdea_sim_node", {"max_lag": 60.0, "record_path": str(record)})
     wait_readings(probe, nodes, laser_I)
     wait_readings(probe, nodes, laser_II, 300)
 
@@ -75,64 +91,45 @@ def test_rest_then_paper_case_a_drive(nodes, probe):
     assert msg.header.frame_id == "laser_I" and laser_II.last.header.frame_id == "laser_II"
     assert msg.min_range == pytest.approx(SCENE.sensor.min_range)
     assert msg.max_range == pytest.approx(SCENE.sensor.max_range)
-
     d_rest = static_equilibrium(SCENE, 0.0, 0.0)
-    _, r1 = laser_I.arrays()
-    _, r2 = laser_II.arrays()
     # float32 range: resolution about 2e-9 m at 30 mm
-    np.testing.assert_allclose(d_from_range_I(r1), d_rest[0], atol=2e-8)
-    np.testing.assert_allclose(d_from_range_II(r2), d_rest[1], atol=2e-8)
+    np.testing.assert_allclose(d_from_range_I(laser_I.arrays()[1]), d_rest[0], atol=2e-8)
+    np.testing.assert_allclose(d_from_range_II(laser_II.arrays()[1]), d_rest[1], atol=2e-8)
 
-    n_rest = len(laser_I)
-    drive = nodes.start("mcdea_drive_node", {"overrides": [f"drive.I.freq={DRIVE_HZ}"]})
-    # the drive has started once readings leave the rest position
-    moving = lambda: np.any(np.abs(d_from_range_I(laser_I.arrays()[1][n_rest:]) - d_rest[0]) > 1e-5)
-    probe.spin_until(moving, FIRST_READING_TIMEOUT, "the drive to move magnet I", nodes)
-    start = len(laser_I)
-    before = dict(probe.diag_of("/mcdea_sim_node") or {})
-    probe.spin_until(lambda: len(laser_I) >= start + 1500, 10.0, "1.5 s of driven readings", nodes)
-    after = dict(probe.diag_of("/mcdea_sim_node") or {})
-    delivery = {k: (before.get(k), after.get(k)) for k in ("commands_received", "ticks", "late_ticks")}
-
-    s1, r1 = laser_I.arrays()
-    s2, r2 = laser_II.arrays()
-    # stamps on the 1 kHz sample grid, increasing
-    assert np.all(s1 % MS == 0) and np.all(np.diff(s1) > 0)
-    # the last second (after the start-up transient), matched by stamp
-    window = s1 >= s1[-1] - 1000 * MS
-    common, i1, i2 = np.intersect1d(s1[window], s2, return_indices=True)
-    assert len(common) > 800
-    d1 = d_from_range_I(r1[window][i1])
-    d2 = d_from_range_II(r2[i2])
-    t = common * 1e-9
-    amp1, amp2 = np.ptp(d1) / 2, np.ptp(d2) / 2
-
-    # offline reference: the same scene (scene drive, continuous signal), tight tolerance
-    ref_scene = scenes.load("paper_case_a", overrides={
-        "drive.I.freq": DRIVE_HZ,
-        "integrator.method": "dopri5", "integrator.rtol": 1e-10, "integrator.atol": 1e-13})
-    ref = ref_scene.simulator(sample_period=1e-3).run(2.0)
-    late = ref.t >= 1.0
-    ref_amp1 = np.ptp(ref.column("d_I")[late]) / 2
-    ref_amp2 = np.ptp(ref.column("d_II")[late]) / 2
-    assert ref_amp1 > 1e-3
-    # The drive arrives as 1 kHz samples from another Python process; on a
-    # loaded 2-core machine their gaps and bursts distort it (the amplitude
-    # came out 26 % low once, under the full suite), so 30 % here; the
-    # replay tests compare readings with the commands as the node applied
-    # them exactly.
-    assert amp1 == pytest.approx(ref_amp1, rel=0.3), delivery
-    assert amp2 == pytest.approx(ref_amp2, rel=0.3), delivery
-    assert amp1 > 1e-3 and amp2 > 1e-3, "large oscillation on both lasers"
-    # in phase: both magnets move the same way (the reference agrees)
-    corr = np.corrcoef(d1, d2)[0, 1]
-    ref_corr = np.corrcoef(ref.column("d_I")[late], ref.column("d_II")[late])[0, 1]
-    assert ref_corr > 0.8
-    assert corr > 0.8
-    assert dominant_frequency(t, d1) == pytest.approx(DRIVE_HZ, abs=2.0)
-
+    drive = nodes.start("mcdea_drive_node", {"start_lead": 2.0})
+    time_field = APPLIED_STATE_FIELDS.index("time")
+    waveform = lambda: [m for m in states if m.position[0] == 1.0]
+    probe.spin_until(lambda: waveform(), FIRST_READING_TIMEOUT, "the drive to take effect", nodes)
+    (effect,) = waveform()
+    start = effect.position[time_field]
+    origin = effect.header.stamp.sec * 10**9 + effect.header.stamp.nanosec - round(start * 1e9)
+    end_ns = origin + round((start + 1.0) * 1e9)
+    probe.spin_until(lambda: laser_I[-1][0] >= end_ns and laser_II[-1][0] >= end_ns, 30.0,
+                     "1 s of driven readings", nodes)
     assert nodes.stop(drive) == 0, nodes.logs()
     assert nodes.stop(sim) == 0, nodes.logs()
+
+    scene = scenes.with_overrides(SCENE, {"initial": "rest", "integrator.max_step": 0.25e-3})
+    offline = scene.simulator(sample_period=1e-3).run(1.0)
+    recording = read(record)
+    for side, (rec_ns, rec_ranges) in enumerate(recording.readings):
+        expected = displacement_to_range(offline.data[:, 1 + side], side, scene.sensor,
+                                         offline.valid).astype(np.float32)
+        swing = np.sqrt(np.mean((expected - expected[0]).astype(float) ** 2))
+        assert swing > 1e-4
+        # the device's own record of every sample: all of them, equal
+        t = rec_ns * 1e-9 - start
+        keep = (t > 1e-6) & (t <= 1.0 + 1e-6)
+        np.testing.assert_allclose(t[keep], offline.t, atol=1e-9)
+        rel = np.sqrt(np.mean((rec_ranges[keep].astype(float) - expected) ** 2)) / swing
+        assert rel <= 1e-9, (side, rel)
+        # the readings this subscriber got over DDS (a loaded one may miss some): each equal
+        stamps, ranges = (laser_I, laser_II)[side].arrays()
+        assert np.all(stamps % MS == 0) and np.all(np.diff(stamps) > 0)
+        k = np.rint(((stamps - origin) * 1e-9 - start) * 1e3).astype(int)
+        inside = (k >= 1) & (k <= len(expected))
+        assert inside.sum() >= 0.5 * len(expected)
+        np.testing.assert_array_equal(ranges[inside].astype(np.float32), expected[k[inside] - 1])
 
 
 def test_step_shows_on_next_sample(nodes, probe):
