@@ -39,24 +39,8 @@ def d_from_range_II(r):
     return np.asarray(r) - STANDOFF
 
 
-def dominant_frequency(t: np.ndarray, x: np.ndarray) -> float:
-    """The frequency of the largest spectral peak of samples ``x`` at times
-    ``t`` on a regular grid with gaps (best-effort readings a loaded probe
-    dropped), filled by linear interpolation so the time axis stays true."""
-    dt = np.median(np.diff(t))
-    grid = t[0] + dt * np.arange(round((t[-1] - t[0]) / dt) + 1)
-    x = np.interp(grid, t, x)
-    x = x - x.mean()
-    spectrum = np.abs(np.fft.rfft(x * np.hanning(len(x))))
-    return float(np.fft.rfftfreq(len(x), dt)[np.argmax(spectrum)])
-
-
 def wait_readings(probe, nodes, readings, n=1, timeout=FIRST_READING_TIMEOUT):
     probe.spin_until(lambda: len(readings) >= n, timeout, f"{n} readings", nodes)
-
-
-#: drive frequency of the real-time case (a) test, Hz (its docstring says why)
-DRIVE_HZ = 61.5
 
 
 def test_rest_then_the_drive_node_in_real_time_equals_the_offline_run(nodes, probe, tmp_path):
@@ -97,20 +81,35 @@ def test_rest_then_the_drive_node_in_real_time_equals_the_offline_run(nodes, pro
     np.testing.assert_allclose(d_from_range_II(laser_II.arrays()[1]), d_rest[1], atol=2e-8)
 
     drive = nodes.start("mcdea_drive_node", {"start_lead": 2.0})
-    time_field = APPLIED_STATE_FIELDS.index("time")
-    waveform = lambda: [m for m in states if m.position[0] == 1.0]
-    probe.spin_until(lambda: waveform(), FIRST_READING_TIMEOUT, "the drive to take effect", nodes)
-    (effect,) = waveform()
-    start = effect.position[time_field]
-    origin = effect.header.stamp.sec * 10**9 + effect.header.stamp.nanosec - round(start * 1e9)
+    start, origin = drive_start(probe, nodes, states)
     end_ns = origin + round((start + 1.0) * 1e9)
     probe.spin_until(lambda: laser_I[-1][0] >= end_ns and laser_II[-1][0] >= end_ns, 30.0,
                      "1 s of driven readings", nodes)
     assert nodes.stop(drive) == 0, nodes.logs()
     assert nodes.stop(sim) == 0, nodes.logs()
 
-    scene = scenes.with_overrides(SCENE, {"initial": "rest", "integrator.max_step": 0.25e-3})
-    offline = scene.simulator(sample_period=1e-3).run(1.0)
+    assert_live_equals_offline(record, start, origin, (laser_I, laser_II),
+                               {"integrator.max_step": 0.25e-3})
+
+
+def drive_start(probe, nodes, states) -> tuple[float, int]:
+    """``(start, origin)``: the simulation time (s) the drive node's setting
+    of membrane I took effect, from the device's applied state, and the ROS
+    time (ns) of simulation time 0."""
+    waveform = lambda: [m for m in states if m.position[0] == 1.0]
+    probe.spin_until(lambda: waveform(), FIRST_READING_TIMEOUT, "the drive to take effect", nodes)
+    (effect,) = waveform()
+    start = effect.position[APPLIED_STATE_FIELDS.index("time")]
+    return start, effect.header.stamp.sec * 10**9 + effect.header.stamp.nanosec - round(start * 1e9)
+
+
+def assert_live_equals_offline(record, start, origin, received, overrides, duration=1.0) -> None:
+    """The device's recording from ``start`` on equals the offline run of
+    case (a) from rest (with ``overrides``: the node's integrator) for
+    ``duration`` s, every sample; each reading in ``received`` (this
+    subscriber's, per laser) is one of them."""
+    scene = scenes.with_overrides(SCENE, {"initial": "rest", **overrides})
+    offline = scene.simulator(sample_period=1e-3).run(duration)
     recording = read(record)
     for side, (rec_ns, rec_ranges) in enumerate(recording.readings):
         expected = displacement_to_range(offline.data[:, 1 + side], side, scene.sensor,
@@ -119,12 +118,12 @@ def test_rest_then_the_drive_node_in_real_time_equals_the_offline_run(nodes, pro
         assert swing > 1e-4
         # the device's own record of every sample: all of them, equal
         t = rec_ns * 1e-9 - start
-        keep = (t > 1e-6) & (t <= 1.0 + 1e-6)
+        keep = (t > 1e-6) & (t <= duration + 1e-6)
         np.testing.assert_allclose(t[keep], offline.t, atol=1e-9)
         rel = np.sqrt(np.mean((rec_ranges[keep].astype(float) - expected) ** 2)) / swing
         assert rel <= 1e-9, (side, rel)
         # the readings this subscriber got over DDS (a loaded one may miss some): each equal
-        stamps, ranges = (laser_I, laser_II)[side].arrays()
+        stamps, ranges = received[side].arrays()
         assert np.all(stamps % MS == 0) and np.all(np.diff(stamps) > 0)
         k = np.rint(((stamps - origin) * 1e-9 - start) * 1e3).astype(int)
         inside = (k >= 1) & (k <= len(expected))
@@ -248,29 +247,35 @@ def test_free_run_publishes_clock_and_stamps_on_it(nodes, probe):
     assert np.all(diag <= clock[-1] + rtf * 1000 * MS) and np.all(diag >= 0), (diag, clock[-1])
 
 
-def test_drive_node_follows_sim_time(nodes, probe):
-    """Free run at 2x real time and the drive node on use_sim_time: the
-    response oscillates at the drive's 61.5 Hz of simulated time (30.75 Hz
-    if the drive were paced by the wall clock; 61.5 Hz, not the scene's
-    63 Hz, for the reason of test_rest_then_paper_case_a_drive)."""
-    laser_I = probe.ranges("laser_I/range")
-    nodes.start("mcdea_sim_node", {"clock_mode": "free_run", "real_time_factor": 2.0})
-    wait_readings(probe, nodes, laser_I)
-    nodes.start("mcdea_drive_node", {"use_sim_time": True,
-                                     "overrides": [f"drive.I.freq={DRIVE_HZ}"]})
-    d_rest = static_equilibrium(SCENE, 0.0, 0.0)[0]
-    n0 = len(laser_I)
-    moving = lambda: np.any(np.abs(d_from_range_I(laser_I.arrays()[1][n0:]) - d_rest) > 1e-5)
-    probe.spin_until(moving, FIRST_READING_TIMEOUT, "the drive", nodes)
-    start = len(laser_I)
-    probe.spin_until(lambda: len(laser_I) >= start + 1500, 10.0, "driven readings", nodes)
-    stamps, values = laser_I.arrays()
-    stamps, values = stamps[-1000:], values[-1000:]
-    d = d_from_range_I(values)
-    # a real oscillation; its size varies when a loaded machine makes the
-    # drive node miss ticks (held voltage), so the frequency is the criterion
-    assert np.ptp(d) / 2 > 0.5e-3
-    assert dominant_frequency(stamps * 1e-9, d) == pytest.approx(DRIVE_HZ, abs=2.0)
+def test_drive_node_follows_sim_time(nodes, probe, tmp_path):
+    """Free run at 2x real time and the drive node on use_sim_time: from the
+    time its setting took effect, the device's recording is exactly the
+    offline run of the scene from rest (free run keeps the scene's own
+    step), and every reading received is one of it. Paced by the wall
+    clock the drive would run at half its frequency and could not match."""
+    readings = (Readings(), Readings())
+    for topic, out in zip(interface.READINGS, readings, strict=True):
+        probe.node.create_subscription(
+            Range, topic.name, lambda m, out=out: out.append(
+                (m.header.stamp.sec * 10**9 + m.header.stamp.nanosec, float(m.range),
+                 m.header.frame_id)), qos_profile(interface.Qos(reliability="reliable", depth=1000)))
+    states = []
+    probe.node.create_subscription(
+        JointState, interface.APPLIED_STATES[0].name, lambda m: states.append(m),
+        qos_profile(interface.APPLIED_STATE_QOS))
+    record = tmp_path / "free.mcap"
+    sim = nodes.start("mcdea_sim_node", {"clock_mode": "free_run", "real_time_factor": 2.0,
+                                         "record_path": str(record)})
+    wait_readings(probe, nodes, readings[0])
+    # the lead in simulated seconds: 2 s of wall time at 2x, for a loaded machine
+    drive = nodes.start("mcdea_drive_node", {"use_sim_time": True, "start_lead": 4.0})
+    start, origin = drive_start(probe, nodes, states)
+    end_ns = origin + round((start + 1.0) * 1e9)
+    probe.spin_until(lambda: all(r and r[-1][0] >= end_ns for r in readings), 30.0,
+                     "1 s of driven readings", nodes)
+    assert nodes.stop(drive) == 0, nodes.logs()
+    assert nodes.stop(sim) == 0, nodes.logs()
+    assert_live_equals_offline(record, start, origin, readings, {})
 
 
 def test_bad_commands_refused_or_clamped_and_timeout(nodes, probe):
