@@ -4,9 +4,12 @@
   ros__parameters:
     scene: paper_case_a      # whose drive section is published (paper_case_b/c/d: the other cases)
     overrides: [""]          # dotted scene overrides, e.g. ["drive.I.freq=40.0"]
-    rate: 1000.0             # Hz, command publish rate (on the ROS clock; use_sim_time works)
+    mode: waveforms          # waveforms: function generator settings, applied exactly; samples: a stream
+    start_lead: 0.2          # s of simulation time: the drive starts this long after the node sees the device
+    refresh_period: 0.25     # s: the current setting sent again (below the device's command_timeout)
+    rate: 1000.0             # Hz, samples mode: command publish rate (on the ROS clock; use_sim_time works)
     duration: 0.0            # s; 0: forever
-    end_voltage: 0.0         # V published once after duration
+    end_voltage: 0.0         # V commanded after duration
     sweep_from: 0.0          # Hz
     sweep_to: 120.0          # Hz
     sweep_rate: 0.0          # Hz/s; > 0 turns every AC drive into a chirp

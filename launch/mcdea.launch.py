@@ -6,7 +6,7 @@
     ros2 launch mcdea_ros mcdea.launch.py namespace:=left drive:=false
 
 Starts ``mcdea_sim_node`` (the device) with ``config/mcdea_sim_node.yaml``
-and ``mcdea_drive_node`` (the paper's drive cases as voltage commands) with
+and ``mcdea_drive_node`` (the paper's drive cases as waveform commands) with
 ``config/mcdea_drive_node.yaml``, both in ``namespace``. In free run the
 device is the clock: it publishes ``/clock`` and the drive follows it
 (``use_sim_time`` on the drive only; on the device it is refused).
