@@ -34,6 +34,9 @@ EXIT_REFUSED = 2
 EXIT_NOT_A_RESULT = 3
 #: interrupted (Ctrl-C): what was finished is kept where the command says
 EXIT_INTERRUPTED = 130
+#: stdout was a pipe whose reader went away (``| head``): 128 + SIGPIPE, the
+#: shell's code of a writer stopped by a closed pipe; nothing on stderr
+EXIT_PIPE_CLOSED = 141
 
 #: exit code -> meaning (docs/cli.md has this table)
 EXIT_CODES = {
@@ -44,6 +47,8 @@ EXIT_CODES = {
     EXIT_NOT_A_RESULT: "done, but the result is not (all) a result; each problem a warning "
                        "line on stderr and in the JSON's status",
     EXIT_INTERRUPTED: "interrupted (Ctrl-C)",
+    EXIT_PIPE_CLOSED: "stdout's reader went away (a closed pipe, `| head`): 128 + SIGPIPE, "
+                      "silently, as a shell reports it",
 }
 
 #: the kinds of problem, by command (docs/cli.md lists them)
@@ -174,4 +179,4 @@ def dumps(obj: Any, reasons: Mapping[str, str] | None = None, indent: int | None
 
 
 __all__ = ["EXIT_CODES", "EXIT_DIFFERENT", "EXIT_INTERRUPTED", "EXIT_NOT_A_RESULT", "EXIT_OK",
-           "EXIT_REFUSED", "KINDS", "Problem", "Status", "dumps", "guard_status", "strict"]
+           "EXIT_PIPE_CLOSED", "EXIT_REFUSED", "KINDS", "Problem", "Status", "dumps", "guard_status", "strict"]

@@ -482,3 +482,31 @@ def test_a_campaign_whose_store_cannot_be_written_is_one_line(tmp_path):
     assert proc.returncode == 2, proc.stderr
     assert len(lines) == 1 and "writing failed (File too large); nothing written" in lines[0], lines
     assert _entries(tmp_path) == []
+
+
+# ---- a closed pipe ---------------------------------------------------------------------
+def _closed_pipe_run(argv, timeout=300):
+    """``mcdea-sim ARGV`` with its stdout a pipe already closed at the reading end
+    (``| head -c 0``, deterministic): (exit code, stderr)."""
+    read_end, write_end = os.pipe()
+    os.close(read_end)
+    try:
+        proc = subprocess.run([sys.executable, "-m", "mcdea_sim.cli", *argv], stdout=write_end,
+                              stderr=subprocess.PIPE, text=True, check=False, timeout=timeout)
+    finally:
+        os.close(write_end)
+    return proc.returncode, proc.stderr
+
+
+@pytest.mark.parametrize("argv", [
+    ["scenes"],
+    ["orbits", "paper_case_a", "--from", "80", "--to", "81", "--max-points", "3", "--json"],
+], ids=lambda argv: " ".join(argv)[:40])
+def test_a_closed_pipe_is_the_conventional_exit_without_a_traceback(argv):
+    """``mcdea-sim scenes | head -c 20``: no BrokenPipeError traceback, exit code 141
+    (128 + SIGPIPE, the shell's code of a writer whose reader went away); the
+    warnings a command prints on stderr (still open) stay."""
+    code, err = _closed_pipe_run(argv)
+    assert code == status.EXIT_PIPE_CLOSED == 141, err
+    assert "Traceback" not in err and "BrokenPipe" not in err and "Exception ignored" not in err, err
+
