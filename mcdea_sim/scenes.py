@@ -213,11 +213,30 @@ MAX_SCENE_CHARS = 1_000_000
 #: MAX_SCENE_CHARS without aliases holds fewer, while a few hundred bytes of
 #: nested aliases (a "billion laughs") expand to 10^9 and more
 MAX_SCENE_NODES = 500_000
+#: deepest nesting of lists and mappings a YAML input may hold (a scene
+#: needs 4: a ramp of a change of a schedule; YAML's composer and the checks
+#: recurse once a level, and 10^5 nested ``[`` ran out of Python's stack)
+MAX_YAML_DEPTH = 64
 
 
 class _SafeUniqueKeyLoader(yaml.SafeLoader):
     """Safe YAML (no language-specific tags) that refuses duplicate keys:
-    with two values for one field the file does not say what to simulate."""
+    with two values for one field the file does not say what to simulate.
+    Nesting deeper than :data:`MAX_YAML_DEPTH` is refused as it is composed."""
+
+    _depth = 0
+
+    def compose_node(self, parent, index):
+        self._depth += 1
+        try:
+            if self._depth > MAX_YAML_DEPTH:
+                mark = self.peek_event().start_mark
+                raise ConfigError(f"line {mark.line + 1} column {mark.column + 1}: nested more "
+                                  f"than {MAX_YAML_DEPTH} levels deep; lists and mappings may "
+                                  f"nest at most {MAX_YAML_DEPTH} deep")
+            return super().compose_node(parent, index)
+        finally:
+            self._depth -= 1
 
     def construct_mapping(self, node, deep=False):
         seen = set()
@@ -274,8 +293,9 @@ def expanded_size(root: yaml.Node, limit: int) -> int:
 
 
 def safe_yaml(text: str, limit: int = MAX_SCENE_NODES):
-    """Parse untrusted YAML: safe tags only, no duplicate keys, at most ``limit`` nodes with aliases expanded (checked on the
-    composed graph before any value is built)."""
+    """Parse untrusted YAML: safe tags only, no duplicate keys, nesting at
+    most :data:`MAX_YAML_DEPTH` deep, at most ``limit`` nodes with aliases
+    expanded (checked on the composed graph before any value is built)."""
     loader = _SafeUniqueKeyLoader(text)
     try:
         root = loader.get_single_node()
@@ -287,21 +307,38 @@ def safe_yaml(text: str, limit: int = MAX_SCENE_NODES):
         loader.dispose()
 
 
+def read_yaml_file(path: str | Path, what: str, max_chars: int = MAX_SCENE_CHARS,
+                   limit: int = MAX_SCENE_NODES):
+    """The one guard of a YAML file given as input (a scene, a target file, a
+    campaign spec): readable text of at most ``max_chars`` characters (no
+    more is read), then :func:`safe_yaml` (safe tags, no duplicate keys,
+    depth, aliases). Any problem is one :class:`ConfigError` naming
+    ``what`` and the file."""
+    path = Path(path)
+    try:
+        with open(path, encoding="utf-8") as f:
+            text = f.read(max_chars + 1)
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ConfigError(f"{what} {path}: cannot read: {exc}") from None
+    if len(text) > max_chars:
+        raise ConfigError(f"{what} {path}: more than {max_chars} characters; a {what} file has "
+                          f"at most {max_chars}")
+    try:
+        return safe_yaml(text, limit)
+    except yaml.YAMLError as exc:
+        detail = " ".join(str(exc).split())
+        raise ConfigError(f"{what} {path}: not valid YAML: {detail}") from None
+    except ConfigError as exc:
+        raise ConfigError(f"{what} {path}: {exc}") from None
+    except RecursionError:
+        raise ConfigError(f"{what} {path}: nested too deeply") from None
+
+
 def load(name_or_path: str | Path, overrides: Mapping[str, Any] | None = None) -> Scene:
     """Load and validate a scene; ``overrides`` maps dotted keys to values."""
     path = resolve(name_or_path)
+    data = read_yaml_file(path, "scene")
     try:
-        text = path.read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ConfigError(f"scene {path}: cannot read: {exc}") from exc
-    if len(text) > MAX_SCENE_CHARS:
-        raise ConfigError(f"scene {path}: {len(text)} characters; a scene file has at most "
-                          f"{MAX_SCENE_CHARS}")
-    try:
-        try:
-            data = safe_yaml(text)
-        except ConfigError as exc:
-            raise ConfigError(f"scene {path}: {exc}") from None
         if data is None:
             data = {}
         if not isinstance(data, Mapping):

@@ -573,3 +573,47 @@ def test_bench_refuses_a_scene_without_a_reference(capsys, monkeypatch):
     code, lines, _ = run_cli(["bench", "accuracy", "--scene", "hard/magnets_collide", "--quick"],
                              capsys, monkeypatch, forbid_simulation=False)
     assert code == 2 and len(lines) == 1 and "reference solve" in lines[0], lines
+
+
+# ---- one guard for every YAML file given as input: size, aliases, depth -------------
+#: a file input of each command that reads one: (argv with FILE in its place, what it is)
+FILE_INPUTS = [
+    (["run", "FILE", "--duration", "0.01"], "scene"),
+    (["calibrate", "FILE"], "targets"),
+    (["campaign", "FILE", "--workers", "0", "--out", "OUT/c.zarr"], "campaign spec"),
+]
+HOSTILE_FILES = {
+    "deep": lambda what: "[" * 100_000 + "]" * 100_000 + "\n",
+    "deep in a field": lambda what: ("grid: {drive.freq: [20, 30]}\nscene: " if what == "campaign spec"
+                                     else "effects: ") + "[" * 100_000 + "]" * 100_000 + "\n",
+    "aliases": lambda what: ("grid: {drive.freq: [20, 30]}\n" if what == "campaign spec" else "")
+    + alias_bomb(),
+    "huge": lambda what: "#" * (scenes.MAX_SCENE_CHARS + 10) + "\n",
+}
+
+
+@pytest.mark.parametrize("kind", list(HOSTILE_FILES))
+@pytest.mark.parametrize("argv, what", FILE_INPUTS, ids=[w for _, w in FILE_INPUTS])
+def test_every_yaml_input_has_the_same_guard(tmp_path, capsys, argv, what, kind):
+    """10^5 nested ``[`` in a target file was a RecursionError of 2996 lines:
+    each file input now goes through ``scenes.read_yaml_file`` (size, then
+    aliases and depth as it is composed): one line naming the file, exit 2."""
+    from mcdea_sim import cli
+    path = tmp_path / "hostile.yaml"
+    path.write_text(HOSTILE_FILES[kind](what), encoding="utf-8")
+    argv = [str(path) if a == "FILE" else a.replace("OUT", str(tmp_path)) for a in argv]
+    code = cli.main(argv)
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2, err
+    assert len(err) == 1 and err[0].startswith("mcdea-sim: error: ") and str(path) in err[0], err
+    if kind.startswith("deep"):
+        assert f"at most {scenes.MAX_YAML_DEPTH} deep" in err[0], err
+    assert not (tmp_path / "c.zarr").exists()
+
+
+def test_a_scene_nested_as_deep_as_allowed_is_read():
+    """The depth limit is on nesting only: MAX_YAML_DEPTH levels parse."""
+    depth = scenes.MAX_YAML_DEPTH
+    assert scenes.safe_yaml("[" * depth + "]" * depth) == eval("[" * depth + "]" * depth)
+    with pytest.raises(ConfigError, match="nested more than"):
+        scenes.safe_yaml("[" * (depth + 1) + "]" * (depth + 1))

@@ -296,12 +296,8 @@ def load_spec(path: str | Path) -> dict:
     (a name or ``{name: ..., <options>}``), ``out``, ``chunk``,
     ``workers``, ``scheduler``. A relative scene path is taken from the
     spec's folder when it exists there."""
-    import yaml
     path = Path(path)
-    try:
-        data = yaml.safe_load(path.read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError, yaml.YAMLError) as exc:
-        raise ConfigError(f"campaign spec {path}: cannot read: {exc}".splitlines()[0]) from None
+    data = scenes.read_yaml_file(path, "campaign spec")
     if not isinstance(data, Mapping):
         raise ConfigError(f"campaign spec {path}: expected a mapping at the top level")
     allowed = ("scene", "set", "grid", "experiment", "out", "chunk", "workers", "scheduler")
@@ -335,10 +331,9 @@ def is_spec(path: str | Path) -> bool:
     path = Path(path)
     if path.suffix not in (".yaml", ".yml") or not path.is_file():
         return False
-    import yaml
     try:
-        data = yaml.safe_load(path.read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError, yaml.YAMLError):
+        data = scenes.read_yaml_file(path, "campaign spec")
+    except ConfigError:     # read as a scene, whose load says what is wrong
         return False
     return isinstance(data, Mapping) and "grid" in data
 

@@ -95,20 +95,7 @@ def load(name_or_path: str | Path) -> TargetFile:
     """Read and check a target file; a :class:`ConfigError` names the field
     and what is allowed."""
     path = resolve(name_or_path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ConfigError(f"targets {path}: cannot read: {exc}") from exc
-    if len(text) > MAX_FILE_CHARS:
-        raise ConfigError(f"targets {path}: {len(text)} characters; at most {MAX_FILE_CHARS}")
-    import yaml
-    try:
-        data = scenes.safe_yaml(text)
-    except yaml.YAMLError as exc:
-        detail = " ".join(str(exc).split())
-        raise ConfigError(f"targets {path}: not valid YAML: {detail}") from None
-    except ConfigError as exc:
-        raise ConfigError(f"targets {path}: {exc}") from None
+    data = scenes.read_yaml_file(path, "targets", MAX_FILE_CHARS)
     try:
         return from_mapping(data, path)
     except ConfigError as exc:
