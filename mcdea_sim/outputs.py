@@ -43,9 +43,14 @@ def write_samples(path: Path, samples) -> None:
         raise ConfigError(f"--out {path}: allowed suffixes are .csv, .npz")
 
 
-def check_output_path(option: str, path: str | Path, suffixes: tuple[str, ...] = ()) -> Path:
-    """An output path checked before any work starts: the suffix, an existing
-    writable directory to put it in, and not a directory itself."""
+def check_output_path(option: str, path: str | Path, suffixes: tuple[str, ...] = (),
+                      exists: str = "replace") -> Path:
+    """The one check of an output path, before any work starts: the suffix,
+    not a directory, an existing directory that a file can really be
+    created in (a probe file is made and removed: permissions, a read-only
+    file system, ``/proc``). ``exists``: what an existing file is to the
+    writer: ``"refuse"`` (it is not replaced: ``--force``), ``"replace"``
+    or ``"append"`` (it must be writable itself)."""
     out = Path(path)
     if suffixes and out.suffix not in suffixes:
         raise ConfigError(f"{option} {path}: allowed suffixes are {', '.join(suffixes)}")
@@ -56,6 +61,19 @@ def check_output_path(option: str, path: str | Path, suffixes: tuple[str, ...] =
         raise ConfigError(f"{option} {path}: directory {parent} does not exist")
     if not os.access(parent, os.W_OK | os.X_OK):
         raise ConfigError(f"{option} {path}: directory {parent} is not writable")
+    present = out.exists() or out.is_symlink()
+    if present and exists == "refuse":
+        raise ConfigError(f"{option} {path}: exists; add --force to replace it")
+    if present and exists == "append" and not os.access(out, os.W_OK):
+        raise ConfigError(f"{option} {path}: exists and is not writable")
+    probe = parent / f".{out.name}.probe-{os.getpid()}"
+    try:
+        fd = os.open(probe, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o644)
+        os.close(fd)
+        os.unlink(probe)
+    except OSError as exc:
+        raise ConfigError(f"{option} {path}: cannot create a file in {parent} "
+                          f"({exc.strerror or type(exc).__name__})") from None
     return out
 
 
@@ -69,10 +87,9 @@ class Output:
     """An output of a command, checked before the work starts and written
     whole or not at all.
 
-    The check: the suffix, an existing directory that a file can really be
-    created in (a probe file is made and removed: permissions, a read-only
-    file system, ``/proc``), room for ``size`` estimated bytes, and no
-    existing output unless ``force``. :meth:`writing` gives a temporary path
+    The check: :func:`check_output_path` (the suffix, an existing directory
+    that a file can really be created in, no existing output unless
+    ``force``) and room for ``size`` estimated bytes. :meth:`writing` gives a temporary path
     beside the output (same suffix) and renames it over the output when the
     writer is done; a writer that fails (disk full) leaves nothing behind
     and becomes one line (:class:`ConfigError`)."""
@@ -80,18 +97,7 @@ class Output:
     def __init__(self, option: str, path: str | Path, suffixes: tuple[str, ...] = (),
                  force: bool = False, size: float = 0.0) -> None:
         self.option = option
-        self.path = check_output_path(option, path, suffixes)
-        if (self.path.exists() or self.path.is_symlink()) and not force:
-            raise ConfigError(f"{option} {path}: exists; add --force to replace it")
-        parent = self.path.parent
-        probe = parent / f".{self.path.name}.probe-{os.getpid()}"
-        try:
-            fd = os.open(probe, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o644)
-            os.close(fd)
-            os.unlink(probe)
-        except OSError as exc:
-            raise ConfigError(f"{option} {path}: cannot create a file in {parent} "
-                              f"({exc.strerror or type(exc).__name__})") from None
+        self.path = check_output_path(option, path, suffixes, "replace" if force else "refuse")
         check_space(option, path, size)
         if self.path.suffix == ".rrd":
             quiet_rerun()     # its writer's errors are reported here, in one line

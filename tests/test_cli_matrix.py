@@ -325,6 +325,11 @@ WRITERS = [
     (["recover", "REC", "OUT/x.mcap"], "OUTPUT"),
 ]
 WRITER_IDS = [f"{w[0][0]}{w[1]}{Path(w[0][-1]).suffix or '-bag'}" for w in WRITERS]
+#: writers that append to an existing file (reused, so not refused when it exists)
+APPENDING_WRITERS = [
+    (["calibrate", "paper", "--only", "peak_1", "--cache", "OUT/x.jsonl"], "--cache"),
+]
+APPENDING_IDS = [f"{w[0][0]}{w[1]}" for w in APPENDING_WRITERS]
 
 
 def _writer_argv(argv, out_dir: Path, scratch: Path, recording: Path) -> list[str]:
@@ -337,7 +342,8 @@ def _entries(directory: Path) -> list[str]:
 
 
 @pytest.mark.parametrize("where", ["read-only", "full", "missing", "proc"])
-@pytest.mark.parametrize("argv, option", WRITERS, ids=WRITER_IDS)
+@pytest.mark.parametrize("argv, option", WRITERS + APPENDING_WRITERS,
+                         ids=WRITER_IDS + APPENDING_IDS)
 def test_a_writer_that_cannot_write_is_refused_before_the_work(tmp_path, capsys, monkeypatch,
                                                                directories, recording, where,
                                                                argv, option):

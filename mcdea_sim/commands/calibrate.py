@@ -15,10 +15,13 @@ from collections.abc import Sequence
 
 from .. import checks, scenes, status
 from ..keys import keyed_items, span_of
-from ..outputs import Output
+from ..outputs import Output, check_output_path, check_space
 from ..params import ConfigError
 from ..studies import calibrate, targets
 from .base import Command
+
+#: bytes of one evaluated point in --cache (a JSON line of its values and measurements)
+CACHE_LINE_BYTES = 4096
 
 
 class CalibrateCommand(Command):
@@ -92,6 +95,9 @@ def _run(args) -> int:
         scenes.load(t.scene, {**t.overrides, **fixed})      # a bad --set: one line, exit 2
     out = Output("--out", args.out, (".json",), args.force) if args.out else None
     cache = args.cache or (f"{args.out}.evaluations.jsonl" if args.out else None)
+    if cache:       # appended to and reused: an existing cache is no overwrite
+        check_output_path("--cache", cache, exists="append")
+        check_space("--cache", cache, CACHE_LINE_BYTES)
     say = (lambda text: print(text, file=sys.stderr, flush=True)) if not args.json else None
     evaluator = calibrate.Evaluator(tfile, fixed, args.workers if args.fit else 0, cache)
     try:
