@@ -134,8 +134,11 @@ def _range_text(meta: Mapping[str, Any]) -> str:
     right = ")" if meta["high_open"] or high is None else "]"
     low_text = "-inf" if low is None else f"{low:g}"
     high_text = "inf" if high is None else f"{high:g}"
-    unit = f" {meta['unit']}" if meta["unit"] not in ("", "-") else ""
-    return f"{left}{low_text}, {high_text}{right}{unit}"
+    return f"{left}{low_text}, {high_text}{right}{_unit_text(meta)}"
+
+
+def _unit_text(meta: Mapping[str, Any]) -> str:
+    return f" {meta['unit']}" if meta["unit"] not in ("", "-") else ""
 
 
 def check_number(path: str, value: Any, meta: Mapping[str, Any]) -> float:
@@ -154,6 +157,9 @@ def check_number(path: str, value: Any, meta: Mapping[str, Any]) -> float:
     low, high = meta["low"], meta["high"]
     too_low = low is not None and (number < low or (meta["low_open"] and number == low))
     too_high = high is not None and (number > high or (meta["high_open"] and number == high))
+    if not math.isfinite(number) and low is None and high is None:
+        raise ConfigError(f"{path} = {quote(value)} is not a finite number: allowed any finite "
+                          f"number{_unit_text(meta)} ({meta['doc']})")
     if not math.isfinite(number) or too_low or too_high:
         raise ConfigError(
             f"{path} = {quote(value)} is out of range: allowed {_range_text(meta)} ({meta['doc']})")

@@ -516,3 +516,76 @@ def test_a_closed_pipe_is_the_conventional_exit_without_a_traceback(argv):
     assert code == status.EXIT_PIPE_CLOSED == 141, err
     assert "Traceback" not in err and "BrokenPipe" not in err and "Exception ignored" not in err, err
 
+
+
+# ---- look-alike recordings: the shared reader of fit and twin ---------------------------
+def _look_alike(path: Path, topics: dict) -> Path:
+    """An MCAP of ROS 2 CDR messages, ``topic -> (type name, its definition, payload)``
+    (200 messages a topic): types whose names are right and definitions are not."""
+    from mcap.writer import Writer
+    with open(path, "wb") as f:
+        w = Writer(f)
+        w.start(profile="ros2", library="look-alike")
+        channels = {}
+        for topic, (name, text, payload) in topics.items():
+            sid = w.register_schema(name=name, encoding="ros2msg", data=text.encode())
+            channels[topic] = (w.register_channel(topic=topic, message_encoding="cdr",
+                                                  schema_id=sid), payload)
+        for k in range(200):
+            for cid, payload in channels.values():
+                w.add_message(cid, log_time=k * 1_000_000, publish_time=k * 1_000_000,
+                              data=b"\x00\x01\x00\x00" + payload)
+        w.finish()
+    return path
+
+
+SHORT_RANGE = ("sensor_msgs/msg/Range", "float32 range", b"\x8f\xc2\xf5\x3c")
+TEXT_RANGE = ("sensor_msgs/msg/Range", ("std_msgs/Header header\nstring range\n"
+              "================================================================================\n"
+              "MSG: std_msgs/Header\nbuiltin_interfaces/Time stamp\nstring frame_id\n"
+              "================================================================================\n"
+              "MSG: builtin_interfaces/Time\nint32 sec\nuint32 nanosec\n"),
+              b"\x00" * 8 + b"\x01\x00\x00\x00\x00\x00\x00\x00" + b"\x02\x00\x00\x00a\x00")
+FLOAT32 = ("std_msgs/msg/Float32", "float32 data", b"\x8f\xc2\xf5\x3c")
+LOOK_ALIKES = {
+    "short definitions": ({"/laser_I/range": SHORT_RANGE, "/laser_II/range": SHORT_RANGE},
+                          ["/laser_I/range", "definition of sensor_msgs/msg/Range",
+                           "header.stamp.sec"]),
+    "a field of another type": ({"/laser_I/range": TEXT_RANGE, "/laser_II/range": TEXT_RANGE},
+                                ["/laser_I/range", "range: a str"]),
+    "wrong types on our names": ({"/laser_I/range": FLOAT32, "/laser_II/range": FLOAT32},
+                                 ["/laser_I/range has type std_msgs/msg/Float32",
+                                  "needs sensor_msgs/msg/Range"]),
+    "only other topics": ({"/gauge/strain": FLOAT32},
+                          ["topics in the file: /gauge/strain (std_msgs/msg/Float32)"]),
+}
+
+
+@pytest.mark.parametrize("command", ["fit", "twin"])
+@pytest.mark.parametrize("kind", list(LOOK_ALIKES))
+def test_a_look_alike_recording_is_one_line(tmp_path, capsys, command, kind):
+    """A recording whose channels carry the right type names but not their
+    definitions was ``AttributeError: 'Range' object has no attribute
+    'header'`` in fit and twin (20 lines, exit 1); a file of wrong-type
+    topics only was "topics in the file: none"."""
+    topics, needles = LOOK_ALIKES[kind]
+    path = _look_alike(tmp_path / "look-alike.mcap", topics)
+    code, _out, err, _ = run_cli([command, path, "--scene", "paper_case_a", "--params",
+                                 "device.gap"], capsys)
+    assert_refused(code, err, *needles)
+
+
+def test_target_peaks_outside_the_fitted_sweep_are_refused(capsys, monkeypatch):
+    """``fit --target-peaks 1e9,...`` was fitted (exit 3): a peak the sweep cannot reach."""
+    code, _out, err, _ = run_cli(["fit", "--target-peaks", "1e9,41.8,62.3,87", "--params",
+                                 "device.gap"], capsys, monkeypatch, forbid_simulation=True)
+    assert_refused(code, err, "--target-peaks", "allowed (0, 120] Hz")
+
+
+def test_a_number_without_bounds_does_not_read_out_of_range_of_minus_inf_to_inf():
+    from mcdea_sim.params import ConfigError, check_number
+    meta = {"unit": "m", "doc": "a length", "low": None, "high": None, "low_open": False,
+            "high_open": False, "choices": None}
+    with pytest.raises(ConfigError) as info:
+        check_number("x", float("nan"), meta)
+    assert str(info.value) == "x = nan is not a finite number: allowed any finite number m (a length)"

@@ -39,6 +39,13 @@ TOPIC_ROLES = {"laser_I": READING_TOPICS[0], "laser_II": READING_TOPICS[1],
                "membrane_I": COMMAND_TOPICS[0], "membrane_II": COMMAND_TOPICS[1]}
 RANGE_TYPE = "sensor_msgs/msg/Range"
 FLOAT64_TYPE = "std_msgs/msg/Float64"
+MULTI_ARRAY_TYPE = "std_msgs/msg/Float64MultiArray"
+#: the fields read of each message type, and what each must be: a file's
+#: definition of the type (it carries its own) must have them, or its
+#: messages are another type under the same name
+READ_FIELDS = {RANGE_TYPE: {"header.stamp.sec": int, "header.stamp.nanosec": int, "range": float},
+               FLOAT64_TYPE: {"data": float},
+               MULTI_ARRAY_TYPE: {"data": list}}
 
 
 @dataclasses.dataclass
@@ -127,20 +134,42 @@ def _intact_metadata(mcap_path: Path) -> dict[str, dict[str, str]]:
     return {record.name: dict(record.metadata) for record in found.metadata}
 
 
-def _mcap_messages(mcap_path: Path) -> list[tuple[str, str, int, Any]]:
-    """``(schema name, topic, log ns, decoded message)`` of every Range and
-    Float64 message, read with the mcap library and mcap_ros2's decoder."""
+def _check_fields(mcap_path: Path, topic: str, name: str, msg: Any) -> None:
+    """Refuse (one line) a message whose type has the right name but not the
+    fields read of it (:data:`READ_FIELDS`): the file's own definition of
+    ``name`` is another one (short, or other field types)."""
+    for dotted, kind in READ_FIELDS[name].items():
+        value = msg
+        for part in dotted.split("."):
+            value = getattr(value, part, None)
+        ok = (isinstance(value, (list, tuple)) if kind is list
+              else isinstance(value, (int, float) if kind is float else int)
+              and not isinstance(value, bool))
+        if not ok:
+            got = "no such field" if value is None else f"a {type(value).__name__}"
+            raise FitError(f"{mcap_path}: topic {topic}: the file's definition of {name} is not "
+                           f"{name}'s ({dotted}: {got}; it must be "
+                           f"{'a sequence' if kind is list else 'a number'}): its messages cannot "
+                           "be read as that type")
+
+
+def _mcap_messages(mcap_path: Path) -> tuple[list[tuple[str, str, int, Any]], dict[str, str]]:
+    """``(schema name, topic, log ns, decoded message)`` of every Range,
+    Float64 and Float64MultiArray message, read with the mcap library and
+    mcap_ros2's decoder, and the type of every topic of the file. The first
+    message of each schema is checked to have the fields read of it."""
     from mcap.reader import make_reader
     from mcap_ros2.decoder import DecoderFactory
     decoders: dict[int, Any] = {}
     factory = DecoderFactory()
     messages: list[tuple[str, str, int, Any]] = []
+    topic_types: dict[str, str] = {}
     try:
         with open(mcap_path, "rb") as f:
             reader = make_reader(f)
             for schema, channel, message in reader.iter_messages(log_time_order=False):
-                if schema is None or schema.name not in (RANGE_TYPE, FLOAT64_TYPE,
-                                                         "std_msgs/msg/Float64MultiArray"):
+                topic_types.setdefault(channel.topic, schema.name if schema else "(no schema)")
+                if schema is None or schema.name not in READ_FIELDS:
                     continue
                 decoder = decoders.get(schema.id)
                 if decoder is None:
@@ -149,7 +178,11 @@ def _mcap_messages(mcap_path: Path) -> list[tuple[str, str, int, Any]]:
                         raise FitError(f"{mcap_path}: topic {channel.topic}: message encoding "
                                        f"{channel.message_encoding!r} cannot be decoded (ROS 2 cdr expected)")
                     decoders[schema.id] = decoder
-                messages.append((schema.name, channel.topic, message.log_time, decoder(message.data)))
+                    msg = decoder(message.data)
+                    _check_fields(mcap_path, channel.topic, schema.name, msg)
+                else:
+                    msg = decoder(message.data)
+                messages.append((schema.name, channel.topic, message.log_time, msg))
     except FitError:
         raise
     except OSError as exc:
@@ -158,7 +191,7 @@ def _mcap_messages(mcap_path: Path) -> list[tuple[str, str, int, Any]]:
         raise FitError(f"{mcap_path}: not a readable ROS 2 MCAP recording "
                        f"({type(exc).__name__}: {exc}); if it was cut short, "
                        f"recover it first: mcdea-sim recover {mcap_path} RECOVERED.mcap") from exc
-    return messages
+    return messages, topic_types
 
 
 def _library_read(mcap_path: Path, wanted: Mapping[str, str]):
@@ -168,8 +201,8 @@ def _library_read(mcap_path: Path, wanted: Mapping[str, str]):
     # mcap_ros2's message-definition parser prints its own complaint about a
     # damaged definition before raising: the one-line error below is enough
     with contextlib.redirect_stderr(io.StringIO()):
-        messages = _mcap_messages(mcap_path)
-    available = sorted({m[1] for m in messages})
+        messages, topic_types = _mcap_messages(mcap_path)
+    available = sorted(topic_types)
     found = {role: _match_topic(name, available, name != TOPIC_ROLES[role])
              for role, name in wanted.items()}
     by_topic: dict[str, list[tuple[str, int, Any]]] = {}
@@ -178,9 +211,10 @@ def _library_read(mcap_path: Path, wanted: Mapping[str, str]):
 
     def decoded(role: str, msgtype: str) -> list[tuple[int, Any]]:
         topic = found[role]
+        if topic and topic_types[topic] != msgtype:
+            raise FitError(f"{mcap_path}: topic {topic} has type {topic_types[topic]}; {role} "
+                           f"needs {msgtype}")
         rows = by_topic.get(topic, []) if topic else []
-        if rows and rows[0][0] != msgtype:
-            raise FitError(f"{mcap_path}: topic {topic} has type {rows[0][0]}; {role} needs {msgtype}")
         return sorted(((log_ns, msg) for _, log_ns, msg in rows), key=lambda r: r[0])
 
     readings = []
@@ -193,17 +227,20 @@ def _library_read(mcap_path: Path, wanted: Mapping[str, str]):
     applied_topic = _match_topic(APPLIED_TOPIC, available, False)
     rows = by_topic.get(applied_topic or "", [])
     width = len(APPLIED_FIELDS)
-    for name, _, msg in rows:
-        if name != "std_msgs/msg/Float64MultiArray" or len(msg.data) != width:
-            what = name if name != "std_msgs/msg/Float64MultiArray" else f"{len(msg.data)} values"
-            raise FitError(f"{mcap_path}: topic {applied_topic} has {what}; it must carry "
-                           f"std_msgs/msg/Float64MultiArray of {width} values "
-                           f"({', '.join(APPLIED_FIELDS)})")
+    found_type = topic_types[applied_topic] if applied_topic else MULTI_ARRAY_TYPE
+    wrong = [found_type] if found_type != MULTI_ARRAY_TYPE else [
+        f"{len(msg.data)} values" for _, _, msg in rows if len(msg.data) != width]
+    if wrong:
+        what = wrong[0]
+        raise FitError(f"{mcap_path}: topic {applied_topic} has {what}; it must carry "
+                       f"std_msgs/msg/Float64MultiArray of {width} values "
+                       f"({', '.join(APPLIED_FIELDS)})")
     applied = np.array([list(msg.data) for _, _, msg in rows], dtype=float).reshape(-1, width)
     commands = [(log_ns, side, float(msg.data))
                 for side, role in enumerate(("membrane_I", "membrane_II"))
                 for log_ns, msg in decoded(role, FLOAT64_TYPE)]
-    return readings, applied, commands, found, available
+    listed = [f"{t} ({topic_types[t]})" for t in available]
+    return readings, applied, commands, found, listed
 
 
 def _own_read(path: str | Path):
@@ -220,7 +257,8 @@ def _own_read(path: str | Path):
     found = {}
     for role, name in TOPIC_ROLES.items():
         found[role] = _match_topic(name, list(recording.topics), False)
-    return readings, recording.applied, commands, found, sorted(recording.topics)
+    listed = [f"{t} ({recording.topics[t][0]})" for t in sorted(recording.topics)]
+    return readings, recording.applied, commands, found, listed
 
 
 def read_measurements(path: str | Path, scene: str | Path | None = None,

@@ -10,6 +10,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from ...ensemble import Ensemble
+from ...params import ConfigError, check_number
 from ...scenes import Scene
 from .. import experiments
 from .parameters import (
@@ -42,9 +43,18 @@ def parse_peaks(text: str | None) -> tuple[float, ...]:
     except ValueError:
         raise FitError(f"--target-peaks {text!r}: expected four frequencies in Hz, "
                        "e.g. 31,41.8,62.3,87") from None
-    if len(values) != len(PEAK_KINDS) or not all(math.isfinite(v) and v > 0 for v in values):
-        raise FitError(f"--target-peaks {text!r}: expected four positive frequencies (Hz) of "
+    if len(values) != len(PEAK_KINDS):
+        raise FitError(f"--target-peaks {text!r}: expected four frequencies (Hz) of "
                        + ", ".join(f"{h}/{m}" for h, m in PEAK_KINDS))
+    # a peak is looked for in the fitted sweep: one outside it cannot be found
+    meta = {"unit": "Hz", "doc": f"a peak of the {SWEEP_FROM_HZ:g} to {SWEEP_TO_HZ:g} Hz "
+                                 "sweep that is fitted", "low": SWEEP_FROM_HZ, "high": SWEEP_TO_HZ,
+            "low_open": True, "high_open": False, "choices": None}
+    for (harmonic, mode), value in zip(PEAK_KINDS, values):
+        try:
+            check_number(f"--target-peaks {harmonic}/{mode}", value, meta)
+        except ConfigError as exc:
+            raise FitError(str(exc)) from None
     return values
 
 
