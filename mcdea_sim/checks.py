@@ -23,6 +23,7 @@ import os
 import re
 import sys
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any
 
 from .params import ConfigError, check_number
@@ -131,7 +132,7 @@ def machine_memory() -> int:
         total = 2 ** 33
     for limit_file in ("/sys/fs/cgroup/memory.max", "/sys/fs/cgroup/memory/memory.limit_in_bytes"):
         try:
-            text = open(limit_file, encoding="ascii").read().strip()   # noqa: SIM115 - tiny
+            text = Path(limit_file).read_text(encoding="ascii").strip()
         except OSError:
             continue
         if text.isdigit() and 0 < int(text) < total:

@@ -589,3 +589,22 @@ def test_a_number_without_bounds_does_not_read_out_of_range_of_minus_inf_to_inf(
     with pytest.raises(ConfigError) as info:
         check_number("x", float("nan"), meta)
     assert str(info.value) == "x = nan is not a finite number: allowed any finite number m (a length)"
+
+
+def test_campaign_rerun_of_a_one_dimensional_grid_is_a_map_without_a_warning(tmp_path):
+    """``campaign --rerun`` on a 1-D grid printed a two-line RerunWarning
+    ("Expected 3 channels for RGB; got 1 channels"): Rerun dropped the map's
+    one row. Now it is one row of pixels, and nothing on stderr."""
+    out, rrd = tmp_path / "c.zarr", tmp_path / "c.rrd"
+    proc = subprocess.run([sys.executable, "-m", "mcdea_sim.cli", "campaign",
+                           "paper_case_b", "--grid", "drive.freq=20:140:3", "--workers", "0",
+                           "--settle", "0.05", "--window", "0.05", "--out", str(out),
+                           "--rerun", str(rrd)],
+                          capture_output=True, text=True, check=False, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stderr.strip() == "", proc.stderr
+    from rrd import Rrd
+    image = Rrd(rrd).table("/campaign/map", "campaign")
+    fmt = image["/campaign/map:Image:format"].to_pylist()[0][0]
+    assert (fmt["width"], fmt["height"]) == (3, 1), fmt
+    assert len(image["/campaign/map:Image:buffer"].to_pylist()[0][0]) == 3 * 3   # RGB

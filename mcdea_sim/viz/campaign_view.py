@@ -80,8 +80,12 @@ def record_campaign(path: str | Path, ds, variable: str | None = None) -> int:
     rec = rr.RecordingStream(APP_ID, recording_id=f"campaign-{ds.attrs.get('mcdea_campaign', '')[:12]}")
     rec.set_sinks(rr.FileSink(str(path)), default_blueprint=campaign_blueprint())
     rec.set_time(TIMELINE, sequence=0)
-    # image rows are the second key (top to bottom), columns the first
-    rec.log(MAP, rr.Image(np.ascontiguousarray(rgb.transpose(1, 0, 2)), color_model="RGB"))
+    # image rows are the second key (top to bottom), columns the first; given
+    # as bytes with its size: from an array, Rerun drops a leading axis of
+    # length 1 and took a 1-D grid's one row of pixels for a grey image
+    # (a RerunWarning of two lines and a wrong map)
+    rec.log(MAP, rr.Image(bytes=np.ascontiguousarray(rgb.transpose(1, 0, 2)).tobytes(),
+                          width=nx, height=ny, color_model="RGB", datatype=np.uint8))
     rec.log(POINTS, rr.Points2D(positions, radii=0.35, colors=rgb.reshape(-1, 3), labels=labels,
                                 show_labels=False))
     unit = " (m)" if "amplitude" in variable else ""
