@@ -8,7 +8,9 @@ from __future__ import annotations
 
 import contextlib
 import os
+import re
 import shutil
+import sys
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -83,6 +85,53 @@ def free_bytes(directory: Path) -> int:
     return int(st.f_bavail * st.f_frsize)
 
 
+#: the name of an output's temporary file: ``.NAME.partial-PID.SUFFIX`` (:attr:`Output.temporary`)
+PARTIAL_NAME = re.compile(r"\.(?P<name>.+)\.partial-(?P<pid>[0-9]+)(?P<suffix>\.[^./]*)?")
+
+
+def _alive(pid: int) -> bool:
+    """Whether process ``pid`` exists (another user's counts as alive)."""
+    if pid <= 0:
+        return True
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except OSError:
+        return True
+    return True
+
+
+def sweep_partials(directory: Path, stream=None) -> list[Path]:
+    """Remove the temporary files of outputs in ``directory`` whose writer
+    is gone (killed before it could remove or rename them: a SIGKILLed
+    ``run --record`` left a hidden 125 MB ``.partial``); each removed is
+    named in a line on ``stream`` (stderr). The files of live processes,
+    this one's included, are left alone. Returns what was removed."""
+    stream = stream or sys.stderr
+    removed = []
+    try:
+        entries = list(directory.iterdir())
+    except OSError:
+        return removed
+    for entry in entries:
+        match = PARTIAL_NAME.fullmatch(entry.name)
+        if match is None or _alive(int(match["pid"])) or not (entry.is_file() or entry.is_dir()):
+            continue
+        try:
+            size = (sum(f.stat().st_size for f in entry.rglob("*") if f.is_file())
+                    if entry.is_dir() else entry.stat().st_size)
+        except OSError:
+            size = 0
+        remove(entry)
+        if not entry.exists():
+            from .checks import format_bytes
+            removed.append(entry)
+            print(f"mcdea-sim: removed {entry} ({format_bytes(size)}): the unfinished output of "
+                  f"process {match['pid']}, which ended before it was complete", file=stream)
+    return removed
+
+
 class Output:
     """An output of a command, checked before the work starts and written
     whole or not at all.
@@ -98,6 +147,7 @@ class Output:
                  force: bool = False, size: float = 0.0) -> None:
         self.option = option
         self.path = check_output_path(option, path, suffixes, "replace" if force else "refuse")
+        sweep_partials(self.path.parent)        # before the free space is counted
         check_space(option, path, size)
         if self.path.suffix == ".rrd":
             quiet_rerun()     # its writer's errors are reported here, in one line

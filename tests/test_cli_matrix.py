@@ -608,3 +608,39 @@ def test_campaign_rerun_of_a_one_dimensional_grid_is_a_map_without_a_warning(tmp
     fmt = image["/campaign/map:Image:format"].to_pylist()[0][0]
     assert (fmt["width"], fmt["height"]) == (3, 1), fmt
     assert len(image["/campaign/map:Image:buffer"].to_pylist()[0][0]) == 3 * 3   # RGB
+
+
+# ---- a writer killed before it finished ------------------------------------------------------
+def test_a_killed_record_leaves_a_partial_file_the_next_command_removes_and_names(tmp_path):
+    """A SIGKILLed ``run --record`` cannot remove its hidden ``.NAME.partial-PID.mcap``
+    (125 MB in the probe, never cleaned or mentioned): the next command writing
+    into that directory removes the temporary files of processes that are
+    gone, one line each naming it; a live process's is left alone."""
+    import signal
+    target = tmp_path / "x.mcap"
+    proc = subprocess.Popen([sys.executable, "-m", "mcdea_sim.cli", "run", "paper_case_a",
+                             "--duration", "600", "--record", str(target)],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    partial = tmp_path / f".x.partial-{proc.pid}.mcap"
+    try:
+        deadline = time.monotonic() + 120
+        while not (partial.exists() and partial.stat().st_size > 0):
+            assert proc.poll() is None and time.monotonic() < deadline, "no partial file written"
+            time.sleep(0.1)
+    finally:
+        proc.send_signal(signal.SIGKILL)
+        proc.wait()
+    assert partial.exists()
+    live = tmp_path / f".y.partial-{os.getpid()}.csv"        # this process's: alive
+    live.write_text("in progress")
+    other = tmp_path / "notes.partial-1.txt"                 # not a name of ours
+    other.write_text("mine")
+    done = subprocess.run([sys.executable, "-m", "mcdea_sim.cli", "run", "paper_case_a",
+                           "--duration", "0.05", "--out", str(tmp_path / "z.csv")],
+                          capture_output=True, text=True, check=False, timeout=300)
+    assert done.returncode == 0, done.stderr
+    lines = done.stderr.strip().splitlines()
+    assert len(lines) == 1 and str(partial) in lines[0] and str(proc.pid) in lines[0], lines
+    assert lines[0].startswith("mcdea-sim: removed "), lines
+    assert not partial.exists() and live.exists() and other.exists()
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted([live.name, other.name, "z.csv"])
