@@ -24,9 +24,18 @@
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-numba</exec_depend>
-  <!-- From pip, with no rosdep key: mcap, mcap-ros2-support (recordings and
-       their reader) and rerun-sdk (the Rerun views); setup.py's
-       install_requires lists them with their versions (docs/ros.md). -->
+  <!-- fit's, orbits' and campaign's figures (plot outputs) -->
+  <exec_depend>python3-matplotlib</exec_depend>
+  <!-- a pip key of rosdep: mcap-ros2-support and the mcap reader it needs
+       (others' recordings read by fit, twin and rerun-convert) -->
+  <exec_depend>mcap-ros2-support</exec_depend>
+  <!-- From pip, with no rosdep key: rerun-sdk (the Rerun views) and
+       threadpoolctl (the twin's algebra on one BLAS thread; without it the
+       twin runs on the BLAS's own threads); the campaign extra (dask,
+       distributed, xarray, zarr) and lz4 / zstandard (reading others'
+       compressed MCAP chunks). setup.py lists them with their versions
+       (docs/ros.md); tests/test_package_xml.py checks this list against
+       the imports. -->
 
   <test_depend>python3-pytest</test_depend>
 

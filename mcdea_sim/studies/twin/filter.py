@@ -6,12 +6,17 @@ docstring for the steps), and what an update found (:class:`TwinUpdate`)."""
 from __future__ import annotations
 
 import collections
+import contextlib
 import dataclasses
 import math
 from collections.abc import Mapping, Sequence
 
 import numpy as np
-import threadpoolctl
+
+try:
+    import threadpoolctl
+except ImportError:     # no rosdep key: a colcon install may lack it; the BLAS keeps its threads
+    threadpoolctl = None
 
 from ... import scenes
 from ...changes import ParameterSlots, check_key, current_value
@@ -152,7 +157,7 @@ class Twin:
         self.t = self.t0 = float(t0)
         #: member states at ``t`` (columns), written into the lanes at the next update
         self.states = states
-        self._blas = threadpoolctl.ThreadpoolController()
+        self._blas = threadpoolctl.ThreadpoolController() if threadpoolctl is not None else None
         laser = settings.noise_std or model_scene.sensor.noise_std
         #: whether the laser noise is still to be estimated from the readings
         self.estimate_noise = laser == 0.0
@@ -291,7 +296,8 @@ class Twin:
         X = np.vstack([end_states, self.z])
         nis, dof, rms = 0.0, 0, 0.0
         if assimilate and good.sum() >= 2:
-            with self._blas.limit(limits=1, user_api="blas"):
+            with (self._blas.limit(limits=1, user_api="blas") if self._blas is not None
+                  else contextlib.nullcontext()):
                 result, damped = robust_etkf(X[:, good], predicted[:, good], values,
                                              self.noise_std ** 2, s.inflation)
             self.counts["damped_updates"] += int(damped)
