@@ -644,3 +644,35 @@ def test_a_killed_record_leaves_a_partial_file_the_next_command_removes_and_name
     assert lines[0].startswith("mcdea-sim: removed "), lines
     assert not partial.exists() and live.exists() and other.exists()
     assert sorted(p.name for p in tmp_path.iterdir()) == sorted([live.name, other.name, "z.csv"])
+
+
+# ---- Ctrl-C on a campaign of worker processes ---------------------------------------------
+def test_ctrl_c_on_a_campaign_is_one_line_and_leaves_no_process(tmp_path):
+    """SIGINT to the process group (Ctrl-C at a terminal) while Dask workers
+    compute: exit 130 and the one "chunks finished" line; the workers died
+    of it with 4 Dask tracebacks (63 lines) and a child process was still
+    there a second later."""
+    import signal
+    out = tmp_path / "c.zarr"
+    proc = subprocess.Popen([sys.executable, "-m", "mcdea_sim.cli", "campaign", "paper_case_b",
+                             "--grid", "drive.freq=20:140:400", "--workers", "2", "--settle", "1",
+                             "--window", "1", "--chunk", "4", "--out", str(out)],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+                            start_new_session=True)
+    try:
+        deadline = time.monotonic() + 240
+        while not (out / "amplitude").is_dir() or len(list((out / "amplitude").iterdir())) < 3:
+            assert proc.poll() is None and time.monotonic() < deadline, "no chunk stored"
+            time.sleep(0.2)
+        os.killpg(proc.pid, signal.SIGINT)
+        _, err = proc.communicate(timeout=120)
+        time.sleep(1.0)
+        left = subprocess.run(["ps", "-o", "pid=,stat=,cmd=", "-g", str(proc.pid)],
+                              capture_output=True, text=True, check=False).stdout.strip()
+    finally:
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(proc.pid, signal.SIGKILL)
+    assert proc.returncode == 130, err
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and "the chunks finished are in" in lines[0], err
+    assert left == "", left                      # no worker, no resource tracker, no zombie

@@ -6,6 +6,7 @@ store as it comes back (:func:`run`).
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import math
 import os
@@ -185,9 +186,31 @@ def connect(scheduler: str | None, workers: int | None):
             raise ConfigError(f"--scheduler {scheduler}: no worker joined within {WORKER_WAIT_S:g} s") from exc
         return client, None
     n = workers or os.cpu_count() or 1
-    cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                           dashboard_address=None, silence_logs=logging.ERROR)
+    with _workers_ignore_sigint():
+        cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
+                               dashboard_address=None, silence_logs=logging.ERROR)
     return Client(cluster), cluster
+
+
+@contextlib.contextmanager
+def _workers_ignore_sigint():
+    """Start the worker processes with SIGINT ignored (an ignored signal
+    stays ignored across their exec, and Python and asyncio then leave it
+    so): Ctrl-C, which a terminal sends to the whole process group, reaches
+    this process alone, which closes the cluster, workers and nannies in
+    order. Each worker died of it with a KeyboardInterrupt traceback (its
+    nanny with a CancelledError) while this process shut them down too.
+    (A Ctrl-C in the seconds the workers start is ignored with them.)"""
+    import signal
+    import threading
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
 
 
 def probe_scheduler(address: str, timeout: float = CONNECT_TIMEOUT_S) -> None:
@@ -285,9 +308,21 @@ def run(campaign: Campaign, out: str | Path, *, scheduler: str | None = None,
             own_client.close()
         if cluster is not None:
             cluster.close()
+            _stop_resource_tracker()
     return RunReport(str(out), total, stored_before, counts["done"] - stored_before,
                      counts["failed"], len(pending), retries, engine, nworkers,
                      time.perf_counter() - start)
+
+
+def _stop_resource_tracker() -> None:
+    """Stop and reap multiprocessing's resource tracker, which the worker
+    processes' start began: left to itself it outlives this process a
+    moment and, where nothing reaps orphans, stays as a zombie child."""
+    from multiprocessing import resource_tracker
+    stop = getattr(resource_tracker._resource_tracker, "_stop", None)
+    if stop is not None:
+        with contextlib.suppress(OSError, ChildProcessError):
+            stop()
 
 
 def _points(block: Sequence[tuple[int, int]]) -> int:
