@@ -325,6 +325,11 @@ WRITERS = [
     (["recover", "REC", "OUT/x.mcap"], "OUTPUT"),
 ]
 WRITER_IDS = [f"{w[0][0]}{w[1]}{Path(w[0][-1]).suffix or '-bag'}" for w in WRITERS]
+#: writers that append to an existing file (reused, so not refused when it exists)
+APPENDING_WRITERS = [
+    (["calibrate", "paper", "--only", "peak_1", "--cache", "OUT/x.jsonl"], "--cache"),
+]
+APPENDING_IDS = [f"{w[0][0]}{w[1]}" for w in APPENDING_WRITERS]
 
 
 def _writer_argv(argv, out_dir: Path, scratch: Path, recording: Path) -> list[str]:
@@ -337,7 +342,8 @@ def _entries(directory: Path) -> list[str]:
 
 
 @pytest.mark.parametrize("where", ["read-only", "full", "missing", "proc"])
-@pytest.mark.parametrize("argv, option", WRITERS, ids=WRITER_IDS)
+@pytest.mark.parametrize("argv, option", WRITERS + APPENDING_WRITERS,
+                         ids=WRITER_IDS + APPENDING_IDS)
 def test_a_writer_that_cannot_write_is_refused_before_the_work(tmp_path, capsys, monkeypatch,
                                                                directories, recording, where,
                                                                argv, option):
@@ -482,3 +488,191 @@ def test_a_campaign_whose_store_cannot_be_written_is_one_line(tmp_path):
     assert proc.returncode == 2, proc.stderr
     assert len(lines) == 1 and "writing failed (File too large); nothing written" in lines[0], lines
     assert _entries(tmp_path) == []
+
+
+# ---- a closed pipe ---------------------------------------------------------------------
+def _closed_pipe_run(argv, timeout=300):
+    """``mcdea-sim ARGV`` with its stdout a pipe already closed at the reading end
+    (``| head -c 0``, deterministic): (exit code, stderr)."""
+    read_end, write_end = os.pipe()
+    os.close(read_end)
+    try:
+        proc = subprocess.run([sys.executable, "-m", "mcdea_sim.cli", *argv], stdout=write_end,
+                              stderr=subprocess.PIPE, text=True, check=False, timeout=timeout)
+    finally:
+        os.close(write_end)
+    return proc.returncode, proc.stderr
+
+
+@pytest.mark.parametrize("argv", [
+    ["scenes"],
+    ["orbits", "paper_case_a", "--from", "80", "--to", "81", "--max-points", "3", "--json"],
+], ids=lambda argv: " ".join(argv)[:40])
+def test_a_closed_pipe_is_the_conventional_exit_without_a_traceback(argv):
+    """``mcdea-sim scenes | head -c 20``: no BrokenPipeError traceback, exit code 141
+    (128 + SIGPIPE, the shell's code of a writer whose reader went away); the
+    warnings a command prints on stderr (still open) stay."""
+    code, err = _closed_pipe_run(argv)
+    assert code == status.EXIT_PIPE_CLOSED == 141, err
+    assert "Traceback" not in err and "BrokenPipe" not in err and "Exception ignored" not in err, err
+
+
+
+# ---- look-alike recordings: the shared reader of fit and twin ---------------------------
+def _look_alike(path: Path, topics: dict) -> Path:
+    """An MCAP of ROS 2 CDR messages, ``topic -> (type name, its definition, payload)``
+    (200 messages a topic): types whose names are right and definitions are not."""
+    from mcap.writer import Writer
+    with open(path, "wb") as f:
+        w = Writer(f)
+        w.start(profile="ros2", library="look-alike")
+        channels = {}
+        for topic, (name, text, payload) in topics.items():
+            sid = w.register_schema(name=name, encoding="ros2msg", data=text.encode())
+            channels[topic] = (w.register_channel(topic=topic, message_encoding="cdr",
+                                                  schema_id=sid), payload)
+        for k in range(200):
+            for cid, payload in channels.values():
+                w.add_message(cid, log_time=k * 1_000_000, publish_time=k * 1_000_000,
+                              data=b"\x00\x01\x00\x00" + payload)
+        w.finish()
+    return path
+
+
+SHORT_RANGE = ("sensor_msgs/msg/Range", "float32 range", b"\x8f\xc2\xf5\x3c")
+TEXT_RANGE = ("sensor_msgs/msg/Range", ("std_msgs/Header header\nstring range\n"
+              "================================================================================\n"
+              "MSG: std_msgs/Header\nbuiltin_interfaces/Time stamp\nstring frame_id\n"
+              "================================================================================\n"
+              "MSG: builtin_interfaces/Time\nint32 sec\nuint32 nanosec\n"),
+              b"\x00" * 8 + b"\x01\x00\x00\x00\x00\x00\x00\x00" + b"\x02\x00\x00\x00a\x00")
+FLOAT32 = ("std_msgs/msg/Float32", "float32 data", b"\x8f\xc2\xf5\x3c")
+LOOK_ALIKES = {
+    "short definitions": ({"/laser_I/range": SHORT_RANGE, "/laser_II/range": SHORT_RANGE},
+                          ["/laser_I/range", "definition of sensor_msgs/msg/Range",
+                           "header.stamp.sec"]),
+    "a field of another type": ({"/laser_I/range": TEXT_RANGE, "/laser_II/range": TEXT_RANGE},
+                                ["/laser_I/range", "range: a str"]),
+    "wrong types on our names": ({"/laser_I/range": FLOAT32, "/laser_II/range": FLOAT32},
+                                 ["/laser_I/range has type std_msgs/msg/Float32",
+                                  "needs sensor_msgs/msg/Range"]),
+    "only other topics": ({"/gauge/strain": FLOAT32},
+                          ["topics in the file: /gauge/strain (std_msgs/msg/Float32)"]),
+}
+
+
+@pytest.mark.parametrize("command", ["fit", "twin"])
+@pytest.mark.parametrize("kind", list(LOOK_ALIKES))
+def test_a_look_alike_recording_is_one_line(tmp_path, capsys, command, kind):
+    """A recording whose channels carry the right type names but not their
+    definitions was ``AttributeError: 'Range' object has no attribute
+    'header'`` in fit and twin (20 lines, exit 1); a file of wrong-type
+    topics only was "topics in the file: none"."""
+    topics, needles = LOOK_ALIKES[kind]
+    path = _look_alike(tmp_path / "look-alike.mcap", topics)
+    code, _out, err, _ = run_cli([command, path, "--scene", "paper_case_a", "--params",
+                                 "device.gap"], capsys)
+    assert_refused(code, err, *needles)
+
+
+def test_target_peaks_outside_the_fitted_sweep_are_refused(capsys, monkeypatch):
+    """``fit --target-peaks 1e9,...`` was fitted (exit 3): a peak the sweep cannot reach."""
+    code, _out, err, _ = run_cli(["fit", "--target-peaks", "1e9,41.8,62.3,87", "--params",
+                                 "device.gap"], capsys, monkeypatch, forbid_simulation=True)
+    assert_refused(code, err, "--target-peaks", "allowed (0, 120] Hz")
+
+
+def test_a_number_without_bounds_does_not_read_out_of_range_of_minus_inf_to_inf():
+    from mcdea_sim.params import ConfigError, check_number
+    meta = {"unit": "m", "doc": "a length", "low": None, "high": None, "low_open": False,
+            "high_open": False, "choices": None}
+    with pytest.raises(ConfigError) as info:
+        check_number("x", float("nan"), meta)
+    assert str(info.value) == "x = nan is not a finite number: allowed any finite number m (a length)"
+
+
+def test_campaign_rerun_of_a_one_dimensional_grid_is_a_map_without_a_warning(tmp_path):
+    """``campaign --rerun`` on a 1-D grid printed a two-line RerunWarning
+    ("Expected 3 channels for RGB; got 1 channels"): Rerun dropped the map's
+    one row. Now it is one row of pixels, and nothing on stderr."""
+    out, rrd = tmp_path / "c.zarr", tmp_path / "c.rrd"
+    proc = subprocess.run([sys.executable, "-m", "mcdea_sim.cli", "campaign",
+                           "paper_case_b", "--grid", "drive.freq=20:140:3", "--workers", "0",
+                           "--settle", "0.05", "--window", "0.05", "--out", str(out),
+                           "--rerun", str(rrd)],
+                          capture_output=True, text=True, check=False, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stderr.strip() == "", proc.stderr
+    from rrd import Rrd
+    image = Rrd(rrd).table("/campaign/map", "campaign")
+    fmt = image["/campaign/map:Image:format"].to_pylist()[0][0]
+    assert (fmt["width"], fmt["height"]) == (3, 1), fmt
+    assert len(image["/campaign/map:Image:buffer"].to_pylist()[0][0]) == 3 * 3   # RGB
+
+
+# ---- a writer killed before it finished ------------------------------------------------------
+def test_a_killed_record_leaves_a_partial_file_the_next_command_removes_and_names(tmp_path):
+    """A SIGKILLed ``run --record`` cannot remove its hidden ``.NAME.partial-PID.mcap``
+    (125 MB in the probe, never cleaned or mentioned): the next command writing
+    into that directory removes the temporary files of processes that are
+    gone, one line each naming it; a live process's is left alone."""
+    import signal
+    target = tmp_path / "x.mcap"
+    proc = subprocess.Popen([sys.executable, "-m", "mcdea_sim.cli", "run", "paper_case_a",
+                             "--duration", "600", "--record", str(target)],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    partial = tmp_path / f".x.partial-{proc.pid}.mcap"
+    try:
+        deadline = time.monotonic() + 120
+        while not (partial.exists() and partial.stat().st_size > 0):
+            assert proc.poll() is None and time.monotonic() < deadline, "no partial file written"
+            time.sleep(0.1)
+    finally:
+        proc.send_signal(signal.SIGKILL)
+        proc.wait()
+    assert partial.exists()
+    live = tmp_path / f".y.partial-{os.getpid()}.csv"        # this process's: alive
+    live.write_text("in progress")
+    other = tmp_path / "notes.partial-1.txt"                 # not a name of ours
+    other.write_text("mine")
+    done = subprocess.run([sys.executable, "-m", "mcdea_sim.cli", "run", "paper_case_a",
+                           "--duration", "0.05", "--out", str(tmp_path / "z.csv")],
+                          capture_output=True, text=True, check=False, timeout=300)
+    assert done.returncode == 0, done.stderr
+    lines = done.stderr.strip().splitlines()
+    assert len(lines) == 1 and str(partial) in lines[0] and str(proc.pid) in lines[0], lines
+    assert lines[0].startswith("mcdea-sim: removed "), lines
+    assert not partial.exists() and live.exists() and other.exists()
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted([live.name, other.name, "z.csv"])
+
+
+# ---- Ctrl-C on a campaign of worker processes ---------------------------------------------
+def test_ctrl_c_on_a_campaign_is_one_line_and_leaves_no_process(tmp_path):
+    """SIGINT to the process group (Ctrl-C at a terminal) while Dask workers
+    compute: exit 130 and the one "chunks finished" line; the workers died
+    of it with 4 Dask tracebacks (63 lines) and a child process was still
+    there a second later."""
+    import signal
+    out = tmp_path / "c.zarr"
+    proc = subprocess.Popen([sys.executable, "-m", "mcdea_sim.cli", "campaign", "paper_case_b",
+                             "--grid", "drive.freq=20:140:400", "--workers", "2", "--settle", "1",
+                             "--window", "1", "--chunk", "4", "--out", str(out)],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+                            start_new_session=True)
+    try:
+        deadline = time.monotonic() + 240
+        while not (out / "amplitude").is_dir() or len(list((out / "amplitude").iterdir())) < 3:
+            assert proc.poll() is None and time.monotonic() < deadline, "no chunk stored"
+            time.sleep(0.2)
+        os.killpg(proc.pid, signal.SIGINT)
+        _, err = proc.communicate(timeout=120)
+        time.sleep(1.0)
+        left = subprocess.run(["ps", "-o", "pid=,stat=,cmd=", "-g", str(proc.pid)],
+                              capture_output=True, text=True, check=False).stdout.strip()
+    finally:
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(proc.pid, signal.SIGKILL)
+    assert proc.returncode == 130, err
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and "the chunks finished are in" in lines[0], err
+    assert left == "", left                      # no worker, no resource tracker, no zombie
