@@ -230,3 +230,54 @@ def test_a_waveform_recording_replays_bit_for_bit(tmp_path):
     result = compare(recording)
     assert result.identical, result.as_dict()
     assert sum(result.compared) > 1500
+
+
+def _waveform_recording(path, gap: float) -> None:
+    """A device of gap ``gap`` (m) at rest and 0 V, then driven by waveform
+    commands (a start, a frequency change, a sweep on membrane II),
+    recorded as a node records it: every sample, every applied state."""
+    scene = scenes.with_overrides(scenes.load("paper_case_a"), {
+        "initial": "rest", "device.gap": gap, "drive.I": {"kind": "constant", "value": 0.0}})
+    sim = scene.simulator(sample_period=1e-3)
+    settings = [(0.05, 0, WaveformCommand(dc=1740.0, amplitude=1740.0, frequency=61.5)),
+                (0.3, 0, WaveformCommand(dc=1740.0, amplitude=1740.0, frequency=58.0)),
+                (0.4, 1, WaveformCommand(dc=1000.0, amplitude=500.0, frequency=30.0,
+                                         sweep_rate=50.0, ramp_time=0.1))]
+    with Recorder(path, scene, sim, background=False) as recorder:
+        for at, side, command in settings:
+            recorder.on_samples(sim.advance(at))
+            samples, segment = sim.set_waveform(side, command, at_time=at)
+            recorder.on_samples(samples)
+            recorder.on_applied_state(side, applied_state(segment, sim.t))
+        recorder.on_samples(sim.advance(0.8))
+
+
+def test_fit_reads_the_waveforms_of_a_recording(tmp_path, capsys):
+    """fit takes the waveform segments the device applied: from a start 4 %
+    off it finds the recorded gap (float32 readings: to 1e-5)."""
+    import json
+
+    from mcdea_sim import cli
+    from mcdea_sim.studies import fit
+
+    path = tmp_path / "w.mcap"
+    _waveform_recording(path, 1.11e-3)
+    data = fit.read_measurements(path)
+    assert [type(c[2]).__name__ for c in data.commands] == ["Waveform"] * 3
+    code = cli.main(["fit", str(path), "--params", "device.gap", "--set", "device.gap=1.155e-3",
+                     "--json"])
+    report = json.loads(capsys.readouterr().out)
+    assert code == 0, report
+    gap = report["parameters"]["device.gap"]
+    assert abs(gap["fitted"] / 1.11e-3 - 1) < 1e-5, gap
+    assert report["rms_after"] < 0.01 * report["rms_before"]
+
+
+def test_the_offline_twin_refuses_waveforms_in_one_line(tmp_path, capsys):
+    from mcdea_sim import cli
+
+    path = tmp_path / "w.mcap"
+    _waveform_recording(path, 1.11e-3)
+    assert cli.main(["twin", str(path), "--params", "device.gap"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "waveform commands" in err[0], err

@@ -28,6 +28,7 @@ import numpy as np
 
 from ..changes import ParameterChange, Schedule, current_value
 from ..params import ConfigError
+from ..signals import Signal
 from .twin import LEVEL_NAMES, OK, Twin, TwinSettings, parse_keys
 
 #: readings are taken at most at this rate by default, Hz (a 40 kHz recording
@@ -167,6 +168,9 @@ def run(path, keys: Sequence[str], settings: TwinSettings | None = None, *,
     twin = Twin(model_scene, keys, settings, walk=walk, spread=spread, sample_period=period, t0=t0)
     truth = true_parameters(path, keys) if ours else None
     commands = sorted(data.commands, key=lambda c: c[0])
+    if any(isinstance(volts, Signal) for _, _, volts in commands):
+        raise ConfigError(f"{path}: its membranes were driven by waveform commands; the twin "
+                          "follows held voltages only so far (mcdea-sim fit takes waveforms)")
     n_updates = math.floor((t_end - t0) / settings.update_period + 1e-9)
     if n_updates < 1:
         raise ConfigError(f"{path}: {t_end - t0:.6g} s of readings; the twin needs at least one "

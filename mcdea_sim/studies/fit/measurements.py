@@ -27,6 +27,7 @@ from ...interface import (
 from ...recording import bag
 from ...recording.recorder import METADATA_NAME
 from ...scenes import Scene
+from ...signals import Signal
 from .result import FitError
 
 #: largest simulation sample period for readings on their own clock, s
@@ -258,7 +259,12 @@ def _own_read(path: str | Path):
     for role, name in TOPIC_ROLES.items():
         found[role] = _match_topic(name, list(recording.topics), False)
     listed = [f"{t} ({recording.topics[t][0]})" for t in sorted(recording.topics)]
-    return readings, recording.applied, commands, found, listed
+    applied = recording.applied
+    if (recording.states[:, 1] == 1.0).any():
+        # driven by waveform segments: every change as the device applied it
+        from ...recording.replay import recorded_changes
+        applied = recorded_changes(recording)
+    return readings, applied, commands, found, listed
 
 
 def read_measurements(path: str | Path, scene: str | Path | None = None,
@@ -340,10 +346,16 @@ def _own_time_line(path, mcap_path: Path, info: Mapping[str, str], raw_readings,
     period = float(info["sample_period_s"])
     offset = int(info.get("log_time_offset_ns", "0"))   # a node's recording logs ROS time
     readings_t = [(log - offset) / 1e9 for log, _, _ in raw_readings]
+    if isinstance(applied, list):   # the device's changes (replay.Change): waveform segments too
+        applied, changes = np.zeros((0, len(APPLIED_FIELDS))), applied
+    else:
+        changes = None
     recording = Recording(Path(path), mcap_path, True, "ros2", {}, info,
                           commands=[], applied=np.zeros((0, len(APPLIED_FIELDS))),
                           log_times_ordered=True, reading_span=[(0, 0, 0), (0, 0, 0)])
-    if len(applied):
+    if changes is not None:
+        commands = [(c.time, c.side, c.signal) for c in changes]
+    elif len(applied):
         commands = [(float(r[AppliedField.SIM_TIME_S]), int(r[AppliedField.SIDE]),
                      float(r[AppliedField.VOLTS_APPLIED])) for r in applied
                     if r[AppliedField.ACCEPTED]]
@@ -382,10 +394,12 @@ def _foreign_time_line(raw_readings, raw_commands):
 
 
 def _finite_commands(commands, t0: float, skipped: dict[str, int]) -> list[tuple[float, int, float]]:
-    """The finite commands in time order, none before t0 (the others counted)."""
+    """The finite commands in time order, none before t0 (the others
+    counted); a command is volts held, or a signal from its time on (a
+    waveform segment the device applied)."""
     good = []
     for at, side, volts in commands:
-        if math.isfinite(volts):
+        if isinstance(volts, Signal) or math.isfinite(volts):
             good.append((max(at, t0), side, volts))
         else:
             skipped["nonfinite_commands"] += 1

@@ -12,6 +12,7 @@ import numpy as np
 from ...ensemble import Ensemble
 from ...scenes import Scene
 from ...sensor import SIGN, LaserParams
+from ...signals import Constant, Signal
 from ...simulator import Samples
 from .measurements import Measurements
 from .parameters import (
@@ -66,7 +67,8 @@ def simulate_lanes(data: Measurements, lane_scenes: Sequence[Scene],
     if not together:
         out = []
         for sim in sims:
-            parts = [sim.set_command(side, volts, at_time=at) for at, side, volts in commands]
+            parts = [sim.apply_signal(side, as_signal(volts), at_time=at)
+                     for at, side, volts in commands]
             parts.append(sim.advance(t_end, exact=True))
             out.append(Samples.concat(parts))
         return out
@@ -80,11 +82,16 @@ def simulate_lanes(data: Measurements, lane_scenes: Sequence[Scene],
                 lanes[lane].append(samples)
         while command is not None and command[0] == at:
             for sim in sims:
-                sim.set_command(command[1], command[2])
+                sim.apply_signal(command[1], as_signal(command[2]))
             command = next(pending, None)
     for lane, samples in enumerate(ensemble.advance(t_end, exact=True)):
         lanes[lane].append(samples)
     return [Samples.concat(p) for p in lanes]
+
+
+def as_signal(command) -> Signal:
+    """A command of the measurements as a signal: volts held, or the signal itself."""
+    return command if isinstance(command, Signal) else Constant(value=float(command))
 
 
 def predicted_ranges(samples: Samples, times: np.ndarray, side: int, sensor: LaserParams
