@@ -21,24 +21,43 @@ driver's consumers subscribe) and by a reliable one (depth 10, a plain
 ``create_subscription(Range, topic, cb, 10)``), and the node's
 ``reading_reliability:=best_effort`` (depth 100) read best effort.
 
-Each number is the median of ``--runs`` runs. Usage::
+- the drive: ``mcdea_drive_node`` beside the device on case (a), in
+  ``mode:=samples`` (a 1 kHz stream) and ``mode:=waveforms`` (function
+  generator settings): the drive node's CPU (share of a core), and how
+  exactly the device applied the drive (the spread of the times the
+  stream's samples took effect, from the device's applied states; a
+  waveform's start against the start it named);
+- command-to-effect latency of a waveform setting (wall time from
+  publishing a 0 <-> 3 kV dc setting to the first reading that moved),
+  beside the samples' (above).
+
+``--busy N`` runs N busy loops (``while True: pass``) beside everything:
+the loaded figures. Each number is the median of ``--runs`` runs. Usage::
 
     source scripts/env.sh
-    .venv/bin/python benchmarks/bench_node.py [--runs 3] [--duration 10]
+    .venv/bin/python benchmarks/bench_node.py [--runs 3] [--duration 10] [--busy 2]
+    .venv/bin/python benchmarks/bench_node.py --only drive [--busy 2]
 """
 
 from __future__ import annotations
 
 import argparse
+import math
 import os
+import signal
 import statistics
 import subprocess
 import sys
 import time
 
 import numpy as np
-from node_session import RELIABLE_SUB_QOS, SUB_QOS, Session
-from std_msgs.msg import Float64
+from node_session import RELIABLE_SUB_QOS, SUB_QOS, VENV_BIN, Session
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64, Float64MultiArray, MultiArrayDimension
+
+from mcdea_ros.ros_interface import qos_profile
+from mcdea_sim import interface
+from mcdea_sim.waveforms import APPLIED_STATE_FIELDS
 
 MS = 1_000_000
 STEP_VOLTS = 3000.0
@@ -162,11 +181,117 @@ def core_baseline(duration: float) -> float:
     return sim.t / (time.perf_counter() - t0)
 
 
+def waveform_message(labels: str, values) -> Float64MultiArray:
+    msg = Float64MultiArray()
+    msg.layout.dim = [MultiArrayDimension(label=labels, size=len(values), stride=len(values))]
+    msg.data = [float(v) for v in values]
+    return msg
+
+
+def drive_run(mode: str, duration: float) -> dict:
+    """The device (realtime, defaults) and the drive node (``mode``) on case
+    (a): the drive node's CPU share over ``duration`` s, and from the
+    device's applied states how the drive was applied (samples: the spread
+    of their effect times; waveforms: late starts)."""
+    s = Session({"clock_mode": "realtime", "diagnostics_period": 0.5})
+    states = []
+    s.node.create_subscription(JointState, interface.APPLIED_STATES[0].name,
+                               lambda m: states.append(tuple(m.position)),
+                               qos_profile(interface.APPLIED_STATE_QOS))
+    drive = subprocess.Popen([str(VENV_BIN / "mcdea_drive_node"), "--ros-args", "-p",
+                              f"mode:={mode}"], env=s.env, stdout=subprocess.DEVNULL,
+                             stderr=subprocess.DEVNULL)
+    try:
+        s.spin_until(lambda: s.readings[0] and s.diag, 120.0)
+        s.spin_until(lambda: any(st[0] == 1.0 for st in states) or len(states) > 10, 120.0)
+        s.spin_for(1.0)
+        n0 = len(states)
+        cpu0, wall0 = cpu_seconds(drive.pid), time.monotonic()
+        s.spin_for(duration)
+        cpu = (cpu_seconds(drive.pid) - cpu0) / (time.monotonic() - wall0)
+        times = np.array([st[APPLIED_STATE_FIELDS.index("time")] for st in states[n0:]])
+        gaps = np.diff(times) * 1e3 if len(times) > 2 else np.array([math.nan])
+        return {"cpu": cpu, "changes": len(times), "gap_p10_ms": float(np.percentile(gaps, 10)),
+                "gap_p90_ms": float(np.percentile(gaps, 90)), "gap_max_ms": float(np.max(gaps)),
+                "late": int(s.diag.get("waveforms_late", 0)),
+                "late_ticks": int(s.diag.get("late_ticks", 0)), "ticks": int(s.diag.get("ticks", 1))}
+    finally:
+        drive.send_signal(signal.SIGINT)
+        drive.wait(15)
+        s.close()
+
+
+def waveform_latency(steps: int) -> dict:
+    """Wall time from publishing a waveform setting (dc 0 <-> 3 kV, no
+    start: at the tick where it arrives) to the first reading that moved."""
+    s = Session({"clock_mode": "realtime", "command_timeout": 0.0})
+    pub = s.node.create_publisher(Float64MultiArray, interface.WAVEFORMS[0].name,
+                                  qos_profile(interface.COMMAND_QOS))
+    try:
+        s.spin_until(lambda: s.readings[0], 120.0)
+        s.spin_for(1.0)
+        latencies, volts = [], 0.0
+        for _ in range(steps):
+            s.spin_for(SETTLE)
+            before, n0 = s.readings[0][-1][1], len(s.readings[0])
+            volts = STEP_VOLTS - volts
+            sent = time.monotonic()
+            pub.publish(waveform_message("dc,amplitude,frequency", [volts, 0.0, 0.0]))
+
+            def moved(n0=n0, before=before):
+                return any(abs(r[1] - before) > 5e-8 for r in s.readings[0][n0:])
+            s.spin_until(moved, 5.0)
+            first = next(r for r in s.readings[0][n0:] if abs(r[1] - before) > 5e-8)
+            latencies.append(first[2] - sent)
+        return {"median_ms": 1e3 * statistics.median(latencies), "max_ms": 1e3 * max(latencies)}
+    finally:
+        s.close()
+
+
+def cpus(rows) -> str:
+    return ", ".join(f"{100 * r['cpu']:.2f}" for r in rows)
+
+
+def drive_report(runs: int, duration: float) -> None:
+    rows = {mode: [drive_run(mode, duration) for _ in range(runs)] for mode in ("samples", "waveforms")}
+    lat = [waveform_latency(6) for _ in range(runs)]
+    print("the drive node beside the device, case (a) (medians; runs in brackets):")
+    print(f"  {'mode':10s} {'drive CPU':>10s} {'changes/s':>10s} {'effect gaps p10-p90':>21s} "
+          f"{'max':>8s} {'late ticks':>11s} late starts")
+    for mode, rr in rows.items():
+        med = lambda k, rr=rr: statistics.median(r[k] for r in rr)
+        late_ticks = statistics.median(r["late_ticks"] / max(r["ticks"], 1) for r in rr)
+        print(f"  {mode:10s} {100 * med('cpu'):9.2f}% {med('changes') / duration:10.1f} "
+              f"{med('gap_p10_ms'):8.2f}-{med('gap_p90_ms'):.2f} ms {med('gap_max_ms'):7.2f} ms "
+              f"{100 * late_ticks:10.2f}% {[r['late'] for r in rr]}  [CPU {cpus(rr)}]")
+    print(f"  waveform setting -> first reading that moved: "
+          f"{statistics.median(r['median_ms'] for r in lat):.2f} ms median, worst "
+          f"{max(r['max_ms'] for r in lat):.1f} ms")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--runs", type=int, default=3)
     parser.add_argument("--duration", type=float, default=10.0, help="s per realtime run")
+    parser.add_argument("--busy", type=int, default=0,
+                        help="busy loops beside everything (the loaded figures)")
+    parser.add_argument("--only", choices=("drive",), help="only the drive and waveform figures")
     args = parser.parse_args()
+    busy = [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(args.busy)]
+    try:
+        print(f"busy loops beside: {args.busy}; cores: {os.cpu_count()}; load average "
+              f"{os.getloadavg()[0]:.2f}")
+        if args.only == "drive":
+            drive_report(args.runs, args.duration)
+            return
+        report(args)
+        drive_report(args.runs, args.duration)
+    finally:
+        for proc in busy:
+            proc.kill()
+
+
+def report(args) -> None:
     loads = [os.getloadavg()[0]]
     rt = {label: [] for label, _, _ in SETTINGS}
     sleep_late = []

@@ -39,6 +39,8 @@ class Session:
         env = os.environ.copy()
         env.update(ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
         env.setdefault("ROS_LOG_DIR", "/tmp/mcdea_bench_logs")
+        #: the environment of the node process (its domain): for other processes beside it
+        self.env = env
         os.environ.update(ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
         cmd = [str(VENV_BIN / "mcdea_sim_node"), "--ros-args"]
         for key, value in params.items():

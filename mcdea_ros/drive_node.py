@@ -52,7 +52,7 @@ MODES = ("waveforms", "samples")
 #: the grid the drive's start is put on, s (every internal rate that is a multiple of 1 kHz has it)
 START_GRID = 1e-3
 #: how often the waveform mode looks at its schedule, s
-WAVEFORM_TICK = 0.02
+WAVEFORM_TICK = 0.1
 
 
 class DriveNode(Node):
