@@ -57,7 +57,7 @@ import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
-from sensor_msgs.msg import Range
+from sensor_msgs.msg import JointState, Range
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
 from mcdea_sim import interface, scenes
@@ -241,6 +241,13 @@ class TwinNode(Node):
             Float64MultiArray, _device_topic(self.device_namespace, interface.DEVICE_APPLIED.name),
             _taken_by_the_filter, ri.qos_profile(applied_qos), raw=True)
         self.applied_mode = False
+        #: the device runs a waveform command (its applied states say so): the
+        #: members, which take held voltages only, do not see its input
+        self.waveform_driven = False
+        self.state_subs = [
+            self.create_subscription(JointState, _device_topic(self.device_namespace, topic.name),
+                                     self._on_applied_state, ri.qos_profile(topic.qos))
+            for topic in interface.APPLIED_STATES]
         #: commands are timed by their publisher's send time (the DDS source
         #: timestamp, system clock), not by when this node's executor got to
         #: them: that waits for the filter thread, by milliseconds. On a
@@ -293,6 +300,13 @@ class TwinNode(Node):
                 self.pending_commands.clear()   # from now on the device's record
             self.pending_commands.extend(rows)
             self.counts["applied_received"] += len(rows)
+
+    def _on_applied_state(self, msg: JointState) -> None:
+        if msg.position and msg.position[0] == 1.0 and not self.waveform_driven:
+            self.waveform_driven = True
+            self.get_logger().error(
+                f"{msg.header.frame_id}: the device runs a waveform command; this twin follows "
+                "held voltages only, so its estimates are marked ERROR (level 2) from now on")
 
     def _on_command(self, side: int, data: bytes, info) -> None:
         sent = info.get("source_timestamp") if not self.sim_time else None
@@ -437,7 +451,8 @@ class TwinNode(Node):
 
     def _publish(self, update) -> None:
         stamp_s = (self.origin_ns + round(update.t * 1e9)) * 1e-9
-        values = [stamp_s, update.window_ratio, float(update.level)]
+        level = max(update.level, 2) if self.waveform_driven else update.level
+        values = [stamp_s, update.window_ratio, float(level)]
         for m, s in zip(update.mean, update.std):
             values += [float(m), float(s)]
         self.estimates_msg.data = values
@@ -471,6 +486,10 @@ class TwinNode(Node):
             level, message = DiagnosticStatus.OK, "starting"
         else:
             level, message = LEVELS[last.level], last.message
+        if self.waveform_driven:
+            level = DiagnosticStatus.ERROR
+            message = ("the device runs waveform commands, which this twin does not follow (held "
+                       "voltages only): its estimates are not results")
         values = {"device_namespace": self.device_namespace, "members": self.settings.members,
                   "update_period": self.settings.update_period,
                   "command_times": "the device's applied_command" if self.applied_mode
