@@ -1141,7 +1141,7 @@ class DeviceNode:
         return (f"t = {self.sim.t:.3f} s, {rtf:.2f}x real time{f' ({halted})' if halted else ''}, "
                 f"{c['samples_published']} readings "
                 f"per laser, commands {c['commands_received']} received / {c['commands_accepted']} "
-                f"accepted (holding {held}), d_I = {self.sim.y[0] * 1e3:+.3f} mm"
+                f"accepted, {c['waveforms_applied']} waveforms applied (holding {held}), d_I = {self.sim.y[0] * 1e3:+.3f} mm"
                 f"{self._span_text(0)}, d_II = {self.sim.y[1] * 1e3:+.3f} mm{self._span_text(2)}"
                 + (f", {c['slips']} slips" if c["slips"] else ""))
 

@@ -273,7 +273,8 @@ def test_run_script_shows_the_device_working(ros_domain, tmp_path):
                                 stderr=subprocess.STDOUT, start_new_session=True,
                                 env={**os.environ, "RUN_SKIP_SETUP": "1", "STATUS_PERIOD": "1.0"})
     pattern = re.compile(r"t = ([\d.]+) s, ([\d.]+)x real time, (\d+) readings per laser, "
-                         r"commands (\d+) received / (\d+) accepted .* d_I = ([+-][\d.]+) mm "
+                         r"commands (\d+) received / (\d+) accepted, (\d+) waveforms applied .* "
+                         r"d_I = ([+-][\d.]+) mm "
                          r"\(([+-][\d.]+) \.\. ([+-][\d.]+)\)")
     try:
         end = time.monotonic() + FIRST_READING_TIMEOUT + 30
@@ -298,6 +299,7 @@ def test_run_script_shows_the_device_working(ros_domain, tmp_path):
     last = lines[-1]
     assert 0.8 < float(last.group(2)) < 1.2                      # realtime
     assert int(last.group(3)) >= 900 * float(last.group(1))      # 1 kHz readings
-    assert int(last.group(4)) > 500 and last.group(4) == last.group(5)   # the drive's commands
+    # the drive's commands: one waveform setting per membrane (case (a): 63 Hz on I, 0 V on II)
+    assert last.group(4) == last.group(5) and int(last.group(6)) == 2
     # case (a) at 63 Hz: magnet I swings by more than half a millimetre within a second
-    assert float(last.group(8)) - float(last.group(7)) > 0.5, last.group(0)
+    assert float(last.group(9)) - float(last.group(8)) > 0.5, last.group(0)
