@@ -20,10 +20,15 @@ from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.executors import SingleThreadedExecutor
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import Range
-from std_msgs.msg import Float64
+from std_msgs.msg import Float64, Float64MultiArray
 
 from mcdea_ros.ros_interface import qos_profile
-from mcdea_sim.interface import COMMAND_QOS, READING_SUBSCRIPTION_QOS
+from mcdea_sim.interface import (
+    COMMAND_QOS,
+    DEVICE_APPLIED,
+    READING_SUBSCRIPTION_QOS,
+    Qos,
+)
 
 VENV_BIN = Path(sys.executable).parent
 #: node start includes compiling the model (several seconds on a busy machine)
@@ -117,15 +122,20 @@ class Probe:
             self.diag_history.append({**values, "_name": status.name,
                                       "_received": time.monotonic()})
 
-    def ranges(self, topic: str) -> Readings:
-        """Readings ``(stamp_ns, range_m, frame_id)`` appended as they arrive."""
+    def ranges(self, topic: str, reliable: bool = False) -> Readings:
+        """Readings ``(stamp_ns, range_m, frame_id)`` appended as they arrive
+        (best effort, as REP 2003 has a sensor consumer subscribe; ``reliable``:
+        reliable and keep-all, so a device publishing reliable with a deep
+        history (``reading_depth``) loses none: the lockstep tests)."""
         out = Readings()
 
         def cb(msg: Range) -> None:
             out.last = msg
             out.append((msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec,
                         float(msg.range), msg.header.frame_id))
-        self.node.create_subscription(Range, topic, cb, qos_profile(READING_SUBSCRIPTION_QOS))
+        qos = (Qos(reliability="reliable", history="keep_all", depth=0) if reliable
+               else READING_SUBSCRIPTION_QOS)
+        self.node.create_subscription(Range, topic, cb, qos_profile(qos))
         return out
 
     def clock(self) -> list[int]:
@@ -187,6 +197,113 @@ class Probe:
         rclpy.try_shutdown(context=self.context)
 
 
+#: a device in lockstep: simulated time only moves when the test says so;
+#: reliable readings with a history deep enough that a step loses none
+LOCKSTEP_PARAMS = {"clock_mode": "sim_time", "reading_depth": 10000, "diagnostics_period": 0.05,
+                   "command_timeout": 0.0}
+
+
+class Lockstep:
+    """A device node run in lockstep with the test, so what it publishes is
+    the same on any machine, however loaded: ``clock_mode:=sim_time``, started
+    by the test's first ``/clock`` (:attr:`ORIGIN_NS`: the stamps are
+    ``ORIGIN_NS + t``), then paused; from there only :meth:`step` advances it
+    (``~/step``, ``step_ticks`` publish periods), and each step waits (with a
+    generous cap) until every reading it published has arrived. A command
+    (:meth:`command`) is sent while the device stands still and waited for on
+    the device's ``applied_command``, so it takes effect at a known
+    simulation time. Nothing here waits a fixed time."""
+
+    ORIGIN_NS = 5_000_000_000
+    TIMEOUT = 30.0
+
+    def __init__(self, probe: Probe, nodes: NodeProcesses, namespace: str = "") -> None:
+        self.probe, self.nodes = probe, nodes
+        self.ns = namespace.rstrip("/") + "/" if namespace else ""
+        self.node = f"{namespace.rstrip('/')}/mcdea_sim_node"
+        self.clock_pub = probe.node.create_publisher(Clock, "/clock", 10)
+        self.readings = [probe.ranges(f"{self.ns}laser_{s}/range", reliable=True) for s in ("I", "II")]
+        #: the device's applied commands: ``(side, stamp_s, received, applied, accepted)``
+        self.applied: list[tuple[float, ...]] = []
+        probe.node.create_subscription(Float64MultiArray, self.ns + DEVICE_APPLIED.name,
+                                       lambda m: self.applied.append(tuple(m.data)),
+                                       qos_profile(DEVICE_APPLIED.qos))
+        self.commands = [probe.voltage_publisher(f"{self.ns}membrane_{s}/voltage") for s in ("I", "II")]
+        self.step_ticks = 1
+        #: readings per laser the device published (as its answers say)
+        self.published = 0
+        self.proc: subprocess.Popen | None = None
+
+    def publish_clock(self, ns: int) -> None:
+        msg = Clock()
+        msg.clock.sec, msg.clock.nanosec = divmod(int(ns), 1_000_000_000)
+        self.clock_pub.publish(msg)
+
+    def wait(self, predicate, what: str) -> None:
+        self.probe.spin_until(predicate, self.TIMEOUT, what, self.nodes)
+
+    def start(self, params: dict | None = None, executable: str = "mcdea_sim_node",
+              extra_args: list[str] | None = None) -> subprocess.Popen:
+        """Start the device, give it its origin, pause it."""
+        from std_srvs.srv import SetBool
+        ns = self.ns.rstrip("/") or None
+        self.proc = self.nodes.start(executable, {**LOCKSTEP_PARAMS, **(params or {})}, ns, extra_args)
+        subs = [sub for sub in self.probe.node.subscriptions
+                if sub.topic_name.endswith("/range") and sub.topic_name.startswith("/" + self.ns)]
+        self.probe.spin_until(
+            lambda: self.clock_pub.get_subscription_count() > 0
+            and all(p.get_subscription_count() > 0 for p in self.commands)
+            and all(s.get_publisher_count() > 0 for s in subs),
+            FIRST_READING_TIMEOUT, "the device's endpoints", self.nodes)
+
+        def started() -> bool:   # the device takes the first /clock it sees as its origin
+            self.publish_clock(self.ORIGIN_NS)
+            diag = self.probe.diag_of(self.node)
+            return bool(diag) and diag["_message"] != "waiting for /clock"
+        self.probe.spin_until(started, FIRST_READING_TIMEOUT, "the device to take the clock", self.nodes)
+        answer = self.probe.call(SetBool, f"{self.node}/pause", SetBool.Request(data=True),
+                                 procs=self.nodes)
+        assert answer.success and "at t = 0.000000 s" in answer.message, answer.message
+        # what it published before the pause (at most the sample at t = 0)
+        self.wait(lambda: (self.probe.diag_of(self.node) or {}).get("state") == "paused", "paused")
+        self.published = int(self.probe.diag_of(self.node)["samples_published"])
+        return self.proc
+
+    def step(self, ticks: int) -> float:
+        """Advance ``ticks`` publish periods; wait for all their readings; the
+        simulation time stepped to, s (as the answer says)."""
+        from std_srvs.srv import Trigger
+        if ticks != self.step_ticks:
+            result = self.probe.set_parameters(self.node, {"step_ticks": ticks}, procs=self.nodes)
+            assert result[0].successful, result[0].reason
+            self.step_ticks = ticks
+        answer = self.probe.call(Trigger, f"{self.node}/step", Trigger.Request(), procs=self.nodes)
+        assert answer.success, answer.message
+        words = answer.message.split()
+        self.published += int(words[words.index("readings") - 1].rstrip(":"))
+        self.wait(lambda: all(len(r) >= self.published for r in self.readings),
+                  f"the {self.published} readings published")
+        return float(words[words.index("t") + 2])
+
+    def command(self, side: int, volts: float) -> tuple[float, ...]:
+        """Send ``volts`` to membrane ``side``, wait until the device applied
+        (or refused) it; its ``applied_command`` entry."""
+        n = len(self.applied)
+        self.commands[side].publish(Float64(data=float(volts)))
+        self.wait(lambda: len(self.applied) > n, f"the command {volts!r} V on side {side} applied")
+        assert len(self.applied) == n + 1, self.applied[n:]
+        return self.applied[n]
+
+    def arrays(self, side: int):
+        """Stamps (ns) and ranges (m) of laser ``side``, all checked on the grid and in order."""
+        return self.readings[side].arrays()
+
+
+@pytest.fixture
+def lockstep(nodes, probe) -> Lockstep:
+    return Lockstep(probe, nodes)
+
+
 @pytest.fixture
 def ros_domain(monkeypatch, tmp_path) -> int:
     domain = random.SystemRandom().randint(1, 100)
@@ -212,7 +329,7 @@ def probe(ros_domain):
     p.close()
 
 
-#: real-time tests over DDS whose timing a busy shared machine can spoil
-#: (a late tick, a stalled process): rerun up to twice; a broken node fails
-#: every run, and a rerun shows as R in the summary (pytest-rerunfailures)
+#: left only for test_sim_node.py::test_rest_then_paper_case_a_drive, which the
+#: waveform-command work (issue 34's drive part) replaces with an exact test;
+#: delete this with it. No other test may use it (issue 34: no retries).
 REALTIME_RERUNS = pytest.mark.flaky(reruns=2, reruns_delay=2)

@@ -12,7 +12,7 @@ from std_msgs.msg import Float64
 
 from mcdea_sim import scenes
 
-from .conftest import FIRST_READING_TIMEOUT, REALTIME_RERUNS
+from .conftest import FIRST_READING_TIMEOUT
 
 pytestmark = pytest.mark.ros
 
@@ -61,7 +61,6 @@ def window_amplitudes(readings, last_ns: int, window_ns: int = 100 * MS) -> np.n
     return np.array(out)
 
 
-@REALTIME_RERUNS
 def test_amplitude_controller_converges(nodes, probe):
     """From ac = 0 the controller reaches the target amplitude (within 5 %)
     and stays there, with the real-time device node in the loop."""

@@ -75,7 +75,7 @@ from mcdea_ros.sim_node import WARN_THROTTLE
 from mcdea_sim import scenes
 from mcdea_sim.interface import COMMAND_QOS
 
-from .conftest import FIRST_READING_TIMEOUT, REALTIME_RERUNS
+from .conftest import FIRST_READING_TIMEOUT
 
 pytestmark = pytest.mark.ros
 
@@ -275,7 +275,6 @@ def await_sentinels(probe, nodes, diag, publish, sentinels, what: str) -> tuple[
     return resent, last_send, t_held
 
 
-@REALTIME_RERUNS
 def test_fuzz_thousands_of_commands_over_dds(nodes, probe, readings):
     rng = np.random.default_rng(SEED)
     pubs = [probe.voltage_publisher(f"membrane_{s}/voltage") for s in SIDES]   # COMMAND_QOS

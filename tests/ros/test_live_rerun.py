@@ -13,7 +13,7 @@ from std_msgs.msg import Float64
 
 from mcdea_sim import scenes
 
-from .conftest import FIRST_READING_TIMEOUT, REALTIME_RERUNS
+from .conftest import FIRST_READING_TIMEOUT
 from .reference import static_equilibrium
 
 pytestmark = pytest.mark.ros
@@ -24,7 +24,6 @@ ENTITY = "/timeseries/displacement/d_I"
 STEP_V = 3000.0
 
 
-@REALTIME_RERUNS
 def test_node_rerun_path_records_what_it_publishes(nodes, probe, tmp_path):
     path = tmp_path / "live.rrd"
     laser_I = probe.ranges("laser_I/range")

@@ -22,7 +22,7 @@ from std_srvs.srv import SetBool, Trigger
 
 from mcdea_sim import scenes
 
-from .conftest import FIRST_READING_TIMEOUT, REALTIME_RERUNS, VENV_BIN
+from .conftest import FIRST_READING_TIMEOUT, VENV_BIN
 from .reference import static_equilibrium
 from .test_sim_node import d_from_range_I, wait_readings
 
@@ -105,7 +105,6 @@ def test_a_plain_subscriber_gets_readings_and_the_applied_voltage_follows_the_de
                      "the timeout counted", nodes)
 
 
-@REALTIME_RERUNS
 def test_pause_step_resume_and_reset(nodes, probe):
     """~/pause stops the readings; ~/step while paused publishes step_ticks
     (set live) readings on the sample grid right after the last one; after

@@ -219,7 +219,6 @@ def test_two_namespaces_do_not_cross_talk(nodes, probe):
     assert diag_b["commands_received"] == "0" and diag_a["commands_received"] == "1"
 
 
-@REALTIME_RERUNS
 def test_free_run_publishes_clock_and_stamps_on_it(nodes, probe):
     """Free run as fast as possible: /clock runs many times faster than the
     wall clock and the readings are stamped on it (1 kHz grid of /clock time)."""

@@ -14,7 +14,7 @@ import pytest
 
 from mcdea_sim import scenes
 
-from .conftest import FIRST_READING_TIMEOUT, REALTIME_RERUNS, STOP_TIMEOUT
+from .conftest import FIRST_READING_TIMEOUT, STOP_TIMEOUT
 
 pytestmark = pytest.mark.ros
 
@@ -32,7 +32,6 @@ def constant(name: str, source: str) -> float:
     return float(re.search(rf"^{name} = ([0-9.e+-]+)", source, re.MULTILINE).group(1))
 
 
-@REALTIME_RERUNS
 def test_the_tutorial_controller_holds_the_magnet(nodes, probe, tmp_path):
     source = tutorial_node()
     target = constant("TARGET", source)

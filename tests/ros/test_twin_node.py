@@ -18,7 +18,7 @@ from mcdea_ros.ros_interface import qos_profile
 from mcdea_sim import scenes
 from mcdea_sim.interface import READING_QOS, READING_SUBSCRIPTION_QOS
 
-from .conftest import FIRST_READING_TIMEOUT, REALTIME_RERUNS, VENV_BIN
+from .conftest import FIRST_READING_TIMEOUT, VENV_BIN
 
 pytestmark = pytest.mark.ros
 
@@ -59,7 +59,6 @@ STEPS_II = (0.0, 1500.0, 0.0, 800.0, 0.0, 2000.0)
 STEP_S = 0.4
 
 
-@REALTIME_RERUNS
 def test_the_twin_follows_a_device_whose_viscosity_steps(nodes, probe):
     """The device's viscosity steps 15 % at its sim time 20 s: the twin,
     which knows nothing of it, tracks the device before the step (status
