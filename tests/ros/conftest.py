@@ -232,6 +232,8 @@ class Lockstep:
         self.step_ticks = 1
         #: readings per laser the device published (as its answers say)
         self.published = 0
+        #: ~/step calls answered
+        self.steps = 0
         self.proc: subprocess.Popen | None = None
 
     def publish_clock(self, ns: int) -> None:
@@ -281,6 +283,7 @@ class Lockstep:
         assert answer.success, answer.message
         words = answer.message.split()
         self.published += int(words[words.index("readings") - 1].rstrip(":"))
+        self.steps += 1
         self.wait(lambda: all(len(r) >= self.published for r in self.readings),
                   f"the {self.published} readings published")
         return float(words[words.index("t") + 2])
@@ -293,6 +296,12 @@ class Lockstep:
         self.wait(lambda: len(self.applied) > n, f"the command {volts!r} V on side {side} applied")
         assert len(self.applied) == n + 1, self.applied[n:]
         return self.applied[n]
+
+    def diagnostics(self) -> dict[str, str]:
+        """The device's /diagnostics status from after the last step (it counts them)."""
+        self.wait(lambda: (self.probe.diag_of(self.node) or {}).get("step_requests") == str(self.steps),
+                  f"diagnostics after step {self.steps}")
+        return self.probe.diag_of(self.node)
 
     def arrays(self, side: int):
         """Stamps (ns) and ranges (m) of laser ``side``, all checked on the grid and in order."""

@@ -1,78 +1,68 @@
 """The node's live Rerun view (``rerun_path``) over a real run: the device
-node in its own process, a step command from this test, the .rrd read back
-with Rerun's own reader (``rerun.chunk.RrdReader``) and compared with the
-laser readings this test received over DDS and with the independent rest
-state of docs/model.md."""
+node in its own process, in lockstep with this test (sim_time, paused,
+advanced by ~/step), a step command from this test, the .rrd read back with
+Rerun's own reader (``rerun.chunk.RrdReader``) and compared sample by sample
+with the laser readings this test received over DDS and with an offline run
+of the same simulator here (the same numbers on any machine)."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 from rrd import Rrd
-from std_msgs.msg import Float64
 
-from mcdea_sim import scenes
-
-from .conftest import FIRST_READING_TIMEOUT
-from .reference import static_equilibrium
+from .reference import Offline, assert_float32_equal, device_scene, static_equilibrium
 
 pytestmark = pytest.mark.ros
 
-SCENE = scenes.load("paper_case_a")
+SCENE = device_scene()
 STANDOFF = SCENE.sensor.standoff
 ENTITY = "/timeseries/displacement/d_I"
 STEP_V = 3000.0
+MS = 1_000_000
+REST_TICKS, STEP_TICKS = 300, 1000
 
 
-def test_node_rerun_path_records_what_it_publishes(nodes, probe, tmp_path):
+def test_node_rerun_path_records_what_it_publishes(nodes, lockstep, tmp_path):
     path = tmp_path / "live.rrd"
-    laser_I = probe.ranges("laser_I/range")
-    device = nodes.start("mcdea_sim_node", {"rerun_path": str(path), "command_timeout": 0.0})
-    probe.spin_until(lambda: len(laser_I) > 300, FIRST_READING_TIMEOUT, "readings at rest", nodes)
-    cmd = probe.voltage_publisher("membrane_I/voltage")
-    cmd.publish(Float64(data=STEP_V))
-    n_before = len(laser_I)
-    probe.spin_until(lambda: len(laser_I) > n_before + 1000, 20.0, "readings after the step", nodes)
-    probe.spin_until(lambda: (probe.diag_of("/mcdea_sim_node") or {}).get("rerun_rows_logged", "0")
-                     != "0", 10.0, "the live sink to log", nodes)
-    diag = probe.diag_of("/mcdea_sim_node")
+    device = lockstep.start({"rerun_path": str(path)})
+    offline = Offline(SCENE)
+    t_rest = lockstep.step(REST_TICKS)
+    offline.advance(t_rest)
+    applied = lockstep.command(0, STEP_V)
+    t_cmd = offline.command(0, STEP_V)
+    assert applied[0] == 0 and applied[3] == STEP_V
+    # where the paused device applied it: where its simulator stood, as offline
+    assert applied[1] - lockstep.ORIGIN_NS * 1e-9 == pytest.approx(t_cmd, abs=1e-9)
+    t_end = lockstep.step(STEP_TICKS)
+    offline.advance(t_end)
+    # (the worker reports rows_logged only as blocks come, so not while paused:
+    # the file itself is checked below, every row)
+    diag = lockstep.diagnostics()
     assert diag["rerun_errors"] == "0" and diag["rerun_dropped_rows"] == "0", diag
     assert nodes.stop(device) == 0, nodes.logs()        # SIGINT: the sink flushes and closes
 
     rrd = Rrd(path)
     assert ENTITY in rrd.entities
-    t_ns, d_mm = rrd.scalars(ENTITY)
     assert len(rrd.reader.blueprints()) == 1
-    # Rerun stores the float seconds as ns (within 1 ns); every 1 kHz sample, in order, no gap
+    t_ns, d_mm = rrd.scalars(ENTITY)
+    # every 1 kHz sample from 0 to the end, in order, no gap (float s stored as ns, within 1 ns)
     t_ms = np.rint(t_ns / 1e6).astype(np.int64)
-    assert np.abs(t_ns - t_ms * 1_000_000).max() <= 1
-    assert np.all(np.diff(t_ms) == 1)
-    d = d_mm * 1e-3
+    assert np.abs(t_ns - t_ms * MS).max() <= 1
+    t_ref, d_ref, _ = offline.displacements()
+    ref_ms = np.rint(t_ref * 1e3).astype(np.int64)
+    np.testing.assert_array_equal(t_ms, ref_ms)
+    # (the sample at the end waits for the integrator step past it)
+    assert t_ms[0] == 1 and t_ms[-1] >= round(t_end * 1e3) - 1 and np.all(np.diff(t_ms) == 1)
+    # the logged displacement is the offline run's, to float64 rounding of mm
+    np.testing.assert_allclose(d_mm * 1e-3, d_ref, rtol=0, atol=1e-15)
     rest = static_equilibrium(SCENE, 0.0, 0.0)[0]
-    moved = np.flatnonzero(np.abs(d - rest) > 1e-8)
-    assert moved.size, "the step shows in the recording"
-    np.testing.assert_allclose(d[:moved[0]], rest, rtol=0, atol=1e-9)   # float64: the rest state
+    before = t_ref <= t_cmd                             # (the paused integrator stood a little short of 0.3 s)
+    assert before.sum() >= REST_TICKS - 1
+    np.testing.assert_allclose(d_mm[before] * 1e-3, rest, rtol=0, atol=1e-9)
+    assert np.ptp(d_mm[~before]) * 1e-3 > 1e-4          # a real step response, not a constant
 
-    # the same samples as published: align on the step's first moved sample
-    stamps, ranges = laser_I.arrays()
-    d_pub = STANDOFF - ranges                            # documented mapping, float32 readings
-    moved_pub = np.flatnonzero(np.abs(d_pub - rest) > 1e-6)
-    stamps_ms = stamps // 1_000_000                      # readings are on the 1 ms grid
-    by_time = dict(zip(t_ms.tolist(), d.tolist(), strict=True))
-
-    def paired(offset):
-        return [(by_time[s - offset], v) for s, v in zip(stamps_ms.tolist(), d_pub.tolist(),
-                                                         strict=True) if s - offset in by_time]
-
-    def worst(offset):
-        pairs = np.array(paired(offset))
-        return np.max(np.abs(pairs[:, 0] - pairs[:, 1])) if len(pairs) else np.inf
-    # the onsets agree to a few samples (thresholds on float64 vs float32); the
-    # step response decides which offset makes every sample match
-    onset = stamps_ms[moved_pub[0]] - t_ms[moved[0]]
-    offset = min(range(onset - 5, onset + 6), key=worst)
-    pairs = paired(offset)
-    assert len(pairs) > 0.9 * len(stamps)
-    logged, published = np.array(pairs).T
-    assert np.max(np.abs(logged - published)) < 5e-9   # float32 resolution of a 30 mm range
-    assert np.ptp(logged) > 1e-4                       # a real step response, not a constant
+    # the same samples as published, matched by stamp (stamps are ORIGIN + t)
+    stamps, ranges = lockstep.arrays(0)
+    np.testing.assert_array_equal(stamps, lockstep.ORIGIN_NS + t_ms * MS)
+    assert_float32_equal(ranges, STANDOFF - d_ref)
