@@ -235,6 +235,7 @@ class Lockstep:
         #: ~/step calls answered
         self.steps = 0
         self.proc: subprocess.Popen | None = None
+        self._step_client = None
 
     def publish_clock(self, ns: int) -> None:
         msg = Clock()
@@ -279,7 +280,12 @@ class Lockstep:
             result = self.probe.set_parameters(self.node, {"step_ticks": ticks}, procs=self.nodes)
             assert result[0].successful, result[0].reason
             self.step_ticks = ticks
-        answer = self.probe.call(Trigger, f"{self.node}/step", Trigger.Request(), procs=self.nodes)
+        if self._step_client is None:   # one client for every step (a new one is discovered anew)
+            self._step_client = self.probe.node.create_client(Trigger, f"{self.node}/step")
+            self.wait(self._step_client.service_is_ready, "the ~/step service")
+        future = self._step_client.call_async(Trigger.Request())
+        self.wait(future.done, f"the answer of ~/step {self.steps + 1}")
+        answer = future.result()
         assert answer.success, answer.message
         words = answer.message.split()
         self.published += int(words[words.index("readings") - 1].rstrip(":"))

@@ -1,103 +1,126 @@
-"""The closed-loop example controller over real DDS: sim node and
-controller in their own processes; this test measures the amplitude from
-the laser readings itself (documented mapping range_I = standoff - d_I)."""
+"""The closed-loop example controller over real DDS, in lockstep: the device
+node (sim_time, paused, advanced by ~/step) and the controller (on
+use_sim_time) in their own processes, this test the clock of both. Each
+millisecond the device steps one sample period, then the test publishes the
+next /clock and waits until the device has applied the controller's command
+for it. So the controller sees every reading before its tick and each
+command takes effect where the device stands: the loop is the same on any
+machine, and an offline run of the same simulator and control law here
+(mcdea_sim's API, :class:`mcdea_ros.amplitude_controller.AmplitudeLoop`,
+the documented range mapping) gives its numbers exactly: every reading,
+every command, every ``ac``. The behaviour itself: from ac = 0 the
+amplitude of magnet I settles at the target."""
 
 from __future__ import annotations
 
-import itertools
+import math
 
 import numpy as np
 import pytest
 from std_msgs.msg import Float64
 
-from mcdea_sim import scenes
+from mcdea_ros.amplitude_controller import AmplitudeLoop, half_peak_to_peak
 
 from .conftest import FIRST_READING_TIMEOUT
+from .reference import Offline, assert_float32_equal, device_scene
 
 pytestmark = pytest.mark.ros
 
-STANDOFF = scenes.load("paper_case_a").sensor.standoff
+SCENE = device_scene()
+STANDOFF = SCENE.sensor.standoff
 #: the operating point: 60 Hz, 1.74 kV DC, below the in-phase primary peak
-#: (63.9 Hz forward) and off its fold. At 63 Hz (the controller's default)
-#: the drive sat on the fold of this hardening peak: the amplitude grows
-#: 0.27 mm per 200 V of AC there and the test failed 1-2 times in 5. At
-#: 60 Hz the response is single-valued and nearly linear in the AC
-#: amplitude (offline runs, 2.5 s from rest, half peak-to-peak of d_I:
-#: 0.074, 0.148, 0.224, 0.302, 0.382, 0.510 mm at ac = 200, 400, 600, 800,
-#: 1000, 1300 V), so the target needs about ac = 530 V: a third of the
-#: largest AC amplitude (1740 V). With 0.4 mm (ac = 1050 V) the test failed
-#: 5 times in 20 at load 9, each time 10-25 % low after settling: on a
-#: loaded machine the 1 kHz command stream arrives with gaps that weaken
-#: the effective drive, and the integral law ran out of headroom.
+#: (63.9 Hz forward) and off its fold, where the response is single-valued
+#: and nearly linear in the AC amplitude (about ac = 380 V for the target)
 FREQ = 60.0          # Hz
+DC = 1740.0          # V
 TARGET = 0.2e-3      # m
-#: integral gain, V per (m s): with the slope here (0.38 mm/kV) a loop rate
-#: of about 1.5 /s (the controller's default 2e6 gave 2.6 /s on the steep
-#: slope at 63 Hz); slower than that leaves more margin for the delays of
-#: a loaded machine, and still settles within a few seconds
-GAIN = 4.0e6
+GAIN = 4.0e6         # V per (m s): settles within 1 % in 3 s (offline)
+WINDOW = 0.1         # s, the controller's default
+TICKS = 3000         # 1 ms each
 MS = 1_000_000
-HOLD_MS = 3000       # the window over which the amplitude must sit at the target
 
 
-#: a window counts when this share of its 1 kHz readings arrived (best
-#: effort: a loaded probe drops some). Requiring 95 % did not steady the
-#: test at load 15 (6 failures in 20, amplitudes both 12 % low and 37 %
-#: high): the amplitude itself moves there, not its measurement
-COMPLETE = 0.5
+def controller_reference(n: int):
+    """The closed loop offline, as the lockstep runs it: per tick k the
+    device steps to k ms (its step target accumulates, ``max(asked, t) +
+    period``), the controller reads what came and commands ``dc + ac cos(2 pi
+    f t)``, applied where the simulator stands. (offline run, commands
+    ``(t_applied, volts)``, ``ac`` per window)."""
+    offline = Offline(SCENE)
+    loop = AmplitudeLoop(target=TARGET, gain=GAIN, ac_max=DC)
+    asked, window_start, seen, commands, acs, count = 0.0, 0.0, [], [], [], 0
+    for k in range(n + 1):
+        if k:
+            asked = max(asked, offline.sim.t) + 1e-3
+            offline.advance(asked)
+            _, d_I, _ = offline.displacements()
+            ranges = (STANDOFF - d_I[count:]).astype(np.float32)   # documented: standoff - d_I
+            count = len(d_I)
+            seen.extend(STANDOFF - ranges.astype(np.float64))
+        t = (k * MS) * 1e-9
+        if t - window_start >= WINDOW:
+            acs.append(loop.update(half_peak_to_peak(np.array(seen)), t - window_start))
+            seen, window_start = [], t
+        volts = DC + loop.ac * math.cos(2.0 * math.pi * FREQ * t)
+        commands.append((offline.command(0, volts), volts))
+    return offline, commands, acs
 
 
-def window_amplitudes(readings, last_ns: int, window_ns: int = 100 * MS) -> np.ndarray:
-    """Half peak-to-peak of d_I in consecutive windows over the last
-    ``last_ns`` that hold more than COMPLETE of their readings."""
-    stamps, values = readings.arrays()
-    d = STANDOFF - values
-    edges = np.arange(stamps[-1] - last_ns, stamps[-1] + 1, window_ns)
-    out = []
-    for lo, hi in itertools.pairwise(edges):
-        inside = d[(stamps >= lo) & (stamps < hi)]
-        if inside.size > COMPLETE * window_ns / MS:
-            out.append(np.ptp(inside) / 2)
-    return np.array(out)
-
-
-def test_amplitude_controller_converges(nodes, probe):
-    """From ac = 0 the controller reaches the target amplitude (within 5 %)
-    and stays there, with the real-time device node in the loop."""
-    laser_I = probe.ranges("laser_I/range")
+def test_amplitude_controller_converges(nodes, probe, lockstep):
     ac_values = []
     probe.node.create_subscription(
-        Float64, "/mcdea_amplitude_controller/ac", lambda m: ac_values.append(m.data), 10)
-    nodes.start("mcdea_sim_node")
-    probe.spin_until(lambda: len(laser_I) > 0, FIRST_READING_TIMEOUT, "first reading", nodes)
-    nodes.start("mcdea_amplitude_controller", {"target_amplitude": TARGET, "freq": FREQ,
-                                               "gain": GAIN})
-    probe.spin_until(lambda: len(ac_values) > 0, FIRST_READING_TIMEOUT, "the controller", nodes)
-    start = len(laser_I)
-    history = []
+        Float64, "/mcdea_amplitude_controller/ac", lambda m: ac_values.append(m.data), 100)
+    sent = []
+    probe.node.create_subscription(Float64, "/membrane_I/voltage", lambda m: sent.append(m.data), 100)
+    lockstep.start()
+    nodes.start("mcdea_amplitude_controller", {"target_amplitude": TARGET, "freq": FREQ, "dc": DC,
+                                               "gain": GAIN, "window": WINDOW, "use_sim_time": True})
+    probe.spin_until(lambda: probe.node.count_publishers("/membrane_I/voltage") >= 2
+                     and lockstep.clock_pub.get_subscription_count() >= 2
+                     and probe.node.count_publishers("/mcdea_amplitude_controller/ac") >= 1,
+                     FIRST_READING_TIMEOUT, "the controller's endpoints", nodes)
+    now = lockstep.ORIGIN_NS
 
-    # The loop runs through two Python processes on a shared 2-core VM. The
-    # controller's 1 kHz command stream is irregular there: gaps between
-    # commands reach 4-5 ms at the 99th percentile and 7-11 ms at worst under
-    # load, against a 15.9 ms carrier period. Each long gap holds the voltage
-    # for part of a cycle and knocks the amplitude by up to 20 % for a few
-    # tenths of a second, and the integral law answers with a brief
-    # overshoot. So the criterion is the median of the 0.1 s window
-    # amplitudes over the last 3 s: a loop that does not converge, or
-    # oscillates, still fails it; one such disturbance does not.
-    def check() -> bool:
-        probe.spin_for(0.2)
-        if len(laser_I) < start + HOLD_MS:
-            return False
-        history.append(float(np.median(window_amplitudes(laser_I, HOLD_MS * MS))))
-        return abs(history[-1] - TARGET) < 0.1 * TARGET
+    def tick() -> None:
+        """/clock at ``now``: the controller's tick; wait for its command applied."""
+        n = len(lockstep.applied)
+        lockstep.publish_clock(now)
+        lockstep.wait(lambda: len(lockstep.applied) > n,
+                      f"the command of the tick at {now} ns ({len(sent)} sent, {len(ac_values)} ac)")
+        assert len(lockstep.applied) == n + 1, lockstep.applied[n:]
 
-    probe.spin_until(check, 30.0, "the amplitude to settle at the target", nodes)
-    first = window_amplitudes(laser_I, 10_000 * MS)[:3]
-    assert np.all(first < 0.5 * TARGET), f"the loop started away from the target: {first}"
-    # it stays there
-    probe.spin_for(HOLD_MS / 1000)
-    held = np.median(window_amplitudes(laser_I, HOLD_MS * MS))
-    assert held == pytest.approx(TARGET, rel=0.1), f"{held:.3e} m with ac = {ac_values[-1]:.0f} V"
-    # the AC amplitude it settled on drives a real oscillation (not 0, not the limit)
+    # its first tick (t = 0: dc, with ac = 0) comes with the second /clock it
+    # takes (the first sets its time): the clock stays at the origin until then
+    def first_tick() -> bool:
+        lockstep.publish_clock(now)
+        return bool(lockstep.applied)
+    lockstep.wait(first_tick, f"the controller's first command ({len(sent)} sent)")
+    for _ in range(TICKS):
+        lockstep.step(1)
+        now += MS
+        tick()
+    offline, commands, acs = controller_reference(TICKS)
+    probe.spin_until(lambda: len(ac_values) >= len(acs), 30.0, f"the controller's {len(acs)} ac",
+                     nodes)
+    # every command as the offline loop gives it, applied where it is there
+    got = np.array([(a[1] - lockstep.ORIGIN_NS * 1e-9, a[3]) for a in lockstep.applied])
+    want = np.array(commands)
+    assert got.shape == want.shape
+    np.testing.assert_allclose(got[:, 0], want[:, 0], rtol=0, atol=2e-9)   # float s of the stamp
+    np.testing.assert_allclose(got[:, 1], want[:, 1], rtol=1e-12, atol=0)
+    np.testing.assert_allclose(ac_values, acs, rtol=1e-12, atol=1e-9)
+    # every reading of the run
+    t_ref, d_ref, d2_ref = offline.displacements()
+    stamps, ranges = lockstep.arrays(0)
+    np.testing.assert_array_equal(stamps, lockstep.ORIGIN_NS + np.rint(t_ref * 1e9).astype(np.int64))
+    assert_float32_equal(ranges, STANDOFF - d_ref)
+    assert_float32_equal(lockstep.arrays(1)[1], STANDOFF + d2_ref)
+
+    # the behaviour: it started away from the target and settled on it
+    d = STANDOFF - ranges
+    windows = d[: len(d) // 100 * 100].reshape(-1, 100)
+    amplitude = np.ptp(windows, axis=1) / 2
+    assert amplitude[1] < 0.6 * TARGET, amplitude
+    assert np.all(np.abs(amplitude[-5:] / TARGET - 1) < 0.02), amplitude[-5:]
+    # on an AC amplitude that drives a real oscillation (not 0, not the limit)
     assert 50.0 < ac_values[-1] < 1700.0
