@@ -17,6 +17,7 @@ import math
 
 import numpy as np
 import pytest
+from rosgraph_msgs.msg import Clock
 from std_msgs.msg import Float64
 
 from mcdea_ros.amplitude_controller import AmplitudeLoop, half_peak_to_peak
@@ -72,29 +73,45 @@ def test_amplitude_controller_converges(nodes, probe, lockstep):
         Float64, "/mcdea_amplitude_controller/ac", lambda m: ac_values.append(m.data), 100)
     sent = []
     probe.node.create_subscription(Float64, "/membrane_I/voltage", lambda m: sent.append(m.data), 100)
-    lockstep.start()
+    # the controller on a clock of its own (remapped): the device's start
+    # (its origin, /clock at ORIGIN_NS) does not tick it
+    clock = probe.node.create_publisher(Clock, "/controller_clock", 10)
     nodes.start("mcdea_amplitude_controller", {"target_amplitude": TARGET, "freq": FREQ, "dc": DC,
-                                               "gain": GAIN, "window": WINDOW, "use_sim_time": True})
+                                               "gain": GAIN, "window": WINDOW, "use_sim_time": True},
+                extra_args=["-r", "/clock:=/controller_clock"])
     probe.spin_until(lambda: probe.node.count_publishers("/membrane_I/voltage") >= 2
-                     and lockstep.clock_pub.get_subscription_count() >= 2
+                     and clock.get_subscription_count() >= 1
                      and probe.node.count_publishers("/mcdea_amplitude_controller/ac") >= 1,
                      FIRST_READING_TIMEOUT, "the controller's endpoints", nodes)
-    now = lockstep.ORIGIN_NS
+    lockstep.start()
+    # The device's subscription must have matched the controller's publisher
+    # before its first tick, or that command is lost (volatile): seen in 2 of
+    # 3 runs when the tick came at once. No event tells this test that pair
+    # matched (the graph shows both ends, not the match), so discovery gets
+    # this margin; it is not what the test asserts on.
+    probe.spin_for(2.0)
+
+    def publish_clock(ns: int) -> None:
+        msg = Clock()
+        msg.clock.sec, msg.clock.nanosec = divmod(ns, 1_000_000_000)
+        clock.publish(msg)
+
+    now = base = lockstep.ORIGIN_NS
 
     def tick() -> None:
         """/clock at ``now``: the controller's tick; wait for its command applied."""
         n = len(lockstep.applied)
-        lockstep.publish_clock(now)
+        publish_clock(now)
         lockstep.wait(lambda: len(lockstep.applied) > n,
                       f"the command of the tick at {now} ns ({len(sent)} sent, {len(ac_values)} ac)")
         assert len(lockstep.applied) == n + 1, lockstep.applied[n:]
 
-    # its first tick (t = 0: dc, with ac = 0) comes with the second /clock it
-    # takes (the first sets its time): the clock stays at the origin until then
+    # its first tick (t = 0: dc, with ac = 0) comes with one of the /clock
+    # messages at the origin (the clock does not move, so it ticks once)
     def first_tick() -> bool:
-        lockstep.publish_clock(now)
+        publish_clock(now)
         return bool(lockstep.applied)
-    lockstep.wait(first_tick, f"the controller's first command ({len(sent)} sent)")
+    lockstep.wait(first_tick, "the controller's first command")
     for _ in range(TICKS):
         lockstep.step(1)
         now += MS
@@ -104,6 +121,7 @@ def test_amplitude_controller_converges(nodes, probe, lockstep):
                      nodes)
     # every command as the offline loop gives it, applied where it is there
     got = np.array([(a[1] - lockstep.ORIGIN_NS * 1e-9, a[3]) for a in lockstep.applied])
+    assert now == base + TICKS * MS and {a[0] for a in lockstep.applied} == {0.0}
     want = np.array(commands)
     assert got.shape == want.shape
     np.testing.assert_allclose(got[:, 0], want[:, 0], rtol=0, atol=2e-9)   # float s of the stamp
