@@ -69,11 +69,11 @@ class NodeProcesses:
         return "\n".join(f"--- {name} (pid {p.pid}, rc {p.poll()}):\n{log.read_text()[-3000:]}"
                          for name, p, log in self.procs)
 
-    def stop(self, proc: subprocess.Popen) -> int:
+    def stop(self, proc: subprocess.Popen, timeout: float = STOP_TIMEOUT) -> int:
         if proc.poll() is None:
             proc.send_signal(signal.SIGINT)
             try:
-                proc.wait(STOP_TIMEOUT)
+                proc.wait(timeout)
             except subprocess.TimeoutExpired:
                 proc.kill()
                 proc.wait()
