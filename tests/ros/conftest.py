@@ -342,9 +342,3 @@ def probe(ros_domain):
     p = Probe(ros_domain)
     yield p
     p.close()
-
-
-#: left only for test_sim_node.py::test_rest_then_paper_case_a_drive, which the
-#: waveform-command work (issue 34's drive part) replaces with an exact test;
-#: delete this with it. No other test may use it (issue 34: no retries).
-REALTIME_RERUNS = pytest.mark.flaky(reruns=2, reruns_delay=2)

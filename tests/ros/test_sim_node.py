@@ -19,7 +19,7 @@ from mcdea_sim.recording import read
 from mcdea_sim.sensor import displacement_to_range
 from mcdea_sim.waveforms import APPLIED_STATE_FIELDS
 
-from .conftest import FIRST_READING_TIMEOUT, REALTIME_RERUNS, Readings
+from .conftest import FIRST_READING_TIMEOUT, Readings
 from .reference import static_equilibrium
 
 pytestmark = pytest.mark.ros
