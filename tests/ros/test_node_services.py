@@ -12,7 +12,6 @@ import json
 import math
 import os
 import subprocess
-import time
 
 import numpy as np
 import pytest
@@ -105,77 +104,89 @@ def test_a_plain_subscriber_gets_readings_and_the_applied_voltage_follows_the_de
                      "the timeout counted", nodes)
 
 
-def test_pause_step_resume_and_reset(nodes, probe):
+def test_pause_step_resume_and_reset(nodes, probe, lockstep):
     """~/pause stops the readings; ~/step while paused publishes step_ticks
     (set live) readings on the sample grid right after the last one; after
     ~/pause false the stamps are on ROS time again, the pause a gap in them;
     ~/reset brings the magnets to rest at 0 V at once (the docs/model.md
-    equilibrium) and counts it; ~/step while running is refused."""
-    laser_I = probe.ranges("laser_I/range")
+    equilibrium) and counts it; ~/step while running is refused.
+    In lockstep (sim_time: the test is the clock), so every count and stamp
+    is exact on any machine, however loaded."""
+    origin = lockstep.ORIGIN_NS
     applied = applied_voltages(probe)
-    cmd = probe.voltage_publisher("membrane_I/voltage")
-    nodes.start("mcdea_sim_node", {"command_timeout": 0.0, "diagnostics_period": 0.2})
-    wait_readings(probe, nodes, laser_I, 200)
-    probe.spin_until(lambda: cmd.get_subscription_count() > 0, 10.0, "command discovery", nodes)
-    cmd.publish(Float64(data=3000.0))
-    probe.spin_for(1.5)
+    laser_I = lockstep.readings[0]
+    lockstep.start()                 # paused at t = 0
     d_3kv = static_equilibrium(SCENE, 3000.0, 0.0)[0]
     d_rest = static_equilibrium(SCENE, 0.0, 0.0)[0]
+    assert lockstep.command(0, 3000.0)[3] == 3000.0
+    t = lockstep.step(1500)          # the step response rings down (1.5 s)
+    assert len(laser_I) == lockstep.published
+    stamps = laser_I.arrays()[0]
+    assert np.all((stamps - origin) % MS == 0) and np.all(np.diff(stamps) == MS)
     assert d_from_range_I(laser_I.arrays()[1][-20:]) == pytest.approx(d_3kv, abs=2e-6)
 
-    step = probe.call(Trigger, f"{NODE}/step", Trigger.Request(), procs=nodes)
-    assert not step.success and "not paused" in step.message
+    # paused, the clock goes on 2 s: simulation time does not; the device saw
+    # that clock once a /diagnostics is stamped on it
+    n_paused, last_stamp = len(laser_I), laser_I[-1][0]
+    before = lockstep.diagnostics()
+    pause_clock = origin + round(t * 1e9) + 2_000 * MS
+    lockstep.publish_clock(pause_clock)
+    lockstep.wait(lambda: probe.diag_stamps and probe.diag_stamps[-1] >= pause_clock,
+                  "the device on the paused clock")
+    diag = probe.diag_of(NODE)
+    assert diag["state"] == "paused" and diag["_level"] == 0, diag
+    assert diag["sim_time"] == before["sim_time"] and t - float(diag["sim_time"]) < 1e-3, diag
+    assert int(diag["samples_published"]) == lockstep.published == n_paused
 
-    paused_at = time.monotonic()
-    answer = probe.call(SetBool, f"{NODE}/pause", SetBool.Request(data=True), procs=nodes)
-    assert answer.success, answer.message
-    probe.spin_for(0.3)              # what was on its way
-    n_paused = len(laser_I)
-    probe.spin_for(1.0)
-    assert len(laser_I) == n_paused, "no readings while paused"
-    probe.spin_until(lambda: probe.diag_of(NODE)["state"] == "paused", 5.0, "paused", nodes)
-    assert probe.diag_of(NODE)["_level"] == 0
-    last_stamp = laser_I[-1][0]
+    # step_ticks set live: exactly that many readings, on the grid right after the last one
+    t_stepped = lockstep.step(60)
+    stepped = laser_I.arrays()[0][n_paused:]
+    assert len(stepped) == 60, len(stepped)
+    np.testing.assert_array_equal(stepped, last_stamp + MS * np.arange(1, 61))
+    assert t_stepped == pytest.approx(t + 0.060, abs=1e-9)
 
-    # (a step publishes at once: fewer than the probe's queue depth of 100)
-    result = probe.set_parameters(NODE, {"step_ticks": 60}, procs=nodes)
-    assert result[0].successful, result[0].reason
-    step = probe.call(Trigger, f"{NODE}/step", Trigger.Request(), procs=nodes)
-    assert step.success, step.message
-    probe.spin_until(lambda: len(laser_I) >= n_paused + 59, 10.0, "the stepped readings", nodes)
-    probe.spin_for(0.3)
-    stepped = np.array([r[0] for r in laser_I[n_paused:]])
-    # 60 periods: the sample at the end waits for the integrator step past
-    # it, and one due at the pause may come with the first step
-    assert 59 <= len(stepped) <= 61, len(stepped)
-    np.testing.assert_array_equal(stepped, last_stamp + MS * np.arange(1, len(stepped) + 1))
-
+    # resume: the time paused is skipped, the stamps are on ROS time (/clock) again
     answer = probe.call(SetBool, f"{NODE}/pause", SetBool.Request(data=False), procs=nodes)
     assert answer.success, answer.message
-    paused_for = time.monotonic() - paused_at
+    step = probe.call(Trigger, f"{NODE}/step", Trigger.Request(), procs=nodes)
+    assert not step.success and "not paused" in step.message
     n_resumed = len(laser_I)
-    probe.spin_until(lambda: len(laser_I) >= n_resumed + 500, 10.0, "readings again", nodes)
-    stamps = np.array([r[0] for r in laser_I[n_resumed:]])
-    gap = (stamps[0] - stepped[-1]) * 1e-9
-    assert paused_for - 0.06 - 0.5 < gap < paused_for + 0.5, (gap, paused_for)
-    assert np.all(np.diff(stamps) % MS == 0) and np.all(np.diff(stamps) > 0)   # (best effort)
-    # on ROS time again (not behind by the pause); a loaded probe drains late
-    assert time.time_ns() - laser_I[-1][0] < 0.5e9
-    assert float(probe.diag_of(NODE)["paused_time"]) == pytest.approx(gap, abs=0.1)
-    assert probe.diag_of(NODE)["slips"] == "0"
+    run_to = pause_clock + 200 * MS
+    lockstep.publish_clock(run_to)
+    lockstep.wait(lambda: laser_I[-1][0] >= run_to - MS, "the readings up to the clock")
+    lockstep.wait(lambda: probe.diag_stamps[-1] >= run_to, "diagnostics on the clock")
+    diag = probe.diag_of(NODE)
+    stamps = laser_I.arrays()[0][n_resumed:]
+    # the time paused (the clock's 2 s less the 60 ms stepped) is skipped:
+    # a gap in the stamps of exactly that, then the grid of /clock time again
+    # up to the clock (the sample at it waits for the integrator step past it)
+    paused_ns = pause_clock - origin - round(t_stepped * 1e9)
+    assert diag["paused_time"] == f"{paused_ns * 1e-9:.6f}", diag
+    assert stamps[0] - stepped[-1] == paused_ns + MS
+    np.testing.assert_array_equal(stamps, pause_clock + MS * np.arange(len(stamps)))
+    assert run_to - MS <= stamps[-1] <= run_to
+    assert diag["state"] == "running" and diag["slips"] == "0" and diag["_level"] == 0, diag
+    lockstep.published += len(stamps)
+    assert int(diag["samples_published"]) == lockstep.published == len(laser_I)
 
+    # reset (paused again): at rest at 0 V at once, every reading from the next one on
+    answer = probe.call(SetBool, f"{NODE}/pause", SetBool.Request(data=True), procs=nodes)
+    assert answer.success, answer.message
     answer = probe.call(Trigger, f"{NODE}/reset", Trigger.Request(), procs=nodes)
     assert answer.success, answer.message
-    answered_ns = time.time_ns()    # the reset came before its answer; stamps are ROS time
     n_reset = len(laser_I)
-    probe.spin_until(lambda: len(laser_I) >= n_reset + 300, 10.0, "readings after the reset", nodes)
+    lockstep.step(100)
     stamps, values = laser_I.arrays()
-    after = d_from_range_I(values[stamps > answered_ns])
-    assert len(after) > 100
-    np.testing.assert_allclose(after, d_rest, atol=2e-8)   # exactly at rest: no transient
-    probe.spin_until(lambda: probe.diag_of(NODE)["reset_requests"] == "1", 5.0, "the count", nodes)
-    assert float(probe.diag_of(NODE)["voltage_I"]) == 0.0
-    assert applied[-1] == 0.0 and 3000.0 in applied
+    assert len(stamps) - n_reset == 100
+    np.testing.assert_array_equal(np.diff(stamps[n_resumed:]), MS)
+    np.testing.assert_allclose(d_from_range_I(values[n_reset:]), d_rest, atol=2e-8)  # no transient
+    assert abs(d_rest - d_3kv) > 1e-4
+    diag = lockstep.diagnostics()
+    assert diag["reset_requests"] == "1" and float(diag["voltage_I"]) == 0.0, diag
+    assert diag["step_requests"] == str(lockstep.steps) == "3", diag
+    assert int(diag["samples_published"]) == lockstep.published == len(laser_I)
+    probe.spin_until(lambda: len(applied) >= 3, 30.0, "the voltage the reset applied", nodes)
+    assert applied == [0.0, 3000.0, 0.0], applied
 
 
 #: time for a step to ring down below 0.2 um, s: the calibrated paper scene

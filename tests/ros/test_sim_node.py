@@ -9,6 +9,7 @@ import math
 
 import numpy as np
 import pytest
+from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState, Range
 from std_msgs.msg import Float64
@@ -27,6 +28,7 @@ pytestmark = pytest.mark.ros
 SCENE = scenes.load("paper_case_a")
 STANDOFF = SCENE.sensor.standoff
 MS = 1_000_000   # ns
+NODE = "/mcdea_sim_node"
 
 
 def d_from_range_I(r):
@@ -216,34 +218,53 @@ def test_two_namespaces_do_not_cross_talk(nodes, probe):
 
 
 def test_free_run_publishes_clock_and_stamps_on_it(nodes, probe):
-    """Free run as fast as possible: /clock runs many times faster than the
-    wall clock and the readings are stamped on it (1 kHz grid of /clock time)."""
-    import time
-    clock = probe.clock()
-    laser_I = probe.ranges("laser_I/range")
-    nodes.start("mcdea_sim_node", {"clock_mode": "free_run"})
-    wait_readings(probe, nodes, laser_I)
-    probe.spin_until(lambda: len(clock) > 0, 10.0, "/clock", nodes)
-    wall0, clock0 = time.monotonic(), clock[-1]
-    probe.spin_for(2.0)
-    wall1, clock1 = time.monotonic(), clock[-1]
-    rtf = (clock1 - clock0) * 1e-9 / (wall1 - wall0)
-    assert rtf > 5.0, f"free run at {rtf:.1f}x real time"
-    assert np.all(np.diff(np.array(clock)) >= 0)
-    stamps, values = laser_I.arrays()
-    assert np.all(stamps % MS == 0) and np.all(np.diff(stamps) > 0)
-    # the node publishes /clock before the readings it covers; here on two
-    # topics they may arrive in another order: allow 50 ms of wall time
-    assert stamps[-1] <= clock[-1] + rtf * 50 * MS
-    # and the readings keep up with it: the last one is at most 200 ms of
-    # wall time behind (best effort; a loaded probe drains them late)
-    recent = stamps[stamps >= clock0]
-    assert len(recent) > 100 and recent[-1] > clock1 - max(500, rtf * 200) * MS
+    """Free run as fast as possible: the device is its own clock, it
+    publishes /clock and stamps the readings on it (the 1 kHz grid of /clock
+    time). Nothing paces it, so what is checked holds on any machine: /clock
+    increases, each reading is stamped at or before the latest /clock this
+    subscriber had when the reading came (/clock goes out before the readings
+    it covers), the stamps are every sample of the grid from the first on
+    (reliable, deep history: none lost), the /diagnostics are on the same
+    timeline and their counters add up."""
+    from rclpy.qos import HistoryPolicy
+    keep_all = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                          history=HistoryPolicy.KEEP_ALL)
+    clock: list[int] = []
+    probe.node.create_subscription(   # first: in one spin its callbacks come before the readings'
+        Clock, "/clock", lambda m: clock.append(m.clock.sec * 10**9 + m.clock.nanosec), keep_all)
+    laser_I: list[tuple[int, int, float]] = []   # (stamp, latest /clock received, range)
+    probe.node.create_subscription(
+        Range, "laser_I/range", lambda m: laser_I.append(
+            (m.header.stamp.sec * 10**9 + m.header.stamp.nanosec, clock[-1] if clock else -1,
+             float(m.range))), keep_all)
+    nodes.start("mcdea_sim_node", {"clock_mode": "free_run", "reading_depth": 10000,
+                                   "diagnostics_period": 0.05})
+    n = 2000
+    probe.spin_until(lambda: len(laser_I) >= n, FIRST_READING_TIMEOUT, f"{n} readings", nodes)
+    probe.spin_until(lambda: len(probe.diag_stamps) >= 3, 30.0, "/diagnostics", nodes)
+    clock_ns, diag_stamps = np.array(clock), np.array(probe.diag_stamps)
+    history = [h for h in probe.diag_history if h["_name"].startswith(NODE + ":")]
+    got = np.array(laser_I)
+    stamps, seen, values = got[:, 0].astype(np.int64), got[:, 1].astype(np.int64), got[:, 2]
+    assert len(clock_ns) > 1 and np.all(np.diff(clock_ns) > 0), "/clock increases"
+    # stamped on /clock: none ahead of the /clock received before it
+    assert np.all(stamps <= seen), stamps[stamps > seen][:5]
+    # every sample of the 1 kHz grid from 1 ms on, none lost, in order
+    np.testing.assert_array_equal(stamps, MS * np.arange(1, len(stamps) + 1))
     assert np.all(np.isfinite(values))
-    # /diagnostics on the same timeline as /clock and the readings (not the wall clock)
-    diag = np.array(probe.diag_stamps)
-    assert len(diag) >= 1
-    assert np.all(diag <= clock[-1] + rtf * 1000 * MS) and np.all(diag >= 0), (diag, clock[-1])
+    # /diagnostics on the /clock timeline (not the wall clock), each at the
+    # simulation time it reports, with every sample up to there published
+    assert len(diag_stamps) == len(history) and np.all(np.diff(diag_stamps) >= 0)
+    assert diag_stamps[-1] <= clock_ns[-1]
+    for stamp, status in zip(diag_stamps, history, strict=True):
+        sim_ns = round(float(status["sim_time"]) * 1e9)
+        assert abs(stamp - sim_ns) <= 1000, (stamp, status["sim_time"])   # printed to 1 us
+        assert int(status["samples_published"]) == int(stamp // MS), (stamp, status)
+        assert status["clock_mode"] == "free_run" and status["state"] == "running"
+        assert status["slips"] == "0" and status["slipped_time"] == "0.000000"
+        assert status["loop_errors"] == "0" and status["paused_time"] == "0.000000"
+    published = [int(h["samples_published"]) for h in history]
+    assert published == sorted(published) and published[-1] >= len(stamps)
 
 
 def test_drive_node_follows_sim_time(nodes, probe, tmp_path):
