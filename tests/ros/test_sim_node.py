@@ -234,23 +234,26 @@ def test_free_run_publishes_clock_and_stamps_on_it(nodes, probe):
         Clock, "/clock", lambda m: clock.append(m.clock.sec * 10**9 + m.clock.nanosec), keep_all)
     laser_I: list[tuple[int, int, float]] = []   # (stamp, latest /clock received, range)
     probe.node.create_subscription(
-        Range, "laser_I/range", lambda m: laser_I.append(
+        Range, "/free_run_test/laser_I/range", lambda m: laser_I.append(
             (m.header.stamp.sec * 10**9 + m.header.stamp.nanosec, clock[-1] if clock else -1,
              float(m.range))), keep_all)
     nodes.start("mcdea_sim_node", {"clock_mode": "free_run", "reading_depth": 10000,
-                                   "diagnostics_period": 0.05})
+                                   "diagnostics_period": 0.05}, namespace="/free_run_test")
     n = 2000
     probe.spin_until(lambda: len(laser_I) >= n, FIRST_READING_TIMEOUT, f"{n} readings", nodes)
     probe.spin_until(lambda: len(probe.diag_stamps) >= 3, 30.0, "/diagnostics", nodes)
     clock_ns, diag_stamps = np.array(clock), np.array(probe.diag_stamps)
-    history = [h for h in probe.diag_history if h["_name"].startswith(NODE + ":")]
+    history = [h for h in probe.diag_history if h["_name"].startswith("/free_run_test" + NODE + ":")]
     got = np.array(laser_I)
     stamps, seen, values = got[:, 0].astype(np.int64), got[:, 1].astype(np.int64), got[:, 2]
     assert len(clock_ns) > 1 and np.all(np.diff(clock_ns) > 0), "/clock increases"
-    # stamped on /clock: none ahead of the /clock received before it
-    assert np.all(stamps <= seen), stamps[stamps > seen][:5]
-    # every sample of the 1 kHz grid from 1 ms on, none lost, in order
-    np.testing.assert_array_equal(stamps, MS * np.arange(1, len(stamps) + 1))
+    # stamped on /clock: none ahead of the /clock received before it (once
+    # the /clock subscription is matched: discovery may match it later)
+    after = seen >= 0
+    assert after.sum() >= len(stamps) - 100 and np.all(stamps[after] <= seen[after])
+    # on the 1 kHz grid, every sample from the first received on, none lost, in order
+    assert stamps[0] % MS == 0
+    np.testing.assert_array_equal(stamps, stamps[0] + MS * np.arange(len(stamps)))
     assert np.all(np.isfinite(values))
     # /diagnostics on the /clock timeline (not the wall clock), each at the
     # simulation time it reports, with every sample up to there published
