@@ -154,9 +154,13 @@ def test_pause_step_resume_and_reset(nodes, probe, lockstep):
     run_to = pause_clock + 200 * MS
     lockstep.publish_clock(run_to)
     lockstep.wait(lambda: laser_I[-1][0] >= run_to - MS, "the readings up to the clock")
-    lockstep.wait(lambda: probe.diag_stamps[-1] >= run_to, "diagnostics on the clock")
-    diag = probe.diag_of(NODE)
     stamps = laser_I.arrays()[0][n_resumed:]
+    # the diagnostics of after those readings (a status stamped on the new
+    # clock may still be of before the loop got to it: wait for the count)
+    lockstep.published += len(stamps)
+    lockstep.wait(lambda: int(probe.diag_of(NODE)["samples_published"]) >= lockstep.published,
+                  "diagnostics of the readings up to the clock")
+    diag = probe.diag_of(NODE)
     # the time paused (the clock's 2 s less the 60 ms stepped) is skipped:
     # a gap in the stamps of exactly that, then the grid of /clock time again
     # up to the clock (the sample at it waits for the integrator step past it)
@@ -166,7 +170,6 @@ def test_pause_step_resume_and_reset(nodes, probe, lockstep):
     np.testing.assert_array_equal(stamps, pause_clock + MS * np.arange(len(stamps)))
     assert run_to - MS <= stamps[-1] <= run_to
     assert diag["state"] == "running" and diag["slips"] == "0" and diag["_level"] == 0, diag
-    lockstep.published += len(stamps)
     assert int(diag["samples_published"]) == lockstep.published == len(laser_I)
 
     # reset (paused again): at rest at 0 V at once, every reading from the next one on
