@@ -1149,9 +1149,11 @@ class DeviceNode:
         """What membrane ``side`` is driven with, for people: ``1740 V``, a
         waveform's dc, amplitude and frequency, or ``scene drive``."""
         segment, held = self.segments[side], self.held[side]
-        if segment is not None:
+        if segment is not None and (segment.amplitude > 0 or segment.sweep_rate != 0):
             f = float(segment.frequency(self.sim.t))
             return f"waveform {segment.dc:.0f} V + {segment.amplitude:.0f} V at {f:.4g} Hz"
+        if segment is not None:
+            return f"waveform {segment.dc:.0f} V"
         return "scene drive" if held is None else f"{held:.0f} V"
 
     def _span_text(self, k: int) -> str:
