@@ -207,24 +207,10 @@ def test_the_taylor_method_follows_a_swept_ramped_segment():
 def test_a_waveform_recording_replays_bit_for_bit(tmp_path):
     """A recording of a run driven by waveform commands (a frequency change,
     a ramp, a sweep) is replayed to the last bit from its applied states."""
-    base = scenes.load("paper_case_a")
-    scene = scenes.with_overrides(base, {"initial": "rest",
-                                         "drive.I": {"kind": "constant", "value": 0.0}})
-    sim = scene.simulator(sample_period=1e-3)
     path = tmp_path / "w.mcap"
-    settings = [(0.1, 0, WaveformCommand(dc=1740.0, amplitude=1740.0, frequency=61.5)),
-                (0.35, 0, WaveformCommand(dc=1740.0, amplitude=1740.0, frequency=58.0)),
-                (0.5, 1, WaveformCommand(dc=1000.0, amplitude=500.0, frequency=30.0,
-                                         sweep_rate=50.0, ramp_time=0.1)),
-                (0.62, 0, WaveformCommand(dc=2000.0, amplitude=1000.0, frequency=58.0,
-                                          ramp_time=0.05))]
-    with Recorder(path, scene, sim, background=False) as recorder:
-        for at, side, command in settings:
-            recorder.on_samples(sim.advance(at))
-            samples, segment = sim.set_waveform(side, command, at_time=at)
-            recorder.on_samples(samples)
-            recorder.on_applied_state(side, applied_state(segment, sim.t))
-        recorder.on_samples(sim.advance(1.0))
+    settings = [*SETTINGS, (0.62, 0, WaveformCommand(dc=2000.0, amplitude=1000.0, frequency=58.0,
+                                                    ramp_time=0.05))]
+    _waveform_recording(path, 1.11e-3, settings, 1.0)
     recording = read(path)
     assert len(recording.states) == len(settings)
     result = compare(recording)
@@ -232,24 +218,27 @@ def test_a_waveform_recording_replays_bit_for_bit(tmp_path):
     assert sum(result.compared) > 1500
 
 
-def _waveform_recording(path, gap: float) -> None:
-    """A device of gap ``gap`` (m) at rest and 0 V, then driven by waveform
-    commands (a start, a frequency change, a sweep on membrane II),
-    recorded as a node records it: every sample, every applied state."""
+#: waveform settings (time s, membrane, command): a start, a frequency change, a sweep on II
+SETTINGS = [(0.05, 0, WaveformCommand(dc=1740.0, amplitude=1740.0, frequency=61.5)),
+            (0.3, 0, WaveformCommand(dc=1740.0, amplitude=1740.0, frequency=58.0)),
+            (0.4, 1, WaveformCommand(dc=1000.0, amplitude=500.0, frequency=30.0,
+                                     sweep_rate=50.0, ramp_time=0.1))]
+
+
+def _waveform_recording(path, gap: float, settings=SETTINGS, duration: float = 0.8) -> None:
+    """A device of gap ``gap`` (m) at rest and 0 V, then driven by the
+    waveform ``settings`` for ``duration`` s, recorded as a node records it:
+    every sample, every applied state."""
     scene = scenes.with_overrides(scenes.load("paper_case_a"), {
         "initial": "rest", "device.gap": gap, "drive.I": {"kind": "constant", "value": 0.0}})
     sim = scene.simulator(sample_period=1e-3)
-    settings = [(0.05, 0, WaveformCommand(dc=1740.0, amplitude=1740.0, frequency=61.5)),
-                (0.3, 0, WaveformCommand(dc=1740.0, amplitude=1740.0, frequency=58.0)),
-                (0.4, 1, WaveformCommand(dc=1000.0, amplitude=500.0, frequency=30.0,
-                                         sweep_rate=50.0, ramp_time=0.1))]
     with Recorder(path, scene, sim, background=False) as recorder:
         for at, side, command in settings:
             recorder.on_samples(sim.advance(at))
             samples, segment = sim.set_waveform(side, command, at_time=at)
             recorder.on_samples(samples)
             recorder.on_applied_state(side, applied_state(segment, sim.t))
-        recorder.on_samples(sim.advance(0.8))
+        recorder.on_samples(sim.advance(duration))
 
 
 def test_fit_reads_the_waveforms_of_a_recording(tmp_path, capsys):
