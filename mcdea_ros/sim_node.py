@@ -264,6 +264,11 @@ class DeviceNode:
             "free_run_chunk": d("free_run_chunk", 0.05,
                              "free_run as fast as possible: simulated time per advance call, s",
                              0.0001, 1.0),
+            "realtime_priority": d("realtime_priority", 0,
+                                   "run the simulation loop under SCHED_FIFO at this priority "
+                                   "(1-99) with the memory locked, as ros2_control's "
+                                   "thread_priority; 0: off. Without the right: one warning, "
+                                   "and the loop goes on unprivileged", 0, 99),
             "step_ticks": live("step_ticks", 1,
                                "publish periods one ~/step call advances while paused", 1, 100000),
             "record_path": d("record_path", "",
@@ -589,6 +594,9 @@ class DeviceNode:
         # jitter shows as late ticks. Commands (executor thread) and the loop
         # share the simulator under this lock. It advances only while active.
         self.tick_period = pacing.tick_period(self.publish_rate)
+        self.realtime_priority = self.get_parameter("realtime_priority").value
+        #: the loop's scheduling: SCHED_FIFO N, or off (not asked, or refused)
+        self.realtime_status = "off"
         if self.clock_mode == "free_run" and self.real_time_factor == 0:
             self.tick_period = 0.0
         # A thread waiting for the GIL gets it only when the holder's switch
@@ -596,8 +604,10 @@ class DeviceNode:
         # that alone makes ticks late. Shorter intervals bound that wait.
         sys.setswitchinterval(min(sys.getswitchinterval(), GIL_SWITCH_INTERVAL))
         self._stop.clear()
+        self._scheduled = threading.Event()
         self._loop_thread = threading.Thread(target=self._loop, name="mcdea_sim_loop", daemon=True)
         self._loop_thread.start()
+        self._scheduled.wait(5.0)   # the diagnostics say the loop's scheduling from the start
 
     def activate_device(self) -> None:
         """Simulation time runs (again): the first time from the clock's now,
@@ -727,7 +737,24 @@ class DeviceNode:
         return self.get_clock().now().nanoseconds
 
     # ---- the loop ---------------------------------------------------------------
+    def _set_scheduling(self) -> None:
+        """On the loop thread, first: SCHED_FIFO at ``realtime_priority`` (0:
+        nothing), or one warning why not; then :attr:`_scheduled` is set."""
+        try:
+            if self.realtime_priority:
+                why_not = pacing.use_realtime_scheduling(self.realtime_priority)
+                self.realtime_status = "off" if why_not else f"SCHED_FIFO {self.realtime_priority}"
+                if why_not:
+                    self.get_logger().warning(f"realtime_priority: {why_not}; the loop goes on "
+                                              "unprivileged")
+                else:
+                    self.get_logger().info(f"simulation loop under SCHED_FIFO priority "
+                                           f"{self.realtime_priority}, memory locked")
+        finally:
+            self._scheduled.set()
+
     def _loop(self) -> None:
+        self._set_scheduling()
         period = self.tick_period
         schedule = pacing.TickSchedule(period)
         while not self._stop.is_set():
@@ -1115,6 +1142,7 @@ class DeviceNode:
                                      halted=halted)
         values = dict(
             clock_mode=self.clock_mode, state=halted or "running", sim_time=f"{self.sim.t:.6f}",
+            scheduling=self.realtime_status,
             real_time_factor=f"{rtf:.4g}", steps=self._steps_before + self.sim.integrator.steps,
             max_backlog_ms=f"{pacer.max_backlog * 1e3:.3f}",
             slipped_time=f"{pacer.slipped_time:.6f}", paused_time=f"{self.paused_time:.6f}",

@@ -25,8 +25,12 @@ so the tests drive it with a fake clock and assert the schedule exactly.
 
 from __future__ import annotations
 
+import ctypes
+import ctypes.util
 import dataclasses
+import errno
 import math
+import os
 import time
 from collections.abc import Callable
 
@@ -283,3 +287,30 @@ def run_paced(sim, seconds: float, sink: Callable | None = None, *, publish_peri
         pacer.catch_up(sim, tick.target, emit)
         run.worst_lag = max(run.worst_lag, pacer.wall_target() - sim.t)
     return run
+
+
+#: mlockall flags (Linux, <sys/mman.h>): the pages mapped now and those mapped later
+MCL_CURRENT, MCL_FUTURE = 1, 2
+
+
+def use_realtime_scheduling(priority: int) -> str | None:
+    """Run the calling thread under ``SCHED_FIFO`` at ``priority`` (1-99)
+    and lock the process's memory (``mlockall``), as ros2_control's
+    ``thread_priority`` does; None when both took, else why not (one line:
+    a user without the right, a system without them). The caller goes on
+    either way, unprivileged."""
+    if not hasattr(os, "sched_setscheduler"):
+        return "this system has no SCHED_FIFO (os.sched_setscheduler)"
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+    except PermissionError:
+        return (f"SCHED_FIFO priority {priority} refused: no permission (run as a user with "
+                "CAP_SYS_NICE or an rtprio limit, e.g. in /etc/security/limits.conf)")
+    except OSError as exc:
+        return f"SCHED_FIFO priority {priority} refused: {exc.strerror}"
+    libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True)
+    if libc.mlockall(MCL_CURRENT | MCL_FUTURE) != 0:
+        code = ctypes.get_errno()
+        return (f"SCHED_FIFO priority {priority} on; memory not locked: "
+                f"{os.strerror(code)} ({errno.errorcode.get(code, code)}; raise the memlock limit)")
+    return None

@@ -260,3 +260,41 @@ def test_run_paced_after_a_stall_catches_up_without_losing_samples():
     np.testing.assert_allclose(times, np.arange(1, len(times) + 1) * 0.001, rtol=0, atol=1e-12)
     assert run.pacer.slips == 0 and run.pacer.late_ticks == 1
     assert run.worst_lag < 0.002
+
+
+REALTIME_PROBE = """
+import json, os, sys
+from mcdea_sim.pacing import use_realtime_scheduling
+if len(sys.argv) > 1:
+    os.setgid(65534); os.setuid(65534)        # nobody: no right to SCHED_FIFO
+why = use_realtime_scheduling(7)
+print(json.dumps([why, os.sched_getscheduler(0) == os.SCHED_FIFO, os.sched_getparam(0).sched_priority]))
+"""
+
+
+def _realtime_probe(*args: str) -> tuple:
+    import json
+    import subprocess
+    import sys
+    out = subprocess.run([sys.executable, "-c", REALTIME_PROBE, *args], capture_output=True,
+                         text=True, check=True, timeout=60)
+    why, fifo, priority = json.loads(out.stdout)
+    return why, fifo, priority
+
+
+def test_realtime_scheduling_takes_or_says_why_not():
+    """In a process of its own: SCHED_FIFO at the priority asked and the
+    memory locked, or one line saying why not, with the policy unchanged."""
+    why, fifo, priority = _realtime_probe()
+    assert (why is None) == fifo
+    assert priority == (7 if fifo else 0)
+    assert why is None or "\n" not in why
+
+
+def test_realtime_scheduling_without_the_right_is_one_line_and_changes_nothing():
+    import os
+    if os.geteuid() != 0:
+        pytest.skip("needs root to drop to an unprivileged user")
+    why, fifo, priority = _realtime_probe("drop")
+    assert not fifo and priority == 0
+    assert "no permission" in why and "\n" not in why
