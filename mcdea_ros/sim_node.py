@@ -57,6 +57,7 @@ import copy
 import dataclasses
 import functools
 import math
+import os
 import sys
 import threading
 import time
@@ -743,7 +744,11 @@ class DeviceNode:
         try:
             if self.realtime_priority:
                 why_not = pacing.use_realtime_scheduling(self.realtime_priority)
-                self.realtime_status = "off" if why_not else f"SCHED_FIFO {self.realtime_priority}"
+                # what the system says now (the policy may have taken and the memory lock not)
+                fifo = os.sched_getscheduler(0) == os.SCHED_FIFO
+                self.realtime_status = (f"SCHED_FIFO {self.realtime_priority}"
+                                        + (" (memory not locked)" if why_not else "")
+                                        if fifo else "off")
                 if why_not:
                     self.get_logger().warning(f"realtime_priority: {why_not}; the loop goes on "
                                               "unprivileged")
