@@ -27,6 +27,9 @@ driver's consumers subscribe) and by a reliable one (depth 10, a plain
   exactly the device applied the drive (the spread of the times the
   stream's samples took effect, from the device's applied states; a
   waveform's start against the start it named);
+- ``realtime_priority``: late ticks and slips of the device's loop with
+  and without SCHED_FIFO (``--only priority``; with ``--busy 2`` the case
+  it is for);
 - command-to-effect latency of a waveform setting (wall time from
   publishing a 0 <-> 3 kV dc setting to the first reading that moved),
   beside the samples' (above).
@@ -135,6 +138,7 @@ def realtime_run(duration: float, node_params: dict, sub_qos) -> dict:
         ticks = int(diag1["ticks"]) - int(diag0["ticks"])
         late = int(diag1["late_ticks"]) - int(diag0["late_ticks"])
         return {"delivered": min(delivered), "late_fraction": late / ticks, "cpu": cpu_share,
+                "scheduling": diag1.get("scheduling", "?"),
                 "latency_median_ms": 1e3 * statistics.median(latencies),
                 "latency_max_ms": 1e3 * max(latencies), "slips": int(diag1["slips"]),
                 "ticks": ticks}
@@ -252,6 +256,25 @@ def cpus(rows) -> str:
     return ", ".join(f"{100 * r['cpu']:.2f}" for r in rows)
 
 
+def lates(rows) -> str:
+    return ", ".join(f"{100 * r['late_fraction']:.2f}" for r in rows)
+
+
+def priority_report(runs: int, duration: float) -> None:
+    """Late ticks and slips with and without ``realtime_priority`` (runs interleaved)."""
+    rows = {"realtime_priority 0 (default)": {}, "realtime_priority 50": {"realtime_priority": 50}}
+    got = {label: [] for label in rows}
+    for _ in range(runs):
+        for label, params in rows.items():
+            got[label].append(realtime_run(duration, params, SUB_QOS))
+    print("realtime, the loop's scheduling (medians; runs in brackets):")
+    for label, rr in got.items():
+        late = statistics.median(r["late_fraction"] for r in rr)
+        print(f"  {label:32s} late ticks {100 * late:6.2f}%  slips {[r['slips'] for r in rr]}  "
+              f"cmd->reading {statistics.median(r['latency_median_ms'] for r in rr):.2f} ms  "
+              f"({rr[0]['scheduling']})  [late {lates(rr)}]")
+
+
 def drive_report(runs: int, duration: float) -> None:
     rows = {mode: [drive_run(mode, duration) for _ in range(runs)] for mode in ("samples", "waveforms")}
     lat = [waveform_latency(6) for _ in range(runs)]
@@ -275,7 +298,8 @@ def main() -> None:
     parser.add_argument("--duration", type=float, default=10.0, help="s per realtime run")
     parser.add_argument("--busy", type=int, default=0,
                         help="busy loops beside everything (the loaded figures)")
-    parser.add_argument("--only", choices=("drive",), help="only the drive and waveform figures")
+    parser.add_argument("--only", choices=("drive", "priority"),
+                        help="only the drive and waveform figures, or only realtime_priority's")
     args = parser.parse_args()
     busy = [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(args.busy)]
     try:
@@ -283,6 +307,9 @@ def main() -> None:
               f"{os.getloadavg()[0]:.2f}")
         if args.only == "drive":
             drive_report(args.runs, args.duration)
+            return
+        if args.only == "priority":
+            priority_report(args.runs, args.duration)
             return
         report(args)
         drive_report(args.runs, args.duration)
