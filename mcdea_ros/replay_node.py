@@ -2,9 +2,11 @@
 
 Reads a recording (``NAME.mcap`` or a bag directory, see
 :mod:`mcdea_sim.recording`) and publishes each command as received on
-``membrane_I/voltage`` / ``membrane_II/voltage`` (``std_msgs/Float64``,
-relative names: a namespace or remapping points them at a device) when the
-replay clock reaches the command's recorded sim time. With
+``membrane_I/voltage`` / ``membrane_II/voltage`` (``std_msgs/Float64``) and
+each waveform command on ``membrane_I/waveform`` / ``membrane_II/waveform``
+(``std_msgs/Float64MultiArray``, its labels as sent: a setting that names
+its ``start`` takes effect there again, exactly; relative names: a
+namespace or remapping points them at a device) when the replay clock reaches the command's recorded sim time. With
 ``publish_clock`` it also publishes ``/clock`` = ``clock_origin`` + the
 recorded sim time, every ``clock_period``, so a ``mcdea_sim_node`` with
 ``clock_mode:=sim_time`` (whose sim time 0 is the first ``/clock`` it sees)
@@ -28,7 +30,7 @@ import time
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock as ClockMsg
-from std_msgs.msg import Float64
+from std_msgs.msg import Float64, Float64MultiArray, MultiArrayDimension
 
 from mcdea_sim import interface
 from mcdea_sim.params import ConfigError
@@ -74,6 +76,7 @@ class ReplayNode(Node):
         self.end_ns = max(ends + [c[0] for c in self.schedule] + [0])
         self.clock_period_ns = max(1, conv.seconds_to_ns(clock_period))
         self.pubs = [ri.publisher(self, topic) for topic in interface.COMMANDS]
+        self.wave_pubs = [ri.publisher(self, topic) for topic in interface.WAVEFORMS]
         self.clock_pub = ri.publisher(self, interface.CLOCK) if self.publish_clock else None
         self.clock_msg = ClockMsg()
         self.next_command = 0
@@ -110,12 +113,20 @@ class ReplayNode(Node):
             return
         now_ns = int((time.monotonic() - self.wall0) * self.rate * 1e9)
         while self.next_command < len(self.schedule) and self.schedule[self.next_command][0] <= now_ns:
-            stamp, side, volts = self.schedule[self.next_command]
+            stamp, side, command = self.schedule[self.next_command]
             if self.clock_pub is not None:   # the clock reaches the command's time first
                 self._send_clock(stamp)
-            msg = Float64()
-            msg.data = volts
-            self.pubs[side].publish(msg)
+            if isinstance(command, tuple):   # a waveform command, as it was sent
+                labels, values = command
+                msg = Float64MultiArray()
+                msg.layout.dim = [MultiArrayDimension(label=labels, size=len(values),
+                                                      stride=len(values))]
+                msg.data = list(values)
+                self.wave_pubs[side].publish(msg)
+            else:
+                msg = Float64()
+                msg.data = command
+                self.pubs[side].publish(msg)
             self.next_command += 1
             self.published += 1
         if self.clock_pub is not None and now_ns >= self.next_clock_ns:

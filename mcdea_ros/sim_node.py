@@ -556,6 +556,9 @@ class DeviceNode:
         for side, msg in enumerate(self.state_msgs):
             msg.header.frame_id = f"membrane_{SIDES[side]}"
         self.state_sinks: list[StateSink] = [self._publish_state]
+        # Every waveform command that arrives, refused ones too:
+        # sink(side, sim_time, labels, values) -> None (labels as sent).
+        self.waveform_sinks: list[Callable] = []
         if p["record_path"]:   # written by a background thread of mcdea_sim.recording, not via DDS
             from mcdea_sim.recording import Recorder
             if p["record_overwrite"]:
@@ -571,6 +574,7 @@ class DeviceNode:
             self.sample_sinks.append(self.recorder.on_samples)
             self.command_sinks.append(self.recorder.on_command)
             self.state_sinks.append(self.recorder.on_applied_state)
+            self.waveform_sinks.append(self.recorder.on_waveform)
         if p["rerun_path"] or p["rerun_url"]:   # logged by a background thread of mcdea_sim.viz
             from mcdea_sim.viz.live import RerunLiveSink
             self.rerun_sink = RerunLiveSink(p["rerun_path"] or None, url=p["rerun_url"] or None)
@@ -978,8 +982,11 @@ class DeviceNode:
         internal sample time (no ``start``), or from its ``start`` (a past
         one at once, counted as late)."""
         self.counts["waveforms_received"] += 1
+        text = msg.layout.dim[0].label if msg.layout.dim else ""
+        for sink in self.waveform_sinks:
+            sink(side, self._command_time(), text, msg.data)
         try:
-            labels = msg.layout.dim[0].label.split(",") if msg.layout.dim else []
+            labels = text.split(",") if text else []
             command = waveforms.from_fields(labels, list(msg.data))
             command.check(self.limits.v_min, self.limits.v_max, self.max_frequency)
         except waveforms.CommandRefused as exc:

@@ -10,7 +10,7 @@ classes); no ROS import here.
 
 Recorded channels (:data:`CHANNELS`): topic (relative to the recording
 node's namespace), schema name, message encoding, role (``command``,
-``reading``, ``applied``, ``change``, ``state``) and side. The recorder writes them in this order
+``reading``, ``applied``, ``change``, ``state``, ``waveform``) and side. The recorder writes them in this order
 (which is the order of the channel ids), the reader and the Rerun converter
 find them by these names.
 
@@ -204,7 +204,7 @@ class Channel:
     """One channel of a recording."""
     topic: str                 # relative to the recording node's namespace, leading /
     schema: str                # schema name (ros2msg definition of this type)
-    role: str                  # command | reading | applied | change | state
+    role: str                  # command | reading | applied | change | state | waveform
     side: int | None = None    # 0 = I, 1 = II
     encoding: str = "cdr"      # message encoding
 
@@ -222,13 +222,15 @@ class Channel:
 #: the time of the change; and every change each membrane applied
 #: (``/mcdea/applied_state``: ``[side, *APPLIED_STATE_FIELDS]``, the
 #: applied-state topics' values with the side first), which a replay
-#: re-applies
+#: re-applies; the waveform commands as received (labels as sent), logged at
+#: the time of receipt, which ``mcdea_replay_node`` publishes again
 CHANNELS = (
     *(Channel("/" + t.name, t.msgtype, "command", t.side_index) for t in COMMANDS),
     *(Channel("/" + t.name, t.msgtype, "reading", t.side_index) for t in READINGS),
     Channel("/mcdea/applied_command", FLOAT64_MULTI_ARRAY, "applied"),
     Channel("/mcdea/parameter_change", FLOAT64_MULTI_ARRAY, "change"),
     Channel("/mcdea/applied_state", FLOAT64_MULTI_ARRAY, "state"),
+    *(Channel("/" + t.name, t.msgtype, "waveform", t.side_index) for t in WAVEFORMS),
 )
 #: schema encoding of every channel
 SCHEMA_ENCODING = "ros2msg"

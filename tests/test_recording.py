@@ -45,7 +45,9 @@ TOPICS = {"/membrane_I/voltage": "std_msgs/msg/Float64",
           "/membrane_II/voltage": "std_msgs/msg/Float64",
           "/laser_I/range": "sensor_msgs/msg/Range", "/laser_II/range": "sensor_msgs/msg/Range",
           APPLIED_TOPIC: "std_msgs/msg/Float64MultiArray",
-          APPLIED_STATE_TOPIC: "std_msgs/msg/Float64MultiArray"}
+          APPLIED_STATE_TOPIC: "std_msgs/msg/Float64MultiArray",
+          "/membrane_I/waveform": "std_msgs/msg/Float64MultiArray",
+          "/membrane_II/waveform": "std_msgs/msg/Float64MultiArray"}
 
 
 def make_recording(path, duration=0.15, compression="zstd", scene_name="paper_case_a"):

@@ -54,6 +54,8 @@ class Recording:
     reading_channels: dict = dataclasses.field(default_factory=dict)   # channel id -> side
     #: the parameter changes the recording side applied (``/mcdea/parameter_change``)
     parameter_changes: list[ParameterChange] = dataclasses.field(default_factory=list)
+    #: per side, the waveform commands as received: ``(sim ns, labels, values)``
+    waveforms: list = dataclasses.field(default_factory=lambda: [[], []])
     #: every change each membrane applied (``/mcdea/applied_state``), rows of
     #: ``recorder.STATE_FIELDS`` in the order they were recorded
     states: np.ndarray = dataclasses.field(
@@ -142,7 +144,7 @@ def read(path: str | Path, allow_truncated: bool = False) -> Recording:
                     continue
                 decoders[cid] = kind
             kind = decoders[cid][0]
-            if kind in ("command", "applied", "change", "state"):
+            if kind in ("command", "applied", "change", "state", "waveform"):
                 rows = np.flatnonzero(chunk.channel == cid)
                 collected.setdefault(cid, []).extend(
                     (int(chunk.log_time[r]), chunk.data(r)) for r in rows.tolist())
@@ -157,7 +159,7 @@ def read(path: str | Path, allow_truncated: bool = False) -> Recording:
     if not found.end.complete and not allow_truncated:
         raise RecordingError(f"{mcap_path}: truncated or corrupt MCAP file (reading stopped: "
                              f"{found.end.reason or 'no footer'}); " + RECOVER_HINT.format(path=path))
-    collected_kinds = ("command", "applied", "change", "state")
+    collected_kinds = ("command", "applied", "change", "state", "waveform")
     if late & {cid for cid in found.channels if kind_of(found, cid)[0] in collected_kinds}:
         # commands recorded before their channel's definition (a foreign or repaired file)
         wanted = {cid for cid in found.channels if kind_of(found, cid)[0] in collected_kinds}
@@ -190,6 +192,7 @@ def read(path: str | Path, allow_truncated: bool = False) -> Recording:
     reading_channels = {}
     changes: list[ParameterChange] = []
     states = np.zeros((0, len(STATE_FIELDS)))
+    waveforms: list[list] = [[], []]
     span = [(0, 0, 0), (0, 0, 0)]
     try:
         for cid, (kind, side) in decoders.items():
@@ -204,6 +207,10 @@ def read(path: str | Path, allow_truncated: bool = False) -> Recording:
                 packer = applied_packer()
                 applied = np.array([packer.unpack(d) for _, d in items]).reshape(
                     -1, len(APPLIED_FIELDS))
+            elif kind == "waveform" and items:
+                for t, d in items:
+                    labels, values = cdr.unpack_labelled(d)
+                    waveforms[side].append((t - offset, labels, tuple(values)))
             elif kind == "state" and items:
                 packer = state_packer()
                 states = np.array([packer.unpack(d) for _, d in items]).reshape(-1, len(STATE_FIELDS))
@@ -219,7 +226,8 @@ def read(path: str | Path, allow_truncated: bool = False) -> Recording:
     changes.sort(key=lambda c: c.time)
     return Recording(Path(path), mcap_path, found.end.complete, found.header.profile, topics,
                      info, commands, applied, not found.unordered, span, offset,
-                     found.damage, reading_channels, parameter_changes=changes, states=states)
+                     found.damage, reading_channels, parameter_changes=changes, states=states,
+                     waveforms=waveforms)
 
 
 def range_layout(chunk: Chunk, rows: np.ndarray) -> np.dtype | None:

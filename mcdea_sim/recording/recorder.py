@@ -180,7 +180,7 @@ class Recorder:
         prefix = "/" + namespace.strip("/") if namespace.strip("/") else ""
         # the offered QoS of each role's channels: the applied changes go with the commands
         qos_of = {"reading": reading_qos, "command": command_qos, "applied": command_qos,
-                  "change": command_qos, "state": command_qos}
+                  "change": command_qos, "state": command_qos, "waveform": command_qos}
         #: the simulator whose parameter changes are recorded (None: it schedules none)
         self._sim = sim if getattr(sim, "schedule", None) else None
         self._changes_submitted = 0
@@ -208,6 +208,9 @@ class Recorder:
         (self._applied_ch,) = self._channel_ids["applied"]
         self._change_ch = self._channel_ids.get("change", [None])[0]
         (self._state_ch,) = self._channel_ids["state"]
+        self._waveform_ch = self._channel_ids["waveform"]
+        #: packers of waveform commands by their labels (a command names the fields it sets)
+        self._waveform_packers: dict[str, cdr.MultiArrayPacker] = {}
         self._templates = [cdr.range_template(fid, self.sensor.field_of_view,
                                               self.sensor.min_range, self.sensor.max_range)
                            for fid in frame_ids]
@@ -319,6 +322,14 @@ class Recorder:
             return
         self._submit(("a", int(side), tuple(float(v) for v in values)))
 
+    def on_waveform(self, side: int, sim_time: float, labels: str, values) -> None:
+        """Waveform-command sink: a command for membrane ``side`` received at
+        ``sim_time`` (s), as sent (``labels`` the message's
+        ``layout.dim[0].label``), refused ones too."""
+        if self._closed:
+            return
+        self._submit(("w", int(side), float(sim_time), str(labels), tuple(float(v) for v in values)))
+
     def _submit(self, item) -> None:
         if self._thread is None:
             try:
@@ -408,6 +419,8 @@ class Recorder:
                 self._write_change(*it[1:])
             elif it[0] == "a" and self.error is None:
                 self._write_state(*it[1:])
+            elif it[0] == "w" and self.error is None:
+                self._write_waveform(*it[1:])
         if batch:
             t = np.concatenate([b[1] for b in batch])
             d = (np.concatenate([b[2] for b in batch]), np.concatenate([b[3] for b in batch]))
@@ -442,6 +455,17 @@ class Recorder:
         ns = (cdr.seconds_to_ns(sim_time) if math.isfinite(sim_time) else 0) + self.log_offset
         self._writer.add_message(self._state_ch, ns, _STATE.pack((float(side), *values)))
         self.states_written += 1
+
+    def _write_waveform(self, side: int, sim_time: float, labels: str, values: tuple) -> None:
+        if side not in (0, 1):
+            return
+        key = f"{labels}/{len(values)}"
+        packer = self._waveform_packers.get(key)
+        if packer is None:
+            packer = self._waveform_packers[key] = cdr.MultiArrayPacker(labels, len(values))
+        ns = (cdr.seconds_to_ns(sim_time) if math.isfinite(sim_time) else 0) + self.log_offset
+        self._writer.add_message(self._waveform_ch[side], ns, packer.pack(values))
+        self.commands_written += 1
 
     def _write_change(self, sim_time: float, key: str, value: float) -> None:
         packer = self._change_packers.get(key)

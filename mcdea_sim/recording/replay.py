@@ -361,12 +361,14 @@ def _compare_block(result: Comparison, side: int, rec_ns, rec_val, ns, replayed)
     return math.inf
 
 
-def command_schedule(recording: Recording) -> list[tuple[int, int, float]]:
-    """Commands as received, in time order: ``(sim_time_ns, side, volts)``
-    (what ``mcdea_replay_node`` publishes)."""
-    out = []
+def command_schedule(recording: Recording) -> list[tuple[int, int, object]]:
+    """Commands as received, in time order: ``(sim_time_ns, side, command)``,
+    the command volts (a sample) or ``(labels, values)`` (a waveform
+    command as sent); what ``mcdea_replay_node`` publishes."""
+    out: list[tuple[int, int, object]] = []
     for side in (0, 1):
         times, volts = recording.commands[side]
         out += [(int(t), side, float(v)) for t, v in zip(times, volts)]
+        out += [(int(t), side, (labels, values)) for t, labels, values in recording.waveforms[side]]
     out.sort(key=lambda c: c[0])
     return out

@@ -25,6 +25,7 @@ from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 from mcdea_ros.ros_interface import qos_profile
 from mcdea_sim import interface, scenes
 from mcdea_sim.interface import Qos
+from mcdea_sim.recording import read
 from mcdea_sim.sensor import displacement_to_range
 from mcdea_sim.waveforms import APPLIED_STATE_FIELDS, segment_from_state
 
@@ -163,6 +164,21 @@ def test_the_drive_node_live_equals_the_offline_run(nodes, probe, tmp_path):
     replay = subprocess.run([str(VENV_BIN / "mcdea-sim"), "replay", str(live), "--compare"],
                             check=False, capture_output=True, text=True, timeout=300)
     assert replay.returncode == 0 and "bit-identical" in replay.stdout, replay.stdout + replay.stderr
+
+    # re-driven over DDS by mcdea_replay_node (the waveform commands as received, with the
+    # starts they name; /clock on the recorded time line): another device records the same
+    again = tmp_path / "again.mcap"
+    device = nodes.start("mcdea_sim_node", {"clock_mode": "sim_time", "record_path": str(again)})
+    replayer = nodes.start("mcdea_replay_node", {"bag": str(live), "publish_clock": True})
+    assert replayer.wait(FIRST_READING_TIMEOUT + 60) == 0, nodes.logs()
+    assert nodes.stop(device) == 0
+    first, second = read(live).readings, read(again).readings
+    for side in (0, 1):
+        window = [(ns > round(start * 1e9)) & (ns <= round((start + COMPARED_S) * 1e9))
+                  for ns, _ in (first[side], second[side])]
+        assert window[0].sum() == window[1].sum() == round(COMPARED_S * 1e3)
+        np.testing.assert_array_equal(first[side][0][window[0]], second[side][0][window[1]])
+        np.testing.assert_array_equal(first[side][1][window[0]], second[side][1][window[1]])
 
 
 def _waveform(labels: str, values) -> Float64MultiArray:
