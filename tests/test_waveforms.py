@@ -270,3 +270,58 @@ def test_the_offline_twin_refuses_waveforms_in_one_line(tmp_path, capsys):
     assert cli.main(["twin", str(path), "--params", "device.gap"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "waveform commands" in err[0], err
+
+
+COMMAND_FILE = """\
+- {time: 0.2, membrane: I, waveform: {dc: 1740, amplitude: 1740, frequency: 61.5}}
+- {time: 0.7, membrane: I, waveform: {dc: 1740, amplitude: 1740, frequency: 58.0, sweep_rate: -2.0}}
+- {time: 0.9, membrane: II, volts: 800}
+"""
+
+
+def test_run_takes_timed_commands_as_the_device_does(tmp_path, capsys):
+    """``run --commands``: the samples of the same commands given to the
+    simulator in Python; ``--record`` of them replays bit for bit."""
+    from mcdea_sim import cli
+    from mcdea_sim.recording.replay import record_run
+
+    path = tmp_path / "c.yaml"
+    path.write_text(COMMAND_FILE)
+    rest = ["--set", "initial=rest", "--set", "drive.I={kind: constant, value: 0}"]
+    out, rec = tmp_path / "c.npz", tmp_path / "c.mcap"
+    assert cli.main(["run", "paper_case_a", *rest, "--duration", "1.2", "--commands", str(path),
+                     "--out", str(out), "--record", str(rec)]) == 0
+    scene = scenes.load("paper_case_a", {"initial": "rest",
+                                         "drive.I": {"kind": "constant", "value": 0.0}})
+    commands = [(0.2, 0, WaveformCommand(dc=1740.0, amplitude=1740.0, frequency=61.5)),
+                (0.7, 0, WaveformCommand(dc=1740.0, amplitude=1740.0, frequency=58.0,
+                                         sweep_rate=-2.0)),
+                (0.9, 1, 800.0)]
+    expected = record_run(scene.simulator(), 1.2, None, commands)
+    got = np.load(out)
+    np.testing.assert_array_equal(got["t"], expected.t)
+    np.testing.assert_array_equal(got["d_I"], expected.column("d_I"))
+    np.testing.assert_array_equal(got["v_II"], expected.column("v_II"))
+    assert compare(read(rec)).identical
+    capsys.readouterr()
+
+
+@pytest.mark.parametrize(("text", "says"), [
+    ("- {time: 0.2, membrane: III, volts: 1}", "membrane = 'III': allowed values are I, II"),
+    ("- {time: -1, membrane: I, volts: 1}", "time = -1: expected a time in s, 0 or more"),
+    ("- {time: 1, membrane: I, volts: 1, waveform: {dc: 1}}", "give either volts or waveform"),
+    ("- {time: 1, membrane: I, colour: red}", "unknown field 'colour'"),
+    ("- {time: 1, membrane: I, waveform: {dc: 1000, amplitude: 10, frequency: .nan}}",
+     "waveform.frequency = nan: must be a finite number"),
+    ("- {time: 1, membrane: I, waveform: {dc: 1000, amplitude: 10, frequency: 5, start: 2}}",
+     "its time is the entry's time"),
+    ("{time: 1}", "expected a list of commands"),
+])
+def test_bad_command_files_are_refused_in_one_line(tmp_path, capsys, text, says):
+    from mcdea_sim import cli
+
+    path = tmp_path / "c.yaml"
+    path.write_text(text + "\n")
+    assert cli.main(["run", "paper_case_a", "--duration", "0.1", "--commands", str(path)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and says in err[0], err

@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .. import checks, scenes, status
+from .. import checks, scenes, status, waveforms
 from ..model import SAMPLE_COLUMNS
 from ..outputs import (
     RRD_FAILURES,
@@ -61,6 +61,12 @@ class RunCommand(Command):
         p.add_argument("--record", metavar="OUT.mcap",
                        help="record readings of every sample to a ROS 2 bag: OUT.mcap (one MCAP "
                             "file) or a new bag directory OUT (OUT/OUT_0.mcap + metadata.yaml)")
+        p.add_argument("--commands", metavar="FILE.yaml",
+                       help="timed commands as the device node takes them: a YAML list of "
+                            "{time: S, membrane: I|II, volts: V} (held from then on) and "
+                            "{time: S, membrane: I|II, waveform: {dc, amplitude, frequency, "
+                            "phase, sweep_rate, sweep_to, ramp_time}} (a function generator's "
+                            "setting from then on, continuing the running phase)")
         p.add_argument("--force", action="store_true",
                        help="replace an existing --out, --rerun or --record output")
 
@@ -73,10 +79,14 @@ class RunCommand(Command):
                 raise ConfigError("--each runs an ensemble: --record and --rerun take a single run")
             return run_each(args, scene, duration)
         check_rrd(args.rerun)
+        commands = (waveforms.read_command_file(args.commands,
+                                                max_frequency=0.5 * scene.run.sample_rate)
+                    if args.commands else [])
         count = duration * scene.run.sample_rate
         holding = [what for what, used in
                    (("--out .npz", args.out and Path(args.out).suffix == ".npz"),
-                    ("--rerun", args.rerun), ("--record", args.record)) if used]
+                    ("--rerun", args.rerun), ("--record", args.record),
+                    ("--commands", commands)) if used]
         if holding:
             experiments.check_sample_budget(duration, scene.run.sample_rate,
                                             f"a run with {', '.join(holding)}",
@@ -93,7 +103,8 @@ class RunCommand(Command):
         stats = SampleStats()
         record_error = None
         if holding:
-            record_error = _run_held(scene, sim, duration, progress, stats, out, rrd, record)
+            record_error = _run_held(scene, sim, duration, progress, stats, out, rrd, record,
+                                     commands)
         else:
             _run_streamed(sim, duration, progress, stats, out)
         summary = _summary(scene, sim, stats)
@@ -110,7 +121,7 @@ class RunCommand(Command):
         return result_status.warn()
 
 
-def _run_held(scene, sim, duration, progress, stats, out, rrd, record):
+def _run_held(scene, sim, duration, progress, stats, out, rrd, record, commands=()):
     """The run with every sample in memory (for --out .npz, --rerun,
     --record), its outputs written; the recording's write error, if any
     (reported after the other outputs are written)."""
@@ -118,7 +129,8 @@ def _run_held(scene, sim, duration, progress, stats, out, rrd, record):
     if record is not None:
         record.begin()
         try:
-            samples, failure = run_recorded(record.target, scene, sim, duration, progress)
+            samples, failure = run_recorded(record.target, scene, sim, duration, progress,
+                                            commands)
         except (OSError, ConfigError) as exc:
             raise record.discard(exc) from None
         except BaseException as exc:    # Ctrl-C: nothing half-written stays either
@@ -128,6 +140,8 @@ def _run_held(scene, sim, duration, progress, stats, out, rrd, record):
             record_error = record.discard(failure)
         else:
             record.commit()
+    elif commands:
+        samples = record_run(sim, duration, None, commands, progress=progress)
     else:
         samples = experiments.run_with_progress(sim, duration, progress)
     stats.add(samples)
@@ -302,7 +316,7 @@ class CsvStream:
 
 
 # ---- --record ---------------------------------------------------------------
-def run_recorded(path: str, scene, sim, duration: float, progress=None):
+def run_recorded(path: str, scene, sim, duration: float, progress=None, commands=()):
     """``mcdea-sim run SCENE --record PATH``: the offline run, recorded;
     ``(samples, error)``: a write error (disk full) does not stop the run,
     it is returned (a :class:`RecordingError`, None if none) once the
@@ -310,7 +324,7 @@ def run_recorded(path: str, scene, sim, duration: float, progress=None):
     recorder = Recorder(path, scene, sim, source="offline", wait_when_behind=True)
     error = None
     try:
-        samples = record_run(sim, duration, recorder, progress=progress)
+        samples = record_run(sim, duration, recorder, commands, progress=progress)
     finally:
         try:
             recorder.close()

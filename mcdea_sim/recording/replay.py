@@ -51,7 +51,7 @@ from ..params import ConfigError
 from ..sensor import displacement_to_range
 from ..signals import Constant, Signal
 from ..simulator import Samples, Simulator
-from ..waveforms import segment_from_state
+from ..waveforms import WaveformCommand, applied_state, segment_from_state
 from . import cdr
 from .bag import RecordingError
 from .reader import Recording, scene_info
@@ -66,30 +66,44 @@ KEEP_S = 1.0
 STEP_S = 0.5
 
 
-def record_run(sim: Simulator, duration: float, recorder, commands=(), progress=None,
+def record_run(sim: Simulator, duration: float, recorder=None, commands=(), progress=None,
                chunks: int = 50) -> Samples:
-    """Run ``sim`` for ``duration`` s, feeding every sample and command to ``recorder``.
+    """Run ``sim`` for ``duration`` s, feeding every sample and command to
+    ``recorder`` (None: none).
 
-    ``commands``: ``(sim_time_s, side, volts)`` tuples, applied with
-    :meth:`Simulator.set_command` at their times. The run advances without
-    ``exact`` (so replay needs no other cut than the commands) and ends at
-    the last whole step before ``sim.t + duration``.
+    ``commands``: ``(sim_time_s, side, volts or WaveformCommand)`` tuples,
+    applied at their times (:meth:`Simulator.set_command`,
+    :meth:`Simulator.set_waveform`). With a waveform among them every
+    command's applied state is recorded too (the replay re-applies those).
+    The run advances without ``exact`` (so replay needs no other cut than
+    the commands) and ends at the last whole step before ``sim.t + duration``.
     """
     start = sim.t
     t_end = start + duration
     pending = sorted(commands, key=lambda c: c[0])
+    states = any(isinstance(c[2], WaveformCommand) for c in pending)
     parts = []
+
+    def out(samples: Samples) -> None:
+        if recorder is not None:
+            recorder.on_samples(samples)
+        parts.append(samples)
+
     for i in range(1, chunks + 1):
         target = start + duration * i / chunks
         while pending and pending[0][0] <= target:
-            at, side, volts = pending.pop(0)
-            s = sim.set_command(int(side), float(volts), at_time=float(at))
-            recorder.on_samples(s)
-            recorder.on_command(int(side), float(at), float(volts), float(volts), True)
-            parts.append(s)
-        s = sim.advance(min(target, t_end), exact=False)
-        recorder.on_samples(s)
-        parts.append(s)
+            at, side, command = pending.pop(0)
+            if isinstance(command, WaveformCommand):
+                samples, signal = sim.set_waveform(int(side), command, at_time=float(at))
+                out(samples)
+            else:
+                out(sim.set_command(int(side), float(command), at_time=float(at)))
+                signal = Constant(value=float(command))
+                if recorder is not None:
+                    recorder.on_command(int(side), float(at), float(command), float(command), True)
+            if recorder is not None and states:
+                recorder.on_applied_state(int(side), applied_state(signal, sim.t))
+        out(sim.advance(min(target, t_end), exact=False))
         if progress is not None:
             progress(i / chunks)
     return Samples.concat(parts)
