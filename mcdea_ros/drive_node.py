@@ -53,6 +53,8 @@ MODES = ("waveforms", "samples")
 START_GRID = 1e-3
 #: how often the waveform mode looks at its schedule, s
 WAVEFORM_TICK = 0.1
+#: a device time (s) beyond this on this node's clock means the two clocks differ
+MAX_PLAUSIBLE_TIME = 1.0e7
 
 
 class DriveNode(Node):
@@ -150,6 +152,7 @@ class DriveNode(Node):
         self.state_sub = ri.subscription(self, interface.APPLIED_STATES[0], self._on_state)
         self.timer = self.create_timer(WAVEFORM_TICK, self._waveform_tick)
         self._waiting_logged = False
+        self._clock_warned = False
 
     def _on_state(self, msg) -> None:
         if self.origin_ns is None:
@@ -166,6 +169,14 @@ class DriveNode(Node):
                 self.get_logger().info(f"waiting for the device ({self.state_sub.topic_name})")
             return
         sim_now = (now - self.origin_ns) * 1e-9
+        if self.start is None and not 0.0 <= sim_now <= MAX_PLAUSIBLE_TIME:
+            if not self._clock_warned:
+                self._clock_warned = True
+                self.get_logger().error(
+                    f"the device's simulation time would be {sim_now:.6g} s on this node's clock: "
+                    "the two are on different clocks (a device on /clock needs this node with "
+                    "use_sim_time:=true, a device on the wall clock without it); not starting")
+            return
         if self.start is None:
             self.start = math.ceil((sim_now + self.start_lead) / START_GRID) * START_GRID
             self.get_logger().info(f"the drive starts at t = {self.start:.3f} s of the device's "
