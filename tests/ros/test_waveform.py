@@ -259,3 +259,18 @@ def test_a_twin_beside_a_waveform_driven_device_says_it_does_not_follow(nodes, p
         return None
     probe.spin_until(lambda: twin_says() is not None, FIRST_READING_TIMEOUT,
                      "the twin's ERROR about the waveform", nodes)
+
+
+def test_a_drive_node_on_another_clock_than_the_device_says_so(nodes, probe):
+    """A device on /clock and the drive node on the wall clock: one error
+    line, and no setting sent (it would start about 1.8e9 s from now)."""
+    step = Lockstep(probe, nodes)
+    sent = []
+    probe.node.create_subscription(Float64MultiArray, interface.WAVEFORMS[0].name, sent.append,
+                                   qos_profile(interface.COMMAND_QOS))
+    nodes.start("mcdea_sim_node", {"clock_mode": "sim_time"})
+    step.start()
+    nodes.start("mcdea_drive_node")
+    probe.spin_until(lambda: "on different clocks" in nodes.logs(), FIRST_READING_TIMEOUT,
+                     "the drive node's error", nodes)
+    assert sent == []
