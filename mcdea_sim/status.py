@@ -63,6 +63,7 @@ KINDS = {
     "no_start_orbit": "orbits: no periodic orbit found at --from",
     "branch_stopped": "orbits: a branch or curve stopped before the end of its range",
     "points_failed": "campaign: some points could not be computed",
+    "not_measured": "calibrate: a target's measurement could not run (its row has the failure)",
     "guard_fired": "run, sweep: a guard fired (near_lock, step_reduced, stiff_switch: the "
                    "model was held at a limit or the step asked for was not the one taken)",
     "step_failed": "run, sweep: a step failed (samples flagged invalid)",

@@ -419,3 +419,26 @@ def test_not_yaml_and_not_a_mapping(tmp_path, capsys):
         assert cli.main(["calibrate", str(path)]) == 2
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and needle in err[0], err
+
+
+def test_a_measurement_that_cannot_run_is_refused_when_read(tmp_path, capsys):
+    """A sweep target at 1e-9 Hz/s (120 s of sweep become 1.2e11 s): refused
+    when the file is read, one line naming the field, exit 2 (before, the
+    run reported status ok with the row's ours null)."""
+    data = yaml.safe_load(PAPER.path.read_text())
+    peak = next(t for t in data["targets"] if t["name"] == "peak_1")
+    peak["measure"]["rate"] = 1e-9
+    path = tmp_path / "t.yaml"
+    path.write_text(yaml.safe_dump(data))
+    assert cli.main(["calibrate", str(path), "--only", "peak_1"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "peak_1.measure.rate/sample_rate" in err[0], err
+
+
+def test_a_row_that_could_not_be_measured_makes_the_run_not_a_result():
+    rows = [{"name": "peak_1", "failure": ""}, {"name": "fold_A", "failure": "no orbit at 80 Hz"}]
+    found = calibrate.rows_status(rows)
+    assert not found.ok and found.exit_code == 3
+    assert [p.kind for p in found.problems] == ["not_measured"]
+    assert "fold_A" in found.problems[0].message and "no orbit" in found.problems[0].message
+    assert calibrate.rows_status(rows[:1]).ok

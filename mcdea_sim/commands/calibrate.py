@@ -104,11 +104,12 @@ def _run(args) -> int:
         if not args.fit:
             found = evaluator.evaluate([{}])[0]
             rows = calibrate.target_rows(tfile, found, fixed)
+            found = calibrate.rows_status(rows)
             report = {"targets": str(tfile.path), "values": fixed, "rows": rows,
-                      "status": status.Status("calibrate").as_dict()}
+                      "status": found.as_dict()}
             _write_report(out, report)
             print(status.dumps(report) if args.json else calibrate.table_text(rows))
-            return status.EXIT_OK
+            return found.warn()
         return _fit(args, tfile, fixed, evaluator, out, say)
     except KeyboardInterrupt:
         evaluator.close(wait=False)
@@ -145,7 +146,7 @@ def _fit(args, tfile: targets.TargetFile, fixed: dict, evaluator, out: Output | 
     result = calibrate.fit(tfile, keys, evaluator, args.starts, args.refine, args.max_evaluations,
                  progress=say, given=given)
     rows = calibrate.target_rows(tfile, result.found, {**fixed, **result.best})
-    found = calibrate.fit_status(result)
+    found = calibrate.rows_status(rows, calibrate.fit_status(result))
     report = {"targets": str(tfile.path), "fixed": fixed, "parameters": keys,
               "bounds": {k: [float(lo), float(hi)] for k, lo, hi in
                          zip(keys, result.lower, result.upper)},

@@ -536,6 +536,17 @@ def fit_text(result: CalibrationResult, rows: Sequence[dict]) -> str:
     return "\n".join(lines)
 
 
+def rows_status(rows: list[dict], found: status.Status | None = None) -> status.Status:
+    """``found`` (default: none) and a problem for each target whose
+    measurement could not run: a table with such a row is not a result."""
+    found = found or status.Status("calibrate")
+    for row in rows:
+        if row.get("failure"):
+            found.add("not_measured", f"target {row['name']} could not be measured: "
+                      f"{row['failure']}")
+    return found
+
+
 def fit_status(result: CalibrationResult) -> status.Status:
     """The problems of a calibration fit: not converged, a parameter at a bound."""
     found = status.Status("calibrate")
@@ -552,4 +563,4 @@ def fit_status(result: CalibrationResult) -> status.Status:
 
 
 __all__ = ["CalibrationResult", "Evaluator", "analyse", "evaluate_point", "fit", "fit_status",
-           "residual_vector", "target_rows"]
+           "residual_vector", "rows_status", "target_rows"]

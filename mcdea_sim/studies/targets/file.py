@@ -296,6 +296,10 @@ def _check_scene(target: Target, keys: Sequence[str]) -> None:
     if isinstance(options, SweepPeakOptions) and options.start == options.end:
         raise ConfigError(f"{where}.measure: start = end = {options.start:g}; a sweep "
                           "needs a range")
+    if isinstance(options, SweepPeakOptions):   # the sweep must fit in memory
+        from ..experiments import check_sample_budget
+        check_sample_budget(abs(options.end - options.start) / options.rate, options.sample_rate,
+                            "its sweep", f"{where}.measure.rate/sample_rate")
     if isinstance(options, OnsetOptions):
         try:
             orbits.ParameterSpace(target.scene, target.overrides)
