@@ -457,3 +457,43 @@ def test_follow_in_the_command_line_and_a_bad_second_parameter(capsys):
     assert code == 2
     err = capsys.readouterr().err
     assert "numeric fields are" in err and err.startswith("mcdea-sim: error: --param2 drive.I.nonsense")
+
+
+def _bifurcations(scene: str, overrides: dict, p_from: float, p_to: float, **options):
+    space = orbits.ParameterSpace(scene, overrides)
+    result = orbits.compute(space, FREQ, p_from, p_to, orbits.ContinuationOptions(**options))
+    return space, result, sorted((b.kind, b.param, b.branch) for b in result.bifurcations)
+
+
+def test_the_default_step_does_not_step_over_peak_5():
+    """Case (a), 110 -> 135 Hz with the default options: the multipliers
+    bound the step, so the narrow period-two window of peak 5 (0.5 Hz of a
+    25 Hz range; the largest step is 1.25 Hz) is found, both ends; checked
+    by brute force (the scene's own integrator from its initial state,
+    2000 drive periods, no shooting): inside the window the Poincare points
+    alternate (period two), 0.3 Hz outside either end they do not."""
+    space, _, found = _bifurcations("paper_case_a", {}, 110.0, 135.0)
+    pds = [p for kind, p, branch in found if kind == "period_doubling" and branch == 0]
+    assert len(pds) == 2 and pds[1] - pds[0] < 1.0, found
+    for f, period_two in ((pds[0] - 0.3, False), (0.5 * (pds[0] + pds[1]), True),
+                          (pds[1] + 0.3, False)):
+        scene = space.scene_at({FREQ: f})
+        _, _, pts = _poincare_spread(space, f, scene.initial_state(scene.model()), 2000)
+        alternation = np.max(np.abs(pts[-1] - pts[-2]))
+        assert (alternation > 1e-2) == period_two and (alternation < 1e-3) != period_two, (f, alternation)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(("scene", "overrides", "p_from", "p_to"), [
+    ("paper_case_a", {}, 75.0, 135.0),
+    ("paper_case_c", {"drive.II.phase": 0.0}, 110.0, 175.0),
+])
+def test_the_default_finds_what_a_step_of_0_01_hz_finds(scene, overrides, p_from, p_to):
+    """Every fold and period doubling of a continuation whose largest step
+    is 0.01 Hz (scaled: 0.01 Hz over the range) is in the default's, at the
+    same place to 1 mHz."""
+    _, _, default = _bifurcations(scene, overrides, p_from, p_to)
+    _, _, fine = _bifurcations(scene, overrides, p_from, p_to,
+                               ds_max=0.01 / (p_to - p_from), max_points=100000)
+    assert [k for k, _, _ in default] == [k for k, _, _ in fine], (default, fine)
+    np.testing.assert_allclose([p for _, p, _ in default], [p for _, p, _ in fine], atol=1e-3)

@@ -39,6 +39,19 @@ FAST_CONVERGENCE = 5
 SLOW_CONVERGENCE = 10
 #: a corrected point further than this many steps from its prediction is refused
 MAX_CORRECTION = 1.0
+#: the step is bounded so that a multiplier's distance to +1 or -1 changes by
+#: at most this share of itself per step (extrapolated from the last step):
+#: it nears the unit circle in shrinking steps and no crossing (nor a pair of
+#: crossings, a narrow period-two window) is stepped over
+APPROACH_SHARE = 0.5
+#: a multiplier that comes this close to +1 or -1 and leaves without crossing
+#: is reported as a near miss
+NEAR_MISS = 0.01
+#: a multiplier this close to +-1 is on the circle (a branch point, where a
+#: period-two branch rejoins): not a near miss
+AT_CIRCLE = 1e-6
+#: the step bound never goes below this (scaled)
+MIN_BOUNDED_STEP = 1e-4
 #: a fold of a period-two branch where its two halves differ by less than
 #: this (scaled: 1 um) is where it rejoins the period-one branch
 REJOIN_TOL = 1e-3
@@ -74,6 +87,10 @@ class OrbitBranch:
         self.progress, self.rejoin_at = progress, rejoin_at
         self.bifurcations: list[Bifurcation] = []
         self.failures: list[Failure] = []
+        #: the distances to +-1 of the last points, and the step between them
+        self._distances: list[float] = [circle_distance(start)]
+        self._last_ds = 0.0
+        self._crossed_last = False
 
     def param(self, z: np.ndarray) -> float:
         return z[-1] * self.problem.p_scale
@@ -120,12 +137,38 @@ class OrbitBranch:
             return z, tangent, (f"rejoined the period-{problem.multiple // 2} branch at its "
                                 f"period doubling at {rejoined:.6g}")
         self.branch.points.append(point)
+        self._track(point, ds, crossed_now=bool(kinds))
         z, tangent, self.current, self.chord = step.z, step.tangent, point, step.jacobian
         if self.options.segments == 0:
             z, tangent = self._resegment(z, tangent, point)
         if not self.lo <= point.param <= self.hi:
             return z, tangent, f"left the range at {point.param:.6g}"
         return z, tangent, ""
+
+    def _track(self, point: OrbitPoint, ds: float, crossed_now: bool) -> None:
+        """The distances of the multipliers to +-1 along the branch; a near
+        miss where the smallest had a minimum below NEAR_MISS without a crossing."""
+        d = self._distances
+        d.append(circle_distance(point))
+        if len(d) >= 3 and AT_CIRCLE < d[-2] < NEAR_MISS and d[-2] < d[-3] and d[-2] < d[-1] \
+                and not crossed_now and not self._crossed_last:
+            previous = self.branch.points[-2]
+            self.branch.near_misses.append((previous.param, nearest_multiplier(previous)))
+        self._crossed_last = crossed_now
+        self._last_ds = ds
+        del d[:-3]
+
+    def step_limit(self, ds: float) -> float:
+        """The longest next step: the multipliers' distance to +-1 changes by
+        at most APPROACH_SHARE of itself (extrapolated linearly from the
+        last step), never below MIN_BOUNDED_STEP."""
+        d = self._distances
+        if len(d) < 2 or self._last_ds <= 0:
+            return ds
+        rate = abs(d[-1] - d[-2]) / self._last_ds
+        if d[-1] >= d[-2] or rate == 0:     # moving away from the circle: no bound
+            return ds
+        return max(MIN_BOUNDED_STEP, APPROACH_SHARE * d[-1] / rate)
 
     def _resegment(self, z, tangent, point: OrbitPoint):
         """Keep the segment count matched to the multipliers' growth."""
@@ -167,6 +210,19 @@ def continue_branch(problem: ShootingProblem, start: OrbitPoint, direction: floa
     system = OrbitBranch(problem, branch, start, A, p_range, options, progress, rejoin_at)
     follow(system, branch, z, first_tangent, options)
     return branch, system.bifurcations, system.failures
+
+
+def circle_distance(point: OrbitPoint) -> float:
+    """How close a point's multipliers come to +1 or -1 (where folds and
+    period doublings happen): the smallest ``|mu - 1|``, ``|mu + 1|``."""
+    mu = np.asarray(point.multipliers)
+    return float(min(np.min(np.abs(mu - 1.0)), np.min(np.abs(mu + 1.0))))
+
+
+def nearest_multiplier(point: OrbitPoint) -> complex:
+    """The multiplier of ``point`` nearest +1 or -1."""
+    mu = np.asarray(point.multipliers)
+    return complex(mu[int(np.argmin(np.minimum(np.abs(mu - 1.0), np.abs(mu + 1.0))))])
 
 
 def _halves_apart(problem: ShootingProblem, point: OrbitPoint) -> float:

@@ -9,9 +9,11 @@ tangent that turned by more than 60 degrees, and halves ``ds`` after a
 failure (the curve stops below ``ds_min``). After a step the step grows or
 shrinks with the corrector's iterations (:class:`StepControl`: a chord
 corrector converges linearly and needs more iterations than Newton, so
-each system brings its own thresholds). What a system does with an
-accepted point (test functions, the range, re-segmenting) is its
-:meth:`Continuation.accept`.
+each system brings its own thresholds), and a system may bound the next
+step further (``step_limit(ds)``: a branch of orbits keeps its steps short
+where a multiplier nears the unit circle, so no crossing is stepped over).
+What a system does with an accepted point (test functions, the range,
+re-segmenting) is its :meth:`Continuation.accept`.
 """
 
 from __future__ import annotations
@@ -74,10 +76,16 @@ class Branch:
     stopped: str = ""
     end_param: float | None = None     # where a period-two branch rejoined period one
     problem: Any = dataclasses.field(default=None, repr=False)
+    #: ``(param, multiplier)`` where a multiplier came near +1 or -1 and left
+    #: without crossing (a bifurcation the parameters almost have)
+    near_misses: list = dataclasses.field(default_factory=list)
 
     def as_dict(self) -> dict:
         return {"id": self.id, "period_multiple": self.period_multiple, "origin": self.origin,
-                "stopped": self.stopped, "points": [p.as_dict() for p in self.points]}
+                "stopped": self.stopped,
+                "near_misses": [{"param": p, "multiplier": [m.real, m.imag]}
+                                for p, m in self.near_misses],
+                "points": [p.as_dict() for p in self.points]}
 
 
 @dataclasses.dataclass
@@ -175,4 +183,8 @@ def follow(system: Continuation, branch: Branch, z: np.ndarray, tangent: np.ndar
             branch.stopped = stop
             return
         ds = system.step_control.next(ds, step.iterations, options.ds_max)
+        # a system may bound the next step (a branch: no bifurcation stepped over)
+        limit = getattr(system, "step_limit", None)
+        if limit is not None:
+            ds = max(min(ds, limit(ds)), options.ds_min)
     branch.stopped = f"reached {options.max_points} points"
