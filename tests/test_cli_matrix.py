@@ -316,6 +316,7 @@ WRITERS = [
     (["orbits", "paper_case_a", "--from", "80", "--to", "81", "--plot", "OUT/o.png"], "--plot"),
     (["orbits", "paper_case_a", "--from", "80", "--to", "81", "--rerun", "OUT/o.rrd"], "--rerun"),
     (["fit", "REC", "--params", "device.gap", "--plot", "OUT/f.png"], "--plot"),
+    (["twin", "REC", "--params", "device.gap", "--rerun", "OUT/t.rrd"], "--rerun"),
     (["campaign", "paper_case_b", "--grid", "drive.freq=20:140:2", "--workers", "0",
       "--out", "OUT/c.zarr"], "--out"),
     (["campaign", "paper_case_b", "--grid", "drive.freq=20:140:2", "--workers", "0",

@@ -494,3 +494,22 @@ def test_the_rerun_view_holds_estimates_bands_and_truth(tmp_path, capsys):
     assert len(ratio) == len(times)
     _, innovation = view.scalars("/twin/readings/innovation_I")
     assert len(innovation) == len(times) and np.sqrt(np.mean(innovation ** 2)) < 5 * NOISE * 1e6
+
+
+def test_an_existing_rerun_output_is_replaced_only_with_force(tmp_path, capsys):
+    """``twin --rerun`` onto an existing file was written over; refused in
+    one line (exit 2) as every other output, replaced with ``--force`` (no
+    temporary file left)."""
+    from rrd import Rrd
+    path = record(tmp_path, 0.3)
+    rrd = tmp_path / "out" / "twin.rrd"
+    rrd.parent.mkdir()
+    rrd.write_text("old")
+    args = [path, "--params", "device.gap", "--rerun", rrd, "--twin", "update_period=0.05"]
+    code, out, err = run_cli(capsys, *args)
+    assert code == 2 and out == "" and err.count("\n") == 1, err
+    assert "--rerun" in err and "--force" in err and rrd.read_text() == "old"
+    code, _, err = run_cli(capsys, *args, "--force")
+    assert code == 0, err
+    assert len(Rrd(rrd).scalars("/twin/parameters/0/estimate")[0]) > 0
+    assert sorted(p.name for p in rrd.parent.iterdir()) == ["twin.rrd"]

@@ -9,14 +9,16 @@ from __future__ import annotations
 
 import json
 from collections.abc import Sequence
-from pathlib import Path
 
 from .. import scenes
-from ..outputs import check_output_path
-from ..params import ConfigError
+from ..outputs import RRD_FAILURES, Output
 from ..studies import twin_offline
 from ..studies.twin import TwinSettings, parse_keys, parse_per_key
-from .base import Command, Progress
+from .base import Command, Progress, check_rrd
+
+#: estimated bytes of the twin's Rerun view (a few series per update and per
+#: reading used; a 60 s recording's view is about 1 MB)
+TWIN_RRD_BYTES = 1 << 20
 
 
 class TwinCommand(Command):
@@ -55,13 +57,14 @@ class TwinCommand(Command):
         p.add_argument("--json", action="store_true", help="print JSON")
         p.add_argument("--rerun", metavar="OUT.rrd", help="write the estimates and their bands as a "
                                                           "Rerun recording")
+        p.add_argument("--force", action="store_true", help="replace an existing --rerun output")
 
     def run(self, args) -> int:
         from ..studies import fit
-        if args.rerun:
-            if Path(args.rerun).suffix != ".rrd":
-                raise ConfigError(f"--rerun {args.rerun}: the file must end in .rrd")
-            check_output_path("--rerun", args.rerun, (".rrd",))
+        check_rrd(args.rerun)
+        # checked as every output: not replaced without --force, written whole or not at all
+        rrd = (Output("--rerun", args.rerun, (".rrd",), args.force, TWIN_RRD_BYTES)
+               if args.rerun else None)
         keys = parse_keys(args.params)
         settings = settings_from(args.twin)
         overrides = dict(scenes.parse_override(item) for item in (args.set or []))
@@ -72,9 +75,10 @@ class TwinCommand(Command):
                                   walk=parse_per_key(args.walk, keys, "--walk"),
                                   spread=parse_per_key(args.spread, keys, "--spread"),
                                   progress=Progress("twin", not args.json).callback())
-        if args.rerun:
+        if rrd is not None:
             from ..viz import twin_view
-            twin_view.record(args.rerun, result)
+            with rrd.writing(RRD_FAILURES) as tmp:
+                twin_view.record(tmp, result, stem=rrd.path.stem)
         report = result.as_dict()
         if args.json:
             print(json.dumps(report, indent=2, default=float))

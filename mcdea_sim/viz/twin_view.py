@@ -85,11 +85,12 @@ def _series(rec, path: str, t: np.ndarray, values: np.ndarray, name: str, colour
                      columns=rr.Scalars.columns(scalars=values[keep]))
 
 
-def record(path: str | Path, run) -> None:
-    """Write a :class:`mcdea_sim.studies.twin_offline.TwinRun` to the .rrd file ``path``."""
+def record(path: str | Path, run, stem: str | None = None) -> None:
+    """Write a :class:`mcdea_sim.studies.twin_offline.TwinRun` to the .rrd file ``path``
+    (its recording id ``mcdea-twin-STEM``; default STEM: the file's stem)."""
     t = run.t
     span = (float(t[0]) - run.settings.update_period, float(t[-1]))
-    rec = rr.RecordingStream(APP_ID, recording_id=f"mcdea-twin-{Path(path).stem}")
+    rec = rr.RecordingStream(APP_ID, recording_id=f"mcdea-twin-{stem or Path(path).stem}")
     rec.set_sinks(rr.FileSink(str(path)), default_blueprint=blueprint(run.keys, span))
     for i, key in enumerate(run.keys):
         scale, unit = display(key)
