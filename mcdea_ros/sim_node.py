@@ -853,7 +853,9 @@ class DeviceNode:
 
     def _on_step(self, request, response):
         """``~/step`` (std_srvs/Trigger): while paused, advance ``step_ticks``
-        publish periods and publish their readings."""
+        publish periods and publish their readings; the answer says where the
+        simulation ended (``t``, at or just before the target) and the target
+        (``asked t``)."""
         with self.lock:
             why = self.halted()
             if why != "paused":
@@ -877,8 +879,11 @@ class DeviceNode:
                 self._publish_clock()
             self.counts["step_requests"] += 1
             response.success = True
-            response.message = (f"stepped {n} ticks to t = {target:.6f} s: "
-                                f"{self.counts['samples_published'] - published} readings per laser")
+            # where the simulation ended (the last whole integrator step before
+            # the target); the next step goes on from the target asked
+            response.message = (f"stepped {n} ticks to t = {self.sim.t:.6f} s (asked t = "
+                                f"{target:.6f} s): {self.counts['samples_published'] - published} "
+                                "readings per laser")
         return response
 
     # ---- commands ---------------------------------------------------------------

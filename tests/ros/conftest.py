@@ -236,6 +236,8 @@ class Lockstep:
         self.steps = 0
         self.proc: subprocess.Popen | None = None
         self._step_client = None
+        #: where the simulation ended at the last step, s (its answer's ``t``)
+        self.ended = 0.0
 
     def publish_clock(self, ns: int) -> None:
         msg = Clock()
@@ -274,7 +276,8 @@ class Lockstep:
 
     def step(self, ticks: int) -> float:
         """Advance ``ticks`` publish periods; wait for all their readings; the
-        simulation time stepped to, s (as the answer says)."""
+        simulation time asked for, s (as the answer says; :attr:`ended`: where
+        the simulation ended, at or just before it)."""
         from std_srvs.srv import Trigger
         if ticks != self.step_ticks:
             result = self.probe.set_parameters(self.node, {"step_ticks": ticks}, procs=self.nodes)
@@ -292,7 +295,8 @@ class Lockstep:
         self.steps += 1
         self.wait(lambda: all(len(r) >= self.published for r in self.readings),
                   f"the {self.published} readings published")
-        return float(words[words.index("t") + 2])
+        self.ended = float(words[words.index("t") + 2])
+        return float(words[words.index("(asked") + 3])
 
     def command(self, side: int, volts: float) -> tuple[float, ...]:
         """Send ``volts`` to membrane ``side``, wait until the device applied
