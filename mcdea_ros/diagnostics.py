@@ -2,7 +2,8 @@
 
 :func:`health` decides the level and the one-line message from the node's
 state (the worst condition wins, in this order: paused or inactive (OK),
-recent slips, another publisher on our topics, a latched fault, no
+recent slips, another publisher on our topics, a publisher of the wrong
+type on a topic we subscribe, a latched fault, no
 ``/clock`` yet, a failed recording);
 :func:`device_status` builds the ``diagnostic_msgs/DiagnosticStatus``.
 """
@@ -14,7 +15,8 @@ from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
 
 def health(*, slips: int, slipped_time: float, other_publishers: dict[str, list[str]],
            faults, started: bool, recorder=None, recent_slips: int | None = None,
-           halted: str | None = None) -> tuple[bytes, str]:
+           halted: str | None = None,
+           wrong_types: dict[str, list[str]] | None = None) -> tuple[bytes, str]:
     """``(level, message)`` of the device node.
 
     ``slips``, ``slipped_time``: since the start; ``recent_slips``: how many
@@ -25,7 +27,8 @@ def health(*, slips: int, slipped_time: float, other_publishers: dict[str, list[
     membrane; ``started``: the simulation has a time origin (sim_time: a
     /clock came); ``recorder``: the :class:`mcdea_sim.recording.Recorder` or
     None; ``halted``: why simulation time stands still (``paused``,
-    ``inactive``), or None."""
+    ``inactive``), or None; ``wrong_types``: topic we subscribe -> the
+    publishers of another message type on it (their messages never arrive)."""
     level, message = DiagnosticStatus.OK, "running"
     if halted:
         message = halted
@@ -38,6 +41,10 @@ def health(*, slips: int, slipped_time: float, other_publishers: dict[str, list[
         level, message = DiagnosticStatus.WARN, (
             "another publisher on our topics: " + ", ".join(
                 f"{topic} ({len(names)} publishers)" for topic, names in other_publishers.items()))
+    if wrong_types:
+        level, message = DiagnosticStatus.WARN, (
+            "publishers of the wrong type on our topics: " + ", ".join(
+                f"{topic} ({len(names)} publishers)" for topic, names in wrong_types.items()))
     if any(faults):
         level, message = DiagnosticStatus.ERROR, "breakdown fault latched"
     if not started and not halted:

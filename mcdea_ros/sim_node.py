@@ -472,6 +472,8 @@ class DeviceNode:
         self._waiting_for_clock = False
         #: other publishers on our laser topics (another device in this namespace)
         self.other_publishers: dict[str, list[str]] = {}
+        #: publishers of another message type on the topics we subscribe
+        self.wrong_type_publishers: dict[str, list[str]] = {}
         self._events_seen = 0
         #: simulated time skipped by pauses (realtime, sim_time: a gap in the stamps), s
         self.paused_time = 0.0
@@ -1117,7 +1119,7 @@ class DeviceNode:
                                      recent_slips=self.recent_slips(time.monotonic()),
                                      other_publishers=self.other_publishers, faults=faults,
                                      started=pacer.origin_ns is not None, recorder=self.recorder,
-                                     halted=halted)
+                                     halted=halted, wrong_types=self.wrong_type_publishers)
         values = dict(
             clock_mode=self.clock_mode, state=halted or "running", sim_time=f"{self.sim.t:.6f}",
             real_time_factor=f"{rtf:.4g}", steps=self._steps_before + self.sim.integrator.steps,
@@ -1129,6 +1131,7 @@ class DeviceNode:
             voltage_I=self.held[0], voltage_II=self.held[1],
             drive_I=self._drive_text(0), drive_II=self._drive_text(1),
             other_publishers=max((len(v) - 1 for v in self.other_publishers.values()), default=0),
+            wrong_type_publishers=sum(len(v) for v in self.wrong_type_publishers.values()),
             **self.all_counts(),
             **{f"event_{k}": v for k, v in sorted(self.sim.event_counts.items())},
             **({f"record_{k}": v for k, v in self.recorder.stats().items()} if self.recorder else {}),
@@ -1195,6 +1198,31 @@ class DeviceNode:
                 self.get_logger().info("no other publisher on the laser topics any more")
             self.other_publishers = found
 
+    def _check_wrong_types(self) -> None:
+        """A publisher of another message type on a topic we subscribe
+        (``std_msgs/String`` on ``membrane_I/voltage``): its messages never
+        arrive, so its commands are lost without a word. Warned when the set
+        changes; shown in the diagnostics while it lasts."""
+        found = {}
+        topics = (*interface.COMMANDS, *interface.WAVEFORMS)
+        for topic, sub in zip(topics, (*self.command_subs, *self.waveform_subs), strict=True):
+            wrong = sorted(f"{_node_of(i)} ({i.topic_type})"
+                           for i in self.get_publishers_info_by_topic(sub.topic_name)
+                           if i.topic_type != topic.msgtype)
+            if wrong:
+                found[sub.topic_name] = wrong
+        if found != self.wrong_type_publishers:
+            for name, wrong in found.items():
+                if self.wrong_type_publishers.get(name) == wrong:
+                    continue   # said already
+                msgtype = next(t.msgtype for t in topics if name.endswith("/" + t.name))
+                self.get_logger().warning(
+                    f"{len(wrong)} publishers of the wrong type on {name} ({', '.join(wrong)}): "
+                    f"this device takes {msgtype} there; their messages never arrive")
+            if self.wrong_type_publishers and not found:
+                self.get_logger().info("no publisher of the wrong type on our topics any more")
+            self.wrong_type_publishers = found
+
     def _stamp_lag(self) -> float:
         """How far the newest sample's stamp is behind ROS time now, s (about a
         tick in realtime and sim_time; 0 in free run, paused and before the start)."""
@@ -1204,6 +1232,7 @@ class DeviceNode:
 
     def _publish_diagnostics(self) -> None:
         self._check_other_devices()
+        self._check_wrong_types()
         msg = DiagnosticArray()
         with self.lock:
             conv.set_stamp(msg.header.stamp, self.timeline_ns())
@@ -1230,6 +1259,14 @@ class SimNode(DeviceNode, Node):
         """Stop the loop, close the recording and the live view (idempotent)."""
         self.release_device()
         super().destroy_node()
+
+
+def _node_of(info) -> str:
+    """The node of an endpoint, as people read it (discovery may name the
+    endpoint before its node: it is named at a later check)."""
+    if info.node_name == "_NODE_NAME_UNKNOWN_":
+        return "a node not known yet"
+    return f"{info.node_namespace.rstrip('/')}/{info.node_name}"
 
 
 def physics_key(scene: scenes.Scene) -> tuple:
