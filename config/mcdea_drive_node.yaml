@@ -3,7 +3,8 @@
 /**:
   ros__parameters:
     scene: paper_case_a      # whose drive section is published (paper_case_b/c/d: the other cases)
-    overrides: [""]          # dotted scene overrides, e.g. ["drive.I.freq=40.0"]
+    set: [""]                # scene overrides, one KEY=VALUE an item, e.g. ["drive.I.freq=40.0"]; alias: "k=v;k=v"
+    overrides: [""]          # deprecated alias of set
     mode: waveforms          # waveforms: function generator settings, applied exactly; samples: a stream
     start_lead: 0.2          # s of simulation time: the drive starts this long after the node sees the device
     refresh_period: 0.25     # s: the current setting sent again (below the device's command_timeout)

@@ -7,7 +7,7 @@
 /**:
   ros__parameters:
     scene: paper_case_a          # shipped scene name or path to a scene YAML
-    set: ""                      # (live) overrides "key=value;key=value", e.g. device.gap=1.3e-3 (no compile)
+    set: [""]                    # (live) overrides, one KEY=VALUE an item, e.g. ["device.gap=1.3e-3"] (no compile); alias: "k=v;k=v"
     use_scene_drive: false       # false: both membranes held at 0 V until commanded
     sensor_rate: 1000.0          # Hz, published laser readings
     internal_rate: 0.0           # Hz, samples seen by recorders; 0: sensor_rate

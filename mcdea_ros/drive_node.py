@@ -4,7 +4,8 @@ The drive signals come from a scene file (``scene``, default
 ``paper_case_a``: 1.74 kV + 1.74 kV cos(2 pi 63 t) on membrane I, 0 V on
 membrane II; ``paper_case_c``: both membranes with a phase shift;
 ``paper_case_d``: two frequencies; ``paper_case_b``: fixed mean square
-voltage), with optional dotted overrides (``overrides:=["drive.I.freq=40"]``)
+voltage), with optional dotted overrides (``set:=["drive.I.freq=40"]``, as the
+device node's ``set``; ``overrides`` is its deprecated alias)
 and an optional linear sweep (``sweep_rate`` > 0 turns every AC drive into a
 chirp from ``sweep_from`` to ``sweep_to``).
 
@@ -47,6 +48,7 @@ from . import conversions as conv
 from . import ros_interface as ri
 from .node_main import run_node
 from .parameters import declare as declare_parameter
+from .parameters import items as parameter_items
 
 MODES = ("waveforms", "samples")
 #: the grid the drive's start is put on, s (every internal rate that is a multiple of 1 kHz has it)
@@ -64,7 +66,17 @@ class DriveNode(Node):
         declare = functools.partial(declare_parameter, self)
 
         scene_name = declare("scene", "paper_case_a", "scene whose drive section is published")
-        overrides = declare("overrides", [""], "dotted scene overrides, e.g. drive.I.freq=40")
+        overrides = parameter_items(declare(
+            "set", [""], "scene fields to override, one KEY=VALUE an item (as the device node's "
+            "set; e.g. [drive.I.freq=40.0]; alias: one string joined by ';')"))
+        deprecated = parameter_items(declare("overrides", [""], "deprecated alias of set"))
+        if deprecated and overrides:
+            raise ConfigError("parameters overrides and set both given: overrides is a deprecated "
+                              "alias of set; give set only")
+        if deprecated:
+            self.get_logger().warning("parameter overrides is deprecated: use set (the same "
+                                      "KEY=VALUE items)")
+            overrides = deprecated
         self.mode = declare("mode", "waveforms", "waveforms: function generator settings, applied "
                             "exactly by the device; samples: voltage samples at rate",
                             choices=MODES)
@@ -83,8 +95,7 @@ class DriveNode(Node):
                                       "is sent again this often, s (below the device's "
                                       "command_timeout)", 0.01, 3600.0)
 
-        items = [item for item in overrides if item]
-        scene = scenes.load(scene_name, dict(scenes.parse_override(item) for item in items))
+        scene = scenes.load(scene_name, dict(scenes.parse_override(item) for item in overrides))
         self.signals = list(scene.drive)
         if sweep_rate > 0:
             if sweep_from == sweep_to:

@@ -16,6 +16,14 @@ node at start). The override is read as the float it means before the
 parameter is declared, and a later integer set of it (a pre-set callback,
 which rclpy runs before its type check) likewise; the type stays DOUBLE
 and the range is checked on the float.
+
+A string-array parameter (a list default, as ``set``: scene overrides
+``KEY=VALUE``, one an item) takes a string too, as its ``;``-joined
+alias: ``set:="device.gap=1.3e-3;effects.viscosity.eta=400"`` (and ``ros2
+param set NODE set "..."``) is read as the array of its items, the same
+way; ``set:=[device.gap=1.3e-3, effects.viscosity.eta=400]`` is the array
+itself, as ``ros2 launch`` passes a list. Empty items are no overrides
+(``[""]`` is the default: ROS cannot declare an empty array's type).
 """
 
 from __future__ import annotations
@@ -26,8 +34,8 @@ from rclpy.parameter import Parameter
 
 from mcdea_sim.params import ConfigError
 
-#: the attribute of a node holding the names of its float parameters
-_FLOATS = "_mcdea_float_parameters"
+#: the attribute of a node holding its parameters' conversions (name -> function)
+_CONVERSIONS = "_mcdea_parameter_conversions"
 
 
 def _as_float(parameter: Parameter) -> Parameter:
@@ -36,18 +44,39 @@ def _as_float(parameter: Parameter) -> Parameter:
     return parameter
 
 
-def _float_parameter(node: Node, name: str) -> None:
-    """Let ``name`` (declared DOUBLE) take an integer, at start and when set."""
+def _as_string_array(parameter: Parameter) -> Parameter:
+    if parameter.type_ == Parameter.Type.STRING:
+        return Parameter(parameter.name, Parameter.Type.STRING_ARRAY,
+                         split_items(parameter.value) or [""])
+    return parameter
+
+
+def split_items(text: str) -> list[str]:
+    """The items of a ``;``-joined string, stripped, empty ones dropped."""
+    return [item.strip() for item in text.split(";") if item.strip()]
+
+
+def items(value) -> list[str]:
+    """The items of a string-array parameter's value (or of its ``;``-joined
+    alias), stripped, empty ones dropped."""
+    if isinstance(value, str):
+        return split_items(value)
+    return [item.strip() for item in value if item.strip()]
+
+
+def _converted_parameter(node: Node, name: str, convert) -> None:
+    """Let ``name`` take another type as ``convert`` reads it, at start and when set."""
     overrides = getattr(node, "_parameter_overrides", None)   # rclpy's: the --ros-args values
     if isinstance(overrides, dict) and name in overrides:
-        overrides[name] = _as_float(overrides[name])
-    floats = getattr(node, _FLOATS, None)
-    if floats is None:
-        floats = set()
-        setattr(node, _FLOATS, floats)
+        overrides[name] = convert(overrides[name])
+    conversions = getattr(node, _CONVERSIONS, None)
+    if conversions is None:
+        conversions = {}
+        setattr(node, _CONVERSIONS, conversions)
         node.add_pre_set_parameters_callback(
-            lambda parameters: [_as_float(p) if p.name in floats else p for p in parameters])
-    floats.add(name)
+            lambda parameters: [conversions[p.name](p) if p.name in conversions else p
+                                for p in parameters])
+    conversions[name] = convert
 
 
 def declare(node: Node, name: str, default, description: str, low=None, high=None,
@@ -57,7 +86,9 @@ def declare(node: Node, name: str, default, description: str, low=None, high=Non
     desc = ParameterDescriptor(description=description + ("" if live else " (set at start-up)"),
                                read_only=not live)
     if isinstance(default, float):
-        _float_parameter(node, name)
+        _converted_parameter(node, name, _as_float)
+    elif isinstance(default, list) and all(isinstance(v, str) for v in default):
+        _converted_parameter(node, name, _as_string_array)
     if low is not None and isinstance(default, float):
         desc.floating_point_range = [FloatingPointRange(from_value=float(low), to_value=float(high),
                                                         step=0.0)]
@@ -65,6 +96,8 @@ def declare(node: Node, name: str, default, description: str, low=None, high=Non
         desc.integer_range = [IntegerRange(from_value=int(low), to_value=int(high), step=1)]
     if choices:
         desc.additional_constraints = f"one of: {', '.join(choices)}"
+    elif isinstance(default, list) and all(isinstance(v, str) for v in default):
+        desc.additional_constraints = "a list of strings, or one string joined by ';' (an alias)"
     value = node.declare_parameter(name, default, desc).value
     if choices and value not in choices:
         raise ConfigError(f"parameter {name} = {value!r}: allowed values are {', '.join(choices)}")

@@ -89,6 +89,7 @@ from .applied_publisher import AppliedPublisher
 from .command_limits import CLAMPED, REJECTED_NONFINITE, CommandLimits
 from .node_main import run_node
 from .parameters import declare
+from .parameters import items as parameter_items
 
 CLOCK_MODES = ("realtime", "sim_time", "free_run")
 SIDES = interface.SIDES
@@ -191,9 +192,10 @@ class DeviceNode:
         methods = ("",) + tuple(METHODS)
         return {
             "scene": d("scene", "paper_case_a", "shipped scene name or path to a scene YAML file"),
-            "set": live("set", "", "scene fields to override, 'key=value;key=value' (as mcdea-sim "
-                        "--set; e.g. device.gap=1.3e-3;effects.viscosity.eta=400); a new value "
-                        "costs no compile; live: values of the same effects and integrator"),
+            "set": live("set", [""], "scene fields to override, one KEY=VALUE an item (as "
+                        "mcdea-sim --set; e.g. [device.gap=1.3e-3, effects.viscosity.eta=400]; "
+                        "alias: one string joined by ';'); a new value costs no compile; live: "
+                        "values of the same effects and integrator"),
             "use_scene_drive": d("use_scene_drive", False,
                               "keep the scene's drive signals until the first command on a membrane "
                               "(default: both membranes held at 0 V until commanded)"),
@@ -1350,7 +1352,7 @@ def load_scene(p: dict, base: scenes.Scene | None = None) -> scenes.Scene:
     """The scene with the node's overrides: held 0 V commands instead of the
     scene's drive (unless ``use_scene_drive``), integrator, sensor noise;
     applied to ``base`` (the scene file as read) or read from ``p["scene"]``."""
-    overrides = dict(scenes.parse_override(item) for item in p["set"].split(";") if item.strip())
+    overrides = dict(scenes.parse_override(item) for item in parameter_items(p["set"]))
     if not p["use_scene_drive"]:
         overrides["drive.I"] = {"kind": "constant", "value": 0.0}
         overrides["drive.II"] = {"kind": "constant", "value": 0.0}

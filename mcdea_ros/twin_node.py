@@ -77,6 +77,7 @@ from . import diagnostics as diag
 from . import ros_interface as ri
 from .node_main import run_node
 from .parameters import declare
+from .parameters import items as parameter_items
 
 #: the filter thread looks for due updates this often, s
 POLL = 0.002
@@ -131,8 +132,9 @@ class TwinNode(Node):
             "device_namespace": d("device_namespace", "/", "namespace of the device's topics "
                                   "(laser_I/range, membrane_I/voltage, ...)"),
             "scene": d("scene", "paper_case_a", "the device's scene: shipped name or YAML path"),
-            "set": d("set", "", "scene fields to change, 'key=value;key=value' (also the start "
-                                "value of an estimated parameter)"),
+            "set": d("set", [""], "scene fields to change, one KEY=VALUE an item (also the start "
+                                  "value of an estimated parameter; alias: one string joined by "
+                                  "';')"),
             "params": d("params", "device.gap,effects.viscosity.eta",
                         "parameters to estimate, comma-separated (device.FIELD, "
                         "effects.EFFECT.FIELD)"),
@@ -168,7 +170,7 @@ class TwinNode(Node):
         if p["niceness"]:
             os.nice(p["niceness"])
         self.device_namespace = p["device_namespace"]
-        overrides = dict(scenes.parse_override(item) for item in p["set"].split(";") if item.strip())
+        overrides = dict(scenes.parse_override(item) for item in parameter_items(p["set"]))
         if not p["use_scene_drive"]:
             overrides["drive.I"] = {"kind": "constant", "value": 0.0}
             overrides["drive.II"] = {"kind": "constant", "value": 0.0}

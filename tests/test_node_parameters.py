@@ -70,3 +70,70 @@ def test_the_device_node_takes_real_time_factor_written_as_an_integer(context):
         assert node.get_parameter("real_time_factor").value == 2.0
     finally:
         node.destroy_node()
+
+
+# ---- scene overrides: one syntax in every node (a string array; the ';' string an alias) ----
+GAP_AND_ETA = ["device.gap=1.3e-3", "effects.viscosity.eta=400"]
+
+
+@pytest.mark.parametrize("value", ["[device.gap=1.3e-3, effects.viscosity.eta=400]",
+                                   "device.gap=1.3e-3; effects.viscosity.eta=400"],
+                         ids=["array", "joined"])
+def test_a_string_array_parameter_takes_its_joined_string_alias(context, value):
+    from mcdea_ros.parameters import declare
+    node = _node(context, ["--ros-args", "-p", f"set:={value}"])
+    try:
+        assert declare(node, "set", [""], "overrides", live=True) == GAP_AND_ETA
+        assert node.get_parameter("set").type_ == rclpy.Parameter.Type.STRING_ARRAY
+        result = node.set_parameters([rclpy.Parameter("set", value="device.gap=1.2e-3")])[0]
+        assert result.successful, result.reason                               # ros2 param set
+        assert node.get_parameter("set").value == ["device.gap=1.2e-3"]
+        assert node.set_parameters([rclpy.Parameter("set", value="")])[0].successful
+        assert node.get_parameter("set").value == [""]                        # no override
+    finally:
+        node.destroy_node()
+
+
+@pytest.mark.parametrize("value", ["[device.gap=1.3e-3, effects.viscosity.eta=400]",
+                                   "device.gap=1.3e-3;effects.viscosity.eta=400"],
+                         ids=["array", "joined"])
+def test_the_device_node_takes_set_as_an_array_or_a_joined_string(context, value):
+    """The device and twin took ``set`` as a ';'-joined string, the drive
+    node ``overrides`` as an array: every node takes ``set`` as an array
+    now (as ``ros2 launch`` passes a list), the string as its alias."""
+    from mcdea_ros.lifecycle_node import ManagedSimNode
+    from mcdea_ros.sim_node import load_scene
+    node = _node(context, ["--ros-args", "-p", f"set:={value}"], ManagedSimNode)
+    try:
+        p = node.current_parameters()
+        assert p["set"] == GAP_AND_ETA
+        scene = load_scene(p)
+        assert scene.device.gap == 1.3e-3
+        assert next(e.params for e in scene.effects if e.name == "viscosity").eta == 400.0
+    finally:
+        node.destroy_node()
+
+
+@pytest.mark.parametrize("args, deprecated", [
+    (["-p", "set:=[drive.I.freq=40.0]"], False),
+    (["-p", "set:=drive.I.freq=40.0"], False),
+    (["-p", "overrides:=[drive.I.freq=40.0]"], True),
+], ids=["set", "set-joined", "overrides"])
+def test_the_drive_node_takes_set_and_overrides_as_its_deprecated_alias(context, capfd, args,
+                                                                         deprecated):
+    from mcdea_ros.drive_node import DriveNode
+    node = _node(context, ["--ros-args", *args], DriveNode)
+    try:
+        assert node.signals[0].freq == 40.0, node.signals[0]
+    finally:
+        node.destroy_node()
+    warned = "parameter overrides is deprecated: use set" in capfd.readouterr().err
+    assert warned == deprecated
+
+
+def test_the_drive_node_refuses_set_and_overrides_together(context):
+    from mcdea_ros.drive_node import DriveNode
+    from mcdea_sim.params import ConfigError
+    with pytest.raises(ConfigError, match="overrides is a deprecated alias of set"):
+        _node(context, ["--ros-args", "-p", "set:=[drive.I.freq=40.0]",
+                        "-p", "overrides:=[drive.I.freq=50.0]"], DriveNode)

@@ -235,7 +235,8 @@ def test_live_parameters_checked_as_at_start_up(nodes, probe):
     got = probe.call(GetParameters, f"{NODE}/get_parameters",
                      GetParameters.Request(names=["command_timeout", "set"]), procs=nodes)
     assert [v.double_value for v in got.values][:1] == [0.0]
-    assert got.values[1].string_value == "device.gap=1.2e-3"
+    # (the ';'-joined string is the array of its items)
+    assert list(got.values[1].string_array_value) == ["device.gap=1.2e-3"]
 
     probe.spin_until(lambda: cmd.get_subscription_count() > 0, 10.0, "command discovery", nodes)
     cmd.publish(Float64(data=3000.0))

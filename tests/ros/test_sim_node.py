@@ -334,11 +334,11 @@ def test_bad_commands_refused_or_clamped_and_timeout(nodes, probe):
 
 
 def test_set_parameter_changes_the_device(nodes, probe):
-    """``set:=device.gap=...;effects.viscosity.eta=...``: the node's rest
+    """``set:=[device.gap=..., effects.viscosity.eta=...]``: the node's rest
     readings are the docs/model.md equilibrium of the changed gap, not the
     scene's (the value reaches the compiled model as data)."""
     laser_I = probe.ranges("laser_I/range")
-    nodes.start("mcdea_sim_node", {"set": "device.gap=1.2e-3; effects.viscosity.eta=400"})
+    nodes.start("mcdea_sim_node", {"set": ["device.gap=1.2e-3", "effects.viscosity.eta=400"]})
     wait_readings(probe, nodes, laser_I, 50)
     changed = scenes.with_overrides(SCENE, {"device.gap": 1.2e-3})
     d_changed = static_equilibrium(changed, 0.0, 0.0)[0]
