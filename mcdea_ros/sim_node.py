@@ -90,6 +90,7 @@ from .applied_publisher import AppliedPublisher
 from .command_limits import CLAMPED, REJECTED_NONFINITE, CommandLimits
 from .node_main import run_node
 from .parameters import declare
+from .parameters import items as parameter_items
 
 CLOCK_MODES = ("realtime", "sim_time", "free_run")
 SIDES = interface.SIDES
@@ -192,9 +193,10 @@ class DeviceNode:
         methods = ("",) + tuple(METHODS)
         return {
             "scene": d("scene", "paper_case_a", "shipped scene name or path to a scene YAML file"),
-            "set": live("set", "", "scene fields to override, 'key=value;key=value' (as mcdea-sim "
-                        "--set; e.g. device.gap=1.3e-3;effects.viscosity.eta=400); a new value "
-                        "costs no compile; live: values of the same effects and integrator"),
+            "set": live("set", [""], "scene fields to override, one KEY=VALUE an item (as "
+                        "mcdea-sim --set; e.g. [device.gap=1.3e-3, effects.viscosity.eta=400]; "
+                        "alias: one string joined by ';'); a new value costs no compile; live: "
+                        "values of the same effects and integrator"),
             "use_scene_drive": d("use_scene_drive", False,
                               "keep the scene's drive signals until the first command on a membrane "
                               "(default: both membranes held at 0 V until commanded)"),
@@ -478,6 +480,8 @@ class DeviceNode:
         self._waiting_for_clock = False
         #: other publishers on our laser topics (another device in this namespace)
         self.other_publishers: dict[str, list[str]] = {}
+        #: publishers of another message type on the topics we subscribe
+        self.wrong_type_publishers: dict[str, list[str]] = {}
         self._events_seen = 0
         #: simulated time skipped by pauses (realtime, sim_time: a gap in the stamps), s
         self.paused_time = 0.0
@@ -889,7 +893,9 @@ class DeviceNode:
 
     def _on_step(self, request, response):
         """``~/step`` (std_srvs/Trigger): while paused, advance ``step_ticks``
-        publish periods and publish their readings."""
+        publish periods and publish their readings; the answer says where the
+        simulation ended (``t``, at or just before the target) and the target
+        (``asked t``)."""
         with self.lock:
             why = self.halted()
             if why != "paused":
@@ -913,8 +919,11 @@ class DeviceNode:
                 self._publish_clock()
             self.counts["step_requests"] += 1
             response.success = True
-            response.message = (f"stepped {n} ticks to t = {target:.6f} s: "
-                                f"{self.counts['samples_published'] - published} readings per laser")
+            # where the simulation ended (the last whole integrator step before
+            # the target); the next step goes on from the target asked
+            response.message = (f"stepped {n} ticks to t = {self.sim.t:.6f} s (asked t = "
+                                f"{target:.6f} s): {self.counts['samples_published'] - published} "
+                                "readings per laser")
         return response
 
     # ---- commands ---------------------------------------------------------------
@@ -1151,7 +1160,7 @@ class DeviceNode:
                                      recent_slips=self.recent_slips(time.monotonic()),
                                      other_publishers=self.other_publishers, faults=faults,
                                      started=pacer.origin_ns is not None, recorder=self.recorder,
-                                     halted=halted)
+                                     halted=halted, wrong_types=self.wrong_type_publishers)
         values = dict(
             clock_mode=self.clock_mode, state=halted or "running", sim_time=f"{self.sim.t:.6f}",
             scheduling=self.realtime_status,
@@ -1164,6 +1173,7 @@ class DeviceNode:
             voltage_I=self.held[0], voltage_II=self.held[1],
             drive_I=self._drive_text(0), drive_II=self._drive_text(1),
             other_publishers=max((len(v) - 1 for v in self.other_publishers.values()), default=0),
+            wrong_type_publishers=sum(len(v) for v in self.wrong_type_publishers.values()),
             **self.all_counts(),
             **{f"event_{k}": v for k, v in sorted(self.sim.event_counts.items())},
             **({f"record_{k}": v for k, v in self.recorder.stats().items()} if self.recorder else {}),
@@ -1230,6 +1240,31 @@ class DeviceNode:
                 self.get_logger().info("no other publisher on the laser topics any more")
             self.other_publishers = found
 
+    def _check_wrong_types(self) -> None:
+        """A publisher of another message type on a topic we subscribe
+        (``std_msgs/String`` on ``membrane_I/voltage``): its messages never
+        arrive, so its commands are lost without a word. Warned when the set
+        changes; shown in the diagnostics while it lasts."""
+        found = {}
+        topics = (*interface.COMMANDS, *interface.WAVEFORMS)
+        for topic, sub in zip(topics, (*self.command_subs, *self.waveform_subs), strict=True):
+            wrong = sorted(f"{_node_of(i)} ({i.topic_type})"
+                           for i in self.get_publishers_info_by_topic(sub.topic_name)
+                           if i.topic_type != topic.msgtype)
+            if wrong:
+                found[sub.topic_name] = wrong
+        if found != self.wrong_type_publishers:
+            for name, wrong in found.items():
+                if self.wrong_type_publishers.get(name) == wrong:
+                    continue   # said already
+                msgtype = next(t.msgtype for t in topics if name.endswith("/" + t.name))
+                self.get_logger().warning(
+                    f"{len(wrong)} publishers of the wrong type on {name} ({', '.join(wrong)}): "
+                    f"this device takes {msgtype} there; their messages never arrive")
+            if self.wrong_type_publishers and not found:
+                self.get_logger().info("no publisher of the wrong type on our topics any more")
+            self.wrong_type_publishers = found
+
     def _stamp_lag(self) -> float:
         """How far the newest sample's stamp is behind ROS time now, s (about a
         tick in realtime and sim_time; 0 in free run, paused and before the start)."""
@@ -1239,6 +1274,7 @@ class DeviceNode:
 
     def _publish_diagnostics(self) -> None:
         self._check_other_devices()
+        self._check_wrong_types()
         msg = DiagnosticArray()
         with self.lock:
             conv.set_stamp(msg.header.stamp, self.timeline_ns())
@@ -1265,6 +1301,14 @@ class SimNode(DeviceNode, Node):
         """Stop the loop, close the recording and the live view (idempotent)."""
         self.release_device()
         super().destroy_node()
+
+
+def _node_of(info) -> str:
+    """The node of an endpoint, as people read it (discovery may name the
+    endpoint before its node: it is named at a later check)."""
+    if info.node_name == "_NODE_NAME_UNKNOWN_":
+        return "a node not known yet"
+    return f"{info.node_namespace.rstrip('/')}/{info.node_name}"
 
 
 def physics_key(scene: scenes.Scene) -> tuple:
@@ -1348,7 +1392,7 @@ def load_scene(p: dict, base: scenes.Scene | None = None) -> scenes.Scene:
     """The scene with the node's overrides: held 0 V commands instead of the
     scene's drive (unless ``use_scene_drive``), integrator, sensor noise;
     applied to ``base`` (the scene file as read) or read from ``p["scene"]``."""
-    overrides = dict(scenes.parse_override(item) for item in p["set"].split(";") if item.strip())
+    overrides = dict(scenes.parse_override(item) for item in parameter_items(p["set"]))
     if not p["use_scene_drive"]:
         overrides["drive.I"] = {"kind": "constant", "value": 0.0}
         overrides["drive.II"] = {"kind": "constant", "value": 0.0}
