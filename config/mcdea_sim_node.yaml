@@ -34,6 +34,7 @@
     catchup_budget: 0.02         # (live) s of wall time a tick may spend catching up
     max_lag: 0.5                 # (live) s behind the clock before skipping ahead (a slip)
     free_run_chunk: 0.05         # s of simulated time per advance in free_run
+    realtime_priority: 0         # SCHED_FIFO priority of the simulation loop (1-99), memory locked; 0: off
     step_ticks: 1                # (live) publish periods one ~/step call advances while paused
     record_path: ""              # record every internal sample and command to a bag (NAME.mcap or a directory); empty: off
     record_overwrite: false      # true: replace an existing recording at record_path
