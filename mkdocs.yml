@@ -63,3 +63,16 @@ nav:
       - Scene files: reference/scene-fields.md
       - ROS interface: reference/ros-interface.md
       - Node parameters: reference/node-parameters.md
+  - Python API reference:
+      - mcdea_sim.simulator: api/simulator.md
+      - mcdea_sim.scenes: api/scenes.md
+      - mcdea_sim.waveforms: api/waveforms.md
+      - mcdea_sim.ensemble: api/ensemble.md
+      - mcdea_sim.studies.orbits: api/orbits.md
+      - mcdea_sim.studies.fit: api/fit.md
+      - mcdea_sim.studies.twin: api/twin.md
+      - mcdea_sim.recording: api/recording.md
+  - Help:
+      - Troubleshooting: troubleshooting.md
+      - Support matrix: support.md
+      - Changelog: changelog.md

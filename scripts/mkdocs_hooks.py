@@ -9,7 +9,8 @@ every topic, service and recorded channel of the package, from the one
 table the nodes create them from (``mcdea_sim/interface.py``), each
 described by the ``#:`` comment above its entry. ``reference/node-parameters.md``:
 every parameter of the device, drive and controller nodes, read from the
-nodes themselves (created, not configured: nothing compiles).
+nodes themselves (created, not configured: nothing compiles). ``changelog.md``:
+``CHANGELOG.md`` at the repository's root, as it is.
 """
 
 from __future__ import annotations
@@ -229,9 +230,17 @@ def node_parameters() -> str:
     return "\n".join(out)
 
 
+def changelog(config) -> str:
+    """``CHANGELOG.md`` at the repository's root, as the site's changelog page."""
+    from pathlib import Path
+
+    return (Path(config["config_file_path"]).parent / "CHANGELOG.md").read_text()
+
+
 def on_files(files: Files, config) -> Files:
     files.append(File.generated(config, "reference/node-parameters.md", content=node_parameters()))
     files.append(File.generated(config, "reference/ros-interface.md", content=ros_interface()))
     files.append(File.generated(config, "reference/cli.md", content=cli_reference()))
     files.append(File.generated(config, "reference/scene-fields.md", content=scene_fields()))
+    files.append(File.generated(config, "changelog.md", content=changelog(config)))
     return files
