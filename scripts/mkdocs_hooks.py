@@ -237,6 +237,27 @@ def changelog(config) -> str:
     return (Path(config["config_file_path"]).parent / "CHANGELOG.md").read_text()
 
 
+#: a Sphinx role in a docstring as mkdocstrings renders it (``:class:`X` `` becomes
+#: ``:class:<code>X</code>``): the API pages show it as a link where the name is
+#: documented on the site, as code where it is not
+SPHINX_ROLE = re.compile(r":(?:py:)?(?:class|func|meth|mod|attr|data|obj|exc|const):<code>(~?)([\w.]+)</code>")
+
+
+def on_page_content(html: str, page, **kwargs) -> str:
+    """On the API pages: Sphinx roles of the docstrings as cross-references."""
+    module = re.search(r"^::: ([\w.]+)", page.markdown or "", re.MULTILINE)
+    if module is None:
+        return html
+
+    def link(match: re.Match) -> str:
+        short, name = match.group(1), match.group(2)
+        shown = name.rsplit(".", 1)[-1] if short else name.lstrip(".")
+        identifier = name if name.startswith("mcdea_sim") else f"{module.group(1)}.{name.lstrip('.')}"
+        return f'<autoref identifier="{identifier}" optional><code>{shown}</code></autoref>'
+
+    return SPHINX_ROLE.sub(link, html)
+
+
 def on_files(files: Files, config) -> Files:
     files.append(File.generated(config, "reference/node-parameters.md", content=node_parameters()))
     files.append(File.generated(config, "reference/ros-interface.md", content=ros_interface()))
