@@ -495,5 +495,16 @@ def test_the_default_finds_what_a_step_of_0_01_hz_finds(scene, overrides, p_from
     _, _, default = _bifurcations(scene, overrides, p_from, p_to)
     _, _, fine = _bifurcations(scene, overrides, p_from, p_to,
                                ds_max=0.01 / (p_to - p_from), max_points=100000)
-    assert [k for k, _, _ in default] == [k for k, _, _ in fine], (default, fine)
-    np.testing.assert_allclose([p for _, p, _ in default], [p for _, p, _ in fine], atol=1e-3)
+    # where a period-two branch rejoins period one, the fine steps see its
+    # turning point several times within 0.1 mHz: one place, counted once
+    assert _distinct(default) == pytest.approx(_distinct(fine), abs=1e-3), (default, fine)
+
+
+def _distinct(found) -> dict[str, list[float]]:
+    """Per kind, the places of the bifurcations, those within 1 mHz as one."""
+    out: dict[str, list[float]] = {}
+    for kind, param, _ in sorted(found, key=lambda b: (b[0], b[1])):
+        places = out.setdefault(kind, [])
+        if not places or param - places[-1] > 1e-3:
+            places.append(float(param))
+    return out

@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .. import checks, scenes, status, waveforms
+from .. import checks, scenes, status
 from ..model import SAMPLE_COLUMNS
 from ..outputs import (
     RRD_FAILURES,
@@ -79,7 +79,7 @@ class RunCommand(Command):
                 raise ConfigError("--each runs an ensemble: --record and --rerun take a single run")
             return run_each(args, scene, duration)
         check_rrd(args.rerun)
-        commands = (waveforms.read_command_file(args.commands,
+        commands = (experiments.read_command_file(args.commands,
                                                 max_frequency=0.5 * scene.run.sample_rate)
                     if args.commands else [])
         count = duration * scene.run.sample_rate

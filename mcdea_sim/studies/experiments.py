@@ -8,9 +8,9 @@ from collections.abc import Iterator
 
 import numpy as np
 
-from .. import analysis
-from ..params import ConfigError, check_number
-from ..scenes import Scene
+from .. import analysis, waveforms
+from ..params import ConfigError, check_number, is_finite_number, quote
+from ..scenes import Scene, read_yaml_file
 from ..signals import Chirp, Cosine, FixedPower, Signal
 from ..simulator import Samples, Simulator
 
@@ -172,3 +172,65 @@ def run_with_progress(sim: Simulator, duration: float, progress=None, chunks: in
     """Run for ``duration`` s in pieces, calling ``progress(fraction)``; the
     samples are those of one ``sim.run(duration)``."""
     return Samples.concat(list(run_chunks(sim, duration, progress=progress, min_chunks=chunks)))
+
+
+#: the sides by name, in a command file
+MEMBRANES = {"I": 0, "II": 1}
+
+
+def read_command_file(path, v_limits: tuple[float, float] = (-1e6, 1e6),
+                      max_frequency: float = math.inf) -> list[tuple[float, int, object]]:
+    """The timed commands of a YAML file, in time order: a list of
+    ``{time: S, membrane: I|II, volts: V}`` (a sample, held from then on) or
+    ``{time: S, membrane: I|II, waveform: {dc: ..., amplitude: ...,
+    frequency: ..., phase, sweep_rate, sweep_to, ramp_time}}`` (a function
+    generator's setting from then on). ``(time, side, volts or
+    WaveformCommand)``; any problem is one ConfigError naming the entry and
+    the field."""
+    data = read_yaml_file(path, "--commands")
+    if not isinstance(data, list):
+        raise ConfigError(f"--commands {path}: expected a list of commands, got {quote(data)}")
+    out = []
+    for i, entry in enumerate(data):
+        where = f"--commands {path}: entry {i}"
+        if not isinstance(entry, dict):
+            raise ConfigError(f"{where}: expected a mapping with time, membrane and volts or "
+                              f"waveform, got {quote(entry)}")
+        unknown = set(entry) - {"time", "membrane", "volts", "waveform"}
+        if unknown:
+            raise ConfigError(f"{where}: unknown field {min(unknown)!r}; allowed: time, "
+                              "membrane, volts, waveform")
+        at = entry.get("time")
+        if isinstance(at, bool) or not is_finite_number(at) or at < 0:
+            raise ConfigError(f"{where}.time = {quote(at)}: expected a time in s, 0 or more")
+        side = MEMBRANES.get(str(entry.get("membrane")))
+        if side is None:
+            raise ConfigError(f"{where}.membrane = {quote(entry.get('membrane'))}: allowed values "
+                              "are I, II")
+        if ("volts" in entry) == ("waveform" in entry):
+            raise ConfigError(f"{where}: give either volts or waveform")
+        if "volts" in entry:
+            volts = entry["volts"]
+            if isinstance(volts, bool) or not is_finite_number(volts):
+                raise ConfigError(f"{where}.volts = {quote(volts)}: expected a number of volts")
+            out.append((float(at), side, float(volts)))
+            continue
+        fields = entry["waveform"]
+        if not isinstance(fields, dict) or "start" in fields:
+            raise ConfigError(f"{where}.waveform: expected a mapping of "
+                              f"{', '.join(f for f in waveforms.FIELDS if f != 'start')} (its time is "
+                              "the entry's time)")
+        try:
+            command = waveforms.from_fields(list(map(str, fields)), [_number(v) for v in fields.values()])
+            command.check(*v_limits, max_frequency)
+        except waveforms.CommandRefused as exc:
+            raise ConfigError(f"{where}: {exc}") from None
+        out.append((float(at), side, command))
+    return sorted(out, key=lambda c: c[0])
+
+
+def _number(value) -> float:
+    try:
+        return float(value) if not isinstance(value, bool) else math.nan
+    except (TypeError, ValueError):
+        return math.nan

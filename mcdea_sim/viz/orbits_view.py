@@ -87,7 +87,7 @@ def save_figure(fig: Figure, path: str | Path) -> None:
 
 
 #: timeline steps over the parameter range of an orbits recording
-STEPS = 10_000
+STEPS = 1_000_000
 
 
 def record(path: str | Path, result: BifurcationDiagram, title: str,
