@@ -11,23 +11,19 @@ from __future__ import annotations
 import dataclasses
 import math
 
-from numba import njit
-
 from .params import ConfigError, Params, param
 
 #: Flat-state magnet centre distance g, m. Calibrated: see docs/calibration.md.
 CALIBRATED_GAP = 1.35e-3
 
 
-@njit(cache=True, error_model="numpy")
-def membrane_stretch(d: float, L: float, Lsq: float, lp: float) -> tuple[float, float]:
-    """Slant length ``r = sqrt(d^2 + L^2)``, m, and radial stretch
-    ``l1 = lp r / L`` of a membrane whose magnet sits at ``d``, m (annulus
-    width ``L``, m, its square ``Lsq``, prestretch ``lp``). The one place
-    this is written: the generated right-hand side calls it (see
-    ``Model``), and so do the diagnostics (``Gent.limit_margins``)."""
-    r = math.sqrt(d * d + Lsq)
-    return r, lp * r / L
+def __getattr__(name: str):
+    # the compiled membrane_stretch lives in mcdea_sim.ground_kernels (numba
+    # is imported when it is first used); still importable from here
+    if name == "membrane_stretch":
+        from . import ground_kernels
+        return ground_kernels.membrane_stretch
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 @dataclasses.dataclass(frozen=True)

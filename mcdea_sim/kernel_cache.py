@@ -29,8 +29,6 @@ import threading
 import types
 from pathlib import Path
 
-import numba
-
 #: environment variable naming the directory of generated kernel modules
 CACHE_ENV = "MCDEA_SIM_KERNEL_CACHE"
 #: generated modules compiled in this process (memory cache), by key
@@ -101,6 +99,8 @@ def dependency_digest(text: str) -> str:
     from, and of the numba and Python versions: machine code cached on disk
     embeds those functions, and numba's cache does not track callees.
     (A callee's own calls into yet other modules are not tracked.)"""
+    import numba  # here: a module loaded from the cache needs numba anyway
+
     digest = hashlib.sha256()
     digest.update(numba.__version__.encode())
     digest.update(sys.version.encode())

@@ -19,7 +19,7 @@ import numpy as np
 
 from . import codes, kernel_cache
 from .codes import SAMPLE_COLUMNS  # noqa: F401 (the fields of a sample row, named here too)
-from .device import DeviceParams, Side, membrane_stretch
+from .device import DeviceParams, Side
 from .effects import Effect
 from .signals import (
     N_FLAGS,
@@ -28,7 +28,6 @@ from .signals import (
     Constant,
     Signal,
     make_input_array,
-    signal_value,
 )
 
 #: Reference angular frequency used to weigh velocities against positions in
@@ -183,6 +182,7 @@ class Model:
         self.parameter_values = np.array([values[n] for n in self.parameter_names], dtype=float)
         self.source = self._generate()
         #: names the generated source refers to besides builtins and ``math``
+        from .ground_kernels import membrane_stretch, signal_value  # numba: only here
         self.namespace: dict = {"math": math, "signal_value": signal_value, "U_SIDE": U_SIDE,
                                 "membrane_stretch": membrane_stretch}
         self.namespace.update({name.upper(): code for code, name in codes.NAMES.items()})

@@ -25,7 +25,8 @@ PACKAGES = ("mcdea_sim", "mcdea_ros")
 #: module may import from its own floor and the floors below it.
 LAYERS: tuple[tuple[str, tuple[str, ...]], ...] = (
     ("ground", ("mcdea_sim.codes", "mcdea_sim.registry", "mcdea_sim.params", "mcdea_sim.device",
-                "mcdea_sim.signals", "mcdea_sim.kernel_cache", "mcdea_sim.interface",
+                "mcdea_sim.signal_layout", "mcdea_sim.signals", "mcdea_sim.ground_kernels",
+                "mcdea_sim.effect_kernels", "mcdea_sim.kernel_cache", "mcdea_sim.interface",
                 "mcdea_sim.sensor", "mcdea_sim.pacing", "mcdea_sim.status",
                 "mcdea_sim.checks")),
     ("effects", ("mcdea_sim.effects",)),

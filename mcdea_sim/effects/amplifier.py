@@ -4,19 +4,17 @@ from __future__ import annotations
 
 import dataclasses
 
-from numba import njit
-
 from ..params import ConfigError, Params, param
 from .base import Effect
 
 
-@njit(cache=True)
-def amplifier_rate(command: float, output: float, tau: float, slew: float,
-                   v_min: float, v_max: float) -> float:
-    """d(output)/dt, V/s: lag towards the railed command, limited to +-slew."""
-    target = min(max(command, v_min), v_max)
-    rate = (target - output) / tau
-    return min(max(rate, -slew), slew)
+def __getattr__(name: str):
+    # the compiled amplifier_rate lives in mcdea_sim.effect_kernels (numba
+    # is imported when it is first used); still importable from here
+    if name == "amplifier_rate":
+        from .. import effect_kernels
+        return effect_kernels.amplifier_rate
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -51,7 +49,8 @@ class Amplifier(Effect):
         return {"tau": p.time_constant, "slew": p.slew_rate, "v_min": p.v_min, "v_max": p.v_max}
 
     def kernels(self):
-        return {"amplifier_rate": amplifier_rate}
+        from .. import effect_kernels
+        return {"amplifier_rate": effect_kernels.amplifier_rate}
 
     def voltage(self, k, side):
         i = self.state(k)

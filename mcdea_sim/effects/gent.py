@@ -5,60 +5,29 @@ from __future__ import annotations
 import dataclasses
 import math
 
-from numba import njit
-
-from ..device import membrane_stretch
 from ..params import Params, param
 from .base import Effect, latched_flag
 
-
-# The invariant and the locking margin are written here once: the stresses,
-# the energy and the limit margins (``Gent.limit_margins``) call them.
-@njit(cache=True)
-def first_invariant(l1: float, l2: float) -> tuple[float, float]:
-    """``I1 = l1^2 + l2^2 + 1 / (l1 l2)^2`` of an incompressible membrane,
-    and its last term ``1 / (l1 l2)^2`` (the thickness stretch squared)."""
-    inv = 1.0 / (l1 * l1 * l2 * l2)
-    return l1 * l1 + l2 * l2 + inv, inv
+#: the compiled functions of the Gent law, in :mod:`mcdea_sim.effect_kernels`
+#: (importing numba only when one is used); still importable from here
+KERNELS = ("first_invariant", "locking_margin", "gent_stress", "gent_stress_sq",
+           "neo_hookean_stress")
 
 
-@njit(cache=True)
-def locking_margin(i1: float, locking: float) -> float:
-    """Gent locking margin ``1 - (I1 - 3)/J`` (<= 0: at or past the locking stretch)."""
-    return 1.0 - (i1 - 3.0) / locking
-
-
-@njit(cache=True)
-def gent_stress(l1: float, l2: float, mu: float, locking: float) -> tuple[float, float]:
-    """Radial true stress of a Gent membrane, Pa, and the locking margin
-    ``1 - (I1 - 3)/J`` (<= 0: at or past the locking stretch)."""
-    i1, inv = first_invariant(l1, l2)
-    margin = locking_margin(i1, locking)
-    return mu * (l1 * l1 - inv) / margin, margin
-
-
-@njit(cache=True, error_model="numpy")
-def gent_stress_sq(l1sq: float, l2sq: float, l3sq: float, mu: float, inv_locking: float
-                   ) -> tuple[float, float]:
-    """:func:`gent_stress` from the squared stretches ``l1^2``, ``l2^2`` and
-    ``(l1 l2)^-2`` and ``1 / J`` (what the right-hand side has: no division
-    but the one by the margin)."""
-    margin = 1.0 - (l1sq + l2sq + l3sq - 3.0) * inv_locking
-    return mu * (l1sq - l3sq) / margin, margin
-
-
-@njit(cache=True)
-def neo_hookean_stress(l1: float, l2: float, mu: float) -> float:
-    """Radial true stress of a neo-Hookean membrane, Pa."""
-    return mu * (l1 * l1 - first_invariant(l1, l2)[1])
+def __getattr__(name: str):
+    if name in KERNELS:
+        from .. import effect_kernels
+        return getattr(effect_kernels, name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 def gent_energy_density(l1: float, l2: float, mu: float, locking: float) -> float:
     """Strain energy per reference volume, J/m^3 (for energy checks)."""
-    i1 = first_invariant(l1, l2)[0]
+    from .. import effect_kernels
+    i1 = effect_kernels.first_invariant(l1, l2)[0]
     if math.isinf(locking):
         return 0.5 * mu * (i1 - 3.0)
-    return -0.5 * mu * locking * math.log(locking_margin(i1, locking))
+    return -0.5 * mu * locking * math.log(effect_kernels.locking_margin(i1, locking))
 
 
 @dataclasses.dataclass(frozen=True)
@@ -90,7 +59,8 @@ class Gent(Effect):
         return (self.params.law, self.params.lock_warning > 0.0)
 
     def kernels(self):
-        return {"gent_stress_sq": gent_stress_sq}
+        from .. import effect_kernels
+        return {"gent_stress_sq": effect_kernels.gent_stress_sq}
 
     def stress(self, k, side):
         if self.params.law == "neo_hookean":
@@ -116,10 +86,11 @@ class Gent(Effect):
         neo-Hookean one, which does not lock)."""
         if self.params.law != "gent":
             return {}
+        from .. import effect_kernels, ground_kernels
         L, lp = side.annulus_width, side.prestretch
-        _, l1 = membrane_stretch(float(y[k]), L, L ** 2, lp)
-        i1, _ = first_invariant(l1, lp)
-        return {"locking_margin": float(locking_margin(i1, self.params.locking))}
+        _, l1 = ground_kernels.membrane_stretch(float(y[k]), L, L ** 2, lp)
+        i1, _ = effect_kernels.first_invariant(l1, lp)
+        return {"locking_margin": float(effect_kernels.locking_margin(i1, self.params.locking))}
 
     def energy_density(self, l1: float, l2: float) -> float:
         p = self.params

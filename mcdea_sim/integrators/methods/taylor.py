@@ -35,7 +35,6 @@ import re
 import numpy as np
 
 from ... import codes as guard_codes
-from .. import taylor_ir, taylor_series
 from .base import RMS_ERROR_NORM, Method
 
 #: lowest and highest order of the series
@@ -55,6 +54,7 @@ def order_for(rtol: float) -> int:
 
 
 def _program(model):
+    from .. import taylor_series  # numba and llvmlite: only when a series is built
     try:
         return taylor_series.program(model)
     except taylor_series.TaylorUnsupported as exc:
@@ -78,6 +78,7 @@ def _layout(model):
     key = (model.source, int(model.n_states),
            tuple(sorted((k, id(v)) for k, v in namespace.items())))
     if key not in _LAYOUTS:
+        from .. import taylor_ir  # numba and llvmlite: only when a series is built
         prog = _program(model)
         spec, names = taylor_ir.spec_of(prog)
         columns = MAX_ORDER + 1
