@@ -13,7 +13,13 @@ the wall time), interleaved so load on this shared machine hits all alike:
 - ``mcdea-sim run paper_case_a --duration 1 --set device.gap=G`` with a new
   gap each run (no compile: parameters are data);
 - the same with an empty cache directory (the first run on a machine: it
-  compiles), timed once per round.
+  compiles), timed once per round;
+- each command of ``COMMANDS`` (``--help``, ``scenes``, an argument error,
+  ``equilibrium paper_case_a``, the case-(a) sweep), warm (the cache filled
+  by an earlier run) and cold (an empty cache directory of its own each
+  round: a command that compiles nothing costs the same both ways).
+
+``--only commands`` times the commands alone.
 
 Usage: ``source scripts/env.sh; python benchmarks/bench_startup.py [--runs 5]``
 """
@@ -45,9 +51,48 @@ def timed(cmd: list[str], env: dict) -> float:
     return time.perf_counter() - start
 
 
+#: the commands timed cold and warm: label -> arguments of ``mcdea-sim``
+COMMANDS = {
+    "--help": ["--help"],
+    "scenes": ["scenes"],
+    "argument error": ["run", "paper_case_a", "--duration", "x"],
+    "equilibrium paper_case_a": ["equilibrium", "paper_case_a"],
+    "sweep paper_case_a": ["sweep", "paper_case_a", "--from", "0", "--to", "120", "--rate", "1"],
+}
+
+
+def timed_any(cmd: list[str], env: dict) -> float:
+    """Wall time of ``cmd``, whatever its exit code (an argument error is 2)."""
+    start = time.perf_counter()
+    subprocess.run(cmd, check=False, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    return time.perf_counter() - start
+
+
+def commands(cli: list[str], work: Path, warm: dict, runs: int) -> dict[str, list[float]]:
+    """Each command of COMMANDS warm and cold, ``runs`` rounds interleaved."""
+    for argv in COMMANDS.values():
+        timed_any([*cli, *argv], warm)          # fills the warm cache
+    results: dict[str, list[float]] = {}
+    for i in range(runs):
+        for label, argv in COMMANDS.items():
+            results.setdefault(f"{label} (warm)", []).append(timed_any([*cli, *argv], warm))
+            cold = {**warm, "MCDEA_SIM_KERNEL_CACHE": str(work / f"cold_{label.split()[0]}{i}")}
+            results.setdefault(f"{label} (cold)", []).append(timed_any([*cli, *argv], cold))
+    return results
+
+
+def report(title: str, results: dict[str, list[float]], floor: float | None) -> None:
+    print(title)
+    for name, times in results.items():
+        med = statistics.median(times)
+        ratio = f"  {med / floor:5.2f}x" if floor else ""
+        print(f"  {name:34s} {med:6.2f} [{min(times):.2f}, {max(times):.2f}]{ratio}")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--runs", type=int, default=5)
+    parser.add_argument("--only", choices=("commands",), help="time the commands alone")
     args = parser.parse_args()
     py = sys.executable
     cli = [py, "-m", "mcdea_sim.cli"]
@@ -57,6 +102,11 @@ def main() -> None:
     warm = dict(os.environ)
     warm.setdefault("MCDEA_SIM_KERNEL_CACHE", str(work / "cache"))
     sweep = [*cli, "sweep", "paper_case_a", "--from", "0", "--to", "120", "--rate", "1"]
+    if args.only == "commands":
+        report(f"start-up of each command, {args.runs} runs each (s): median [min, max]",
+               commands(cli, work, warm, args.runs), None)
+        print(f"  load average {os.getloadavg()[0]:.2f}")
+        return
     # warm everything once (compiles into the cache)
     timed([py, str(floor_file)], warm)
     timed(sweep, warm)
@@ -75,10 +125,9 @@ def main() -> None:
         results["run, new gap (cold cache)"].append(
             timed([*cli, "run", "paper_case_a", "--duration", "1", "--set", f"device.gap={gap}"], cold))
     floor = statistics.median(results["numba floor"])
-    print(f"start-up, {args.runs} runs each (s): median [min, max]; ratio to the numba floor")
-    for name, times in results.items():
-        med = statistics.median(times)
-        print(f"  {name:28s} {med:6.2f} [{min(times):.2f}, {max(times):.2f}]  {med / floor:5.2f}x")
+    results |= commands(cli, work, warm, args.runs)
+    report(f"start-up, {args.runs} runs each (s): median [min, max]; ratio to the numba floor",
+           results, floor)
     print(f"  load average {os.getloadavg()[0]:.2f}")
 
 
