@@ -60,7 +60,10 @@ To add a new effect:
    :class:`Effect` subclass that sets ``name``, ``Params``, returns its
    parameter values from ``parameters`` and fills the slots it needs with
    lines that use ``self.p(...)`` and ``self.local(...)``, calling numba
-   ``@njit`` kernels defined in the same file (listed in ``kernels``).
+   ``@njit`` kernels defined in :mod:`mcdea_sim.effect_kernels` (not in
+   the effect's file: every effect module is imported at start-up, and
+   commands that compile nothing do not import numba; ``kernels`` imports
+   them when the model is compiled, ``tests/test_startup.py`` checks).
 2. That is all: the registry (``effects.REGISTRY``) finds every
    :class:`Effect` subclass with a ``name`` in this package's modules itself.
 3. The parametrized tests in ``tests/test_effects.py`` build it alone,
