@@ -10,8 +10,6 @@ from pathlib import Path
 
 from .. import status
 from ..outputs import check_output_path, check_space
-from ..recording.bag import RecordingError
-from ..recording.recover import recover
 from .base import Command
 
 
@@ -30,6 +28,9 @@ class RecoverCommand(Command):
         p.add_argument("--json", action="store_true", help="print JSON")
 
     def run(self, args) -> int:
+        from ..recording.bag import RecordingError  # the recording package: only here
+        from ..recording.recover import recover
+
         out = Path(args.output)
         if out.suffix == ".mcap" or not out.exists():
             # checked before the input is read; recover checks an existing bag directory itself

@@ -22,8 +22,6 @@ from ..outputs import (
     sample_output_size,
     write_samples,
 )
-from ..recording.reader import read
-from ..recording.replay import compare, resimulate
 from .base import Command, scene_overrides
 
 
@@ -52,6 +50,9 @@ class ReplayCommand(Command):
         p.add_argument("--json", action="store_true", help="print JSON")
 
     def run(self, args) -> int:
+        from ..recording.reader import read  # the recording package: only here
+        from ..recording.replay import compare, resimulate
+
         out = None
         if args.out and not args.compare:   # checked before the re-simulation, not after it
             out = Output("--out", args.out, SAMPLE_SUFFIXES, args.force)

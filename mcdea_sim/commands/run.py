@@ -16,6 +16,7 @@ import itertools
 import math
 import os
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -30,11 +31,11 @@ from ..outputs import (
     write_samples,
 )
 from ..params import ConfigError, check_field
-from ..recording.bag import RecordingError
-from ..recording.recorder import Recorder
-from ..recording.replay import record_run
 from ..studies import experiments
 from .base import Command, Progress, check_rrd, rrd_size, scene_overrides
+
+if TYPE_CHECKING:
+    from ..recording.bag import RecordingError
 
 
 class RunCommand(Command):
@@ -125,6 +126,8 @@ def _run_held(scene, sim, duration, progress, stats, out, rrd, record, commands=
     """The run with every sample in memory (for --out .npz, --rerun,
     --record), its outputs written; the recording's write error, if any
     (reported after the other outputs are written)."""
+    from ..recording.replay import record_run  # the recording package: only when run
+
     record_error = None
     if record is not None:
         record.begin()
@@ -321,6 +324,10 @@ def run_recorded(path: str, scene, sim, duration: float, progress=None, commands
     ``(samples, error)``: a write error (disk full) does not stop the run,
     it is returned (a :class:`RecordingError`, None if none) once the
     recording is closed."""
+    from ..recording.bag import RecordingError
+    from ..recording.recorder import Recorder
+    from ..recording.replay import record_run
+
     recorder = Recorder(path, scene, sim, source="offline", wait_when_behind=True)
     error = None
     try:
@@ -349,6 +356,10 @@ class RecordOutput:
     ``force`` (the old one is kept until the new one is complete)."""
 
     def __init__(self, path: str | Path, force: bool = False, size: float = 0.0) -> None:
+        from ..recording.bag import (
+            RecordingError,  # the recording package: only with --record
+        )
+
         self.path = Path(path)
         self.file = None
         self._old = None
@@ -384,6 +395,8 @@ class RecordOutput:
 
     def discard(self, error: BaseException) -> RecordingError:
         """Remove what was written (restore an old bag); the one-line error."""
+        from ..recording.bag import RecordingError
+
         remove(self.target)
         if self._old is not None:
             os.replace(self._old, self.path)
