@@ -12,13 +12,17 @@ import dataclasses
 import math
 import sys
 from collections.abc import Sequence
+from typing import TYPE_CHECKING
 
 from .. import checks, scenes, status
 from ..keys import keyed_items, span_of
 from ..outputs import Output, check_output_path, check_space
 from ..params import ConfigError
-from ..studies import calibrate, targets
+from ..studies import defaults
 from .base import Command
+
+if TYPE_CHECKING:
+    from ..studies import targets
 
 #: bytes of one evaluated point in --cache (a JSON line of its values and measurements)
 CACHE_LINE_BYTES = 4096
@@ -52,15 +56,15 @@ class CalibrateCommand(Command):
         p.add_argument("--start", action="append", metavar="KEY=V[,KEY=V...]",
                        help="a starting point instead of the file's (repeat for more)")
         p.add_argument("--refine", type=checks.whole("--refine", "starts refined", 1, 1000),
-                       default=calibrate.REFINE,
-                       help=f"starts refined by least squares after screening (default {calibrate.REFINE})")
+                       default=defaults.CALIBRATE_REFINE,
+                       help=f"starts refined by least squares after screening (default {defaults.CALIBRATE_REFINE})")
         p.add_argument("--max-evaluations",
                        type=checks.whole("--max-evaluations", "evaluations per start", 1, 100000),
-                       default=calibrate.MAX_EVALUATIONS,
-                       help=f"evaluations per refined start (default {calibrate.MAX_EVALUATIONS})")
+                       default=defaults.CALIBRATE_MAX_EVALUATIONS,
+                       help=f"evaluations per refined start (default {defaults.CALIBRATE_MAX_EVALUATIONS})")
         p.add_argument("--workers", type=checks.whole("--workers", "worker processes", 0, 256),
-                       default=calibrate.DEFAULT_WORKERS,
-                       help=f"worker processes (default {calibrate.DEFAULT_WORKERS}; 0: this process)")
+                       default=defaults.CALIBRATE_WORKERS,
+                       help=f"worker processes (default {defaults.CALIBRATE_WORKERS}; 0: this process)")
         p.add_argument("--cache", metavar="FILE.jsonl",
                        help="evaluated points are appended here and reused (default with --out: "
                             "OUT.evaluations.jsonl)")
@@ -80,6 +84,8 @@ class CalibrateCommand(Command):
 
 
 def _run(args) -> int:
+    from ..studies import calibrate, targets  # the studies: only when run
+
     tfile = targets.load(args.targets)
     only = _names(args.only, "--only", tfile)
     skip = _names(args.skip, "--skip", tfile)
@@ -124,6 +130,7 @@ def _fit(args, tfile: targets.TargetFile, fixed: dict, evaluator, out: Output | 
          say) -> int:
     """``--fit``: the parameters checked (fitted ones among the file's, none
     also set), their bounds and starts, the fit and its report."""
+    from ..studies import calibrate
     known = {p.key: p for p in tfile.parameters}
     if args.params:
         keys = [k.strip() for k in args.params.split(",") if k.strip()]

@@ -10,13 +10,16 @@ from __future__ import annotations
 import json
 from collections.abc import Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from .. import scenes
 from ..outputs import check_output_path
 from ..params import ConfigError
-from ..studies import twin_offline
-from ..studies.twin import TwinSettings, parse_keys, parse_per_key
+from ..studies import defaults
 from .base import Command, Progress
+
+if TYPE_CHECKING:
+    from ..studies.twin import TwinSettings
 
 
 class TwinCommand(Command):
@@ -47,7 +50,7 @@ class TwinCommand(Command):
         p.add_argument("--noise", type=float, help="white noise added to the readings, m (default: "
                                                    "the recorded scene's sensor.noise_std for our "
                                                    "noise-free recordings, 0 for others)")
-        p.add_argument("--rate", type=float, default=twin_offline.DEFAULT_RATE,
+        p.add_argument("--rate", type=float, default=defaults.TWIN_RATE,
                        help="readings used per laser at most, Hz (default %(default)g)")
         p.add_argument("--topics", action="append", metavar="ROLE=TOPIC",
                        help="topic of laser_I, laser_II, membrane_I or membrane_II (default: ours)")
@@ -57,7 +60,11 @@ class TwinCommand(Command):
                                                           "Rerun recording")
 
     def run(self, args) -> int:
-        from ..studies import fit
+        from ..studies import (
+            fit,
+            twin_offline,  # the twin: only when run
+        )
+        from ..studies.twin import parse_keys, parse_per_key
         if args.rerun:
             if Path(args.rerun).suffix != ".rrd":
                 raise ConfigError(f"--rerun {args.rerun}: the file must end in .rrd")
@@ -86,6 +93,7 @@ class TwinCommand(Command):
 
 def settings_from(items: Sequence[str] | None) -> TwinSettings:
     """``FIELD=VALUE`` items (``--twin``) -> settings (an error names the field)."""
+    from ..studies.twin import TwinSettings
     values = {}
     for item in items or []:
         key, value = scenes.parse_override(item)

@@ -46,18 +46,18 @@ import numpy as np
 
 from .. import scenes, status
 from ..params import ConfigError
-from . import targets
+from . import defaults, targets
 
 #: step of the forward-difference Jacobian in the logarithm of a parameter
 #: (1 %): large against the measurements' noise (a sweep peak moves smoothly
 #: only on scales of 1e-3 of its frequency), small against their curvature
 LOG_STEP = 0.01
 #: evaluations (calls with a new point) allowed per refined start
-MAX_EVALUATIONS = 30
+MAX_EVALUATIONS = defaults.CALIBRATE_MAX_EVALUATIONS
 #: starts refined by least squares after the screening
-REFINE = 2
+REFINE = defaults.CALIBRATE_REFINE
 #: worker processes (0: this process)
-DEFAULT_WORKERS = 2
+DEFAULT_WORKERS = defaults.CALIBRATE_WORKERS
 #: a fitted value within this (in the logarithm) of a bound is at the bound
 AT_BOUND = 1e-3
 #: modules and subpackages no measurement runs (not in the cache's

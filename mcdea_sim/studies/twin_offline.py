@@ -29,11 +29,12 @@ import numpy as np
 from ..changes import ParameterChange, Schedule, current_value
 from ..params import ConfigError
 from ..signals import Signal
+from . import defaults
 from .twin import LEVEL_NAMES, OK, Twin, TwinSettings, parse_keys
 
 #: readings are taken at most at this rate by default, Hz (a 40 kHz recording
 #: is decimated to it: the twin needs the motion, not every sample)
-DEFAULT_RATE = 1000.0
+DEFAULT_RATE = defaults.TWIN_RATE
 
 
 @dataclasses.dataclass
