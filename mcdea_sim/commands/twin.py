@@ -9,16 +9,19 @@ from __future__ import annotations
 
 import json
 from collections.abc import Sequence
+from typing import TYPE_CHECKING
 
 from .. import scenes
 from ..outputs import RRD_FAILURES, Output
-from ..studies import twin_offline
-from ..studies.twin import TwinSettings, parse_keys, parse_per_key
+from ..studies import defaults
 from .base import Command, Progress, check_rrd
 
 #: estimated bytes of the twin's Rerun view (a few series per update and per
 #: reading used; a 60 s recording's view is about 1 MB)
 TWIN_RRD_BYTES = 1 << 20
+
+if TYPE_CHECKING:
+    from ..studies.twin import TwinSettings
 
 
 class TwinCommand(Command):
@@ -49,7 +52,7 @@ class TwinCommand(Command):
         p.add_argument("--noise", type=float, help="white noise added to the readings, m (default: "
                                                    "the recorded scene's sensor.noise_std for our "
                                                    "noise-free recordings, 0 for others)")
-        p.add_argument("--rate", type=float, default=twin_offline.DEFAULT_RATE,
+        p.add_argument("--rate", type=float, default=defaults.TWIN_RATE,
                        help="readings used per laser at most, Hz (default %(default)g)")
         p.add_argument("--topics", action="append", metavar="ROLE=TOPIC",
                        help="topic of laser_I, laser_II, membrane_I or membrane_II (default: ours)")
@@ -60,7 +63,11 @@ class TwinCommand(Command):
         p.add_argument("--force", action="store_true", help="replace an existing --rerun output")
 
     def run(self, args) -> int:
-        from ..studies import fit
+        from ..studies import (
+            fit,
+            twin_offline,  # the twin: only when run
+        )
+        from ..studies.twin import parse_keys, parse_per_key
         check_rrd(args.rerun)
         # checked as every output: not replaced without --force, written whole or not at all
         rrd = (Output("--rerun", args.rerun, (".rrd",), args.force, TWIN_RRD_BYTES)
@@ -90,6 +97,7 @@ class TwinCommand(Command):
 
 def settings_from(items: Sequence[str] | None) -> TwinSettings:
     """``FIELD=VALUE`` items (``--twin``) -> settings (an error names the field)."""
+    from ..studies.twin import TwinSettings
     values = {}
     for item in items or []:
         key, value = scenes.parse_override(item)
