@@ -221,21 +221,24 @@ def test_free_run_publishes_clock_and_stamps_on_it(nodes, probe):
     """Free run as fast as possible: the device is its own clock, it
     publishes /clock and stamps the readings on it (the 1 kHz grid of /clock
     time). Nothing paces it, so what is checked holds on any machine: /clock
-    increases, each reading is stamped at or before the latest /clock this
-    subscriber had when the reading came (/clock goes out before the readings
-    it covers), the stamps are every sample of the grid from the first on
+    increases, /clock goes out before the readings it covers (by the DDS
+    source timestamps of the device's own writes: two topics have no
+    delivery order, so what a subscriber sees first says nothing), the
+    stamps are every sample of the grid from the first on
     (reliable, deep history: none lost), the /diagnostics are on the same
     timeline and their counters add up."""
     from rclpy.qos import HistoryPolicy
     keep_all = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                           history=HistoryPolicy.KEEP_ALL)
     clock: list[int] = []
-    probe.node.create_subscription(   # first: in one spin its callbacks come before the readings'
-        Clock, "/clock", lambda m: clock.append(m.clock.sec * 10**9 + m.clock.nanosec), keep_all)
-    laser_I: list[tuple[int, int, float]] = []   # (stamp, latest /clock received, range)
+    clock_sent: list[int] = []   # DDS source timestamps (the device's system clock), ns
     probe.node.create_subscription(
-        Range, "/free_run_test/laser_I/range", lambda m: laser_I.append(
-            (m.header.stamp.sec * 10**9 + m.header.stamp.nanosec, clock[-1] if clock else -1,
+        Clock, "/clock", lambda m, info: (clock.append(m.clock.sec * 10**9 + m.clock.nanosec),
+                                          clock_sent.append(info["source_timestamp"])), keep_all)
+    laser_I: list[tuple[int, int, float]] = []   # (stamp, source timestamp, range)
+    probe.node.create_subscription(
+        Range, "/free_run_test/laser_I/range", lambda m, info: laser_I.append(
+            (m.header.stamp.sec * 10**9 + m.header.stamp.nanosec, info["source_timestamp"],
              float(m.range))), keep_all)
     nodes.start("mcdea_sim_node", {"clock_mode": "free_run", "reading_depth": 10000,
                                    "diagnostics_period": 0.05}, namespace="/free_run_test")
@@ -245,12 +248,20 @@ def test_free_run_publishes_clock_and_stamps_on_it(nodes, probe):
     clock_ns, diag_stamps = np.array(clock), np.array(probe.diag_stamps)
     history = [h for h in probe.diag_history if h["_name"].startswith("/free_run_test" + NODE + ":")]
     got = np.array(laser_I)
-    stamps, seen, values = got[:, 0].astype(np.int64), got[:, 1].astype(np.int64), got[:, 2]
+    stamps, sent, values = got[:, 0].astype(np.int64), got[:, 1].astype(np.int64), got[:, 2]
     assert len(clock_ns) > 1 and np.all(np.diff(clock_ns) > 0), "/clock increases"
-    # stamped on /clock: none ahead of the /clock received before it (once
-    # the /clock subscription is matched: discovery may match it later)
-    after = seen >= 0
-    assert after.sum() >= len(stamps) - 100 and np.all(stamps[after] <= seen[after])
+    # /clock first: the newest reading a /clock covers (stamped at or before
+    # it) was written after that /clock, by the device's own write times (its
+    # DDS source timestamps, one process, one clock); what arrives first at a
+    # subscriber is no evidence (two topics have no delivery order). A /clock
+    # the keep-last writer dropped only leaves one fewer to check.
+    clock_sent_ns = np.array(clock_sent, dtype=np.int64)
+    covered = np.searchsorted(stamps, clock_ns, side="right") - 1
+    checked = (covered >= 0) & (clock_ns <= stamps[-1])
+    assert checked.sum() >= 10, (len(clock_ns), stamps[0], stamps[-1])
+    ahead = sent[covered[checked]] < clock_sent_ns[checked]
+    assert not ahead.any(), (f"{ahead.sum()} of {checked.sum()} /clock messages written after "
+                             "the newest reading they cover")
     # on the 1 kHz grid, every sample from the first received on, none lost, in order
     assert stamps[0] % MS == 0
     np.testing.assert_array_equal(stamps, stamps[0] + MS * np.arange(len(stamps)))
