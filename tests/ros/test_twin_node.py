@@ -6,17 +6,18 @@ that is not a field."""
 
 from __future__ import annotations
 
+import dataclasses
 import subprocess
 import time
 
 import numpy as np
 import pytest
 from sensor_msgs.msg import Range
-from std_msgs.msg import Float64, Float64MultiArray
+from std_msgs.msg import Float64MultiArray
 
 from mcdea_ros.ros_interface import qos_profile
 from mcdea_sim import scenes
-from mcdea_sim.interface import READING_QOS, READING_SUBSCRIPTION_QOS
+from mcdea_sim.interface import READING_QOS
 
 from .conftest import FIRST_READING_TIMEOUT, VENV_BIN
 
@@ -31,120 +32,210 @@ NEW_ETA = round(1.15 * ETA, 6)
 CHANGE_AT = 20.0
 
 
-class Estimates(list):
-    """``(receipt monotonic s, {field: value})`` of every estimates message."""
-
-    def __init__(self, probe, topic: str) -> None:
-        super().__init__()
-        probe.node.create_subscription(Float64MultiArray, topic, self._on, 50)
-
-    def _on(self, msg) -> None:
-        fields = msg.layout.dim[0].label.split(",")
-        self.append((time.monotonic(), dict(zip(fields, msg.data))))
-
-    def last(self) -> dict:
-        return self[-1][1]
-
-
 def twin_status(probe) -> dict | None:
     return probe.diag_of("/twin/mcdea_twin_node")
 
 
 #: the commands the test sends: a new voltage on each membrane every STEP_S
 #: (the magnets ring down after each: the damping shows; the rest
-#: positions show the gap). A 1 kHz stream from the drive node needs CPU a
-#: loaded shared machine does not give it: it came at about 100 Hz there.
+#: positions show the gap), the first after REST_S at rest
 STEPS_I = (2000.0, 600.0, 1800.0, 0.0, 2500.0, 1200.0)
 STEPS_II = (0.0, 1500.0, 0.0, 800.0, 0.0, 2000.0)
 STEP_S = 0.4
+REST_S = 2.0
+#: the device is stepped one twin update period at a time (ticks of 1 ms)
+UPDATE_TICKS = 50
+#: the twin waits this long (device time) for a window's readings: two steps,
+#: so each update takes readings of a step the twin has had whole for a step;
+#: half a sample period less, so that the reading that makes an update due
+#: is not one float rounding away from the bound
+LATENCY = 2 * UPDATE_TICKS * 1e-3 - 0.5e-3
+#: device time run after the viscosity step, s
+AFTER_S = 15.0
+#: the twin's parameters in the lockstep: its clock is the test's (standing)
+#: /clock, so only readings move it; its filter settings are the node's defaults
+TWIN_PARAMS = {"use_sim_time": True, "latency": LATENCY, "model_error_std": 0.0,
+               "diagnostics_period": 0.05}
 
 
-def test_the_twin_follows_a_device_whose_viscosity_steps(nodes, probe):
-    """The device's viscosity steps 15 % at its sim time 20 s: the twin,
+def twin_offline(readings, applied, steps):
+    """The twin node's filter run here, as the node runs it in the lockstep:
+    per step, the readings of the step and the commands the device applied
+    before it (at their applied times), then every update that is due
+    (mcdea_ros.twin_node's rule: a reading past the window's end plus
+    ``latency``). ``readings``: per laser ``(stamp_ns, range)``; ``applied``:
+    ``(stamp_ns, side, volts)``; ``steps``: the stamp each step ended at, ns.
+    Returns ``(stamp_s, innovation_ratio, level, mean..., std...)`` per update
+    and ``(level, message)`` per update."""
+    from mcdea_ros.twin_node import NODE_DEFAULTS
+    from mcdea_sim.studies.twin import Twin, TwinSettings, parse_keys
+    scene = scenes.load("paper_case_a", {"drive.I": {"kind": "constant", "value": 0.0},
+                                         "drive.II": {"kind": "constant", "value": 0.0}})
+    keys = parse_keys("device.gap,effects.viscosity.eta")
+    values = {**{f.name: f.default for f in dataclasses.fields(TwinSettings)},
+              **NODE_DEFAULTS, "model_error_std": 0.0}
+    settings = TwinSettings.from_mapping(values, "parameter")
+    twin = Twin(scene, keys, settings, walk={}, sample_period=1e-3)
+    period, update_ns = settings.update_period, round(settings.update_period * 1e9)
+    origin = min(r[0][0] for r in readings if r) - update_ns
+    rows, messages, done = [], [], [0, 0]
+    pending = sorted(applied)
+    previous = -1
+    for end in steps:
+        for side, got in enumerate(readings):
+            new = [r for r in got[done[side]:] if r[0] <= end]
+            done[side] += len(new)
+            if new:
+                stamps = np.array([r[0] for r in new], dtype=np.int64)
+                twin.add_readings((stamps - origin) * 1e-9, side, np.array([r[1] for r in new]))
+        while pending and pending[0][0] <= previous + 1000:   # stamp_s: float s
+            ns, side, volts = pending.pop(0)
+            twin.add_command((ns - origin) * 1e-9, side, volts)
+        previous = end
+        while twin.newest_reading >= twin.t + period + LATENCY:
+            assert twin.newest_reading - LATENCY - (twin.t + period) <= period   # caught up
+            last = twin.update(twin.t + period)
+            messages.append((last.level, last.message))
+            rows.append([(origin + round(last.t * 1e9)) * 1e-9, last.window_ratio,
+                         float(last.level), *[v for m, sd in zip(last.mean, last.std)
+                                              for v in (float(m), float(sd))]])
+    return np.array(rows), messages
+
+
+def updates_due(first_ns: int, end_ns: int) -> int:
+    """Updates the twin has made once it has every reading up to ``end_ns``:
+    its time 0 is one update period before the first reading, and the
+    update of ``(t - period, t]`` is due at a reading of ``t + latency``."""
+    period_ns, latency_ns = UPDATE_TICKS * 1_000_000, round(LATENCY * 1e9)
+    return max(0, (end_ns - (first_ns - period_ns) - latency_ns) // period_ns)
+
+
+def join_twin(probe, lockstep, nodes) -> list[int]:
+    """Step the device one sample at a time until the twin has a reading of
+    each laser (its best-effort subscriptions match the device's publishers
+    some time after both exist, and no event here says when): after each
+    step, wait for two of the twin's diagnostics messages; the stamp of the
+    first reading it has of each laser, ns (from its counters: none is lost
+    once matched, which its counters check at the end)."""
+    def twin_counts() -> list[tuple[int, int]]:
+        return [(int(h["readings_received_I"]), int(h["readings_received_II"]))
+                for h in probe.diag_history if h["_name"].startswith("/twin/")]
+    while True:
+        lockstep.step(1)
+        n = len(twin_counts())
+        lockstep.wait(lambda n=n: len(twin_counts()) >= n + 2, "the twin's diagnostics")
+        counts = twin_counts()[-1]
+        if min(counts) > 0:
+            break
+        assert lockstep.steps < 1000, f"the twin got no reading in {lockstep.steps} steps"
+    return [got[len(got) - c][0] for got, c in zip(lockstep.readings, counts, strict=True)]
+
+
+def test_the_twin_follows_a_device_whose_viscosity_steps(nodes, probe, lockstep):
+    """The device's viscosity steps 15 % at its sim time CHANGE_AT: the twin,
     which knows nothing of it, tracks the device before the step (status
     OK, estimates at the device's values), says WARN naming the viscosity
-    within a few seconds of it, and then estimates the new value."""
-    estimates = Estimates(probe, "/twin/estimates")
+    within a few seconds of it, and then estimates the new value.
+
+    In lockstep: the device paused on sim_time, stepped one update period
+    at a time (each step waited for: every reading here, the twin's update
+    of it); commands sent while it stands, taken by the twin from the
+    device's applied_command (its command topics are remapped away, so no
+    command is timed by when it came); the twin on the test's /clock, which
+    stands, so only readings move it. Every estimate, level and innovation
+    ratio is then the same on any machine: the filter run here on the same
+    readings and applied commands gives them."""
+    rows, label = [], []
+    probe.node.create_subscription(
+        Float64MultiArray, "/twin/estimates",
+        lambda m: (rows.append(list(m.data)), label.append(m.layout.dim[0].label)), 50)
     predicted = []
     probe.node.create_subscription(Range, "/twin/predicted/laser_I/range",
-                                   lambda m: predicted.append(m), qos_profile(READING_SUBSCRIPTION_QOS))
-    laser = probe.ranges("laser_I/range")
-    commands = [probe.voltage_publisher(f"membrane_{s}/voltage") for s in ("I", "II")]
+                                   lambda m: predicted.append(m), 50)
     # the twin first (it compiles), then the device: the twin sees it from its start
-    nodes.start("mcdea_twin_node", {"status_period": 2.0}, namespace="/twin")
+    nodes.start("mcdea_twin_node", TWIN_PARAMS, namespace="/twin", extra_args=[
+        "-r", "/membrane_I/voltage:=/twin_unheard/membrane_I/voltage",
+        "-r", "/membrane_II/voltage:=/twin_unheard/membrane_II/voltage"])
     probe.spin_until(lambda: twin_status(probe) is not None, FIRST_READING_TIMEOUT,
                      "the twin's diagnostics", nodes)
-    nodes.start("mcdea_sim_node", {
-        "noise_std": 2e-6, "status_period": 5.0, "command_timeout": 0.0,
-        "set": f'"changes=[{{at: {CHANGE_AT}, set: {{effects.viscosity.eta: {NEW_ETA}}}}}]"'})
-    probe.spin_until(lambda: len(laser) > 0, FIRST_READING_TIMEOUT, "first reading", nodes)
-    device_start = time.monotonic()
-    msg = Float64()
-    step = [0, time.monotonic() + 2.0]   # the twin joins the device at rest first
-
-    def drive() -> None:
-        if time.monotonic() >= step[1]:
-            for pub, values in zip(commands, (STEPS_I, STEPS_II)):
-                msg.data = values[step[0] % len(values)]
-                pub.publish(msg)
-            step[0] += 1
-            step[1] += STEP_S
-
-    def spin(seconds: float, until=None, what: str = "") -> None:
-        end = time.monotonic() + seconds
-        while until is None or not until():
-            now = time.monotonic()
-            if now >= end:
-                if until is not None:
-                    raise AssertionError(f"timed out waiting for {what}\n{nodes.logs()}")
-                return
-            drive()
-            probe.executor.spin_once(timeout_sec=min(0.01, end - now))
-
-    spin(FIRST_READING_TIMEOUT, lambda: len(estimates) > 0, "twin estimates")
-    # before the step: matching (OK in most of the last 10 s: a loaded machine
-    # can delay readings into a short WARN), at the device's values
-    spin(max(0.0, device_start + CHANGE_AT - 10.5 - time.monotonic()))
-    levels = []
-
-    def health_before() -> None:
-        s = twin_status(probe)
-        if s is not None:
-            levels.append(s["_level"])
-
-    while time.monotonic() < device_start + CHANGE_AT - 0.5:
-        spin(0.5)
-        health_before()
+    lockstep.start({"noise_std": 2e-6,
+                    "set": f'"changes=[{{at: {CHANGE_AT}, set: {{effects.viscosity.eta: {NEW_ETA}}}}}]"'})
+    firsts = join_twin(probe, lockstep, nodes)
+    joined_ns = lockstep.readings[0][-1][0]
+    steps = []
+    total = round((CHANGE_AT + AFTER_S) / (UPDATE_TICKS * 1e-3))
+    every = round(STEP_S / (UPDATE_TICKS * 1e-3))
+    first = round(REST_S / (UPDATE_TICKS * 1e-3))
+    commands = 0
+    for k in range(total):
+        if k >= first and (k - first) % every == 0:
+            for side, values in enumerate((STEPS_I, STEPS_II)):
+                lockstep.command(side, values[commands % len(values)])
+            commands += 1
+        lockstep.step(UPDATE_TICKS)
+        # where it stands (a step's float target may take a sample more or less)
+        steps.append(lockstep.readings[0][-1][0])
+        assert abs(steps[-1] - (joined_ns + (k + 1) * UPDATE_TICKS * 1_000_000)) <= 1_000_000
+        # the twin's updates so far (one per step once it runs), waited for
+        want = updates_due(min(firsts), steps[-1])
+        try:
+            lockstep.wait(lambda want=want: len(rows) >= want, f"the twin's update {want}")
+        except AssertionError as exc:
+            raise AssertionError(f"{exc}\ntwin: {twin_status(probe)}; device published "
+                                 f"{lockstep.published}, firsts {firsts}") from None
+        assert len(rows) == want, (len(rows), want)
+    last_step = lockstep.steps
+    # the twin's counters of the last step: every reading from its first
+    want = [sum(r[0] >= f for r in got) for got, f in zip(lockstep.readings, firsts, strict=True)]
+    probe.spin_until(lambda: twin_status(probe)["readings_received_I"] == str(want[0])
+                     and twin_status(probe)["readings_received_II"] == str(want[1]),
+                     30.0, f"the twin's counters of the last step: {want}", nodes)
+    assert lockstep.steps == last_step
     status = twin_status(probe)
-    assert status is not None, nodes.logs()
-    e = estimates.last()
-    assert abs(e["device.gap"] / GAP - 1) < 0.02, (e, nodes.logs())
-    assert abs(e["effects.viscosity.eta"] / ETA - 1) < 0.05, (e, nodes.logs())
-    assert levels.count(0) >= 0.8 * len(levels) and 2 not in levels, (levels, nodes.logs())
-    assert int(status["readings_used"]) > 0 and int(status["commands"]) > 0
-    # after it: a WARN naming the viscosity, then the new value
-    warned = []
+    readings = [[(r[0], r[1]) for r in got if r[0] >= f]
+                for got, f in zip(lockstep.readings, firsts, strict=True)]
+    applied = [(round(a[1] * 1e9), int(a[0]), a[3]) for a in lockstep.applied if a[4]]
+    assert len(applied) == 2 * commands
+    want, messages = twin_offline(readings, applied, steps)
 
-    def saw_warning() -> bool:
-        s = twin_status(probe)
-        if s and s["_level"] == 1 and "effects.viscosity.eta moved" in s["_message"]:
-            warned.append((time.monotonic(), s["_message"]))
-        return bool(warned)
+    # exact: every update the filter here makes on the same input
+    got = np.array(rows)
+    assert got.shape == want.shape, (got.shape, want.shape)
+    np.testing.assert_array_equal(got[:, 0], want[:, 0])      # stamps
+    np.testing.assert_array_equal(got[:, 2], want[:, 2])      # levels
+    np.testing.assert_allclose(got[:, 1], want[:, 1], rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(got[:, 3:], want[:, 3:], rtol=1e-9, atol=0)
+    assert status["readings_late"] == "0" and status["readings_missing"] == "0", status
+    assert status["readings_out_of_order"] == "0" and status["catchups"] == "0", status
+    assert status["skips"] == "0" and status["clock_updates"] == "0", status
+    assert int(status["applied_received"]) == len(lockstep.applied) and \
+        status["commands_received"] == "0", status
 
-    spin(20.0, saw_warning, "the twin's WARN after the step")
-    assert warned[0][0] - (device_start + CHANGE_AT) < 10.0, warned
-    spin(max(0.0, device_start + CHANGE_AT + 15.0 - time.monotonic()))
-    e = estimates.last()
-    assert abs(e["effects.viscosity.eta"] / NEW_ETA - 1) < 0.05, (e, nodes.logs())
-    assert abs(e["device.gap"] / GAP - 1) < 0.02, (e, nodes.logs())
+    # the behaviour, on those numbers
+    fields = label[-1].split(",")
+    t = got[:, 0] - lockstep.ORIGIN_NS * 1e-9
+    level = got[:, 2]
+    eta, gap = got[:, fields.index("effects.viscosity.eta")], got[:, fields.index("device.gap")]
+    before = (t > 1.0) & (t < CHANGE_AT)
+    assert np.all(level[before] == 0), np.unique(level[before], return_counts=True)
+    assert abs(gap[before][-1] / GAP - 1) < 0.02 and abs(eta[before][-1] / ETA - 1) < 0.05, \
+        (gap[before][-1], eta[before][-1])
+    # a WARN naming the viscosity within a few seconds of the step (its
+    # message: the same filter's, on the same numbers)
+    late = t >= CHANGE_AT
+    assert np.any(level[late] == 1), np.unique(level[late], return_counts=True)
+    first_warn = int(np.flatnonzero(late & (level == 1))[0])
+    assert t[first_warn] - CHANGE_AT < 5.0, t[first_warn]
+    assert "effects.viscosity.eta moved" in messages[first_warn][1], messages[first_warn]
+    assert not np.any(level[late] == 2), np.unique(level[late], return_counts=True)
+    assert abs(eta[-1] / NEW_ETA - 1) < 0.05 and abs(gap[-1] / GAP - 1) < 0.02, (eta[-1], gap[-1])
+    print(f"\ntwin lockstep: {len(got)} updates, largest relative difference from the "
+          f"offline filter {np.max(np.abs(got[:, 3:] / want[:, 3:] - 1)):.3g}, first WARN at "
+          f"{t[first_warn]:.3f} s ({messages[first_warn][1]}), eta {eta[-1]:.6g} (device {NEW_ETA})")
     # the predicted readings are the device's readings, with a variance
-    assert predicted and predicted[-1].variance > 0
-    assert abs(predicted[-1].range - laser[-1][1]) < 0.5e-3
-    assert np.isfinite([v for _, f in estimates for v in f.values()]).all()
-    status = twin_status(probe)
-    for key in ("lag_ms", "update_ms", "cpu", "readings_late", "readings_missing",
-                "readings_out_of_order", "readings_nan"):
-        assert key in status
+    stamp = predicted[-1].header.stamp.sec * 10**9 + predicted[-1].header.stamp.nanosec
+    measured = dict(readings[0])[stamp]
+    assert predicted[-1].variance > 0 and abs(predicted[-1].range - measured) < 0.5e-3
 
 
 def test_a_wrong_namespace_is_a_warning_not_a_crash(nodes, probe):
