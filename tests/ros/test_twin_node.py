@@ -110,6 +110,28 @@ def updates_due(first_ns: int, end_ns: int) -> int:
     return max(0, (end_ns - (first_ns - period_ns) - latency_ns) // period_ns)
 
 
+def handshake(probe, lockstep, nodes) -> int:
+    """Until the twin has one: 0 V on membrane I at t = 0, where it stands
+    at 0 V (the device's motion does not change; the twin drops a command
+    from before its first reading), each answered by the device's
+    applied_command, which the twin counts. Once it has one, the device's
+    publishers have matched the twin's subscriptions (one discovery of both
+    processes), so the twin has every reading from the first step on: the
+    same run every time. The applied commands the twin has counted."""
+    def received() -> int:
+        return int((twin_status(probe) or {}).get("applied_received", 0))
+
+    def twin_statuses() -> int:
+        return sum(h["_name"].startswith("/twin/") for h in probe.diag_history)
+    while received() == 0:
+        assert len(lockstep.applied) < 600, "the twin took no applied_command"
+        entry = lockstep.command(0, 0.0)
+        assert entry[1] == lockstep.ORIGIN_NS * 1e-9 and entry[3] == 0.0, entry
+        n = twin_statuses()
+        lockstep.wait(lambda n=n: twin_statuses() >= n + 2, "the twin's diagnostics")
+    return received()
+
+
 def join_twin(probe, lockstep, nodes) -> list[int]:
     """Step the device one sample at a time until the twin has a reading of
     each laser (its best-effort subscriptions match the device's publishers
@@ -149,17 +171,19 @@ def test_the_twin_follows_a_device_whose_viscosity_steps(nodes, probe, lockstep)
     probe.node.create_subscription(
         Float64MultiArray, "/twin/estimates",
         lambda m: (rows.append(list(m.data)), label.append(m.layout.dim[0].label)), 50)
-    predicted = []
+    # the device first, paused at t = 0 (its first sample, if any, went out
+    # before the twin was there), then the twin, then a handshake
+    lockstep.start({"noise_std": 2e-6,
+                    "set": f'"changes=[{{at: {CHANGE_AT}, set: {{effects.viscosity.eta: {NEW_ETA}}}}}]"'})
+    predicted = []   # after the lockstep's start (it waits for a publisher of each /range here)
     probe.node.create_subscription(Range, "/twin/predicted/laser_I/range",
                                    lambda m: predicted.append(m), 50)
-    # the twin first (it compiles), then the device: the twin sees it from its start
     nodes.start("mcdea_twin_node", TWIN_PARAMS, namespace="/twin", extra_args=[
         "-r", "/membrane_I/voltage:=/twin_unheard/membrane_I/voltage",
         "-r", "/membrane_II/voltage:=/twin_unheard/membrane_II/voltage"])
     probe.spin_until(lambda: twin_status(probe) is not None, FIRST_READING_TIMEOUT,
                      "the twin's diagnostics", nodes)
-    lockstep.start({"noise_std": 2e-6,
-                    "set": f'"changes=[{{at: {CHANGE_AT}, set: {{effects.viscosity.eta: {NEW_ETA}}}}}]"'})
+    handshakes = handshake(probe, lockstep, nodes)
     firsts = join_twin(probe, lockstep, nodes)
     joined_ns = lockstep.readings[0][-1][0]
     steps = []
@@ -194,7 +218,8 @@ def test_the_twin_follows_a_device_whose_viscosity_steps(nodes, probe, lockstep)
     status = twin_status(probe)
     readings = [[(r[0], r[1]) for r in got if r[0] >= f]
                 for got, f in zip(lockstep.readings, firsts, strict=True)]
-    applied = [(round(a[1] * 1e9), int(a[0]), a[3]) for a in lockstep.applied if a[4]]
+    applied = [(round(a[1] * 1e9), int(a[0]), a[3]) for a in lockstep.applied
+               if a[4] and a[1] > lockstep.ORIGIN_NS * 1e-9]   # not the handshake's
     assert len(applied) == 2 * commands
     want, messages = twin_offline(readings, applied, steps)
 
@@ -208,8 +233,9 @@ def test_the_twin_follows_a_device_whose_viscosity_steps(nodes, probe, lockstep)
     assert status["readings_late"] == "0" and status["readings_missing"] == "0", status
     assert status["readings_out_of_order"] == "0" and status["catchups"] == "0", status
     assert status["skips"] == "0" and status["clock_updates"] == "0", status
-    assert int(status["applied_received"]) == len(lockstep.applied) and \
+    assert int(status["applied_received"]) == handshakes + 2 * commands and \
         status["commands_received"] == "0", status
+    assert firsts == [lockstep.ORIGIN_NS + 1_000_000] * 2, firsts   # from the first step on
 
     # the behaviour, on those numbers
     fields = label[-1].split(",")
@@ -231,7 +257,8 @@ def test_the_twin_follows_a_device_whose_viscosity_steps(nodes, probe, lockstep)
     assert abs(eta[-1] / NEW_ETA - 1) < 0.05 and abs(gap[-1] / GAP - 1) < 0.02, (eta[-1], gap[-1])
     print(f"\ntwin lockstep: {len(got)} updates, largest relative difference from the "
           f"offline filter {np.max(np.abs(got[:, 3:] / want[:, 3:] - 1)):.3g}, first WARN at "
-          f"{t[first_warn]:.3f} s ({messages[first_warn][1]}), eta {eta[-1]:.6g} (device {NEW_ETA})")
+          f"{t[first_warn]:.3f} s ({messages[first_warn][1]}), eta {eta[-1]:.9g} (device {NEW_ETA}), "
+          f"{handshakes} handshake(s), {lockstep.steps} steps")
     # the predicted readings are the device's readings, with a variance
     stamp = predicted[-1].header.stamp.sec * 10**9 + predicted[-1].header.stamp.nanosec
     measured = dict(readings[0])[stamp]
