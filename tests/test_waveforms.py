@@ -262,14 +262,25 @@ def test_fit_reads_the_waveforms_of_a_recording(tmp_path, capsys):
     assert report["rms_after"] < 0.01 * report["rms_before"]
 
 
-def test_the_offline_twin_refuses_waveforms_in_one_line(tmp_path, capsys):
+def test_the_offline_twin_follows_waveforms(tmp_path, capsys):
+    """The twin's members take the waveform segments the device applied:
+    from a start 8 % off, 2 um laser noise, it ends within 1 % of the
+    recorded gap, the truth within 2 of its std, and OK."""
+    import json
+
     from mcdea_sim import cli
 
     path = tmp_path / "w.mcap"
-    _waveform_recording(path, 1.11e-3)
-    assert cli.main(["twin", str(path), "--params", "device.gap"]) == 2
-    err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and "waveform commands" in err[0], err
+    _waveform_recording(path, 1.11e-3, duration=3.0)
+    code = cli.main(["twin", str(path), "--params", "device.gap", "--set", "device.gap=1.2e-3",
+                     "--noise", "2e-6", "--json"])
+    report = json.loads(capsys.readouterr().out)
+    assert code == 0, report
+    gap = report["estimates"]["device.gap"]
+    assert gap["true"] == 1.11e-3
+    assert abs(gap["relative_error"]) < 0.01 and gap["within_2_std"], gap
+    assert report["level"] == "OK", report["transitions"]
+    assert report["counts"]["commands"] == 3
 
 
 COMMAND_FILE = """\

@@ -3,7 +3,10 @@
 The recording is read as ``mcdea-sim fit`` reads it
 (:func:`mcdea_sim.studies.fit.read_measurements`: any rosbag2 MCAP; ours is
 re-driven with its scene and the float64 times of its applied commands, a
-foreign one needs ``--scene`` and starts at rest at 0 V). The twin
+foreign one needs ``--scene`` and starts at rest at 0 V). The members of
+ours get exactly what the device applied and when (held voltages at their
+effect times, waveform segments as the device ran them); a foreign bag's
+commands are requested ones, at their log times. The twin
 (:class:`mcdea_sim.studies.twin.Twin`) then goes through it window by window, as
 the node does live: the commands of each window, then its readings.
 
@@ -28,7 +31,7 @@ import numpy as np
 
 from ..changes import ParameterChange, Schedule, current_value
 from ..params import ConfigError
-from ..signals import Signal
+from ..signals import Constant
 from . import defaults
 from .twin import LEVEL_NAMES, OK, Twin, TwinSettings, parse_keys
 
@@ -169,9 +172,10 @@ def run(path, keys: Sequence[str], settings: TwinSettings | None = None, *,
     twin = Twin(model_scene, keys, settings, walk=walk, spread=spread, sample_period=period, t0=t0)
     truth = true_parameters(path, keys) if ours else None
     commands = sorted(data.commands, key=lambda c: c[0])
-    if any(isinstance(volts, Signal) for _, _, volts in commands):
-        raise ConfigError(f"{path}: its membranes were driven by waveform commands; the twin "
-                          "follows held voltages only so far (mcdea-sim fit takes waveforms)")
+    # ours: what the device applied and when (held voltages and waveform
+    # segments), given to the members exactly; a foreign bag's commands are
+    # requested ones, at their log times
+    exact = ours
     n_updates = math.floor((t_end - t0) / settings.update_period + 1e-9)
     if n_updates < 1:
         raise ConfigError(f"{path}: {t_end - t0:.6g} s of readings; the twin needs at least one "
@@ -197,7 +201,9 @@ def run(path, keys: Sequence[str], settings: TwinSettings | None = None, *,
         fed_until = t_k
         while next_command < len(commands) and commands[next_command][0] <= t_k:
             at, side, volts = commands[next_command]
-            twin.add_command(at, side, volts)
+            if isinstance(volts, Constant):
+                volts = volts.value
+            twin.add_command(at, side, volts, exact=exact)
             next_command += 1
         update = twin.update(t_k)
         out_t[k] = update.t

@@ -1,6 +1,14 @@
-"""The command model of a twin: the voltage commands of each membrane as
-the knots of a piecewise-linear voltage that every member gets
-(:class:`CommandModel`)."""
+"""The command model of a twin: what every member gets as the voltage of
+each membrane (:class:`CommandModel`).
+
+Two kinds of commands. **Exact** ones, the device's own record of what it
+applied and when (``applied_command`` and ``applied_state`` of our device,
+the applied changes of our recordings): held voltages as a zero-order hold
+that changes at their effect times, and waveform segments evaluated as the
+device evaluates them, so the members get exactly the device's input.
+**Requested** ones, commands whose time is only when they were sent (a
+foreign device, the command topics): the knots of a piecewise-linear
+voltage, a stream's samples at the middle of their hold intervals."""
 
 from __future__ import annotations
 
@@ -10,7 +18,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from ...signals import Constant, Piecewise
+from ...signals import Constant, Piecewise, Signal
 from .members import share_signal
 
 #: a step command becomes a ramp this short, s (the members' input stays
@@ -25,8 +33,11 @@ DRIVE_KNOT_S = 1e-4
 
 
 class CommandModel:
-    """Per membrane, the knots ``(t, V)`` of the piecewise-linear voltage the
-    members get (None: the scene's drive, until the first command).
+    """Per membrane, what the members get: the device's exact commands (a
+    time line of held voltages and waveform segments, :meth:`add_exact`,
+    :meth:`add_signal`) or requested ones (the knots ``(t, V)`` of a
+    piecewise-linear voltage, :meth:`add`; None: the scene's drive, until
+    the first command).
 
     Parameters
     ----------
@@ -48,6 +59,12 @@ class CommandModel:
         self._last_command: list[tuple[float, float] | None] = [None, None]
         self._knots_changed = [False, False]
         self._streaming = [False, False]
+        #: per membrane, the exact commands ``(t, volts or Signal)`` in time
+        #: order, from the one in force at the twin's time on
+        self.exact: list[list[tuple[float, float | Signal]]] = [[], []]
+        #: per membrane, the exact command's signal the lanes hold now (None:
+        #: none given yet)
+        self._exact_given: list[Signal | None] = [None, None]
 
     def add(self, t: float, side: int, volts: float, now: float) -> None:
         """A voltage command on membrane ``side`` (0 = I) from ``t`` on (s), the
@@ -60,8 +77,13 @@ class CommandModel:
         stream (a knot at the middle of its hold interval, the interval
         estimated from the previous one), any other a step (a jump within
         :data:`JUMP_S`). The device holds each command (zero-order hold);
-        on a stream the two differ by the hold's ripple."""
+        on a stream the two differ by the hold's ripple. On a membrane that
+        has exact commands (the device's record, :meth:`add_exact`) a
+        requested one is only counted (``commands_superseded``)."""
         if side not in (0, 1) or not math.isfinite(volts) or not math.isfinite(t):
+            return
+        if self.exact[side]:   # the device's own record of this membrane rules
+            self.counts["commands_superseded"] += 1
             return
         self.counts["commands"] += 1
         floor = now
@@ -98,6 +120,84 @@ class CommandModel:
         values = signal.at(np.array(times))
         return [(float(a), float(b)) for a, b in zip(times, values)]
 
+    def add_exact(self, t: float, side: int, value: float | Signal, now: float) -> None:
+        """An exact command on membrane ``side``: the device applied ``value``
+        (held volts, or a waveform segment that starts at ``t``) at ``t`` (s),
+        the twin being at ``now``; one older than ``now`` (its window is
+        assimilated) is applied at ``now``, counted as late. Commands may
+        come out of order within the window not yet run (two topics)."""
+        if side not in (0, 1) or not math.isfinite(t):
+            return
+        if not isinstance(value, Signal) and not math.isfinite(value):
+            return
+        self.counts["commands"] += 1
+        if t < now:   # a segment is time-absolute: from now on, as the device ran it
+            self.counts["commands_late"] += 1
+            t = now
+        # the device's record replaces the requested commands on this side
+        self.knots[side], self._knots_changed[side] = None, False
+        timeline = self.exact[side]
+        at = len(timeline)
+        while at > 0 and timeline[at - 1][0] > t:
+            at -= 1
+        timeline.insert(at, (float(t), value if isinstance(value, Signal) else float(value)))
+
+    def add_signal(self, t: float, side: int, signal: Signal, now: float) -> None:
+        """A waveform segment the device applied on membrane ``side`` at ``t``
+        (s): :meth:`add_exact`."""
+        self.add_exact(t, side, signal, now)
+
+    def exact_pieces(self, now: float, t_end: float) -> list[tuple[float, list[Signal | None]]]:
+        """The window ``[now, t_end)`` of the exact commands as pieces
+        ``(t_from, [signal of I, signal of II])``, each piece running to the
+        next one's ``t_from`` (the last to ``t_end``); None: the side keeps
+        the signal it has. Held voltages in a row are one zero-order-hold
+        table (one piece for a whole stream); a waveform segment, and the
+        first held voltage after one, start a piece."""
+        cuts: dict[float, list[Signal | None]] = {}
+        for side in (0, 1):
+            timeline = self.exact[side]
+            first = 0   # the command in force at now
+            while first + 1 < len(timeline) and timeline[first + 1][0] <= now:
+                first += 1
+            del timeline[:first]
+            if not timeline:
+                continue
+            runs: list[tuple[float, list[tuple[float, float]] | Signal]] = []
+            for t, value in timeline:
+                if t >= t_end:
+                    break
+                t = max(t, now)
+                if isinstance(value, Signal):
+                    runs.append((t, value))
+                elif runs and isinstance(runs[-1][1], list):
+                    held = runs[-1][1]
+                    if held[-1][0] == t:
+                        held[-1] = (t, value)
+                    else:
+                        held.append((t, value))
+                else:
+                    runs.append((t, [(t, value)]))
+            for t, run in runs:
+                if isinstance(run, list):
+                    if len(run) == 1:
+                        signal: Signal = Constant(value=run[0][1])
+                    else:
+                        signal = Piecewise(times=tuple(k[0] for k in run),
+                                           values=tuple(k[1] for k in run), hold=True)
+                else:
+                    signal = run
+                if t == now and signal == self._exact_given[side]:
+                    continue   # the lanes hold it already
+                cuts.setdefault(t, [None, None])[side] = signal
+        return sorted(cuts.items())
+
+    def give(self, side: int, signal: Signal) -> None:
+        """Every lane takes ``signal`` on membrane ``side`` now (one encoding,
+        :func:`~.members.share_signal`)."""
+        share_signal(self.lanes, side, signal)
+        self._exact_given[side] = signal
+
     @property
     def streaming(self) -> bool:
         """Whether the last commands on a membrane came as a stream (within
@@ -126,3 +226,5 @@ class CommandModel:
                                    hold=False)
             share_signal(self.lanes, side, signal)
             self._knots_changed[side] = False
+            self._exact_given[side] = None
+

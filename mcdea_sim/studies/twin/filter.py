@@ -23,6 +23,8 @@ from ...changes import ParameterSlots, check_key, current_value
 from ...ensemble import Ensemble
 from ...params import ConfigError
 from ...scenes import Scene
+from ...signals import Signal
+from ...simulator import Samples
 from .commands import CommandModel
 from .etkf import chi2_bound, robust_etkf
 from .health import LEVEL_NAMES, Health
@@ -186,11 +188,19 @@ class Twin:
         self.last: TwinUpdate | None = None
 
     # ---- inputs -----------------------------------------------------------------
-    def add_command(self, t: float, side: int, volts: float) -> None:
-        """A voltage command on membrane ``side`` (0 = I) from ``t`` on (s)
+    def add_command(self, t: float, side: int, volts: float | Signal, exact: bool = False) -> None:
+        """A voltage command on membrane ``side`` (0 = I) from ``t`` on (s).
+
+        ``exact``: the device applied it at ``t`` (its own record): the members
+        hold it from ``t`` on, as the device did (:meth:`CommandModel.add_exact`).
+        Otherwise it is a requested command timed by when it was sent
         (:meth:`CommandModel.add`: commands come in time order; the members
-        get them as a piecewise-linear voltage)."""
-        self.commands.add(t, side, volts, self.t)
+        get them as a piecewise-linear voltage). A waveform segment
+        (:class:`~mcdea_sim.signals.Waveform`) is always exact."""
+        if exact or isinstance(volts, Signal):
+            self.commands.add_exact(t, side, volts, self.t)
+        else:
+            self.commands.add(t, side, volts, self.t)
 
     @property
     def _knots(self) -> list[list[tuple[float, float]] | None]:
@@ -273,8 +283,7 @@ class Twin:
             lane.integrator.reset(self.t, self.states[:, i])
         self._write_parameters()
         t_start, start_states = self.t, self.states
-        self.commands.apply(self.t)
-        samples = self.ensemble.advance(t_end, exact=True)
+        samples = self._forecast(t_end)
         self.t = t_end
         times, sides, values = self.readings.take(t_end)
         end_states = np.stack([lane.y for lane in lanes], axis=1)
@@ -322,6 +331,26 @@ class Twin:
                             pred_last, meas_last, rms, level, message, dict(self.event_counts))
         self.last = update
         return update
+
+    def _forecast(self, t_end: float) -> list[Samples]:
+        """Every member from the twin's time to ``t_end`` with the commands of
+        the window: one ensemble call, or one per piece of the device's exact
+        commands that starts in it (a waveform segment, held voltages after
+        one); each lane's samples."""
+        self.commands.apply(self.t)
+        pieces = self.commands.exact_pieces(self.t, t_end)
+        if not pieces or pieces[0][0] > self.t:
+            pieces.insert(0, (self.t, [None, None]))
+        parts = []
+        for i, (_, signals) in enumerate(pieces):
+            for side, signal in enumerate(signals):
+                if signal is not None:
+                    self.commands.give(side, signal)
+            until = pieces[i + 1][0] if i + 1 < len(pieces) else t_end
+            parts.append(self.ensemble.advance(until, exact=True))
+        if len(parts) == 1:
+            return parts[0]
+        return [Samples.concat([part[i] for part in parts]) for i in range(len(parts[0]))]
 
     def _estimate_noise(self, times, sides, values) -> None:
         """The laser noise from a window's readings, when neither the settings

@@ -1,0 +1,159 @@
+"""The twin's members get the device's exact input: held voltages at their
+effect times and waveform segments as the device runs them.
+
+Reference: the simulator itself, driven by the same commands (what the
+device did); the members, with the device's parameters and tight
+tolerances, must then predict its readings to the integrators' accuracy,
+where a piecewise-linear guess of the same commands is off by far more."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from mcdea_sim import scenes
+from mcdea_sim.sensor import displacement_to_range
+from mcdea_sim.signals import Constant, Piecewise, Waveform
+from mcdea_sim.studies.twin import Twin, TwinSettings
+from mcdea_sim.waveforms import WaveformCommand
+
+PERIOD = 1e-3
+UPDATE = 0.05
+KEYS = ["device.gap", "effects.viscosity.eta"]
+
+
+def drive_device(scene, waveforms=True):
+    """The device under a lab's sequence: a waveform at 63 Hz, a 1 kHz stream
+    of held samples, a sweep (``waveforms`` False: the stream alone, its
+    samples from 0.1 s on); returns its readings and what it applied
+    (``(t, side, volts or segment)``, as its applied_command and
+    applied_state say)."""
+    sim = scene.simulator(PERIOD)
+    applied, parts = [], []
+
+    def hold(t, side, volts):
+        parts.append(sim.set_command(side, volts, at_time=t))
+        applied.append((t, side, volts))
+
+    def waveform(t, side, command):
+        samples, segment = sim.set_waveform(side, command, at_time=t)
+        parts.append(samples)
+        applied.append((t, side, segment))
+
+    hold(0.0, 0, 1500.0)
+    hold(0.0, 1, 0.0)
+    if waveforms:
+        waveform(0.1, 0, WaveformCommand(dc=1800.0, amplitude=900.0, frequency=63.0))
+        waveform(0.13, 1, WaveformCommand(dc=1200.0, amplitude=600.0, frequency=63.0,
+                                          phase=np.pi / 2, ramp_time=0.02))
+    for k in range(200 if waveforms else 500):   # a stream at 1 kHz, to 0.6 s
+        t = (0.4 if waveforms else 0.1) + k * 1e-3
+        hold(round(t, 9), 0, 1800.0 + 900.0 * np.cos(2 * np.pi * 40.0 * t))
+    if waveforms:
+        waveform(0.6, 0, WaveformCommand(dc=1800.0, amplitude=900.0, frequency=40.0,
+                                         sweep_rate=50.0, sweep_to=60.0))
+    parts.append(sim.advance(1.0, exact=True))
+    t = np.concatenate([p.t for p in parts])
+    data = np.concatenate([p.data for p in parts])
+    valid = np.concatenate([p.valid for p in parts])
+    readings = [displacement_to_range(data[:, 1 + k], k, scene.sensor, valid, None)
+                for k in (0, 1)]
+    return t, readings, applied
+
+
+def follow(twin, t, readings, applied, exact, until=1.0):
+    """The twin over the device's readings and commands, update by update;
+    the largest difference of a predicted reading from the reading, m."""
+    worst = 0.0
+    fed = 0
+    for k in range(round(until / UPDATE)):
+        t_end = (k + 1) * UPDATE
+        while fed < len(applied) and applied[fed][0] < t_end:
+            at, side, value = applied[fed]
+            twin.add_command(at, side, value, exact=exact)
+            fed += 1
+        lo, hi = np.searchsorted(t, [t_end - UPDATE, t_end], side="right")
+        for side in (0, 1):
+            twin.add_readings(t[lo:hi], side, readings[side][lo:hi])
+        update = twin.update(t_end)
+        for side in (0, 1):
+            if update.predicted[side] is not None:
+                worst = max(worst, abs(update.predicted[side][1] - update.measured[side][1]))
+    return worst
+
+
+def exact_twin(scene):
+    settings = TwinSettings(members=2, update_period=UPDATE, spread=1e-9, walk=0.0,
+                            position_spread=0.0, velocity_spread=0.0, velocity_noise=0.0,
+                            noise_std=1e-6, rtol=1e-11, atol=1e-14, method="taylor")
+    return Twin(scene, KEYS, settings, sample_period=PERIOD)
+
+
+SCENE = {"initial": "rest", "sensor.noise_std": 0.0,
+         "drive.I": {"kind": "constant", "value": 0.0},
+         "drive.II": {"kind": "constant", "value": 0.0},
+         "integrator.rtol": 1e-11, "integrator.atol": 1e-14}
+
+
+@pytest.fixture(scope="module")
+def device():
+    scene = scenes.load("paper_case_a", SCENE)
+    return scene, *drive_device(scene)
+
+
+def test_members_with_the_exact_input_predict_the_device(device):
+    """Held voltages at their effect times, waveform segments (a start, a
+    ramp, a sweep) as the device ran them: the members' prediction of every
+    update's last reading is the device's to 1 nm (the tolerances'
+    accuracy)."""
+    scene, t, readings, applied = device
+    assert follow(exact_twin(scene), t, readings, applied, exact=True) < 1e-9
+
+
+def test_a_stream_exactly_held_and_as_requested_commands():
+    """A 1 kHz stream of samples: held at their effect times the members
+    predict the device to 1 nm; the same samples as requested commands
+    (piecewise linear, the twin's model of a device that does not say
+    when it applied them) are off by the hold's ripple, far more."""
+    scene = scenes.load("paper_case_a", SCENE)
+    t, readings, applied = drive_device(scene, waveforms=False)
+    exact = follow(exact_twin(scene), t, readings, applied, exact=True)
+    requested = follow(exact_twin(scene), t, readings, applied, exact=False)
+    assert exact < 1e-9
+    assert requested > 1e-8
+
+
+def test_a_stream_of_held_samples_is_one_hold_table_and_waveforms_cut(device):
+    """The pieces of a window: a stream of held samples is one zero-order
+    hold table (one ensemble call), a waveform segment starts a piece of its
+    own at its start, the held value in force carries across windows."""
+    scene, _, _, applied = device
+    twin = exact_twin(scene)
+    for at, side, value in applied:
+        twin.add_command(at, side, value, exact=True)
+    model = twin.commands
+    pieces = model.exact_pieces(0.45, 0.5)
+    assert [p[0] for p in pieces] == [0.45]
+    stream = pieces[0][1][0]
+    assert isinstance(stream, Piecewise) and stream.hold
+    assert stream.times[0] == 0.45 and len(stream.times) == 50
+    assert pieces[0][1][1] is None or isinstance(pieces[0][1][1], Waveform)
+    pieces = model.exact_pieces(0.55, 0.65)
+    assert [p[0] for p in pieces] == [0.55, 0.6]
+    assert isinstance(pieces[1][1][0], Waveform) and pieces[1][1][0].start == 0.6
+    # a held value given to the lanes is not given again
+    twin.commands.give(1, Constant(value=0.0))
+    fresh = exact_twin(scene)
+    fresh.add_command(0.0, 1, 0.0, exact=True)
+    fresh.commands.give(1, Constant(value=0.0))
+    assert fresh.commands.exact_pieces(0.0, 0.05) == []
+
+
+def test_a_late_exact_command_is_applied_now_and_counted(device):
+    scene = device[0]
+    twin = exact_twin(scene)
+    twin.update(0.05)
+    twin.add_command(0.02, 0, 1000.0, exact=True)
+    assert twin.counts["commands_late"] == 1
+    pieces = twin.commands.exact_pieces(0.05, 0.1)
+    assert pieces == [(0.05, [Constant(value=1000.0), None])]
