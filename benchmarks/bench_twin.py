@@ -14,9 +14,11 @@ starting 10 % off (gap 10 % high, viscosity 10 % low):
 - **speed**: simulated seconds per wall second and per CPU second, for
   several update periods (a cost per update plus one per simulated second);
 - **a 1 kHz command stream**: the device driven by case (a) sampled every
-  millisecond and held (as ``mcdea_drive_node`` drives it), the twin given
-  every command (a knot of its piecewise-linear command model each) and
-  both lasers' readings: speed and the estimates after 5 s;
+  millisecond and held (as ``mcdea_drive_node`` drives it in
+  ``mode:=samples``), the twin given every command, exact (held from its
+  time, as the device reports it) and then as a requested command (a knot
+  of the piecewise-linear model), and both lasers' readings: speed, the
+  estimates after 5 s and the coverage of their 2-std bands;
 - with ``--long``: ten minutes of an unchanged device (WARN episodes, the
   largest innovation ratio after the start).
 
@@ -174,9 +176,14 @@ def streamed_device(duration: float, rate: float = 1000.0):
 
 
 def stream(runs: int, methods, duration: float = 10.0, members: int = 32,
-           period: float = 0.05) -> None:
+           period: float = 0.05, exact: bool = True) -> None:
+    """The twin over the stream, its commands given as the device applied
+    them (``exact``: held from their times) or as requested commands
+    (piecewise linear); speed, error after 5 s and coverage (the share of
+    the updates after 2 s whose band of 2 std holds the truth)."""
     scene, commands, readings = streamed_device(duration)
     start = scenes.with_overrides(scene, START)
+    truth = np.array([GAP, ETA])
 
     def one(seed, method):
         rng = np.random.default_rng(seed + 1)
@@ -185,10 +192,11 @@ def stream(runs: int, methods, duration: float = 10.0, members: int = 32,
                                             method=method))
         wall0, cpu0 = time.perf_counter(), time.process_time()
         c, k, est5 = 0, 0, None
+        covered = []
         while tw.t + period <= duration + 1e-9:
             t_end = tw.t + period
             while c < len(commands) and commands[c][0] <= t_end:
-                tw.add_command(*commands[c])
+                tw.add_command(*commands[c], exact=exact)
                 c += 1
             for side, (t, r) in enumerate(noisy):
                 lo, hi = np.searchsorted(t, [tw.t, t_end], side="right")
@@ -196,20 +204,26 @@ def stream(runs: int, methods, duration: float = 10.0, members: int = 32,
             u = tw.update(t_end)
             k += 1
             if est5 is None and u.t >= 5.0 - 1e-9:
-                est5 = u.mean / np.array([GAP, ETA]) - 1.0
+                est5 = u.mean / truth - 1.0
+            if u.t > 2.0:
+                covered.append(np.abs(u.mean - truth) <= 2.0 * u.std)
         wall, cpu = time.perf_counter() - wall0, time.process_time() - cpu0
         steps = tw.ensemble.lanes[0].integrator.steps / duration
-        return duration / wall, duration / cpu, est5, steps
+        return duration / wall, duration / cpu, est5, steps, np.mean(covered, axis=0)
     results, loads = interleaved(runs, methods, one)
     for method, rows in results.items():
         err = np.array([np.abs(x[2]) for x in rows])
-        print(f"[{method}] 1 kHz command stream, {members} members, updates every "
+        cover = np.array([x[4] for x in rows])
+        print(f"[{method}] 1 kHz command stream ({'exact' if exact else 'requested'} commands), "
+              f"{members} members, updates every "
               f"{period * 1e3:g} ms (load {loads[method]:.1f}): "
               f"{statistics.median(x[0] for x in rows):.1f}x real time (wall), "
               f"{statistics.median(x[1] for x in rows):.1f}x per CPU second, "
               f"{statistics.median(x[3] for x in rows):.0f} steps per simulated second a member; "
               f"after 5 s |gap error| worst {100 * err[:, 0].max():.3f} %, |viscosity error| "
-              f"worst {100 * err[:, 1].max():.3f} %", flush=True)
+              f"worst {100 * err[:, 1].max():.3f} %; truth within 2 std after 2 s on "
+              f"{100 * cover[:, 0].min():.0f} % (gap) and {100 * cover[:, 1].min():.0f} % "
+              "(viscosity) of the updates (worst run)", flush=True)
 
 
 def long_run(path: Path, method: str) -> None:
@@ -255,7 +269,8 @@ def main() -> None:
             speed(plain, args.runs, methods, 10.0)
             speed(plain, args.runs, methods, 10.0, members=16)
         if "stream" in args.only:
-            stream(args.runs, methods)
+            for exact in (True, False):
+                stream(args.runs, methods, exact=exact)
         if args.long:
             long = record(tmp / "long.mcap", 600.0)
             for method in methods:

@@ -26,7 +26,11 @@ one ensemble. Publishes under its own namespace:
 Time: the twin's time is the readings' stamps (ROS time of the device) from
 the first reading on. Commands: when the device publishes what it applied
 (``applied_command``, as ``mcdea_sim_node`` does for a subscriber: the ROS
-time of each change and the clamped volts), the twin takes those; otherwise
+time of each change and the clamped volts; ``membrane_*/applied_state``:
+every waveform segment and held voltage, stamped when it took effect,
+latched), the members get exactly that input: held voltages from their
+effect times, waveform segments as the device runs them
+(:meth:`mcdea_sim.studies.twin.Twin.add_command` with ``exact``); otherwise
 the command topics, each command (a ``std_msgs/Float64`` carries no stamp)
 placed at its publisher's send time, the DDS source timestamp (at the ROS
 time it arrives when the node runs on ``use_sim_time``): then the device's
@@ -60,10 +64,11 @@ from rclpy.node import Node
 from sensor_msgs.msg import JointState, Range
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
-from mcdea_sim import interface, scenes
+from mcdea_sim import interface, scenes, waveforms
 from mcdea_sim.changes import check_key
 from mcdea_sim.params import ConfigError
 from mcdea_sim.recording import cdr
+from mcdea_sim.signals import Waveform
 from mcdea_sim.studies.twin import (
     LEVEL_NAMES,
     Twin,
@@ -81,10 +86,6 @@ from .parameters import items as parameter_items
 
 #: the filter thread looks for due updates this often, s
 POLL = 0.002
-#: model error of a command stream at its applied times: the difference of
-#: the twin's piecewise-linear command model from the device's held
-#: commands (3 um RMS at case (a), 63 Hz, 1 kHz commands), m
-STREAM_MODEL_ERROR = 3e-6
 #: keep-last depth of the laser subscriptions (2 s at 1 kHz)
 READING_DEPTH = 2000
 #: GIL switch interval of the node process, s
@@ -202,12 +203,14 @@ class TwinNode(Node):
         self.fields = interface.twin_estimate_fields(keys)
         self.lock = threading.Lock()
         self.pending_readings: list[list[tuple[int, float]]] = [[], []]
-        self.pending_commands: list[tuple[int, int, float]] = []
+        #: (ROS ns, side, volts or waveform segment, exact)
+        self.pending_commands: list[tuple[int, int, object, bool]] = []
         self.origin_ns: int | None = None
         self.received = [0, 0]
         self.last_arrival = -math.inf   # monotonic s of the last reading received
         self.counts = {"updates_published": 0, "catchups": 0, "skips": 0, "clock_updates": 0,
-                       "commands_received": 0, "applied_received": 0, "undecodable_messages": 0}
+                       "commands_received": 0, "applied_received": 0, "states_received": 0,
+                       "waveforms_received": 0, "undecodable_messages": 0}
         self.lags: list[float] = []
         self.update_times: list[float] = []
         self.reading_topics = [_device_topic(self.device_namespace, t.name) for t in interface.READINGS]
@@ -243,9 +246,10 @@ class TwinNode(Node):
             Float64MultiArray, _device_topic(self.device_namespace, interface.DEVICE_APPLIED.name),
             _taken_by_the_filter, ri.qos_profile(applied_qos), raw=True)
         self.applied_mode = False
-        #: the device runs a waveform command (its applied states say so): the
-        #: members, which take held voltages only, do not see its input
-        self.waveform_driven = False
+        #: per membrane, whether applied_command rows came: from then on they
+        #: are its held voltages (applied_state's copies are not used, so
+        #: each change has one time, whichever topic comes first)
+        self.rows_seen = [False, False]
         self.state_subs = [
             self.create_subscription(JointState, _device_topic(self.device_namespace, topic.name),
                                      self._on_applied_state, ri.qos_profile(topic.qos))
@@ -293,22 +297,45 @@ class TwinNode(Node):
             fields = dict(zip(interface.DEVICE_APPLIED_FIELDS, values))
             if len(fields) == len(interface.DEVICE_APPLIED_FIELDS) and fields["accepted"]:
                 rows.append((round(fields["stamp_s"] * 1e9), int(fields["side"]),
-                             float(fields["volts_applied"])))
-        if not rows:
-            return
+                             float(fields["volts_applied"]), True))
+        if rows:
+            for row in rows:
+                self.rows_seen[row[1]] = True
+            self._take_exact(rows, "applied_received")
+
+    def _take_exact(self, rows: list, counter: str) -> None:
+        """The device's own record of what it applied: from now on the only
+        commands the members get."""
         with self.lock:
             if not self.applied_mode:
                 self.applied_mode = True
                 self.pending_commands.clear()   # from now on the device's record
             self.pending_commands.extend(rows)
-            self.counts["applied_received"] += len(rows)
+            self.counts[counter] += len(rows)
 
     def _on_applied_state(self, msg: JointState) -> None:
-        if msg.position and msg.position[0] == 1.0 and not self.waveform_driven:
-            self.waveform_driven = True
-            self.get_logger().error(
-                f"{msg.header.frame_id}: the device runs a waveform command; this twin follows "
-                "held voltages only, so its estimates are marked ERROR (level 2) from now on")
+        """A waveform segment or held voltage the device applied, stamped when
+        it took effect (latched: a twin that starts beside a running device
+        gets the one in force)."""
+        side = interface.SIDES.index(msg.header.frame_id.removeprefix("membrane_")) \
+            if msg.header.frame_id.removeprefix("membrane_") in interface.SIDES else None
+        try:
+            segment = waveforms.segment_from_state(msg.position)
+        except (TypeError, ValueError):
+            segment = None
+        if side is None or segment is None:
+            self.counts["undecodable_messages"] += 1
+            return
+        stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+        if msg.position[0] == 0.0:   # a held voltage: the one in force when the twin starts
+            if self.rows_seen[side]:
+                self.counts["states_received"] += 1
+                return
+            value = segment.value
+        else:
+            value = segment
+            self.counts["waveforms_received"] += 1
+        self._take_exact([(stamp, side, value, True)], "states_received")
 
     def _on_command(self, side: int, data: bytes, info) -> None:
         sent = info.get("source_timestamp") if not self.sim_time else None
@@ -321,7 +348,7 @@ class TwinNode(Node):
         with self.lock:
             self.counts["commands_received"] += 1
             if not self.applied_mode:
-                self.pending_commands.append((now, side, volts))
+                self.pending_commands.append((now, side, volts, False))
 
     # ---- the filter (its own thread) ----------------------------------------------
     def _loop(self) -> None:
@@ -387,6 +414,8 @@ class TwinNode(Node):
         if self.origin_ns is None:
             firsts = [r[0][0] for r in readings if r]
             if not firsts:
+                with self.lock:   # the commands wait for the time base
+                    self.pending_commands[:0] = commands
                 return
             # the twin's time 0 is one update period before the first reading
             self.origin_ns = min(firsts) - self.update_ns
@@ -396,20 +425,20 @@ class TwinNode(Node):
                 values = np.fromiter((r[1] for r in rows), dtype=np.float64, count=len(rows))
                 self.twin.add_readings((stamps - self.origin_ns) * 1e-9, side, values)
         if self.applied_mode and self.command_subs:
-            # exact command times: the laser noise alone (and a stream's ripple),
-            # and what was learnt from the roughly timed commands before held
-            # less sure; the command topics are no longer needed
-            self.twin.set_model_error(STREAM_MODEL_ERROR if self.twin.streaming else 0.0,
-                                      respread=self.twin.counts["commands"] > 0)
+            # the device's exact input: the laser noise alone, and what was
+            # learnt from the roughly timed commands before held less sure;
+            # the command topics are no longer needed
+            self.twin.set_model_error(0.0, respread=self.twin.counts["commands"] > 0)
             self.command_subs = []   # their callbacks now only count
-            self.get_logger().info("the device publishes applied_command: commands at their "
-                                   "applied times")
-        elif self.applied_mode:
-            wanted = STREAM_MODEL_ERROR if self.twin.streaming else 0.0
-            if wanted != self.twin.model_error_std:
-                self.twin.set_model_error(wanted)
-        for ns, side, volts in commands:
-            self.twin.add_command(self._t(ns), side, volts)
+            self.get_logger().info("the device publishes what it applied: the members get its "
+                                   "exact input")
+        for ns, side, value, exact in commands:
+            t = self._t(ns)
+            if exact and self.twin.counts["updates"] == 0:
+                t = max(t, self.twin.t)   # in force when the twin starts: not late
+            if isinstance(value, Waveform):   # its start on the twin's time base
+                value = dataclasses.replace(value, start=self._t(ns))
+            self.twin.add_command(t, side, value, exact=exact)
 
     def _step(self) -> bool:
         """Feed what came and run the next update if it is due; whether one ran.
@@ -453,8 +482,7 @@ class TwinNode(Node):
 
     def _publish(self, update) -> None:
         stamp_s = (self.origin_ns + round(update.t * 1e9)) * 1e-9
-        level = max(update.level, 2) if self.waveform_driven else update.level
-        values = [stamp_s, update.window_ratio, float(level)]
+        values = [stamp_s, update.window_ratio, float(update.level)]
         for m, s in zip(update.mean, update.std):
             values += [float(m), float(s)]
         self.estimates_msg.data = values
@@ -488,13 +516,9 @@ class TwinNode(Node):
             level, message = DiagnosticStatus.OK, "starting"
         else:
             level, message = LEVELS[last.level], last.message
-        if self.waveform_driven:
-            level = DiagnosticStatus.ERROR
-            message = ("the device runs waveform commands, which this twin does not follow (held "
-                       "voltages only): its estimates are not results")
         values = {"device_namespace": self.device_namespace, "members": self.settings.members,
                   "update_period": self.settings.update_period,
-                  "command_times": "the device's applied_command" if self.applied_mode
+                  "command_times": "exact: what the device applied, when" if self.applied_mode
                   else "send times of the command topics"}
         if last is not None:
             values |= {"twin_time": f"{last.t:.6f}", "health": LEVEL_NAMES[last.level],

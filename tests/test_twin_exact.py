@@ -157,3 +157,34 @@ def test_a_late_exact_command_is_applied_now_and_counted(device):
     assert twin.counts["commands_late"] == 1
     pieces = twin.commands.exact_pieces(0.05, 0.1)
     assert pieces == [(0.05, [Constant(value=1000.0), None])]
+
+
+def test_a_change_reported_twice_or_superseded_is_given_once():
+    """The device reports every change on two topics: the second copy is
+    dropped, in whatever order they come; a late copy of a change a newer
+    one replaced does not bring the old value back."""
+    scene = scenes.load("paper_case_a", SCENE)
+    twin = exact_twin(scene)
+    twin.add_command(0.01, 0, 100.0, exact=True)
+    twin.add_command(0.02, 0, 200.0, exact=True)
+    twin.add_command(0.01, 0, 100.0, exact=True)
+    assert twin.counts["commands"] == 2
+    twin.update(0.05)
+    twin.add_command(0.02, 0, 200.0, exact=True)   # the second copy, after its window
+    twin.add_command(0.015, 0, 150.0, exact=True)  # late, and a newer one holds
+    assert twin.counts["commands"] == 3 and twin.counts["commands_late"] == 1
+    # 200 V holds (the window's table ended on it: now a constant)
+    assert twin.commands.exact_pieces(0.05, 0.1) == [(0.05, [Constant(value=200.0), None])]
+    twin.add_command(0.04, 0, 400.0, exact=True)   # late, the newest: from now on
+    assert twin.commands.exact_pieces(0.05, 0.1) == [(0.05, [Constant(value=400.0), None])]
+
+
+def test_two_reports_of_a_change_within_a_microsecond_are_one():
+    """applied_command's float64 seconds and applied_state's ns stamp of one
+    change differ by up to 0.24 us: one change; a value held again 2 us
+    later is another command."""
+    twin = exact_twin(scenes.load("paper_case_a", SCENE))
+    twin.add_command(1700000000.0123456, 0, 100.0, exact=True)
+    twin.add_command(1700000000.0123458, 0, 100.0, exact=True)
+    twin.add_command(1700000000.0123478, 0, 100.0, exact=True)
+    assert twin.counts["commands"] == 2

@@ -13,10 +13,10 @@ import time
 import numpy as np
 import pytest
 from sensor_msgs.msg import Range
-from std_msgs.msg import Float64MultiArray
+from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
 from mcdea_ros.ros_interface import qos_profile
-from mcdea_sim import scenes
+from mcdea_sim import interface, scenes
 from mcdea_sim.interface import READING_QOS
 
 from .conftest import FIRST_READING_TIMEOUT, VENV_BIN
@@ -63,7 +63,8 @@ def twin_offline(readings, applied, steps):
     per step, the readings of the step and the commands the device applied
     before it (at their applied times), then every update that is due
     (mcdea_ros.twin_node's rule: a reading past the window's end plus
-    ``latency``). ``readings``: per laser ``(stamp_ns, range)``; ``applied``:
+    ``latency``), the applied commands exact (held from their effect
+    times). ``readings``: per laser ``(stamp_ns, range)``; ``applied``:
     ``(stamp_ns, side, volts)``; ``steps``: the stamp each step ended at, ns.
     Returns ``(stamp_s, innovation_ratio, level, mean..., std...)`` per update
     and ``(level, message)`` per update."""
@@ -90,7 +91,10 @@ def twin_offline(readings, applied, steps):
                 twin.add_readings((stamps - origin) * 1e-9, side, np.array([r[1] for r in new]))
         while pending and pending[0][0] <= previous + 1000:   # stamp_s: float s
             ns, side, volts = pending.pop(0)
-            twin.add_command((ns - origin) * 1e-9, side, volts)
+            t = (ns - origin) * 1e-9
+            if twin.counts["updates"] == 0:   # in force when the twin starts
+                t = max(t, twin.t)
+            twin.add_command(t, side, volts, exact=True)
         previous = end
         while twin.newest_reading >= twin.t + period + LATENCY:
             assert twin.newest_reading - LATENCY - (twin.t + period) <= period   # caught up
@@ -112,8 +116,8 @@ def updates_due(first_ns: int, end_ns: int) -> int:
 
 def handshake(probe, lockstep, nodes) -> int:
     """Until the twin has one: 0 V on membrane I at t = 0, where it stands
-    at 0 V (the device's motion does not change; the twin drops a command
-    from before its first reading), each answered by the device's
+    at 0 V (the device's motion does not change; the twin holds a command
+    from before its first reading from its start), each answered by the device's
     applied_command, which the twin counts. Once it has one, the device's
     publishers have matched the twin's subscriptions (one discovery of both
     processes), so the twin has every reading from the first step on: the
@@ -218,9 +222,10 @@ def test_the_twin_follows_a_device_whose_viscosity_steps(nodes, probe, lockstep)
     status = twin_status(probe)
     readings = [[(r[0], r[1]) for r in got if r[0] >= f]
                 for got, f in zip(lockstep.readings, firsts, strict=True)]
-    applied = [(round(a[1] * 1e9), int(a[0]), a[3]) for a in lockstep.applied
-               if a[4] and a[1] > lockstep.ORIGIN_NS * 1e-9]   # not the handshake's
-    assert len(applied) == 2 * commands
+    applied = [(round(a[1] * 1e9), int(a[0]), a[3]) for a in lockstep.applied if a[4]]
+    # the handshake's: 0 V at t = 0 (one change however many the twin got),
+    # before the twin's first reading: held from its start
+    assert len([a for a in applied if a[0] > lockstep.ORIGIN_NS]) == 2 * commands
     want, messages = twin_offline(readings, applied, steps)
 
     # exact: every update the filter here makes on the same input
@@ -263,6 +268,58 @@ def test_the_twin_follows_a_device_whose_viscosity_steps(nodes, probe, lockstep)
     stamp = predicted[-1].header.stamp.sec * 10**9 + predicted[-1].header.stamp.nanosec
     measured = dict(readings[0])[stamp]
     assert predicted[-1].variance > 0 and abs(predicted[-1].range - measured) < 0.5e-3
+
+
+#: the waveform test's device: 7 % below the gap the twin starts from
+WAVEFORM_GAP = round(0.93 * GAP, 9)
+#: device time driven by the waveform, s
+WAVEFORM_S = 6.0
+
+
+def test_the_twin_follows_a_device_driven_by_a_waveform(nodes, probe, lockstep):
+    """The device's gap 7 % below the twin's start, driven by a function
+    generator's waveform (61.5 Hz, from a start the test names): the twin
+    takes the segment from the device's applied_state (the members run it
+    as the device does) and ends with the gap within 1 %, the truth within
+    2 std, status OK. In lockstep (see the viscosity test): the segment
+    reaches the twin before the window it starts in is due."""
+    rows = []
+    probe.node.create_subscription(Float64MultiArray, "/twin/estimates",
+                                   lambda m: rows.append(list(m.data)), 50)
+    waveform = probe.node.create_publisher(Float64MultiArray, interface.WAVEFORMS[0].name,
+                                           qos_profile(interface.COMMAND_QOS))
+    lockstep.start({"noise_std": 2e-6, "set": f"device.gap={WAVEFORM_GAP}"})
+    nodes.start("mcdea_twin_node", TWIN_PARAMS, namespace="/twin", extra_args=[
+        "-r", "/membrane_I/voltage:=/twin_unheard/membrane_I/voltage",
+        "-r", "/membrane_II/voltage:=/twin_unheard/membrane_II/voltage"])
+    probe.spin_until(lambda: twin_status(probe) is not None, FIRST_READING_TIMEOUT,
+                     "the twin's diagnostics", nodes)
+    handshake(probe, lockstep, nodes)
+    firsts = join_twin(probe, lockstep, nodes)
+    start = round(lockstep.ended + 0.1, 3)
+    msg = Float64MultiArray()
+    msg.layout.dim = [MultiArrayDimension(label="dc,amplitude,frequency,start", size=4, stride=4)]
+    msg.data = [1740.0, 1740.0, 61.5, start]
+    probe.spin_until(lambda: waveform.get_subscription_count() >= 1, FIRST_READING_TIMEOUT,
+                     "the device's waveform topic", nodes)
+    waveform.publish(msg)
+    lockstep.wait(lambda: (probe.diag_of(lockstep.node) or {}).get("waveforms_pending") == "1",
+                  "the device to hold the waveform for its start")
+    for _ in range(round(WAVEFORM_S / (UPDATE_TICKS * 1e-3))):
+        lockstep.step(UPDATE_TICKS)
+        if lockstep.ended >= start:   # applied: the twin has the segment before its window is due
+            lockstep.wait(lambda: (twin_status(probe) or {}).get("waveforms_received") == "1",
+                          "the twin to receive the device's waveform segment")
+        want = updates_due(min(firsts), lockstep.readings[0][-1][0])
+        lockstep.wait(lambda want=want: len(rows) >= want, f"the twin's update {want}")
+    status = twin_status(probe)
+    assert status["commands_late"] == "0" and status["readings_late"] == "0", status
+    assert status["waveforms_received"] == "1", status
+    final = rows[-1]
+    gap, gap_std, level = final[3], final[4], final[2]
+    assert abs(gap / WAVEFORM_GAP - 1) < 0.01, (gap, WAVEFORM_GAP)
+    assert abs(gap - WAVEFORM_GAP) < 2 * gap_std, (gap, gap_std)
+    assert level == 0, status
 
 
 def test_a_wrong_namespace_is_a_warning_not_a_crash(nodes, probe):

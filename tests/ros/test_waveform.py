@@ -237,30 +237,6 @@ def test_bad_waveforms_are_refused_and_changes_are_continuous(nodes, probe):
     assert np.all(np.diff(stamps) == MS) and stamps[-1] >= ORIGIN_NS + 799 * MS
 
 
-def test_a_twin_beside_a_waveform_driven_device_says_it_does_not_follow(nodes, probe):
-    """The twin takes held voltages only: once the device runs a waveform,
-    its diagnostics say ERROR and why (never estimates that look sure)."""
-    step = Lockstep(probe, nodes)
-    pub = probe.node.create_publisher(Float64MultiArray, interface.WAVEFORMS[0].name,
-                                      qos_profile(interface.COMMAND_QOS))
-    nodes.start("mcdea_sim_node", {"clock_mode": "sim_time", "command_timeout": 0.0})
-    nodes.start("mcdea_twin_node", {"use_sim_time": True}, namespace="/twin")
-    step.start()
-    step.advance_to(ORIGIN_NS + 50 * MS)
-    probe.spin_until(lambda: pub.get_subscription_count() >= 1, 60.0, "the device's waveform topic",
-                     nodes)
-    pub.publish(_waveform("dc,amplitude,frequency", [1740.0, 1740.0, 61.5]))
-    step.wait_counts({"waveforms_applied": 1})
-
-    def twin_says() -> str | None:
-        for name, values in probe.diagnostics.items():
-            if name.startswith("/twin/") and values["_level"] == 2 and "waveform" in values["_message"]:
-                return values["_message"]
-        return None
-    probe.spin_until(lambda: twin_says() is not None, FIRST_READING_TIMEOUT,
-                     "the twin's ERROR about the waveform", nodes)
-
-
 def test_a_drive_node_on_another_clock_than_the_device_says_so(nodes, probe):
     """A device on /clock and the drive node on the wall clock: one error
     line, and no setting sent (it would start about 1.8e9 s from now)."""

@@ -30,6 +30,12 @@ from .members import share_signal
 JUMP_S = 1e-6
 #: the scene's drive before the first command is sampled this often, s
 DRIVE_KNOT_S = 1e-4
+#: exact commands remembered per membrane to drop a second copy (the device
+#: reports each change on two topics, which may come hundreds apart)
+SEEN = 4096
+#: two reports of one change are this close in time at most, s (a float64
+#: ROS time in seconds is exact to 0.24 us; a stamp in ns exactly)
+SAME_CHANGE_S = 1e-6
 
 
 class CommandModel:
@@ -65,6 +71,10 @@ class CommandModel:
         #: per membrane, the exact command's signal the lanes hold now (None:
         #: none given yet)
         self._exact_given: list[Signal | None] = [None, None]
+        #: per membrane, the latest exact commands received (a second copy is dropped)
+        self._seen = [({}, collections.deque()), ({}, collections.deque())]
+        #: per membrane, the time of the latest exact command, s
+        self._newest = [-math.inf, -math.inf]
 
     def add(self, t: float, side: int, volts: float, now: float) -> None:
         """A voltage command on membrane ``side`` (0 = I) from ``t`` on (s), the
@@ -123,24 +133,52 @@ class CommandModel:
     def add_exact(self, t: float, side: int, value: float | Signal, now: float) -> None:
         """An exact command on membrane ``side``: the device applied ``value``
         (held volts, or a waveform segment that starts at ``t``) at ``t`` (s),
-        the twin being at ``now``; one older than ``now`` (its window is
-        assimilated) is applied at ``now``, counted as late. Commands may
-        come out of order within the window not yet run (two topics)."""
+        the twin being at ``now``. Commands may come out of order within the
+        window not yet run, and twice (two topics: the second is dropped).
+        One older than ``now`` (its window is assimilated) is applied at
+        ``now``, counted as late, unless a later command is known already
+        (then it no longer holds: counted as late, dropped)."""
         if side not in (0, 1) or not math.isfinite(t):
             return
         if not isinstance(value, Signal) and not math.isfinite(value):
             return
+        entry = (float(t), value if isinstance(value, Signal) else float(value))
+        if self._seen_before(side, entry):   # the same change from a second topic
+            return
         self.counts["commands"] += 1
-        if t < now:   # a segment is time-absolute: from now on, as the device ran it
+        if t < now:
             self.counts["commands_late"] += 1
-            t = now
+            if t < self._newest[side]:
+                return
+            t = now   # a segment is time-absolute: from now on, as the device ran it
+        self._newest[side] = max(self._newest[side], entry[0])
         # the device's record replaces the requested commands on this side
         self.knots[side], self._knots_changed[side] = None, False
         timeline = self.exact[side]
         at = len(timeline)
         while at > 0 and timeline[at - 1][0] > t:
             at -= 1
-        timeline.insert(at, (float(t), value if isinstance(value, Signal) else float(value)))
+        timeline.insert(at, (float(t), entry[1]))
+
+    def _seen_before(self, side: int, entry: tuple[float, float | Signal]) -> bool:
+        """Whether ``entry`` (t, value) is a change already received (the same
+        value within :data:`SAME_CHANGE_S`); remembers it if not."""
+        seen, order = self._seen[side]
+        slot = math.floor(entry[0] / SAME_CHANGE_S)
+        for near in (slot - 1, slot, slot + 1):
+            for t in seen.get((near, entry[1]), ()):
+                if abs(t - entry[0]) <= SAME_CHANGE_S:
+                    return True
+        key = (slot, entry[1])
+        seen.setdefault(key, []).append(entry[0])
+        order.append(key)
+        if len(order) > SEEN:
+            old = order.popleft()
+            times = seen[old]
+            times.pop(0)
+            if not times:
+                del seen[old]
+        return False
 
     def add_signal(self, t: float, side: int, signal: Signal, now: float) -> None:
         """A waveform segment the device applied on membrane ``side`` at ``t``
