@@ -53,7 +53,7 @@ class TwinUpdate:
     t: float
     keys: list[str]
     mean: np.ndarray              # parameter estimates (SI)
-    std: np.ndarray               # their standard deviations
+    std: np.ndarray               # their standard deviations (the spread and the wander)
     state_mean: np.ndarray        # d_I, d_II, v_I, v_II, ... at t
     state_std: np.ndarray
     readings: int                 # readings assimilated
@@ -67,10 +67,14 @@ class TwinUpdate:
     level: int
     message: str
     member_events: dict[str, int]
+    spread: np.ndarray | None = None   # the ensemble's standard deviations alone
 
     def as_dict(self) -> dict:
-        return {"t": self.t, "estimates": {k: {"mean": float(m), "std": float(s)}
-                                           for k, m, s in zip(self.keys, self.mean, self.std)},
+        spread = self.std if self.spread is None else self.spread
+        return {"t": self.t, "estimates": {k: {"mean": float(m), "std": float(s),
+                                               "spread": float(e)}
+                                           for k, m, s, e in zip(self.keys, self.mean, self.std,
+                                                                 spread)},
                 "state": {"mean": self.state_mean.tolist(), "std": self.state_std.tolist()},
                 "readings": self.readings, "nis": self.nis, "dof": self.dof,
                 "nis_bound": self.bound, "window_ratio": self.window_ratio,
@@ -185,6 +189,8 @@ class Twin:
         #: guard events of all members since the start, by name
         self.event_counts = self.faults.event_counts
         self.health = Health(settings, self.keys)
+        #: ``(t, mean)`` of the updates within ``wander_window``
+        self._means: collections.deque = collections.deque()
         self.last: TwinUpdate | None = None
 
     # ---- inputs -----------------------------------------------------------------
@@ -320,17 +326,39 @@ class Twin:
         self.z = np.clip(self.z, self.bounds[0][:, None], self.bounds[1][:, None])
         self.counts["updates"] += 1
         theta = np.exp(self.z)
-        mean, std = theta.mean(axis=1), theta.std(axis=1, ddof=1)
+        mean, spread = theta.mean(axis=1), theta.std(axis=1, ddof=1)
+        std = self._honest_std(t_end, mean, spread)
         newest = self.readings.newest_usable
         silent = t_end - newest if math.isfinite(newest) else t_end - self.t0
-        level, message = self.health.observe(t_end, nis, dof, mean, std, fault, silent)
+        level, message = self.health.observe(t_end, nis, dof, mean, spread, fault, silent)
         pred_last, meas_last = last_readings(times, sides, values, predicted, good)
         update = TwinUpdate(t_end, list(self.keys), mean, std, self.states.mean(axis=1),
                             self.states.std(axis=1, ddof=1), dof, nis, dof,
                             chi2_bound(dof, s.alpha) if dof else 0.0, self.health.ratio(),
-                            pred_last, meas_last, rms, level, message, dict(self.event_counts))
+                            pred_last, meas_last, rms, level, message, dict(self.event_counts),
+                            spread)
         self.last = update
         return update
+
+    def _honest_std(self, t: float, mean: np.ndarray, spread: np.ndarray) -> np.ndarray:
+        """The reported standard deviation: the ensemble's spread and how far
+        the estimates wandered over the last ``wander_window`` s, in
+        quadrature. The spread alone was measured to cover the truth on far
+        fewer than 95 % of the updates at 2 std (the estimates wander by more
+        than it says: an ensemble of a few dozen members, a nonlinear
+        observation); for an estimate that holds still the wander adds
+        nothing."""
+        window = self.settings.wander_window
+        if window <= 0:
+            return spread
+        means = self._means
+        means.append((t, mean.copy()))
+        while means and means[0][0] <= t - window:
+            means.popleft()
+        if len(means) < 2:
+            return spread
+        wander = np.std(np.array([m for _, m in means]), axis=0)
+        return np.hypot(spread, wander)
 
     def _forecast(self, t_end: float) -> list[Samples]:
         """Every member from the twin's time to ``t_end`` with the commands of

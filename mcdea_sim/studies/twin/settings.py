@@ -65,6 +65,9 @@ class TwinSettings(Params):
                                    "scene's)", 0.0, 1.0)
     atol: float = param(1e-9, "m", "absolute tolerance of the members' adaptive steps (0: the "
                                     "scene's)", 0.0, 1.0)
+    wander_window: float = param(1.0, "s", "the reported std also covers how far the estimates "
+                                           "wandered over this long (0: the ensemble's spread "
+                                           "alone)", 0.0, 100.0)
 
     def __post_init__(self) -> None:
         super().__post_init__()
