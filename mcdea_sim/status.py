@@ -1,7 +1,7 @@
 """Whether a result is a result: exit codes, problems, strict JSON.
 
 Every command that computes something (``run``, ``sweep``, ``orbits``,
-``campaign``, ``fit``) ends the same way: a :class:`Status` gathers the
+``campaign``, ``fit``, ``calibrate``, ``twin``) ends the same way: a :class:`Status` gathers the
 problems found in its result (a fit that did not converge, a branch that
 stopped early, points that failed, a guard that fired); each problem is a
 one-line warning on stderr, the JSON output carries them under ``"status"``
@@ -68,6 +68,11 @@ KINDS = {
                    "model was held at a limit or the step asked for was not the one taken)",
     "step_failed": "run, sweep: a step failed (samples flagged invalid)",
     "not_finite": "run, sweep: samples or the final state are not finite",
+    "health_warn": "twin: it ended in WARN (the device did not match its model at the end: "
+                   "innovations above their bound, an estimate drifting, or no usable readings)",
+    "health_error": "twin: it ended in ERROR (most members faulted, or the innovations stayed "
+                    "above 100 times their bound: it lost the device)",
+    "nothing_assimilated": "twin: no reading of the recording could be assimilated",
 }
 
 

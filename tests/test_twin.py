@@ -415,14 +415,19 @@ def run_cli(capsys, *args):
 def test_offline_twin_against_the_recordings_truth(tmp_path, capsys):
     """A recording of ours with a viscosity step: the twin's estimates end
     near the recorded truth (the metadata and /mcdea/parameter_change say
-    it), which the report shows beside them."""
+    it), which the report shows beside them. The step's WARN is still open
+    at the end (it clears after 2 s steady): no result yet, exit 3, one
+    warning line saying what moved."""
     path = record(tmp_path, 5.0, [{"at": 2.5, "set": {"effects.viscosity.eta": ETA * 1.15}}])
     code, out, err = run_cli(capsys, path, "--params", ",".join(KEYS), "--json",
                              "--set", f"device.gap={GAP * 1.1}",
                              "--set", f"effects.viscosity.eta={ETA * 0.9}",
                              "--twin", "update_period=0.05")
-    assert code == 0, err
+    assert code == 3, err
+    assert err.startswith("mcdea-sim twin: warning: the twin ended in WARN") and \
+        err.count("\n") == 1 and "effects.viscosity.eta moved" in err, err
     report = json.loads(out)
+    assert [p["kind"] for p in report["status"]["problems"]] == ["health_warn"]
     gap, eta = report["estimates"]["device.gap"], report["estimates"]["effects.viscosity.eta"]
     assert gap["true"] == GAP and eta["true"] == pytest.approx(ETA * 1.15)
     assert abs(gap["relative_error"]) < 0.01 and abs(eta["relative_error"]) < 0.05
@@ -447,7 +452,7 @@ def test_offline_twin_of_a_foreign_bag(tmp_path, capsys):
                                namespace="/rig7")
     code, out, err = run_cli(capsys, path, "--params", ",".join(KEYS), "--scene", "paper_case_a",
                              "--json", "--twin", "update_period=0.05")
-    assert code == 0, err
+    assert code == 0 and err == "", err        # --scene replaced nothing of a foreign bag
     report = json.loads(out)
     assert "true" not in report["estimates"]["device.gap"]
     assert report["skipped"]["nonfinite_readings"] == 10

@@ -1,17 +1,18 @@
 """``mcdea-sim twin``: the digital twin over a recording, faster than real time.
 
 The twin's run over the recording is :mod:`mcdea_sim.studies.twin_offline`; exit
-codes: 0 the twin followed the recording; 1 it did not (it ended in ERROR,
-or no reading could be assimilated); 2 bad input (one line).
+codes: 0 the twin followed the recording (OK at the end); 3 its estimates are
+no result (it ended in WARN or ERROR, or no reading could be assimilated: a
+warning line, and the JSON's ``status``, say which); 2 bad input (one line).
 """
 
 from __future__ import annotations
 
-import json
+import sys
 from collections.abc import Sequence
 from typing import TYPE_CHECKING
 
-from .. import scenes
+from .. import checks, scenes, status
 from ..outputs import RRD_FAILURES, Output
 from ..studies import defaults
 from .base import Command, Progress, check_rrd
@@ -31,8 +32,8 @@ class TwinCommand(Command):
     description = ("Follow a recorded device with the digital twin (an ensemble Kalman filter "
                    "whose members are the lanes of one ensemble): estimate its state and the "
                    "--params with their standard deviations at every update, and say when the "
-                   "device stops matching its model. Exit 0: followed; 1: lost it (ERROR at "
-                   "the end) or nothing to assimilate; 2: bad input.")
+                   "device stops matching its model. Exit 0: followed (OK at the end); 3: no "
+                   "result (WARN or ERROR at the end, or nothing to assimilate); 2: bad input.")
 
     def add_arguments(self, p) -> None:
         p.add_argument("recording", help="NAME.mcap or a bag directory")
@@ -46,14 +47,20 @@ class TwinCommand(Command):
                        help="a filter setting (members, update_period, walk, spread, boost, noise_std, "
                             "alpha, window, warn_after, clear_after, seed, threads, ...); see docs/twin.md")
         p.add_argument("--walk", action="append", metavar="KEY=VALUE",
-                       help="random walk of one parameter, relative std per sqrt(s)")
+                       help="random walk of one parameter, relative std per sqrt(s), in [0, 1]")
         p.add_argument("--spread", action="append", metavar="KEY=VALUE",
-                       help="initial relative std of one parameter")
-        p.add_argument("--noise", type=float, help="white noise added to the readings, m (default: "
-                                                   "the recorded scene's sensor.noise_std for our "
-                                                   "noise-free recordings, 0 for others)")
-        p.add_argument("--rate", type=float, default=defaults.TWIN_RATE,
-                       help="readings used per laser at most, Hz (default %(default)g)")
+                       help="initial relative std of one parameter, in (0, 1]")
+        p.add_argument("--noise", type=checks.number("--noise", "m", "white noise added to the "
+                                                     "readings", 0.0, defaults.TWIN_NOISE_MAX),
+                       help=f"white noise added to the readings, m, in [0, "
+                            f"{defaults.TWIN_NOISE_MAX:g}] (default: the recorded scene's "
+                            "sensor.noise_std for our noise-free recordings, 0 for others)")
+        low, high = defaults.TWIN_RATE_RANGE
+        p.add_argument("--rate", type=checks.number("--rate", "Hz", "readings used per laser at "
+                                                    "most", low, high),
+                       default=defaults.TWIN_RATE,
+                       help=f"readings used per laser at most, Hz, in [{low:g}, {high:g}] (a rate "
+                            "above the recording's takes every reading; default %(default)g)")
         p.add_argument("--topics", action="append", metavar="ROLE=TOPIC",
                        help="topic of laser_I, laser_II, membrane_I or membrane_II (default: ours)")
         p.add_argument("--window", metavar="T0:T1", help="only this stretch of the recording, s")
@@ -81,18 +88,27 @@ class TwinCommand(Command):
                                   noise=args.noise, rate=args.rate,
                                   walk=parse_per_key(args.walk, keys, "--walk"),
                                   spread=parse_per_key(args.spread, keys, "--spread"),
-                                  progress=Progress("twin", not args.json).callback())
+                                  progress=Progress("twin", not args.json).callback(),
+                                  say=lambda note: print(f"mcdea-sim twin: {note}",
+                                                         file=sys.stderr))
         if rrd is not None:
             from ..viz import twin_view
             with rrd.writing(RRD_FAILURES) as tmp:
                 twin_view.record(tmp, result, stem=rrd.path.stem)
-        report = result.as_dict()
+        result_status = twin_status(result)
         if args.json:
-            print(json.dumps(report, indent=2, default=float))
+            print(status.dumps({**result.as_dict(), "status": result_status.as_dict()}))
         else:
             print(twin_offline.format_report(result))
-        followed = result.counts.get("readings_used", 0) > 0 and int(result.level[-1]) <= 1
-        return 0 if followed else 1
+        return result_status.warn()
+
+
+def twin_status(result) -> status.Status:
+    """A twin's run (:attr:`mcdea_sim.studies.twin_offline.TwinRun.problems`) as a status."""
+    found = status.Status("twin")
+    for kind, message in result.problems:
+        found.add(kind, message)
+    return found
 
 
 def settings_from(items: Sequence[str] | None) -> TwinSettings:

@@ -27,14 +27,20 @@ from collections.abc import Sequence
 import numpy as np
 
 from ..changes import ParameterChange, Schedule, current_value
-from ..params import ConfigError
+from ..params import ConfigError, check_number
 from ..signals import Signal
 from . import defaults
-from .twin import LEVEL_NAMES, OK, Twin, TwinSettings, parse_keys
+from .twin import ERROR, LEVEL_NAMES, OK, Twin, TwinSettings, parse_keys
 
 #: readings are taken at most at this rate by default, Hz (a 40 kHz recording
 #: is decimated to it: the twin needs the motion, not every sample)
 DEFAULT_RATE = defaults.TWIN_RATE
+#: the ranges of ``noise`` and ``rate`` (the command line's --noise and --rate)
+NOISE_RANGE = {"unit": "m", "doc": "white noise added to the readings", "low": 0.0,
+               "high": defaults.TWIN_NOISE_MAX, "low_open": False, "high_open": False}
+RATE_RANGE = {"unit": "Hz", "doc": "readings used per laser at most",
+              "low": defaults.TWIN_RATE_RANGE[0], "high": defaults.TWIN_RATE_RANGE[1],
+              "low_open": False, "high_open": False}
 
 
 @dataclasses.dataclass
@@ -61,6 +67,30 @@ class TwinRun:
     settings: TwinSettings
     source: dict
     final_message: str
+
+    @property
+    def problems(self) -> list[tuple[str, str]]:
+        """``(kind, message)`` of what makes the run no result (at most one;
+        kinds of :data:`mcdea_sim.status.KINDS`): no reading assimilated, or
+        a health other than OK at the last update (the estimates are then not
+        those of a device that matches its model)."""
+        last = len(self.t) - 1
+        level = int(self.level[last])
+        if self.counts.get("readings_used", 0) == 0:
+            c = self.counts
+            nonfinite = c.get("readings_nan", 0) + self.source.get("skipped", {}).get(
+                "nonfinite_readings", 0)
+            message = (f"no reading could be assimilated: of {c.get('readings_received', 0)} "
+                       f"received, {c.get('readings_out_of_range', 0)} out of the sensor's range, "
+                       f"{nonfinite} not finite, {c.get('readings_late', 0)} late; nothing was "
+                       "estimated")
+            return [("nothing_assimilated", message)]
+        if level == OK:
+            return []
+        kind = "health_error" if level == ERROR else "health_warn"
+        message = (f"the twin ended in {LEVEL_NAMES[level]} at t = {self.t[last]:.3f} s: "
+                   f"{self.final_message}")
+        return [(kind, message)]
 
     def as_dict(self) -> dict:
         last = len(self.t) - 1
@@ -133,9 +163,12 @@ def run(path, keys: Sequence[str], settings: TwinSettings | None = None, *,
         scene: str | None = None, overrides: dict | None = None, topics: dict | None = None,
         window: tuple[float, float] | None = None, noise: float | None = None,
         rate: float = DEFAULT_RATE, walk: dict | None = None, spread: dict | None = None,
-        progress=None) -> TwinRun:
-    """The twin over the recording ``path`` (see the module docstring)."""
+        progress=None, say=None) -> TwinRun:
+    """The twin over the recording ``path`` (see the module docstring);
+    ``say`` is given the one line of what ``scene`` replaced in a recording
+    of ours (the note of :func:`~mcdea_sim.studies.fit.read_measurements`)."""
     from .fit import FitError, read_measurements
+    check_number("--rate", rate, RATE_RANGE)
     settings = settings or TwinSettings()
     keys = parse_keys(keys)
     overrides = dict(overrides or {})
@@ -143,16 +176,19 @@ def run(path, keys: Sequence[str], settings: TwinSettings | None = None, *,
         data = read_measurements(path, scene, overrides, topics, window)
     except FitError as exc:
         raise ConfigError(str(exc)) from None
+    if data.note and say is not None:
+        say(data.note)
     model_scene = data.scene
     for key in keys:   # one line naming the key before anything runs
         from ..changes import check_key
         check_key(key, model_scene.device, model_scene.effects, "--params")
     start = {k: current_value(k, model_scene.device, model_scene.effects) for k in keys}
     ours = data.source == "mcdea_sim"
+    noise_option = "--noise"
     if noise is None:
         noise = data.scene.sensor.noise_std if ours else 0.0
-    if not (math.isfinite(noise) and noise >= 0):
-        raise ConfigError(f"--noise {noise!r}: expected a standard deviation >= 0 (m)")
+        noise_option = "--noise (default: the recorded scene's sensor.noise_std)"
+    check_number(noise_option, noise, NOISE_RANGE)
     rng = np.random.default_rng(settings.seed + 1)
     readings = []
     for side, (t, r) in enumerate(data.readings):

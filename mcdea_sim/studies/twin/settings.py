@@ -4,14 +4,18 @@ parameters (``--params``, ``--walk``, ``--spread``)."""
 from __future__ import annotations
 
 import dataclasses
-import math
 from collections.abc import Sequence
 
+from ...integrators.lanes import default_threads
 from ...keys import keyed_items
-from ...params import ConfigError, Params, param
+from ...params import ConfigError, Params, check_number, param
+from .. import defaults
 
 #: the members' integration methods a twin may choose (``TwinSettings.method``)
 MEMBER_METHODS = ("auto", "taylor", "dop853", "scene")
+#: the most threads a twin's ensemble may be given: the cores this process
+#: may use (more threads only take turns on them)
+MAX_THREADS = default_threads()
 
 
 @dataclasses.dataclass(frozen=True)
@@ -20,10 +24,13 @@ class TwinSettings(Params):
     section = "twin"
     members: int = param(32, "-", "ensemble members (lanes of one ensemble)", 2, 4096)
     update_period: float = param(0.05, "s", "time between filter updates", 1e-4, 1.0)
+    # a parameter is estimated in log space within a factor 3 of its start
+    # (log 3 = 1.1): a spread or a walk of more than 1 puts the members at
+    # its bounds; a spread of 0 gives the analysis nothing to move it by
     spread: float = param(0.1, "-", "initial relative standard deviation of each parameter",
-                          0.0, 2.0)
+                          0.0, 1.0, low_open=True)
     walk: float = param(0.002, "1/sqrt(s)",
-                        "relative random walk of each parameter, std per sqrt(s)", 0.0, 10.0)
+                        "relative random walk of each parameter, std per sqrt(s)", 0.0, 1.0)
     boost: float = param(20.0, "-", "factor on the random walk while the innovations exceed "
                                     "their bound", 1.0, 1e4)
     position_spread: float = param(2e-5, "m", "initial std of the magnet positions", 0.0, 0.01)
@@ -31,7 +38,7 @@ class TwinSettings(Params):
     velocity_noise: float = param(2e-3, "m/s/sqrt(s)",
                                   "random walk of the magnet velocities (model error)", 0.0, 10.0)
     noise_std: float = param(0.0, "m", "laser noise assumed (0: the scene's sensor.noise_std)",
-                             0.0, 0.01)
+                             0.0, defaults.TWIN_NOISE_MAX)
     inflation: float = param(1.0, "-", "multiplicative inflation of the prior covariance",
                              1.0, 10.0)
     alpha: float = param(1e-5, "-", "false-alarm probability of each chi-square bound",
@@ -49,8 +56,8 @@ class TwinSettings(Params):
     silence_after: float = param(1.0, "s", "no readings for this long: WARN", 0.0, 1e4,
                                  low_open=True)
     seed: int = param(0, "-", "random seed of the ensemble", 0, 2**32 - 1)
-    threads: int = param(1, "-", "threads of the ensemble's compiled loop (0: numba's default, "
-                                 "one per core)", 0, 1024)
+    threads: int = param(1, "-", "threads of the ensemble's compiled loop (0: one per core; at "
+                                 "most the cores this process may use)", 0, MAX_THREADS)
     join: bool = param(False, None, "start the members' state from the first readings (a "
                                     "device already moving) instead of the scene's initial state")
     dense_interval: float = param(0.005, "s", "a command this soon after the previous one is "
@@ -88,15 +95,21 @@ def parse_keys(text: str | Sequence[str]) -> list[str]:
     return keys
 
 
-def parse_per_key(items: Sequence[str] | None, keys: Sequence[str], what: str) -> dict[str, float]:
-    """``KEY=VALUE`` items (``--walk``, ``--spread``) -> mapping, keys among ``keys``."""
+def parse_per_key(items: Sequence[str] | None, keys: Sequence[str], what: str,
+                  setting: str | None = None) -> dict[str, float]:
+    """``KEY=VALUE`` items (``--walk``, ``--spread``) -> mapping, keys among ``keys``.
+
+    Each value is bounded as the setting of that name is for every
+    parameter (``setting``; default ``what`` without its dashes: ``--walk``
+    as ``walk``): the error names the option, the key and the range.
+    """
+    name = setting or what.lstrip("-")
+    meta = next(f.metadata for f in dataclasses.fields(TwinSettings) if f.name == name)
     out = {}
     for part, key, raw in keyed_items(items, keys, what, "KEY=VALUE"):
         try:
             value = float(raw)
         except ValueError:
-            raise ConfigError(f"{what} {part!r}: {raw!r} is not a number") from None
-        if not (math.isfinite(value) and value >= 0):
-            raise ConfigError(f"{what} {part!r}: expected a number >= 0")
-        out[key] = value
+            value = raw.strip()        # check_number names it as not a number
+        out[key] = check_number(f"{what} {key}", value, meta)
     return out
