@@ -443,6 +443,7 @@ def _check_status(report: dict, code: int, command: str) -> None:
     (["campaign", "paper_case_b", "--grid", "device.prestretch=1.5,10", "--workers", "0",
       "--settle", "0.1", "--window", "0.1", "--out", "OUT/c.zarr"], 3),  # a point failed
     (["fit", "REC", "--params", "device.gap"], 0),
+    (["twin", "REC", "--params", "device.gap"], 0),
     (["replay", "REC", "--compare"], 0),
     (["recover", "REC", "OUT/rec.mcap"], 0),
 ], ids=lambda v: " ".join(map(str, v))[:60] if isinstance(v, list) else str(v))
@@ -451,7 +452,7 @@ def test_every_json_output_is_strict_and_says_its_status(tmp_path, capsys, recor
     got, out, err, _ = run_cli([*argv, "--json"], capsys)
     assert got == code, err
     report = strict_json(out)
-    if argv[0] in ("run", "sweep", "orbits", "campaign", "fit"):
+    if argv[0] in ("run", "sweep", "orbits", "campaign", "fit", "twin"):
         _check_status(report, code, argv[0])
         warnings = [line for line in err if ": warning: " in line]
         assert len(warnings) == len(report["status"]["problems"]), err

@@ -333,3 +333,43 @@ def test_a_directory_of_a_recording_is_read_as_the_file(tmp_path, capsys, record
     code, direct, err = run_cli(capsys, recording, "--params", "device.gap", "--json")
     assert code == 0, err
     assert _report(out)["estimates"] == _report(direct)["estimates"]
+
+
+# ---- the documented ranges are the code's -----------------------------------------------------
+def test_the_settings_table_of_the_docs_gives_each_settings_range():
+    """docs/twin.md's table of filter settings: every setting is in it, and
+    its "allowed" column is the range the setting is checked against."""
+    import re
+    text = (Path(__file__).resolve().parents[1] / "docs" / "twin.md").read_text()
+    table = text[text.index("| setting | default | allowed | meaning |"):]
+    rows = [line.split(" | ") for line in table.splitlines()[2:] if line.startswith("| `")]
+    allowed = {}
+    for cells in rows:
+        names = re.findall(r"`(\w+)`", cells[0])
+        ranges = re.findall(r"[\[(][-\d.e+]+, [-\d.e+]+[\])]|\d+ \.\. (?:2\^32 - 1|\d+|the cores "
+                            r"this process may use)|`\w+`(?:, `\w+`)*|true, false", cells[2])
+        ranges = ranges * len(names) if len(ranges) == 1 else ranges
+        assert len(ranges) == len(names), cells
+        allowed.update(zip(names, ranges))
+    fields = {f.name: f for f in dataclasses.fields(TwinSettings)}
+    assert sorted(allowed) == sorted(fields)
+    for name, f in fields.items():
+        meta = f.metadata
+        if meta.get("choices"):
+            want = ", ".join(f"`{c}`" for c in meta["choices"])
+        elif meta.get("unit") is None:
+            want = "true, false"
+        elif name == "threads":
+            want = "0 .. the cores this process may use"
+            assert meta["high"] == default_threads()
+        elif name == "seed":
+            want = "0 .. 2^32 - 1"
+            assert (meta["low"], meta["high"]) == (0, 2 ** 32 - 1)
+        elif f.type == "int":
+            want = f"{meta['low']} .. {meta['high']}"
+        else:
+            left, low, high, right = re.fullmatch(r"([\[(])(.+), (.+)([\])])", allowed[name]).groups()
+            assert (left == "(", float(low), float(high), right == ")") == (
+                meta["low_open"], meta["low"], meta["high"], meta["high_open"]), (name, allowed[name])
+            continue
+        assert allowed[name] == want, (name, allowed[name], want)
