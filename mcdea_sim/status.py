@@ -91,6 +91,16 @@ class Status:
     command: str
     problems: list[Problem] = dataclasses.field(default_factory=list)
 
+    @classmethod
+    def of(cls, command: str, problems) -> Status:
+        """The status of ``command``'s result from its own ``(kind, message)``
+        pairs (:attr:`mcdea_sim.studies.fit.FitResult.problems`,
+        :attr:`mcdea_sim.studies.twin_offline.TwinRun.problems`)."""
+        found = cls(command)
+        for kind, message in problems:
+            found.add(kind, message)
+        return found
+
     def add(self, kind: str, message: str) -> None:
         if kind not in KINDS:
             raise ValueError(f"unknown problem kind {kind!r}")

@@ -85,7 +85,4 @@ class FitCommand(Command):
 
 def fit_status(result) -> status.Status:
     """A fit's problems (:attr:`mcdea_sim.studies.fit.FitResult.problems`) as a status."""
-    found = status.Status("fit")
-    for kind, message in result.problems:
-        found.add(kind, message)
-    return found
+    return status.Status.of("fit", result.problems)

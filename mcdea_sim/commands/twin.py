@@ -95,20 +95,12 @@ class TwinCommand(Command):
             from ..viz import twin_view
             with rrd.writing(RRD_FAILURES) as tmp:
                 twin_view.record(tmp, result, stem=rrd.path.stem)
-        result_status = twin_status(result)
+        result_status = status.Status.of("twin", result.problems)
         if args.json:
             print(status.dumps({**result.as_dict(), "status": result_status.as_dict()}))
         else:
             print(twin_offline.format_report(result))
         return result_status.warn()
-
-
-def twin_status(result) -> status.Status:
-    """A twin's run (:attr:`mcdea_sim.studies.twin_offline.TwinRun.problems`) as a status."""
-    found = status.Status("twin")
-    for kind, message in result.problems:
-        found.add(kind, message)
-    return found
 
 
 def settings_from(items: Sequence[str] | None) -> TwinSettings:
