@@ -1,9 +1,10 @@
 """Whether a result is a result: exit codes, problems, strict JSON.
 
 Every command that computes something (``run``, ``sweep``, ``orbits``,
-``campaign``, ``fit``, ``calibrate``, ``twin``) ends the same way: a :class:`Status` gathers the
-problems found in its result (a fit that did not converge, a branch that
-stopped early, points that failed, a guard that fired); each problem is a
+``campaign``, ``fit``, ``calibrate``, ``twin``) ends the same way: a
+:class:`Status` gathers the problems found in its result (a fit that did
+not converge, a branch that stopped early, points that failed, a guard that
+fired, a twin that no longer matches its device); each problem is a
 one-line warning on stderr, the JSON output carries them under ``"status"``
 and the exit code says whether there were any (:data:`EXIT_CODES`, the table
 in docs/cli.md). JSON is written by :func:`dumps`: strict (no ``NaN`` or
