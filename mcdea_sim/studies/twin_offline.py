@@ -116,8 +116,8 @@ class TwinRun:
 
 
 def _decimate(t: np.ndarray, values: np.ndarray, rate: float) -> tuple[np.ndarray, np.ndarray]:
-    """Every k-th reading, so that they come at most at ``rate`` Hz."""
-    if len(t) < 3 or rate <= 0:
+    """Every k-th reading, so that they come at most at ``rate`` Hz (> 0)."""
+    if len(t) < 3:
         return t, values
     interval = float(np.median(np.diff(t)))
     k = max(1, round(1.0 / (rate * interval))) if interval > 0 else 1
