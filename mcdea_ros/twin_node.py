@@ -75,6 +75,7 @@ from mcdea_sim.studies.twin import (
     TwinSettings,
     describe_value,
     parse_keys,
+    parse_per_key,
 )
 
 from . import conversions as conv
@@ -179,13 +180,9 @@ class TwinNode(Node):
         keys = parse_keys(p["params"])
         settings = TwinSettings.from_mapping({f.name: p[f.name] for f in dataclasses.fields(TwinSettings)},
                                              "parameter")
-        walk = {}
-        for item in p["param_walk"].split(";"):
-            if item.strip():
-                key, value = scenes.parse_override(item)
-                if key not in keys:
-                    raise ConfigError(f"parameter param_walk: {key} is not among params ({', '.join(keys)})")
-                walk[key] = float(value)
+        # bounded as the walk setting, one line naming the key
+        walk = parse_per_key([i for i in p["param_walk"].split(";") if i.strip()], keys,
+                             "parameter param_walk", setting="walk")
         for key in keys:   # one line before anything is built
             check_key(key, scene.device, scene.effects, "parameter params:")
         self.keys = keys

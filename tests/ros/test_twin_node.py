@@ -368,3 +368,16 @@ def test_a_parameter_that_is_not_a_field_stops_the_node_in_one_line(ros_domain):
     assert result.returncode == 2
     lines = result.stderr.strip().splitlines()
     assert len(lines) == 1 and "params:.device.gapp" in lines[0] and "allowed" in lines[0], result.stderr
+
+
+@pytest.mark.parametrize("walk, words", [
+    ("device.gap=1e300", ["param_walk device.gap", "allowed [0, 1]"]),
+    ("device.mass=0.01", ["param_walk 'device.mass=0.01'", "device.gap"]),
+])
+def test_a_walk_out_of_range_or_of_another_key_stops_the_node_in_one_line(ros_domain, walk, words):
+    result = subprocess.run([str(VENV_BIN / "mcdea_twin_node"), "--ros-args", "-p",
+                             f"param_walk:={walk}"], capture_output=True, text=True, timeout=120,
+                            check=False)
+    assert result.returncode == 2, result.stderr
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and all(w in lines[0] for w in words), result.stderr
