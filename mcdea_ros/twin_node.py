@@ -66,7 +66,6 @@ from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
 from mcdea_sim import interface, scenes, waveforms
 from mcdea_sim.changes import check_key
-from mcdea_sim.params import ConfigError
 from mcdea_sim.recording import cdr
 from mcdea_sim.signals import Waveform
 from mcdea_sim.studies.twin import (

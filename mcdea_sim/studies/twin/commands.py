@@ -33,6 +33,13 @@ DRIVE_KNOT_S = 1e-4
 #: exact commands remembered per membrane to drop a second copy (the device
 #: reports each change on two topics, which may come hundreds apart)
 SEEN = 4096
+#: an exact command this soon after the start of a window is applied at its
+#: start, s (the times of a window and of a command, sums of floats, differ
+#: by ulps where they are meant to be equal; a break of a command table
+#: closer than the Taylor series' BREAK_EPS to the start of a step is taken
+#: for the current one, and the command then came a whole step late: the
+#: twin's coverage fell from 99 % to 59 %)
+SNAP_S = 1e-9
 #: two reports of one change are this close in time at most, s (a float64
 #: ROS time in seconds is exact to 0.24 us; a stamp in ns exactly)
 SAME_CHANGE_S = 1e-6
@@ -205,7 +212,8 @@ class CommandModel:
             for t, value in timeline:
                 if t >= t_end:
                     break
-                t = max(t, now)
+                if t - now < SNAP_S:   # at the window's start (float noise of the times)
+                    t = now
                 if isinstance(value, Signal):
                     runs.append((t, value))
                 elif runs and isinstance(runs[-1][1], list):

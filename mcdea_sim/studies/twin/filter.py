@@ -327,10 +327,10 @@ class Twin:
         self.counts["updates"] += 1
         theta = np.exp(self.z)
         mean, spread = theta.mean(axis=1), theta.std(axis=1, ddof=1)
-        std = self._honest_std(t_end, mean, spread)
         newest = self.readings.newest_usable
         silent = t_end - newest if math.isfinite(newest) else t_end - self.t0
         level, message = self.health.observe(t_end, nis, dof, mean, spread, fault, silent)
+        std = self._honest_std(t_end, mean, spread, self.health.ratio())
         pred_last, meas_last = last_readings(times, sides, values, predicted, good)
         update = TwinUpdate(t_end, list(self.keys), mean, std, self.states.mean(axis=1),
                             self.states.std(axis=1, ddof=1), dof, nis, dof,
@@ -340,14 +340,15 @@ class Twin:
         self.last = update
         return update
 
-    def _honest_std(self, t: float, mean: np.ndarray, spread: np.ndarray) -> np.ndarray:
-        """The reported standard deviation: the ensemble's spread and how far
-        the estimates wandered over the last ``wander_window`` s, in
-        quadrature. The spread alone was measured to cover the truth on far
-        fewer than 95 % of the updates at 2 std (the estimates wander by more
-        than it says: an ensemble of a few dozen members, a nonlinear
-        observation); for an estimate that holds still the wander adds
-        nothing."""
+    def _honest_std(self, t: float, mean: np.ndarray, spread: np.ndarray,
+                    ratio: float) -> np.ndarray:
+        """The reported standard deviation: the ensemble's spread while the
+        innovations are within their bound (``ratio`` <= 1: the model
+        explains the readings, and the spread was measured to cover the
+        truth at 2 std on 98-100 % of the updates); beyond it, the spread
+        and how far the estimates wandered over the last ``wander_window``
+        s, in quadrature (what the readings cannot rule out: never a tight
+        std on a wandering mean)."""
         window = self.settings.wander_window
         if window <= 0:
             return spread
@@ -355,7 +356,7 @@ class Twin:
         means.append((t, mean.copy()))
         while means and means[0][0] <= t - window:
             means.popleft()
-        if len(means) < 2:
+        if ratio <= 1.0 or len(means) < 2:
             return spread
         wander = np.std(np.array([m for _, m in means]), axis=0)
         return np.hypot(spread, wander)

@@ -72,7 +72,8 @@ class TwinSettings(Params):
                                    "scene's)", 0.0, 1.0)
     atol: float = param(1e-9, "m", "absolute tolerance of the members' adaptive steps (0: the "
                                     "scene's)", 0.0, 1.0)
-    wander_window: float = param(1.0, "s", "the reported std also covers how far the estimates "
+    wander_window: float = param(1.0, "s", "while the innovations exceed their bound, the "
+                                           "reported std also covers how far the estimates "
                                            "wandered over this long (0: the ensemble's spread "
                                            "alone)", 0.0, 100.0)
 
