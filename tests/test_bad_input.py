@@ -551,16 +551,18 @@ def test_advance_refuses_a_time_that_is_not_finite():
 
 
 def test_replay_and_recover_check_their_outputs_first(tmp_path, capsys, monkeypatch):
-    from mcdea_sim.commands import recover as recover_command
-    from mcdea_sim.commands import replay as replay_command
+    import importlib
+
+    from mcdea_sim.recording import reader
+    recovery = importlib.import_module("mcdea_sim.recording.recover")   # the module, not the function
     recording = tmp_path / "r.mcap"
     assert run_cli(["run", "paper_case_a", "--duration", "0.05", "--record", recording], capsys,
                    monkeypatch, forbid_simulation=False)[0] == 0
 
     def refuse(*args, **kwargs):
         raise AssertionError("the recording was read before the output was checked")
-    monkeypatch.setattr(replay_command, "read", refuse)
-    monkeypatch.setattr(recover_command, "recover", refuse)
+    monkeypatch.setattr(reader, "read", refuse)   # replay imports it when it runs
+    monkeypatch.setattr(recovery, "recover", refuse)   # as recover imports it
     for argv in (["replay", recording, "--out", tmp_path / "none" / "x.csv"],
                  ["replay", recording, "--out", tmp_path / "x.txt"],
                  ["recover", recording, tmp_path / "none" / "x.mcap"],

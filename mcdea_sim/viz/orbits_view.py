@@ -118,6 +118,19 @@ def record(path: str | Path, result: BifurcationDiagram, title: str,
     def index(x):
         return np.rint((np.asarray(x) - lo) * resolution).astype(np.int64)
 
+    def distinct(x):
+        """:func:`index` of the points of one series, each its own (a fold's
+        two stable sides share parameters, and points a multiplier's step
+        control put closer than a step would share an index: a table of the
+        recording keeps one value per index); a shared one moves a step on."""
+        idx = index(x)
+        order = np.argsort(idx, kind="stable")
+        steps = idx[order]
+        for i in range(1, len(steps)):
+            steps[i] = max(steps[i], steps[i - 1] + 1)
+        idx[order] = steps
+        return idx
+
     for direction, (xs, amp) in (sweeps or {}).items():
         entity = f"{layout.ORBITS}/sweep/{direction}"
         rec.log(entity, rr.SeriesLines(names=[f"{direction} sweep, d_I (mm)"]), static=True)
@@ -134,11 +147,11 @@ def record(path: str | Path, result: BifurcationDiagram, title: str,
                 rec.log(entity, rr.SeriesPoints(names=[(f"branch {branch.id} (period "
                                                        f"{branch.period_multiple}), {kind}, {name} (mm)")],
                                                 marker_sizes=[2.0 if is_stable else 1.0]), static=True)
-                rec.send_columns(entity, indexes=[rr.TimeColumn(timeline, sequence=index(
+                rec.send_columns(entity, indexes=[rr.TimeColumn(timeline, sequence=distinct(
                     [pt.param for pt in pts]))], columns=rr.Scalars.columns(
                         scalars=[pt.amplitude_m[side] * MM for pt in pts]))
         entity = f"{layout.MULTIPLIERS}/branch{branch.id}"
-        rec.send_columns(entity, indexes=[rr.TimeColumn(timeline, sequence=index(
+        rec.send_columns(entity, indexes=[rr.TimeColumn(timeline, sequence=distinct(
             [pt.param for pt in branch.points]))], columns=rr.Scalars.columns(
                 scalars=[float(np.max(np.abs(pt.multipliers))) for pt in branch.points]))
     lines = [f"# {title}", "", (f"Timeline `{timeline}`: {result.key} = {lo:.6g} + step / "
