@@ -19,6 +19,9 @@ starting 10 % off (gap 10 % high, viscosity 10 % low):
   time, as the device reports it) and then as a requested command (a knot
   of the piecewise-linear model), and both lasers' readings: speed, the
   estimates after 5 s and the coverage of their 2-std bands;
+- **coverage**: over a set of 8 devices (gap 0.9-1.6 mm, viscosity
+  200-900 Pa s, mass within 10 %, noise 0-5 um) under a waveform and a
+  stream, the share of the updates whose 2-std band holds the truth;
 - with ``--long``: ten minutes of an unchanged device (WARN episodes, the
   largest innovation ratio after the start).
 
@@ -226,6 +229,30 @@ def stream(runs: int, methods, duration: float = 10.0, members: int = 32,
               "(viscosity) of the updates (worst run)", flush=True)
 
 
+def coverage(methods, duration: float = 10.0) -> None:
+    """Whether the error bars are honest: over the device set of
+    :mod:`mcdea_sim.studies.twin.coverage` (8 devices, a waveform and a
+    stream each), the share of the settled updates whose 2-std band holds
+    the truth, with the reported std and with the ensemble's spread alone."""
+    from mcdea_sim.studies.twin.coverage import DEVICES, DRIVES, coverage_run
+    for method in methods:
+        worst = np.ones(2)
+        for device in DEVICES:
+            for drive in DRIVES:
+                r = coverage_run(device, drive, duration,
+                                 settings=TwinSettings(method=method))
+                c, spread = r.coverage(), r.coverage(r.spread)
+                worst = np.minimum(worst, c)
+                print(f"[{method}] {device.describe()}, {drive}: truth within 2 std on "
+                      f"{100 * c[0]:.0f} % (gap) and {100 * c[1]:.0f} % (viscosity) of the "
+                      f"updates after {r.settle:g} s (spread alone: {100 * spread[0]:.0f} %, "
+                      f"{100 * spread[1]:.0f} %); final error {100 * r.final_error[0]:+.3f} %, "
+                      f"{100 * r.final_error[1]:+.3f} %; OK on {100 * r.ok_share:.0f} %",
+                      flush=True)
+        print(f"[{method}] coverage over the set: worst {100 * worst[0]:.0f} % (gap), "
+              f"{100 * worst[1]:.0f} % (viscosity) (goal: 90 %)", flush=True)
+
+
 def long_run(path: Path, method: str) -> None:
     r = twin(path, 0, update_period=0.02, method=method)
     warns = sum(1 for _, level, _ in r.transitions if level >= 1)
@@ -243,8 +270,9 @@ def main() -> None:
     parser.add_argument("--methods", nargs="+", default=["taylor", "dop853"],
                         help="the members' integration methods to compare (the twin's method "
                              "setting: auto, taylor, dop853, scene)")
-    parser.add_argument("--only", nargs="+", default=["accuracy", "step", "speed", "stream"],
-                        choices=("accuracy", "step", "speed", "stream"))
+    parser.add_argument("--only", nargs="+",
+                        default=["accuracy", "step", "speed", "stream", "coverage"],
+                        choices=("accuracy", "step", "speed", "stream", "coverage"))
     parser.add_argument("--long", action="store_true", help="also ten minutes unchanged")
     args = parser.parse_args()
     print(f"load average {load():.1f} on {os.cpu_count()} cores; truth {SCENE}: gap "
@@ -271,6 +299,8 @@ def main() -> None:
         if "stream" in args.only:
             for exact in (True, False):
                 stream(args.runs, methods, exact=exact)
+        if "coverage" in args.only:
+            coverage(methods)
         if args.long:
             long = record(tmp / "long.mcap", 600.0)
             for method in methods:

@@ -82,10 +82,10 @@ def follow(twin, t, readings, applied, exact, until=1.0):
     return worst
 
 
-def exact_twin(scene):
+def exact_twin(scene, method="taylor"):
     settings = TwinSettings(members=2, update_period=UPDATE, spread=1e-9, walk=0.0,
                             position_spread=0.0, velocity_spread=0.0, velocity_noise=0.0,
-                            noise_std=1e-6, rtol=1e-11, atol=1e-14, method="taylor")
+                            noise_std=1e-6, rtol=1e-11, atol=1e-14, method=method)
     return Twin(scene, KEYS, settings, sample_period=PERIOD)
 
 
@@ -101,13 +101,15 @@ def device():
     return scene, *drive_device(scene)
 
 
-def test_members_with_the_exact_input_predict_the_device(device):
+@pytest.mark.parametrize("method", ["taylor", "dop853"])
+def test_members_with_the_exact_input_predict_the_device(device, method):
     """Held voltages at their effect times, waveform segments (a start, a
     ramp, a sweep) as the device ran them: the members' prediction of every
     update's last reading is the device's to 1 nm (the tolerances'
-    accuracy)."""
+    accuracy), whether their steps stop at a hold table's breaks
+    (``taylor``) or the window is cut at every change (``dop853``)."""
     scene, t, readings, applied = device
-    assert follow(exact_twin(scene), t, readings, applied, exact=True) < 1e-9
+    assert follow(exact_twin(scene, method), t, readings, applied, exact=True) < 1e-9
 
 
 def test_a_stream_exactly_held_and_as_requested_commands():
@@ -188,3 +190,18 @@ def test_two_reports_of_a_change_within_a_microsecond_are_one():
     twin.add_command(1700000000.0123458, 0, 100.0, exact=True)
     twin.add_command(1700000000.0123478, 0, 100.0, exact=True)
     assert twin.counts["commands"] == 2
+
+
+@pytest.mark.parametrize("method", ["taylor", "dop853"])
+def test_at_the_members_own_tolerances_a_stream_is_held_exactly(method):
+    """At the twin's default tolerances (rtol 1e-6, atol 1e-9 m) a 1 kHz
+    stream of held samples: within 1 nm of the device with either method
+    (``dop853`` stepping across the jumps of a hold table was 0.26 um off,
+    which biased the viscosity)."""
+    scene = scenes.load("paper_case_a", SCENE)
+    t, readings, applied = drive_device(scene, waveforms=False)
+    settings = TwinSettings(members=2, update_period=UPDATE, spread=1e-9, walk=0.0,
+                            position_spread=0.0, velocity_spread=0.0, velocity_noise=0.0,
+                            noise_std=1e-6, method=method)
+    twin = Twin(scene, KEYS, settings, sample_period=PERIOD)
+    assert follow(twin, t, readings, applied, exact=True) < 1e-9

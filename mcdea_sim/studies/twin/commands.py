@@ -78,6 +78,11 @@ class CommandModel:
         #: per membrane, the exact command's signal the lanes hold now (None:
         #: none given yet)
         self._exact_given: list[Signal | None] = [None, None]
+        #: every held voltage its own piece (an exact cut at its time): for
+        #: members whose steps do not stop at a table's breaks (``dop853``
+        #: steps across each jump of a hold table, and its error there
+        #: biased the viscosity: 51 % coverage on a device of the set)
+        self.cut_every_change = False
         #: per membrane, the latest exact commands received (a second copy is dropped)
         self._seen = [({}, collections.deque()), ({}, collections.deque())]
         #: per membrane, the time of the latest exact command, s
@@ -198,7 +203,8 @@ class CommandModel:
         next one's ``t_from`` (the last to ``t_end``); None: the side keeps
         the signal it has. Held voltages in a row are one zero-order-hold
         table (one piece for a whole stream); a waveform segment, and the
-        first held voltage after one, start a piece."""
+        first held voltage after one, start a piece. With
+        :attr:`cut_every_change` every held voltage starts one."""
         cuts: dict[float, list[Signal | None]] = {}
         for side in (0, 1):
             timeline = self.exact[side]
@@ -216,7 +222,7 @@ class CommandModel:
                     t = now
                 if isinstance(value, Signal):
                     runs.append((t, value))
-                elif runs and isinstance(runs[-1][1], list):
+                elif runs and isinstance(runs[-1][1], list) and not self.cut_every_change:
                     held = runs[-1][1]
                     if held[-1][0] == t:
                         held[-1] = (t, value)
@@ -241,7 +247,11 @@ class CommandModel:
     def give(self, side: int, signal: Signal) -> None:
         """Every lane takes ``signal`` on membrane ``side`` now (one encoding,
         :func:`~.members.share_signal`)."""
-        share_signal(self.lanes, side, signal)
+        if isinstance(signal, Constant):   # each lane's hot path: only the held value changes
+            for lane in self.lanes:
+                lane.set_command(side, signal.value)
+        else:
+            share_signal(self.lanes, side, signal)
         self._exact_given[side] = signal
 
     @property

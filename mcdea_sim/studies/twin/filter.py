@@ -181,6 +181,8 @@ class Twin:
                             "commands_late", "member_resets")})
         #: the command model: what the members get as the voltage of each membrane
         self.commands = CommandModel(lanes, self.counts, settings.dense_interval)
+        # only taylor's steps stop at the breaks of a command table
+        self.commands.cut_every_change = model_scene.integrator.method != "taylor"
         #: the readings received and not yet assimilated
         self.readings = ReadingBuffer(self.sensor, float(sample_period), self.counts)
         self._joined = False
