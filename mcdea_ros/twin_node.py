@@ -86,6 +86,13 @@ from .parameters import items as parameter_items
 
 #: the filter thread looks for due updates this often, s
 POLL = 0.002
+#: before its first update the twin waits this long (s, wall) after the first
+#: reading for the device's applied state in force (latched, but delivered
+#: when the subscription has matched, which may be after the readings'):
+#: beside a device already running a waveform, the first updates without it
+#: drove the estimates to their bounds; a device that publishes none costs
+#: this once
+INPUT_WAIT = 1.0
 #: keep-last depth of the laser subscriptions (2 s at 1 kHz)
 READING_DEPTH = 2000
 #: GIL switch interval of the node process, s
@@ -202,6 +209,7 @@ class TwinNode(Node):
         #: (ROS ns, side, volts or waveform segment, exact)
         self.pending_commands: list[tuple[int, int, object, bool]] = []
         self.origin_ns: int | None = None
+        self.first_reading_wall = math.inf   # monotonic s of the first reading
         self.received = [0, 0]
         self.last_arrival = -math.inf   # monotonic s of the last reading received
         self.counts = {"updates_published": 0, "catchups": 0, "skips": 0, "clock_updates": 0,
@@ -415,6 +423,7 @@ class TwinNode(Node):
                 return
             # the twin's time 0 is one update period before the first reading
             self.origin_ns = min(firsts) - self.update_ns
+            self.first_reading_wall = time.monotonic()
         for side, rows in enumerate(readings):
             if rows:
                 stamps = np.fromiter((r[0] for r in rows), dtype=np.int64, count=len(rows))
@@ -448,6 +457,9 @@ class TwinNode(Node):
         if self.origin_ns is None:
             return False
         twin = self.twin
+        if twin.counts["updates"] == 0 and not self.counts["states_received"] \
+                and time.monotonic() - self.first_reading_wall < INPUT_WAIT:
+            return False   # the device's input in force (latched) may be on its way
         period = self.settings.update_period
         t_next = twin.t + period
         newest = twin.newest_reading
