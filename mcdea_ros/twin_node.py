@@ -254,9 +254,13 @@ class TwinNode(Node):
         #: are its held voltages (applied_state's copies are not used, so
         #: each change has one time, whichever topic comes first)
         self.rows_seen = [False, False]
+        # the device's applied states (waveform segments, held voltages), on
+        # the tap as well: through the executor they came after readings the
+        # filter had drained (in real time the twin then ran the waveform's
+        # start late and lost the device)
         self.state_subs = [
-            self.create_subscription(JointState, _device_topic(self.device_namespace, topic.name),
-                                     self._on_applied_state, ri.qos_profile(topic.qos))
+            self.tap.create_subscription(JointState, _device_topic(self.device_namespace, topic.name),
+                                         _taken_by_the_filter, ri.qos_profile(topic.qos), raw=True)
             for topic in interface.APPLIED_STATES]
         #: commands are timed by their publisher's send time (the DDS source
         #: timestamp, system clock), not by when this node's executor got to
@@ -317,21 +321,17 @@ class TwinNode(Node):
             self.pending_commands.extend(rows)
             self.counts[counter] += len(rows)
 
-    def _on_applied_state(self, msg: JointState) -> None:
-        """A waveform segment or held voltage the device applied, stamped when
-        it took effect (latched: a twin that starts beside a running device
-        gets the one in force)."""
-        side = interface.SIDES.index(msg.header.frame_id.removeprefix("membrane_")) \
-            if msg.header.frame_id.removeprefix("membrane_") in interface.SIDES else None
+    def _take_state(self, side: int, data: bytes) -> None:
+        """A waveform segment or held voltage the device applied on membrane
+        ``side``, stamped when it took effect (latched: a twin that starts
+        beside a running device gets the one in force)."""
         try:
-            segment = waveforms.segment_from_state(msg.position)
-        except (TypeError, ValueError):
-            segment = None
-        if side is None or segment is None:
+            stamp, _, position = cdr.unpack_joint_state(data)
+            segment = waveforms.segment_from_state(position)
+        except (struct.error, TypeError, ValueError, UnicodeDecodeError):
             self.counts["undecodable_messages"] += 1
             return
-        stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
-        if msg.position[0] == 0.0:   # a held voltage: the one in force when the twin starts
+        if position[0] == 0.0:   # a held voltage: the one in force when the twin starts
             if self.rows_seen[side]:
                 self.counts["states_received"] += 1
                 return
@@ -396,22 +396,21 @@ class TwinNode(Node):
                     self.last_arrival = time.monotonic()
 
     def _drain_applied(self) -> None:
-        """Take every applied_command waiting at once (see _drain_readings)."""
-        messages = []
-        try:
-            with self.applied_sub.handle:
-                while (taken := self.applied_sub.handle.take_message(Float64MultiArray, True)) \
-                        is not None:
-                    messages.append(taken[0])
-        except Exception:  # noqa: BLE001 - a destroyed handle at shutdown
-            return
+        """Take every applied_command and applied state waiting at once (see
+        _drain_readings)."""
+        messages = _take_all(self.applied_sub, Float64MultiArray)
         if messages:
             self._take_applied(messages)
+        for side, sub in enumerate(self.state_subs):
+            for data in _take_all(sub, JointState):
+                self._take_state(side, data)
 
     def _feed(self) -> None:
-        """Give the twin what came since the last call."""
-        self._drain_readings()
+        """Give the twin what came since the last call (the device's applied
+        commands and states first: a reading in hand then finds the changes
+        published before it, as a rule, in hand too)."""
         self._drain_applied()
+        self._drain_readings()
         with self.lock:
             readings, self.pending_readings = self.pending_readings, [[], []]
             commands, self.pending_commands = self.pending_commands, []
@@ -575,6 +574,18 @@ class TwinNode(Node):
         if self.tap is not None:
             self.tap.destroy_node()
         super().destroy_node()
+
+
+def _take_all(sub, msg_type) -> list[bytes]:
+    """Every serialized message waiting in ``sub`` (a tap subscription)."""
+    messages = []
+    try:
+        with sub.handle:
+            while (taken := sub.handle.take_message(msg_type, True)) is not None:
+                messages.append(taken[0])
+    except Exception:  # noqa: BLE001 - a destroyed handle at shutdown
+        return []
+    return messages
 
 
 def _taken_by_the_filter(data) -> None:

@@ -85,6 +85,22 @@ def test_range_bytes_match_rosbags(frame_id):
     assert cdr.unpack_range(ours) == (12_345_678_901, frame_id, float(np.float32(0.0314)))
 
 
+@pytest.mark.parametrize("frame_id, names", [("", []), ("membrane_I", ["waveform", "time"]),
+                                             ("membrane_II", ["a", "bc", "def", "ghij"]),
+                                             ("ns/membrane_I_x", ["x"] * 12)])
+def test_joint_state_positions_read_from_rosbags_bytes(frame_id, names):
+    """The twin's bulk reader of applied states against rosbags' serializer:
+    stamp, frame id and positions, whatever the strings' padding."""
+    JointState, Header, Time = (TS.types[t] for t in ("sensor_msgs/msg/JointState",
+                                                      "std_msgs/msg/Header",
+                                                      "builtin_interfaces/msg/Time"))
+    position = np.array([1.0, 0.25, -1740.5, 61.5, np.pi, 0.0, np.inf][:max(len(names), 1)])
+    msg = JointState(Header(Time(7, 123_456_789), frame_id), names, position,
+                     np.array([2.0, 3.0]), np.zeros(0))
+    data = bytes(TS.serialize_cdr(msg, "sensor_msgs/msg/JointState"))
+    assert cdr.unpack_joint_state(data) == (7_123_456_789, frame_id, tuple(position))
+
+
 def test_float64_and_applied_bytes_match_rosbags():
     from mcdea_sim.recording.recorder import applied_packer
     F64 = TS.types["std_msgs/msg/Float64"]

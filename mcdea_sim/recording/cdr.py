@@ -175,6 +175,28 @@ def unpack_range(data: bytes) -> tuple[int, str, float]:
     return sec * NS_PER_S + nanosec, frame_id, reading
 
 
+def unpack_joint_state(data: bytes) -> tuple[int, str, tuple[float, ...]]:
+    """Stamp (ns), frame id and positions of a ``sensor_msgs/JointState``
+    message (its names, velocities and efforts are skipped): the device's
+    applied states, taken in bulk without rclpy's deserialisation."""
+    def align(off: int, n: int) -> int:
+        return off + (-(off - 4)) % n
+    sec, nanosec, n = struct.unpack_from("<iII", data, 4)
+    frame_id = data[16:16 + n - 1].decode()
+    off = align(16 + n, 4)
+    (names,) = struct.unpack_from("<I", data, off)
+    off += 4
+    for _ in range(names):
+        off = align(off, 4)
+        (length,) = struct.unpack_from("<I", data, off)
+        off += 4 + length
+    off = align(off, 4)
+    (count,) = struct.unpack_from("<I", data, off)
+    off = align(off + 4, 8)
+    position = struct.unpack_from(f"<{count}d", data, off)
+    return sec * NS_PER_S + nanosec, frame_id, position
+
+
 def seconds_to_ns(seconds) -> np.ndarray | int:
     """Sim seconds to integer nanoseconds, rounded to the nearest ns (as the node stamps)."""
     if np.ndim(seconds):
