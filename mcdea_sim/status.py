@@ -64,6 +64,8 @@ KINDS = {
     "branch_stopped": "orbits: a branch or curve stopped before the end of its range",
     "points_failed": "campaign: some points could not be computed",
     "not_measured": "calibrate: a target's measurement could not run (its row has the failure)",
+    "not_locked": "control: the controller ended unlocked (the message says why: the phase "
+                  "or amplitude off, settling, held at a frequency or AC limit, a drop)",
     "guard_fired": "run, sweep: a guard fired (near_lock, step_reduced, stiff_switch: the "
                    "model was held at a limit or the step asked for was not the one taken)",
     "step_failed": "run, sweep: a step failed (samples flagged invalid)",
