@@ -120,6 +120,8 @@ class TrackerParams(Params):
                               "target", 0.0, math.pi, low_open=True)
     fold_margin: float = param(0.05, "Hz", "after a drop, f_max is the frequency of the drop "
                                "less this", 0.0, 100.0)
+    fold_creep: float = param(0.25, "Hz/s", "rate at which a frequency limit found at a drop "
+                              "rises while the phase loop presses against it", 0.0, 100.0)
     recovery_step: float = param(2.0, "Hz", "after a drop, the frequency goes down by this",
                                  0.0, 100.0)
 
@@ -269,6 +271,7 @@ class ResonanceTracker:
         self.in_tolerance = 0       # updates in a row within both tolerances
         self.reached = False        # the amplitude reached the set-point once
         self.drops: list[float] = []   # times of drops to the lower branch, s
+        self.last_good_frequency = math.nan   # Hz, the last on the upper branch near the target
         self.lock_time: float | None = None
 
     @property
@@ -325,15 +328,23 @@ class ResonanceTracker:
         why_not = ""
         if amplitude >= (1.0 - p.lock_amplitude) * p.setpoint:
             self.reached = True
+        if (self.reached and abs(error) <= p.drop_phase
+                and amplitude >= p.drop_fraction * p.setpoint):
+            self.last_good_frequency = frequency
         dropped = (self.reached and amplitude < p.drop_fraction * p.setpoint
                    and error < -p.drop_phase)
         if dropped:
+            # the fall began after the last update on the upper branch near the resonance
+            # (the frequency of the drop's detection, lower: the phase loop has turned back)
+            fold = min(self.last_good_frequency, frequency) if math.isfinite(
+                self.last_good_frequency) else frequency
             self.drops.append(end)
-            self.f_max = max(min(self.f_max, frequency - p.fold_margin), p.f_min)
+            self.f_max = max(min(self.f_max, fold - p.fold_margin), p.f_min)
             self.frequency = max(min(frequency - p.recovery_step, self.f_max), p.f_min)
             self.integral_frequency = self.frequency
             self.reached = False
-            why_not = (f"dropped to the lower branch at {frequency:.3f} Hz: now at most "
+            self.last_good_frequency = math.nan
+            why_not = (f"dropped to the lower branch from {fold:.3f} Hz: now at most "
                        f"{self.f_max:.3f} Hz, climbing back from {self.frequency:.3f} Hz")
         else:
             why_not = self._phase_loop(error)
@@ -375,6 +386,9 @@ class ResonanceTracker:
         why = ""
         if new >= self.f_max and error > p.lock_phase:
             why = f"held at the highest frequency {self.f_max:.3f} Hz (the fold or f_max)"
+            if self.f_max < p.f_max and self.reached:
+                # a fold found in a transient may lie below the steady one: creep up to it
+                self.f_max = min(self.f_max + p.fold_creep * dt, p.f_max)
         elif new <= p.f_min and error < -p.lock_phase:
             why = f"held at the lowest frequency {p.f_min:.3f} Hz"
         self.frequency = min(max(new, p.f_min), self.f_max)
