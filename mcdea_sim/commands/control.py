@@ -107,7 +107,7 @@ class ControlCommand(Command):
                 "per_second": [s.as_dict() for s in per_second(states)],
                 "final": final.as_dict() if final is not None else None,
                 "guard_events": [e.as_dict() for e in sim.events],
-                "status": result.as_dict()}, {"lock_time_s": "never locked"}))
+                "status": result.as_dict()}))
         else:
             lock = (f"locked since {tracker.lock_time:.3f} s" if final is not None and final.locked
                     and tracker.lock_time is not None else "not locked")
