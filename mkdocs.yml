@@ -49,6 +49,7 @@ nav:
       - The digital twin: twin.md
   - Studies:
       - Periodic orbits and bifurcations: orbits.md
+      - Resonance tracking: control.md
       - Parameter campaigns: campaigns.md
       - Fitting to a recording: fit.md
       - Calibration against the paper: calibration.md

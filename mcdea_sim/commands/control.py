@@ -125,7 +125,8 @@ def per_second(states: list) -> list:
 
 
 class SecondPrinter:
-    """Prints the last state of each whole simulated second as a table row."""
+    """Prints the last state of each whole simulated second as a table row,
+    and the update of each drop to the lower branch."""
 
     def __init__(self) -> None:
         self.pending = None
@@ -138,6 +139,8 @@ class SecondPrinter:
         if self.pending is not None and math.floor(state.time) > math.floor(self.pending.time):
             self.show(self.pending)
         self.pending = state
+        if state.why_not.startswith("dropped"):     # a drop is shown when it happens
+            self.show(state)
 
     def finish(self) -> None:
         """Print the run's last state."""

@@ -15,11 +15,16 @@ covers a whole number of drive periods (:attr:`TrackerParams.periods`):
   frequency continues the running phase (:func:`~mcdea_sim.waveforms.continue_segment`),
   so the voltage never jumps;
 - **amplitude loop**: the amplitude (half the peak-to-peak of the window)
-  is held at a set-point by the AC amplitude, with integral action on the
-  logarithm of the ratio (the loop's speed does not depend on how strongly
-  the device responds); the DC voltage stays fixed and the AC amplitude
-  within ``[0, ac_max]``, ``ac_max`` at most the DC voltage (the voltage
-  stays >= 0) and the voltage within the limits;
+  is held at a set-point by the AC amplitude. Near a resonance the
+  amplitude answers the AC amplitude with a lag (``response_time``, about
+  ``|dphase/dfrequency| / 2 pi``); from the window's amplitude and the AC
+  amplitude through that lag the loop estimates the device's gain and sets
+  the AC amplitude that closes the gap to the set-point in
+  ``settle_time`` (so its speed does not depend on how strongly the device
+  responds, and it has no steady error whatever the lag). The DC voltage
+  stays fixed and the AC amplitude within ``[0, ac_max]``, ``ac_max`` at
+  most the DC voltage (the voltage stays >= 0) and the voltage within the
+  limits;
 - **mode**: with both membranes driven, the phase between their drives
   selects the mode (a voltage softens its membrane, so it pushes magnet I
   up and magnet II down): 180 deg drives the in-phase mode (both magnets
@@ -33,7 +38,10 @@ covers a whole number of drive periods (:attr:`TrackerParams.periods`):
   is a drop: the tracker takes the frequency of the drop, less
   :attr:`TrackerParams.fold_margin`, as its new ``f_max``, lowers the
   frequency by :attr:`TrackerParams.recovery_step` and climbs back with the
-  phase loop.
+  phase loop. A fold found in a transient can lie below the steady one:
+  while the phase loop presses against a found limit with the set-point
+  reached, the limit rises at :attr:`TrackerParams.fold_creep`; the
+  ``f_max`` given is never passed.
 
 Each update returns a :class:`TrackerState` (time, frequency, phase
 error, amplitude, set-point, whether locked and why not) and the commands
@@ -98,8 +106,8 @@ class TrackerParams(Params):
     settle_time: float = param(0.1, "s", "time in which the amplitude loop aims to close the "
                                "gap to the set-point", 0.0, 100.0, low_open=True)
     response_time: float = param(0.2, "s", "time constant of the amplitude's answer to the AC "
-                                 "amplitude near the resonance (about |dphase/dfrequency| / 2 pi, "
-                                 "rad per Hz)", 0.0, 100.0, low_open=True)
+                                 "amplitude near the resonance (about the phase slope in rad/Hz "
+                                 "over 2 pi)", 0.0, 100.0, low_open=True)
     f_min: float = param(1.0, "Hz", "lowest drive frequency", 0.0, 1e5, low_open=True)
     f_max: float = param(1e4, "Hz", "highest drive frequency (a known fold: never passed)",
                          0.0, 1e5, low_open=True)
@@ -118,8 +126,8 @@ class TrackerParams(Params):
                                  "resonance", 0.0, 1.0, low_open=True, high_open=True)
     drop_phase: float = param(math.radians(30.0), "rad", "a drop: the phase this far past the "
                               "target", 0.0, math.pi, low_open=True)
-    fold_margin: float = param(0.05, "Hz", "after a drop, f_max is the frequency of the drop "
-                               "less this", 0.0, 100.0)
+    fold_margin: float = param(0.05, "Hz", "after a drop, f_max is the frequency where the "
+                               "fall began less this", 0.0, 100.0)
     fold_creep: float = param(0.25, "Hz/s", "rate at which a frequency limit found at a drop "
                               "rises while the phase loop presses against it", 0.0, 100.0)
     recovery_step: float = param(2.0, "Hz", "after a drop, the frequency goes down by this",
