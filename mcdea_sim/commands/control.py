@@ -85,8 +85,15 @@ class ControlCommand(Command):
                   f"{args.measure} at {args.setpoint * 1e3:g} mm from {f_start:g} Hz for "
                   f"{duration:g} s (reachable about {reach * 1e3:.3g} mm)")
             printer.header()
-        states, _ = control.run_tracker(sim, tracker, duration,
-                                        on_update=printer.add if printer else None)
+        seconds = PerSecond()
+
+        def on_update(state) -> None:
+            seconds.add(state)
+            if printer is not None:
+                printer.add(state)
+
+        states, _ = control.run_tracker(sim, tracker, duration, on_update=on_update,
+                                        keep_states=False)
         if printer is not None:
             printer.finish()
         result = status.Status("control")
@@ -94,34 +101,45 @@ class ControlCommand(Command):
         if final is None or not final.locked:
             why = final.why_not if final is not None else "no update in the run (too short)"
             result.add("not_locked", f"the controller ended unlocked at t = {sim.t:g} s: {why}")
-        status.guard_status(result, sim.events, sim.failed_steps,
-                            all(math.isfinite(s.amplitude) for s in states))
+        status.guard_status(result, sim.events, sim.failed_steps, seconds.finite)
         if args.json:
             print(status.dumps({
                 "scene": scene.name, "controller": args.controller, "mode": args.mode,
                 "measure": args.measure, "setpoint_m": args.setpoint, "duration_s": duration,
                 "start_frequency_hz": f_start, "reachable_amplitude_m": reach,
                 "ac_max_v": tracker.ac_max, "phase_target_deg": math.degrees(tracker.phase_target),
-                "updates": len(states), "lock_time_s": tracker.lock_time,
+                "updates": seconds.updates, "lock_time_s": tracker.lock_time,
                 "drops_s": tracker.drops, "f_max_hz": tracker.f_max,
-                "per_second": [s.as_dict() for s in per_second(states)],
+                "per_second": [s.as_dict() for s in seconds.rows()],
                 "final": final.as_dict() if final is not None else None,
                 "guard_events": [e.as_dict() for e in sim.events],
                 "status": result.as_dict()}))
         else:
             lock = (f"locked since {tracker.lock_time:.3f} s" if final is not None and final.locked
                     and tracker.lock_time is not None else "not locked")
-            print(f"{scene.name}: {len(states)} updates, {lock}")
+            print(f"{scene.name}: {seconds.updates} updates, {lock}")
         return result.warn()
 
 
-def per_second(states: list) -> list:
-    """The last state of each whole simulated second (and the last of all)."""
-    out = []
-    for state, following in zip(states, states[1:] + [None]):
-        if following is None or math.floor(following.time) > math.floor(state.time):
-            out.append(state)
-    return out
+class PerSecond:
+    """The last state of each whole simulated second (and the last of all),
+    gathered update by update."""
+
+    def __init__(self) -> None:
+        self.done: list = []
+        self.pending = None
+        self.updates = 0
+        self.finite = True
+
+    def add(self, state) -> None:
+        self.updates += 1
+        self.finite = self.finite and math.isfinite(state.amplitude)
+        if self.pending is not None and math.floor(state.time) > math.floor(self.pending.time):
+            self.done.append(self.pending)
+        self.pending = state
+
+    def rows(self) -> list:
+        return self.done + ([self.pending] if self.pending is not None else [])
 
 
 class SecondPrinter:

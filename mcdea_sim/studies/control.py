@@ -446,12 +446,14 @@ def tracker_for_scene(scene: Scene, params: TrackerParams) -> ResonanceTracker:
 
 def run_tracker(sim: Simulator, tracker: ResonanceTracker, duration: float,
                 on_update: Callable[[TrackerState], None] | None = None,
-                keep_samples: bool = False) -> tuple[list[TrackerState], list]:
+                keep_samples: bool = False, keep_states: bool = True
+                ) -> tuple[list[TrackerState], list]:
     """Run ``tracker`` against ``sim`` for ``duration`` s of simulated time:
     the simulator steps to the end of each window exactly, the tracker
     reads the window's samples and its commands take effect from there
     (each continuing the running phase). Returns the states of every
-    update and, with ``keep_samples``, the samples of every window."""
+    update (without ``keep_states``: only the last; ``on_update`` sees
+    each) and, with ``keep_samples``, the samples of every window."""
     end = sim.t + duration
     for side, command in tracker.start(sim.t):
         sim.set_waveform(side, command)
@@ -463,7 +465,10 @@ def run_tracker(sim: Simulator, tracker: ResonanceTracker, duration: float,
         if keep_samples:
             kept.append(samples)
         state, commands = tracker.update(samples.t, samples.column(column), samples.valid)
-        states.append(state)
+        if keep_states or not states:
+            states.append(state)
+        else:
+            states[-1] = state
         if on_update is not None:
             on_update(state)
         for side, command in commands:
