@@ -92,6 +92,7 @@ setup(
             "mcdea_sim_lifecycle_node = mcdea_ros.lifecycle_node:main",
             "mcdea_drive_node = mcdea_ros.drive_node:main",
             "mcdea_amplitude_controller = mcdea_ros.amplitude_controller:main",
+            "mcdea_resonance_node = mcdea_ros.resonance_node:main",
             "mcdea_replay_node = mcdea_ros.replay_node:main",
             "mcdea_twin_node = mcdea_ros.twin_node:main",
         ],

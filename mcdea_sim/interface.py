@@ -131,6 +131,13 @@ CLOCK = Topic("/clock", "rosgraph_msgs/msg/Clock", DEFAULT_QOS)
 CONTROLLER_AMPLITUDE = Topic("~/amplitude", FLOAT64, DEFAULT_QOS)
 #: the amplitude controller's AC amplitude command, V
 CONTROLLER_AC = Topic("~/ac", FLOAT64, DEFAULT_QOS)
+#: the resonance tracker's state after each update (``mcdea_resonance_node``):
+#: one Float64MultiArray, one dimension labelled with its fields
+#: (:data:`RESONANCE_STATE_FIELDS`: time s of simulation time, frequency Hz,
+#: phase error rad, amplitude m, set-point m, AC amplitude V, locked 1 or 0)
+RESONANCE_STATE = Topic("~/state", FLOAT64_MULTI_ARRAY, DEFAULT_QOS)
+RESONANCE_STATE_FIELDS = ("time", "frequency", "phase_error", "amplitude", "setpoint", "ac",
+                          "locked")
 
 #: the twin node's estimates (relative: under the twin's namespace): one
 #: Float64MultiArray per update, one dimension labelled with its fields
@@ -148,7 +155,7 @@ DEVICE_APPLIED = Topic("applied_command", FLOAT64_MULTI_ARRAY, COMMAND_QOS)
 DEVICE_APPLIED_FIELDS = ("side", "stamp_s", "volts_received", "volts_applied", "accepted")
 
 TOPICS = (*COMMANDS, *WAVEFORMS, *APPLIED_STATES, *READINGS, *APPLIED_VOLTAGES, DIAGNOSTICS, CLOCK, CONTROLLER_AMPLITUDE,
-          CONTROLLER_AC, TWIN_ESTIMATES, *TWIN_PREDICTED, DEVICE_APPLIED)
+          CONTROLLER_AC, RESONANCE_STATE, TWIN_ESTIMATES, *TWIN_PREDICTED, DEVICE_APPLIED)
 
 
 def twin_estimate_fields(keys) -> tuple[str, ...]:

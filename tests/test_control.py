@@ -276,3 +276,98 @@ def test_the_drift_scenes_stay_locked_on_the_moving_peak(name, key):
         m = (samples.t >= t - 0.5) & (samples.t <= t)
         amplitude = 0.5 * float(np.ptp(samples.column("d_I")[m]))
         assert abs(amplitude / setpoint - 1.0) <= 0.02, (t, amplitude)
+
+
+# ---- reading by reading, as a live loop gets them -------------------------------------------
+def stream_run(duration: float, stamp_times: bool, lead: float = 5e-3):
+    """The stream tracker fed the 1 kHz samples of case (a) one at a time,
+    each window's commands applied ``lead`` after the reading that ends it;
+    the reading times as a sample grid gives them or as clock stamps in ns
+    give them (they differ in the last bits)."""
+    scene = scenes.load("paper_case_a", {"drive.freq": 59.3})
+    stream = control.StreamTracker(control.tracker_for_scene(scene, control.TrackerParams()),
+                                   lead, 1e-3)
+    # the membranes hold 0 V until the tracker's first commands (as a device does)
+    held = {"drive.I": {"kind": "constant", "value": 0.0}}
+    sim = scenes.with_overrides(scene, held).simulator(sample_period=1e-3)
+    out, parts = [], []
+    start, commands = stream.start(0.02)
+    for side, command in commands:
+        sim.set_waveform(side, command, at_time=start)
+    k = round(sim.t / 1e-3)
+    while sim.t < duration:
+        k += 1
+        samples = sim.advance(k * 1e-3, exact=True)
+        parts.append(samples)
+        for t, x in zip(samples.t, samples.column("d_I"), strict=True):
+            t = round(t * 1e9) * 1e-9 if stamp_times else float(t)
+            result = stream.reading(t, float(x))
+            if result is not None:
+                state, at, commands = result
+                out.append((state, at, commands))
+                for side, command in commands:
+                    parts.append(sim.set_waveform(side, command, at_time=at)[0])
+                k = round(sim.t / 1e-3)
+    return scene, out, Samples.concat(parts)
+
+
+def test_started_on_a_running_drive_it_takes_the_drive_phase_there():
+    """Started 0.3 s into the scene's drive (its phase there not 0), the
+    tracker follows the phase the device continues from and locks."""
+    scene = scenes.load("paper_case_a", {"drive.freq": 59.3})
+    sim = scene.simulator()
+    sim.run(0.3)
+    tracker = control.tracker_for_scene(scene, control.TrackerParams())
+    states, _ = control.run_tracker(sim, tracker, 3.0)
+    assert states[-1].locked and tracker.lock_time - 0.3 <= 2.0, states[-1].why_not
+
+
+def test_a_stream_of_readings_locks_on_the_peak_and_does_not_mind_the_time_base():
+    scene, grid, samples = stream_run(3.5, stamp_times=False)
+    _, stamped, _ = stream_run(3.5, stamp_times=True)
+    # the same windows (a reading on a window's edge in both or in neither): the same
+    # frequencies but for the last bits of the times
+    assert [s.time for s, _, _ in grid] == pytest.approx([s.time for s, _, _ in stamped], abs=1e-12)
+    assert [s.frequency for s, _, _ in grid] == pytest.approx([s.frequency for s, _, _ in stamped],
+                                                              rel=1e-12)
+    assert all(at > s.time and round(at * 1e3) == pytest.approx(at * 1e3, abs=1e-9)
+               for s, at, _ in grid)          # commands start after the window, on the grid
+    last = [s for s, _, _ in grid if s.time >= 3.0]
+    assert all(s.locked for s in last), [s.why_not for s in last]
+    tracked = float(np.mean([s.frequency for s in last]))
+    reference = steady_peak(scene, float(np.mean([s.ac for s in last])), tracked)
+    assert abs(tracked - reference) <= 0.2, (tracked, reference)
+    assert abs(half_peak_to_peak(samples, "d_I", 3.0) / 1e-3 - 1.0) <= 0.02
+
+
+@pytest.mark.parametrize("stamp_times", [False, True])
+def test_a_reading_on_a_window_edge_is_in_the_window_whatever_the_time_base(stamp_times):
+    """A known response (1 mm at 1.0 rad behind a 62.5 Hz drive: windows of
+    exactly 64 readings at 1 kHz) read as a sample grid or as ns stamps give
+    the time: each window holds the reading on its end, and the phase found
+    is the response's."""
+    scene = scenes.load("paper_case_a", {"drive.freq": 62.5})
+    stream = control.StreamTracker(control.tracker_for_scene(
+        scene, control.TrackerParams(phase_ki=0.0, phase_kp=0.0)), 0.0, 1e-3)
+    start, _ = stream.start(0.01)     # 0.01 + 0.064 is 0.074 on the grid, not as stamps
+    seen = []
+    update = stream.tracker.update
+
+    def spy(t, x, *args, **kwargs):
+        seen.append(np.asarray(t).copy())
+        return update(t, x, *args, **kwargs)
+    stream.tracker.update = spy
+    windows = []
+    for k in range(1, 300):
+        t = round(k * 1e6) * 1e-9 if stamp_times else k * 1e-3
+        x = 1e-3 * math.cos(2 * math.pi * 62.5 * (t - start) - 1.0)
+        result = stream.reading(t, x)
+        if result is not None:
+            windows.append((t, result[0]))
+    assert len(windows) >= 3
+    for times, (t, state) in zip(seen, windows, strict=True):
+        # the reading at the window's end is in it, and ends it
+        assert len(times) == 64 and times[-1] == pytest.approx(state.time, abs=1e-9), times
+        assert t == pytest.approx(state.time, abs=1e-9)
+        assert state.phase == pytest.approx(-1.0, abs=1e-9)
+        assert state.amplitude == pytest.approx(1e-3, rel=0.02)   # 16 samples a period

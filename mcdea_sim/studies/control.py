@@ -78,6 +78,8 @@ MIN_AC_FRACTION = 1e-3
 #: the highest voltage a command may take without an amplifier in the scene, V
 #: (the device node's default ``v_max``)
 DEFAULT_V_MAX = 5000.0
+#: readings this close to a window's edge (s) are on it (StreamTracker)
+TIME_TOLERANCE = 1e-9
 #: window of the sweep envelope that estimates the reachable amplitude, s
 SWEEP_WINDOW = 0.25
 
@@ -292,13 +294,20 @@ class ResonanceTracker:
         """Time of the next update, s."""
         return self.window_start + self.window
 
-    def start(self, t: float) -> list[tuple[int, WaveformCommand]]:
-        """The first commands, from ``t`` (s). At ``t`` the running phase of
-        the scene's drive is taken as the reference: commands started at 0
-        take their phase as is (the drive of a scene starts at time 0)."""
+    def start(self, t: float, phase: float = 0.0) -> list[tuple[int, WaveformCommand]]:
+        """The first commands, from ``t`` (s); ``phase`` (rad) is the phase
+        the reference membrane's drive has at ``t`` once they apply (0 where
+        it held a voltage, or at time 0 of a scene; else
+        :meth:`align` it to the segment the device made)."""
         self.window_start = t
-        self.window_phase = 0.0
+        self.window_phase = phase
         return self.commands(ramp_time=0.0)
+
+    def align(self, phase: float) -> None:
+        """The reference drive's phase at the start of the present window is
+        ``phase`` (rad): the phase of the segment the device made of the
+        first command (it continues what the membrane was doing)."""
+        self.window_phase = math.remainder(phase, TWO_PI)
 
     def commands(self, ramp_time: float) -> list[tuple[int, WaveformCommand]]:
         """The commands of every driven membrane for the present frequency
@@ -314,25 +323,30 @@ class ResonanceTracker:
         """The reference drive's phase at times ``t`` of the present window, rad."""
         return self.window_phase + TWO_PI * self.frequency * (np.asarray(t) - self.window_start)
 
-    def update(self, t: np.ndarray, x: np.ndarray, valid: np.ndarray | None = None
+    def update(self, t: np.ndarray, x: np.ndarray, valid: np.ndarray | None = None,
+               apply_at: float | None = None
                ) -> tuple[TrackerState, list[tuple[int, WaveformCommand]]]:
         """The window's readings: times ``t`` (s), displacement ``x`` of the
         measured magnet (m), ``valid`` (default all); the state and the
-        commands from :attr:`next_update` on."""
+        commands from :attr:`next_update` on, or from ``apply_at`` (s, later:
+        a live loop's commands reach the device after the window ends; the
+        drive runs on at the window's frequency until then, and the next
+        window starts there)."""
         p = self.params
         end = self.next_update
+        apply_at = end if apply_at is None else max(apply_at, end)
         t = np.asarray(t, dtype=float)
         x = np.asarray(x, dtype=float)
         good = np.isfinite(x) & (np.ones_like(x, dtype=bool) if valid is None else valid)
         frequency, ac = self.frequency, self.ac
         if good.sum() < 8:
             state = self._state(end, math.nan, math.nan, False, "no valid readings in the window")
-            self._advance_window(end)
+            self._advance_window(apply_at)
             return state, self.commands(ramp_time=self.window)
         _, phase = demodulate(self.reference_phase(t[good]), x[good])
         amplitude = 0.5 * float(np.ptp(x[good]))
         error = math.remainder(phase - self.phase_target, TWO_PI)
-        self._advance_window(end)
+        self._advance_window(apply_at)
         why_not = ""
         if amplitude >= (1.0 - p.lock_amplitude) * p.setpoint:
             self.reached = True
@@ -378,9 +392,10 @@ class ResonanceTracker:
                              f_max=self.f_max)
         return state, self.commands(ramp_time=self.window)
 
-    def _advance_window(self, end: float) -> None:
-        self.window_phase = math.remainder(float(self.reference_phase(end)), TWO_PI)
-        self.window_start = end
+    def _advance_window(self, start: float) -> None:
+        """The next window starts at ``start`` (s), the drive's phase carried there."""
+        self.window_phase = math.remainder(float(self.reference_phase(start)), TWO_PI)
+        self.window_start = start
 
     def _phase_loop(self, error: float) -> str:
         """Move the frequency by the PI law; why it is not locked when it is held at a limit."""
@@ -438,6 +453,58 @@ class ResonanceTracker:
                             f_max=self.f_max)
 
 
+class StreamTracker:
+    """A :class:`ResonanceTracker` fed one reading at a time, as a live loop
+    (a ROS node) gets them: the readings of each window are gathered until
+    one at or after its end arrives; then the tracker updates and its
+    commands are to start ``command_lead`` s after that reading, on the
+    ``grid`` (s: the device's sample grid), so that they reach the device
+    before it gets there. Readings before the drive's start are not used."""
+
+    def __init__(self, tracker: ResonanceTracker, command_lead: float = 5e-3,
+                 grid: float = 1e-3) -> None:
+        if not command_lead >= 0 or not grid > 0:
+            raise ConfigError(f"command_lead = {command_lead!r} s, grid = {grid!r} s: need "
+                              "command_lead >= 0 and grid > 0")
+        self.tracker = tracker
+        self.command_lead = command_lead
+        self.grid = grid
+        self.started = False
+        self.times: list[float] = []
+        self.values: list[float] = []
+
+    def start_time(self, now: float) -> float:
+        """The first grid time ``command_lead`` or more after ``now`` (s)."""
+        return math.ceil(round((now + self.command_lead) / self.grid, 9)) * self.grid
+
+    def start(self, now: float) -> tuple[float, list[tuple[int, WaveformCommand]]]:
+        """The drive's start (s) after the reading at ``now`` and its commands."""
+        at = self.start_time(now)
+        self.started = True
+        return at, self.tracker.start(at)
+
+    def reading(self, t: float, x: float
+                ) -> tuple[TrackerState, float, list[tuple[int, WaveformCommand]]] | None:
+        """One reading (time s, displacement m; NaN: invalid); at the end of a
+        window the state, the start of the commands (s) and the commands."""
+        # times from clock stamps and from a sample grid differ in the last bits:
+        # a reading within TIME_TOLERANCE of a window's edge is on it
+        if not self.started or t <= self.tracker.window_start + TIME_TOLERANCE:
+            return None
+        if t < self.tracker.next_update - TIME_TOLERANCE:
+            self.times.append(t)
+            self.values.append(x)
+            return None
+        if t <= self.tracker.next_update + TIME_TOLERANCE:
+            self.times.append(t)
+            self.values.append(x)
+        at = self.start_time(t)
+        state, commands = self.tracker.update(np.array(self.times), np.array(self.values),
+                                              apply_at=at)
+        self.times, self.values = [], []
+        return state, at, commands
+
+
 def tracker_for_scene(scene: Scene, params: TrackerParams) -> ResonanceTracker:
     """A tracker driving the scene's driven membranes from their DC
     voltage, frequency and AC amplitude, within the scene's voltage limits."""
@@ -456,7 +523,9 @@ def run_tracker(sim: Simulator, tracker: ResonanceTracker, duration: float,
     each) and, with ``keep_samples``, the samples of every window."""
     end = sim.t + duration
     for side, command in tracker.start(sim.t):
-        sim.set_waveform(side, command)
+        _, segment = sim.set_waveform(side, command)
+        if side == tracker.reference:
+            tracker.align(segment.phase)
     column = f"d_{SIDES[tracker.measure]}"
     states: list[TrackerState] = []
     kept = []

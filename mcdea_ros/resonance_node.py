@@ -1,0 +1,183 @@
+"""``mcdea_resonance_node``: the resonance tracker as a managed (lifecycle) node.
+
+The control law is :class:`mcdea_sim.studies.control.ResonanceTracker`
+(fed reading by reading through :class:`~mcdea_sim.studies.control.StreamTracker`);
+this node only wires it to the device: it reads one laser
+(``laser_<measure>/range``, converted to displacement with the scene's
+sensor model), learns the device's simulation time from
+``membrane_I/applied_state`` (as the drive node does), and publishes the
+tracker's waveform commands on ``membrane_<side>/waveform`` for the
+membranes the scene drives, each naming its ``start`` in simulation time
+(``command_lead`` after the reading that ended the window, on the device's
+sample grid). After each update it publishes the tracker's state on
+``~/state`` (:data:`mcdea_sim.interface.RESONANCE_STATE_FIELDS`).
+
+``configure`` loads the scene and builds the tracker (a bad parameter fails
+the transition with one line in the log); ``activate`` starts the drive at
+the next reading; ``deactivate`` stops reading (the device keeps its last
+setting); ``cleanup`` drops the tracker.
+"""
+
+from __future__ import annotations
+
+import functools
+
+from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
+from std_msgs.msg import Float64MultiArray, MultiArrayDimension
+
+from mcdea_sim import interface, scenes, waveforms
+from mcdea_sim.params import ConfigError
+from mcdea_sim.studies import control
+
+from . import conversions as conv
+from . import ros_interface as ri
+from .node_main import run_node
+from .parameters import declare as declare_parameter
+from .parameters import items as parameter_items
+
+#: the laser subscription of ``reliable_readings``: reliable, every reading kept
+RELIABLE_READINGS = interface.Qos(reliability="reliable", history="keep_all", depth=0)
+
+
+def labelled(labels, values) -> Float64MultiArray:
+    """A ``Float64MultiArray`` whose ``layout.dim[0].label`` names its values."""
+    msg = Float64MultiArray()
+    msg.layout.dim = [MultiArrayDimension(label=",".join(labels), size=len(values),
+                                          stride=len(values))]
+    msg.data = [float(v) for v in values]
+    return msg
+
+
+class ResonanceNode(LifecycleNode):
+    """ROS wiring of the resonance tracker (see the module docstring)."""
+
+    def __init__(self, **kwargs) -> None:
+        super().__init__("mcdea_resonance_node", **kwargs)
+        declare = functools.partial(declare_parameter, self)
+        self.scene_name = declare("scene", "paper_case_a", "scene whose drive (DC, start "
+                                  "frequency and AC amplitude, driven membranes) and sensor "
+                                  "model the tracker uses")
+        self.overrides = parameter_items(declare("set", [""], "scene fields to override, one "
+                                                 "KEY=VALUE an item (as the device node's set)"))
+        self.mode = declare("mode", "in_phase", "mode tracked: in_phase or anti_phase",
+                            choices=tuple(control.MODES))
+        self.measure = declare("measure", "I", "laser read: I or II", choices=interface.SIDES)
+        self.setpoint = declare("setpoint", 1.0e-3, "amplitude to hold, half peak-to-peak, m",
+                                1e-9, 0.05)
+        self.f_max = declare("f_max", 0.0, "highest drive frequency, Hz, never passed (a known "
+                             "fold; 0: none)", 0.0, 1.0e5)
+        self.command_lead = declare("command_lead", 0.005, "a window's commands start this long "
+                                    "after the reading that ends it, s of simulation time",
+                                    0.0, 10.0)
+        self.grid = declare("grid", 0.001, "the device's sample period, s: commands start on "
+                            "its grid", 1e-6, 1.0)
+        self.start_time = declare("start_time", 0.0, "the drive starts at this simulation "
+                                  "time, s (0: at the first reading once active, "
+                                  "command_lead after it)", 0.0, 1.0e7)
+        self.reliable_readings = declare("reliable_readings", False, "subscribe to the laser "
+                                         "reliable (a lockstep device that publishes reliable) "
+                                         "instead of best effort")
+        self.stream: control.StreamTracker | None = None
+        self.active = False
+        self.get_logger().info("unconfigured: waiting for the configure transition")
+
+    # ---- lifecycle ---------------------------------------------------------------
+    def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
+        try:
+            scene = scenes.load(self.scene_name, dict(scenes.parse_override(item)
+                                                      for item in self.overrides))
+            extra = {"f_max": self.f_max} if self.f_max > 0 else {}
+            params = control.TrackerParams(setpoint=self.setpoint, mode=self.mode,
+                                           measure=self.measure, **extra)
+            tracker = control.tracker_for_scene(scene, params)
+            self.stream = control.StreamTracker(tracker, self.command_lead, self.grid)
+        except (ConfigError, ValueError) as exc:
+            self.get_logger().error(f"configure refused: {' '.join(str(exc).split())}")
+            return TransitionCallbackReturn.FAILURE
+        self.sensor = scene.sensor
+        self.side = interface.SIDES.index(self.measure)
+        self.origin_ns: int | None = None
+        self.wave_pubs = {side: ri.publisher(self, interface.WAVEFORMS[side], lifecycle=True)
+                          for side in tracker.drive.sides}
+        self.state_pub = ri.publisher(self, interface.RESONANCE_STATE, lifecycle=True)
+        self.subs = [ri.subscription(self, interface.APPLIED_STATES[0], self._on_applied_state),
+                     ri.subscription(self, interface.READINGS[self.side], self._on_range,
+                                     RELIABLE_READINGS if self.reliable_readings
+                                     else interface.READING_SUBSCRIPTION_QOS)]
+        self.get_logger().info(f"configured: the {self.mode.replace('_', '-')} resonance of magnet "
+                               f"{self.measure} at {self.setpoint * 1e3:g} mm, from "
+                               f"{tracker.frequency:g} Hz")
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        result = super().on_activate(state)     # the lifecycle publishers
+        self.active = True
+        self.get_logger().info("active: the drive starts at the next reading")
+        return result
+
+    def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self.active = False
+        self.get_logger().info("inactive: readings are not used (the device keeps its setting)")
+        return super().on_deactivate(state)
+
+    def on_cleanup(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self._release()
+        self.get_logger().info("cleaned up (unconfigured)")
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_shutdown(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self._release()
+        return TransitionCallbackReturn.SUCCESS
+
+    def _release(self) -> None:
+        self.active = False
+        for sub in getattr(self, "subs", []):
+            self.destroy_subscription(sub)
+        self.subs = []
+        for pub in [*getattr(self, "wave_pubs", {}).values(),
+                    *([self.state_pub] if getattr(self, "state_pub", None) else [])]:
+            self.destroy_lifecycle_publisher(pub)
+        self.wave_pubs, self.state_pub, self.stream = {}, None, None
+
+    # ---- the loop ------------------------------------------------------------------
+    def _on_applied_state(self, msg) -> None:
+        if self.origin_ns is None:
+            time_s = msg.position[waveforms.APPLIED_STATE_FIELDS.index("time")]
+            self.origin_ns = conv.stamp_to_ns(msg.header.stamp) - conv.seconds_to_ns(time_s)
+
+    def _on_range(self, msg) -> None:
+        if not self.active or self.stream is None or self.origin_ns is None:
+            return
+        t = (conv.stamp_to_ns(msg.header.stamp) - self.origin_ns) * 1e-9
+        if not self.stream.started:
+            if t < self.start_time - self.command_lead - 1e-9:   # (ns stamps as float s)
+                return
+            start, commands = self.stream.start(max(t, self.start_time - self.command_lead))
+            self._send(start, commands)
+            self.get_logger().info(f"the drive starts at t = {start:.3f} s of the device's "
+                                   "simulation time")
+            return
+        x = conv.range_msg_to_displacement(msg, self.side, self.sensor)
+        out = self.stream.reading(t, x)
+        if out is None:
+            return
+        state, start, commands = out
+        self._send(start, commands)
+        values = [getattr(state, f) if f != "locked" else float(state.locked)
+                  for f in interface.RESONANCE_STATE_FIELDS]
+        self.state_pub.publish(labelled(interface.RESONANCE_STATE_FIELDS, values))
+        if not state.locked and state.why_not.startswith("dropped"):
+            self.get_logger().warning(state.why_not)
+
+    def _send(self, start: float, commands) -> None:
+        for side, command in commands:
+            labels, values = command.fields()
+            self.wave_pubs[side].publish(labelled((*labels, "start"), (*values, start)))
+
+
+def main(args: list[str] | None = None) -> None:
+    raise SystemExit(run_node(ResonanceNode, args))
+
+
+if __name__ == "__main__":
+    main()
