@@ -166,6 +166,8 @@ PARAMETER_NODES = (
     ("mcdea_drive_node", "mcdea_ros.drive_node", "DriveNode", "mcdea_drive_node.yaml"),
     ("mcdea_amplitude_controller", "mcdea_ros.amplitude_controller", "AmplitudeController",
      "mcdea_amplitude_controller.yaml"),
+    ("mcdea_resonance_node", "mcdea_ros.resonance_node", "ResonanceNode",
+     "mcdea_resonance_node.yaml"),
 )
 
 

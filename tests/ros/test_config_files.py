@@ -21,8 +21,10 @@ def node_classes():
     from mcdea_ros.amplitude_controller import AmplitudeController
     from mcdea_ros.drive_node import DriveNode
     from mcdea_ros.lifecycle_node import ManagedSimNode
+    from mcdea_ros.resonance_node import ResonanceNode
     return {"mcdea_sim_node.yaml": ManagedSimNode, "mcdea_drive_node.yaml": DriveNode,
-            "mcdea_amplitude_controller.yaml": AmplitudeController}
+            "mcdea_amplitude_controller.yaml": AmplitudeController,
+            "mcdea_resonance_node.yaml": ResonanceNode}
 
 
 def declared(name: str, domain: int, args: list[str]) -> tuple[dict, set]:
@@ -44,7 +46,7 @@ def declared(name: str, domain: int, args: list[str]) -> tuple[dict, set]:
 
 
 @pytest.mark.parametrize("name", ["mcdea_sim_node.yaml", "mcdea_drive_node.yaml",
-                                  "mcdea_amplitude_controller.yaml"])
+                                  "mcdea_amplitude_controller.yaml", "mcdea_resonance_node.yaml"])
 def test_parameter_file_lists_every_parameter_with_its_default(ros_domain, name):
     import yaml
     path = CONFIG / name
