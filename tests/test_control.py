@@ -242,7 +242,7 @@ def test_bad_input_is_one_line_exit_2_before_any_simulation(capsys, monkeypatch,
 @pytest.mark.parametrize("argv, named", [
     (["paper_case_a", "--setpoint", "0.02"], "--setpoint"),        # beyond the drive's reach
     (["free_oscillation"], "nothing to track"),
-    (["paper_case_a", "--f-max", "50"], "frequency"),              # the start above f_max
+    (["paper_case_a", "--f-max", "50"], "--f-max"),                # the start above f_max
 ])
 def test_a_set_point_or_scene_it_cannot_track_is_one_line_exit_2(capsys, argv, named):
     code, _, err = run_cli(["control", *argv], capsys)

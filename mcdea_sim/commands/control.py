@@ -66,6 +66,10 @@ class ControlCommand(Command):
 
         scene = scenes.load(args.scene, scene_overrides(args.set))
         duration = args.duration if args.duration is not None else scene.run.duration
+        start = control.Drive.from_scene(scene).frequency
+        if args.f_max is not None and args.f_max < start:
+            raise ConfigError(f"--f-max {args.f_max:g} Hz: below the start frequency {start:g} Hz "
+                              "(the scene's drive.freq; --set drive.freq=... moves it)")
         extra = {"f_max": args.f_max} if args.f_max is not None else {}
         params = control.TrackerParams(setpoint=args.setpoint, mode=args.mode,
                                        measure=args.measure, **extra)
