@@ -202,8 +202,9 @@ def test_the_json_report_says_whether_it_ended_locked(capsys, duration, code):
         assert key in rows[-1]
     if code == 0:
         assert report["lock_time_s"] <= 2.0 and rows[-1]["why_not"] == ""
+        assert report["lock_time_s"] <= report["locked_since_s"] <= rows[-1]["time"]
     else:
-        assert report["lock_time_s"] is None
+        assert report["lock_time_s"] is None and report["locked_since_s"] is None
 
 
 def test_the_text_output_has_a_row_a_second(capsys):

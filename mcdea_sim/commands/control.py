@@ -113,14 +113,17 @@ class ControlCommand(Command):
                 "start_frequency_hz": f_start, "reachable_amplitude_m": reach,
                 "ac_max_v": tracker.ac_max, "phase_target_deg": math.degrees(tracker.phase_target),
                 "updates": seconds.updates, "lock_time_s": tracker.lock_time,
+                "locked_since_s": tracker.locked_since,
                 "drops_s": tracker.drops, "f_max_hz": tracker.f_max,
                 "per_second": [s.as_dict() for s in seconds.rows()],
                 "final": final.as_dict() if final is not None else None,
                 "guard_events": [e.as_dict() for e in sim.events],
                 "status": result.as_dict()}))
         else:
-            lock = (f"locked since {tracker.lock_time:.3f} s" if final is not None and final.locked
-                    and tracker.lock_time is not None else "not locked")
+            lock = (f"locked since {tracker.locked_since:.3f} s"
+                    if final is not None and final.locked else "not locked")
+            if tracker.lock_time is not None and tracker.lock_time != tracker.locked_since:
+                lock += f" (first locked at {tracker.lock_time:.3f} s)"
             print(f"{scene.name}: {seconds.updates} updates, {lock}")
         return result.warn()
 

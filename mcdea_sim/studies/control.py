@@ -69,11 +69,11 @@ TWO_PI = 2.0 * math.pi
 SIDES = ("I", "II")
 #: the modes a tracker can hold, and the phase between the two drives (rad) that excites each
 MODES = {"in_phase": math.pi, "anti_phase": 0.0}
-#: largest relative change of the AC amplitude in one update (the log-integral
-#: law far from the set-point, and a start far off resonance)
+#: largest relative change of the AC amplitude in one update (far from the
+#: set-point, and at a start far off resonance, the gain estimate is poor)
 MAX_AC_CHANGE = 0.25
 #: least AC amplitude the amplitude loop goes down to, as a fraction of ac_max
-#: (a zero amplitude has no phase to lock to and no logarithm)
+#: (a zero amplitude has no phase to lock to, and the gain estimate divides by it)
 MIN_AC_FRACTION = 1e-3
 #: the highest voltage a command may take without an amplifier in the scene, V
 #: (the device node's default ``v_max``)
@@ -282,7 +282,8 @@ class ResonanceTracker:
         self.reached = False        # the amplitude reached the set-point once
         self.drops: list[float] = []   # times of drops to the lower branch, s
         self.last_good_frequency = math.nan   # Hz, the last on the upper branch near the target
-        self.lock_time: float | None = None
+        self.lock_time: float | None = None       # s, the first update locked
+        self.locked_since: float | None = None    # s, the first of the present locked updates
 
     @property
     def window(self) -> float:
@@ -340,6 +341,8 @@ class ResonanceTracker:
         good = np.isfinite(x) & (np.ones_like(x, dtype=bool) if valid is None else valid)
         frequency, ac = self.frequency, self.ac
         if good.sum() < 8:
+            self.in_tolerance = 0
+            self.locked_since = None
             state = self._state(end, math.nan, math.nan, False, "no valid readings in the window")
             self._advance_window(apply_at)
             return state, self.commands(ramp_time=self.window)
@@ -386,6 +389,10 @@ class ResonanceTracker:
         locked = not why_not
         if locked and self.lock_time is None:
             self.lock_time = end
+        if not locked:
+            self.locked_since = None
+        elif self.locked_since is None:
+            self.locked_since = end
         state = TrackerState(time=end, frequency=frequency, phase=phase, phase_error=error,
                              amplitude=amplitude, setpoint=p.setpoint, ac=ac, locked=locked,
                              why_not=why_not, next_frequency=self.frequency, next_ac=self.ac,
