@@ -6,7 +6,8 @@ Readings: a :class:`mcdea_sim.simulator.Samples` chunk becomes
 -Inf/+Inf/NaN for too close/too far/invalid; ``variance`` the sensor's
 noise and quantisation), and back again for
 controllers. Times: seconds <-> ``builtin_interfaces/Time``. Commands:
-``std_msgs/Float64`` volts -> float.
+``std_msgs/Float64`` volts -> float; a waveform command -> a labelled
+``std_msgs/Float64MultiArray`` (:func:`waveform_msg`).
 """
 
 from __future__ import annotations
@@ -18,6 +19,7 @@ import numpy as np
 from builtin_interfaces.msg import Time
 from rclpy.serialization import deserialize_message, serialize_message
 from sensor_msgs.msg import Range
+from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
 from mcdea_sim.recording import cdr
 from mcdea_sim.sensor import (
@@ -27,6 +29,7 @@ from mcdea_sim.sensor import (
     reading_variance,
 )
 from mcdea_sim.simulator import Samples
+from mcdea_sim.waveforms import WaveformCommand
 
 #: sample column of the displacement of magnet I and II (see mcdea_sim.codes.SAMPLE_COLUMNS)
 DISPLACEMENT_COLUMN = (1, 2)
@@ -137,3 +140,22 @@ def ranges_to_displacement(readings: np.ndarray, side: int, sensor: LaserParams)
 def volts_from_command(msg) -> float:
     """Volts of a ``std_msgs/Float64`` command."""
     return float(msg.data)
+
+
+def labelled_array(labels, values) -> Float64MultiArray:
+    """A ``Float64MultiArray`` whose ``layout.dim[0].label`` names its values, comma-separated."""
+    msg = Float64MultiArray()
+    msg.layout.dim = [MultiArrayDimension(label=",".join(labels), size=len(values),
+                                          stride=len(values))]
+    msg.data = [float(v) for v in values]
+    return msg
+
+
+def waveform_msg(command: WaveformCommand, start: float | None = None) -> Float64MultiArray:
+    """The message of a waveform command (its set fields), starting at
+    ``start`` (s of simulation time) when given."""
+    labels, values = command.fields()
+    if start is not None:
+        labels, values = (*[n for n in labels if n != "start"], "start"), (
+            *[v for n, v in zip(labels, values, strict=True) if n != "start"], float(start))
+    return labelled_array(labels, values)

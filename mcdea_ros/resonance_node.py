@@ -23,7 +23,6 @@ from __future__ import annotations
 import functools
 
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
-from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
 from mcdea_sim import interface, scenes, waveforms
 from mcdea_sim.params import ConfigError
@@ -37,15 +36,6 @@ from .parameters import items as parameter_items
 
 #: the laser subscription of ``reliable_readings``: reliable, every reading kept
 RELIABLE_READINGS = interface.Qos(reliability="reliable", history="keep_all", depth=0)
-
-
-def labelled(labels, values) -> Float64MultiArray:
-    """A ``Float64MultiArray`` whose ``layout.dim[0].label`` names its values."""
-    msg = Float64MultiArray()
-    msg.layout.dim = [MultiArrayDimension(label=",".join(labels), size=len(values),
-                                          stride=len(values))]
-    msg.data = [float(v) for v in values]
-    return msg
 
 
 class ResonanceNode(LifecycleNode):
@@ -165,14 +155,13 @@ class ResonanceNode(LifecycleNode):
         self._send(start, commands)
         values = [getattr(state, f) if f != "locked" else float(state.locked)
                   for f in interface.RESONANCE_STATE_FIELDS]
-        self.state_pub.publish(labelled(interface.RESONANCE_STATE_FIELDS, values))
+        self.state_pub.publish(conv.labelled_array(interface.RESONANCE_STATE_FIELDS, values))
         if not state.locked and state.why_not.startswith("dropped"):
             self.get_logger().warning(state.why_not)
 
     def _send(self, start: float, commands) -> None:
         for side, command in commands:
-            labels, values = command.fields()
-            self.wave_pubs[side].publish(labelled((*labels, "start"), (*values, start)))
+            self.wave_pubs[side].publish(conv.waveform_msg(command, start))
 
 
 def main(args: list[str] | None = None) -> None:
