@@ -134,6 +134,8 @@ class ResonanceNode(LifecycleNode):
         if self.origin_ns is None:
             time_s = msg.position[waveforms.APPLIED_STATE_FIELDS.index("time")]
             self.origin_ns = conv.stamp_to_ns(msg.header.stamp) - conv.seconds_to_ns(time_s)
+            self.get_logger().info(f"the device's time base: simulation time 0 at stamp "
+                                   f"{self.origin_ns} ns")
 
     def _on_range(self, msg) -> None:
         if not self.active or self.stream is None or self.origin_ns is None:

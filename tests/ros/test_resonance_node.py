@@ -110,8 +110,12 @@ def test_the_node_tracks_as_the_offline_loop_does(nodes, probe, lockstep):
                      and probe.node.count_publishers(f"{NODE}/state") >= 1
                      and probe.node.count_subscribers("/laser_I/range") >= 2,
                      FIRST_READING_TIMEOUT, "the node's endpoints", nodes)
-    # the node learns the device's time base from its applied state (transient
-    # local: it has it once matched); discovery of the pair gets this margin
+    # the node learns the device's time base from its applied state (transient local)
+    probe.spin_until(lambda: "the device's time base" in nodes.logs(), FIRST_READING_TIMEOUT,
+                     "the node to learn the device's time base", nodes)
+    # the device's subscription must have matched the node's waveform publisher
+    # before its first command (volatile: lost otherwise; a lost one times out
+    # below, on the device's count); no event tells the test, so this margin
     probe.spin_for(2.0)
 
     now = 0
