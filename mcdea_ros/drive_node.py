@@ -38,7 +38,7 @@ import functools
 import math
 
 from rclpy.node import Node
-from std_msgs.msg import Float64MultiArray, MultiArrayDimension
+from std_msgs.msg import Float64MultiArray
 
 from mcdea_sim import interface, scenes, waveforms
 from mcdea_sim.params import ConfigError
@@ -211,12 +211,7 @@ class DriveNode(Node):
                                    f"{self.end_voltage:g} V")
 
     def _send(self, side: int, command: waveforms.WaveformCommand, start: float) -> None:
-        labels, values = command.fields()
-        labels, values = (*labels, "start"), (*values, float(start))
-        msg = Float64MultiArray()
-        msg.layout.dim = [MultiArrayDimension(label=",".join(labels), size=len(values),
-                                              stride=len(values))]
-        msg.data = [float(v) for v in values]
+        msg = conv.waveform_msg(command, start)
         self.wave_pubs[side].publish(msg)
         self.last_msgs[side] = msg
 
