@@ -71,6 +71,7 @@ nav:
       - mcdea_sim.ensemble: api/ensemble.md
       - mcdea_sim.studies.orbits: api/orbits.md
       - mcdea_sim.studies.fit: api/fit.md
+      - mcdea_sim.studies.control: api/control.md
       - mcdea_sim.studies.twin: api/twin.md
       - mcdea_sim.recording: api/recording.md
   - Help:

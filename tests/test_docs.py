@@ -47,7 +47,8 @@ def test_the_site_builds_strictly(tmp_path):
     assert result.returncode == 0, result.stdout + result.stderr
     assert (tmp_path / "site" / "index.html").is_file()
     assert (tmp_path / "site" / "reference" / "cli" / "index.html").is_file()
-    for page in ("simulator", "scenes", "waveforms", "ensemble", "orbits", "fit", "twin", "recording"):
+    for page in ("simulator", "scenes", "waveforms", "ensemble", "orbits", "fit", "twin", "recording",
+                 "control"):
         html = (tmp_path / "site" / "api" / page / "index.html").read_text()
         assert "doc-heading" in html, f"api/{page}: no object documented"
         assert not re.search(r":(class|func|meth|mod|attr|data):<code>", html), f"api/{page}: a raw Sphinx role"
