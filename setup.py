@@ -4,15 +4,20 @@ under ``lib/mcdea_ros`` (where ``ros2 run`` looks) and the scenes, config,
 launch files and URDF under ``share/mcdea_ros``; ``pip install -e .``
 gives the same console scripts in a virtual environment."""
 
+import re
 from glob import glob
+from pathlib import Path
 
 from setuptools import find_packages, setup
 
 PACKAGE = "mcdea_ros"
+#: one version, in mcdea_sim/__init__.py (read, not imported: setup runs before install)
+VERSION = re.search(r'__version__ = "([^"]+)"',
+                    (Path(__file__).parent / "mcdea_sim" / "__init__.py").read_text()).group(1)
 
 setup(
     name=PACKAGE,
-    version="0.1.0",
+    version=VERSION,
     packages=find_packages(include=["mcdea_sim", "mcdea_sim.*", "mcdea_ros", "mcdea_ros.*"]),
     data_files=[
         ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),

@@ -12,6 +12,8 @@ from __future__ import annotations
 
 from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
 
+from mcdea_sim import __version__
+
 
 def health(*, slips: int, slipped_time: float, other_publishers: dict[str, list[str]],
            faults, started: bool, recorder=None, recent_slips: int | None = None,
@@ -58,10 +60,12 @@ def health(*, slips: int, slipped_time: float, other_publishers: dict[str, list[
 
 def device_status(name: str, hardware_id: str, level: bytes, message: str,
                   values: dict) -> DiagnosticStatus:
-    """A status with ``values`` as key/value strings, in their order."""
+    """A status with ``values`` as key/value strings, in their order, and the
+    package's ``version`` last."""
     status = DiagnosticStatus()
     status.name = name
     status.hardware_id = hardware_id
     status.level, status.message = level, message
     status.values = [KeyValue(key=k, value=str(v)) for k, v in values.items()]
+    status.values.append(KeyValue(key="version", value=__version__))
     return status

@@ -37,6 +37,7 @@ def imported_by(argv: list[str], tmp_path) -> dict:
 
 @pytest.mark.parametrize("argv", [
     ["--help"],
+    ["--version"],
     ["scenes"],
     ["run", "paper_case_a", "--duration", "x"],       # an argument error: refused before any work
     ["run", "--help"],
@@ -53,3 +54,19 @@ def test_equilibrium_imports_no_numba(tmp_path):
     result = imported_by(["equilibrium", "paper_case_a"], tmp_path)
     assert result["code"] == 0
     assert result["imported"] == []
+
+
+def test_the_version_is_one_across_the_package(capsys):
+    """``mcdea-sim --version``, the installed distribution and package.xml
+    carry the one version of mcdea_sim/__init__.py."""
+    import importlib.metadata
+    import re
+    from pathlib import Path
+
+    import mcdea_sim
+    from mcdea_sim import cli
+    assert cli.main(["--version"]) == 0
+    assert capsys.readouterr().out.strip() == f"mcdea-sim {mcdea_sim.__version__}"
+    assert importlib.metadata.version("mcdea_ros") == mcdea_sim.__version__
+    xml = (Path(__file__).parent.parent / "package.xml").read_text()
+    assert re.search(r"<version>([^<]+)</version>", xml).group(1) == mcdea_sim.__version__

@@ -10,7 +10,7 @@ and runs.
 
 from __future__ import annotations
 
-from .. import checks
+from .. import __version__, checks
 from ..registry import subclasses
 from .base import Command
 
@@ -24,6 +24,7 @@ def build_parser() -> checks.OneLineParser:
     parser = checks.OneLineParser(
         prog="mcdea-sim",
         description="Simulator of a magnetically coupled dielectric elastomer actuator (MCDEA).")
+    parser.add_argument("--version", action="version", version=f"mcdea-sim {__version__}")
     sub = parser.add_subparsers(dest="command", required=True)
     for cls in REGISTRY.values():
         command = cls()
