@@ -1174,12 +1174,24 @@ class DeviceNode:
             drive_I=self._drive_text(0), drive_II=self._drive_text(1),
             other_publishers=max((len(v) - 1 for v in self.other_publishers.values()), default=0),
             wrong_type_publishers=sum(len(v) for v in self.wrong_type_publishers.values()),
+            # the publishers each command subscription has matched (a command
+            # sent before its publisher matched is lost: volatile)
+            command_publishers_I=self._matched(self.command_subs[0]),
+            command_publishers_II=self._matched(self.command_subs[1]),
             **self.all_counts(),
             **{f"event_{k}": v for k, v in sorted(self.sim.event_counts.items())},
             **({f"record_{k}": v for k, v in self.recorder.stats().items()} if self.recorder else {}),
             **({f"rerun_{k}": v for k, v in self.rerun_sink.stats().items()} if self.rerun_sink else {}))
         return diag.device_status(f"{self.get_fully_qualified_name()}: simulator",
                                   f"mcdea_sim:{self.scene.name}", level, message, values)
+
+    @staticmethod
+    def _matched(subscription) -> int:
+        """Publishers ``subscription`` has matched (0 once it is destroyed)."""
+        try:
+            return subscription.get_publisher_count()
+        except Exception:  # noqa: BLE001 - a destroyed handle at shutdown
+            return 0
 
     def status_line(self) -> str:
         """One line for a person watching: simulation time, real-time factor

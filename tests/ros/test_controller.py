@@ -86,10 +86,11 @@ def test_amplitude_controller_converges(nodes, probe, lockstep):
     lockstep.start()
     # The device's subscription must have matched the controller's publisher
     # before its first tick, or that command is lost (volatile): seen in 2 of
-    # 3 runs when the tick came at once. No event tells this test that pair
-    # matched (the graph shows both ends, not the match), so discovery gets
-    # this margin; it is not what the test asserts on.
-    probe.spin_for(2.0)
+    # 3 runs when the tick came at once. The device says how many publishers
+    # its command subscription has matched: this test's and the controller's.
+    lockstep.wait(lambda: int((probe.diag_of(lockstep.node) or {})
+                              .get("command_publishers_I", 0)) >= 2,
+                  "the device's command subscription to match the controller's publisher")
 
     def publish_clock(ns: int) -> None:
         msg = Clock()
