@@ -374,13 +374,7 @@ class TwinNode(Node):
         2000 readings a second that alone fell seconds behind on a shared
         core); nothing else takes them (the tap is not spun)."""
         for side, sub in enumerate(self.reading_subs):
-            rows = []
-            try:
-                with sub.handle:
-                    while (taken := sub.handle.take_message(Range, True)) is not None:
-                        rows.append(taken[0])
-            except Exception:  # noqa: BLE001 - a destroyed handle at shutdown
-                return
+            rows = _take_all(sub, Range)
             if rows:
                 decoded = []
                 for data in rows:

@@ -15,6 +15,7 @@ from mcdea_sim import scenes
 from mcdea_sim.sensor import displacement_to_range
 from mcdea_sim.signals import Constant, Piecewise, Waveform
 from mcdea_sim.studies.twin import Twin, TwinSettings
+from mcdea_sim.studies.twin.coverage import updates
 from mcdea_sim.waveforms import WaveformCommand
 
 PERIOD = 1e-3
@@ -65,17 +66,7 @@ def follow(twin, t, readings, applied, exact, until=1.0):
     """The twin over the device's readings and commands, update by update;
     the largest difference of a predicted reading from the reading, m."""
     worst = 0.0
-    fed = 0
-    for k in range(round(until / UPDATE)):
-        t_end = (k + 1) * UPDATE
-        while fed < len(applied) and applied[fed][0] < t_end:
-            at, side, value = applied[fed]
-            twin.add_command(at, side, value, exact=exact)
-            fed += 1
-        lo, hi = np.searchsorted(t, [t_end - UPDATE, t_end], side="right")
-        for side in (0, 1):
-            twin.add_readings(t[lo:hi], side, readings[side][lo:hi])
-        update = twin.update(t_end)
+    for update in updates(twin, t, readings, applied, until, exact):
         for side in (0, 1):
             if update.predicted[side] is not None:
                 worst = max(worst, abs(update.predicted[side][1] - update.measured[side][1]))

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Iterator
 
 import numpy as np
 
@@ -140,6 +141,26 @@ def device_readings(scene, commands, duration: float, seed: int):
                                              samples.valid, rng) for k in (0, 1)]
 
 
+def updates(twin: Twin, t: np.ndarray, readings, commands, duration: float,
+            exact: bool = True) -> Iterator:
+    """The twin's updates over ``duration`` s (every ``update_period``, at
+    whole multiples of it): before each, the commands that start in its
+    window (``exact``: as the device applied them) and its readings
+    (``t``, one array per laser in ``readings``)."""
+    period = twin.settings.update_period
+    fed = 0
+    for k in range(math.floor(duration / period + 1e-9)):
+        t_end = (k + 1) * period
+        while fed < len(commands) and commands[fed][0] < t_end:
+            at, side, value = commands[fed]
+            twin.add_command(at, side, value, exact=exact)
+            fed += 1
+        lo, hi = np.searchsorted(t, [t_end - period, t_end], side="right")
+        for side in (0, 1):
+            twin.add_readings(t[lo:hi], side, readings[side][lo:hi])
+        yield twin.update(t_end)
+
+
 def coverage_run(device: Device, drive: str, duration: float = 10.0, seed: int = 0,
                  settle: float = 3.0, settings: TwinSettings | None = None,
                  start_state: str = "rest") -> CoverageRun:
@@ -153,20 +174,8 @@ def coverage_run(device: Device, drive: str, duration: float = 10.0, seed: int =
     start = {"device.gap": device.gap * (1 + START_OFF),
              "effects.viscosity.eta": device.eta * (1 - START_OFF)}
     twin = Twin(scene, KEYS, settings or TwinSettings(seed=seed), start=start, sample_period=1e-3)
-    period = twin.settings.update_period
-    rows = []
-    fed = 0
-    for k in range(math.floor(duration / period + 1e-9)):
-        t_end = (k + 1) * period
-        while fed < len(commands) and commands[fed][0] < t_end:
-            at, side, value = commands[fed]
-            twin.add_command(at, side, value, exact=True)
-            fed += 1
-        lo, hi = np.searchsorted(t, [t_end - period, t_end], side="right")
-        for side in (0, 1):
-            twin.add_readings(t[lo:hi], side, readings[side][lo:hi])
-        u = twin.update(t_end)
-        rows.append((u.t, u.mean, u.std, u.spread, u.level))
+    rows = [(u.t, u.mean, u.std, u.spread, u.level)
+            for u in updates(twin, t, readings, commands, duration)]
     return CoverageRun(device, drive, np.array([r[0] for r in rows]),
                        np.array([r[1] for r in rows]), np.array([r[2] for r in rows]),
                        np.array([r[3] for r in rows]), np.array([r[4] for r in rows]), settle)
