@@ -159,8 +159,9 @@ class CommandModel:
             return
         self.counts["commands"] += 1
         if t < now:
-            self.counts["commands_late"] += 1
-            if t < self._newest[side]:
+            if t < now - SNAP_S:   # not an ulp of float noise: late
+                self.counts["commands_late"] += 1
+            if t < self._newest[side]:   # a newer one is known: it holds
                 return
             t = now   # a segment is time-absolute: from now on, as the device ran it
         self._newest[side] = max(self._newest[side], entry[0])
