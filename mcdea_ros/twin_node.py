@@ -86,13 +86,16 @@ from .parameters import items as parameter_items
 
 #: the filter thread looks for due updates this often, s
 POLL = 0.002
-#: before its first update the twin waits this long (s, wall) after the first
-#: reading for the device's applied state in force (latched, but delivered
-#: when the subscription has matched, which may be after the readings'):
-#: beside a device already running a waveform, the first updates without it
-#: drove the estimates to their bounds; a device that publishes none costs
-#: this once
+#: before its first update the twin waits for the device's applied state in
+#: force (latched, but delivered when the subscription has matched, which
+#: may be after the readings'): beside a device already running a waveform,
+#: the first updates without it drove the estimates to their bounds. It
+#: waits this long (s, wall) after the first reading while no publisher of
+#: applied states has matched (a device that publishes none costs this once),
+#: and INPUT_WAIT_MATCHED once one has (its latched state is on its way: on a
+#: loaded machine that took more than a second)
 INPUT_WAIT = 1.0
+INPUT_WAIT_MATCHED = 5.0
 #: keep-last depth of the laser subscriptions (2 s at 1 kHz)
 READING_DEPTH = 2000
 #: GIL switch interval of the node process, s
@@ -438,6 +441,16 @@ class TwinNode(Node):
                 value = dataclasses.replace(value, start=self._t(ns))
             self.twin.add_command(t, side, value, exact=exact)
 
+    def _waiting_for_input(self) -> bool:
+        """Whether the first update still waits for the device's applied state
+        in force (see :data:`INPUT_WAIT`)."""
+        waited = time.monotonic() - self.first_reading_wall
+        try:
+            matched = any(sub.get_publisher_count() > 0 for sub in self.state_subs)
+        except Exception:  # noqa: BLE001 - a destroyed handle at shutdown
+            matched = False
+        return waited < (INPUT_WAIT_MATCHED if matched else INPUT_WAIT)
+
     def _step(self) -> bool:
         """Feed what came and run the next update if it is due; whether one ran.
 
@@ -451,8 +464,8 @@ class TwinNode(Node):
             return False
         twin = self.twin
         if twin.counts["updates"] == 0 and not self.counts["states_received"] \
-                and time.monotonic() - self.first_reading_wall < INPUT_WAIT:
-            return False   # the device's input in force (latched) may be on its way
+                and self._waiting_for_input():
+            return False
         period = self.settings.update_period
         t_next = twin.t + period
         newest = twin.newest_reading
