@@ -196,3 +196,30 @@ def test_at_the_members_own_tolerances_a_stream_is_held_exactly(method):
                             noise_std=1e-6, method=method)
     twin = Twin(scene, KEYS, settings, sample_period=PERIOD)
     assert follow(twin, t, readings, applied, exact=True) < 1e-9
+
+
+@pytest.mark.parametrize("freq, velocity_bound", [(63.0, 0.05), (95.0, 0.1), (120.0, 0.25)])
+def test_joining_a_moving_device_finds_its_state_at_any_phase(freq, velocity_bound):
+    """The members' state from the first readings of a moving device (a 2 mm
+    oscillation read at 1 kHz with 2 um noise; the reference: the sinusoid
+    itself), at 40 phases: the velocity within the bound (a few times the
+    fit's RMS error, inside the members' spread at 63 Hz), the position
+    within 15 um. The quadratic through 6 readings used before was up to
+    0.26 m/s and 60 um off at 63 Hz."""
+    from mcdea_sim.sensor import SIGN
+    from mcdea_sim.studies.twin.readings import join_states
+    rng = np.random.default_rng(4)
+    amplitude, omega, standoff = 2e-3, 2 * np.pi * freq, 0.03
+    worst_v = worst_d = 0.0
+    for phase in np.linspace(0.0, 2 * np.pi, 40, endpoint=False):
+        times = np.arange(1, 11) * 1e-3
+        t = times[-1]
+        sides = np.repeat([0, 1], len(times))
+        d = amplitude * np.sin(omega * (times - t) + phase)
+        values = np.concatenate([standoff + SIGN[k] * d for k in (0, 1)])
+        values += 2e-6 * rng.standard_normal(values.shape)
+        states = np.zeros((4, 200))
+        assert join_states(states, t, np.tile(times, 2), sides, values, standoff, 2e-6, rng)
+        worst_v = max(worst_v, abs(states[2].mean() - amplitude * omega * np.cos(phase)))
+        worst_d = max(worst_d, abs(states[0].mean() - amplitude * np.sin(phase)))
+    assert worst_v < velocity_bound and worst_d < 15e-6, (worst_v, worst_d)

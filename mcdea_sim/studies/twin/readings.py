@@ -22,10 +22,17 @@ MIN_NOISE_STD = 1e-7
 #: lasers at 1 kHz: a 3 % standard error)
 MIN_NOISE_SAMPLES = 40
 NOISE_SAMPLES = 1000
-#: joining a moving device: its state from this many last readings of a laser
-JOIN_READINGS = 6
+#: joining a moving device: its state from this many last readings of a
+#: laser, through a polynomial of this degree (a quartic through 5 readings
+#: at 1 kHz: velocity within 0.012, 0.022 and 0.064 m/s RMS of a 2 mm
+#: oscillation at 63, 95 and 120 Hz with 2 um noise; the quadratic through 6
+#: used before was 0.19 m/s and 41 um off at 63 Hz, so far outside the
+#: members' spread that the first analyses drove the parameters to their
+#: bounds, depending on the phase the twin joined at)
+JOIN_READINGS = 5
+JOIN_DEGREE = 4
 #: and the members' velocities spread this much about the fit, m/s
-JOIN_VELOCITY_SPREAD = 0.02
+JOIN_VELOCITY_SPREAD = 0.05
 
 
 class ReadingBuffer:
@@ -235,8 +242,9 @@ def join_states(states: np.ndarray, t: float, times: np.ndarray, sides: np.ndarr
                 values: np.ndarray, standoff: float, noise_std: float,
                 rng: np.random.Generator) -> bool:
     """Members' positions and velocities (``states``, columns, changed in
-    place) at the twin's time ``t`` from a window's readings (a quadratic
-    through each laser's last :data:`JOIN_READINGS`), spread by the laser
+    place) at the twin's time ``t`` from a window's readings (a polynomial
+    of :data:`JOIN_DEGREE` through each laser's last :data:`JOIN_READINGS`,
+    fewer when fewer came: degree one less than their count), spread by the laser
     noise and :data:`JOIN_VELOCITY_SPREAD`; a laser without readings leaves
     its magnet as it was. Whether a laser had enough readings to join."""
     n = states.shape[1]
@@ -247,8 +255,8 @@ def join_states(states: np.ndarray, t: float, times: np.ndarray, sides: np.ndarr
             continue
         d = (values[rows] - standoff) * SIGN[side]
         tau = times[rows] - t
-        c = np.polyfit(tau, d, 2)
-        states[side] = c[2] + noise_std * rng.standard_normal(n)
-        states[2 + side] = c[1] + JOIN_VELOCITY_SPREAD * rng.standard_normal(n)
+        c = np.polyfit(tau, d, min(JOIN_DEGREE, len(rows) - 1))
+        states[side] = c[-1] + noise_std * rng.standard_normal(n)
+        states[2 + side] = c[-2] + JOIN_VELOCITY_SPREAD * rng.standard_normal(n)
         joined = True
     return joined
