@@ -22,9 +22,10 @@ import numpy as np
 import pytest
 
 from mcdea_sim import cli, scenes
+from mcdea_sim.analysis import sweep_envelope
 from mcdea_sim.ensemble import Ensemble
 from mcdea_sim.simulator import Samples
-from mcdea_sim.studies import control
+from mcdea_sim.studies import control, experiments
 
 #: the primary in-phase peak of case (a) lies near 62.3 Hz at a 1 mm amplitude
 #: (docs/orbits.md: peak 3 near 63 Hz at the full drive); the tracker starts 3 Hz off
@@ -169,6 +170,47 @@ def test_a_drop_to_the_lower_branch_is_found_and_recovered():
     assert all(s.next_frequency <= s.f_max for s in after)
     assert states[-1].locked, states[-1].why_not
     assert abs(half_peak_to_peak(samples, "d_I", 9.0) / setpoint - 1.0) <= 0.02
+
+
+def forward_sweep(scene: scenes.Scene, f_from: float, f_to: float, rate: float = 0.5):
+    """A plain forward sweep of the scene's drive (its AC amplitude as it
+    is): (drive frequency, amplitude of ``d_I``) in windows of 0.25 s."""
+    swept = experiments.sweep(scene, f_from, f_to, rate)
+    _, freq, amplitude = sweep_envelope(swept.samples.t, swept.samples.column("d_I"),
+                                        swept.drive_hz, 0.25)
+    return freq, amplitude
+
+
+def test_near_the_fold_at_full_drive_the_viscosity_drift_never_drops_it():
+    """Case (a)'s in-phase peak at full drive (AC = DC = 1740 V) ends at a
+    fold: a forward sweep rides the upper branch up to it, then falls to
+    the lower branch. The set-point is 93 % of the largest upper-branch
+    amplitude of that sweep at the end of drift_viscosity (600 Pa s, the
+    most damped: the highest set-point that stays within reach throughout),
+    so by the end the drive is near full and the tracker sits just under
+    the fold. Over the whole drift the simulated displacement never falls
+    towards the lower branch (every 0.1 s window within 2 % of the
+    set-point after the lock), the tracker sees no drop and stays locked."""
+    scene = scenes.load("drift_viscosity")
+    end = scenes.with_overrides(scene, {"changes": [], "effects.viscosity.eta": 600.0})
+    freq, amplitude = forward_sweep(end, 61.0, 65.0)
+    top = int(np.argmax(amplitude))
+    beyond = amplitude[(freq > freq[top]) & (freq <= freq[top] + 1.0)]
+    assert beyond.min() < 0.6 * amplitude[top], "no fold: the sweep does not fall past its peak"
+    setpoint = 0.93 * float(amplitude[top])
+    _, tracker, sim, states, samples = track("drift_viscosity", 60.0, setpoint=setpoint)
+    assert tracker.lock_time is not None and tracker.lock_time <= 2.0, states[-1].why_not
+    unlocked = [(round(s.time, 2), s.why_not) for s in states if s.time >= 2.0 and not s.locked]
+    assert not unlocked, unlocked[:5]
+    assert not tracker.drops
+    d = samples.column("d_I")
+    windows = [0.5 * float(np.ptp(d[(samples.t >= t) & (samples.t < t + 0.1)]))
+               for t in np.arange(2.0, 59.95, 0.1)]
+    assert min(windows) >= 0.98 * setpoint and max(windows) <= 1.02 * setpoint, (
+        min(windows) / setpoint, max(windows) / setpoint)
+    full = tracker.drive.dc[0]
+    assert states[-1].ac >= 0.9 * full, (states[-1].ac, full)      # near full drive at the end
+    assert samples.valid.all() and not sim.events
 
 
 # ---- the command ---------------------------------------------------------------------------
