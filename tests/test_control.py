@@ -321,6 +321,46 @@ def test_the_drift_scenes_stay_locked_on_the_moving_peak(name, key):
         assert abs(amplitude / setpoint - 1.0) <= 0.02, (t, amplitude)
 
 
+#: ten minutes of drift on case (a): the viscosity up from 420 to 600 Pa s and
+#: back, the gap opening from 1.11 to 1.25 mm all along (ramps in steps of 10 ms)
+TEN_MINUTES = {"changes": [
+    {"at": 0.0, "ramp": {"to": 300.0, "set": {"effects.viscosity.eta": 600.0}, "step": 0.01}},
+    {"at": 300.0, "ramp": {"to": 600.0, "set": {"effects.viscosity.eta": 420.0}, "step": 0.01}},
+    {"at": 0.0, "ramp": {"to": 600.0, "set": {"device.gap": 1.25e-3}, "step": 0.01}}],
+    "run.duration": 600.0}
+
+
+@pytest.mark.slow
+def test_ten_minutes_of_drift_without_a_lost_lock():
+    """600 s of drift (the viscosity up and back down, the gap opening):
+    once locked (within 2 s) it stays locked to the end, without a drop;
+    at 150, 300, 450 and 600 s the tracked frequency within 0.2 Hz of a
+    steady scan at the device values of that moment (the drift frozen
+    there) and the simulated amplitude within 2 % of the set-point."""
+    setpoint = 1.0e-3
+    scene, tracker, sim, states, samples = track("drift_viscosity", 600.0, TEN_MINUTES,
+                                                 setpoint=setpoint)
+    assert tracker.lock_time is not None and tracker.lock_time <= 2.0
+    lost = [(round(s.time, 2), s.why_not) for s in states
+            if s.time > tracker.lock_time and not s.locked]
+    assert not lost, lost[:5]
+    assert not tracker.drops
+    keys = ("effects.viscosity.eta", "device.gap")
+    changes = {key: sorted((c.time, c.value) for c in sim.parameter_changes if c.key == key)
+               for key in keys}
+    for t in (150.0, 300.0, 450.0, 600.0):
+        near = [s for s in states if t - 0.5 <= s.time <= t]
+        tracked = float(np.mean([s.frequency for s in near]))
+        ac = float(np.mean([s.ac for s in near]))
+        frozen = scenes.with_overrides(scene, {"changes": []} | {
+            key: [v for at, v in changes[key] if at <= t - 0.25][-1] for key in keys})
+        reference = steady_peak(frozen, ac, tracked)
+        assert abs(tracked - reference) <= 0.2, (t, tracked, reference)
+        m = (samples.t >= t - 0.5) & (samples.t <= t)
+        amplitude = 0.5 * float(np.ptp(samples.column("d_I")[m]))
+        assert abs(amplitude / setpoint - 1.0) <= 0.02, (t, amplitude)
+
+
 # ---- reading by reading, as a live loop gets them -------------------------------------------
 def stream_run(duration: float, stamp_times: bool, lead: float = 5e-3):
     """The stream tracker fed the 1 kHz samples of case (a) one at a time,
