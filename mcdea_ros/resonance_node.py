@@ -12,6 +12,16 @@ membranes the scene drives, each naming its ``start`` in simulation time
 sample grid). After each update it publishes the tracker's state on
 ``~/state`` (:data:`mcdea_sim.interface.RESONANCE_STATE_FIELDS`).
 
+The readings (1 kHz) and the device's applied states are taken in bulk
+every ``DRAIN_PERIOD`` of wall time from subscriptions of a second node no
+executor spins (the tap), serialized and decoded here: rclpy's
+deserialisation and one callback per reading cost about 0.4 core in real
+time. The applied states are taken first: a command that reached the
+device after its start began later than the tracker assumed, and the
+tracker moves its window to where the device started the segment
+(:meth:`~mcdea_sim.studies.control.StreamTracker.applied`) before it reads
+on.
+
 ``configure`` loads the scene and builds the tracker (a bad parameter fails
 the transition with one line in the log); ``activate`` starts the drive at
 the next reading; ``deactivate`` stops reading (the device keeps its last
@@ -20,12 +30,19 @@ setting); ``cleanup`` drops the tracker.
 
 from __future__ import annotations
 
+import dataclasses
 import functools
+import struct
 
+import numpy as np
+from rclpy.clock import Clock, ClockType
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
+from rclpy.node import Node
+from sensor_msgs.msg import JointState, Range
 
 from mcdea_sim import interface, scenes, waveforms
 from mcdea_sim.params import ConfigError
+from mcdea_sim.recording import cdr
 from mcdea_sim.studies import control
 
 from . import conversions as conv
@@ -36,6 +53,13 @@ from .parameters import items as parameter_items
 
 #: the laser subscription of ``reliable_readings``: reliable, every reading kept
 RELIABLE_READINGS = interface.Qos(reliability="reliable", history="keep_all", depth=0)
+#: wall time between two takes of the waiting readings and applied states, s
+#: (a window's commands wait up to this long after its last reading)
+DRAIN_PERIOD = 0.002
+#: readings a best-effort tap subscription keeps between takes (a stall of the
+#: process is then not a loss)
+READING_DEPTH = 1000
+APPLIED_FIELD = {name: k for k, name in enumerate(waveforms.APPLIED_STATE_FIELDS)}
 
 
 class ResonanceNode(LifecycleNode):
@@ -68,6 +92,9 @@ class ResonanceNode(LifecycleNode):
                                          "reliable (a lockstep device that publishes reliable) "
                                          "instead of best effort")
         self.stream: control.StreamTracker | None = None
+        self.tap: Node | None = None
+        self.drain_timer = None
+        self.origin_ns: int | None = None
         self.active = False
         self.get_logger().info("unconfigured: waiting for the configure transition")
 
@@ -90,10 +117,20 @@ class ResonanceNode(LifecycleNode):
         self.wave_pubs = {side: ri.publisher(self, interface.WAVEFORMS[side], lifecycle=True)
                           for side in tracker.drive.sides}
         self.state_pub = ri.publisher(self, interface.RESONANCE_STATE, lifecycle=True)
-        self.subs = [ri.subscription(self, interface.APPLIED_STATES[0], self._on_applied_state),
-                     ri.subscription(self, interface.READINGS[self.side], self._on_range,
-                                     RELIABLE_READINGS if self.reliable_readings
-                                     else interface.READING_SUBSCRIPTION_QOS)]
+        self.tap = Node(f"{self.get_name()}_tap", namespace=self.get_namespace(),
+                        context=self.context, use_global_arguments=False,
+                        start_parameter_services=False, enable_rosout=False)
+        reading_qos = (RELIABLE_READINGS if self.reliable_readings else dataclasses.replace(
+            interface.READING_SUBSCRIPTION_QOS, depth=READING_DEPTH))
+        reference = interface.APPLIED_STATES[tracker.reference]
+        self.state_sub = self.tap.create_subscription(
+            JointState, reference.name, _taken_by_the_drain, ri.qos_profile(reference.qos),
+            raw=True)
+        self.reading_sub = self.tap.create_subscription(
+            Range, interface.READINGS[self.side].name, _taken_by_the_drain,
+            ri.qos_profile(reading_qos), raw=True)
+        self.drain_timer = self.create_timer(DRAIN_PERIOD, self._drain,
+                                             clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.get_logger().info(f"configured: the {self.mode.replace('_', '-')} resonance of magnet "
                                f"{self.measure} at {self.setpoint * 1e3:g} mm, from "
                                f"{tracker.frequency:g} Hz")
@@ -121,26 +158,53 @@ class ResonanceNode(LifecycleNode):
 
     def _release(self) -> None:
         self.active = False
-        for sub in getattr(self, "subs", []):
-            self.destroy_subscription(sub)
-        self.subs = []
+        if getattr(self, "drain_timer", None) is not None:
+            self.destroy_timer(self.drain_timer)
+        if getattr(self, "tap", None) is not None:
+            self.tap.destroy_node()
+        self.drain_timer = self.tap = None
         for pub in [*getattr(self, "wave_pubs", {}).values(),
                     *([self.state_pub] if getattr(self, "state_pub", None) else [])]:
             self.destroy_lifecycle_publisher(pub)
         self.wave_pubs, self.state_pub, self.stream = {}, None, None
 
     # ---- the loop ------------------------------------------------------------------
-    def _on_applied_state(self, msg) -> None:
+    def _drain(self) -> None:
+        """Take the applied states, then the readings, waiting in the tap."""
+        if self.tap is None:
+            return
+        for data in ri.take_all(self.state_sub, JointState):
+            try:
+                stamp, _, position = cdr.unpack_joint_state(data)
+            except (struct.error, ValueError, UnicodeDecodeError):
+                continue
+            self._on_applied_state(stamp, position)
+        rows = []
+        for data in ri.take_all(self.reading_sub, Range):
+            try:
+                stamp, _, reading = cdr.unpack_range(data)
+            except (struct.error, ValueError, UnicodeDecodeError):
+                continue
+            rows.append((stamp, reading))
+        if rows and self.active and self.stream is not None and self.origin_ns is not None:
+            stamps = np.array([r[0] for r in rows], dtype=np.int64)
+            x = conv.ranges_to_displacement(np.array([r[1] for r in rows]), self.side,
+                                            self.sensor)
+            for t, d in zip(((stamps - self.origin_ns) * 1e-9).tolist(), x.tolist(),
+                            strict=True):
+                self._on_reading(t, d)
+
+    def _on_applied_state(self, stamp_ns: int, position: tuple[float, ...]) -> None:
+        time_s = position[APPLIED_FIELD["time"]]
         if self.origin_ns is None:
-            time_s = msg.position[waveforms.APPLIED_STATE_FIELDS.index("time")]
-            self.origin_ns = conv.stamp_to_ns(msg.header.stamp) - conv.seconds_to_ns(time_s)
+            self.origin_ns = stamp_ns - conv.seconds_to_ns(time_s)
             self.get_logger().info(f"the device's time base: simulation time 0 at stamp "
                                    f"{self.origin_ns} ns")
+        if position[APPLIED_FIELD["waveform"]] == 1.0 and self.stream is not None:
+            self.stream.applied(time_s, position[APPLIED_FIELD["frequency"]],
+                                position[APPLIED_FIELD["phase"]])
 
-    def _on_range(self, msg) -> None:
-        if not self.active or self.stream is None or self.origin_ns is None:
-            return
-        t = (conv.stamp_to_ns(msg.header.stamp) - self.origin_ns) * 1e-9
+    def _on_reading(self, t: float, x: float) -> None:
         if not self.stream.started:
             if t < self.start_time - self.command_lead - 1e-9:   # (ns stamps as float s)
                 return
@@ -149,7 +213,6 @@ class ResonanceNode(LifecycleNode):
             self.get_logger().info(f"the drive starts at t = {start:.3f} s of the device's "
                                    "simulation time")
             return
-        x = conv.range_msg_to_displacement(msg, self.side, self.sensor)
         out = self.stream.reading(t, x)
         if out is None:
             return
@@ -164,6 +227,11 @@ class ResonanceNode(LifecycleNode):
     def _send(self, start: float, commands) -> None:
         for side, command in commands:
             self.wave_pubs[side].publish(conv.waveform_msg(command, start))
+
+
+def _taken_by_the_drain(data) -> None:
+    """The tap's subscriptions' callback, never called: no executor spins the
+    tap; :meth:`ResonanceNode._drain` takes their messages (rclpy needs a callback)."""
 
 
 def main(args: list[str] | None = None) -> None:

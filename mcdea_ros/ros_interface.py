@@ -52,6 +52,19 @@ def subscription(node: Node, topic: Topic, callback: Callable, qos: Qos | None =
                                     qos_profile(qos or topic.qos))
 
 
+def take_all(sub, msg_type) -> list[bytes]:
+    """Every serialized message waiting in ``sub`` (a raw subscription of a
+    node no executor spins: a tap drained in bulk)."""
+    messages = []
+    try:
+        with sub.handle:
+            while (taken := sub.handle.take_message(msg_type, True)) is not None:
+                messages.append(taken[0])
+    except Exception:  # noqa: BLE001 - a destroyed handle at shutdown
+        return []
+    return messages
+
+
 def service(node: Node, svc: Service, callback: Callable):
     """The service ``svc`` of ``node``, answered by ``callback(request, response)``."""
     return node.create_service(message_class(svc.srvtype), svc.name, callback)

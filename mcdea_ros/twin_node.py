@@ -398,11 +398,11 @@ class TwinNode(Node):
     def _drain_applied(self) -> None:
         """Take every applied_command and applied state waiting at once (see
         _drain_readings)."""
-        messages = _take_all(self.applied_sub, Float64MultiArray)
+        messages = ri.take_all(self.applied_sub, Float64MultiArray)
         if messages:
             self._take_applied(messages)
         for side, sub in enumerate(self.state_subs):
-            for data in _take_all(sub, JointState):
+            for data in ri.take_all(sub, JointState):
                 self._take_state(side, data)
 
     def _feed(self) -> None:
@@ -574,18 +574,6 @@ class TwinNode(Node):
         if self.tap is not None:
             self.tap.destroy_node()
         super().destroy_node()
-
-
-def _take_all(sub, msg_type) -> list[bytes]:
-    """Every serialized message waiting in ``sub`` (a tap subscription)."""
-    messages = []
-    try:
-        with sub.handle:
-            while (taken := sub.handle.take_message(msg_type, True)) is not None:
-                messages.append(taken[0])
-    except Exception:  # noqa: BLE001 - a destroyed handle at shutdown
-        return []
-    return messages
 
 
 def _taken_by_the_filter(data) -> None:

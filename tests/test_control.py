@@ -362,11 +362,15 @@ def test_ten_minutes_of_drift_without_a_lost_lock():
 
 
 # ---- reading by reading, as a live loop gets them -------------------------------------------
-def stream_run(duration: float, stamp_times: bool, lead: float = 5e-3):
+def stream_run(duration: float, stamp_times: bool, lead: float = 5e-3, late: float = 0.0,
+               report: bool = True):
     """The stream tracker fed the 1 kHz samples of case (a) one at a time,
-    each window's commands applied ``lead`` after the reading that ends it;
-    the reading times as a sample grid gives them or as clock stamps in ns
-    give them (they differ in the last bits)."""
+    each window's commands applied ``lead`` after the reading that ends it
+    (``late`` s later still: a device that got them after their start and
+    started them at once; with ``report`` the tracker is told the segment
+    the device made, as the device's applied state tells the node); the
+    reading times as a sample grid gives them or as clock stamps in ns give
+    them (they differ in the last bits)."""
     scene = scenes.load("paper_case_a", {"drive.freq": 59.3})
     stream = control.StreamTracker(control.tracker_for_scene(scene, control.TrackerParams()),
                                    lead, 1e-3)
@@ -389,7 +393,10 @@ def stream_run(duration: float, stamp_times: bool, lead: float = 5e-3):
                 state, at, commands = result
                 out.append((state, at, commands))
                 for side, command in commands:
-                    parts.append(sim.set_waveform(side, command, at_time=at)[0])
+                    before, segment = sim.set_waveform(side, command, at_time=at + late)
+                    parts.append(before)
+                    if report and side == stream.tracker.reference:
+                        stream.applied(segment.start, segment.freq, segment.phase)
                 k = round(sim.t / 1e-3)
     return scene, out, Samples.concat(parts)
 
@@ -421,6 +428,29 @@ def test_a_stream_of_readings_locks_on_the_peak_and_does_not_mind_the_time_base(
     reference = steady_peak(scene, float(np.mean([s.ac for s in last])), tracked)
     assert abs(tracked - reference) <= 0.2, (tracked, reference)
     assert abs(half_peak_to_peak(samples, "d_I", 3.0) / 1e-3 - 1.0) <= 0.02
+
+
+def test_commands_that_reach_the_device_late_still_track_the_peak():
+    """Every command applied 20 ms after its start (the drive runs on at
+    the old frequency until then). Told the segments the device made (as
+    the node is by the device's applied states), the stream tracker ends on
+    the frequency it ends on with commands on time and on the steady scan's
+    peak, the amplitude on the set-point; not told, its phase reference
+    slips at every late frequency change and it ends well off (so the
+    lateness matters here)."""
+    scene, on_time, _ = stream_run(4.5, stamp_times=True)
+    _, told, samples = stream_run(4.5, stamp_times=True, late=20e-3)
+    _, blind, _ = stream_run(4.5, stamp_times=True, late=20e-3, report=False)
+
+    def final(run):
+        return float(np.mean([s.frequency for s, _, _ in run if s.time >= 4.0]))
+    assert any(s.locked for s, _, _ in told)
+    assert abs(final(told) - final(on_time)) <= 0.02, (final(told), final(on_time))
+    last = [s for s, _, _ in told if s.time >= 4.0]
+    reference = steady_peak(scene, float(np.mean([s.ac for s in last])), final(told))
+    assert abs(final(told) - reference) <= 0.2, (final(told), reference)
+    assert abs(half_peak_to_peak(samples, "d_I", 4.0) / 1e-3 - 1.0) <= 0.02
+    assert abs(final(blind) - final(on_time)) > 0.1, (final(blind), final(on_time))
 
 
 @pytest.mark.parametrize("stamp_times", [False, True])

@@ -490,6 +490,34 @@ class StreamTracker:
         self.started = True
         return at, self.tracker.start(at)
 
+    def applied(self, start: float, frequency: float, phase: float) -> bool:
+        """The device applied the reference membrane's present command from
+        ``start`` (s) at ``frequency`` (Hz) with the drive's phase ``phase``
+        (rad) there: the segment it made, as its applied state reports it. A
+        command that reached the device after its start (late: the device
+        starts it at once) began later than the tracker assumed, and the
+        drive ran on at the previous frequency until then: the window then
+        starts where the device started the segment, with its phase, and the
+        readings before it are dropped. Without this, every late command
+        would shift the tracker's phase reference by 2 pi (frequency change)
+        (delay), and the loop would lock off the resonance. Returns whether
+        the window moved (a segment of an earlier command, or of another
+        frequency, is not the present one and is ignored)."""
+        tracker = self.tracker
+        if (not self.started or frequency != tracker.frequency
+                or start < tracker.window_start - TIME_TOLERANCE):
+            return False
+        if start <= tracker.window_start + TIME_TOLERANCE:
+            tracker.align(phase)
+            return False
+        tracker.window_start = start
+        tracker.align(phase)
+        kept = [(t, x) for t, x in zip(self.times, self.values, strict=True)
+                if t > start + TIME_TOLERANCE]
+        self.times = [t for t, _ in kept]
+        self.values = [x for _, x in kept]
+        return True
+
     def reading(self, t: float, x: float
                 ) -> tuple[TrackerState, float, list[tuple[int, WaveformCommand]]] | None:
         """One reading (time s, displacement m; NaN: invalid); at the end of a
