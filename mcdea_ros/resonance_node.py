@@ -13,10 +13,11 @@ sample grid). After each update it publishes the tracker's state on
 ``~/state`` (:data:`mcdea_sim.interface.RESONANCE_STATE_FIELDS`).
 
 The readings (1 kHz) and the device's applied states are taken in bulk
-every ``DRAIN_PERIOD`` of wall time from subscriptions of a second node no
-executor spins (the tap), serialized and decoded here: rclpy's
-deserialisation and one callback per reading cost about 0.4 core in real
-time. The applied states are taken first: a command that reached the
+every ``DRAIN_PERIOD`` of wall time, by a thread of their own, from
+subscriptions of a second node no executor spins (the tap), serialized and
+decoded here: rclpy's deserialisation and one callback per reading cost
+about 0.4 core in real time, and an executor timer draining at 100 Hz
+about 0.08 core. The applied states are taken first: a command that reached the
 device after its start began later than the tracker assumed, and the
 tracker moves its window to where the device started the segment
 (:meth:`~mcdea_sim.studies.control.StreamTracker.applied`) before it reads
@@ -33,9 +34,9 @@ from __future__ import annotations
 import dataclasses
 import functools
 import struct
+import threading
 
 import numpy as np
-from rclpy.clock import Clock, ClockType
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 from rclpy.node import Node
 from sensor_msgs.msg import JointState, Range
@@ -55,7 +56,7 @@ from .parameters import items as parameter_items
 RELIABLE_READINGS = interface.Qos(reliability="reliable", history="keep_all", depth=0)
 #: wall time between two takes of the waiting readings and applied states, s
 #: (a window's commands wait up to this long after its last reading)
-DRAIN_PERIOD = 0.002
+DRAIN_PERIOD = 0.005
 #: readings a best-effort tap subscription keeps between takes (a stall of the
 #: process is then not a loss)
 READING_DEPTH = 1000
@@ -93,7 +94,8 @@ class ResonanceNode(LifecycleNode):
                                          "instead of best effort")
         self.stream: control.StreamTracker | None = None
         self.tap: Node | None = None
-        self.drain_timer = None
+        self.drainer: threading.Thread | None = None
+        self.stop_draining = threading.Event()
         self.origin_ns: int | None = None
         self.active = False
         self.get_logger().info("unconfigured: waiting for the configure transition")
@@ -129,8 +131,10 @@ class ResonanceNode(LifecycleNode):
         self.reading_sub = self.tap.create_subscription(
             Range, interface.READINGS[self.side].name, _taken_by_the_drain,
             ri.qos_profile(reading_qos), raw=True)
-        self.drain_timer = self.create_timer(DRAIN_PERIOD, self._drain,
-                                             clock=Clock(clock_type=ClockType.STEADY_TIME))
+        self.stop_draining.clear()
+        self.drainer = threading.Thread(target=self._drain_loop, name="resonance_drain",
+                                        daemon=True)
+        self.drainer.start()
         self.get_logger().info(f"configured: the {self.mode.replace('_', '-')} resonance of magnet "
                                f"{self.measure} at {self.setpoint * 1e3:g} mm, from "
                                f"{tracker.frequency:g} Hz")
@@ -156,19 +160,31 @@ class ResonanceNode(LifecycleNode):
         self._release()
         return TransitionCallbackReturn.SUCCESS
 
+    def _stop_draining(self) -> None:
+        self.stop_draining.set()
+        if self.drainer is not None:
+            self.drainer.join(timeout=5.0)
+        if self.tap is not None:
+            self.tap.destroy_node()
+        self.drainer = self.tap = None
+
+    def destroy_node(self) -> None:
+        self._stop_draining()
+        super().destroy_node()
+
     def _release(self) -> None:
         self.active = False
-        if getattr(self, "drain_timer", None) is not None:
-            self.destroy_timer(self.drain_timer)
-        if getattr(self, "tap", None) is not None:
-            self.tap.destroy_node()
-        self.drain_timer = self.tap = None
+        self._stop_draining()
         for pub in [*getattr(self, "wave_pubs", {}).values(),
                     *([self.state_pub] if getattr(self, "state_pub", None) else [])]:
             self.destroy_lifecycle_publisher(pub)
         self.wave_pubs, self.state_pub, self.stream = {}, None, None
 
     # ---- the loop ------------------------------------------------------------------
+    def _drain_loop(self) -> None:
+        while not self.stop_draining.wait(DRAIN_PERIOD):
+            self._drain()
+
     def _drain(self) -> None:
         """Take the applied states, then the readings, waiting in the tap."""
         if self.tap is None:
