@@ -496,12 +496,14 @@ class StreamTracker:
         (rad) there: the segment it made, as its applied state reports it. A
         command that reached the device after its start (late: the device
         starts it at once) began later than the tracker assumed, and the
-        drive ran on at the previous frequency until then: the window then
-        starts where the device started the segment, with its phase, and the
-        readings before it are dropped. Without this, every late command
+        drive ran on at the previous frequency until then: the tracker takes
+        the phase of the drive from the segment (the window keeps its times,
+        so a late command does not slow the loop down; its first readings,
+        before the segment, were taken at the previous frequency, a small
+        difference near the resonance). Without this, every late command
         would shift the tracker's phase reference by 2 pi (frequency change)
         (delay), and the loop would lock off the resonance. Returns whether
-        the window moved (a segment of an earlier command, or of another
+        the phase moved (a segment of an earlier command, or of another
         frequency, is not the present one and is ignored)."""
         tracker = self.tracker
         if (not self.started or frequency != tracker.frequency
@@ -510,12 +512,7 @@ class StreamTracker:
         if start <= tracker.window_start + TIME_TOLERANCE:
             tracker.align(phase)
             return False
-        tracker.window_start = start
-        tracker.align(phase)
-        kept = [(t, x) for t, x in zip(self.times, self.values, strict=True)
-                if t > start + TIME_TOLERANCE]
-        self.times = [t for t, _ in kept]
-        self.values = [x for _, x in kept]
+        tracker.align(phase - TWO_PI * frequency * (start - tracker.window_start))
         return True
 
     def reading(self, t: float, x: float
