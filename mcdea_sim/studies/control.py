@@ -14,7 +14,9 @@ covers a whole number of drive periods (:attr:`TrackerParams.periods`):
   above). A PI law on the phase error moves the drive frequency; every new
   frequency continues the running phase (:func:`~mcdea_sim.waveforms.continue_segment`),
   so the voltage never jumps;
-- **amplitude loop**: the amplitude (half the peak-to-peak of the window)
+- **amplitude loop**: the amplitude (half the peak-to-peak over a drive
+  period of the window's fitted mean and two harmonics: between the
+  samples, where a 1 kHz laser's samples miss the peaks)
   is held at a set-point by the AC amplitude. Near a resonance the
   amplitude answers the AC amplitude with a lag (``response_time``, about
   ``|dphase/dfrequency| / 2 pi``); from the window's amplitude and the AC
@@ -202,7 +204,7 @@ class TrackerState:
     frequency: float     # Hz, the drive frequency of the window
     phase: float         # rad, phase of the response's first harmonic behind the drive
     phase_error: float   # rad, phase minus target, within +-pi
-    amplitude: float     # m, half peak-to-peak of the window
+    amplitude: float     # m, half peak-to-peak of the window's fitted response
     setpoint: float      # m
     ac: float            # V, the AC amplitude of the window
     locked: bool
@@ -218,15 +220,37 @@ class TrackerState:
         return out
 
 
+#: drive phases (rad) over one period at which the fitted response's range is taken
+FIT_GRID = np.linspace(0.0, TWO_PI, 256, endpoint=False)
+
+
+def _harmonic_basis(phase: np.ndarray) -> np.ndarray:
+    return np.column_stack([np.ones_like(phase), np.cos(phase), np.sin(phase),
+                            np.cos(2.0 * phase), np.sin(2.0 * phase)])
+
+
+def harmonic_fit(phase: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """Least-squares coefficients of ``x ~ a0 + a1 cos(phase) + b1 sin(phase)
+    + a2 cos(2 phase) + b2 sin(2 phase)`` (``phase``: the drive phase, rad)."""
+    coef, *_ = np.linalg.lstsq(_harmonic_basis(phase), x, rcond=None)
+    return coef
+
+
 def demodulate(phase: np.ndarray, x: np.ndarray) -> tuple[float, float]:
     """``(amplitude, phase)`` of the first harmonic of ``x`` against the
     drive phase ``phase`` (rad): ``x ~ a0 + A cos(phase + phi) + second
     harmonic`` fitted by least squares; ``phi`` is within +-pi (negative:
     behind the drive)."""
-    basis = np.column_stack([np.ones_like(phase), np.cos(phase), np.sin(phase),
-                             np.cos(2.0 * phase), np.sin(2.0 * phase)])
-    coef, *_ = np.linalg.lstsq(basis, x, rcond=None)
+    coef = harmonic_fit(phase, x)
     return math.hypot(coef[1], coef[2]), math.atan2(-coef[2], coef[1])
+
+
+def fitted_half_range(coef: np.ndarray) -> float:
+    """Half the peak-to-peak of the fitted response over a drive period
+    (:func:`harmonic_fit`): the amplitude between the samples (at 1 kHz, 16
+    samples a period of 62 Hz, the samples' own peak-to-peak misses the
+    peaks by up to 2 %)."""
+    return 0.5 * float(np.ptp(_harmonic_basis(FIT_GRID) @ coef))
 
 
 def default_phase_target(mode: str, measure: int, reference: int) -> float:
@@ -346,8 +370,9 @@ class ResonanceTracker:
             state = self._state(end, math.nan, math.nan, False, "no valid readings in the window")
             self._advance_window(apply_at)
             return state, self.commands(ramp_time=self.window)
-        _, phase = demodulate(self.reference_phase(t[good]), x[good])
-        amplitude = 0.5 * float(np.ptp(x[good]))
+        coef = harmonic_fit(self.reference_phase(t[good]), x[good])
+        phase = math.atan2(-coef[2], coef[1])
+        amplitude = fitted_half_range(coef)
         error = math.remainder(phase - self.phase_target, TWO_PI)
         self._advance_window(apply_at)
         why_not = ""
