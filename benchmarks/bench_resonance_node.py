@@ -50,7 +50,9 @@ from sensor_msgs.msg import Range
 from std_msgs.msg import Float64MultiArray
 
 from mcdea_ros.ros_interface import qos_profile
-from mcdea_sim import interface
+from mcdea_sim import interface, scenes
+from mcdea_sim.simulator import Samples
+from mcdea_sim.studies import control
 
 VENV_BIN = Path(sys.executable).parent
 NODE = "/mcdea_resonance_node"
@@ -165,13 +167,11 @@ def measure(duration: float, lock_timeout: float, overrides: list[str],
     first = next(k for k, s in enumerate(states) if s["locked"] == 1.0)
     end = states[-1]["time"]
     tail = [s for s in states if s["time"] >= end - TAIL_S]
-    standoff = 0.030
+    standoff = scenes.load("paper_case_a").sensor.standoff   # the device's laser (d = standoff - range)
     stamps = np.array([r[0] for r in readings], dtype=np.int64)
     ranges = np.array([r[1] for r in readings])
-    # the readings' stamps against the states' simulation time: the node's time base,
-    # from the last state's time and the stamp of the reading that ended its window
-    last_ns = stamps[-1]
-    near = ranges[stamps >= last_ns - round(TAIL_S * 1e9)]
+    # the readings of the last TAIL_S s, by their stamps
+    near = ranges[stamps >= stamps[-1] - round(TAIL_S * 1e9)]
     near = standoff - near[np.isfinite(near)]
     return {"lock_s": states[first]["time"] - drive_start,
             "lost": sum(1 for s in states[first:] if s["locked"] != 1.0),
@@ -185,10 +185,6 @@ def measure(duration: float, lock_timeout: float, overrides: list[str],
 def offline(simulated: float, overrides: list[str]) -> dict:
     """The same scene and tracker run offline for ``simulated`` s (the live
     run's drive time): final frequency and amplitude as measured live."""
-    from mcdea_sim import scenes
-    from mcdea_sim.simulator import Samples
-    from mcdea_sim.studies import control
-
     scene = scenes.load("paper_case_a", dict(scenes.parse_override(o) for o in overrides))
     tracker = control.tracker_for_scene(scene, control.TrackerParams())
     states, kept = control.run_tracker(scene.simulator(), tracker, simulated, keep_samples=True)
