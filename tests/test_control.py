@@ -22,9 +22,10 @@ import numpy as np
 import pytest
 
 from mcdea_sim import cli, scenes
+from mcdea_sim.analysis import sweep_envelope
 from mcdea_sim.ensemble import Ensemble
 from mcdea_sim.simulator import Samples
-from mcdea_sim.studies import control
+from mcdea_sim.studies import control, experiments
 
 #: the primary in-phase peak of case (a) lies near 62.3 Hz at a 1 mm amplitude
 #: (docs/orbits.md: peak 3 near 63 Hz at the full drive); the tracker starts 3 Hz off
@@ -171,6 +172,47 @@ def test_a_drop_to_the_lower_branch_is_found_and_recovered():
     assert abs(half_peak_to_peak(samples, "d_I", 9.0) / setpoint - 1.0) <= 0.02
 
 
+def forward_sweep(scene: scenes.Scene, f_from: float, f_to: float, rate: float = 0.5):
+    """A plain forward sweep of the scene's drive (its AC amplitude as it
+    is): (drive frequency, amplitude of ``d_I``) in windows of 0.25 s."""
+    swept = experiments.sweep(scene, f_from, f_to, rate)
+    _, freq, amplitude = sweep_envelope(swept.samples.t, swept.samples.column("d_I"),
+                                        swept.drive_hz, 0.25)
+    return freq, amplitude
+
+
+def test_near_the_fold_at_full_drive_the_viscosity_drift_never_drops_it():
+    """Case (a)'s in-phase peak at full drive (AC = DC = 1740 V) ends at a
+    fold: a forward sweep rides the upper branch up to it, then falls to
+    the lower branch. The set-point is 93 % of the largest upper-branch
+    amplitude of that sweep at the end of drift_viscosity (600 Pa s, the
+    most damped: the highest set-point that stays within reach throughout),
+    so by the end the drive is near full and the tracker sits just under
+    the fold. Over the whole drift the simulated displacement never falls
+    towards the lower branch (every 0.1 s window within 2 % of the
+    set-point after the lock), the tracker sees no drop and stays locked."""
+    scene = scenes.load("drift_viscosity")
+    end = scenes.with_overrides(scene, {"changes": [], "effects.viscosity.eta": 600.0})
+    freq, amplitude = forward_sweep(end, 61.0, 65.0)
+    top = int(np.argmax(amplitude))
+    beyond = amplitude[(freq > freq[top]) & (freq <= freq[top] + 1.0)]
+    assert beyond.min() < 0.6 * amplitude[top], "no fold: the sweep does not fall past its peak"
+    setpoint = 0.93 * float(amplitude[top])
+    _, tracker, sim, states, samples = track("drift_viscosity", 60.0, setpoint=setpoint)
+    assert tracker.lock_time is not None and tracker.lock_time <= 2.0, states[-1].why_not
+    unlocked = [(round(s.time, 2), s.why_not) for s in states if s.time >= 2.0 and not s.locked]
+    assert not unlocked, unlocked[:5]
+    assert not tracker.drops
+    d = samples.column("d_I")
+    windows = [0.5 * float(np.ptp(d[(samples.t >= t) & (samples.t < t + 0.1)]))
+               for t in np.arange(2.0, 59.95, 0.1)]
+    assert min(windows) >= 0.98 * setpoint and max(windows) <= 1.02 * setpoint, (
+        min(windows) / setpoint, max(windows) / setpoint)
+    full = tracker.drive.dc[0]
+    assert states[-1].ac >= 0.9 * full, (states[-1].ac, full)      # near full drive at the end
+    assert samples.valid.all() and not sim.events
+
+
 # ---- the command ---------------------------------------------------------------------------
 def run_cli(argv, capsys):
     capsys.readouterr()
@@ -279,12 +321,56 @@ def test_the_drift_scenes_stay_locked_on_the_moving_peak(name, key):
         assert abs(amplitude / setpoint - 1.0) <= 0.02, (t, amplitude)
 
 
+#: ten minutes of drift on case (a): the viscosity up from 420 to 600 Pa s and
+#: back, the gap opening from 1.11 to 1.25 mm all along (ramps in steps of 10 ms)
+TEN_MINUTES = {"changes": [
+    {"at": 0.0, "ramp": {"to": 300.0, "set": {"effects.viscosity.eta": 600.0}, "step": 0.01}},
+    {"at": 300.0, "ramp": {"to": 600.0, "set": {"effects.viscosity.eta": 420.0}, "step": 0.01}},
+    {"at": 0.0, "ramp": {"to": 600.0, "set": {"device.gap": 1.25e-3}, "step": 0.01}}],
+    "run.duration": 600.0}
+
+
+@pytest.mark.slow
+def test_ten_minutes_of_drift_without_a_lost_lock():
+    """600 s of drift (the viscosity up and back down, the gap opening):
+    once locked (within 2 s) it stays locked to the end, without a drop;
+    at 150, 300, 450 and 600 s the tracked frequency within 0.2 Hz of a
+    steady scan at the device values of that moment (the drift frozen
+    there) and the simulated amplitude within 2 % of the set-point."""
+    setpoint = 1.0e-3
+    scene, tracker, sim, states, samples = track("drift_viscosity", 600.0, TEN_MINUTES,
+                                                 setpoint=setpoint)
+    assert tracker.lock_time is not None and tracker.lock_time <= 2.0
+    lost = [(round(s.time, 2), s.why_not) for s in states
+            if s.time > tracker.lock_time and not s.locked]
+    assert not lost, lost[:5]
+    assert not tracker.drops
+    keys = ("effects.viscosity.eta", "device.gap")
+    changes = {key: sorted((c.time, c.value) for c in sim.parameter_changes if c.key == key)
+               for key in keys}
+    for t in (150.0, 300.0, 450.0, 600.0):
+        near = [s for s in states if t - 0.5 <= s.time <= t]
+        tracked = float(np.mean([s.frequency for s in near]))
+        ac = float(np.mean([s.ac for s in near]))
+        frozen = scenes.with_overrides(scene, {"changes": []} | {
+            key: [v for at, v in changes[key] if at <= t - 0.25][-1] for key in keys})
+        reference = steady_peak(frozen, ac, tracked)
+        assert abs(tracked - reference) <= 0.2, (t, tracked, reference)
+        m = (samples.t >= t - 0.5) & (samples.t <= t)
+        amplitude = 0.5 * float(np.ptp(samples.column("d_I")[m]))
+        assert abs(amplitude / setpoint - 1.0) <= 0.02, (t, amplitude)
+
+
 # ---- reading by reading, as a live loop gets them -------------------------------------------
-def stream_run(duration: float, stamp_times: bool, lead: float = 5e-3):
+def stream_run(duration: float, stamp_times: bool, lead: float = 5e-3, late: float = 0.0,
+               report: bool = True):
     """The stream tracker fed the 1 kHz samples of case (a) one at a time,
-    each window's commands applied ``lead`` after the reading that ends it;
-    the reading times as a sample grid gives them or as clock stamps in ns
-    give them (they differ in the last bits)."""
+    each window's commands applied ``lead`` after the reading that ends it
+    (``late`` s later still: a device that got them after their start and
+    started them at once; with ``report`` the tracker is told the segment
+    the device made, as the device's applied state tells the node); the
+    reading times as a sample grid gives them or as clock stamps in ns give
+    them (they differ in the last bits)."""
     scene = scenes.load("paper_case_a", {"drive.freq": 59.3})
     stream = control.StreamTracker(control.tracker_for_scene(scene, control.TrackerParams()),
                                    lead, 1e-3)
@@ -307,7 +393,10 @@ def stream_run(duration: float, stamp_times: bool, lead: float = 5e-3):
                 state, at, commands = result
                 out.append((state, at, commands))
                 for side, command in commands:
-                    parts.append(sim.set_waveform(side, command, at_time=at)[0])
+                    before, segment = sim.set_waveform(side, command, at_time=at + late)
+                    parts.append(before)
+                    if report and side == stream.tracker.reference:
+                        stream.applied(segment.start, segment.freq, segment.phase)
                 k = round(sim.t / 1e-3)
     return scene, out, Samples.concat(parts)
 
@@ -339,6 +428,29 @@ def test_a_stream_of_readings_locks_on_the_peak_and_does_not_mind_the_time_base(
     reference = steady_peak(scene, float(np.mean([s.ac for s in last])), tracked)
     assert abs(tracked - reference) <= 0.2, (tracked, reference)
     assert abs(half_peak_to_peak(samples, "d_I", 3.0) / 1e-3 - 1.0) <= 0.02
+
+
+def test_commands_that_reach_the_device_late_still_track_the_peak():
+    """Every command applied 20 ms after its start (the drive runs on at
+    the old frequency until then). Told the segments the device made (as
+    the node is by the device's applied states), the stream tracker ends on
+    the frequency it ends on with commands on time and on the steady scan's
+    peak, the amplitude on the set-point; not told, its phase reference
+    slips at every late frequency change and it ends well off (so the
+    lateness matters here)."""
+    scene, on_time, _ = stream_run(4.5, stamp_times=True)
+    _, told, samples = stream_run(4.5, stamp_times=True, late=20e-3)
+    _, blind, _ = stream_run(4.5, stamp_times=True, late=20e-3, report=False)
+
+    def final(run):
+        return float(np.mean([s.frequency for s, _, _ in run if s.time >= 4.0]))
+    assert any(s.locked for s, _, _ in told)
+    assert abs(final(told) - final(on_time)) <= 0.02, (final(told), final(on_time))
+    last = [s for s, _, _ in told if s.time >= 4.0]
+    reference = steady_peak(scene, float(np.mean([s.ac for s in last])), final(told))
+    assert abs(final(told) - reference) <= 0.2, (final(told), reference)
+    assert abs(half_peak_to_peak(samples, "d_I", 4.0) / 1e-3 - 1.0) <= 0.02
+    assert abs(final(blind) - final(on_time)) > 0.1, (final(blind), final(on_time))
 
 
 @pytest.mark.parametrize("stamp_times", [False, True])
