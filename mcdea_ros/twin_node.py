@@ -377,7 +377,7 @@ class TwinNode(Node):
         2000 readings a second that alone fell seconds behind on a shared
         core); nothing else takes them (the tap is not spun)."""
         for side, sub in enumerate(self.reading_subs):
-            rows = _take_all(sub, Range)
+            rows = ri.take_all(sub, Range)
             if rows:
                 decoded = []
                 for data in rows:
