@@ -222,6 +222,8 @@ def main() -> None:
                              "shipped scene's (the twin's start); reports convergence")
     parser.add_argument("--runs", type=int, default=1, help="runs of each twin configuration")
     parser.add_argument("--busy", type=int, default=0, help="busy loops beside everything")
+    parser.add_argument("--verbose", type=int, default=0, metavar="N",
+                        help="with --off: print the first N estimates of each run")
     parser.add_argument("--methods", nargs="+", default=["auto"],
                         help="the members' integration methods (the twin's method setting)")
     parser.add_argument("--twin-param", action="append", default=[], metavar="NAME:=VALUE",
@@ -275,6 +277,11 @@ def run_all(args, device: tuple[str, ...], truth, start) -> None:
                       f"{100 * c['covered'][1]:.0f} % (viscosity); final error "
                       f"{100 * c['final'][0]:+.3f} %, {100 * c['final'][1]:+.3f} %; an estimate "
                       f"at its bound: {'yes' if c['at_bound'] else 'no'}", flush=True)
+            if args.verbose:
+                t0 = r["rows"][0][0] if r["rows"] else 0.0
+                for row in r["rows"][:args.verbose]:
+                    print(f"    t {row[0] - t0:7.3f} s  level {row[1]:.0f}  gap {row[2] * 1e3:.4f} "
+                          f"+- {row[3] * 1e3:.4f} mm  viscosity {row[4]:.1f} +- {row[5]:.1f} Pa s")
 
 
 if __name__ == "__main__":
