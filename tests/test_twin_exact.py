@@ -223,3 +223,35 @@ def test_joining_a_moving_device_finds_its_state_at_any_phase(freq, velocity_bou
         worst_v = max(worst_v, abs(states[2].mean() - amplitude * omega * np.cos(phase)))
         worst_d = max(worst_d, abs(states[0].mean() - amplitude * np.sin(phase)))
     assert worst_v < velocity_bound and worst_d < 15e-6, (worst_v, worst_d)
+
+
+def test_a_twin_that_joins_a_moving_device_waits_for_enough_readings():
+    """A twin joining case (a) a second into its drive (2 mm at 63 Hz), its
+    time 0 one update before the first reading (as the node's): the first
+    window holds one reading per laser, too few to join on; it joins on the
+    first window with enough of both lasers' readings, assimilates only
+    after, and ends within 1 % (gap) and 5 % (viscosity) of the device, no
+    update near a bound (members left at the scene's rest, without the join,
+    run to the bounds)."""
+    scene = scenes.load("paper_case_a", {"sensor.noise_std": 2e-6})
+    sim = scene.simulator(PERIOD)
+    samples = sim.advance(3.0, exact=True)
+    keep = samples.t >= 1.0 - 1e-9
+    t = samples.t[keep]
+    rng = np.random.default_rng(2)
+    readings = [displacement_to_range(samples.data[keep, 1 + k], k, scene.sensor,
+                                      samples.valid[keep], rng) for k in (0, 1)]
+    truth = np.array([scene.device.gap, 420.0])
+    start = {"device.gap": truth[0] * 1.1, "effects.viscosity.eta": truth[1] * 0.9}
+    twin = Twin(scene, KEYS, TwinSettings(join=True), start=start, sample_period=PERIOD,
+                t0=1.0 - UPDATE)
+    lows, highs = np.exp(twin.bounds[0]), np.exp(twin.bounds[1])
+    last = None
+    for k in range(1, round(2.0 / UPDATE) + 1):
+        t_end = 1.0 - UPDATE + k * UPDATE
+        lo, hi = np.searchsorted(t, [t_end - UPDATE, t_end], side="right")
+        for side in (0, 1):
+            twin.add_readings(t[lo:hi], side, readings[side][lo:hi])
+        last = twin.update(t_end)
+        assert np.all(last.mean > 1.05 * lows) and np.all(last.mean < highs / 1.05), (k, last.mean)
+    assert abs(last.mean[0] / truth[0] - 1) < 0.01 and abs(last.mean[1] / truth[1] - 1) < 0.05

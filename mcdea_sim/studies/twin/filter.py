@@ -305,11 +305,13 @@ class Twin:
         assimilate = len(times) > 0
         if self.estimate_noise and len(times):
             self._estimate_noise(times, sides, values)
-        if s.join and not self._joined and len(times):
-            if join_states(end_states, self.t, times, sides, values, self.sensor.standoff,
-                           self.noise_std, self.rng):
-                self._joined = True
-            assimilate = not self._joined
+        if s.join and not self._joined:
+            # joined from this window's readings, or still waiting for enough
+            # of both lasers': either way nothing to assimilate yet
+            self._joined = len(times) > 0 and join_states(
+                end_states, self.t, times, sides, values, self.sensor.standoff, self.noise_std,
+                self.rng)
+            assimilate = False
         X = np.vstack([end_states, self.z])
         nis, dof, rms = 0.0, 0, 0.0
         if assimilate and good.sum() >= 2:

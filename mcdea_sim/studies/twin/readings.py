@@ -243,20 +243,21 @@ def join_states(states: np.ndarray, t: float, times: np.ndarray, sides: np.ndarr
                 rng: np.random.Generator) -> bool:
     """Members' positions and velocities (``states``, columns, changed in
     place) at the twin's time ``t`` from a window's readings (a polynomial
-    of :data:`JOIN_DEGREE` through each laser's last :data:`JOIN_READINGS`,
-    fewer when fewer came: degree one less than their count), spread by the laser
-    noise and :data:`JOIN_VELOCITY_SPREAD`; a laser without readings leaves
-    its magnet as it was. Whether a laser had enough readings to join."""
+    of :data:`JOIN_DEGREE` through each laser's last :data:`JOIN_READINGS`),
+    spread by the laser noise and :data:`JOIN_VELOCITY_SPREAD`. Only when
+    both lasers have that many readings in the window (else nothing
+    changes: a magnet left at the scene's rest while the other is joined, or
+    a fit through two readings, put the members millimetres and metres a
+    second off, and the first analysis drove the parameters to their
+    bounds). Whether it joined."""
     n = states.shape[1]
-    joined = False
+    rows = [np.flatnonzero(sides == side)[-JOIN_READINGS:] for side in (0, 1)]
+    if min(len(r) for r in rows) < JOIN_READINGS:
+        return False
     for side in (0, 1):
-        rows = np.flatnonzero(sides == side)[-JOIN_READINGS:]
-        if len(rows) < 3:
-            continue
-        d = (values[rows] - standoff) * SIGN[side]
-        tau = times[rows] - t
-        c = np.polyfit(tau, d, min(JOIN_DEGREE, len(rows) - 1))
+        d = (values[rows[side]] - standoff) * SIGN[side]
+        tau = times[rows[side]] - t
+        c = np.polyfit(tau, d, JOIN_DEGREE)
         states[side] = c[-1] + noise_std * rng.standard_normal(n)
         states[2 + side] = c[-2] + JOIN_VELOCITY_SPREAD * rng.standard_normal(n)
-        joined = True
-    return joined
+    return True
