@@ -94,6 +94,10 @@ class Readings(list):
         return stamps, values
 
 
+#: a question that changes nothing is asked again after this long without an answer, s
+QUERY_EVERY = 5.0
+
+
 class Probe:
     """The test's own ROS node (a separate DDS participant in the test process)."""
 
@@ -168,6 +172,31 @@ class Probe:
             future = client.call_async(request)
             self.spin_until(future.done, timeout, f"the answer of {name}", procs)
             return future.result()
+        finally:
+            self.node.destroy_client(client)
+
+    def query(self, srv_type, name: str, request, timeout: float = 30.0, procs=None):
+        """Ask service ``name`` a question that changes nothing (a get_state)
+        until it answers. A server that has not yet matched a new client's
+        reply reader drops its answer ("failed to send response"; seen on a
+        loaded machine right after a node started): the question is asked
+        again every :data:`QUERY_EVERY` s, within ``timeout`` in all. Only for
+        requests whose repetition changes nothing."""
+        client = self.node.create_client(srv_type, name)
+        try:
+            self.spin_until(client.service_is_ready, timeout, f"service {name}", procs)
+            end = time.monotonic() + timeout
+            while True:
+                future = client.call_async(request)
+                asked = time.monotonic()
+                while not future.done() and time.monotonic() - asked < QUERY_EVERY:
+                    self.executor.spin_once(timeout_sec=0.01)
+                if future.done():
+                    return future.result()
+                client.remove_pending_request(future)
+                if time.monotonic() > end:
+                    raise AssertionError(f"timed out after {timeout:g} s waiting for the answer "
+                                         f"of {name}")
         finally:
             self.node.destroy_client(client)
 

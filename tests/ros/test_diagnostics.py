@@ -7,6 +7,8 @@ import types
 
 import pytest
 
+import mcdea_sim
+
 pytest.importorskip("diagnostic_msgs")
 from diagnostic_msgs.msg import DiagnosticStatus
 
@@ -44,7 +46,8 @@ def test_running_warn_and_error_in_their_order():
 def test_values_are_strings_in_their_order():
     status = device_status("/n: simulator", "mcdea_sim:x", DiagnosticStatus.OK, "running",
                            {"b": 1, "a": 2.5, "c": True})
-    assert [(v.key, v.value) for v in status.values] == [("b", "1"), ("a", "2.5"), ("c", "True")]
+    assert [(v.key, v.value) for v in status.values] == [("b", "1"), ("a", "2.5"), ("c", "True"),
+                                                         ("version", mcdea_sim.__version__)]
     assert (status.name, status.hardware_id, status.level) == ("/n: simulator", "mcdea_sim:x",
                                                                DiagnosticStatus.OK)
 

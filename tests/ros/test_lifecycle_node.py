@@ -24,7 +24,7 @@ NODE = "/mcdea_sim_node"
 
 
 def state_of(probe, nodes) -> int:
-    return probe.call(GetState, f"{NODE}/get_state", GetState.Request(), procs=nodes).current_state.id
+    return probe.query(GetState, f"{NODE}/get_state", GetState.Request(), procs=nodes).current_state.id
 
 
 def transition(probe, nodes, transition_id: int) -> bool:
