@@ -67,6 +67,7 @@ from pathlib import Path
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
+from rclpy._rclpy_pybind11 import RCLError
 from rclpy.clock import Clock, ClockType
 from rclpy.lifecycle import LifecyclePublisher
 from rclpy.node import Node
@@ -472,7 +473,8 @@ class DeviceNode:
         self.max_frequency = 0.5 * self.internal_rate
         self.counts = {"commands_received": 0, "commands_accepted": 0, "commands_clamped": 0,
                        "commands_rejected": 0, "command_timeouts": 0, "samples_published": 0,
-                       "loop_errors": 0, "reset_requests": 0, "step_requests": 0,
+                       "loop_errors": 0, "readings_dropped_I": 0,
+                       "readings_dropped_II": 0, "reset_requests": 0, "step_requests": 0,
                        **dict.fromkeys(WAVEFORM_COUNTS, 0),
                        **{f"waveforms_refused_{kind}": 0 for kind in waveforms.REFUSALS}}
         #: the kinds of refused waveform already logged (each is logged once)
@@ -1101,18 +1103,36 @@ class DeviceNode:
             size = [rs.size for rs in self.range_serializers]
             # Publisher.handle.publish_raw is what Publisher.publish(bytes) calls,
             # without its per-message type checks and handle locking
-            raw_I, raw_II = self.range_pubs[0].handle, self.range_pubs[1].handle
-            with raw_I, raw_II:
+            raw = (self.range_pubs[0].handle, self.range_pubs[1].handle)
+            with raw[0], raw[1]:
                 for row in range(n):
-                    raw_I.publish_raw(packed[0][row * size[0]:(row + 1) * size[0]])
-                    raw_II.publish_raw(packed[1][row * size[1]:(row + 1) * size[1]])
+                    for side in (0, 1):
+                        try:
+                            raw[side].publish_raw(packed[side][row * size[side]:(row + 1) * size[side]])
+                        except RCLError:
+                            self._dropped(side)
         else:
             for row in range(n):
                 stamp = int(stamps[row])
                 for side in (0, 1):
                     msg = conv.fill_range(self.range_serializers[side].message, readings[side][row], stamp)
-                    self.range_pubs[side].publish(msg)
+                    try:
+                        self.range_pubs[side].publish(msg)
+                    except RCLError:
+                        self._dropped(side)
         self.counts["samples_published"] += n
+
+    def _dropped(self, side: int) -> None:
+        """A reading the middleware refused to write: lost, counted, said. A
+        reliable subscriber that does not take its readings fills the
+        writer's history, and a write then fails once it has waited its
+        blocking time; the simulation goes on."""
+        key = f"readings_dropped_{SIDES[side]}"
+        self.counts[key] += 1
+        self.get_logger().warning(
+            f"laser_{SIDES[side]}/range: the middleware refused a reading (a reliable subscriber "
+            f"that does not take its readings?); {self.counts[key]} dropped so far",
+            throttle_duration_sec=WARN_THROTTLE)
 
     def _publish_clock(self) -> None:
         conv.set_stamp(self.clock_msg.clock, self.pacer.origin_ns + conv.seconds_to_ns(self.sim.t))
@@ -1133,7 +1153,9 @@ class DeviceNode:
         return {**{k: c[k] for k in ("commands_received", "commands_accepted", "commands_clamped",
                                      "commands_rejected", "command_timeouts")},
                 **self.pacer.counts(),
-                "samples_published": c["samples_published"], "loop_errors": c["loop_errors"],
+                "samples_published": c["samples_published"],
+                "readings_dropped_I": c["readings_dropped_I"],
+                "readings_dropped_II": c["readings_dropped_II"], "loop_errors": c["loop_errors"],
                 "reset_requests": c["reset_requests"], "step_requests": c["step_requests"],
                 **{k: c[k] for k in WAVEFORM_COUNTS}, "waveforms_pending": len(self.pending),
                 **{f"waveforms_refused_{kind}": c[f"waveforms_refused_{kind}"]

@@ -236,7 +236,7 @@ def test_free_run_publishes_clock_and_stamps_on_it(nodes, probe):
         Clock, "/clock", lambda m, info: (clock.append(m.clock.sec * 10**9 + m.clock.nanosec),
                                           clock_sent.append(info["source_timestamp"])), keep_all)
     laser_I: list[tuple[int, int, float]] = []   # (stamp, source timestamp, range)
-    probe.node.create_subscription(
+    subscription = probe.node.create_subscription(
         Range, "/free_run_test/laser_I/range", lambda m, info: laser_I.append(
             (m.header.stamp.sec * 10**9 + m.header.stamp.nanosec, info["source_timestamp"],
              float(m.range))), keep_all)
@@ -244,9 +244,17 @@ def test_free_run_publishes_clock_and_stamps_on_it(nodes, probe):
                                    "diagnostics_period": 0.05}, namespace="/free_run_test")
     n = 2000
     probe.spin_until(lambda: len(laser_I) >= n, FIRST_READING_TIMEOUT, f"{n} readings", nodes)
+    # a reliable reader that stops taking can hold the device's writes back
+    # until the middleware refuses them (counted as readings_dropped): gone instead
+    probe.node.destroy_subscription(subscription)
     probe.spin_until(lambda: len(probe.diag_stamps) >= 3, 30.0, "/diagnostics", nodes)
-    clock_ns, diag_stamps = np.array(clock), np.array(probe.diag_stamps)
+    diag_stamps = np.array(probe.diag_stamps)
     history = [h for h in probe.diag_history if h["_name"].startswith("/free_run_test" + NODE + ":")]
+    # the /clock the device wrote before its last /diagnostics may arrive after
+    # it (two topics have no delivery order): wait for it
+    probe.spin_until(lambda: clock[-1] >= diag_stamps[-1], 30.0, "the /clock of the /diagnostics",
+                     nodes)
+    clock_ns = np.array(clock)
     got = np.array(laser_I)
     stamps, sent, values = got[:, 0].astype(np.int64), got[:, 1].astype(np.int64), got[:, 2]
     assert len(clock_ns) > 1 and np.all(np.diff(clock_ns) > 0), "/clock increases"
@@ -277,6 +285,7 @@ def test_free_run_publishes_clock_and_stamps_on_it(nodes, probe):
         assert status["clock_mode"] == "free_run" and status["state"] == "running"
         assert status["slips"] == "0" and status["slipped_time"] == "0.000000"
         assert status["loop_errors"] == "0" and status["paused_time"] == "0.000000"
+        assert status["readings_dropped_I"] == status["readings_dropped_II"] == "0"
     published = [int(h["samples_published"]) for h in history]
     assert published == sorted(published) and published[-1] >= len(stamps)
 
