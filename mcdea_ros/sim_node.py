@@ -650,7 +650,9 @@ class DeviceNode:
         sink, self.rerun_sink = self.rerun_sink, None
         if sink is not None:
             sink.close()
-            self.get_logger().info(f"Rerun live view closed: {sink.stats()}")
+            self.get_logger().info(f"Rerun live view closed: {sink.stats()}"
+                                   + ("" if sink.worker_lifted else " (its worker could not be lifted "
+                                      "out of SCHED_IDLE for the flush: no CAP_SYS_NICE)"))
         for timer in (self.diag_timer, self.status_timer):
             if timer is not None:
                 self.destroy_timer(timer)

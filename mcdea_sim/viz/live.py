@@ -112,6 +112,8 @@ class RerunLiveSink:
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name="rerun-live-sender", daemon=True)
         self._closed = False
+        #: whether close() could lift the worker out of SCHED_IDLE for its flush
+        self.worker_lifted = False
         atexit.register(_close_at_exit, weakref.ref(self))
         if start:
             self.start()
@@ -213,6 +215,12 @@ class RerunLiveSink:
         self._closed = True
         if self._proc is None:
             self.start()
+        # the device no longer runs: the worker may have a core now. Under
+        # SCHED_IDLE on a machine with no idle core it would never get one (nor
+        # read the pipe the sender thread is writing into); leaving SCHED_IDLE
+        # needs CAP_SYS_NICE (or an RLIMIT_NICE that allows it), so where that
+        # is refused the worker stays as it was
+        self.worker_lifted = _lift(self._proc.pid)
         self._stop.set()
         if self._thread.is_alive():
             self._thread.join(timeout_s)
@@ -233,6 +241,24 @@ class RerunLiveSink:
         if code != 0:
             self.errors += 1
             self.last_error = f"worker process exited with code {code}"
+
+
+def _lift(pid: int) -> bool:
+    """Every thread of process ``pid`` back to the normal policy at nice 0;
+    False where the system refuses (no privilege) or the process is gone."""
+    try:
+        threads = [int(tid) for tid in os.listdir(f"/proc/{pid}/task")]
+    except OSError:
+        return False
+    for tid in threads:
+        try:
+            os.sched_setscheduler(tid, os.SCHED_OTHER, os.sched_param(0))
+            os.setpriority(os.PRIO_PROCESS, tid, 0)
+        except ProcessLookupError:
+            continue    # a thread that ended meanwhile
+        except (AttributeError, OSError):
+            return False
+    return bool(threads)
 
 
 def _close_at_exit(ref: weakref.ref) -> None:

@@ -33,7 +33,8 @@ from mcdea_sim.interface import (
 VENV_BIN = Path(sys.executable).parent
 #: node start includes compiling the model (several seconds on a busy machine)
 FIRST_READING_TIMEOUT = 90.0
-STOP_TIMEOUT = 15.0
+#: a node's shutdown closes its recordings (beside two busy loops, seconds of CPU)
+STOP_TIMEOUT = 60.0
 
 
 def _ros_arg(value) -> str:

@@ -40,9 +40,10 @@ def test_node_rerun_path_records_what_it_publishes(nodes, lockstep, tmp_path):
     # the file itself is checked below, every row)
     diag = lockstep.diagnostics()
     assert diag["rerun_errors"] == "0" and diag["rerun_dropped_rows"] == "0", diag
-    # SIGINT: the sink flushes and closes (its worker process writes the
-    # file: beside two busy loops that took longer than the default 15 s cap)
-    assert nodes.stop(device, timeout=90.0) == 0, nodes.logs()
+    # SIGINT: the sink flushes and closes. Its worker process writes the file
+    # under SCHED_IDLE, which beside two busy loops gets no core: the sink
+    # lifts it for the flush where the system allows (CAP_SYS_NICE)
+    assert nodes.stop(device) == 0, nodes.logs()
 
     rrd = Rrd(path)
     assert ENTITY in rrd.entities

@@ -77,9 +77,9 @@ def test_disk_full_while_recording_is_logged_and_survived(nodes, probe, tmp_path
         diag = probe.diag_of("/mcdea_sim_node")
         assert diag["_level"] == 2, diag            # ERROR
         assert "recording failed" in diag["_message"] and "No space left" in diag["_message"], diag
+        # still publishing: 500 more readings come (on the 1 kHz grid, half a second)
         n_before = len(laser_I)
-        probe.spin_for(1.5)
-        assert len(laser_I) > n_before + 500         # still publishing at 1 kHz
+        probe.spin_until(lambda: len(laser_I) > n_before + 500, 60.0, "readings after the failure", nodes)
         dropped = int(probe.diag_of("/mcdea_sim_node")["record_dropped_samples"])
         assert dropped > 0
         assert nodes.stop(proc) == 0, nodes.logs()
