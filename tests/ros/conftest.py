@@ -19,16 +19,18 @@ rclpy = pytest.importorskip("rclpy")
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.executors import SingleThreadedExecutor
 from rosgraph_msgs.msg import Clock
-from sensor_msgs.msg import Range
+from sensor_msgs.msg import JointState, Range
 from std_msgs.msg import Float64, Float64MultiArray
 
 from mcdea_ros.ros_interface import qos_profile
 from mcdea_sim.interface import (
+    APPLIED_STATE_QOS,
     COMMAND_QOS,
     DEVICE_APPLIED,
     READING_SUBSCRIPTION_QOS,
     Qos,
 )
+from mcdea_sim.waveforms import APPLIED_STATE_FIELDS
 
 VENV_BIN = Path(sys.executable).parent
 #: node start includes compiling the model (several seconds on a busy machine)
@@ -142,6 +144,27 @@ class Probe:
                else READING_SUBSCRIPTION_QOS)
         self.node.create_subscription(Range, topic, cb, qos_profile(qos))
         return out
+
+    def applied_states(self, topic: str) -> list[tuple[int, float]]:
+        """``(stamp_ns, volts)`` of each applied state on ``topic`` (a
+        ``membrane_*/applied_state``), as it arrives: the stamp is when the
+        device applied it, on its readings' time base."""
+        out: list[tuple[int, float]] = []
+        volts = APPLIED_STATE_FIELDS.index("volts")
+        self.node.create_subscription(
+            JointState, topic, lambda m: out.append(
+                (m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec, float(m.position[volts]))),
+            qos_profile(APPLIED_STATE_QOS))
+        return out
+
+    def wait_applied(self, states: list[tuple[int, float]], volts: float, procs=None,
+                     timeout: float = 60.0) -> int:
+        """The stamp (ns) of the first applied state of ``volts`` in
+        ``states`` (:meth:`applied_states`), waiting for it."""
+        def found():
+            return next((stamp for stamp, v in states if v == volts), None)
+        self.spin_until(lambda: found() is not None, timeout, f"{volts:g} V applied", procs)
+        return found()
 
     def clock(self) -> list[int]:
         out: list[int] = []

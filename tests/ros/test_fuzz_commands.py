@@ -264,7 +264,12 @@ def test_fuzz_thousands_of_commands_over_dds(nodes, probe, lockstep):
         assert (received, applied, accepted) == (volts, volts, 1.0)
         sent, predicted[APPLIED], held[side], last_good[side] = sent + 1, predicted[APPLIED] + 1, volts, stamp
         events.append(("command", side, volts, stamp - lockstep.ORIGIN_NS * 1e-9))
-    d = {k: v - base[k] for k, v in counts(lockstep.diagnostics()).items()}
+    # a status counting the two commands sent after the last step (one from
+    # before them may still arrive first): waited for, then every counter exact
+    lockstep.diagnostics()
+    lockstep.wait(lambda: int(lockstep.probe.diag_of(lockstep.node)["commands_received"])
+                  - base["commands_received"] >= sent, "a status with the last two commands")
+    d = {k: v - base[k] for k, v in counts(lockstep.probe.diag_of(lockstep.node)).items()}
     got = (d["commands_received"], d["commands_rejected"], d["commands_clamped"], d["commands_accepted"])
     want = (sent, predicted[REFUSED], predicted[CLAMPED], predicted[CLAMPED] + predicted[APPLIED])
     assert got == want, f"{WHY}: (received, rejected, clamped, accepted) {got} != {want}"

@@ -36,6 +36,7 @@ def transition(probe, nodes, transition_id: int) -> bool:
 
 def test_transitions_start_stop_and_release_the_device(nodes, probe):
     laser_I = probe.ranges("laser_I/range")
+    applied = probe.applied_states("membrane_I/applied_state")
     cmd = probe.voltage_publisher("membrane_I/voltage")
     proc = nodes.start("mcdea_sim_lifecycle_node", {"command_timeout": 0.0,
                                                    "diagnostics_period": 0.2})
@@ -54,9 +55,15 @@ def test_transitions_start_stop_and_release_the_device(nodes, probe):
     probe.spin_until(lambda: len(laser_I) >= 200, 20.0, "readings once active", nodes)
     probe.spin_until(lambda: cmd.get_subscription_count() > 0, 10.0, "command discovery", nodes)
     cmd.publish(Float64(data=3000.0))
-    probe.spin_for(1.5)
+    # on the device's time (the applied state's stamp), not the wall clock
+    # (the step response settles to 2 um in about 1.5 s: readings from 2 s on)
+    settled = probe.wait_applied(applied, 3000.0, nodes) + 2_000_000_000
+    probe.spin_until(lambda: laser_I.arrays()[0][-1] >= settled + 50_000_000, 60.0,
+                     "readings 2 s after the command", nodes)
     d_3kv = static_equilibrium(SCENE, 3000.0, 0.0)[0]
-    assert d_from_range_I(laser_I.arrays()[1][-20:]) == pytest.approx(d_3kv, abs=2e-6)
+    stamps, values = laser_I.arrays()
+    assert (stamps >= settled).sum() >= 10   # best effort: most of the 50 come
+    assert d_from_range_I(values[stamps >= settled]) == pytest.approx(d_3kv, abs=2e-6)
 
     assert transition(probe, nodes, Transition.TRANSITION_DEACTIVATE)
     probe.spin_for(0.3)

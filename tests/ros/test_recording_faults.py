@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import os
 import shutil
+import signal
 import subprocess
 from pathlib import Path
 
@@ -17,7 +18,7 @@ import pytest
 
 from mcdea_sim.recording import compare, read
 
-from .conftest import FIRST_READING_TIMEOUT, VENV_BIN
+from .conftest import FIRST_READING_TIMEOUT, STOP_TIMEOUT, VENV_BIN
 
 pytestmark = pytest.mark.ros
 
@@ -30,6 +31,7 @@ shift
 out="$1"; shift
 "$@" &
 pid=$!
+echo $pid > "$out/node.pid"
 trap 'kill -INT $pid' INT TERM
 wait $pid
 wait $pid
@@ -82,7 +84,15 @@ def test_disk_full_while_recording_is_logged_and_survived(nodes, probe, tmp_path
         probe.spin_until(lambda: len(laser_I) > n_before + 500, 60.0, "readings after the failure", nodes)
         dropped = int(probe.diag_of("/mcdea_sim_node")["record_dropped_samples"])
         assert dropped > 0
-        assert nodes.stop(proc) == 0, nodes.logs()
+        # Ctrl-C to the node itself: a shell's trap relaying it was seen, beside
+        # two busy loops, never to reach the node (the shell then copies the
+        # tmpfs out once the node has ended)
+        os.kill(int((out / "node.pid").read_text()), signal.SIGINT)
+        try:
+            proc.wait(STOP_TIMEOUT)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+        assert proc.wait() == 0, nodes.logs()
     text = log.read_text()
     assert "Traceback" not in text, text[-3000:]
     errors = [line for line in text.splitlines() if "[ERROR]" in line]
