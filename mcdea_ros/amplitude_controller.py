@@ -21,6 +21,7 @@ import functools
 import math
 
 import numpy as np
+from rclpy.event_handler import PublisherEventCallbacks
 from rclpy.node import Node
 from sensor_msgs.msg import Range
 from std_msgs.msg import Float64
@@ -89,7 +90,14 @@ class AmplitudeController(Node):
         self.window_readings: list[float] = []
         self.t0_ns: int | None = None
         self.window_start = 0.0
-        self.cmd_pub = ri.publisher(self, interface.COMMANDS[SIDES.index(drive)])
+        topic = interface.COMMANDS[SIDES.index(drive)]
+        # the loop starts (its t = 0) once a device listens: a command published
+        # before its publisher matched a subscription is lost (volatile), and on
+        # a clock that stands still the tick would not come again
+        self._waiting_for_device = False
+        self.cmd_pub = self.create_publisher(
+            Float64, topic.name, ri.qos_profile(topic.qos),
+            event_callbacks=PublisherEventCallbacks(matched=self._on_matched))
         self.amp_pub = ri.publisher(self, interface.CONTROLLER_AMPLITUDE)
         self.ac_pub = ri.publisher(self, interface.CONTROLLER_AC)
         # REP 2003: a consumer of sensor data subscribes best effort
@@ -103,11 +111,18 @@ class AmplitudeController(Node):
     def _on_range(self, msg: Range) -> None:
         self.window_readings.append(conv.range_msg_to_displacement(msg, self.measure_side, self.sensor))
 
+    def _on_matched(self, info) -> None:
+        if self._waiting_for_device and info.current_count > 0:
+            self._tick()
+
     def _tick(self) -> None:
         now = self.get_clock().now().nanoseconds
         if now == 0:
             return
         if self.t0_ns is None:
+            self._waiting_for_device = self.cmd_pub.get_subscription_count() == 0
+            if self._waiting_for_device:
+                return
             self.t0_ns = now
         t = (now - self.t0_ns) * 1e-9
         if t - self.window_start >= self.window:

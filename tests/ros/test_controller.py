@@ -71,8 +71,8 @@ def test_amplitude_controller_converges(nodes, probe, lockstep):
     ac_values = []
     probe.node.create_subscription(
         Float64, "/mcdea_amplitude_controller/ac", lambda m: ac_values.append(m.data), 100)
-    sent = []
-    probe.node.create_subscription(Float64, "/membrane_I/voltage", lambda m: sent.append(m.data), 100)
+    # (no subscriber of the commands here but the device: the controller starts
+    # its loop once its command publisher has matched one)
     # the controller on a clock of its own (remapped): the device's start
     # (its origin, /clock at ORIGIN_NS) does not tick it
     clock = probe.node.create_publisher(Clock, "/controller_clock", 10)
@@ -104,7 +104,7 @@ def test_amplitude_controller_converges(nodes, probe, lockstep):
         n = len(lockstep.applied)
         publish_clock(now)
         lockstep.wait(lambda: len(lockstep.applied) > n,
-                      f"the command of the tick at {now} ns ({len(sent)} sent, {len(ac_values)} ac)")
+                      f"the command of the tick at {now} ns ({len(ac_values)} ac)")
         assert len(lockstep.applied) == n + 1, lockstep.applied[n:]
 
     # its first tick (t = 0: dc, with ac = 0) comes with one of the /clock

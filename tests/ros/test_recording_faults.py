@@ -8,6 +8,7 @@ done the test is skipped with the reason."""
 
 from __future__ import annotations
 
+import contextlib
 import os
 import shutil
 import signal
@@ -69,30 +70,39 @@ def test_disk_full_while_recording_is_logged_and_survived(nodes, probe, tmp_path
     with open(log, "w") as handle:
         proc = subprocess.Popen(cmd, stdout=handle, stderr=subprocess.STDOUT, env=os.environ.copy())
         nodes.procs.append(("mcdea_sim_node (5 MB disk)", proc, log))
-        probe.spin_until(lambda: len(laser_I) >= 100, FIRST_READING_TIMEOUT, "readings", nodes)
-
-        def failed():
-            d = probe.diag_of("/mcdea_sim_node")
-            return d is not None and d.get("record_write_error", "") != ""
-        # 40 kHz is about 1.7 MB/s compressed: 5 MB fill within a few seconds
-        probe.spin_until(failed, 60.0, "the recording to fail on the full disk", nodes)
-        diag = probe.diag_of("/mcdea_sim_node")
-        assert diag["_level"] == 2, diag            # ERROR
-        assert "recording failed" in diag["_message"] and "No space left" in diag["_message"], diag
-        # still publishing: 500 more readings come (on the 1 kHz grid, half a second)
-        n_before = len(laser_I)
-        probe.spin_until(lambda: len(laser_I) > n_before + 500, 60.0, "readings after the failure", nodes)
-        dropped = int(probe.diag_of("/mcdea_sim_node")["record_dropped_samples"])
-        assert dropped > 0
-        # Ctrl-C to the node itself: a shell's trap relaying it was seen, beside
-        # two busy loops, never to reach the node (the shell then copies the
-        # tmpfs out once the node has ended)
-        os.kill(int((out / "node.pid").read_text()), signal.SIGINT)
         try:
-            proc.wait(STOP_TIMEOUT)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-        assert proc.wait() == 0, nodes.logs()
+            probe.spin_until(lambda: len(laser_I) >= 100, FIRST_READING_TIMEOUT, "readings", nodes)
+
+            def failed():
+                d = probe.diag_of("/mcdea_sim_node")
+                return d is not None and d.get("record_write_error", "") != ""
+            # 40 kHz is about 1.7 MB/s compressed: 5 MB fill within a few seconds
+            probe.spin_until(failed, 60.0, "the recording to fail on the full disk", nodes)
+            diag = probe.diag_of("/mcdea_sim_node")
+            assert diag["_level"] == 2, diag            # ERROR
+            assert "recording failed" in diag["_message"] and "No space left" in diag["_message"], diag
+            # still publishing: 500 more readings come (on the 1 kHz grid, half a second)
+            n_before = len(laser_I)
+            probe.spin_until(lambda: len(laser_I) > n_before + 500, 60.0, "readings after the failure", nodes)
+            dropped = int(probe.diag_of("/mcdea_sim_node")["record_dropped_samples"])
+            assert dropped > 0
+            # Ctrl-C to the node itself: a shell's trap relaying it was seen, beside
+            # two busy loops, never to reach the node (the shell then copies the
+            # tmpfs out once the node has ended)
+            node_pid = int((out / "node.pid").read_text())
+            os.kill(node_pid, signal.SIGINT)
+            try:
+                proc.wait(STOP_TIMEOUT)
+            except subprocess.TimeoutExpired:
+                for pid in (node_pid, proc.pid):   # the node too: killing the shell would orphan it
+                    with contextlib.suppress(ProcessLookupError):
+                        os.kill(pid, signal.SIGKILL)
+            assert proc.wait() == 0, nodes.logs()
+        finally:   # never leave the node behind (the fixture stops only the shell)
+            pid_file = out / "node.pid"
+            if pid_file.exists() and (proc.poll() is None or proc.returncode != 0):
+                with contextlib.suppress(ProcessLookupError, ValueError):
+                    os.kill(int(pid_file.read_text()), signal.SIGKILL)
     text = log.read_text()
     assert "Traceback" not in text, text[-3000:]
     errors = [line for line in text.splitlines() if "[ERROR]" in line]
