@@ -67,8 +67,8 @@ from pathlib import Path
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
-from rclpy._rclpy_pybind11 import RCLError
 from rclpy.clock import Clock, ClockType
+from rclpy.impl.implementation_singleton import rclpy_implementation
 from rclpy.lifecycle import LifecyclePublisher
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -95,6 +95,8 @@ from .parameters import items as parameter_items
 
 CLOCK_MODES = ("realtime", "sim_time", "free_run")
 SIDES = interface.SIDES
+#: what rclpy raises when the middleware refuses a write (as rclpy's own modules name it)
+RCLError = rclpy_implementation.RCLError
 
 #: in realtime and sim_time an adaptive step is capped at this many publish
 #: periods (readings wait for the step that passes them)
