@@ -335,7 +335,7 @@ def test_bad_commands_refused_or_clamped_and_timeout(nodes, probe):
     laser_I = probe.ranges("laser_I/range")
     applied = probe.applied_states("membrane_I/applied_state")
     cmd = probe.voltage_publisher("membrane_I/voltage")
-    nodes.start("mcdea_sim_node", {"command_timeout": 1.2, "diagnostics_period": 0.1})
+    nodes.start("mcdea_sim_node", {"command_timeout": 2.0, "diagnostics_period": 0.1})
     wait_readings(probe, nodes, laser_I)
     probe.spin_until(lambda: cmd.get_subscription_count() > 0, 10.0, "command discovery", nodes)
     bad = [math.nan, math.inf, -math.inf, -5000.0, 1e9]      # refused
@@ -352,21 +352,23 @@ def test_bad_commands_refused_or_clamped_and_timeout(nodes, probe):
     probe.spin_until(lambda: diag().get("command_timeouts") == "1", 30.0, "the command timeout", nodes)
     assert float(diag()["voltage_I"]) == 0.0
     # on the device's time (the applied states' stamps), not the wall clock:
-    # 3 kV held until the timeout 1.2 s after the last command, 0 V after it
+    # 3 kV held until the timeout 2 s after the last command, 0 V after it
+    # (the clamped 5000 V before it may have held a while on a loaded machine:
+    # settled to 2e-5 m from 1.5 s on)
     t_3kv = probe.wait_applied(applied, 3000.0, nodes)
     probe.spin_until(lambda: any(t > t_3kv for t, _ in applied), 30.0, "the timeout's 0 V", nodes)
     t_safe, v_safe = next((t, v) for t, v in applied if t > t_3kv)
-    # 1.2 s on the stamps' time base, give or take what the device reports it
+    # 2 s on the stamps' time base, give or take what the device reports it
     # skipped when it could not keep up (a slip re-locks the stamps); exact in
     # lockstep: test_fuzz_commands
     slipped = round(float(diag()["slipped_time"]) * 1e9)
-    assert v_safe == 0.0 and abs(t_safe - t_3kv - 1.2e9) <= 2 * MS + slipped, (t_safe - t_3kv, slipped)
+    assert v_safe == 0.0 and abs(t_safe - t_3kv - 2.0e9) <= 2 * MS + slipped, (t_safe - t_3kv, slipped)
     probe.spin_until(lambda: laser_I.arrays()[0][-1] >= t_safe + 2100 * MS, 60.0,
                      "readings 2.1 s after the timeout", nodes)
     stamps, vals = laser_I.arrays()
     d_3kv = static_equilibrium(SCENE, 3000.0, 0.0)[0]
     d_rest = static_equilibrium(SCENE, 0.0, 0.0)[0]
-    held = (stamps >= t_3kv + 900 * MS) & (stamps < t_safe)
+    held = (stamps >= t_3kv + 1500 * MS) & (stamps < t_safe)
     rest = stamps >= t_safe + 2000 * MS
     assert held.sum() >= 10 and rest.sum() >= 10   # best effort: most come
     np.testing.assert_allclose(d_from_range_I(vals[held]), d_3kv, rtol=0, atol=2e-5)
