@@ -94,9 +94,7 @@ def test_disk_full_while_recording_is_logged_and_survived(nodes, probe, tmp_path
             try:
                 proc.wait(STOP_TIMEOUT)
             except subprocess.TimeoutExpired:
-                for pid in (node_pid, proc.pid):   # the node too: killing the shell would orphan it
-                    with contextlib.suppress(ProcessLookupError):
-                        os.kill(pid, signal.SIGKILL)
+                proc.kill()   # and the node below: killing the shell alone would orphan it
             assert proc.wait() == 0, nodes.logs()
         finally:   # never leave the node behind (the fixture stops only the shell)
             pid_file = out / "node.pid"
